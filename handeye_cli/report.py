@@ -30,7 +30,7 @@ from .board import Board, CharucoBoard
 from .camera import CameraIntrinsics
 from .errors import UsageError
 from .geometry import invert_transform
-from .io.atomic import atomic_write_bytes, atomic_write_text
+from .io.atomic import atomic_write_bytes, atomic_write_text, refuse_overwriting_inputs
 from .io.result_file import transform_block
 from .io.yamlio import write_yaml
 from .verify import ImageCheck, SessionVerification, Verification
@@ -324,6 +324,10 @@ def write_overlays(
     check_overlay_dir(out, sv.images_dir)
     out.mkdir(exist_ok=True)
     imgs = overlays if overlays is not None else overlay_images(sv)
+    refuse_overwriting_inputs(
+        [("--overlays", out / f"{Path(name).stem}_overlay.png") for name in imgs],
+        [sv.robot_poses, *sv.image_paths.values()],
+    )
     written = []
     for name, img in imgs.items():
         ok, buf = cv2.imencode(".png", img)

@@ -687,6 +687,7 @@ def verify_session(
     cv_folds: int | str | None = None,
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    outputs: Sequence[tuple[str, str | os.PathLike[str] | None]] = (),
 ) -> SessionVerification:
     """Verify a result file on a session folder (or an images folder and a pose file).
 
@@ -701,6 +702,8 @@ def verify_session(
     max_rms_px : verdict threshold, pixels.
     cv_folds : K-fold cross-validation (an int >= 2, or ``"loo"``), None for none.
     jobs : detection threads (None: all cores).
+    outputs : (option, path) of every file the caller will write afterwards; a run whose
+        output is one of its inputs, or two outputs on one path, is refused before any work.
 
     Returns
     -------
@@ -711,6 +714,7 @@ def verify_session(
     UsageError, ResultFileError, SessionError, DetectionError, SolveError
         See the messages: each says what is wrong and what to do.
     """
+    from .io.atomic import refuse_overwriting_inputs
     from .io.board_file import load_board
     from .io.camera_file import load_camera
     from .io.poses import read_robot_csv
@@ -719,6 +723,7 @@ def verify_session(
     result = load_result(result_path)
     session_root = Path(first) if first is not None else result.path.parent
     paths = resolve_session(session_root, robot_poses, board, camera)
+    refuse_overwriting_inputs(outputs, [result.path, *paths.input_files()])
     session_setup = read_session_setup(paths.session_file)
     if session_setup is not None and session_setup != result.setup:
         raise SessionError(

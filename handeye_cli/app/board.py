@@ -76,6 +76,7 @@ def board() -> None:
 @click.option("--image", type=click.Path(path_type=Path), help="Printable page to write: .png, .svg or .pdf.")
 @click.option("--dpi", type=int, default=300, show_default=True, help="Resolution of a PNG page (72-600).")
 @click.option("--paper", metavar="A4|A3|letter", help="Paper size (default: A4, or A3 when the board does not fit A4).")
+@click.option("--force", is_flag=True, help="Replace an existing board file or page (by default they are kept).")
 @handle_errors
 def create(
     kind: str,
@@ -88,6 +89,7 @@ def create(
     image: Path | None,
     dpi: int,
     paper: str | None,
+    force: bool,
 ) -> None:
     """Write a board file and a printable page of the board at exact scale.
 
@@ -96,6 +98,7 @@ def create(
     """
     from ..board import CharucoBoard, Chessboard, cv_charuco_board
     from ..board_print import PAPER_SIZES_MM, create_board, page_pixels
+    from ..io.atomic import refuse_overwriting_inputs
 
     if kind not in ("charuco", "chessboard"):
         raise UsageError(f"--type must be charuco or chessboard, got {kind!r}")
@@ -104,6 +107,15 @@ def create(
         if paper.lower() not in names:
             raise UsageError(f"--paper must be one of {', '.join(PAPER_SIZES_MM)}, got {paper!r}")
         paper = names[paper.lower()]
+    dictionary_file = Path(dictionary[5:]) if dictionary.startswith("file:") else None
+    refuse_overwriting_inputs([("-o", output), ("--image", image)], [dictionary_file])
+    if not force:
+        for option, path in (("-o", output), ("--image", image)):
+            if path is not None and path.exists():
+                raise UsageError(
+                    f"{option} {path} exists: a board file describes a printed board, so it is not replaced "
+                    "silently; choose another name or pass --force"
+                )
     if squares is None or square_mm is None:
         raise UsageError("--squares COLUMNSxROWS and --square-mm MM are required, e.g. --squares 8x6 --square-mm 30")
     sx, sy = _squares(squares)
@@ -156,6 +168,7 @@ def check(image: Path, board_file: Path | None, camera: Path | None, output: Pat
     from ..board_check import check_image, find_board_file, write_annotated
     from ..errors import DetectionError
     from ..io.board_file import load_board
+    from ..io.atomic import refuse_overwriting_inputs
     from ..io.camera_file import load_camera
 
     if not image.is_file():
@@ -170,6 +183,7 @@ def check(image: Path, board_file: Path | None, camera: Path | None, output: Pat
         raise UsageError(f"board file {board_file} does not exist")
     if output is not None and not output.parent.is_dir():
         raise UsageError(f"cannot write {output}: folder {output.parent} does not exist")
+    refuse_overwriting_inputs([("-o", output)], [image, board_file, camera])
     board_obj = load_board(board_file)
     camera_obj = load_camera(camera) if camera is not None else None
     result = check_image(image, board_obj, camera_obj)

@@ -37,7 +37,7 @@ def export(result_file: Path, fmt: str | None, parent: str | None, child: str | 
     """
     from ..api import load_result
     from ..export import export_result
-    from ..io.atomic import atomic_write_text
+    from ..io.atomic import atomic_write_text, refuse_overwriting_inputs
 
     if fmt is None:
         raise UsageError(f"--format is required: one of {', '.join(FORMATS)}")
@@ -47,6 +47,7 @@ def export(result_file: Path, fmt: str | None, parent: str | None, child: str | 
         raise UsageError(f"{result_file} does not exist: give the result file written by handeye solve")
     if output is not None and not output.parent.is_dir():
         raise UsageError(f"cannot write {output}: folder {output.parent} does not exist")
+    refuse_overwriting_inputs([("-o", output)], [result_file])
     result = load_result(result_file)
     out = export_result(result, fmt, parent=parent, child=child, source=result_file.name)
     for note in out.notes:

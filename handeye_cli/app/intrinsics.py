@@ -64,6 +64,10 @@ def intrinsics(session_dir: Path, output: Path | None, model: int, board: Path |
     out = output if output is not None else session_dir / "camera.yaml"
     if not out.parent.is_dir():
         raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
+    from ..io.atomic import refuse_overwriting_inputs
+    from ..io.session import list_images
+
+    refuse_overwriting_inputs([("-o", out)], [board, *list_images(images_dir)])
     if out.exists() and not force:
         raise UsageError(f"{out} exists: pass --force to replace it or -o FILE to write elsewhere")
     board_obj = load_board(board)

@@ -66,6 +66,7 @@ def solve(
     session.yaml) or an images folder and a robot pose file. Robot poses are the TCP
     pose as the robot reports it: base -> TCP, metres, rotation vector in radians.
     """
+    from ..io.atomic import refuse_overwriting_inputs
     from ..io.board_file import load_board
     from ..io.camera_file import load_camera
     from ..io.result_file import write_result
@@ -73,6 +74,7 @@ def solve(
     from ..solve import SolveOptions, compare_methods, gather_observations, solve_observations
 
     paths = resolve_session(first, robot_poses, board, camera, output)
+    refuse_overwriting_inputs([("-o", paths.output)], paths.input_files())
     board_obj = load_board(paths.board_file) if paths.board_file else None
     if board_obj is None:  # pragma: no cover - resolve_session guarantees a board file
         raise UsageError("no board file")

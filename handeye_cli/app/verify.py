@@ -112,6 +112,7 @@ def verify(
         max_rms_px,
         folds,
         progress=progress_reporter("detecting"),
+        outputs=[("-o", output), ("--report", report)],
     )
     if overlays is not None:
         check_overlay_dir(overlays, sv.images_dir)

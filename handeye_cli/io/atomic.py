@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 
 
@@ -41,3 +42,63 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
     """:func:`atomic_write_bytes` for UTF-8 text."""
     atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def _identity(path: Path) -> tuple[str, tuple[int, int] | None]:
+    """(resolved path, (device, inode) when the file exists): two spellings of one file match."""
+    try:
+        st = path.stat()
+        inode: tuple[int, int] | None = (st.st_dev, st.st_ino)
+    except OSError:
+        inode = None
+    return os.path.realpath(path), inode
+
+
+def refuse_overwriting_inputs(
+    outputs: Iterable[tuple[str, str | os.PathLike[str] | None]],
+    inputs: Iterable[str | os.PathLike[str] | None],
+) -> None:
+    """Refuse a run whose output would replace one of its inputs or another of its outputs.
+
+    Parameters
+    ----------
+    outputs : (option name as the user typed it, path or None when not given) per output.
+    inputs : every file the run reads (None entries are ignored).
+
+    Paths are compared resolved (symlinks, ``..``) and by device and inode, so a hard
+    link or another spelling of an input is caught too.
+
+    Raises
+    ------
+    UsageError
+        One line naming the option and the file (exit status 2); nothing has been written.
+    """
+    from ..errors import UsageError
+
+    seen_inputs: dict[str, Path] = {}
+    seen_inodes: dict[tuple[int, int], Path] = {}
+    for raw in inputs:
+        if raw is None:
+            continue
+        path = Path(raw)
+        real, inode = _identity(path)
+        seen_inputs.setdefault(real, path)
+        if inode is not None:
+            seen_inodes.setdefault(inode, path)
+    earlier: dict[str, str] = {}
+    for option, raw in outputs:
+        if raw is None:
+            continue
+        path = Path(raw)
+        real, inode = _identity(path)
+        source = seen_inputs.get(real) or (seen_inodes.get(inode) if inode is not None else None)
+        if source is not None:
+            raise UsageError(
+                f"{option} {path} is an input of this run ({source}): writing it would destroy it; "
+                "choose another output file"
+            )
+        if real in earlier:
+            raise UsageError(
+                f"{option} {path} is also the output of {earlier[real]}: give each output its own file"
+            )
+        earlier[real] = option

@@ -37,6 +37,11 @@ class SessionPaths:
     session_file: Path | None
     output: Path
 
+    def input_files(self) -> list[Path]:
+        """Every file a run on this session reads: pose file, board, camera, session.yaml, images."""
+        named = [self.robot_poses, self.board_file, self.camera_file, self.session_file]
+        return [p for p in named if p is not None] + list_images(self.images_dir)
+
 
 def natural_key(name: str) -> list[Any]:
     """Sort key that orders ``img2.png`` before ``img10.png``."""

@@ -35,22 +35,17 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from handeye_cli.camera import CameraIntrinsics
-from handeye_cli.errors import SolveError
-from handeye_cli.geometry import rotvec_from_rotation, transform_difference, transform_from_pose_rotvec
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import SolveError
+from handeye_cli.core.geometry import rotvec_from_rotation, transform_difference, transform_from_pose_rotvec
+from handeye_cli.core.model import Observations
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.opencv_methods import METHODS
-from handeye_cli.simulate import REAL_LIKE, ImageQuality, simulate_session
-from handeye_cli.solve import (
-    Observations,
-    SolveOptions,
-    closed_form,
-    gather_observations,
-    replace_camera,
-    solve_observations,
-)
+from handeye_cli.pipeline.observe import gather_observations, replace_camera
+from handeye_cli.pipeline.simulate import REAL_LIKE, ImageQuality, simulate_session
+from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
+from handeye_cli.vision.opencv_methods import METHODS
 
 OPENCV = [m for m in METHODS if m != "opencv-daniilidis"] + ["opencv-daniilidis"]
 

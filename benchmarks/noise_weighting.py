@@ -28,13 +28,14 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from handeye_cli.geometry import transform_difference
+from handeye_cli.core.geometry import transform_difference
+from handeye_cli.core.refine import RefineProblem, refine_chain
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.refine import RefineProblem, refine_chain
-from handeye_cli.simulate import simulate_session
-from handeye_cli.solve import SolveOptions, closed_form, gather_observations, solve_observations
+from handeye_cli.pipeline.observe import gather_observations
+from handeye_cli.pipeline.simulate import simulate_session
+from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
 
 
 def main() -> None:

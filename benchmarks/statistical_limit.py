@@ -26,13 +26,14 @@ from dataclasses import replace
 
 import numpy as np
 
-from handeye_cli.detect import Detection, estimate_target2cam
-from handeye_cli.errors import SolveError
-from handeye_cli.geometry import transform_difference
-from handeye_cli.opencv_methods import METHODS
-from handeye_cli.projection import project_camera_points
-from handeye_cli.simulate import default_camera, default_rig, simulate_poses
-from handeye_cli.solve import Observations, SolveOptions, closed_form, solve_observations
+from handeye_cli.core.errors import SolveError
+from handeye_cli.core.geometry import transform_difference
+from handeye_cli.core.model import Detection, Observations
+from handeye_cli.core.projection import project_camera_points
+from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
+from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
+from handeye_cli.vision.detect import estimate_target2cam
+from handeye_cli.vision.opencv_methods import METHODS
 
 
 def observations(setup: str, seed: int, args: argparse.Namespace) -> tuple[Observations, np.ndarray]:

@@ -1,11 +1,29 @@
 """handeye: camera-to-robot (hand-eye) calibration from ChArUco images and robot poses.
 
-The Python API is :mod:`handeye_cli.api`; its public names are importable from here.
+The Python API is :mod:`handeye_cli.api`; its public names are importable from here
+too, loaded on first use (PEP 562), so that ``import handeye_cli.core.geometry`` or
+``handeye --help`` do not load OpenCV.
 """
 
-__version__ = "0.1.0"
+from __future__ import annotations
 
-from . import api as _api  # noqa: E402 - after __version__, which io/result_file.py imports
-from .api import *  # noqa: E402,F401,F403 - exactly the names in handeye_cli.api.__all__
+import importlib
+from typing import Any
 
-__all__ = list(_api.__all__)
+from handeye_cli._version import __version__
+
+__all__ = ["__version__"]
+
+
+def __getattr__(name: str) -> Any:
+    if name.startswith("__"):
+        raise AttributeError(name)
+    api = importlib.import_module("handeye_cli.api")
+    if name in api.__all__:
+        return getattr(api, name)
+    raise AttributeError(f"module 'handeye_cli' has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    api = importlib.import_module("handeye_cli.api")
+    return sorted(set(globals()) | set(api.__all__))

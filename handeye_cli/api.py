@@ -51,12 +51,13 @@ Errors (:mod:`handeye_cli.errors`): everything raised on purpose derives from
 
 from __future__ import annotations
 
-
-
-from .board import CharucoBoard, Chessboard
-from .camera import CameraIntrinsics
-from .errors import DataError, HandEyeError, UsageError
-from .export import (
+from handeye_cli.core.board import CharucoBoard, Chessboard
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import DataError, HandEyeError, UsageError
+from handeye_cli.core.model import CalibrationResult, ImageResidual, Observations
+from handeye_cli.io.board_file import load_board
+from handeye_cli.io.camera_file import load_camera
+from handeye_cli.io.export import (
     DEFAULT_FRAMES,
     FORMATS,
     Export,
@@ -66,20 +67,11 @@ from .export import (
     ur_pendant_values,
     urdf_origin,
 )
-from .io.board_file import load_board
-from .io.camera_file import load_camera
-from .io.poses import RobotPoses, read_robot_csv
-from .io.result_file import LoadedResult, load_result, load_result_mapping, write_result
-from .simulate import SimulatedSession, simulate_session
-from .solve import (
-    CalibrationResult,
-    ImageResidual,
-    Observations,
-    SolveOptions,
-    gather_observations,
-    solve_observations,
-    solve_session,
-)
+from handeye_cli.io.poses import RobotPoses, read_robot_csv
+from handeye_cli.io.result_file import LoadedResult, load_result, load_result_mapping, write_result
+from handeye_cli.pipeline.observe import gather_observations
+from handeye_cli.pipeline.simulate import SimulatedSession, simulate_session
+from handeye_cli.pipeline.solve import SolveOptions, solve_observations, solve_session
 
 __all__ = [
     "CalibrationResult",

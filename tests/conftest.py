@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handeye_cli.geometry import transform_from_pose_rotvec
+from handeye_cli.core.geometry import transform_from_pose_rotvec
 
 ROOT = Path(__file__).resolve().parent.parent
 SHARED_DATA = ROOT.parent / "shared" / "data"
@@ -38,7 +38,7 @@ def make_session(tmp_factory: pytest.TempPathFactory, setup: str = "eye-in-hand"
                  seed: int = 1, image_size: tuple[int, int] = (960, 720), bad_poses: int = 0,
                  robot_noise_mm: float = 0.1, robot_noise_deg: float = 0.01) -> Path:
     """A rendered session (cached per test run); copy it before changing anything in it."""
-    from handeye_cli.simulate import simulate_session
+    from handeye_cli.pipeline.simulate import simulate_session
 
     key = (setup, n_poses, seed, image_size, bad_poses, robot_noise_mm, robot_noise_deg)
     if key not in _SESSIONS:

@@ -9,11 +9,10 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from handeye_cli.detect import Detection
-from handeye_cli.geometry import transform_from_pose_rotvec
-from handeye_cli.projection import project_camera_points
-from handeye_cli.simulate import default_rig, simulate_poses
-from handeye_cli.solve import Observations
+from handeye_cli.core.geometry import transform_from_pose_rotvec
+from handeye_cli.core.model import Detection, Observations
+from handeye_cli.core.projection import project_camera_points
+from handeye_cli.pipeline.simulate import default_rig, simulate_poses
 
 
 @dataclass
@@ -37,7 +36,7 @@ def synthetic(rng: np.random.Generator, setup: str = "eye-in-hand", n: int = 20,
         pc = (target2cam[:3, :3] @ pts.T).T + target2cam[:3, 3]
         uv = project_camera_points(pc, cam.camera_matrix, cam.dist_coeffs) + rng.normal(scale=sigmas[k], size=(len(pts), 2))
         dets.append(Detection(f"{k:03d}.png", cam.image_size, np.arange(len(pts)), uv, pts))
-    from handeye_cli.detect import estimate_target2cam
+    from handeye_cli.vision.detect import estimate_target2cam
 
     poses = [estimate_target2cam(d, cam) for d in dets]
     obs = Observations(setup, [d.image for d in dets], dets, sim.gripper2base_reported,

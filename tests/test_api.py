@@ -12,8 +12,8 @@ from click.testing import CliRunner
 import handeye_cli
 from handeye_cli import api
 from handeye_cli.app.solve import solve
-from handeye_cli.errors import UsageError
-from handeye_cli.geometry import transform_difference
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.geometry import transform_difference
 
 
 @pytest.fixture(scope="module")

@@ -12,26 +12,27 @@ import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.board import board as board_group
-from handeye_cli.board import CharucoBoard, Chessboard, DictionarySpec, board_texture
-from handeye_cli.board_check import check_image
-from handeye_cli.board_print import (
+from handeye_cli.core.board import CharucoBoard, Chessboard, DictionarySpec
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.geometry import transform_difference, transform_from_pose_rotvec
+from handeye_cli.io.board_file import load_board
+from handeye_cli.io.board_page import (
     MM_PER_INCH,
     PageLayout,
     Rect,
     board_black_rects_m,
-    create_board,
     layout_page,
     pdf_bytes,
     png_dpi,
     rasterize,
     svg_text,
 )
-from handeye_cli.detect import BoardDetector, estimate_target2cam
-from handeye_cli.errors import UsageError
-from handeye_cli.geometry import transform_difference, transform_from_pose_rotvec
-from handeye_cli.io.board_file import load_board
-from handeye_cli.render import render_view
-from handeye_cli.simulate import default_camera
+from handeye_cli.pipeline.board import create_board
+from handeye_cli.pipeline.simulate import default_camera
+from handeye_cli.vision.board import board_texture
+from handeye_cli.vision.board_check import check_image
+from handeye_cli.vision.detect import BoardDetector, estimate_target2cam
+from handeye_cli.vision.render import render_view
 
 from .conftest import one_line_error
 
@@ -273,8 +274,8 @@ def test_custom_and_file_dictionaries(tmp_path):
 
 def test_custom_dictionary_round_trips_through_create_simulate_and_solve(tmp_path):
     from handeye_cli.io.poses import read_robot_csv
-    from handeye_cli.simulate import simulate_session
-    from handeye_cli.solve import solve_session
+    from handeye_cli.pipeline.simulate import simulate_session
+    from handeye_cli.pipeline.solve import solve_session
 
     res = run(
         "create",

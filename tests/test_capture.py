@@ -31,17 +31,17 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from handeye_cli import capture as cap
 from handeye_cli.app.capture import capture
-from handeye_cli.board import board_texture
-from handeye_cli.cli import main
-from handeye_cli.errors import SessionError, UsageError
-from handeye_cli.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
+from handeye_cli.app.cli import main
+from handeye_cli.capture import loop as cap
+from handeye_cli.core.errors import SessionError, UsageError
+from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.render import render_view
-from handeye_cli.simulate import default_camera, default_rig, simulate_poses
+from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
+from handeye_cli.vision.board import board_texture
+from handeye_cli.vision.render import render_view
 from tests.support.emulator_process import free_loopback_host, running_emulator
 
 try:
@@ -155,12 +155,8 @@ def run_capture_cli(*args: object):
 
 
 def capture_argv(*args: object) -> list[str]:
-    """The capture command as a subprocess (registered in cli.py, or the command module itself)."""
-    if "capture" in main.commands:
-        head = [sys.executable, "-c", "from handeye_cli.cli import run; run()", "capture"]
-    else:
-        head = [sys.executable, "-c", "from handeye_cli.app.capture import capture; capture()"]
-    return head + [str(a) for a in args]
+    """The capture command as a subprocess (``python -m handeye_cli capture ...``)."""
+    return [sys.executable, "-m", "handeye_cli", "capture"] + [str(a) for a in args]
 
 
 def one_error_line(stderr: str) -> str:

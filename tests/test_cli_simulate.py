@@ -5,8 +5,8 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from handeye_cli.cli import main
-from handeye_cli.geometry import transform_difference
+from handeye_cli.app.cli import main
+from handeye_cli.core.geometry import transform_difference
 
 from .conftest import one_line_error
 
@@ -38,7 +38,7 @@ def test_blur_and_sensor_noise_make_noisier_corners(tmp_path):
     from handeye_cli.io.board_file import load_board
     from handeye_cli.io.camera_file import load_camera
     from handeye_cli.io.poses import read_robot_csv
-    from handeye_cli.solve import gather_observations
+    from handeye_cli.pipeline.observe import gather_observations
 
     rms = {}
     for label, extra in (("default", []), ("noisy", ["--blur-px", "1.0", "--sensor-noise", "8"])):

@@ -13,8 +13,8 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from handeye_cli.cli import main
-from handeye_cli.geometry import transform_difference
+from handeye_cli.app.cli import main
+from handeye_cli.core.geometry import transform_difference
 
 from .conftest import load_truth, one_line_error
 

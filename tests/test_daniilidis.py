@@ -2,8 +2,8 @@ import cv2
 import numpy as np
 import pytest
 
-from handeye_cli import daniilidis as dq
-from handeye_cli.geometry import invert_transform, transform_difference, transform_from_rotation_translation
+from handeye_cli.core import daniilidis as dq
+from handeye_cli.core.geometry import invert_transform, transform_difference, transform_from_rotation_translation
 
 from .conftest import random_transform
 

@@ -2,10 +2,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from handeye_cli import diagnostics
-from handeye_cli.errors import SolveError
-from handeye_cli.geometry import invert_transform, pose_rotvec_from_transform, transform_from_pose_rotvec
-from handeye_cli.solve import SolveOptions, board_outer_corners, solve_observations
+from handeye_cli.core import diagnostics
+from handeye_cli.core.errors import SolveError
+from handeye_cli.core.geometry import invert_transform, pose_rotvec_from_transform, transform_from_pose_rotvec
+from handeye_cli.pipeline.observe import board_outer_corners
+from handeye_cli.pipeline.solve import SolveOptions, solve_observations
 
 from .synthetic import synthetic
 
@@ -32,7 +33,7 @@ def test_bad_poses_are_left_out_and_named_by_the_solve(rng):
     assert all("bad pose" in res.images_skipped[n] for n in names)
     kept = solve_observations(syn.obs, SolveOptions(keep_all=True))
     assert not kept.outliers
-    from handeye_cli.geometry import transform_difference
+    from handeye_cli.core.geometry import transform_difference
 
     assert transform_difference(res.transform, syn.truth_x)[0] < transform_difference(kept.transform, syn.truth_x)[0]
 
@@ -89,7 +90,7 @@ def test_parallel_rotation_axes_are_refused(rng):
 
 
 def test_per_image_median_matches_numpy_per_image():
-    from handeye_cli.diagnostics import per_image_median
+    from handeye_cli.core.diagnostics import per_image_median
 
     rng = np.random.default_rng(4)
     n = 9

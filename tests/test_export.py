@@ -24,13 +24,13 @@ import pytest
 import yaml
 from click.testing import CliRunner
 
-from handeye_cli import export as export_mod
 from handeye_cli.app.export import export
 from handeye_cli.app.solve import solve
-from handeye_cli.errors import UsageError
-from handeye_cli.export import FORMATS, export_transform
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.io import export as export_mod
+from handeye_cli.io.export import FORMATS, export_transform
 from handeye_cli.io.result_file import load_result_mapping, transform_block
-from handeye_cli.solve import TARGET_NAMES, TRANSFORM_NAMES
 
 from .conftest import one_line_error, random_transform
 

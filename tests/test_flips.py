@@ -9,9 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from handeye_cli.board import Chessboard
-from handeye_cli.detect import estimate_target2cam
-from handeye_cli.flips import (
+from handeye_cli.core.board import Chessboard
+from handeye_cli.core.flips import (
     board_symmetry,
     chessboard_half_turn,
     flip_detection,
@@ -21,12 +20,14 @@ from handeye_cli.flips import (
     resolve_observation_flips,
     reversed_corner_ids,
 )
-from handeye_cli.geometry import invert_transform, transform_difference, transform_from_pose_rotvec
+from handeye_cli.core.geometry import invert_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.simulate import default_rig, simulate_poses, simulate_session
-from handeye_cli.solve import gather_observations, solve_observations
+from handeye_cli.pipeline.observe import gather_observations
+from handeye_cli.pipeline.simulate import default_rig, simulate_poses, simulate_session
+from handeye_cli.pipeline.solve import solve_observations
+from handeye_cli.vision.detect import estimate_target2cam
 
 from .conftest import shared_session
 
@@ -310,7 +311,7 @@ def test_square_board_quarter_turns_are_resolved_and_the_solve_recovers_the_trut
 def test_square_board_solves_through_the_cli(square_session, tmp_path):
     from click.testing import CliRunner
 
-    from handeye_cli.cli import main
+    from handeye_cli.app.cli import main
 
     res = CliRunner().invoke(main, ["solve", str(square_session), "-o", str(tmp_path / "r.yaml")])
     assert res.exit_code == 0, res.output

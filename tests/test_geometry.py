@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from handeye_cli import geometry as g
+from handeye_cli.core import geometry as g
 
 from .conftest import random_transform
 

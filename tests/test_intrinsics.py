@@ -13,10 +13,10 @@ import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.intrinsics import intrinsics
-from handeye_cli.detect import Detection
-from handeye_cli.intrinsics import coverage_grid, coverage_warnings
+from handeye_cli.core.model import Detection
 from handeye_cli.io.camera_file import load_camera
-from handeye_cli.simulate import default_camera, default_rig, simulate_poses, write_session
+from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses, write_session
+from handeye_cli.vision.intrinsics import coverage_grid, coverage_warnings
 
 from .conftest import one_line_error, shared_session
 
@@ -106,7 +106,7 @@ def test_real_session_without_tilted_views_is_flagged(tmp_path):
 
 def test_rosi_intrinsics_then_solve_reaches_the_stated_chain_scatter(tmp_path):
     """The shipped intrinsics have no lens model; calibrating it from the same images fixes the chain."""
-    from handeye_cli.cli import main
+    from handeye_cli.app.cli import main
 
     session = shared_session("rosi_charuco")
     res = run(session, "-o", tmp_path / "camera.yaml")

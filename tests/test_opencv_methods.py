@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from handeye_cli import opencv_methods
-from handeye_cli.errors import UsageError
-from handeye_cli.geometry import invert_transform
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.geometry import invert_transform
+from handeye_cli.vision import opencv_methods
 
 from .conftest import random_transform
 

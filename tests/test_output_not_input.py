@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from handeye_cli.cli import main
+from handeye_cli.app.cli import main
 
 from .conftest import one_line_error
 

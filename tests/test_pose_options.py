@@ -12,18 +12,18 @@ import pytest
 from click.testing import CliRunner
 
 from handeye_cli.app.common import handle_errors
-from handeye_cli.app.pose_options import (
+from handeye_cli.app.pose_options import pose_source_options
+from handeye_cli.core.errors import DataError, PoseFileError, SessionError, UsageError
+from handeye_cli.core.geometry import transform_from_pose_rotvec
+from handeye_cli.core.timesync import SpeedLimit
+from handeye_cli.io.poses import write_robot_csv
+from handeye_cli.io.yamlio import write_yaml
+from handeye_cli.pipeline.poses import (
     PoseSourceOptions,
     board_poses_from_detection,
     load_poses_for_images,
     parse_max_speed,
-    pose_source_options,
 )
-from handeye_cli.errors import DataError, PoseFileError, SessionError, UsageError
-from handeye_cli.geometry import transform_from_pose_rotvec
-from handeye_cli.io.poses import write_robot_csv
-from handeye_cli.io.yamlio import write_yaml
-from handeye_cli.timesync import SpeedLimit
 
 SEEN: list[PoseSourceOptions] = []
 
@@ -198,12 +198,12 @@ def test_no_image_gets_a_pose_is_an_error(tmp_path):
 def test_detections_from_the_offset_pass_are_reused(eye_in_hand_session):
     # --time-offset auto detects the board to estimate the clock offset; gather_observations
     # must take those outcomes instead of detecting every image a second time.
-    from handeye_cli.detect import DetectionOutcome
+    from handeye_cli.core.model import DetectionOutcome
     from handeye_cli.io.board_file import load_board
     from handeye_cli.io.camera_file import load_camera
     from handeye_cli.io.poses import read_robot_csv
     from handeye_cli.io.session import list_images
-    from handeye_cli.solve import gather_observations
+    from handeye_cli.pipeline.observe import gather_observations
 
     s = eye_in_hand_session
     board, camera = load_board(s / "board.yaml"), load_camera(s / "camera.yaml")

@@ -2,7 +2,7 @@ import cv2
 import numpy as np
 import pytest
 
-from handeye_cli.projection import project_camera_points
+from handeye_cli.core.projection import project_camera_points
 
 
 @pytest.mark.parametrize("n_dist", [0, 4, 5, 8, 12, 14])
@@ -21,7 +21,7 @@ def test_bad_distortion_length():
 
 @pytest.mark.parametrize("n_dist", [0, 5, 8, 12, 14])
 def test_analytic_jacobian_matches_central_differences(rng, n_dist):
-    from handeye_cli.projection import project_with_jacobian
+    from handeye_cli.core.projection import project_with_jacobian
 
     pts = np.c_[rng.uniform(-0.3, 0.3, (100, 2)), rng.uniform(0.4, 1.2, 100)]
     k = np.array([[1000.0, 0.5, 640], [0, 1010.0, 480], [0, 0, 1]])

@@ -6,7 +6,7 @@ import numpy as np
 import yaml
 from click.testing import CliRunner
 
-from handeye_cli.cli import main
+from handeye_cli.app.cli import main
 
 from .conftest import shared_session
 
@@ -42,7 +42,7 @@ def test_pumpkin_small_rotations_warns_and_reports_tsai_failure(tmp_path):
 
 
 def test_visp_eye_in_hand_lands_near_the_published_result(tmp_path):
-    from handeye_cli.geometry import rotvec_from_rotation, transform_difference, transform_from_pose_rotvec
+    from handeye_cli.core.geometry import rotvec_from_rotation, transform_difference, transform_from_pose_rotvec
 
     session = shared_session("visp_eye_in_hand")
     _, data = solve(tmp_path, session)

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
-from handeye_cli.geometry import transform_difference
-from handeye_cli.refine import RefineProblem, refine_chain
-from handeye_cli.solve import SolveOptions, closed_form, solve_observations
+from handeye_cli.core.geometry import transform_difference
+from handeye_cli.core.refine import RefineProblem, refine_chain
+from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
 
 from .synthetic import perturbed, synthetic
 
@@ -74,8 +74,8 @@ def test_a_wrong_focal_length_is_caught_and_refined(rng):
     # The camera file's fx, fy 0.3% too large: the robot motions (metric) contradict the
     # board's apparent size. The solve says so, refines fx, fy and lands near the truth.
 
-    from handeye_cli.camera import CameraIntrinsics
-    from handeye_cli.solve import replace_camera
+    from handeye_cli.core.camera import CameraIntrinsics
+    from handeye_cli.pipeline.observe import replace_camera
 
     syn = synthetic(rng, "eye-in-hand", n=20, pixel_sigma=0.05, robot_mm=0.1, robot_deg=0.01)
     k = syn.obs.camera.camera_matrix.copy()
@@ -96,7 +96,7 @@ def test_noisier_images_weigh_less_and_that_helps():
     # Half the images have 6x the corner noise of the others (blur, low contrast, a far
     # board). Weighting each image by the noise of its own board-pose fit must give a
     # smaller median error over seeds than one common corner noise for all images.
-    from handeye_cli.refine import image_noise_from_pnp
+    from handeye_cli.core.refine import image_noise_from_pnp
 
     flat, weighted = [], []
     for seed in range(16):
@@ -120,7 +120,7 @@ def test_noisier_images_weigh_less_and_that_helps():
 
 
 def test_image_noise_scale_rejects_bad_shapes():
-    from handeye_cli.refine import image_noise_from_pnp
+    from handeye_cli.core.refine import image_noise_from_pnp
 
     syn = synthetic(np.random.default_rng(1), n=4, pixel_sigma=0.1)
     prob = problem_of(syn.obs)

@@ -18,13 +18,8 @@ import cv2
 import numpy as np
 import pytest
 
-from handeye_cli.geometry import rotation_from_rpy, transform_difference
-from handeye_cli.render import (
-    charuco_texture,
-    distort_normalised,
-    render_view,
-    undistorted_ray_map,
-)
+from handeye_cli.core.geometry import rotation_from_rpy, transform_difference
+from handeye_cli.vision.render import charuco_texture, distort_normalised, render_view, undistorted_ray_map
 
 IMAGE_SIZE = (1280, 960)
 K = np.array([[1000.0, 0.0, 640.3], [0.0, 1000.0, 479.6], [0.0, 0.0, 1.0]])

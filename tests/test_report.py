@@ -19,8 +19,8 @@ from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.io.result_file import write_result
-from handeye_cli.report import BAD_CSS, CV_CSS, DETECTED_BGR, GOOD_CSS, error_magnification, nice_ticks
-from handeye_cli.solve import solve_session
+from handeye_cli.pipeline.solve import solve_session
+from handeye_cli.report.html import BAD_CSS, CV_CSS, DETECTED_BGR, GOOD_CSS, error_magnification, nice_ticks
 
 
 def run(*args: object):

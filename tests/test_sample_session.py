@@ -6,8 +6,8 @@ import numpy as np
 import yaml
 from click.testing import CliRunner
 
-from handeye_cli.cli import main
-from handeye_cli.geometry import transform_difference
+from handeye_cli.app.cli import main
+from handeye_cli.core.geometry import transform_difference
 
 SAMPLE = Path(__file__).resolve().parent.parent / "calib_data"
 

@@ -11,22 +11,22 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from handeye_cli.errors import DataError, SessionError, UsageError
-from handeye_cli.geometry import invert_transform, transform_difference, transform_from_pose_rotvec
-from handeye_cli.timesync import (
+from handeye_cli.core.errors import DataError, SessionError, UsageError
+from handeye_cli.core.geometry import invert_transform, transform_difference, transform_from_pose_rotvec
+from handeye_cli.core.timesync import (
     PoseTrack,
     SpeedLimit,
     estimate_clock_offset,
     estimate_offset_stop_and_go,
     estimate_offset_video,
-    image_times_from_regex,
     interpolate_gripper2base,
     match_images_to_track,
     motion_near,
-    session_image_times,
     still_runs,
     track_speeds,
 )
+from handeye_cli.io.session import session_image_times
+from handeye_cli.io.timestamps import image_times_from_regex
 
 from .conftest import random_transform
 

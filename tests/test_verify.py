@@ -12,21 +12,16 @@ import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.verify import verify
-from handeye_cli.camera import CameraIntrinsics
-from handeye_cli.detect import project_points
-from handeye_cli.geometry import invert_transform, transform_from_pose_rotvec
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.geometry import invert_transform, transform_from_pose_rotvec
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.io.result_file import write_result
-from handeye_cli.simulate import default_camera, default_rig, simulate_poses, write_session
-from handeye_cli.solve import solve_session
-from handeye_cli.verify import (
-    board_plane_errors_m,
-    check_folds,
-    motion_residuals,
-    verify_session,
-)
+from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses, write_session
+from handeye_cli.pipeline.solve import solve_session
+from handeye_cli.pipeline.verify import board_plane_errors_m, check_folds, motion_residuals, verify_session
+from handeye_cli.vision.detect import project_points
 
 from .conftest import load_truth, random_transform
 
@@ -126,7 +121,7 @@ def test_motion_residuals_vanish_for_the_true_transform_only(rng):
 
 
 def test_fold_counts_that_cannot_solve_are_refused():
-    from handeye_cli.errors import UsageError
+    from handeye_cli.core.errors import UsageError
 
     check_folds(10, 10)
     check_folds(10, 2)

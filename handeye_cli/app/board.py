@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from ..errors import BoardFileError, UsageError
-from .common import handle_errors
+from handeye_cli.app.common import handle_errors
+from handeye_cli.core.errors import BoardFileError, UsageError
 
 
 def _squares(value: str) -> tuple[int, int]:
@@ -22,7 +22,7 @@ def _squares(value: str) -> tuple[int, int]:
 
 def parse_dictionary(value: str):  # type: ignore[no-untyped-def]
     """``--dictionary``: a predefined name, ``generate:MARKERS:BITS[:SEED]`` or ``file:PATH``."""
-    from ..board import DictionarySpec
+    from handeye_cli.core.board import DictionarySpec
 
     if value.startswith("generate:"):
         parts = value.split(":")[1:]
@@ -96,9 +96,11 @@ def create(
     The page carries a scale bar of a stated length: measure it after printing to
     check that nothing scaled the page. Print PDFs and PNGs at "actual size".
     """
-    from ..board import CharucoBoard, Chessboard, cv_charuco_board
-    from ..board_print import PAPER_SIZES_MM, create_board, page_pixels
-    from ..io.atomic import refuse_overwriting_inputs
+    from handeye_cli.core.board import CharucoBoard, Chessboard
+    from handeye_cli.io.atomic import refuse_overwriting_inputs
+    from handeye_cli.io.board_page import PAPER_SIZES_MM, page_pixels
+    from handeye_cli.pipeline.board import create_board
+    from handeye_cli.vision.board import cv_charuco_board
 
     if kind not in ("charuco", "chessboard"):
         raise UsageError(f"--type must be charuco or chessboard, got {kind!r}")
@@ -165,11 +167,12 @@ def create(
 @handle_errors
 def check(image: Path, board_file: Path | None, camera: Path | None, output: Path | None) -> None:
     """Detect the board in one image: markers and corners found, optional annotated copy."""
-    from ..board_check import check_image, find_board_file, write_annotated
-    from ..errors import DetectionError
-    from ..io.board_file import load_board
-    from ..io.atomic import refuse_overwriting_inputs
-    from ..io.camera_file import load_camera
+    from handeye_cli.core.errors import DetectionError
+    from handeye_cli.io.atomic import refuse_overwriting_inputs
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.camera_file import load_camera
+    from handeye_cli.pipeline.board import write_annotated
+    from handeye_cli.vision.board_check import check_image, find_board_file
 
     if not image.is_file():
         raise UsageError(f"image {image} does not exist")

@@ -7,9 +7,9 @@ from pathlib import Path
 
 import click
 
-from ..errors import RobotConnectionError, SessionError
-from ..io.session import SETUPS
-from .common import handle_errors
+from handeye_cli.app.common import handle_errors
+from handeye_cli.core.errors import RobotConnectionError, SessionError
+from handeye_cli.core.model import SETUPS
 
 
 @click.command()
@@ -43,7 +43,7 @@ def capture(
     while the arm moves or is in a protective or emergency stop. Every sample is
     committed atomically; a lost connection keeps all samples (rerun with --resume).
     """
-    from ..capture import CameraError, CaptureSettings, parse_min_motion, run_capture
+    from handeye_cli.capture.loop import CameraError, CaptureSettings, parse_min_motion, run_capture
 
     min_rotation_deg, min_translation_mm = parse_min_motion(min_motion)
     settings = CaptureSettings(

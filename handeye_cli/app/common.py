@@ -10,8 +10,8 @@ from typing import Any, TypeVar
 import click
 import numpy as np
 
-from ..errors import HandEyeError
-from ..geometry import quaternion_wxyz_from_rotation, rotvec_from_rotation, rpy_from_rotation
+from handeye_cli.core.errors import HandEyeError
+from handeye_cli.core.geometry import quaternion_wxyz_from_rotation, rotvec_from_rotation, rpy_from_rotation
 
 F = TypeVar("F", bound=Callable[..., Any])
 

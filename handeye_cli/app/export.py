@@ -6,9 +6,9 @@ from pathlib import Path
 
 import click
 
-from ..errors import UsageError
-from ..export import FORMATS
-from .common import handle_errors
+from handeye_cli.app.common import handle_errors
+from handeye_cli.core.errors import UsageError
+from handeye_cli.io.export import FORMATS
 
 
 @click.command("export")
@@ -35,9 +35,9 @@ def export(result_file: Path, fmt: str | None, parent: str | None, child: str | 
       eye-in-hand: tool0 -> camera_optical_frame
       eye-to-hand: base  -> camera_optical_frame  (UR base, not ROS base_link)
     """
-    from ..api import load_result
-    from ..export import export_result
-    from ..io.atomic import atomic_write_text, refuse_overwriting_inputs
+    from handeye_cli.io.atomic import atomic_write_text, refuse_overwriting_inputs
+    from handeye_cli.io.export import export_result
+    from handeye_cli.io.result_file import load_result
 
     if fmt is None:
         raise UsageError(f"--format is required: one of {', '.join(FORMATS)}")

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from ..errors import SessionError, UsageError
-from .common import handle_errors, progress_reporter
+from handeye_cli.app.common import handle_errors, progress_reporter
+from handeye_cli.core.errors import SessionError, UsageError
 
 
 @click.command()
@@ -40,9 +40,10 @@ def intrinsics(session_dir: Path, output: Path | None, model: int, board: Path |
     model poorly determined (image corners not covered, too few tilted views).
     SESSION_DIR may also be a folder of images with a board.yaml beside it.
     """
-    from ..intrinsics import MODELS, calibrate_session_images
-    from ..io.board_file import load_board
-    from ..io.camera_file import write_camera
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.camera_file import write_camera
+    from handeye_cli.pipeline.intrinsics import calibrate_session_images
+    from handeye_cli.vision.intrinsics import MODELS
 
     if model not in MODELS:
         raise UsageError(f"--model must be 5, 8 or 14 distortion coefficients, got {model}")
@@ -64,8 +65,8 @@ def intrinsics(session_dir: Path, output: Path | None, model: int, board: Path |
     out = output if output is not None else session_dir / "camera.yaml"
     if not out.parent.is_dir():
         raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
-    from ..io.atomic import refuse_overwriting_inputs
-    from ..io.session import list_images
+    from handeye_cli.io.atomic import refuse_overwriting_inputs
+    from handeye_cli.io.session import list_images
 
     refuse_overwriting_inputs([("-o", out)], [board, *list_images(images_dir)])
     if out.exists() and not force:

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import click
 
-from ..errors import UsageError
-from ..io.session import SETUPS
-from .common import handle_errors
+from handeye_cli.app.common import handle_errors
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.model import SETUPS
 
 
 def _image_size(value: str) -> tuple[int, int]:
@@ -46,8 +46,8 @@ def simulate(
     Writes OUT_DIR/images/, robot.csv, board.yaml, camera.yaml, session.yaml and
     ground_truth.yaml (the true transform and target in the result file's schema).
     """
-    from ..io.board_file import load_board
-    from ..simulate import ImageQuality, simulate_session
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.pipeline.simulate import ImageQuality, simulate_session
 
     size = _image_size(image_size)
     if out_dir.exists() and any(out_dir.iterdir()):

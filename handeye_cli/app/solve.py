@@ -8,13 +8,13 @@ from typing import Any
 import click
 import numpy as np
 
-from .. import __version__
-from ..errors import UsageError
-from ..geometry import rotvec_from_rotation
-from ..io.session import SETUPS
-from ..opencv_methods import METHODS
-from .common import format_transform, handle_errors, progress_reporter
-from .pose_options import PoseSourceOptions, board_poses_from_detection, load_poses_for_images, pose_source_options
+from handeye_cli._version import __version__
+from handeye_cli.app.common import format_transform, handle_errors, progress_reporter
+from handeye_cli.app.pose_options import pose_source_options
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.geometry import rotvec_from_rotation
+from handeye_cli.core.model import OPENCV_METHODS, SETUPS
+from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
 
 
 @click.command()
@@ -25,7 +25,7 @@ from .pose_options import PoseSourceOptions, board_poses_from_detection, load_po
 @click.option("--setup", type=click.Choice(SETUPS), help="Default: what session.yaml says, else eye-in-hand.")
 @click.option("-o", "--output", type=click.Path(path_type=Path), help="Result file (default: handeye.yaml in the session folder).")
 @click.option("--jobs", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Detection threads; 0 = all cores.")
-@click.option("--method", type=click.Choice(("daniilidis",) + METHODS + ("all",)), default="daniilidis", show_default=True,
+@click.option("--method", type=click.Choice(("daniilidis",) + OPENCV_METHODS + ("all",)), default="daniilidis", show_default=True,
               help="Closed-form solver: ours (daniilidis) or OpenCV's, for comparison; 'all' prints a table and writes the default.")
 @click.option("--keep-all", is_flag=True, help="Keep every image: no search for bad poses.")
 @click.option("--no-refine", is_flag=True, help="Write the closed-form result without refining it.")
@@ -66,12 +66,14 @@ def solve(
     session.yaml) or an images folder and a robot pose file. Robot poses are the TCP
     pose as the robot reports it: base -> TCP, metres, rotation vector in radians.
     """
-    from ..io.atomic import refuse_overwriting_inputs
-    from ..io.board_file import load_board
-    from ..io.camera_file import load_camera
-    from ..io.result_file import write_result
-    from ..io.session import list_images, read_session_setup, resolve_session
-    from ..solve import SolveOptions, compare_methods, gather_observations, solve_observations
+    from handeye_cli.io.atomic import refuse_overwriting_inputs
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.camera_file import load_camera
+    from handeye_cli.io.result_file import write_result
+    from handeye_cli.io.session import list_images, read_session_setup, resolve_session
+    from handeye_cli.pipeline.compare import compare_methods
+    from handeye_cli.pipeline.observe import gather_observations
+    from handeye_cli.pipeline.solve import SolveOptions, solve_observations
 
     paths = resolve_session(first, robot_poses, board, camera, output)
     refuse_overwriting_inputs([("-o", paths.output)], paths.input_files())
@@ -139,7 +141,7 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
             f"(about the {result.transform_name.split('2')[0]} axes)"
         )
     if result.closed_form is not None and result.closed_form[0] is not result.transform:
-        from ..geometry import transform_difference
+        from handeye_cli.core.geometry import transform_difference
 
         dt, dr = transform_difference(result.closed_form[0], result.transform)
         lines.append(f"  refined from the closed form by {dt * 1000:.3f} mm, {np.rad2deg(dr):.4f} deg")

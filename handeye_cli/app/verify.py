@@ -8,9 +8,9 @@ from typing import Any
 
 import click
 
-from .. import __version__
-from ..errors import UsageError
-from .common import handle_errors, progress_reporter
+from handeye_cli._version import __version__
+from handeye_cli.app.common import handle_errors, progress_reporter
+from handeye_cli.core.errors import UsageError
 
 
 def parse_folds(value: str | None) -> int | str | None:
@@ -95,8 +95,14 @@ def verify(
     without a session, the result file's folder is used. Exit status 1 when
     --max-rms-px is given and the overall RMS exceeds it.
     """
-    from ..report import check_overlay_dir, overlay_images, write_html_report, write_overlays, write_report_yaml
-    from ..verify import verify_session
+    from handeye_cli.pipeline.verify import verify_session
+    from handeye_cli.report.html import (
+        check_overlay_dir,
+        overlay_images,
+        write_html_report,
+        write_overlays,
+        write_report_yaml,
+    )
 
     folds = parse_folds(cv_folds)
     if max_rms_px is not None and not (max_rms_px > 0 and math.isfinite(max_rms_px)):

@@ -73,7 +73,7 @@ def refuse_overwriting_inputs(
     UsageError
         One line naming the option and the file (exit status 2); nothing has been written.
     """
-    from ..errors import UsageError
+    from handeye_cli.core.errors import UsageError
 
     seen_inputs: dict[str, Path] = {}
     seen_inodes: dict[tuple[int, int], Path] = {}

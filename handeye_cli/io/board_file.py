@@ -28,9 +28,10 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..board import Board, CharucoBoard, Chessboard, DictionarySpec, cv_charuco_board
-from ..errors import BoardFileError
-from .yamlio import load_yaml_mapping, write_yaml
+from handeye_cli.core.board import Board, CharucoBoard, Chessboard, DictionarySpec
+from handeye_cli.core.errors import BoardFileError
+from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
+from handeye_cli.vision.board import cv_charuco_board
 
 
 def _int(data: dict[str, Any], key: str, where: str, minimum: int) -> int:

@@ -15,10 +15,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from ..camera import CameraIntrinsics
-from ..errors import CameraFileError
-from .atomic import atomic_write_text
-from .yamlio import load_yaml_mapping
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import CameraFileError
+from handeye_cli.io.atomic import atomic_write_text
+from handeye_cli.io.yamlio import load_yaml_mapping
 
 
 def _intrinsics(where: str, k: Any, d: Any, width: Any, height: Any) -> CameraIntrinsics:

@@ -51,12 +51,9 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import PoseFileError, UsageError
-from ..geometry import (
-    rotation_from_quaternion_wxyz,
-    rotation_from_rotvec,
-)
-from ..timesync import parse_time_value
+from handeye_cli.core.errors import PoseFileError, UsageError
+from handeye_cli.core.geometry import rotation_from_quaternion_wxyz, rotation_from_rotvec
+from handeye_cli.io.timestamps import parse_time_value
 
 POSE_COLUMNS = ("x", "y", "z", "rx", "ry", "rz")
 IMAGE_COLUMNS = ("image", "image_name", "filename", "file")
@@ -538,7 +535,7 @@ def read_robot_csv(
 
 def write_robot_csv(path: str | os.PathLike[str], image_names: list[str], poses_rotvec: NDArray[np.float64]) -> None:
     """Write a per-image CSV ``image,x,y,z,rx,ry,rz`` (metres, rotation vector radians), atomically."""
-    from .atomic import atomic_write_text
+    from handeye_cli.io.atomic import atomic_write_text
 
     out = ["image," + ",".join(POSE_COLUMNS)]
     for name, pose in zip(image_names, np.asarray(poses_rotvec, dtype=float)):

@@ -45,10 +45,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from ..errors import PoseFileError, UsageError
-from ..geometry import transform_from_pose_rotvec
-from ..timesync import MAX_GAP_PERIODS, PoseTrack
-from .poses import check_position_units
+from handeye_cli.core.errors import PoseFileError, UsageError
+from handeye_cli.core.geometry import transform_from_pose_rotvec
+from handeye_cli.core.timesync import MAX_GAP_PERIODS, PoseTrack
+from handeye_cli.io.poses import check_position_units
 
 POSE_FIELDS = ("actual_TCP_pose", "target_TCP_pose")
 RECORDING_FORMATS = ("ur-rtde", "record", "record-binary")

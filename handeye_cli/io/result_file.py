@@ -21,18 +21,18 @@ from typing import Any
 
 import numpy as np
 
-from .. import __version__
-from ..camera import CameraIntrinsics
-from ..errors import ResultFileError, UsageError
-from ..geometry import (
+from handeye_cli._version import __version__
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import ResultFileError, UsageError
+from handeye_cli.core.geometry import (
     check_transform,
     quaternion_wxyz_from_rotation,
     rotvec_from_rotation,
     rpy_from_rotation,
 )
-from ..solve import TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult
-from .camera_file import camera_from_mapping, camera_to_mapping
-from .yamlio import load_yaml_mapping, write_yaml
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult
+from handeye_cli.io.camera_file import camera_from_mapping, camera_to_mapping
+from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
 
 FORMAT_NAME = "handeye-result"
 FORMAT_VERSION = 1

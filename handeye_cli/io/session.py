@@ -13,17 +13,26 @@ Layout (what ``handeye capture`` and ``handeye simulate`` write)::
 
 from __future__ import annotations
 
+import datetime as _dt
+import math
 import os
 import re
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import SessionError, UsageError
-from .yamlio import load_yaml_mapping
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli.core.errors import SessionError, UsageError
+from handeye_cli.core.model import SETUPS
+from handeye_cli.io.timestamps import parse_time_value
+from handeye_cli.io.yamlio import load_yaml_mapping
+
+Array = NDArray[np.float64]
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".ppm", ".webp")
-SETUPS = ("eye-in-hand", "eye-to-hand")
 
 
 @dataclass(frozen=True)
@@ -156,3 +165,105 @@ def resolve_image_name(images_dir: Path, name: str, where: str) -> Path:
     if not candidate.is_file():
         raise SessionError(f"{where}: image {name!r} not found in {images_dir}")
     return candidate
+
+
+@dataclass(frozen=True)
+class SessionTimes:
+    """Capture times recorded in session.yaml.
+
+    Attributes
+    ----------
+    controller_s : (K,) controller (robot clock) time of each image, NaN where unknown.
+    host_s : (K,) capture host time (Unix seconds) of each image, NaN where unknown.
+    clock_offset_s : ``controller - host`` as the capture tool measured it, or None.
+    """
+
+    controller_s: Array
+    host_s: Array
+    clock_offset_s: float | None
+
+
+def session_image_times(data: Mapping[str, object], names: Sequence[str], where: str) -> SessionTimes:
+    """Image capture times from a decoded session.yaml.
+
+    The keys read (all optional)::
+
+        clock_offset_s: 1234.5          # controller_time = host_time + clock_offset_s
+        images:                         # a mapping by file name ...
+          000.png: {host_time_s: 1718000000.25, controller_time_s: 1010.125}
+        samples:                        # ... or a list (what ``handeye capture`` writes)
+          - {image: 000.png, host_time: 1718000000.25, controller_time: 1010.125}
+
+    A list may be under ``images`` or ``samples``.
+
+    ``controller_time_s`` (also ``controller_time``, ``robot_time_s``) is on the robot's
+    clock, ``host_time_s`` (also ``host_time``, ``time_s``) on the capture host's; numbers
+    are seconds, strings may be ISO 8601.
+
+    Raises
+    ------
+    SessionError
+        Malformed entries (the message names the file and the image).
+    """
+    controller = np.full(len(names), np.nan)
+    host = np.full(len(names), np.nan)
+    offset_raw = data.get("clock_offset_s")
+    offset = None
+    if offset_raw is not None:
+        offset = _session_number(offset_raw, f"{where}: clock_offset_s", parse_time_value)
+    key_name = "images" if data.get("images") is not None else "samples"
+    entries = data.get(key_name)
+    if entries is None:
+        return SessionTimes(controller, host, offset)
+    per_name: dict[str, Mapping[str, object]] = {}
+    if isinstance(entries, Mapping):
+        for key, value in entries.items():
+            if not isinstance(value, Mapping):
+                raise SessionError(
+                    f"{where}: {key_name}.{key} must be a mapping with controller_time_s and/or host_time_s"
+                )
+            per_name[str(key)] = value
+    elif isinstance(entries, list):
+        for k, value in enumerate(entries):
+            if not isinstance(value, Mapping) or "image" not in value:
+                raise SessionError(f"{where}: {key_name}[{k}] must be a mapping with an image key and capture times")
+            per_name[str(value["image"])] = value
+    else:
+        raise SessionError(
+            f"{where}: {key_name} must be a mapping by file name or a list, got {type(entries).__name__}"
+        )
+    index = {n: k for k, n in enumerate(names)}
+    for name, entry in per_name.items():
+        if name not in index:
+            continue
+        for keys, target in ((_CONTROLLER_KEYS, controller), (_HOST_KEYS, host)):
+            key = next((k for k in keys if k in entry), None)
+            if key is not None and entry[key] is not None:
+                target[index[name]] = _session_number(entry[key], f"{where}: {key_name}.{name}.{key}", parse_time_value)
+    return SessionTimes(controller, host, offset)
+
+
+def _session_number(value: object, where: str, parse: Callable[[str], float]) -> float:
+    if isinstance(value, bool):
+        raise SessionError(f"{where} must be a time in seconds, got {value!r}")
+    if isinstance(value, (int, float)):
+        if not math.isfinite(float(value)):
+            raise SessionError(f"{where} must be finite, got {value!r}")
+        return float(value)
+    if isinstance(value, str):
+        try:
+            return float(parse(value))
+        except ValueError as err:
+            raise SessionError(f"{where}: {err}") from err
+    # yaml.safe_load turns unquoted ISO date-times into datetime objects
+    if isinstance(value, _dt.datetime):
+        if value.tzinfo is None:
+            value = value.replace(tzinfo=_dt.timezone.utc)
+        return float(value.timestamp())
+    raise SessionError(f"{where} must be a time in seconds or ISO 8601, got {value!r}")
+
+
+_CONTROLLER_KEYS = ("controller_time_s", "controller_time", "robot_time_s", "robot_time")
+
+
+_HOST_KEYS = ("host_time_s", "host_time", "time_s", "time")

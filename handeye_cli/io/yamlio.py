@@ -12,8 +12,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ..errors import DataError
-from .atomic import atomic_write_text
+from handeye_cli.core.errors import DataError
+from handeye_cli.io.atomic import atomic_write_text
 
 
 def load_yaml_mapping(path: str | os.PathLike[str], what: str, error: type[DataError]) -> dict[str, Any]:

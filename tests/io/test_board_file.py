@@ -1,9 +1,10 @@
 import cv2
 import pytest
 
-from handeye_cli.board import CharucoBoard, Chessboard, cv_charuco_board, cv_dictionary
-from handeye_cli.errors import BoardFileError
+from handeye_cli.core.board import CharucoBoard, Chessboard
+from handeye_cli.core.errors import BoardFileError
 from handeye_cli.io.board_file import load_board, write_board
+from handeye_cli.vision.board import cv_charuco_board, cv_dictionary
 
 
 def write(tmp_path, text, name="board.yaml"):

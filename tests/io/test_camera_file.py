@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from handeye_cli.camera import CameraIntrinsics
-from handeye_cli.errors import CameraFileError
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import CameraFileError
 from handeye_cli.io.camera_file import load_camera, write_camera
 
 K = np.array([[900.0, 0, 640.5], [0, 901.0, 480.25], [0, 0, 1]])

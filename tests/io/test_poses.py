@@ -2,8 +2,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation  # reference for the conversions only
 
-from handeye_cli.errors import PoseFileError, SessionError, UsageError
-from handeye_cli.geometry import transform_from_pose_rotvec
+from handeye_cli.core.errors import PoseFileError, SessionError, UsageError
+from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.io.poses import (
     parse_time_value,
     read_pose_table,

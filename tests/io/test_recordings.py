@@ -20,27 +20,23 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from handeye_cli.app.pose_options import (
-    PoseSourceOptions,
-    board_poses_from_detection,
-    load_poses_for_images,
-)
-from handeye_cli.errors import DataError, PoseFileError, UsageError
-from handeye_cli.geometry import (
+from handeye_cli.core.errors import DataError, PoseFileError, UsageError
+from handeye_cli.core.geometry import (
     invert_transform,
     pose_rotvec_from_transform,
     transform_difference,
     transform_from_pose_rotvec,
 )
+from handeye_cli.core.timesync import estimate_offset_video
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.io.recordings import read_recording, sniff_recording
 from handeye_cli.io.session import list_images
 from handeye_cli.io.yamlio import write_yaml
-from handeye_cli.simulate import simulate_session
-from handeye_cli.solve import solve_session
-from handeye_cli.timesync import estimate_offset_video
+from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
+from handeye_cli.pipeline.simulate import simulate_session
+from handeye_cli.pipeline.solve import solve_session
 from tests.support import rtde_emulator as emu
 from tests.support.emulator_process import free_loopback_host, running_emulator
 

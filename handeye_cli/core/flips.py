@@ -57,12 +57,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import daniilidis
-from .geometry import invert_transform, mean_transform, rotation_angle
+from handeye_cli.core import daniilidis
+from handeye_cli.core.geometry import invert_transform, mean_transform, rotation_angle
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .board import Chessboard
-    from .solve import Observations
+    from handeye_cli.core.board import Chessboard
+    from handeye_cli.core.model import Observations
 
 Array = NDArray[np.float64]
 

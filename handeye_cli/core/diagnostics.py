@@ -19,8 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import daniilidis
-from .geometry import (
+from handeye_cli.core import daniilidis
+from handeye_cli.core.errors import SolveError
+from handeye_cli.core.geometry import (
     invert_transform,
     mean_transform,
     rotation_angle,
@@ -394,3 +395,55 @@ def check_conventions(
         if sc * ratio < given_score and (best is None or sc < best):
             suspect, best = name, sc
     return ConventionCheck(given, alts, suspect)
+
+
+#: Below these (degrees) the rotations between poses are too small for a good translation.
+WEAK_MEDIAN_ROTATION_DEG = 15.0
+
+
+WEAK_MAX_ROTATION_DEG = 25.0
+
+
+def check_motion_diversity(hand2world: Array) -> list[str]:
+    """Refuse motions that cannot determine X; return warnings for weak ones.
+
+    Raises
+    ------
+    SolveError
+        When every relative rotation is about (nearly) the same axis: the translation
+        along that axis is then unobservable.
+    """
+    a_motions, _, _ = daniilidis.motions_from_poses(hand2world, hand2world)
+    angles = np.asarray(rotation_angle(a_motions[:, :3, :3]))
+    usable = angles > daniilidis.MIN_MOTION_ANGLE_RAD
+    if usable.sum() < 2:
+        raise SolveError(
+            f"the robot barely rotates between poses (largest rotation {np.rad2deg(angles.max()):.1f} deg): "
+            "add poses rotated by 20 degrees or more about different axes"
+        )
+    axes = rotvec_from_rotation(a_motions[usable][:, :3, :3]).reshape(-1, 3)
+    axes /= np.linalg.norm(axes, axis=1, keepdims=True)
+    # Spread of the axes (up to sign): the largest angle between any axis and the main one.
+    _, _, vt = np.linalg.svd(axes, full_matrices=False)
+    main = vt[0]
+    spread_deg = float(np.rad2deg(np.arccos(np.clip(np.abs(axes @ main), 0.0, 1.0))).max())
+    warnings = []
+    if spread_deg < 2.0:
+        raise SolveError(
+            f"all robot rotations are about nearly parallel axes (spread {spread_deg:.1f} deg): "
+            "the transform is not determined; add poses tilted about another axis by 20 degrees or more"
+        )
+    if spread_deg < 10.0:
+        warnings.append(
+            f"robot rotation axes span only {spread_deg:.1f} deg: the result is poorly constrained; "
+            "add poses tilted about other axes by 20 degrees or more"
+        )
+    median_deg, max_deg = float(np.rad2deg(np.median(angles))), float(np.rad2deg(angles.max()))
+    if median_deg < WEAK_MEDIAN_ROTATION_DEG or max_deg < WEAK_MAX_ROTATION_DEG:
+        # The translation error of X grows like 1 / sin(angle / 2) of the motions.
+        warnings.append(
+            f"weak rotation diversity: the rotations between poses are small (median {median_deg:.1f} deg, "
+            f"largest {max_deg:.1f} deg), so the translation is poorly determined and methods disagree; "
+            "rotate the robot by 30 degrees or more between poses, about different axes"
+        )
+    return warnings

@@ -62,7 +62,7 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from handeye_cli.geometry import check_transform
+from handeye_cli.core.geometry import check_transform
 
 __all__ = [
     "charuco_texture",

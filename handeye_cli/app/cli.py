@@ -12,14 +12,14 @@ from typing import Any
 
 import click
 
-from . import __version__
-from .app.board import board
-from .app.capture import capture
-from .app.export import export
-from .app.intrinsics import intrinsics
-from .app.simulate import simulate
-from .app.verify import verify
-from .app.solve import solve
+from handeye_cli._version import __version__
+from handeye_cli.app.board import board
+from handeye_cli.app.capture import capture
+from handeye_cli.app.export import export
+from handeye_cli.app.intrinsics import intrinsics
+from handeye_cli.app.simulate import simulate
+from handeye_cli.app.solve import solve
+from handeye_cli.app.verify import verify
 
 
 class OneLineErrors(click.Group):

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .geometry import (
+from handeye_cli.core.geometry import (
     dual_quaternion_from_transform,
     invert_transform,
     rotation_angle,

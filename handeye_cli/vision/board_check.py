@@ -16,11 +16,12 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .board import Board, CharucoBoard, cv_charuco_board
-from .camera import CameraIntrinsics
-from .detect import BoardDetector, Detection, estimate_target2cam, read_gray
-from .errors import DataError, UsageError
-from .io.atomic import atomic_write_bytes
+from handeye_cli.core.board import Board, CharucoBoard
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import DataError, UsageError
+from handeye_cli.core.model import Detection
+from handeye_cli.vision.board import cv_charuco_board
+from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, read_gray
 
 
 @dataclass
@@ -197,16 +198,3 @@ def annotate(check: BoardCheck) -> NDArray[np.uint8]:
             cv2.LINE_AA,
         )
     return img
-
-
-def write_annotated(path: str | os.PathLike[str], check: BoardCheck) -> None:
-    """Write :func:`annotate`'s image (format from the suffix: .png, .jpg), atomically."""
-    p = Path(path)
-    suffix = p.suffix.lower() or ".png"
-    try:
-        ok, buf = cv2.imencode(suffix, annotate(check))
-    except cv2.error as err:
-        raise UsageError(f"-o {p}: cannot write images of type {suffix!r}: use .png or .jpg") from err
-    if not ok:
-        raise UsageError(f"-o {p}: cannot write images of type {suffix!r}: use .png or .jpg")
-    atomic_write_bytes(p, buf.tobytes())

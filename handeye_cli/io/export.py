@@ -42,9 +42,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import __version__
-from .errors import UsageError
-from .geometry import (
+from handeye_cli._version import __version__
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.geometry import (
     check_transform,
     quaternion_wxyz_from_rotation,
     rotvec_from_rotation,

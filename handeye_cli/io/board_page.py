@@ -24,16 +24,17 @@ import math
 import os
 import struct
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .board import Board, CharucoBoard, Chessboard, cv_charuco_board, cv_dictionary
-from .errors import UsageError
-from .io.atomic import atomic_write_bytes, atomic_write_text
+from handeye_cli.core.board import Board, CharucoBoard, Chessboard
+from handeye_cli.core.errors import UsageError
+from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
+from handeye_cli.vision.board import cv_charuco_board, cv_dictionary
 
 #: Paper sizes (width, height) in millimetres, portrait.
 PAPER_SIZES_MM: dict[str, tuple[float, float]] = {
@@ -103,15 +104,6 @@ class PageLayout:
         return self.page_mm[0] > self.page_mm[1]
 
 
-@dataclass(frozen=True)
-class CreatedBoard:
-    """What :func:`create_board` wrote."""
-
-    layout: PageLayout
-    board_file: Path | None
-    image_file: Path | None
-    dpi: int | None
-    warnings: list[str] = field(default_factory=list)
 
 
 # ------------------------------------------------------------------ board geometry
@@ -551,60 +543,5 @@ def write_page(path: str | os.PathLike[str], layout: PageLayout, dpi: int = 300)
         raise UsageError(f"--image {p}: the file name must end in .png, .svg or .pdf, got {suffix or 'no suffix'!r}")
 
 
-def create_board(
-    board: Board,
-    board_file: str | os.PathLike[str] | None,
-    image_file: str | os.PathLike[str] | None,
-    paper: str | None = None,
-    dpi: int = 300,
-) -> CreatedBoard:
-    """Write a board file and/or a printable page of the board.
-
-    Parameters
-    ----------
-    board : the board to print.
-    board_file : where to write the matching board file (None: do not).
-    image_file : ``.png``, ``.svg`` or ``.pdf`` page (None: do not).
-    paper : ``A4``, ``A3`` or ``letter``; None: the first of :data:`AUTO_PAPERS` that fits.
-    dpi : resolution of a PNG page (72-600).
-
-    Raises
-    ------
-    UsageError
-        Unknown paper, image suffix or DPI; a board that does not fit the paper.
-    """
-    from .io.board_file import write_board
-
-    layout = layout_page(board, paper)  # fails before anything is written
-    image_path = Path(image_file) if image_file is not None else None
-    if image_path is not None:
-        if image_path.suffix.lower() not in IMAGE_SUFFIXES:
-            raise UsageError(
-                f"--image {image_path}: the file name must end in .png, .svg or .pdf, "
-                f"got {image_path.suffix or 'no suffix'!r}"
-            )
-        if image_path.suffix.lower() == ".png":
-            check_dpi(dpi)
-        if not image_path.parent.is_dir():
-            raise UsageError(f"cannot write {image_path}: folder {image_path.parent} does not exist")
-    board_path = Path(board_file) if board_file is not None else None
-    if board_path is not None and not board_path.parent.is_dir():
-        raise UsageError(f"cannot write {board_path}: folder {board_path.parent} does not exist")
-    if image_path is not None:
-        write_page(image_path, layout, dpi)
-    if board_path is not None:
-        write_board(board_path, _portable(board, board_path))
-    png = image_path is not None and image_path.suffix.lower() == ".png"
-    return CreatedBoard(
-        layout, board_path, image_path, dpi if png else None, print_warnings(board, dpi if png else None)
-    )
 
 
-def _portable(board: Board, board_path: Path) -> Board:
-    """The board with a dictionary file named relative to the board file's folder."""
-    from dataclasses import replace
-
-    if isinstance(board, CharucoBoard) and board.dictionary.file is not None:
-        rel = os.path.relpath(Path(board.dictionary.file).resolve(), board_path.resolve().parent)
-        return replace(board, dictionary=replace(board.dictionary, file=rel))
-    return board

@@ -19,24 +19,25 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .board import Board, CharucoBoard, DictionarySpec, board_texture
-from .camera import CameraIntrinsics
-from .errors import UsageError
-from .geometry import (
+from handeye_cli.core.board import Board, CharucoBoard, DictionarySpec
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.geometry import (
     invert_transform,
     pose_rotvec_from_transform,
     rotation_from_rotvec,
     transform_from_pose_rotvec,
     transform_from_rotation_translation,
 )
-from .io.atomic import atomic_write_bytes
-from .io.board_file import write_board
-from .io.camera_file import camera_to_mapping, write_camera
-from .io.poses import write_robot_csv
-from .io.result_file import transform_block
-from .io.yamlio import write_yaml
-from .render import render_view
-from .solve import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.io.atomic import atomic_write_bytes
+from handeye_cli.io.board_file import write_board
+from handeye_cli.io.camera_file import camera_to_mapping, write_camera
+from handeye_cli.io.poses import write_robot_csv
+from handeye_cli.io.result_file import transform_block
+from handeye_cli.io.yamlio import write_yaml
+from handeye_cli.vision.board import board_texture
+from handeye_cli.vision.render import render_view
 
 Array = NDArray[np.float64]
 

@@ -36,20 +36,15 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .board import Board
-from .camera import CameraIntrinsics
-from .detect import project_points
-from .errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
-from .geometry import invert_transform, mean_transform, rotation_angle, transform_difference
-from .io.result_file import LoadedResult, load_result
-from .solve import (
-    MIN_POSES,
-    Observations,
-    gather_observations,
-    match_images_to_poses,
-    solve_observations,
-    subset_observations,
-)
+from handeye_cli.core.board import Board
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
+from handeye_cli.core.geometry import invert_transform, mean_transform, rotation_angle, transform_difference
+from handeye_cli.core.model import Observations
+from handeye_cli.io.result_file import LoadedResult, load_result
+from handeye_cli.pipeline.observe import gather_observations, match_images_to_poses, subset_observations
+from handeye_cli.pipeline.solve import MIN_POSES, solve_observations
+from handeye_cli.vision.detect import project_points
 
 Array = NDArray[np.float64]
 
@@ -637,7 +632,7 @@ def _check_image_size(camera: CameraIntrinsics, camera_source: str, images: Sequ
     """Refuse intrinsics made for another resolution than the session's first readable image."""
     if camera.image_size is None:
         return
-    from .detect import read_gray
+    from handeye_cli.vision.detect import read_gray
 
     for path in images:
         gray = read_gray(path)
@@ -714,11 +709,11 @@ def verify_session(
     UsageError, ResultFileError, SessionError, DetectionError, SolveError
         See the messages: each says what is wrong and what to do.
     """
-    from .io.atomic import refuse_overwriting_inputs
-    from .io.board_file import load_board
-    from .io.camera_file import load_camera
-    from .io.poses import read_robot_csv
-    from .io.session import read_session_setup, resolve_session
+    from handeye_cli.io.atomic import refuse_overwriting_inputs
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.camera_file import load_camera
+    from handeye_cli.io.poses import read_robot_csv
+    from handeye_cli.io.session import read_session_setup, resolve_session
 
     result = load_result(result_path)
     session_root = Path(first) if first is not None else result.path.parent

@@ -33,17 +33,15 @@ eye-in-hand (the camera moves with the gripper) and eye-to-hand (the board does)
 
 from __future__ import annotations
 
-import datetime as _dt
 import math
-import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .errors import DataError, SessionError, UsageError
-from .geometry import rotation_angle, rotation_from_rotvec, rotvec_from_rotation
+from handeye_cli.core.errors import DataError, UsageError
+from handeye_cli.core.geometry import rotation_angle, rotation_from_rotvec, rotvec_from_rotation
 
 Array = NDArray[np.float64]
 
@@ -60,50 +58,8 @@ MAX_GAP_PERIODS = 10.0
 
 # ------------------------------------------------------------------- time values
 
-_ISO_RE = re.compile(
-    r"^(?P<Y>\d{4})-?(?P<M>\d{2})-?(?P<D>\d{2})[T_ ](?P<h>\d{2})[:\-]?(?P<m>\d{2})[:\-]?(?P<s>\d{2})"
-    r"(?:[.,](?P<f>\d+))?(?P<tz>Z|[+\-]\d{2}(?::?\d{2})?)?$"
-)
 
 
-def parse_time_value(text: str) -> float:
-    """Seconds from a number (``"1234.567"``) or an ISO 8601 date-time.
-
-    ISO 8601 forms accepted: ``2024-05-01T12:30:05.123``, the file-name friendly
-    ``2024-05-01T12-30-05.123`` and ``20240501T123005``, with ``Z`` or ``+hh:mm``; without
-    a zone the time is taken as UTC. Date-times become Unix seconds.
-
-    Raises
-    ------
-    ValueError
-        If ``text`` is neither.
-    """
-    s = text.strip()
-    try:
-        value = float(s)
-    except ValueError:
-        pass
-    else:
-        if not math.isfinite(value):
-            raise ValueError(f"{text!r} is not a finite time")
-        return value
-    m = _ISO_RE.match(s)
-    if m is None:
-        raise ValueError(f"{text!r} is neither seconds nor an ISO 8601 date-time (2024-05-01T12:30:05.123)")
-    tz = _dt.timezone.utc
-    if m.group("tz") and m.group("tz") != "Z":
-        sign = 1 if m.group("tz")[0] == "+" else -1
-        digits = m.group("tz")[1:].replace(":", "")
-        minutes = int(digits[:2]) * 60 + (int(digits[2:]) if len(digits) > 2 else 0)
-        tz = _dt.timezone(sign * _dt.timedelta(minutes=minutes))
-    try:
-        stamp = _dt.datetime(
-            int(m["Y"]), int(m["M"]), int(m["D"]), int(m["h"]), int(m["m"]), int(m["s"]), tzinfo=tz
-        ).timestamp()
-    except ValueError as err:
-        raise ValueError(f"{text!r} is not a valid date-time ({err})") from err
-    fraction = float("0." + m.group("f")) if m.group("f") else 0.0
-    return stamp + fraction
 
 
 # --------------------------------------------------------------------------- track
@@ -306,149 +262,14 @@ def interpolate_gripper2base(
 # -------------------------------------------------------------------- image times
 
 
-def image_times_from_regex(names: Sequence[str], pattern: str) -> tuple[Array, list[str]]:
-    """Capture times from file names with a regular expression holding a group ``t``.
-
-    ``t`` is seconds (``frame_(?P<t>[0-9.]+)\\.png``) or an ISO 8601 date-time
-    (``img_(?P<t>\\d{8}T\\d{6}\\.\\d+)\\.png``), see
-    :func:`parse_time_value`. The whole name is searched
-    (``re.search``).
-
-    Returns
-    -------
-    times : (K,) seconds, NaN for names that do not match.
-    unmatched : names that did not match.
-
-    Raises
-    ------
-    UsageError
-        Invalid regex, no group ``t``, no name matches, or a matched ``t`` is not a time.
-    """
-    try:
-        regex = re.compile(pattern)
-    except re.error as err:
-        raise UsageError(f"--image-time-regex {pattern!r} is not a valid regular expression ({err})") from err
-    if "t" not in regex.groupindex:
-        raise UsageError(
-            f"--image-time-regex {pattern!r} has no named group t: write it as e.g. 'frame_(?P<t>[0-9.]+)\\.png'"
-        )
-    times = np.full(len(names), np.nan)
-    unmatched = []
-    for k, name in enumerate(names):
-        m = regex.search(name)
-        if m is None or m.group("t") is None:
-            unmatched.append(name)
-            continue
-        try:
-            times[k] = parse_time_value(m.group("t"))
-        except ValueError as err:
-            raise UsageError(f"image {name}: --image-time-regex matched t={m.group('t')!r}, but {err}") from err
-    if len(unmatched) == len(names):
-        raise UsageError(
-            f"--image-time-regex {pattern!r} matches none of the {len(names)} image names "
-            f"(e.g. {names[0] if names else '-'}): fix the expression"
-        )
-    return times, unmatched
 
 
-@dataclass(frozen=True)
-class SessionTimes:
-    """Capture times recorded in session.yaml.
-
-    Attributes
-    ----------
-    controller_s : (K,) controller (robot clock) time of each image, NaN where unknown.
-    host_s : (K,) capture host time (Unix seconds) of each image, NaN where unknown.
-    clock_offset_s : ``controller - host`` as the capture tool measured it, or None.
-    """
-
-    controller_s: Array
-    host_s: Array
-    clock_offset_s: float | None
 
 
-_CONTROLLER_KEYS = ("controller_time_s", "controller_time", "robot_time_s", "robot_time")
-_HOST_KEYS = ("host_time_s", "host_time", "time_s", "time")
 
 
-def session_image_times(data: Mapping[str, object], names: Sequence[str], where: str) -> SessionTimes:
-    """Image capture times from a decoded session.yaml.
-
-    The keys read (all optional)::
-
-        clock_offset_s: 1234.5          # controller_time = host_time + clock_offset_s
-        images:                         # a mapping by file name ...
-          000.png: {host_time_s: 1718000000.25, controller_time_s: 1010.125}
-        samples:                        # ... or a list (what ``handeye capture`` writes)
-          - {image: 000.png, host_time: 1718000000.25, controller_time: 1010.125}
-
-    A list may be under ``images`` or ``samples``.
-
-    ``controller_time_s`` (also ``controller_time``, ``robot_time_s``) is on the robot's
-    clock, ``host_time_s`` (also ``host_time``, ``time_s``) on the capture host's; numbers
-    are seconds, strings may be ISO 8601.
-
-    Raises
-    ------
-    SessionError
-        Malformed entries (the message names the file and the image).
-    """
-    controller = np.full(len(names), np.nan)
-    host = np.full(len(names), np.nan)
-    offset_raw = data.get("clock_offset_s")
-    offset = None
-    if offset_raw is not None:
-        offset = _session_number(offset_raw, f"{where}: clock_offset_s", parse_time_value)
-    key_name = "images" if data.get("images") is not None else "samples"
-    entries = data.get(key_name)
-    if entries is None:
-        return SessionTimes(controller, host, offset)
-    per_name: dict[str, Mapping[str, object]] = {}
-    if isinstance(entries, Mapping):
-        for key, value in entries.items():
-            if not isinstance(value, Mapping):
-                raise SessionError(
-                    f"{where}: {key_name}.{key} must be a mapping with controller_time_s and/or host_time_s"
-                )
-            per_name[str(key)] = value
-    elif isinstance(entries, list):
-        for k, value in enumerate(entries):
-            if not isinstance(value, Mapping) or "image" not in value:
-                raise SessionError(f"{where}: {key_name}[{k}] must be a mapping with an image key and capture times")
-            per_name[str(value["image"])] = value
-    else:
-        raise SessionError(
-            f"{where}: {key_name} must be a mapping by file name or a list, got {type(entries).__name__}"
-        )
-    index = {n: k for k, n in enumerate(names)}
-    for name, entry in per_name.items():
-        if name not in index:
-            continue
-        for keys, target in ((_CONTROLLER_KEYS, controller), (_HOST_KEYS, host)):
-            key = next((k for k in keys if k in entry), None)
-            if key is not None and entry[key] is not None:
-                target[index[name]] = _session_number(entry[key], f"{where}: {key_name}.{name}.{key}", parse_time_value)
-    return SessionTimes(controller, host, offset)
 
 
-def _session_number(value: object, where: str, parse: Callable[[str], float]) -> float:
-    if isinstance(value, bool):
-        raise SessionError(f"{where} must be a time in seconds, got {value!r}")
-    if isinstance(value, (int, float)):
-        if not math.isfinite(float(value)):
-            raise SessionError(f"{where} must be finite, got {value!r}")
-        return float(value)
-    if isinstance(value, str):
-        try:
-            return float(parse(value))
-        except ValueError as err:
-            raise SessionError(f"{where}: {err}") from err
-    # yaml.safe_load turns unquoted ISO date-times into datetime objects
-    if isinstance(value, _dt.datetime):
-        if value.tzinfo is None:
-            value = value.replace(tzinfo=_dt.timezone.utc)
-        return float(value.timestamp())
-    raise SessionError(f"{where} must be a time in seconds or ISO 8601, got {value!r}")
 
 
 # ------------------------------------------------------------- offset estimation

@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .geometry import invert_transform, rotation_from_rotvec
-from .projection import project_camera_points, project_with_jacobian
+from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec
+from handeye_cli.core.projection import project_camera_points, project_with_jacobian
 
 Array = NDArray[np.float64]
 

@@ -84,17 +84,17 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from . import __version__
-from .board import Board, CharucoBoard
-from .camera import CameraIntrinsics
-from .detect import BoardDetector, Detection, estimate_target2cam
-from .errors import DataError, RobotConnectionError, SessionError, UsageError
-from .geometry import rotation_angle, rotvec_from_rotation, transform_from_pose_rotvec
-from .io.atomic import atomic_write_bytes, atomic_write_text
-from .io.board_file import board_to_mapping, load_board
-from .io.poses import POSE_COLUMNS, read_robot_csv
-from .io.session import SETUPS
-from .io.yamlio import dump_yaml, load_yaml_mapping
+from handeye_cli._version import __version__
+from handeye_cli.core.board import Board, CharucoBoard
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import DataError, RobotConnectionError, SessionError, UsageError
+from handeye_cli.core.geometry import rotation_angle, rotvec_from_rotation, transform_from_pose_rotvec
+from handeye_cli.core.model import SETUPS, Detection
+from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
+from handeye_cli.io.board_file import board_to_mapping, load_board
+from handeye_cli.io.poses import POSE_COLUMNS, read_robot_csv
+from handeye_cli.io.yamlio import dump_yaml, load_yaml_mapping
+from handeye_cli.vision.detect import BoardDetector, estimate_target2cam
 
 Array = NDArray[np.float64]
 

@@ -12,48 +12,24 @@ import os
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .board import Board, CharucoBoard, Chessboard, cv_charuco_board
-from .camera import CameraIntrinsics
-from .geometry import rotation_from_rotvec, transform_from_rotation_translation
+from handeye_cli.core.board import Board, CharucoBoard, Chessboard
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.geometry import rotation_from_rotvec, transform_from_rotation_translation
+from handeye_cli.core.model import Detection, DetectionOutcome
+from handeye_cli.vision.board import cv_charuco_board
 
 #: Fewest corners for a board pose; fewer leave the pose poorly determined.
 MIN_CORNERS_FOR_POSE = 6
 
 
-@dataclass(frozen=True)
-class Detection:
-    """Corners of the target found in one image.
-
-    Attributes
-    ----------
-    image : file name of the image (no folder).
-    image_size : (width, height) pixels.
-    corner_ids : (K,) int, corner ids of the board (see ``Board.corner_points``).
-    image_points : (K, 2) float, pixel coordinates.
-    object_points : (K, 3) float, the same corners in the target frame, metres.
-    """
-
-    image: str
-    image_size: tuple[int, int]
-    corner_ids: NDArray[np.int64]
-    image_points: NDArray[np.float64]
-    object_points: NDArray[np.float64]
 
 
-@dataclass(frozen=True)
-class DetectionOutcome:
-    """What detection made of one image: a detection, or the reason there is none."""
-
-    image: str
-    detection: Detection | None
-    reason: str | None = None
 
 
 class BoardDetector:

@@ -25,15 +25,15 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from . import __version__
-from .board import Board, CharucoBoard
-from .camera import CameraIntrinsics
-from .errors import UsageError
-from .geometry import invert_transform
-from .io.atomic import atomic_write_bytes, atomic_write_text, refuse_overwriting_inputs
-from .io.result_file import transform_block
-from .io.yamlio import write_yaml
-from .verify import ImageCheck, SessionVerification, Verification
+from handeye_cli._version import __version__
+from handeye_cli.core.board import Board, CharucoBoard
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.geometry import invert_transform
+from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text, refuse_overwriting_inputs
+from handeye_cli.io.result_file import transform_block
+from handeye_cli.io.yamlio import write_yaml
+from handeye_cli.pipeline.verify import ImageCheck, SessionVerification, Verification
 
 Array = NDArray[np.float64]
 

@@ -15,8 +15,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import SolveError, UsageError
-from .geometry import invert_transform, transform_from_rotation_translation
+from handeye_cli.core.errors import SolveError, UsageError
+from handeye_cli.core.geometry import invert_transform, transform_from_rotation_translation
+from handeye_cli.core.model import OPENCV_METHODS
 
 HAND_EYE = {
     "tsai": cv2.CALIB_HAND_EYE_TSAI,
@@ -27,6 +28,8 @@ HAND_EYE = {
 }
 ROBOT_WORLD = {"shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI}
 METHODS = tuple(HAND_EYE) + tuple(ROBOT_WORLD)
+if METHODS != OPENCV_METHODS:  # pragma: no cover - the two lists are kept in step by hand
+    raise ImportError(f"opencv_methods.METHODS {METHODS} differ from core.model.OPENCV_METHODS {OPENCV_METHODS}")
 
 
 def _quiet_opencv() -> None:

@@ -1,0 +1,179 @@
+"""core.model: split from pipeline.solve."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.geometry import (
+    invert_transform,
+)
+
+Array = NDArray[np.float64]
+
+#: OpenCV's hand-eye methods, by the names ``--method`` takes
+#: (:mod:`handeye_cli.vision.opencv_methods` maps each to its OpenCV constant).
+OPENCV_METHODS = ("tsai", "park", "horaud", "andreff", "opencv-daniilidis", "shah", "li")
+
+#: The answer's name for each setup, and the board's.
+TRANSFORM_NAMES = {"eye-in-hand": "cam2gripper", "eye-to-hand": "cam2base"}
+
+
+TARGET_NAMES = {"eye-in-hand": "target2base", "eye-to-hand": "target2gripper"}
+
+
+@dataclass
+class ImageResidual:
+    """How well one image agrees with the solved chain.
+
+    Attributes
+    ----------
+    reprojection_rms_px : RMS distance between detected corners and the corners
+        projected through robot pose, hand-eye transform and target pose, pixels.
+    reprojection_max_px : the largest such distance, pixels.
+    target_translation_mm, target_rotation_deg : distance of the target pose implied
+        by this image alone from the solved target pose.
+    pnp_rms_px : RMS reprojection error of this image's own board pose (detection quality).
+    corners : number of corners detected.
+    """
+
+    reprojection_rms_px: float
+    reprojection_max_px: float
+    target_translation_mm: float
+    target_rotation_deg: float
+    pnp_rms_px: float
+    corners: int
+
+
+@dataclass
+class CalibrationResult:
+    """A solved hand-eye calibration.
+
+    Attributes
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
+    transform : (4, 4) the answer, named by :attr:`transform_name`: ``cam2gripper``
+        (eye-in-hand) or ``cam2base`` (eye-to-hand); maps camera-frame points into
+        the gripper (base) frame, metres.
+    target : (4, 4) the board pose, named by :attr:`target_name`: ``target2base``
+        (eye-in-hand) or ``target2gripper`` (eye-to-hand).
+    camera : the intrinsics used.
+    images_used : image file names that entered the solve, in order.
+    images_skipped : image file name -> reason it was left out.
+    residuals : per image residuals (same order as ``images_used``).
+    method : name of the solver.
+    motions_used, motions_dropped : motion pairs used by the solver and left out
+        because their rotation was near 0 or 180 degrees.
+    singular_values : (8,) singular values of Daniilidis' T matrix.
+    warnings : things the user should know.
+    closed_form : (transform, target) of the closed-form solution before refinement.
+    transform_sigma, target_sigma : (6,) 1-sigma uncertainty from the refinement:
+        translation per axis of the destination frame (metres: gripper or base for the
+        answer), rotation about the axes of the source frame (radians: camera, target).
+    outliers : image -> reason, for images left out as bad poses (also in images_skipped).
+    refinement : figures of the refinement (noise levels, costs, chi-square).
+    notes : things done to the data the user should know of (not problems).
+    corner_order_reversed : chessboard images whose corner order was turned (a half turn,
+        or a quarter or half turn for a square board; see :mod:`handeye_cli.flips`).
+    """
+
+    setup: str
+    transform: Array
+    target: Array
+    camera: CameraIntrinsics
+    images_used: list[str]
+    images_skipped: dict[str, str]
+    residuals: list[ImageResidual]
+    method: str = "daniilidis"
+    motions_used: int = 0
+    motions_dropped: int = 0
+    singular_values: Array = field(default_factory=lambda: np.zeros(8))
+    warnings: list[str] = field(default_factory=list)
+    closed_form: tuple[Array, Array] | None = None
+    transform_sigma: Array | None = None
+    target_sigma: Array | None = None
+    outliers: dict[str, str] = field(default_factory=dict)
+    refinement: dict[str, float | bool | str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    corner_order_reversed: list[str] = field(default_factory=list)
+
+    @property
+    def transform_name(self) -> str:
+        return TRANSFORM_NAMES[self.setup]
+
+    @property
+    def target_name(self) -> str:
+        return TARGET_NAMES[self.setup]
+
+    def summary_figures(self) -> dict[str, float]:
+        """Overall residual figures (pixels, millimetres, degrees)."""
+        rms = np.array([r.reprojection_rms_px for r in self.residuals])
+        counts = np.array([r.corners for r in self.residuals])
+        dt = np.array([r.target_translation_mm for r in self.residuals])
+        dr = np.array([r.target_rotation_deg for r in self.residuals])
+        return {
+            "reprojection_rms_px": float(np.sqrt(np.sum(rms**2 * counts) / np.sum(counts))),
+            "reprojection_max_px": float(max(r.reprojection_max_px for r in self.residuals)),
+            "target_scatter_translation_mm": float(np.sqrt(np.mean(dt**2))),
+            "target_scatter_rotation_deg": float(np.sqrt(np.mean(dr**2))),
+        }
+
+
+@dataclass(frozen=True)
+class Observations:
+    """Everything the solver needs, per used image.
+
+    hand2world : (N, 4, 4) ``gripper2base`` (eye-in-hand) or ``base2gripper`` (eye-to-hand).
+    target2cam : (N, 4, 4) board pose in the camera frame from PnP.
+    """
+
+    setup: str
+    images: list[str]
+    detections: list[Detection]
+    gripper2base: Array
+    target2cam: Array
+    pnp_rms_px: list[float]
+    camera: CameraIntrinsics
+    skipped: dict[str, str]
+    pose_vectors: Array | None = None
+    corner_order_reversed: tuple[str, ...] = ()
+    corner_order_ambiguous: tuple[str, ...] = ()
+
+    @property
+    def hand2world(self) -> Array:
+        return self.gripper2base if self.setup == "eye-in-hand" else invert_transform(self.gripper2base)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Corners of the target found in one image.
+
+    Attributes
+    ----------
+    image : file name of the image (no folder).
+    image_size : (width, height) pixels.
+    corner_ids : (K,) int, corner ids of the board (see ``Board.corner_points``).
+    image_points : (K, 2) float, pixel coordinates.
+    object_points : (K, 3) float, the same corners in the target frame, metres.
+    """
+
+    image: str
+    image_size: tuple[int, int]
+    corner_ids: NDArray[np.int64]
+    image_points: NDArray[np.float64]
+    object_points: NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class DetectionOutcome:
+    """What detection made of one image: a detection, or the reason there is none."""
+
+    image: str
+    detection: Detection | None
+    reason: str | None = None
+
+
+SETUPS = ("eye-in-hand", "eye-to-hand")

@@ -1,0 +1,98 @@
+"""pipeline.board: split from io.board_page."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+
+from handeye_cli.core.board import Board, CharucoBoard
+from handeye_cli.core.errors import UsageError
+from handeye_cli.io.atomic import atomic_write_bytes
+from handeye_cli.io.board_page import IMAGE_SUFFIXES, PageLayout, check_dpi, layout_page, print_warnings, write_page
+from handeye_cli.vision.board_check import BoardCheck, annotate
+
+
+@dataclass(frozen=True)
+class CreatedBoard:
+    """What :func:`create_board` wrote."""
+
+    layout: PageLayout
+    board_file: Path | None
+    image_file: Path | None
+    dpi: int | None
+    warnings: list[str] = field(default_factory=list)
+
+
+def create_board(
+    board: Board,
+    board_file: str | os.PathLike[str] | None,
+    image_file: str | os.PathLike[str] | None,
+    paper: str | None = None,
+    dpi: int = 300,
+) -> CreatedBoard:
+    """Write a board file and/or a printable page of the board.
+
+    Parameters
+    ----------
+    board : the board to print.
+    board_file : where to write the matching board file (None: do not).
+    image_file : ``.png``, ``.svg`` or ``.pdf`` page (None: do not).
+    paper : ``A4``, ``A3`` or ``letter``; None: the first of :data:`AUTO_PAPERS` that fits.
+    dpi : resolution of a PNG page (72-600).
+
+    Raises
+    ------
+    UsageError
+        Unknown paper, image suffix or DPI; a board that does not fit the paper.
+    """
+    from handeye_cli.io.board_file import write_board
+
+    layout = layout_page(board, paper)  # fails before anything is written
+    image_path = Path(image_file) if image_file is not None else None
+    if image_path is not None:
+        if image_path.suffix.lower() not in IMAGE_SUFFIXES:
+            raise UsageError(
+                f"--image {image_path}: the file name must end in .png, .svg or .pdf, "
+                f"got {image_path.suffix or 'no suffix'!r}"
+            )
+        if image_path.suffix.lower() == ".png":
+            check_dpi(dpi)
+        if not image_path.parent.is_dir():
+            raise UsageError(f"cannot write {image_path}: folder {image_path.parent} does not exist")
+    board_path = Path(board_file) if board_file is not None else None
+    if board_path is not None and not board_path.parent.is_dir():
+        raise UsageError(f"cannot write {board_path}: folder {board_path.parent} does not exist")
+    if image_path is not None:
+        write_page(image_path, layout, dpi)
+    if board_path is not None:
+        write_board(board_path, _portable(board, board_path))
+    png = image_path is not None and image_path.suffix.lower() == ".png"
+    return CreatedBoard(
+        layout, board_path, image_path, dpi if png else None, print_warnings(board, dpi if png else None)
+    )
+
+
+def _portable(board: Board, board_path: Path) -> Board:
+    """The board with a dictionary file named relative to the board file's folder."""
+    from dataclasses import replace
+
+    if isinstance(board, CharucoBoard) and board.dictionary.file is not None:
+        rel = os.path.relpath(Path(board.dictionary.file).resolve(), board_path.resolve().parent)
+        return replace(board, dictionary=replace(board.dictionary, file=rel))
+    return board
+
+
+def write_annotated(path: str | os.PathLike[str], check: BoardCheck) -> None:
+    """Write :func:`annotate`'s image (format from the suffix: .png, .jpg), atomically."""
+    p = Path(path)
+    suffix = p.suffix.lower() or ".png"
+    try:
+        ok, buf = cv2.imencode(suffix, annotate(check))
+    except cv2.error as err:
+        raise UsageError(f"-o {p}: cannot write images of type {suffix!r}: use .png or .jpg") from err
+    if not ok:
+        raise UsageError(f"-o {p}: cannot write images of type {suffix!r}: use .png or .jpg")
+    atomic_write_bytes(p, buf.tobytes())

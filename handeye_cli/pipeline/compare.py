@@ -1,0 +1,68 @@
+"""pipeline.compare: split from pipeline.solve."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli.core.errors import SolveError
+from handeye_cli.core.model import (
+    CalibrationResult,
+    Observations,
+)
+from handeye_cli.pipeline.observe import (
+    residuals_for,
+    subset_observations,
+)
+from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class MethodRow:
+    """One line of :func:`compare_methods`: a method's answer and how well it fits."""
+
+    method: str
+    transform: Array
+    reprojection_rms_px: float
+    target_scatter_translation_mm: float
+    target_scatter_rotation_deg: float
+    seconds: float
+
+
+def compare_methods(obs: Observations, options: SolveOptions | None = None) -> tuple[CalibrationResult, list[MethodRow]]:
+    """Every closed-form method on the same observations, plus the default solve.
+
+    The bad-pose search of the default solve decides which images every method sees,
+    so that all are compared on the same data. Returns the default result and one row
+    per method (closed forms as they come, then ``daniilidis+refined``).
+    """
+    import time
+
+    from handeye_cli.vision.opencv_methods import METHODS
+
+    opts = options or SolveOptions()
+    start = time.perf_counter()
+    result = solve_observations(obs, opts)
+    elapsed = time.perf_counter() - start
+    used = set(result.images_used)
+    sub = subset_observations(obs, [k for k, name in enumerate(obs.images) if name in used])
+    rows = []
+    for method in ("daniilidis",) + METHODS:
+        t0 = time.perf_counter()
+        try:
+            x, target, _ = closed_form(method, sub.hand2world, sub.target2cam)
+        except SolveError as err:
+            result.warnings.append(f"method {method} failed: {err}")
+            continue
+        seconds = time.perf_counter() - t0
+        fig = CalibrationResult(sub.setup, x, target, sub.camera, sub.images, {}, residuals_for(sub, x, target)).summary_figures()
+        rows.append(MethodRow(method, x, fig["reprojection_rms_px"], fig["target_scatter_translation_mm"],
+                              fig["target_scatter_rotation_deg"], seconds))
+    fig = result.summary_figures()
+    rows.append(MethodRow(result.method, result.transform, fig["reprojection_rms_px"],
+                          fig["target_scatter_translation_mm"], fig["target_scatter_rotation_deg"], elapsed))
+    return result, rows

@@ -1,0 +1,203 @@
+"""pipeline.observe: split from pipeline.solve."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli.core.board import Board, Chessboard
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import DetectionError, SessionError, UsageError
+from handeye_cli.core.geometry import invert_transform, rotation_angle
+from handeye_cli.core.model import (
+    TRANSFORM_NAMES,
+    Detection,
+    DetectionOutcome,
+    ImageResidual,
+    Observations,
+)
+from handeye_cli.io.poses import RobotPoses
+from handeye_cli.io.session import list_images, resolve_image_name
+from handeye_cli.vision.detect import calibrate_intrinsics, detect_images, estimate_target2cam, project_points
+
+Array = NDArray[np.float64]
+
+
+def match_images_to_poses(images_dir: Path, poses: RobotPoses) -> list[tuple[Path, int]]:
+    """Pair image files with pose rows: by the ``image`` column, else by natural file order.
+
+    Returns
+    -------
+    list of (image path, index into poses).
+    """
+    if not images_dir.is_dir():
+        raise UsageError(f"images folder {images_dir} does not exist")
+    if poses.image_names is not None:
+        return [
+            (resolve_image_name(images_dir, name, f"{poses.source}:{line}"), k)
+            for k, (name, line) in enumerate(zip(poses.image_names, poses.lines))
+        ]
+    files = list_images(images_dir)
+    if not files:
+        raise SessionError(f"no images (.png, .jpg, ...) in {images_dir}")
+    if len(files) != len(poses.gripper2base):
+        raise SessionError(
+            f"{len(files)} images in {images_dir} but {len(poses.gripper2base)} poses in {poses.source}: "
+            "add an 'image' column to the pose file to say which pose belongs to which image"
+        )
+    return [(f, k) for k, f in enumerate(files)]
+
+
+def gather_observations(
+    images_dir: Path,
+    poses: RobotPoses,
+    board: Board,
+    camera: CameraIntrinsics | None,
+    setup: str,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    detected: Mapping[str, DetectionOutcome] | None = None,
+) -> Observations:
+    """Detect the board in every image, calibrate intrinsics if needed, estimate board poses.
+
+    ``detected``: outcomes already known by image file name (from an earlier pass over
+    the same files with the same board); only the other images are detected.
+    """
+    if setup not in TRANSFORM_NAMES:
+        raise UsageError(f"setup must be eye-in-hand or eye-to-hand, got {setup!r}")
+    pairs = match_images_to_poses(images_dir, poses)
+    known = detected or {}
+    todo = [p for p, _ in pairs if p.name not in known]
+    fresh = dict(zip((p.name for p in todo), detect_images(todo, board, jobs=jobs, progress=progress)))
+    outcomes = [known[p.name] if p.name in known else fresh[p.name] for p, _ in pairs]
+    skipped: dict[str, str] = {}
+    found: list[tuple[Detection, int]] = []
+    for (path, k), outcome in zip(pairs, outcomes):
+        if outcome.detection is None:
+            skipped[path.name] = outcome.reason or "not detected"
+        else:
+            found.append((outcome.detection, k))
+    if not found:
+        reasons = sorted(set(skipped.values()))
+        raise DetectionError(
+            f"the board ({board.describe()}) was found in none of the {len(pairs)} images "
+            f"({'; '.join(reasons[:3])}): check the board file matches the printed board"
+        )
+    sizes = {d.image_size for d, _ in found}
+    if len(sizes) > 1:
+        raise SessionError(f"images have different sizes {sorted(sizes)}: one camera at one resolution is needed")
+    image_size = sizes.pop()
+    if camera is None:
+        try:
+            camera, _ = calibrate_intrinsics([d for d, _ in found], image_size)
+        except ValueError as err:
+            raise DetectionError(f"no camera file and cannot calibrate the camera: {err}; pass --camera FILE") from err
+    elif camera.image_size is not None and camera.image_size != image_size:
+        raise SessionError(
+            f"the camera file is for {camera.image_size[0]}x{camera.image_size[1]} images but the images are "
+            f"{image_size[0]}x{image_size[1]}: use the camera file of this resolution"
+        )
+    images, detections, g2b, t2c, pnp, rows = [], [], [], [], [], []
+    def board_pose(det: Detection) -> tuple[Array, float] | str:
+        try:
+            return estimate_target2cam(det, camera)
+        except ValueError as err:
+            return str(err)
+
+    # OpenCV releases the GIL in solvePnP: the board poses run in parallel too.
+    with ThreadPoolExecutor(max_workers=max(1, min(jobs or os.cpu_count() or 1, len(found)))) as pool:
+        board_poses = list(pool.map(board_pose, [det for det, _ in found]))
+    for (det, k), pose in zip(found, board_poses):
+        if isinstance(pose, str):
+            skipped[det.image] = pose
+            continue
+        target2cam, rms = pose
+        images.append(det.image)
+        detections.append(det)
+        g2b.append(poses.gripper2base[k])
+        t2c.append(target2cam)
+        pnp.append(rms)
+        rows.append(k)
+    vectors = None if poses.pose_vectors is None else np.asarray(poses.pose_vectors)[rows]
+    obs = Observations(setup, images, detections, np.array(g2b), np.array(t2c), pnp, camera, skipped, vectors)
+    if isinstance(board, Chessboard) and len(images) >= 2:
+        # A chessboard's corner order can turn by a half turn (a quarter turn if square)
+        # between images; only one ordering per image makes the chain consistent
+        # (handeye_cli.flips).
+        from dataclasses import replace
+
+        from handeye_cli.core.flips import resolve_observation_flips
+
+        obs, flips = resolve_observation_flips(obs, board)
+        obs = replace(
+            obs,
+            corner_order_reversed=tuple(obs.images[k] for k in np.flatnonzero(flips.flipped)),
+            corner_order_ambiguous=tuple(obs.images[k] for k in flips.ambiguous),
+        )
+    return obs
+
+
+def subset_observations(
+    obs: Observations, indices: NDArray[np.int64] | list[int], skipped: dict[str, str] | None = None
+) -> Observations:
+    """The observations of the images at ``indices`` (in that order); ``skipped`` joins the skipped ones."""
+    from dataclasses import replace
+
+    idx = list(np.asarray(indices, dtype=int))
+    return replace(
+        obs,
+        images=[obs.images[i] for i in idx],
+        detections=[obs.detections[i] for i in idx],
+        gripper2base=obs.gripper2base[idx],
+        target2cam=obs.target2cam[idx],
+        pnp_rms_px=[obs.pnp_rms_px[i] for i in idx],
+        skipped={**obs.skipped, **(skipped or {})},
+        pose_vectors=None if obs.pose_vectors is None else obs.pose_vectors[idx],
+    )
+
+
+def board_outer_corners(obs: Observations) -> Array:
+    """(4, 3) corners of the board's bounding box in the target frame, from its object points."""
+    pts = np.concatenate([d.object_points for d in obs.detections])
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    return np.array([[lo[0], lo[1], 0.0], [hi[0], lo[1], 0.0], [hi[0], hi[1], 0.0], [lo[0], hi[1], 0.0]])
+
+
+def replace_camera(obs: Observations, camera: CameraIntrinsics) -> Observations:
+    """The same observations seen through other intrinsics (board poses estimated anew)."""
+    from dataclasses import replace
+
+    poses = [estimate_target2cam(d, camera) for d in obs.detections]
+    return replace(
+        obs, camera=camera, target2cam=np.array([p for p, _ in poses]), pnp_rms_px=[r for _, r in poses]
+    )
+
+
+def residuals_for(obs: Observations, x: Array, target2world: Array) -> list[ImageResidual]:
+    """Per-image residuals of the chain ``hand2world_i @ x @ target2cam_i = target2world``."""
+    hand2world = obs.hand2world
+    out = []
+    cam2x = x
+    for k, det in enumerate(obs.detections):
+        predicted_target2cam = invert_transform(hand2world[k] @ cam2x) @ target2world
+        proj = project_points(det.object_points, predicted_target2cam, obs.camera)
+        err = np.linalg.norm(proj - det.image_points, axis=1)
+        implied = hand2world[k] @ cam2x @ obs.target2cam[k]
+        dt = float(np.linalg.norm(implied[:3, 3] - target2world[:3, 3])) * 1000.0
+        dr = float(np.rad2deg(rotation_angle(implied[:3, :3].T @ target2world[:3, :3])))
+        out.append(
+            ImageResidual(
+                reprojection_rms_px=float(np.sqrt(np.mean(err**2))),
+                reprojection_max_px=float(err.max()),
+                target_translation_mm=dt,
+                target_rotation_deg=dr,
+                pnp_rms_px=float(obs.pnp_rms_px[k]),
+                corners=int(len(det.corner_ids)),
+            )
+        )
+    return out

@@ -1,0 +1,351 @@
+"""The ``handeye solve`` pipeline: files -> detections -> board poses -> AX = XB -> result.
+
+Eye-in-hand: the camera rides on the gripper. Unknowns ``cam2gripper`` (the answer)
+and ``target2base`` (the board, fixed in the cell). For every image i,
+``target2base = gripper2base_i @ cam2gripper @ target2cam_i``.
+
+Eye-to-hand: the camera is fixed in the cell, the board rides on the gripper.
+Unknowns ``cam2base`` (the answer) and ``target2gripper``. For every image i,
+``target2gripper = base2gripper_i @ cam2base @ target2cam_i`` with
+``base2gripper_i = inv(gripper2base_i)``: the tool inverts the robot poses itself.
+
+Both are ``hand2world_i @ X @ target2cam_i = target2world``, solved by
+:mod:`handeye_cli.daniilidis`.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli.core import daniilidis
+from handeye_cli.core.board import Board
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.diagnostics import (
+    check_motion_diversity,
+)
+from handeye_cli.core.errors import SolveError
+from handeye_cli.core.geometry import (
+    mean_transform,
+    transform_difference,
+)
+from handeye_cli.core.model import (
+    CalibrationResult,
+    Observations,
+)
+from handeye_cli.io.poses import RobotPoses
+from handeye_cli.pipeline.observe import (
+    board_outer_corners,
+    gather_observations,
+    replace_camera,
+    residuals_for,
+    subset_observations,
+)
+
+Array = NDArray[np.float64]
+
+MIN_POSES = 3
+#: A focal length this many sigmas away from the camera file's is refined (and warned about).
+#: Measured on 160 rendered sessions (benchmarks/accuracy.py, 20 seeds): with the true
+#: focal length the largest z was 2.1; with fx, fy 0.1% off, z was 5.7-10.5 on images with
+#: 0.04 px corner noise and 2.5-5.6 on real-like ones (0.085 px). Under Gaussian noise a
+#: false alarm at 3 sigma (either of fx, fy) has a chance of about 0.5%.
+FOCAL_SIGNIFICANCE = 3.0
+#: ... and only when it is also this far off (relative). Corner detectors have biases of
+#: this order: on 13 rendered 1280x960 sessions with the true focal length the robot
+#: motions put it 0.003-0.038% low (z up to 3.4, the sample session in calib_data/),
+#: and refining it there made the answer worse (0.13 -> 0.37 mm). A 0.05% focal error
+#: moves the camera-to-board distance by 0.3 mm at 0.6 m.
+FOCAL_MIN_RELATIVE = 5e-4
+#: Starting values of the robot pose noise (per axis, 1-sigma): a UR arm's pose error.
+DEFAULT_ROBOT_SIGMA_MM = 0.1
+DEFAULT_ROBOT_SIGMA_DEG = 0.01
+#: A median board disagreement beyond this (mm) is no calibration but a format mistake.
+GROSS_ERROR_MM = 50.0
+
+
+
+
+
+
+
+
+
+
+
+
+
+
+
+
+@dataclass(frozen=True)
+class SolveOptions:
+    """How :func:`solve_observations` solves.
+
+    Attributes
+    ----------
+    method : closed-form solver: ``daniilidis`` (ours) or an OpenCV method name
+        (``tsai``, ``park``, ``horaud``, ``andreff``, ``shah``, ``li``) for comparison.
+    keep_all : keep every image (no search for bad poses).
+    refine : refine the closed form on the board corners through the whole chain.
+    refine_intrinsics : also refine the camera intrinsics: False, ``"focal"`` (fx, fy),
+        ``"pinhole"`` (fx, fy, cx, cy) or True (all, with the distortion).
+    robot_sigma_mm, robot_sigma_deg : per-axis 1-sigma error of the robot's reported
+        poses (the refinement's prior). None: estimated from the data, starting from
+        :data:`DEFAULT_ROBOT_SIGMA_MM` / :data:`DEFAULT_ROBOT_SIGMA_DEG` (a UR arm);
+        given: fixed.
+    check_conventions : refuse data that fit a common convention mistake far better.
+    check_focal_length : test whether the robot motions say the focal length is off
+        (beyond :data:`FOCAL_SIGNIFICANCE` sigmas and :data:`FOCAL_MIN_RELATIVE`); if so,
+        refine fx, fy and warn.
+    seed : seed of the robust search.
+    """
+
+    method: str = "daniilidis"
+    keep_all: bool = False
+    refine: bool = True
+    refine_intrinsics: bool | str = False
+    robot_sigma_mm: float | None = None
+    robot_sigma_deg: float | None = None
+    check_conventions: bool = True
+    check_focal_length: bool = True
+    seed: int = 0
+
+
+def closed_form(method: str, hand2world: Array, target2cam: Array) -> tuple[Array, Array, daniilidis.DaniilidisSolution | None]:
+    """X and target2world from a closed-form method; ours is ``daniilidis``."""
+    if method == "daniilidis":
+        a_motions, b_motions, _ = daniilidis.motions_from_poses(hand2world, target2cam)
+        try:
+            sol = daniilidis.solve_ax_xb(a_motions, b_motions)
+        except ValueError as err:
+            raise SolveError(f"{err}: add poses rotated by 20 degrees or more about different axes") from err
+        x = sol.x
+    else:
+        from handeye_cli.vision import opencv_methods
+
+        x, sol = opencv_methods.solve(method, hand2world, target2cam), None
+    if not np.all(np.isfinite(x)):
+        raise SolveError("the solver returned no finite transform: the poses do not determine it")
+    target2world = mean_transform(hand2world @ x @ target2cam)
+    return x, target2world, sol
+
+
+
+
+
+
+def solve_observations(obs: Observations, options: SolveOptions | None = None) -> CalibrationResult:
+    """Solve AX = XB on gathered observations: checks, closed form, bad poses, refinement."""
+    from handeye_cli.core import diagnostics
+    from handeye_cli.core.refine import RefineProblem, image_noise_from_pnp, refine_chain
+
+    opts = options or SolveOptions()
+    n = len(obs.images)
+    if n < MIN_POSES:
+        raise SolveError(
+            f"only {n} usable images (board found and pose estimated), at least {MIN_POSES} are needed: "
+            "capture more poses with the whole board in view"
+        )
+    warnings = check_motion_diversity(obs.hand2world)
+    notes: list[str] = []
+    if obs.corner_order_reversed:
+        notes.append(
+            f"chessboard corner order turned in {len(obs.corner_order_reversed)} of {n} images "
+            f"({', '.join(obs.corner_order_reversed[:5])}{', ...' if len(obs.corner_order_reversed) > 5 else ''}): "
+            "a chessboard looks the same after a half turn (a square one after a quarter turn), "
+            "the robot poses decided the order"
+        )
+    if obs.corner_order_ambiguous:
+        warnings.append(
+            f"chessboard corner order could not be decided for {', '.join(obs.corner_order_ambiguous)}: "
+            "use a ChArUco board, or a chessboard with an odd and an even number of inner corners"
+        )
+    if opts.check_conventions and n >= 4:
+        check = diagnostics.check_conventions(
+            obs.gripper2base, obs.target2cam, obs.setup, board_outer_corners(obs), obs.pose_vectors
+        )
+        message = check.message()
+        if message:
+            raise SolveError(message + " (or rerun with --skip-checks if you are sure)")
+    outliers: dict[str, str] = {}
+    if not opts.keep_all and n >= 6:
+        search = diagnostics.find_bad_poses(
+            obs.hand2world, obs.target2cam, board_outer_corners(obs), rng=np.random.default_rng(opts.seed)
+        )
+        typical = float(np.median(search.error_mm[search.inliers]))
+        if search.capped:
+            warnings.append(
+                f"{int((search.error_mm > search.threshold_mm).sum())} of {n} images disagree with the consensus "
+                f"by more than {search.threshold_mm:.2f} mm: too many to be a few bad poses, so all are kept; "
+                "the error is systematic (check the intrinsics, the board dimensions and the setup)"
+            )
+        else:
+            for i in np.flatnonzero(~search.inliers):
+                outliers[obs.images[i]] = (
+                    f"bad pose: its robot or board pose disagrees with the others (board corners off by "
+                    f"{search.error_mm[i]:.2f} mm, typical {typical:.2f} mm); --keep-all keeps it"
+                )
+            if outliers:
+                obs = subset_observations(obs, np.flatnonzero(search.inliers), outliers)
+                n = len(obs.images)
+    hand2world = obs.hand2world
+    x0, target0, sol = closed_form(opts.method, hand2world, obs.target2cam)
+    camera = obs.camera
+    x, target = x0, target0
+    x_sigma = target_sigma = None
+    refine_info: dict[str, float | bool | str] = {}
+    intrinsics_free = opts.refine_intrinsics not in (False, "none")
+    if opts.refine or intrinsics_free:
+        pixel_sigma, image_scale = image_noise_from_pnp(obs.pnp_rms_px, [len(d.corner_ids) for d in obs.detections])
+        problem = RefineProblem(
+            obs.setup, obs.gripper2base, [d.object_points for d in obs.detections],
+            [d.image_points for d in obs.detections], camera.camera_matrix, camera.dist_coeffs,
+            image_noise_scale=image_scale,
+        )
+        fixed = opts.robot_sigma_mm is not None or opts.robot_sigma_deg is not None
+        refined = refine_chain(
+            problem, x0, target0, pixel_sigma,
+            (opts.robot_sigma_mm if opts.robot_sigma_mm is not None else DEFAULT_ROBOT_SIGMA_MM) * 1e-3,
+            np.deg2rad(opts.robot_sigma_deg if opts.robot_sigma_deg is not None else DEFAULT_ROBOT_SIGMA_DEG),
+            refine_intrinsics=opts.refine_intrinsics, estimate_noise=not fixed,
+        )
+        refine_info = {
+            "noise_model": "given" if fixed else "estimated from the data",
+            "pixel_sigma_px": refined.pixel_sigma,
+            "robot_sigma_mm": refined.robot_sigma_m * 1000.0,
+            "robot_sigma_deg": float(np.rad2deg(refined.robot_sigma_rad)),
+            "cost_closed_form": refined.cost_start,
+            "cost_refined": refined.cost_end,
+            "chi2_reduced": refined.chi2_reduced,
+            "converged": refined.converged,
+        }
+        if refined.cost_end <= refined.cost_start and np.all(np.isfinite(refined.x)):
+            x, target = refined.x, refined.target
+            x_sigma, target_sigma = refined.x_sigma, refined.target_sigma
+            moved_m, _ = transform_difference(x0, x)
+            sigma_m = float(np.linalg.norm(x_sigma[:3]))
+            if moved_m > max(8.0 * sigma_m, 1e-3):
+                warnings.append(
+                    f"the refinement moved the answer {moved_m * 1000:.1f} mm from the closed form, far beyond its "
+                    f"stated uncertainty ({sigma_m * 1000:.2f} mm): the data do not fit the model well (a flipped "
+                    "chessboard, wrong intrinsics, a loose camera or board); compare the methods with --method all"
+                )
+            if not intrinsics_free and opts.check_focal_length:
+                def with_focal(iterations: int):  # type: ignore[no-untyped-def]
+                    return refine_chain(
+                        problem, x, target, refined.pixel_sigma, refined.robot_sigma_m, refined.robot_sigma_rad,
+                        refine_intrinsics="focal", estimate_noise=False, max_iterations=iterations,
+                        compare_start=False,
+                    )
+
+                # a few iterations from the optimum tell whether fx, fy move significantly
+                focal = with_focal(4)
+                f0 = np.array([camera.camera_matrix[0, 0], camera.camera_matrix[1, 1]])
+                f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
+                z = float(np.max(np.abs(f1 - f0) / np.maximum(focal.intrinsics_sigma[:2], 1e-12)))
+                rel = float(np.max(np.abs(f1 / f0 - 1.0)))
+                refine_info["focal_check_sigmas"] = z
+                refine_info["focal_check_percent"] = rel * 100.0
+                if z > FOCAL_SIGNIFICANCE and rel > FOCAL_MIN_RELATIVE and focal.cost_end < refined.cost_end:
+                    from dataclasses import replace
+
+                    focal = with_focal(50)  # they do: converge fully
+                    f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
+
+                    pct = float(np.max(np.abs(f1 / f0 - 1.0)) * 100.0)
+                    warnings.append(
+                        f"the camera file's focal length disagrees with the robot motions by {pct:.2f}% "
+                        f"({z:.0f} sigma): fx, fy were refined to {f1[0]:.2f}, {f1[1]:.2f} px (file: {f0[0]:.2f}, "
+                        f"{f0[1]:.2f}); recalibrate the camera (handeye intrinsics) or pass --fixed-intrinsics"
+                    )
+                    x, target = focal.x, focal.target
+                    x_sigma, target_sigma = focal.x_sigma, focal.target_sigma
+                    camera = replace(camera, camera_matrix=focal.camera_matrix, source=camera.source + "+focal refined")
+            if intrinsics_free:
+                from dataclasses import replace
+
+                camera = replace(camera, camera_matrix=refined.camera_matrix, dist_coeffs=refined.dist_coeffs,
+                                 source=camera.source + "+refined")
+        else:
+            warnings.append("the refinement did not lower the cost; the closed-form result is kept")
+    if sol is not None and sol.singular_values[5] < 1e-3 * sol.singular_values[0]:
+        warnings.append(
+            f"the motions barely constrain the transform (singular value ratio "
+            f"{sol.singular_values[5] / sol.singular_values[0]:.1e}): add poses rotated about other axes"
+        )
+    obs_final = obs if camera is obs.camera else replace_camera(obs, camera)
+    if opts.check_conventions:
+        from handeye_cli.core.diagnostics import board_corner_error_mm
+
+        implied = obs_final.hand2world @ x @ obs_final.target2cam
+        median_mm = float(np.median(board_corner_error_mm(implied, target, board_outer_corners(obs_final))))
+        if median_mm > GROSS_ERROR_MM:
+            raise SolveError(
+                f"the data do not fit one rigid hand-eye chain (the board poses implied by the images disagree by "
+                f"{median_mm:.0f} mm in the median): check the setup, the robot pose format (base -> TCP, metres, "
+                "rotation vector in radians) and that each pose belongs to its image (or rerun with --skip-checks)"
+            )
+    result = CalibrationResult(
+        setup=obs.setup,
+        transform=x,
+        target=target,
+        camera=camera,
+        images_used=list(obs.images),
+        images_skipped=dict(obs.skipped),
+        residuals=residuals_for(obs_final, x, target),
+        method=opts.method + ("+refined" if x is not x0 else ""),
+        motions_used=sol.motions_used if sol else n * (n - 1) // 2,
+        motions_dropped=sol.motions_dropped if sol else 0,
+        singular_values=sol.singular_values if sol else np.full(8, np.nan),
+        warnings=warnings,
+        notes=notes,
+        closed_form=(x0, target0),
+        transform_sigma=x_sigma,
+        target_sigma=target_sigma,
+        outliers=outliers,
+        refinement=refine_info,
+        corner_order_reversed=list(obs.corner_order_reversed),
+    )
+    return result
+
+
+
+
+
+
+
+
+def solve_session(
+    images_dir: str | os.PathLike[str],
+    poses: RobotPoses,
+    board: Board,
+    camera: CameraIntrinsics | None = None,
+    setup: str = "eye-in-hand",
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+    options: SolveOptions | None = None,
+) -> CalibrationResult:
+    """Calibrate from a folder of board images and the robot poses taken with them.
+
+    Parameters
+    ----------
+    images_dir : folder of images.
+    poses : robot poses (``gripper2base``, base -> TCP) from :func:`handeye_cli.io.poses.read_robot_csv`.
+    board : the target.
+    camera : intrinsics; None calibrates them from the same images.
+    setup : ``"eye-in-hand"`` (answer ``cam2gripper``) or ``"eye-to-hand"`` (answer ``cam2base``).
+    jobs : detection threads (None: all cores).
+    options : how to solve (method, bad-pose search, refinement); see :class:`SolveOptions`.
+
+    Returns
+    -------
+    CalibrationResult
+    """
+    obs = gather_observations(Path(images_dir), poses, board, camera, setup, jobs=jobs, progress=progress)
+    return solve_observations(obs, options)

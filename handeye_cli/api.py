@@ -26,25 +26,29 @@ Use a result file::
 
 Contents
 --------
-Pipeline (:mod:`handeye_cli.solve`): :func:`solve_session` (images + poses -> result),
-:func:`gather_observations` and :func:`solve_observations` (the two halves, to inspect
-or filter observations in between), :class:`SolveOptions` (method, bad-pose search,
-refinement: what ``handeye solve``'s options set), :class:`CalibrationResult`,
-:class:`Observations`, :class:`ImageResidual`.
+Pipeline (:mod:`handeye_cli.pipeline`): :func:`solve_files` (what ``handeye solve`` does:
+a session folder, or images and a pose file, in; the result file out; -> :class:`SolvedSession`),
+:func:`solve_session` (images + poses -> result; the poses a :class:`RobotPoses` or any pose
+file, matched as :class:`PoseSourceOptions` say), :func:`observe_session` and
+:func:`solve_observations` (the two halves, to inspect or filter observations in between;
+:func:`gather_observations` is the first half for poses already matched),
+:class:`SolveOptions` (method, bad-pose search, refinement: what ``handeye solve``'s
+options set), :func:`verify_session` (what ``handeye verify`` computes, -> :class:`SessionVerification`),
+:class:`CalibrationResult`, :class:`Observations`, :class:`ImageResidual`.
 
 Files (:mod:`handeye_cli.io`): :func:`load_board`, :func:`load_camera`,
 :func:`read_robot_csv` (-> :class:`RobotPoses`), :func:`write_result`,
 :func:`load_result` (-> :class:`LoadedResult`), :func:`load_result_mapping` (the raw
 mapping).
 
-Simulation (:mod:`handeye_cli.simulate`): :func:`simulate_session` renders a session
+Simulation (:mod:`handeye_cli.pipeline.simulate`): :func:`simulate_session` renders a session
 folder of a virtual rig with its ``ground_truth.yaml``.
 
-Export (:mod:`handeye_cli.export`): :func:`export_result`, :func:`export_transform`
+Export (:mod:`handeye_cli.io.export`): :func:`export_result`, :func:`export_transform`
 (-> :class:`Export`), :data:`FORMATS`, :data:`DEFAULT_FRAMES`, and the values behind
 them: :func:`ros_translation_quaternion`, :func:`urdf_origin`, :func:`ur_pendant_values`.
 
-Errors (:mod:`handeye_cli.errors`): everything raised on purpose derives from
+Errors (:mod:`handeye_cli.core.errors`): everything raised on purpose derives from
 :class:`HandEyeError`; :class:`DataError` (bad files or data) and :class:`UsageError`
 (a wrong call).
 """
@@ -69,40 +73,49 @@ from handeye_cli.io.export import (
 )
 from handeye_cli.io.poses import RobotPoses, read_robot_csv
 from handeye_cli.io.result_file import LoadedResult, load_result, load_result_mapping, write_result
-from handeye_cli.pipeline.observe import gather_observations
+from handeye_cli.pipeline.calibrate import SolvedSession, solve_files
+from handeye_cli.pipeline.observe import gather_observations, observe_session
+from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.simulate import SimulatedSession, simulate_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations, solve_session
+from handeye_cli.pipeline.verify import SessionVerification, verify_session
 
 __all__ = [
     "CalibrationResult",
     "CameraIntrinsics",
     "CharucoBoard",
     "Chessboard",
-    "DEFAULT_FRAMES",
     "DataError",
+    "DEFAULT_FRAMES",
     "Export",
-    "FORMATS",
-    "HandEyeError",
-    "ImageResidual",
-    "LoadedResult",
-    "Observations",
-    "RobotPoses",
-    "SimulatedSession",
-    "SolveOptions",
-    "UsageError",
     "export_result",
     "export_transform",
+    "FORMATS",
     "gather_observations",
+    "HandEyeError",
+    "ImageResidual",
     "load_board",
     "load_camera",
     "load_result",
     "load_result_mapping",
+    "LoadedResult",
+    "Observations",
+    "observe_session",
+    "PoseSourceOptions",
     "read_robot_csv",
+    "RobotPoses",
     "ros_translation_quaternion",
+    "SessionVerification",
     "simulate_session",
+    "SimulatedSession",
+    "solve_files",
     "solve_observations",
     "solve_session",
+    "SolvedSession",
+    "SolveOptions",
     "ur_pendant_values",
     "urdf_origin",
+    "UsageError",
+    "verify_session",
     "write_result",
 ]

@@ -82,3 +82,11 @@ def one_line_error(result, prefix: str = "error: ") -> str:
     lines = [ln for ln in text.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith(prefix), text
     return lines[0]
+
+
+@pytest.fixture(scope="session")
+def recorded(tmp_path_factory):
+    """A stop-and-go session recorded by the real ur_rtde client (tests/support/recorded.py)."""
+    from tests.support.recorded import make_recorded_session
+
+    return make_recorded_session(tmp_path_factory)

@@ -11,10 +11,9 @@ import numpy as np
 from handeye_cli._version import __version__
 from handeye_cli.app.common import format_transform, handle_errors, progress_reporter
 from handeye_cli.app.pose_options import pose_source_options
-from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import rotvec_from_rotation
 from handeye_cli.core.model import OPENCV_METHODS, SETUPS
-from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
+from handeye_cli.pipeline.poses import PoseSourceOptions
 
 
 @click.command()
@@ -64,61 +63,38 @@ def solve(
 
     Give a session folder (images/, robot.csv, board.yaml, optional camera.yaml and
     session.yaml) or an images folder and a robot pose file. Robot poses are the TCP
-    pose as the robot reports it: base -> TCP, metres, rotation vector in radians.
+    pose as the robot reports it: the TCP pose in the base frame (gripper2base), metres,
+    rotation vector in radians.
     """
-    from handeye_cli.io.atomic import refuse_overwriting_inputs
-    from handeye_cli.io.board_file import load_board
-    from handeye_cli.io.camera_file import load_camera
-    from handeye_cli.io.result_file import write_result
-    from handeye_cli.io.session import list_images, read_session_setup, resolve_session
-    from handeye_cli.pipeline.compare import compare_methods
-    from handeye_cli.pipeline.observe import gather_observations
-    from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+    from handeye_cli.pipeline.calibrate import solve_files
+    from handeye_cli.pipeline.solve import SolveOptions
 
-    paths = resolve_session(first, robot_poses, board, camera, output)
-    refuse_overwriting_inputs([("-o", paths.output)], paths.input_files())
-    board_obj = load_board(paths.board_file) if paths.board_file else None
-    if board_obj is None:  # pragma: no cover - resolve_session guarantees a board file
-        raise UsageError("no board file")
-    camera_obj = load_camera(paths.camera_file) if paths.camera_file else None
-    setup = setup or read_session_setup(paths.session_file) or "eye-in-hand"
-    detected: dict = {}  # filled when --time-offset auto detects the board first
-    poses, pose_notes, pose_skipped = load_poses_for_images(
-        list_images(paths.images_dir), paths.robot_poses, paths.session_file, pose_options,
-        board_poses_fn=board_poses_from_detection(board_obj, camera_obj, jobs=jobs or None, keep=detected),
-    )
     options = SolveOptions(
         method="daniilidis" if method == "all" else method, keep_all=keep_all, refine=not no_refine,
         refine_intrinsics=refine_intrinsics or False, robot_sigma_mm=robot_sigma_mm, robot_sigma_deg=robot_sigma_deg,
         check_conventions=not skip_checks, check_focal_length=not fixed_intrinsics,
     )
-    obs = gather_observations(
-        paths.images_dir, poses, board_obj, camera_obj, setup, jobs=jobs or None, progress=progress_reporter("detecting"),
-        detected=detected,
+    solved = solve_files(
+        first, robot_poses, board=board, camera=camera, setup=setup, output=output, options=options,
+        pose_options=pose_options, compare_all=method == "all", jobs=jobs or None,
+        progress=progress_reporter("detecting"),
     )
-    rows = None
-    if method == "all":
-        result, rows = compare_methods(obs, options)
-    else:
-        result = solve_observations(obs, options)
-    result.images_skipped = {**pose_skipped, **result.images_skipped}
-    result.notes[:0] = pose_notes
-    write_result(paths.output, result)
-    for line in summary_lines(result, board_obj.describe()):
+    result = solved.result
+    for line in summary_lines(result, solved.board.describe()):
         click.echo(line)
-    if rows:
+    if solved.methods:
         click.echo("")
         click.echo(f"methods on the same {len(result.images_used)} images ({result.transform_name}):")
         click.echo(f"  {'method':<20} {'x mm':>9} {'y mm':>9} {'z mm':>9} {'rotvec deg (x, y, z)':>27} "
                    f"{'reproj px':>9} {'scatter mm':>10} {'scatter deg':>11} {'ms':>7}")
-        for row in rows:
+        for row in solved.methods:
             t = row.transform[:3, 3] * 1000
             rv = np.rad2deg(rotvec_from_rotation(row.transform[:3, :3]))
             click.echo(f"  {row.method:<20} {t[0]:9.3f} {t[1]:9.3f} {t[2]:9.3f} {rv[0]:9.4f}{rv[1]:9.4f}{rv[2]:9.4f} "
                        f"{row.reprojection_rms_px:9.3f} {row.target_scatter_translation_mm:10.3f} "
                        f"{row.target_scatter_rotation_deg:11.4f} {row.seconds * 1000:7.1f}")
         click.echo(f"  written: {result.method}")
-    click.echo(f"wrote {paths.output}")
+    click.echo(f"wrote {solved.output}")
 
 
 def summary_lines(result: Any, board_text: str) -> list[str]:

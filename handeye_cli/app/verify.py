@@ -10,7 +10,9 @@ import click
 
 from handeye_cli._version import __version__
 from handeye_cli.app.common import handle_errors, progress_reporter
+from handeye_cli.app.pose_options import pose_source_options
 from handeye_cli.core.errors import UsageError
+from handeye_cli.pipeline.poses import PoseSourceOptions
 
 
 def parse_folds(value: str | None) -> int | str | None:
@@ -74,6 +76,7 @@ def _check_output_file(path: Path | None, option: str) -> None:
     metavar="K|loo",
     help="K-fold cross-validation on this session (solve without each fold, predict it); loo = leave-one-out.",
 )
+@pose_source_options
 @handle_errors
 def verify(
     result_file: Path,
@@ -86,13 +89,15 @@ def verify(
     overlays: Path | None,
     report: Path | None,
     cv_folds: str | None,
+    pose_options: PoseSourceOptions,
 ) -> None:
     """Check a hand-eye result on a session: reprojection, consistency, AX = XB.
 
     For each image the board corners are projected through the robot pose, the
     result's transform and board pose and the intrinsics, and compared with the
     detected corners. Best on a session captured after the solve with the same rig;
-    without a session, the result file's folder is used. Exit status 1 when
+    without a session, the result file's folder is used. Robot poses are read and
+    matched to the images exactly as by handeye solve (same pose options). Exit status 1 when
     --max-rms-px is given and the overall RMS exceeds it.
     """
     from handeye_cli.pipeline.verify import verify_session
@@ -119,6 +124,7 @@ def verify(
         folds,
         progress=progress_reporter("detecting"),
         outputs=[("-o", output), ("--report", report)],
+        pose_options=pose_options,
     )
     if overlays is not None:
         check_overlay_dir(overlays, sv.images_dir)

@@ -124,10 +124,28 @@ class CalibrationResult:
 
 @dataclass(frozen=True)
 class Observations:
-    """Everything the solver needs, per used image.
+    """Everything the solver needs, per used image: what a session's files become.
 
-    hand2world : (N, 4, 4) ``gripper2base`` (eye-in-hand) or ``base2gripper`` (eye-to-hand).
+    Attributes
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
+    images : image file names (no folder), in capture order.
+    detections : the board corners found in each image.
+    gripper2base : (N, 4, 4) the robot's TCP pose in its base frame (maps TCP-frame points
+        into the base frame), metres, as the robot reported it for each image.
     target2cam : (N, 4, 4) board pose in the camera frame from PnP.
+    pnp_rms_px : per image, the RMS reprojection error of its own board pose fit.
+    camera : the intrinsics the board poses were estimated with.
+    skipped : image name -> why it is not among ``images`` (no robot pose at its time,
+        board not found, ...).
+    pose_vectors : (N, 6) the pose file's own numbers per image, when it has them (for the
+        convention checks), else None.
+    corner_order_reversed, corner_order_ambiguous : chessboard images whose corner order
+        was turned to agree with the others, or could not be decided.
+    notes : what was done to the data on the way (pose file read, clock offset, images
+        matched by time), for the user.
+
+    ``hand2world`` is (N, 4, 4) ``gripper2base`` (eye-in-hand) or ``base2gripper`` (eye-to-hand).
     """
 
     setup: str
@@ -141,6 +159,7 @@ class Observations:
     pose_vectors: Array | None = None
     corner_order_reversed: tuple[str, ...] = ()
     corner_order_ambiguous: tuple[str, ...] = ()
+    notes: tuple[str, ...] = ()
 
     @property
     def hand2world(self) -> Array:

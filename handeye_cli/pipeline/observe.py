@@ -1,10 +1,19 @@
-"""pipeline.observe: split from pipeline.solve."""
+"""Files -> observations: the one road from a session on disk to what the solver needs.
+
+:func:`observe_session` is what ``handeye solve``, ``handeye verify`` and the Python API
+call: it matches robot poses to images (any pose source, :mod:`handeye_cli.pipeline.poses`),
+detects the board (once, also when ``--time-offset auto`` needed the board poses first),
+calibrates the intrinsics when there is no camera file, estimates each board pose
+(``target2cam``) and settles chessboard corner orders. :func:`gather_observations` is its
+second half, for poses already matched to images.
+"""
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -23,9 +32,56 @@ from handeye_cli.core.model import (
 )
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import list_images, resolve_image_name
+from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
 from handeye_cli.vision.detect import calibrate_intrinsics, detect_images, estimate_target2cam, project_points
 
 Array = NDArray[np.float64]
+
+
+def observe_session(
+    images_dir: str | os.PathLike[str],
+    poses: RobotPoses | str | os.PathLike[str],
+    board: Board,
+    camera: CameraIntrinsics | None,
+    setup: str,
+    *,
+    session_file: str | os.PathLike[str] | None = None,
+    pose_options: PoseSourceOptions | None = None,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> Observations:
+    """A session's images and robot poses -> :class:`Observations`.
+
+    Parameters
+    ----------
+    images_dir : folder of board images.
+    poses : a pose file (per-image CSV, pose log with a time column, ur_rtde recording,
+        record.py output), or :class:`RobotPoses` already read (matched by their
+        ``image`` names, else in natural file order).
+    board, camera : the target, and the intrinsics (None: calibrated from the images).
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
+    session_file : session.yaml (capture times, clock offset) for pose files matched by time.
+    pose_options : how to read the pose file and match it (None: the defaults).
+    jobs : detection threads (None: all cores).
+
+    Returns
+    -------
+    Observations
+        Images without a robot pose are in ``skipped`` with the reason, and what the pose
+        matching did is in ``notes``.
+    """
+    if isinstance(poses, RobotPoses):
+        return gather_observations(Path(images_dir), poses, board, camera, setup, jobs=jobs, progress=progress)
+    folder = Path(images_dir)
+    if not folder.is_dir():
+        raise UsageError(f"images folder {folder} does not exist")
+    detected: dict[str, DetectionOutcome] = {}  # filled when --time-offset auto detects the board first
+    matched, notes, pose_skipped = load_poses_for_images(
+        list_images(folder), Path(poses), None if session_file is None else Path(session_file), pose_options,
+        board_poses_fn=board_poses_from_detection(board, camera, jobs=jobs, keep=detected),
+    )
+    obs = gather_observations(folder, matched, board, camera, setup, jobs=jobs, progress=progress, detected=detected)
+    return replace(obs, skipped={**pose_skipped, **obs.skipped}, notes=(*notes, *obs.notes))
 
 
 def match_images_to_poses(images_dir: Path, poses: RobotPoses) -> list[tuple[Path, int]]:

@@ -1,4 +1,4 @@
-"""The ``handeye solve`` pipeline: files -> detections -> board poses -> AX = XB -> result.
+"""The solve: observations -> checks -> closed form -> bad poses -> refinement -> result.
 
 Eye-in-hand: the camera rides on the gripper. Unknowns ``cam2gripper`` (the answer)
 and ``target2base`` (the board, fixed in the cell). For every image i,
@@ -10,42 +10,37 @@ Unknowns ``cam2base`` (the answer) and ``target2gripper``. For every image i,
 ``base2gripper_i = inv(gripper2base_i)``: the tool inverts the robot poses itself.
 
 Both are ``hand2world_i @ X @ target2cam_i = target2world``, solved by
-:mod:`handeye_cli.daniilidis`.
+:mod:`handeye_cli.core.daniilidis`. The steps of the solve are functions of their own
+(:func:`solve_observations` lists them); :mod:`handeye_cli.pipeline.observe` makes the
+observations and :mod:`handeye_cli.pipeline.calibrate` runs the whole command.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core import daniilidis
+from handeye_cli.core import daniilidis, diagnostics
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.diagnostics import (
-    check_motion_diversity,
-)
+from handeye_cli.core.diagnostics import check_motion_diversity
 from handeye_cli.core.errors import SolveError
-from handeye_cli.core.geometry import (
-    mean_transform,
-    transform_difference,
-)
-from handeye_cli.core.model import (
-    CalibrationResult,
-    Observations,
-)
+from handeye_cli.core.geometry import mean_transform, transform_difference
+from handeye_cli.core.model import CalibrationResult, Observations
+from handeye_cli.core.refine import RefineProblem, RefineResult, image_noise_from_pnp, refine_chain
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.pipeline.observe import (
     board_outer_corners,
-    gather_observations,
+    observe_session,
     replace_camera,
     residuals_for,
     subset_observations,
 )
+from handeye_cli.pipeline.poses import PoseSourceOptions
 
 Array = NDArray[np.float64]
 
@@ -67,20 +62,6 @@ DEFAULT_ROBOT_SIGMA_MM = 0.1
 DEFAULT_ROBOT_SIGMA_DEG = 0.01
 #: A median board disagreement beyond this (mm) is no calibration but a format mistake.
 GROSS_ERROR_MM = 50.0
-
-
-
-
-
-
-
-
-
-
-
-
-
-
 
 
 @dataclass(frozen=True)
@@ -136,28 +117,48 @@ def closed_form(method: str, hand2world: Array, target2cam: Array) -> tuple[Arra
     return x, target2world, sol
 
 
+@dataclass
+class Refinement:
+    """What :func:`refine_step` made of the closed form.
+
+    Attributes
+    ----------
+    transform, target : (4, 4) the answer and the board pose (refined, or the closed form
+        when the refinement did not lower the cost).
+    transform_sigma, target_sigma : (6,) 1-sigma (see :class:`CalibrationResult`), or None.
+    camera : the intrinsics in the end (refined where asked or where the focal check fired).
+    info : the figures written under ``refinement:`` in the result file.
+    warnings : what the user should know.
+    """
+
+    transform: Array
+    target: Array
+    transform_sigma: Array | None
+    target_sigma: Array | None
+    camera: CameraIntrinsics
+    info: dict[str, float | bool | str]
+    warnings: list[str]
 
 
-
-
-def solve_observations(obs: Observations, options: SolveOptions | None = None) -> CalibrationResult:
-    """Solve AX = XB on gathered observations: checks, closed form, bad poses, refinement."""
-    from handeye_cli.core import diagnostics
-    from handeye_cli.core.refine import RefineProblem, image_noise_from_pnp, refine_chain
-
-    opts = options or SolveOptions()
+def check_enough_images(obs: Observations) -> None:
+    """Refuse fewer than :data:`MIN_POSES` usable images."""
     n = len(obs.images)
     if n < MIN_POSES:
         raise SolveError(
             f"only {n} usable images (board found and pose estimated), at least {MIN_POSES} are needed: "
             "capture more poses with the whole board in view"
         )
-    warnings = check_motion_diversity(obs.hand2world)
-    notes: list[str] = []
-    if obs.corner_order_reversed:
+
+
+def corner_order_messages(obs: Observations) -> tuple[list[str], list[str]]:
+    """(notes, warnings) on chessboard images whose corner order was turned or is undecided."""
+    notes, warnings = [], []
+    n = len(obs.images)
+    turned = obs.corner_order_reversed
+    if turned:
         notes.append(
-            f"chessboard corner order turned in {len(obs.corner_order_reversed)} of {n} images "
-            f"({', '.join(obs.corner_order_reversed[:5])}{', ...' if len(obs.corner_order_reversed) > 5 else ''}): "
+            f"chessboard corner order turned in {len(turned)} of {n} images "
+            f"({', '.join(turned[:5])}{', ...' if len(turned) > 5 else ''}): "
             "a chessboard looks the same after a half turn (a square one after a quarter turn), "
             "the robot poses decided the order"
         )
@@ -166,132 +167,219 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
             f"chessboard corner order could not be decided for {', '.join(obs.corner_order_ambiguous)}: "
             "use a ChArUco board, or a chessboard with an odd and an even number of inner corners"
         )
-    if opts.check_conventions and n >= 4:
-        check = diagnostics.check_conventions(
-            obs.gripper2base, obs.target2cam, obs.setup, board_outer_corners(obs), obs.pose_vectors
+    return notes, warnings
+
+
+def check_convention_mistakes(obs: Observations) -> None:
+    """Refuse data that fit a convention mistake (inverted poses, mm, degrees, ...) far better.
+
+    Needs 4 images or more; with fewer it checks nothing.
+    """
+    if len(obs.images) < 4:
+        return
+    check = diagnostics.check_conventions(
+        obs.gripper2base, obs.target2cam, obs.setup, board_outer_corners(obs), obs.pose_vectors
+    )
+    message = check.message()
+    if message:
+        raise SolveError(message + " (or rerun with --skip-checks if you are sure)")
+
+
+def remove_bad_poses(obs: Observations, seed: int = 0) -> tuple[Observations, dict[str, str], list[str]]:
+    """Leave out images whose robot or board pose disagrees with the consensus.
+
+    Returns
+    -------
+    obs : the observations without the bad poses (the same object when none were found).
+    outliers : image name -> reason, for the images left out.
+    warnings : when too many disagree to be a few bad poses (all are then kept).
+    """
+    n = len(obs.images)
+    if n < 6:
+        return obs, {}, []
+    search = diagnostics.find_bad_poses(
+        obs.hand2world, obs.target2cam, board_outer_corners(obs), rng=np.random.default_rng(seed)
+    )
+    if search.capped:
+        return obs, {}, [
+            f"{int((search.error_mm > search.threshold_mm).sum())} of {n} images disagree with the consensus "
+            f"by more than {search.threshold_mm:.2f} mm: too many to be a few bad poses, so all are kept; "
+            "the error is systematic (check the intrinsics, the board dimensions and the setup)"
+        ]
+    typical = float(np.median(search.error_mm[search.inliers]))
+    outliers = {
+        obs.images[i]: (
+            f"bad pose: its robot or board pose disagrees with the others (board corners off by "
+            f"{search.error_mm[i]:.2f} mm, typical {typical:.2f} mm); --keep-all keeps it"
         )
-        message = check.message()
-        if message:
-            raise SolveError(message + " (or rerun with --skip-checks if you are sure)")
-    outliers: dict[str, str] = {}
-    if not opts.keep_all and n >= 6:
-        search = diagnostics.find_bad_poses(
-            obs.hand2world, obs.target2cam, board_outer_corners(obs), rng=np.random.default_rng(opts.seed)
-        )
-        typical = float(np.median(search.error_mm[search.inliers]))
-        if search.capped:
-            warnings.append(
-                f"{int((search.error_mm > search.threshold_mm).sum())} of {n} images disagree with the consensus "
-                f"by more than {search.threshold_mm:.2f} mm: too many to be a few bad poses, so all are kept; "
-                "the error is systematic (check the intrinsics, the board dimensions and the setup)"
-            )
-        else:
-            for i in np.flatnonzero(~search.inliers):
-                outliers[obs.images[i]] = (
-                    f"bad pose: its robot or board pose disagrees with the others (board corners off by "
-                    f"{search.error_mm[i]:.2f} mm, typical {typical:.2f} mm); --keep-all keeps it"
-                )
-            if outliers:
-                obs = subset_observations(obs, np.flatnonzero(search.inliers), outliers)
-                n = len(obs.images)
-    hand2world = obs.hand2world
-    x0, target0, sol = closed_form(opts.method, hand2world, obs.target2cam)
+        for i in np.flatnonzero(~search.inliers)
+    }
+    if outliers:
+        obs = subset_observations(obs, np.flatnonzero(search.inliers), outliers)
+    return obs, outliers, []
+
+
+def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions) -> Refinement:
+    """Refine the closed form on every board corner through the chain, then the focal check.
+
+    See :func:`handeye_cli.core.refine.refine_chain`. The refined answer is kept only when
+    its cost is not higher than the closed form's; the focal check is
+    :func:`focal_check_step`.
+    """
     camera = obs.camera
-    x, target = x0, target0
-    x_sigma = target_sigma = None
-    refine_info: dict[str, float | bool | str] = {}
+    pixel_sigma, image_scale = image_noise_from_pnp(obs.pnp_rms_px, [len(d.corner_ids) for d in obs.detections])
+    problem = RefineProblem(
+        obs.setup, obs.gripper2base, [d.object_points for d in obs.detections],
+        [d.image_points for d in obs.detections], camera.camera_matrix, camera.dist_coeffs,
+        image_noise_scale=image_scale,
+    )
+    fixed = opts.robot_sigma_mm is not None or opts.robot_sigma_deg is not None
+    refined = refine_chain(
+        problem, x0, target0, pixel_sigma,
+        (opts.robot_sigma_mm if opts.robot_sigma_mm is not None else DEFAULT_ROBOT_SIGMA_MM) * 1e-3,
+        np.deg2rad(opts.robot_sigma_deg if opts.robot_sigma_deg is not None else DEFAULT_ROBOT_SIGMA_DEG),
+        refine_intrinsics=opts.refine_intrinsics, estimate_noise=not fixed,
+    )
+    info: dict[str, float | bool | str] = {
+        "noise_model": "given" if fixed else "estimated from the data",
+        "pixel_sigma_px": refined.pixel_sigma,
+        "robot_sigma_mm": refined.robot_sigma_m * 1000.0,
+        "robot_sigma_deg": float(np.rad2deg(refined.robot_sigma_rad)),
+        "cost_closed_form": refined.cost_start,
+        "cost_refined": refined.cost_end,
+        "chi2_reduced": refined.chi2_reduced,
+        "converged": refined.converged,
+    }
+    if not (refined.cost_end <= refined.cost_start and np.all(np.isfinite(refined.x))):
+        return Refinement(x0, target0, None, None, camera, info,
+                          ["the refinement did not lower the cost; the closed-form result is kept"])
+    warnings: list[str] = []
+    x, target, x_sigma, target_sigma = refined.x, refined.target, refined.x_sigma, refined.target_sigma
+    moved_m, _ = transform_difference(x0, x)
+    sigma_m = float(np.linalg.norm(x_sigma[:3]))
+    if moved_m > max(8.0 * sigma_m, 1e-3):
+        warnings.append(
+            f"the refinement moved the answer {moved_m * 1000:.1f} mm from the closed form, far beyond its "
+            f"stated uncertainty ({sigma_m * 1000:.2f} mm): the data do not fit the model well (a flipped "
+            "chessboard, wrong intrinsics, a loose camera or board); compare the methods with --method all"
+        )
     intrinsics_free = opts.refine_intrinsics not in (False, "none")
-    if opts.refine or intrinsics_free:
-        pixel_sigma, image_scale = image_noise_from_pnp(obs.pnp_rms_px, [len(d.corner_ids) for d in obs.detections])
-        problem = RefineProblem(
-            obs.setup, obs.gripper2base, [d.object_points for d in obs.detections],
-            [d.image_points for d in obs.detections], camera.camera_matrix, camera.dist_coeffs,
-            image_noise_scale=image_scale,
+    if intrinsics_free:
+        camera = replace(camera, camera_matrix=refined.camera_matrix, dist_coeffs=refined.dist_coeffs,
+                         source=camera.source + "+refined")
+    elif opts.check_focal_length:
+        focal = focal_check_step(problem, refined, camera, info)
+        if focal is not None:
+            x, target, x_sigma, target_sigma, camera, warning = focal
+            warnings.append(warning)
+    return Refinement(x, target, x_sigma, target_sigma, camera, info, warnings)
+
+
+def focal_check_step(
+    problem: RefineProblem, refined: RefineResult, camera: CameraIntrinsics, info: dict[str, float | bool | str]
+) -> tuple[Array, Array, Array, Array, CameraIntrinsics, str] | None:
+    """Do the robot motions say the camera file's focal length is off? If so, refine fx, fy.
+
+    A few iterations from the optimum with fx, fy free tell how far they would move and
+    how many sigmas that is (written into ``info`` as ``focal_check_sigmas`` and
+    ``focal_check_percent``). Beyond :data:`FOCAL_SIGNIFICANCE` sigmas and
+    :data:`FOCAL_MIN_RELATIVE`, with a lower cost, fx, fy are refined to convergence.
+
+    Returns
+    -------
+    None when the focal length is kept; else (transform, target, transform_sigma,
+    target_sigma, camera with the refined fx, fy, the warning to give).
+    """
+
+    def with_focal(iterations: int) -> RefineResult:
+        return refine_chain(
+            problem, refined.x, refined.target, refined.pixel_sigma, refined.robot_sigma_m, refined.robot_sigma_rad,
+            refine_intrinsics="focal", estimate_noise=False, max_iterations=iterations, compare_start=False,
         )
-        fixed = opts.robot_sigma_mm is not None or opts.robot_sigma_deg is not None
-        refined = refine_chain(
-            problem, x0, target0, pixel_sigma,
-            (opts.robot_sigma_mm if opts.robot_sigma_mm is not None else DEFAULT_ROBOT_SIGMA_MM) * 1e-3,
-            np.deg2rad(opts.robot_sigma_deg if opts.robot_sigma_deg is not None else DEFAULT_ROBOT_SIGMA_DEG),
-            refine_intrinsics=opts.refine_intrinsics, estimate_noise=not fixed,
-        )
-        refine_info = {
-            "noise_model": "given" if fixed else "estimated from the data",
-            "pixel_sigma_px": refined.pixel_sigma,
-            "robot_sigma_mm": refined.robot_sigma_m * 1000.0,
-            "robot_sigma_deg": float(np.rad2deg(refined.robot_sigma_rad)),
-            "cost_closed_form": refined.cost_start,
-            "cost_refined": refined.cost_end,
-            "chi2_reduced": refined.chi2_reduced,
-            "converged": refined.converged,
-        }
-        if refined.cost_end <= refined.cost_start and np.all(np.isfinite(refined.x)):
-            x, target = refined.x, refined.target
-            x_sigma, target_sigma = refined.x_sigma, refined.target_sigma
-            moved_m, _ = transform_difference(x0, x)
-            sigma_m = float(np.linalg.norm(x_sigma[:3]))
-            if moved_m > max(8.0 * sigma_m, 1e-3):
-                warnings.append(
-                    f"the refinement moved the answer {moved_m * 1000:.1f} mm from the closed form, far beyond its "
-                    f"stated uncertainty ({sigma_m * 1000:.2f} mm): the data do not fit the model well (a flipped "
-                    "chessboard, wrong intrinsics, a loose camera or board); compare the methods with --method all"
-                )
-            if not intrinsics_free and opts.check_focal_length:
-                def with_focal(iterations: int):  # type: ignore[no-untyped-def]
-                    return refine_chain(
-                        problem, x, target, refined.pixel_sigma, refined.robot_sigma_m, refined.robot_sigma_rad,
-                        refine_intrinsics="focal", estimate_noise=False, max_iterations=iterations,
-                        compare_start=False,
-                    )
 
-                # a few iterations from the optimum tell whether fx, fy move significantly
-                focal = with_focal(4)
-                f0 = np.array([camera.camera_matrix[0, 0], camera.camera_matrix[1, 1]])
-                f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
-                z = float(np.max(np.abs(f1 - f0) / np.maximum(focal.intrinsics_sigma[:2], 1e-12)))
-                rel = float(np.max(np.abs(f1 / f0 - 1.0)))
-                refine_info["focal_check_sigmas"] = z
-                refine_info["focal_check_percent"] = rel * 100.0
-                if z > FOCAL_SIGNIFICANCE and rel > FOCAL_MIN_RELATIVE and focal.cost_end < refined.cost_end:
-                    from dataclasses import replace
+    focal = with_focal(4)
+    f0 = np.array([camera.camera_matrix[0, 0], camera.camera_matrix[1, 1]])
+    f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
+    z = float(np.max(np.abs(f1 - f0) / np.maximum(focal.intrinsics_sigma[:2], 1e-12)))
+    rel = float(np.max(np.abs(f1 / f0 - 1.0)))
+    info["focal_check_sigmas"] = z
+    info["focal_check_percent"] = rel * 100.0
+    if not (z > FOCAL_SIGNIFICANCE and rel > FOCAL_MIN_RELATIVE and focal.cost_end < refined.cost_end):
+        return None
+    focal = with_focal(50)  # they do: converge fully
+    f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
+    pct = float(np.max(np.abs(f1 / f0 - 1.0)) * 100.0)
+    warning = (
+        f"the camera file's focal length disagrees with the robot motions by {pct:.2f}% "
+        f"({z:.0f} sigma): fx, fy were refined to {f1[0]:.2f}, {f1[1]:.2f} px (file: {f0[0]:.2f}, "
+        f"{f0[1]:.2f}); recalibrate the camera (handeye intrinsics) or pass --fixed-intrinsics"
+    )
+    camera = replace(camera, camera_matrix=focal.camera_matrix, source=camera.source + "+focal refined")
+    return focal.x, focal.target, focal.x_sigma, focal.target_sigma, camera, warning
 
-                    focal = with_focal(50)  # they do: converge fully
-                    f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
 
-                    pct = float(np.max(np.abs(f1 / f0 - 1.0)) * 100.0)
-                    warnings.append(
-                        f"the camera file's focal length disagrees with the robot motions by {pct:.2f}% "
-                        f"({z:.0f} sigma): fx, fy were refined to {f1[0]:.2f}, {f1[1]:.2f} px (file: {f0[0]:.2f}, "
-                        f"{f0[1]:.2f}); recalibrate the camera (handeye intrinsics) or pass --fixed-intrinsics"
-                    )
-                    x, target = focal.x, focal.target
-                    x_sigma, target_sigma = focal.x_sigma, focal.target_sigma
-                    camera = replace(camera, camera_matrix=focal.camera_matrix, source=camera.source + "+focal refined")
-            if intrinsics_free:
-                from dataclasses import replace
+def final_checks(
+    obs: Observations, x: Array, target: Array, sol: daniilidis.DaniilidisSolution | None, check_gross: bool
+) -> list[str]:
+    """Warn when the motions barely constrain X; refuse a chain that does not close at all.
 
-                camera = replace(camera, camera_matrix=refined.camera_matrix, dist_coeffs=refined.dist_coeffs,
-                                 source=camera.source + "+refined")
-        else:
-            warnings.append("the refinement did not lower the cost; the closed-form result is kept")
+    Raises
+    ------
+    SolveError
+        With ``check_gross``, when the board poses implied by the images disagree by more
+        than :data:`GROSS_ERROR_MM` in the median: a format mistake, not a calibration.
+    """
+    warnings = []
     if sol is not None and sol.singular_values[5] < 1e-3 * sol.singular_values[0]:
         warnings.append(
             f"the motions barely constrain the transform (singular value ratio "
             f"{sol.singular_values[5] / sol.singular_values[0]:.1e}): add poses rotated about other axes"
         )
-    obs_final = obs if camera is obs.camera else replace_camera(obs, camera)
-    if opts.check_conventions:
-        from handeye_cli.core.diagnostics import board_corner_error_mm
-
-        implied = obs_final.hand2world @ x @ obs_final.target2cam
-        median_mm = float(np.median(board_corner_error_mm(implied, target, board_outer_corners(obs_final))))
+    if check_gross:
+        implied = obs.hand2world @ x @ obs.target2cam
+        median_mm = float(np.median(diagnostics.board_corner_error_mm(implied, target, board_outer_corners(obs))))
         if median_mm > GROSS_ERROR_MM:
             raise SolveError(
                 f"the data do not fit one rigid hand-eye chain (the board poses implied by the images disagree by "
                 f"{median_mm:.0f} mm in the median): check the setup, the robot pose format (base -> TCP, metres, "
                 "rotation vector in radians) and that each pose belongs to its image (or rerun with --skip-checks)"
             )
-    result = CalibrationResult(
+    return warnings
+
+
+def solve_observations(obs: Observations, options: SolveOptions | None = None) -> CalibrationResult:
+    """Solve AX = XB on gathered observations, step by step.
+
+    1. :func:`check_enough_images`, :func:`handeye_cli.core.diagnostics.check_motion_diversity`;
+    2. :func:`check_convention_mistakes` (unless ``check_conventions`` is off);
+    3. :func:`remove_bad_poses` (unless ``keep_all``);
+    4. :func:`closed_form` (Daniilidis, or an OpenCV method);
+    5. :func:`refine_step` with the focal check (unless ``refine`` is off and the intrinsics are fixed);
+    6. :func:`final_checks`.
+    """
+    opts = options or SolveOptions()
+    check_enough_images(obs)
+    warnings = check_motion_diversity(obs.hand2world)
+    notes, order_warnings = corner_order_messages(obs)
+    notes[:0] = list(obs.notes)
+    warnings += order_warnings
+    if opts.check_conventions:
+        check_convention_mistakes(obs)
+    outliers: dict[str, str] = {}
+    if not opts.keep_all:
+        obs, outliers, bad_pose_warnings = remove_bad_poses(obs, opts.seed)
+        warnings += bad_pose_warnings
+    x0, target0, sol = closed_form(opts.method, obs.hand2world, obs.target2cam)
+    refined = None
+    if opts.refine or opts.refine_intrinsics not in (False, "none"):
+        refined = refine_step(obs, x0, target0, opts)
+        warnings += refined.warnings
+    x, target = (refined.transform, refined.target) if refined else (x0, target0)
+    camera = refined.camera if refined else obs.camera
+    obs_final = obs if camera is obs.camera else replace_camera(obs, camera)
+    warnings += final_checks(obs_final, x, target, sol, opts.check_conventions)
+    n = len(obs.images)
+    return CalibrationResult(
         setup=obs.setup,
         transform=x,
         target=target,
@@ -306,46 +394,48 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         warnings=warnings,
         notes=notes,
         closed_form=(x0, target0),
-        transform_sigma=x_sigma,
-        target_sigma=target_sigma,
+        transform_sigma=refined.transform_sigma if refined else None,
+        target_sigma=refined.target_sigma if refined else None,
         outliers=outliers,
-        refinement=refine_info,
+        refinement=refined.info if refined else {},
         corner_order_reversed=list(obs.corner_order_reversed),
     )
-    return result
-
-
-
-
-
-
 
 
 def solve_session(
     images_dir: str | os.PathLike[str],
-    poses: RobotPoses,
+    poses: RobotPoses | str | os.PathLike[str],
     board: Board,
     camera: CameraIntrinsics | None = None,
     setup: str = "eye-in-hand",
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     options: SolveOptions | None = None,
+    pose_options: PoseSourceOptions | None = None,
+    session_file: str | os.PathLike[str] | None = None,
 ) -> CalibrationResult:
     """Calibrate from a folder of board images and the robot poses taken with them.
 
     Parameters
     ----------
     images_dir : folder of images.
-    poses : robot poses (``gripper2base``, base -> TCP) from :func:`handeye_cli.io.poses.read_robot_csv`.
+    poses : robot poses (``gripper2base``: the TCP pose in the base frame) as a
+        :class:`RobotPoses` (from :func:`handeye_cli.io.poses.read_robot_csv`), or the path
+        of any pose file ``handeye solve`` reads (per-image CSV, pose log with times,
+        ur_rtde recording, record.py output), matched to the images as ``pose_options`` say.
     board : the target.
     camera : intrinsics; None calibrates them from the same images.
     setup : ``"eye-in-hand"`` (answer ``cam2gripper``) or ``"eye-to-hand"`` (answer ``cam2base``).
     jobs : detection threads (None: all cores).
     options : how to solve (method, bad-pose search, refinement); see :class:`SolveOptions`.
+    pose_options : how to read a pose file and match it to images (``--pose-format``,
+        ``--time-offset``, ...); see :class:`handeye_cli.pipeline.poses.PoseSourceOptions`.
+    session_file : session.yaml with capture times, for pose files matched by time.
 
     Returns
     -------
     CalibrationResult
     """
-    obs = gather_observations(Path(images_dir), poses, board, camera, setup, jobs=jobs, progress=progress)
+    obs = observe_session(images_dir, poses, board, camera, setup, session_file=session_file,
+                          pose_options=pose_options, jobs=jobs, progress=progress)
     return solve_observations(obs, options)

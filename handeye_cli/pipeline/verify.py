@@ -42,7 +42,8 @@ from handeye_cli.core.errors import DetectionError, ResultFileError, SessionErro
 from handeye_cli.core.geometry import invert_transform, mean_transform, rotation_angle, transform_difference
 from handeye_cli.core.model import Observations
 from handeye_cli.io.result_file import LoadedResult, load_result
-from handeye_cli.pipeline.observe import gather_observations, match_images_to_poses, subset_observations
+from handeye_cli.pipeline.observe import observe_session, subset_observations
+from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.solve import MIN_POSES, solve_observations
 from handeye_cli.vision.detect import project_points
 
@@ -517,7 +518,7 @@ def verify_observations(
     cv = cross_validate(obs, cv_folds) if cv_folds is not None else None
     # Scatter of the implied board poses about their own mean (not about the result's target).
     scatter_mm = float(np.sqrt(np.mean(np.sum((implied[:, :3, 3] - session_target[:3, 3]) ** 2, axis=1)))) * 1000.0
-    notes = _notes(
+    notes = list(obs.notes) + _notes(
         result,
         checks,
         rms,
@@ -683,6 +684,7 @@ def verify_session(
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
     outputs: Sequence[tuple[str, str | os.PathLike[str] | None]] = (),
+    pose_options: PoseSourceOptions | None = None,
 ) -> SessionVerification:
     """Verify a result file on a session folder (or an images folder and a pose file).
 
@@ -699,6 +701,9 @@ def verify_session(
     jobs : detection threads (None: all cores).
     outputs : (option, path) of every file the caller will write afterwards; a run whose
         output is one of its inputs, or two outputs on one path, is refused before any work.
+    pose_options : how to read the robot pose file and match it to the images, as for
+        ``handeye solve`` (any pose source: per-image CSV, pose log, ur_rtde recording,
+        record.py output; time offsets, still-frame selection).
 
     Returns
     -------
@@ -712,8 +717,7 @@ def verify_session(
     from handeye_cli.io.atomic import refuse_overwriting_inputs
     from handeye_cli.io.board_file import load_board
     from handeye_cli.io.camera_file import load_camera
-    from handeye_cli.io.poses import read_robot_csv
-    from handeye_cli.io.session import read_session_setup, resolve_session
+    from handeye_cli.io.session import list_images, read_session_setup, resolve_session
 
     result = load_result(result_path)
     session_root = Path(first) if first is not None else result.path.parent
@@ -741,13 +745,15 @@ def verify_session(
         raise ResultFileError(
             f"{result.path} has no camera intrinsics and the session no camera.yaml: pass --camera FILE"
         )
-    poses = read_robot_csv(paths.robot_poses)
-    pairs = match_images_to_poses(paths.images_dir, poses)
-    _check_image_size(cam, camera_source, [p for p, _ in pairs])
-    obs = gather_observations(paths.images_dir, poses, board_obj, cam, result.setup, jobs=jobs, progress=progress)
+    images = list_images(paths.images_dir)
+    _check_image_size(cam, camera_source, images)
+    obs = observe_session(
+        paths.images_dir, paths.robot_poses, board_obj, cam, result.setup, session_file=paths.session_file,
+        pose_options=pose_options, jobs=jobs, progress=progress,
+    )
     folds = None
     if cv_folds is not None:
         folds = len(obs.images) if str(cv_folds).lower() == "loo" else int(cv_folds)
     verification = verify_observations(obs, result, max_rms_px, camera_source, folds)
-    image_paths = {p.name: p for p, _ in pairs}
+    image_paths = {p.name: p for p in images}
     return SessionVerification(verification, obs, board_obj, paths.images_dir, paths.robot_poses, image_paths)

@@ -8,7 +8,7 @@ For every seed and setup a session is rendered with ``handeye simulate`` (robot 
 * default: ``handeye simulate``'s defaults (blur 0.6 px, sensor noise 2 grey levels),
   corners with about 0.04 px of noise, cleaner than any real session we have;
 * real-like: blur 1.0 px, sensor noise 8 grey levels, about 0.085 px, the level of the
-  cleanest real session in ../shared/data (see ``handeye_cli.simulate.ImageQuality``).
+  cleanest real session in ../shared/data (see ``handeye_cli.pipeline.simulate.ImageQuality``).
 
 Three conditions use those detections:
 

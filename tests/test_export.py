@@ -1,6 +1,6 @@
 """``handeye export``: every format read back with the consumer's own convention, re-implemented here.
 
-Nothing in this file converts rotations with handeye_cli.geometry: ROS quaternions,
+Nothing in this file converts rotations with handeye_cli.core.geometry: ROS quaternions,
 URDF roll-pitch-yaw, UR rotation vectors and OpenCV FileStorage are read back with the
 formulas (or the library) their consumers use, so a convention error in export.py
 cannot cancel itself out.
@@ -28,7 +28,6 @@ from handeye_cli.app.export import export
 from handeye_cli.app.solve import solve
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
-from handeye_cli.io import export as export_mod
 from handeye_cli.io.export import FORMATS, export_transform
 from handeye_cli.io.result_file import load_result_mapping, transform_block
 
@@ -237,7 +236,6 @@ READERS = {
 
 def test_every_format_has_a_reader():
     assert set(READERS) == set(FORMATS)
-    assert export_mod.TRANSFORM_NAMES == TRANSFORM_NAMES  # the copy in export.py matches solve.py
 
 
 # ------------------------------------------------------------ round trips, pure functions

@@ -13,12 +13,11 @@ from handeye_cli.core.board import Chessboard
 from handeye_cli.core.flips import (
     board_symmetry,
     chessboard_half_turn,
-    flip_detection,
     half_turn_transform,
+    quarter_turn_transform,
     relabel_detection,
-    resolve_flips,
     resolve_observation_flips,
-    reversed_corner_ids,
+    resolve_turns,
 )
 from handeye_cli.core.geometry import invert_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import load_board
@@ -36,7 +35,7 @@ BOARD = Chessboard(9, 6, 0.03)
 
 def plant(obs, board, flipped):
     """Reverse the corner order of the images where ``flipped`` is True, as a detector would."""
-    detections = [flip_detection(d, board) if fl else d for d, fl in zip(obs.detections, flipped)]
+    detections = [relabel_detection(d, board, chessboard_half_turn(board)) if fl else d for d, fl in zip(obs.detections, flipped)]
     # PnP on the reversed ids; equal to target2cam @ F (test_pnp_on_reversed_ids_is_half_turn)
     t2c = np.array(
         [estimate_target2cam(d, obs.camera)[0] if fl else t for d, t, fl in zip(detections, obs.target2cam, flipped)]
@@ -98,12 +97,10 @@ def test_half_turn_maps_corner_k_to_the_reversed_id():
     pts = board.corner_points()
     turned = (f[:3, :3] @ pts.T).T + f[:3, 3]
     ids = np.arange(board.corner_count)
-    np.testing.assert_allclose(turned, pts[reversed_corner_ids(ids, board.corner_count)], atol=1e-15)
+    np.testing.assert_allclose(turned, pts[board.corner_count - 1 - ids], atol=1e-15)  # k -> K - 1 - k
     np.testing.assert_allclose(f @ f, np.eye(4), atol=1e-15)  # its own inverse
     assert np.linalg.det(f[:3, :3]) == pytest.approx(1.0)  # a rotation: z stays into the board
     np.testing.assert_allclose(half_turn_transform(7, 4, 0.025), f)
-    with pytest.raises(ValueError, match="corner ids"):
-        reversed_corner_ids([0, 28], 28)
 
 
 def test_pnp_on_reversed_ids_is_half_turn(chess_obs):
@@ -111,7 +108,7 @@ def test_pnp_on_reversed_ids_is_half_turn(chess_obs):
     board = BOARD
     f = chessboard_half_turn(board)
     for det, t2c in zip(chess_obs.detections[:3], chess_obs.target2cam[:3]):
-        flipped = flip_detection(det, board)
+        flipped = relabel_detection(det, board, f)
         # the same pixels, labelled by the reversed ids
         np.testing.assert_array_equal(flipped.image_points[::-1], det.image_points)
         pose, _ = estimate_target2cam(flipped, chess_obs.camera)
@@ -171,7 +168,7 @@ def test_resolution_in_eye_to_hand_with_a_bad_robot_pose():
     planted = np.zeros(14, dtype=bool)
     planted[[0, 3, 4, 9, 13]] = True
     observed = np.where(planted[:, None, None], t2c @ f, t2c)
-    res = resolve_flips(hand2world, observed, observed @ f)
+    res = resolve_turns(hand2world, observed, f, 2)
     assert same_partition(res.flipped, planted)
     assert res.n_flipped == 5
     dt, dr = transform_difference(res.x, rig.cam2hand)
@@ -191,20 +188,22 @@ def test_pairwise_votes_decide_when_the_robot_barely_rotates():
     planted = np.zeros(10, dtype=bool)
     planted[[2, 5, 6]] = True
     observed = np.where(planted[:, None, None], t2c @ f, t2c)
-    res = resolve_flips(g2b, observed, observed @ f)
+    res = resolve_turns(g2b, observed, f, 2)
     assert res.method == "pairwise" and np.all(np.isnan(res.x))
     assert np.array_equal(res.flipped, planted) and res.pair_agreement == pytest.approx(1.0)
 
 
-def test_resolve_flips_rejects_bad_input():
+def test_resolve_turns_rejects_bad_input():
     eye = np.tile(np.eye(4), (4, 1, 1))
     f = half_turn_transform(9, 6, 0.02)
     with pytest.raises(ValueError, match="shape"):
-        resolve_flips(eye[:, :3], eye, eye @ f)
+        resolve_turns(eye[:, :3], eye, f, 2)
     with pytest.raises(ValueError, match="at least 3"):
-        resolve_flips(eye[:2], eye[:2], eye[:2] @ f)
-    with pytest.raises(ValueError, match="half turn"):
-        resolve_flips(eye, eye, eye)
+        resolve_turns(eye[:2], eye[:2], f, 2)
+    with pytest.raises(ValueError, match="not a turn of order 2"):
+        resolve_turns(eye, eye, quarter_turn_transform(7, 0.02), 2)
+    with pytest.raises(ValueError, match="order must be 2 or 4"):
+        resolve_turns(eye, eye, f, 3)
 
 
 @pytest.mark.parametrize("name", ["pumpkin_small_rotations", "visp_eye_in_hand"])

@@ -1,4 +1,4 @@
-"""handeye_cli.timesync on synthetic tracks (numpy only; the emulator recordings are in
+"""handeye_cli.core.timesync on synthetic tracks (numpy only; the emulator recordings are in
 tests/io/test_recordings.py). References: scipy's Slerp for interpolation, closed-form
 speeds, and tracks built from a known hand-eye chain."""
 

@@ -13,7 +13,7 @@ end, i.e. be reversed. Reversing the corner ids ``k -> K - 1 - k`` of a board wi
 so that a board pose estimated from reversed ids is ``target2cam @ F``
 (:func:`half_turn_transform`). For every image ``i`` the chain
 ``hand2world_i @ X @ target2cam_i`` is the same constant ``target2world`` (see
-:mod:`handeye_cli.solve`). Images whose order is reversed instead satisfy it with the
+:mod:`handeye_cli.pipeline.solve`). Images whose order is reversed instead satisfy it with the
 constant ``target2world @ F``: the images fall in two classes, each self-consistent.
 Which class is "unflipped" is a matter of convention (it changes ``target2world`` by
 ``F`` but leaves ``X`` alone); here the larger class keeps its order.
@@ -26,8 +26,7 @@ order is then off by ``Q^k``, k in 0..3, and the images fall in four classes.
 :func:`board_symmetry`) and its order m (2 or 4); below, "the other ordering" is
 every other power of ``G``.
 
-How the classes are found (:func:`resolve_turns`; :func:`resolve_flips` is the
-half-turn case):
+How the classes are found (:func:`resolve_turns`; the half turn is its order-2 case):
 
 1. **Pairwise screw congruence, no X needed.** For a pair (i, j) the hand motion
    ``A = inv(h_j) @ h_i`` and the camera motion ``B = C_j @ inv(C_i)`` have the same
@@ -79,7 +78,7 @@ def half_turn_transform(inner_corners_x: int, inner_corners_y: int, square_lengt
     """The half turn ``F`` (4, 4) about the chessboard's centre, in the target frame.
 
     Corner id ``k`` sits at ``((col + 1) s, (row + 1) s, 0)`` with ``col = k % nx``,
-    ``row = k // nx`` (:class:`handeye_cli.board.Chessboard`); corner ``K - 1 - k``
+    ``row = k // nx`` (:class:`handeye_cli.core.board.Chessboard`); corner ``K - 1 - k``
     sits at ``F @ p_k``. ``F`` is its own inverse.
 
     Parameters
@@ -99,16 +98,10 @@ def half_turn_transform(inner_corners_x: int, inner_corners_y: int, square_lengt
 
 
 def chessboard_half_turn(board: Chessboard) -> Array:
-    """:func:`half_turn_transform` of a :class:`handeye_cli.board.Chessboard`."""
+    """:func:`half_turn_transform` of a :class:`handeye_cli.core.board.Chessboard`."""
     return half_turn_transform(board.inner_corners_x, board.inner_corners_y, board.square_length)
 
 
-def reversed_corner_ids(corner_ids: ArrayLike, corner_count: int) -> NDArray[np.int64]:
-    """Corner ids with the order reversed: ``k -> corner_count - 1 - k``."""
-    ids = np.asarray(corner_ids, dtype=np.int64)
-    if ids.size and (ids.min() < 0 or ids.max() >= corner_count):
-        raise ValueError(f"Expected corner ids in [0, {corner_count - 1}], got [{ids.min()}, {ids.max()}]")
-    return corner_count - 1 - ids
 
 
 @dataclass(frozen=True)
@@ -301,50 +294,6 @@ def _check_stack(value: ArrayLike, name: str, n: int | None) -> Array:
     return arr
 
 
-def resolve_flips(
-    hand2world: ArrayLike,
-    target2cam: ArrayLike,
-    flipped_target2cam: ArrayLike,
-) -> FlipResolution:
-    """Choose, per image, the corner ordering (as detected or reversed) that makes the chain consistent.
-
-    Parameters
-    ----------
-    hand2world : (N, 4, 4) ``gripper2base`` (eye-in-hand) or ``base2gripper``
-        (eye-to-hand), as in :attr:`handeye_cli.solve.Observations.hand2world`.
-    target2cam : (N, 4, 4) board pose from the detected corner order.
-    flipped_target2cam : (N, 4, 4) board pose of the same image with the corner order
-        reversed: ``target2cam @ F`` with ``F`` from :func:`half_turn_transform`
-        (identical to PnP on the reversed ids). ``F`` is read back from it as
-        ``inv(target2cam[0]) @ flipped_target2cam[0]``.
-
-    Returns
-    -------
-    FlipResolution
-        ``flipped[i]`` says to use ``flipped_target2cam[i]``; the larger class keeps
-        its order (ties: the class of image 0).
-
-    Raises
-    ------
-    ValueError
-        Shapes differ, N < 3, or ``flipped_target2cam`` is not ``target2cam @ F`` for
-        one half turn ``F`` about the board normal.
-    """
-    h = _check_stack(hand2world, "hand2world", None)
-    n = len(h)
-    c = _check_stack(target2cam, "target2cam", n)
-    cf = _check_stack(flipped_target2cam, "flipped_target2cam", n)
-    if n < 3:
-        raise ValueError(f"resolving corner-order flips needs at least 3 images, got {n}")
-    half_turn = invert_transform(c) @ cf
-    if (
-        not np.allclose(half_turn, half_turn[0], atol=1e-6)
-        or abs(float(rotation_angle(half_turn[0][:3, :3])) - np.pi) > 1e-6
-    ):
-        raise ValueError(
-            "flipped_target2cam must be target2cam @ F for one half turn F of the board (the same for all images)"
-        )
-    return resolve_turns(h, c, half_turn[0], 2)
 
 
 def resolve_turns(hand2world: ArrayLike, target2cam: ArrayLike, generator: ArrayLike, order: int) -> FlipResolution:
@@ -432,7 +381,7 @@ def relabel_detection(detection, board: Chessboard, turn: Array):  # type: ignor
     ``turn`` (4, 4) maps the board's corner grid onto itself (a power of
     :func:`board_symmetry`'s turn). The corner seen at a pixel keeps its pixel; its id
     becomes that of ``inv(turn) @ p`` for its old position ``p``. Works on
-    :class:`handeye_cli.detect.Detection` (any dataclass with ``corner_ids``,
+    :class:`handeye_cli.core.model.Detection` (any dataclass with ``corner_ids``,
     ``image_points``, ``object_points``); the result is sorted by id again.
     """
     ids = np.asarray(detection.corner_ids, dtype=np.int64)
@@ -455,9 +404,6 @@ def relabel_detection(detection, board: Chessboard, turn: Array):  # type: ignor
     )
 
 
-def flip_detection(detection, board: Chessboard):  # type: ignore[no-untyped-def]
-    """The same detection with its corner order reversed (ids ``k -> K - 1 - k``), the half turn."""
-    return relabel_detection(detection, board, chessboard_half_turn(board))
 
 
 def quarter_turn_transform(inner_corners: int, square_length: float) -> Array:

@@ -1,4 +1,4 @@
-"""Rigid transforms, rotations, quaternions and dual quaternions (numpy/scipy only).
+"""Rigid transforms, rotations, quaternions and dual quaternions (numpy only).
 
 Conventions (see docs/conventions.md):
 

@@ -77,7 +77,7 @@ class CalibrationResult:
     refinement : figures of the refinement (noise levels, costs, chi-square).
     notes : things done to the data the user should know of (not problems).
     corner_order_reversed : chessboard images whose corner order was turned (a half turn,
-        or a quarter or half turn for a square board; see :mod:`handeye_cli.flips`).
+        or a quarter or half turn for a square board; see :mod:`handeye_cli.core.flips`).
     """
 
     setup: str

@@ -1,4 +1,4 @@
-"""Joint refinement of the hand-eye chain on the board corners (numpy/scipy only).
+"""Joint refinement of the hand-eye chain on the board corners (numpy only).
 
 Model, for image i with detected corners u_ik (pixels) of target points P_k::
 

@@ -21,7 +21,7 @@ What this module does:
   every image falls in a still period, and among them the ones whose motions are most
   screw-congruent (the rotation angle of a camera motion equals that of the matching
   robot motion, whatever the hand-eye transform: see
-  :func:`handeye_cli.geometry.screw_parameters`).
+  :func:`handeye_cli.core.geometry.screw_parameters`).
 * :func:`match_images_to_track`: one pose per image, images taken while the arm moved
   faster than a limit (or outside the recording, or in a gap of it) left out and named.
 * :func:`parse_time_value`, :func:`image_times_from_regex`, :func:`session_image_times`:

@@ -1,4 +1,4 @@
-"""Board files (YAML): read and write :mod:`handeye_cli.board` descriptions.
+"""Board files (YAML): read and write :mod:`handeye_cli.core.board` descriptions.
 
 ChArUco::
 

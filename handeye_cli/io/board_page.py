@@ -14,7 +14,7 @@ rectangles in millimetres (:class:`PageLayout`), written three ways:
   1/72 inch, with ``/PrintScaling /None`` so that viewers print it at actual size.
 
 Page coordinates are millimetres from the page's top-left corner, x to the right,
-y down; the board's target frame (:mod:`handeye_cli.board`) sits at
+y down; the board's target frame (:mod:`handeye_cli.core.board`) sits at
 ``PageLayout.board_origin_mm`` with the same axis directions.
 """
 
@@ -115,7 +115,7 @@ def board_black_rects_m(board: Board) -> list[tuple[float, float, float, float]]
     ChArUco: the squares without a marker, and the black cells (border and bits) of
     each marker, placed by the board's own marker corners (``getObjPoints``) and
     coloured by ``Dictionary.generateImageMarker``. Chessboard: squares whose row +
-    column is even (the top-left square is black, as in :func:`handeye_cli.board.board_texture`).
+    column is even (the top-left square is black, as in :func:`handeye_cli.core.board.board_texture`).
     """
     out: list[tuple[float, float, float, float]] = []
     if isinstance(board, Chessboard):

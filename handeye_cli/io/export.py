@@ -1,6 +1,6 @@
 """Export a hand-eye result to the systems that use it: ROS 2, URDF, the UR pendant, JSON, YAML, OpenCV.
 
-Pure conversions (numpy and :mod:`handeye_cli.geometry` only): every function takes the
+Pure conversions (numpy and :mod:`handeye_cli.core.geometry` only): every function takes the
 result's transform and returns text. ``handeye export`` (:mod:`handeye_cli.app.export`)
 reads the result file and writes that text; docs/export.md shows every format.
 
@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import json
 import re
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -50,15 +49,12 @@ from handeye_cli.core.geometry import (
     rotvec_from_rotation,
     rpy_from_rotation,
 )
+from handeye_cli.core.model import TRANSFORM_NAMES
 
 Array = NDArray[np.float64]
 
 #: Every format ``handeye export --format`` knows, in the order the help lists them.
 FORMATS = ("ros2-static-tf", "ros2-launch", "urdf", "ur-pendant", "json", "yaml", "opencv")
-
-#: The answer's name per setup (the same as :data:`handeye_cli.solve.TRANSFORM_NAMES`;
-#: repeated here so that this module needs no OpenCV).
-TRANSFORM_NAMES = {"eye-in-hand": "cam2gripper", "eye-to-hand": "cam2base"}
 
 #: Default (parent, child) frame names per setup.
 DEFAULT_FRAMES = {
@@ -197,13 +193,6 @@ def _yaml_num(value: float) -> str:
     return text
 
 
-def _rpy(rotation: Array) -> Array:
-    # At pitch = +-90 deg scipy warns (gimbal lock) and sets yaw to 0: still the same rotation.
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        return np.asarray(rpy_from_rotation(rotation), dtype=float)
-
-
 # ---------------------------------------------------------------- values per format
 
 
@@ -231,7 +220,7 @@ def urdf_origin(child2parent: ArrayLike) -> tuple[Array, Array]:
     yaw about z", all about the parent's fixed axes).
     """
     arr = _checked(child2parent)
-    return arr[:3, 3].copy(), _rpy(arr[:3, :3])
+    return arr[:3, 3].copy(), rpy_from_rotation(arr[:3, :3])
 
 
 def ur_pose(a2b: ArrayLike) -> Array:
@@ -272,7 +261,7 @@ def export_mapping(setup: str, child2parent: ArrayLike, parent: str, child: str)
         "quaternion_wxyz": [float(v) for v in q_wxyz],
         "quaternion_xyzw": [float(q_wxyz[1]), float(q_wxyz[2]), float(q_wxyz[3]), float(q_wxyz[0])],
         "rotation_vector": [float(v) for v in rotvec_from_rotation(rot)],
-        "rpy_deg": [float(v) for v in np.rad2deg(_rpy(rot))],
+        "rpy_deg": [float(v) for v in np.rad2deg(rpy_from_rotation(rot))],
         "notes": frame_notes(setup, parent, child),
     }
 
@@ -614,6 +603,6 @@ def export_result(
     child: str | None = None,
     source: str | None = None,
 ) -> Export:
-    """:func:`export_transform` of a result (:class:`~handeye_cli.solve.CalibrationResult` or a loaded one)."""
+    """:func:`export_transform` of a result (:class:`~handeye_cli.core.model.CalibrationResult` or a loaded one)."""
     return export_transform(fmt, result.setup, np.asarray(result.transform, dtype=float), parent, child, source)
 

@@ -72,7 +72,7 @@ class PoseRecording:
 
     Attributes
     ----------
-    track : the poses over time (:class:`handeye_cli.timesync.PoseTrack`): controller
+    track : the poses over time (:class:`handeye_cli.core.timesync.PoseTrack`): controller
         timestamps (M,), ``gripper2base`` (M, 4, 4), ``actual_TCP_speed`` (M, 6) or None,
         and the line (text) or record (binary) number of each kept sample.
     source : the file.

@@ -184,7 +184,7 @@ def gather_observations(
     if isinstance(board, Chessboard) and len(images) >= 2:
         # A chessboard's corner order can turn by a half turn (a quarter turn if square)
         # between images; only one ordering per image makes the chain consistent
-        # (handeye_cli.flips).
+        # (handeye_cli.core.flips).
         from dataclasses import replace
 
         from handeye_cli.core.flips import resolve_observation_flips

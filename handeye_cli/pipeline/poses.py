@@ -335,8 +335,8 @@ def board_poses_from_detection(
 
     ``camera`` None calibrates the intrinsics from the same images first (as ``solve``
     does). Images without a usable board are left out of the mapping. ``keep``, when
-    given, receives each image's :class:`handeye_cli.detect.DetectionOutcome` by file
-    name, for :func:`handeye_cli.solve.gather_observations` to reuse (no second detection).
+    given, receives each image's :class:`handeye_cli.core.model.DetectionOutcome` by file
+    name, for :func:`handeye_cli.pipeline.observe.gather_observations` to reuse (no second detection).
     """
 
     def compute(paths: list[Path]) -> dict[str, Array]:

@@ -3,7 +3,7 @@
 A rig is a camera (pinhole + OpenCV distortion), a board, a setup and the true
 hand-eye transform. Robot poses are drawn so that the board is fully in view from
 varied viewpoints (tilts of 15-40 degrees, distances from ``distance_m``), the
-images are rendered by :mod:`handeye_cli.render`, and the robot poses written to
+images are rendered by :mod:`handeye_cli.vision.render`, and the robot poses written to
 ``robot.csv`` carry realistic noise. ``ground_truth.yaml`` holds the true
 ``transform`` and ``target`` in the result file's schema and the true intrinsics.
 """

@@ -313,7 +313,7 @@ def cross_validate(
     folds : K; image i belongs to fold ``i % K`` (interleaved, so that every fold spans
         the capture). ``K = N`` is leave-one-out.
     solve : the solver; returns an object with ``transform`` and ``target``
-        (:func:`handeye_cli.solve.solve_observations`).
+        (:func:`handeye_cli.pipeline.solve.solve_observations`).
 
     Raises
     ------
@@ -477,7 +477,7 @@ def verify_observations(
     Parameters
     ----------
     obs : the session's detections, robot poses and board poses (with the intrinsics to
-        use in ``obs.camera``), from :func:`handeye_cli.solve.gather_observations`.
+        use in ``obs.camera``), from :func:`handeye_cli.pipeline.observe.gather_observations`.
     result : the result to check; its setup must be ``obs.setup``.
     max_rms_px : threshold of the verdict (None: :data:`DEFAULT_MAX_RMS_PX`).
     camera_source : where ``obs.camera`` came from, for the report.

@@ -1,7 +1,7 @@
 """``handeye board check``: what detection makes of one image, and an annotated copy of it.
 
 The corners are found exactly as ``handeye solve`` finds them
-(:class:`handeye_cli.detect.BoardDetector`); for a ChArUco board the ArUco markers
+(:class:`handeye_cli.vision.detect.BoardDetector`); for a ChArUco board the ArUco markers
 are counted too, since a board with corners but few markers points at a wrong
 dictionary, marker size or legacy pattern.
 """

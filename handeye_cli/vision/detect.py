@@ -1,7 +1,7 @@
 """Target detection, board pose estimation and intrinsic calibration (the OpenCV layer).
 
 Image points are in pixels with OpenCV's convention (the centre of the top-left
-pixel is (0, 0)); object points are in the target frame (see :mod:`handeye_cli.board`),
+pixel is (0, 0)); object points are in the target frame (see :mod:`handeye_cli.core.board`),
 metres. ``target2cam`` maps target-frame points into the camera frame (OpenCV's
 ``rvec, tvec`` from ``solvePnP``).
 """
@@ -103,7 +103,7 @@ class BoardDetector:
         pts = corners.reshape(-1, 2).astype(float)
         # OpenCV may return the corners from either end (its choice depends on per-thread
         # state); take the order whose first row runs towards image +x, so the order only
-        # flips when the camera rolls by more than 90 degrees (handeye_cli.flips decides those).
+        # flips when the camera rolls by more than 90 degrees (handeye_cli.core.flips decides those).
         d = pts[board.inner_corners_x - 1] - pts[0]
         if d[0] < 0 or (d[0] == 0 and d[1] < 0):
             pts = pts[::-1].copy()

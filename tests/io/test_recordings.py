@@ -3,7 +3,7 @@ text and binary files written here after Universal Robots' own writers, and imag
 to them by time.
 
 One emulator run (module fixture) replays a stop-and-go trajectory through stations where
-rendered images were "taken" (``handeye_cli.simulate``), recorded by
+rendered images were "taken" (``handeye_cli.pipeline.simulate``), recorded by
 ``RTDEReceiveInterface.startFileRecording`` with all ~157 default columns. Truth comes
 from the trajectory definition (station times and poses), never from the reader under test.
 """

@@ -1,0 +1,140 @@
+"""The steps of :func:`handeye_cli.pipeline.solve.solve_observations`, each on its own.
+
+Synthetic observations (tests/synthetic.py: the simulator's rig, corners projected
+exactly, Gaussian pixel noise) so that each branch is reached on purpose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from handeye_cli.core.errors import SolveError
+from handeye_cli.core.geometry import invert_transform, transform_difference
+from handeye_cli.pipeline.observe import subset_observations
+from handeye_cli.pipeline.solve import (
+    FOCAL_MIN_RELATIVE,
+    MIN_POSES,
+    SolveOptions,
+    check_convention_mistakes,
+    check_enough_images,
+    closed_form,
+    corner_order_messages,
+    final_checks,
+    refine_step,
+    remove_bad_poses,
+    solve_observations,
+)
+
+from ..synthetic import synthetic
+
+
+def test_fewer_than_min_poses_images_are_refused(rng):
+    obs = synthetic(rng, n=MIN_POSES).obs
+    check_enough_images(obs)  # enough
+    with pytest.raises(SolveError, match=f"only {MIN_POSES - 1} usable images.*at least {MIN_POSES}"):
+        check_enough_images(subset_observations(obs, range(MIN_POSES - 1)))
+
+
+def test_corner_order_notes_and_warnings(rng):
+    obs = synthetic(rng, n=8).obs
+    assert corner_order_messages(obs) == ([], [])
+    turned = replace(obs, corner_order_reversed=tuple(obs.images[:6]), corner_order_ambiguous=(obs.images[7],))
+    notes, warnings = corner_order_messages(turned)
+    assert len(notes) == 1 and "turned in 6 of 8 images" in notes[0] and notes[0].count(".png") == 5
+    assert ", ..." in notes[0]
+    assert len(warnings) == 1 and obs.images[7] in warnings[0]
+
+
+def test_inverted_poses_are_refused_but_not_below_four_images(rng):
+    obs = synthetic(rng, n=12).obs
+    check_convention_mistakes(obs)  # correct data pass
+    inverted = replace(obs, gripper2base=invert_transform(obs.gripper2base), pose_vectors=None)
+    with pytest.raises(SolveError, match="--skip-checks"):
+        check_convention_mistakes(inverted)
+    check_convention_mistakes(subset_observations(inverted, range(3)))  # too few to judge: no check
+
+
+def test_bad_poses_are_removed_named_and_small_sets_left_alone(rng):
+    data = synthetic(rng, n=20, bad=2)
+    obs, outliers, warnings = remove_bad_poses(data.obs)
+    assert sorted(outliers) == [data.obs.images[i] for i in data.bad]
+    assert all("--keep-all keeps it" in why for why in outliers.values())
+    assert not warnings and len(obs.images) == 18 and set(outliers) <= set(obs.skipped)
+    five = subset_observations(data.obs, range(5))
+    same, none, _ = remove_bad_poses(five)
+    assert same is five and none == {}
+
+
+def test_systematic_disagreement_keeps_every_image_with_a_warning(rng):
+    data = synthetic(rng, n=16)
+    obs = data.obs
+    # 6 of 16 robot poses off by 5 mm in random directions: more than the 25% that can be
+    # left out as a few bad poses
+    shifted = obs.gripper2base.copy()
+    offsets = rng.normal(size=(6, 3))
+    shifted[:6, :3, 3] += 0.005 * offsets / np.linalg.norm(offsets, axis=1, keepdims=True)
+    obs2, outliers, warnings = remove_bad_poses(replace(obs, gripper2base=shifted))
+    assert outliers == {} and len(obs2.images) == 16
+    assert len(warnings) == 1 and "systematic" in warnings[0]
+
+
+def test_refinement_keeps_intrinsics_unless_asked(rng):
+    data = synthetic(rng, n=15, pixel_sigma=0.1)
+    x0, t0, _ = closed_form("daniilidis", data.obs.hand2world, data.obs.target2cam)
+    kept = refine_step(data.obs, x0, t0, SolveOptions())
+    assert kept.camera is data.obs.camera and kept.transform_sigma is not None
+    assert "focal_check_sigmas" in kept.info and kept.info["noise_model"] == "estimated from the data"
+    free = refine_step(data.obs, x0, t0, SolveOptions(refine_intrinsics="pinhole"))
+    assert free.camera.source.endswith("+refined") and "focal_check_sigmas" not in free.info
+    fixed = refine_step(data.obs, x0, t0, SolveOptions(robot_sigma_mm=0.1, robot_sigma_deg=0.01,
+                                                        check_focal_length=False))
+    assert fixed.info["noise_model"] == "given" and "focal_check_sigmas" not in fixed.info
+
+
+def test_focal_check_refines_a_focal_length_far_off_and_warns(rng):
+    data = synthetic(rng, n=20, pixel_sigma=0.05)
+    cam = data.obs.camera
+    k = cam.camera_matrix.copy()
+    k[0, 0] *= 1.004
+    k[1, 1] *= 1.004  # 0.4%: far beyond FOCAL_MIN_RELATIVE and many sigmas
+    assert 0.004 > 4 * FOCAL_MIN_RELATIVE
+    from handeye_cli.pipeline.observe import replace_camera
+
+    off = replace_camera(data.obs, replace(cam, camera_matrix=k))
+    x0, t0, _ = closed_form("daniilidis", off.hand2world, off.target2cam)
+    refined = refine_step(off, x0, t0, SolveOptions())
+    assert refined.camera.source.endswith("+focal refined")
+    assert any("focal length disagrees" in w for w in refined.warnings)
+    np.testing.assert_allclose(refined.camera.camera_matrix[0, 0], cam.camera_matrix[0, 0], rtol=5e-4)
+    dt, _ = transform_difference(refined.transform, data.truth_x)
+    assert dt < 1e-3  # metres
+    off_kept = refine_step(off, x0, t0, SolveOptions(check_focal_length=False))
+    assert off_kept.camera is off.camera and not any("focal" in w for w in off_kept.warnings)
+
+
+def test_final_checks_refuse_a_chain_that_does_not_close(rng):
+    data = synthetic(rng, n=10)
+    obs = data.obs
+    x, target, sol = closed_form("daniilidis", obs.hand2world, obs.target2cam)
+    assert final_checks(obs, x, target, sol, check_gross=True) == []
+    wrong_target = target.copy()
+    wrong_target[:3, 3] += 0.2  # 200 mm
+    with pytest.raises(SolveError, match="do not fit one rigid hand-eye chain"):
+        final_checks(obs, x, wrong_target, sol, check_gross=True)
+    assert final_checks(obs, x, wrong_target, sol, check_gross=False) == []
+
+
+def test_the_steps_together_and_without_refinement(rng):
+    data = synthetic(rng, n=15)
+    closed = solve_observations(data.obs, SolveOptions(refine=False))
+    assert closed.method == "daniilidis" and closed.refinement == {} and closed.transform_sigma is None
+    assert closed.closed_form is not None and closed.closed_form[0] is closed.transform
+    noted = replace(data.obs, notes=("image times from file names",), skipped={"x.png": "no pose"})
+    full = solve_observations(noted)
+    assert full.method == "daniilidis+refined" and full.notes[0] == "image times from file names"
+    assert full.images_skipped == {"x.png": "no pose"}
+    dt, dr = transform_difference(full.transform, data.truth_x)
+    assert dt < 1e-3 and np.rad2deg(dr) < 0.05

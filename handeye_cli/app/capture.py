@@ -43,7 +43,8 @@ def capture(
     while the arm moves or is in a protective or emergency stop. Every sample is
     committed atomically; a lost connection keeps all samples (rerun with --resume).
     """
-    from handeye_cli.capture.loop import CameraError, CaptureSettings, parse_min_motion, run_capture
+    from handeye_cli.capture.camera import CameraError
+    from handeye_cli.capture.loop import CaptureSettings, parse_min_motion, run_capture
 
     min_rotation_deg, min_translation_mm = parse_min_motion(min_motion)
     settings = CaptureSettings(

@@ -58,6 +58,12 @@ from handeye_cli.io.timestamps import parse_time_value
 POSE_COLUMNS = ("x", "y", "z", "rx", "ry", "rz")
 IMAGE_COLUMNS = ("image", "image_name", "filename", "file")
 TIME_COLUMNS = ("timestamp", "time", "time_s", "stamp", "t")
+#: The columns :func:`format_robot_csv` writes: the image file name, then the TCP pose gripper2base.
+ROBOT_CSV_COLUMNS = ("image", *POSE_COLUMNS)
+#: The columns ``handeye capture`` adds: the RTDE ``timestamp`` of the pose (seconds since the
+#: controller started) and the host's Unix time when the image was read (seconds).
+CAPTURE_TIME_COLUMNS = ("controller_time", "host_time")
+CAPTURE_CSV_COLUMNS = (*ROBOT_CSV_COLUMNS, *CAPTURE_TIME_COLUMNS)
 POSE_UNITS = {"m": 1.0, "mm": 1e-3}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 ROTATION_FORMATS = ("rotation-vector", "quaternion", "matrix", "euler")
@@ -472,7 +478,8 @@ def read_pose_table(
     times: list[float] = []
     line_numbers: list[int] = []
     for line_no, fields in rows[1:]:
-        values.append([field_value(p, line_no, fields, idx, name, ncols) for idx, name in zip(col_idx, used)])
+        values.append([field_value(p, line_no, fields, idx, name, ncols)
+                       for idx, name in zip(col_idx, used, strict=True)])
         if image_col is not None:
             if image_col >= len(fields) or not fields[image_col]:
                 raise PoseFileError(f"{p}:{line_no}: column 'image' is empty (field {image_col + 1})")
@@ -496,7 +503,7 @@ def read_pose_table(
     )
     if image_col is not None and len(set(names)) != len(names):
         seen: dict[str, int] = {}
-        for name, line_no in zip(names, line_numbers):
+        for name, line_no in zip(names, line_numbers, strict=True):
             if name in seen:
                 raise PoseFileError(
                     f"{p}:{line_no}: image {name!r} appears on more than one row (also line {seen[name]})"
@@ -533,22 +540,75 @@ def read_robot_csv(
     return read_pose_table(path, euler=euler, pose_units=pose_units, angle_units=angle_units).robot_poses()
 
 
+def format_robot_csv(
+    image_names: Sequence[str],
+    poses_rotvec: NDArray[np.float64],
+    times: Sequence[tuple[float | None, float | None]] | None = None,
+    *,
+    decimals: int | None = 9,
+) -> str:
+    """The text of a per-image robot.csv: the header :data:`ROBOT_CSV_COLUMNS`, then one row per image.
+
+    Parameters
+    ----------
+    image_names : N image file names.
+    poses_rotvec : (N, 6) gripper2base as ``x, y, z`` (metres) and a rotation vector
+        ``rx, ry, rz`` (radians), base frame.
+    times : N ``(controller_time, host_time)`` pairs, seconds, None where unknown (an
+        empty field); when given the header is :data:`CAPTURE_CSV_COLUMNS`, what
+        ``handeye capture`` writes.
+    decimals : digits after the point of every number; None writes each number exactly
+        (the shortest text that reads back as the same float).
+
+    Returns
+    -------
+    The lines, each ending in ``\n``; a field holding a comma, a quote or a line break
+    is quoted the CSV way.
+
+    Raises
+    ------
+    ValueError
+        ``poses_rotvec`` is not (N, 6), or ``times`` is not N long.
+    """
+    poses = np.asarray(poses_rotvec, dtype=float)
+    if len(image_names) == 0 and poses.size == 0:
+        poses = poses.reshape(0, 6)
+    if poses.shape != (len(image_names), 6):
+        raise ValueError(f"expected poses of shape ({len(image_names)}, 6), one per image, got {poses.shape}")
+    if times is not None and len(times) != len(image_names):
+        raise ValueError(f"expected {len(image_names)} (controller_time, host_time) pairs, got {len(times)}")
+
+    def number(value: float | None) -> str:
+        if value is None:
+            return ""
+        return repr(float(value)) if decimals is None else f"{float(value):.{decimals}f}"
+
+    out = io.StringIO()
+    writer = csv.writer(out, lineterminator="\n")
+    writer.writerow(ROBOT_CSV_COLUMNS if times is None else CAPTURE_CSV_COLUMNS)
+    for k, (name, pose) in enumerate(zip(image_names, poses, strict=True)):
+        extra = [] if times is None else [number(t) for t in times[k]]
+        writer.writerow([name, *(number(v) for v in pose), *extra])
+    return out.getvalue()
+
+
 def write_robot_csv(path: str | os.PathLike[str], image_names: list[str], poses_rotvec: NDArray[np.float64]) -> None:
-    """Write a per-image CSV ``image,x,y,z,rx,ry,rz`` (metres, rotation vector radians), atomically."""
+    """Write a per-image CSV ``image,x,y,z,rx,ry,rz`` (metres, rotation vector radians, 9 decimals), atomically."""
     from handeye_cli.io.atomic import atomic_write_text
 
-    out = ["image," + ",".join(POSE_COLUMNS)]
-    for name, pose in zip(image_names, np.asarray(poses_rotvec, dtype=float)):
-        out.append(name + "," + ",".join(f"{v:.9f}" for v in pose))
-    atomic_write_text(path, "\n".join(out) + "\n")
+    atomic_write_text(path, format_robot_csv(image_names, poses_rotvec))
 
 
 __all__ = [
+    "CAPTURE_CSV_COLUMNS",
+    "CAPTURE_TIME_COLUMNS",
     "POSE_COLUMNS",
+    "ROBOT_CSV_COLUMNS",
     "PoseTable",
     "RobotPoses",
     "check_euler_sequence",
     "check_position_units",
+    "format_robot_csv",
     "parse_time_value",
     "read_pose_table",
     "read_robot_csv",

@@ -9,11 +9,34 @@ Layout (what ``handeye capture`` and ``handeye simulate`` write)::
       camera.yaml      optional intrinsics (OpenCV FileStorage or ROS camera_info)
       session.yaml     optional: setup (eye-in-hand | eye-to-hand) and metadata
       handeye.yaml     the result written by ``handeye solve``
+
+Reading: :func:`resolve_session` finds the files, :func:`read_session_setup` and
+:func:`session_image_times` read session.yaml.
+
+Writing a capture session (:class:`SessionWriter`, for ``handeye capture``):
+``images/NNN.png``, ``robot.csv``, ``board.yaml`` (a copy of the board file) and
+``session.yaml``: exactly what ``handeye solve SESSION`` reads. Each sample is committed
+in this order, every file written atomically (temporary name, then rename): the image,
+then ``robot.csv`` rewritten with the new row, then ``session.yaml``. A crash can leave
+an image without a row (ignored, and its number never reused) but never a row without
+its image. Existing files are never overwritten; ``resume`` appends.
+
+The capture's ``robot.csv`` has the columns
+:data:`handeye_cli.io.poses.CAPTURE_CSV_COLUMNS`, ``image,x,y,z,rx,ry,rz,controller_time,host_time``:
+the image file name, the TCP pose ``gripper2base`` as the controller reports it
+(``actual_TCP_pose``: metres, rotation vector in radians), the RTDE ``timestamp`` of that
+pose (seconds since the controller started) and the host's Unix time (seconds) when the
+image was read. Its ``session.yaml`` holds ``setup``, the robot host and controller
+version, the camera source, tool versions, one entry per run (start, end, why it
+stopped) and one per sample (``image``, ``controller_time``, ``host_time``, ``corners``,
+``run``).
 """
 
 from __future__ import annotations
 
+import csv
 import datetime as _dt
+import io
 import math
 import os
 import re
@@ -25,10 +48,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from handeye_cli.core.board import Board, CharucoBoard
+from handeye_cli.core.coverage import ViewGeometry
 from handeye_cli.core.errors import SessionError, UsageError
 from handeye_cli.core.model import SETUPS
+from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
+from handeye_cli.io.poses import (
+    CAPTURE_CSV_COLUMNS,
+    CAPTURE_TIME_COLUMNS,
+    POSE_COLUMNS,
+    format_robot_csv,
+    read_robot_csv,
+)
 from handeye_cli.io.timestamps import parse_time_value
-from handeye_cli.io.yamlio import load_yaml_mapping
+from handeye_cli.io.yamlio import dump_yaml, load_yaml_mapping
 
 Array = NDArray[np.float64]
 
@@ -267,3 +300,350 @@ _CONTROLLER_KEYS = ("controller_time_s", "controller_time", "robot_time_s", "rob
 
 
 _HOST_KEYS = ("host_time_s", "host_time", "time_s", "time")
+
+
+# --------------------------------------------------------------------------------------
+# Writing a capture session (``handeye capture``)
+# --------------------------------------------------------------------------------------
+
+#: ``format`` of the session.yaml ``handeye capture`` writes (``--resume`` refuses any other).
+SESSION_FORMAT = "handeye-capture-session"
+_IMAGE_NUMBER = re.compile(r"^(\d+)\.[A-Za-z0-9]+$")
+
+
+@dataclass
+class Sample:
+    """One committed sample.
+
+    Attributes
+    ----------
+    image : file name in ``images/``.
+    tcp_pose : (6,) gripper2base as x, y, z (metres) and rotation vector (radians).
+    controller_time : RTDE timestamp of the pose, seconds since the controller started.
+    host_time : host Unix time when the image was read, seconds.
+    run : which capture run took it (1 for the first).
+    corners : board corners found in the image.
+    view : how the board was seen (for hints), when known.
+    """
+
+    image: str
+    tcp_pose: Array
+    controller_time: float | None
+    host_time: float | None
+    run: int
+    corners: int | None = None
+    view: ViewGeometry | None = None
+
+
+def _now_iso() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def _board_mapping_without_paths(board: Board) -> dict[str, Any]:
+    from handeye_cli.io.board_file import board_to_mapping  # loads OpenCV: not when this module is imported
+
+    data = board_to_mapping(board)
+    if isinstance(data.get("dictionary"), dict) and "file" in data["dictionary"]:
+        data["dictionary"] = {"file": Path(data["dictionary"]["file"]).name}
+    return data
+
+
+class SessionWriter:
+    """Writes one capture session folder; every sample is committed atomically.
+
+    Build with :meth:`create` (a new folder) or :meth:`resume` (an existing one).
+    """
+
+    def __init__(self, root: Path, setup: str, board: Board, samples: list[Sample], meta: dict[str, Any],
+                 first_free_number: int) -> None:
+        self.root = root
+        self.images_dir = root / "images"
+        self.setup = setup
+        self.board = board
+        self.samples = samples
+        self.meta = meta
+        self.run = len(meta.get("runs", [])) + 1
+        self._next_number = first_free_number
+        self._lock: Any = None
+        self.orphans: list[str] = []
+
+    # -- opening ------------------------------------------------------------------------
+
+    @staticmethod
+    def check_new(root: Path) -> None:
+        """Raise :class:`UsageError` unless ``root`` can hold a new session."""
+        if root.exists() and not root.is_dir():
+            raise UsageError(f"{root} exists and is not a folder: choose a new session folder")
+        if root.is_dir() and any(root.iterdir()):
+            raise UsageError(
+                f"{root} exists and is not empty: pass --resume to add samples to that session, or choose a new folder"
+            )
+
+    @classmethod
+    def create(cls, root: Path, setup: str, board: Board, board_file: Path) -> SessionWriter:
+        """Make a new session folder: images/, board.yaml, an empty robot.csv, session.yaml."""
+        cls.check_new(root)
+        if setup not in SETUPS:
+            raise UsageError(f"setup must be eye-in-hand or eye-to-hand, got {setup!r}")
+        (root / "images").mkdir(parents=True, exist_ok=True)
+        writer = cls(root, setup, board, [], {"created": _now_iso(), "runs": []}, 0)
+        writer._acquire_lock()
+        _copy_board(board_file, board, root)
+        writer._write_csv()
+        writer._write_meta()
+        return writer
+
+    @classmethod
+    def resume(cls, root: Path, setup: str | None, board_file: Path | None) -> SessionWriter:
+        """Open an existing capture session to append to it.
+
+        Raises
+        ------
+        UsageError
+            No such folder, or ``setup``/``board_file`` contradict the session.
+        SessionError
+            The folder is not a capture session or is inconsistent.
+        """
+        from handeye_cli.io.board_file import load_board  # loads OpenCV: not when this module is imported
+
+        if not root.is_dir():
+            raise UsageError(f"--resume: {root} does not exist: nothing to resume (leave out --resume to start it)")
+        session_file = root / "session.yaml"
+        if not session_file.is_file():
+            raise SessionError(f"{root} has no session.yaml: it is not a handeye capture session, cannot resume it")
+        meta = load_yaml_mapping(session_file, "session", SessionError)
+        if meta.get("format") != SESSION_FORMAT:
+            raise SessionError(
+                f"{session_file} was not written by handeye capture (format {meta.get('format')!r}): "
+                "capture into a new folder"
+            )
+        session_setup = meta.get("setup")
+        if session_setup not in SETUPS:
+            raise SessionError(f"{session_file}: setup must be eye-in-hand or eye-to-hand, got {session_setup!r}")
+        if setup is not None and setup != session_setup:
+            raise UsageError(f"--setup {setup} contradicts the session's setup {session_setup}: leave out --setup")
+        own_board_file = root / "board.yaml"
+        if not own_board_file.is_file():
+            raise SessionError(f"{root} has no board.yaml: the session is incomplete")
+        board = load_board(own_board_file)
+        if board_file is not None:
+            given = load_board(board_file)
+            if _board_mapping_without_paths(given) != _board_mapping_without_paths(board):
+                raise UsageError(
+                    f"--board {board_file} differs from the session's board.yaml ({board.describe()}): "
+                    "leave out --board to use the session's board, or capture into a new folder"
+                )
+        images_dir = root / "images"
+        if not images_dir.is_dir():
+            raise SessionError(f"{root} has no images/ folder: the session is incomplete")
+        samples = _read_capture_csv(root / "robot.csv", images_dir, meta)
+        numbers = [int(m.group(1)) for p in images_dir.iterdir() if (m := _IMAGE_NUMBER.match(p.name))]
+        numbers += [int(m.group(1)) for s in samples if (m := _IMAGE_NUMBER.match(s.image))]
+        writer = cls(root, session_setup, board, samples, meta, max(numbers, default=-1) + 1)
+        named = {s.image for s in samples}
+        writer.orphans = sorted(
+            p.name for p in images_dir.iterdir() if _IMAGE_NUMBER.match(p.name) and p.name not in named
+        )
+        writer._acquire_lock()
+        return writer
+
+    def _acquire_lock(self) -> None:
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not on POSIX: no lock
+            return
+        handle = open(self.root / ".capture.lock", "a")  # held until close()
+        try:
+            fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            handle.close()
+            raise UsageError(f"another handeye capture is writing to {self.root}: stop it first") from err
+        self._lock = handle
+
+    def close(self) -> None:
+        """Release the session lock."""
+        if self._lock is not None:
+            try:
+                os.unlink(self._lock.name)
+            except OSError:
+                pass
+            self._lock.close()
+            self._lock = None
+
+    # -- samples --------------------------------------------------------------------------
+
+    def begin_run(self, info: dict[str, Any]) -> None:
+        """Record a new capture run in session.yaml."""
+        self.meta.setdefault("runs", []).append({"run": self.run, "started": _now_iso(), **info, "samples_added": 0})
+        self._write_meta()
+
+    def end_run(self, stopped: str) -> None:
+        run = self._current_run()
+        if run is not None:
+            run["ended"] = _now_iso()
+            run["stopped"] = stopped
+            self._write_meta()
+
+    def _current_run(self) -> dict[str, Any] | None:
+        runs = self.meta.get("runs") or []
+        return runs[-1] if runs and runs[-1].get("run") == self.run else None
+
+    def next_image_name(self) -> str:
+        while True:
+            name = f"{self._next_number:03d}.png"
+            if not any((self.images_dir / f"{self._next_number:03d}{s}").exists() for s in (".png", ".jpg")):
+                return name
+            self._next_number += 1
+
+    def add(self, png: bytes, tcp_pose: Array, controller_time: float | None, host_time: float | None,
+            corners: int, view: ViewGeometry | None) -> Sample:
+        """Commit one sample: the image, then its row in robot.csv, then session.yaml.
+
+        Parameters
+        ----------
+        png : the image, PNG-encoded.
+        tcp_pose : (6,) gripper2base as x, y, z (metres) and rotation vector (radians), as
+            the controller reported it.
+        controller_time : RTDE timestamp of the pose, seconds since the controller started.
+        host_time : host Unix time when the image was read, seconds.
+        corners : board corners found in the image.
+        view : how the board was seen (for hints), when known.
+        """
+        name = self.next_image_name()
+        path = self.images_dir / name
+        if path.exists():  # pragma: no cover - next_image_name skips existing files
+            raise SessionError(f"{path} exists: never overwritten")
+        atomic_write_bytes(path, png)
+        self._next_number += 1
+        sample = Sample(name, np.asarray(tcp_pose, dtype=float).copy(), controller_time, host_time, self.run,
+                        corners, view)
+        self.samples.append(sample)
+        try:
+            self._write_csv()
+        except BaseException:
+            self.samples.pop()  # the image stays as an orphan; robot.csv is unchanged
+            raise
+        run = self._current_run()
+        if run is not None:
+            run["samples_added"] = run.get("samples_added", 0) + 1
+        self._write_meta()
+        return sample
+
+    def undo(self) -> Sample | None:
+        """Remove the last sample of this run: its row first, then its image."""
+        if not self.samples or self.samples[-1].run != self.run:
+            return None
+        sample = self.samples.pop()
+        self._write_csv()
+        try:
+            (self.images_dir / sample.image).unlink()
+        except FileNotFoundError:
+            pass
+        self._next_number = min(self._next_number, int(Path(sample.image).stem))
+        run = self._current_run()
+        if run is not None:
+            run["samples_added"] = max(run.get("samples_added", 1) - 1, 0)
+        self._write_meta()
+        return sample
+
+    def samples_this_run(self) -> int:
+        return sum(1 for s in self.samples if s.run == self.run)
+
+    # -- files ----------------------------------------------------------------------------
+
+    def _write_csv(self) -> None:
+        text = format_robot_csv([s.image for s in self.samples], np.array([s.tcp_pose for s in self.samples]),
+                                [(s.controller_time, s.host_time) for s in self.samples], decimals=None)
+        atomic_write_text(self.root / "robot.csv", text)
+
+    def _write_meta(self) -> None:
+        data: dict[str, Any] = {
+            "format": SESSION_FORMAT,
+            "format_version": 1,
+            "setup": self.setup,
+            "board": "board.yaml",
+        }
+        for key in ("created",):
+            if key in self.meta:
+                data[key] = self.meta[key]
+        data["updated"] = _now_iso()
+        runs = self.meta.get("runs") or []
+        if runs:
+            last = runs[-1]
+            data["robot"] = {"host": last.get("robot_host"), "controller_version": last.get("controller_version")}
+            data["camera"] = last.get("camera")
+            data["tools"] = last.get("tools")
+        data["runs"] = runs
+        data["samples"] = [_sample_meta(s) for s in self.samples]
+        atomic_write_text(
+            self.root / "session.yaml",
+            "# handeye capture session: read by `handeye solve` (setup) and `handeye capture --resume`\n"
+            "# controller_time: RTDE timestamp (s since controller start); host_time: Unix time (s)\n"
+            + dump_yaml(data),
+        )
+        self.meta = {**self.meta, **{k: v for k, v in data.items() if k != "samples"}}
+
+
+def _sample_meta(sample: Sample) -> dict[str, Any]:
+    entry: dict[str, Any] = {"image": sample.image, "controller_time": sample.controller_time,
+                             "host_time": sample.host_time, "run": sample.run}
+    if sample.corners is not None:
+        entry["corners"] = sample.corners
+    if sample.view is not None:
+        entry["view_deg"] = [round(sample.view.tilt_x_deg, 3), round(sample.view.tilt_y_deg, 3),
+                             round(sample.view.roll_deg, 3)]
+        entry["distance"] = round(sample.view.distance_m, 5)
+    return entry
+
+
+def _copy_board(board_file: Path, board: Board, root: Path) -> None:
+    """Copy the board file into the session (with its dictionary file, if it has one)."""
+    if isinstance(board, CharucoBoard) and board.dictionary.file is not None:
+        dictionary = Path(board.dictionary.file)
+        atomic_write_bytes(root / dictionary.name, dictionary.read_bytes())
+        mapping = _board_mapping_without_paths(board)
+        atomic_write_text(root / "board.yaml",
+                          f"# copied by handeye capture from {board_file}\n" + dump_yaml(mapping))
+        return
+    atomic_write_bytes(root / "board.yaml", board_file.read_bytes())
+
+
+def _read_capture_csv(path: Path, images_dir: Path, meta: dict[str, Any]) -> list[Sample]:
+    """Samples of an existing capture session (robot.csv checked with the solve reader too)."""
+    if not path.is_file():
+        raise SessionError(f"{path.parent} has no robot.csv: the session is incomplete")
+    text = path.read_text(encoding="utf-8")
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or tuple(h.strip() for h in rows[0]) != CAPTURE_CSV_COLUMNS:
+        raise SessionError(
+            f"{path}: header is not {','.join(CAPTURE_CSV_COLUMNS)}: robot.csv was not written by handeye capture, "
+            "cannot resume; capture into a new folder"
+        )
+    if len(rows) > 1:
+        read_robot_csv(path)  # the solve reader accepts it: values, names, units
+    extra = {e.get("image"): e for e in meta.get("samples") or [] if isinstance(e, dict)}
+    column = {name: k for k, name in enumerate(CAPTURE_CSV_COLUMNS)}
+    pose_at = [column[c] for c in POSE_COLUMNS]
+    controller_at, host_at = (column[c] for c in CAPTURE_TIME_COLUMNS)
+    samples = []
+    for line, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        if len(row) != len(CAPTURE_CSV_COLUMNS):
+            raise SessionError(f"{path}:{line}: expected {len(CAPTURE_CSV_COLUMNS)} columns, got {len(row)}")
+        name = row[column["image"]]
+        if not (images_dir / name).is_file():
+            raise SessionError(
+                f"{path}:{line}: image {name} is not in {images_dir}: restore it or remove its row before resuming"
+            )
+        info = extra.get(name, {})
+        view = info.get("view_deg")
+        samples.append(Sample(
+            name, np.array([float(row[k]) for k in pose_at]),
+            float(row[controller_at]) if row[controller_at] else None,
+            float(row[host_at]) if row[host_at] else None,
+            int(info.get("run", 0) or 0), info.get("corners"),
+            ViewGeometry(*map(float, view), float(info.get("distance", 1.0)))
+            if isinstance(view, list) and len(view) == 3 else None,
+        ))
+    return samples

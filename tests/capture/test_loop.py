@@ -1,4 +1,4 @@
-"""``handeye capture`` against the RTDE controller emulator and a video file as the camera.
+"""``handeye capture`` (the capture loop) against the RTDE controller emulator and a video file as the camera.
 
 The emulator (tests/support/rtde_emulator.py) runs as a separate process on its own
 127.0.0.N (ur_rtde always uses port 30004) and replays scripted stations; the real
@@ -12,7 +12,6 @@ and ``move / scale`` wall seconds, where ``scale`` is the emulator's --time-scal
 
 from __future__ import annotations
 
-import csv
 import itertools
 import os
 import pty
@@ -33,15 +32,16 @@ from click.testing import CliRunner
 
 from handeye_cli.app.capture import capture
 from handeye_cli.app.cli import main
-from handeye_cli.capture import loop as cap
-from handeye_cli.core.errors import SessionError, UsageError
+from handeye_cli.capture.loop import parse_min_motion
+from handeye_cli.capture.robot import ROBOT_VARIABLES
+from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
-from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
 from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.render import render_view
+from tests.capture.session_files import assert_readable_session, csv_rows
 from tests.support.emulator_process import free_loopback_host, running_emulator
 
 try:
@@ -167,23 +167,6 @@ def one_error_line(stderr: str) -> str:
     return lines[0]
 
 
-def csv_rows(session: Path) -> list[dict]:
-    with open(session / "robot.csv", newline="") as stream:
-        return list(csv.DictReader(stream))
-
-
-def assert_readable_session(session: Path, n: int) -> None:
-    """robot.csv, images/, board.yaml and session.yaml agree and are what solve reads."""
-    poses = read_robot_csv(session / "robot.csv")
-    assert poses.image_names is not None and len(poses.image_names) == n
-    for name in poses.image_names:
-        assert (session / "images" / name).is_file()
-    meta = yaml.safe_load((session / "session.yaml").read_text())
-    assert meta["setup"] == "eye-in-hand"
-    assert [s["image"] for s in meta["samples"]] == poses.image_names
-    assert (session / "board.yaml").is_file()
-    assert not [p for p in session.rglob("*.tmp")]
-
 
 # --------------------------------------------------------------------------------------
 # A full session in --auto, then solve
@@ -209,7 +192,7 @@ def test_auto_capture_against_emulator_then_solve_recovers_truth(tmp_path, scene
     assert "next: " in output and "spread " in output
     assert "stopped: count reached; 8 samples" in output
     # ur_rtde subscribed exactly the capture's variable list
-    assert "variables at 125 Hz: " + ",".join(cap.ROBOT_VARIABLES) in log
+    assert "variables at 125 Hz: " + ",".join(ROBOT_VARIABLES) in log
 
     rows = csv_rows(out)
     assert [r["image"] for r in rows] == [f"{k:03d}.png" for k in range(N_GOOD)]
@@ -219,7 +202,7 @@ def test_auto_capture_against_emulator_then_solve_recovers_truth(tmp_path, scene
     np.testing.assert_allclose(recorded, scene.good_poses, rtol=0, atol=1e-12)
     # no sample while the trajectory moves: each pose was read during its station's
     # dwell, after the arm had been still for --settle seconds
-    for row, (arrive, leave) in zip(rows, scene.dwell_windows):
+    for row, (arrive, leave) in zip(rows, scene.dwell_windows, strict=True):
         assert arrive + SETTLE_S - 1e-6 <= float(row["controller_time"]) <= leave, (row, arrive, leave)
     host_times = [float(r["host_time"]) for r in rows]
     assert before < host_times[0] and host_times == sorted(host_times) and host_times[-1] < after
@@ -518,115 +501,11 @@ def test_bad_options_are_one_line_exit_2(tmp_path, scene):
     assert not any(tmp_path.iterdir())
 
 
-# --------------------------------------------------------------------------------------
-# The pieces, without hardware
-# --------------------------------------------------------------------------------------
 
 
-def _state(pose, speed=(0.0,) * 6, robot_mode=7, safety_mode=1, bits=1, t=1000.0) -> cap.RobotState:
-    return cap.RobotState(t, 0.0, np.asarray(pose, float), np.asarray(speed, float), robot_mode, safety_mode, bits)
-
-
-def test_robot_state_says_why_no_capture():
-    pose = [0.4, 0.0, 0.3, 0.0, 3.1, 0.0]
-    assert _state(pose).blocker() is None and not _state(pose).moving
-    assert _state(pose, safety_mode=3, bits=(1 << 2) | (1 << 10)).blocker().startswith("protective stop")
-    assert _state(pose, safety_mode=7).blocker().startswith("emergency stop")
-    assert _state(pose, bits=1 << 7).blocker().startswith("emergency stop")
-    assert _state(pose, robot_mode=0).blocker().startswith("robot disconnected")
-    assert _state(pose, speed=(0.002, 0, 0, 0, 0, 0)).moving
-    assert _state(pose, speed=(0, 0, 0, 0, 0.01, 0)).moving
-    assert not _state(pose, speed=(0.0005, 0, 0, 0, 0, 0.001)).moving
-
-
-def test_parse_options():
-    assert cap.parse_min_motion("5,25") == (5.0, 25.0)
-    assert cap.parse_min_motion(" 2.5 , 0 ") == (2.5, 0.0)
+def test_parse_min_motion():
+    assert parse_min_motion("5,25") == (5.0, 25.0)
+    assert parse_min_motion(" 2.5 , 0 ") == (2.5, 0.0)
     for bad in ("5", "a,b", "5,-1", "nan,3", "1,2,3"):
         with pytest.raises(UsageError, match="--min-motion"):
-            cap.parse_min_motion(bad)
-    assert cap.parse_camera_source("0") == ("device", 0)
-    assert cap.parse_camera_source("rtsp://cam/1") == ("url", "rtsp://cam/1")
-    assert cap.parse_camera_source("v4l2src ! videoconvert ! appsink")[0] == "gstreamer"
-
-
-def test_pose_spread_and_hints():
-    base = transform_from_pose_rotvec([0.4, 0.0, 0.3, np.pi, 0.0, 0.0])
-    one = cap.pose_spread(base[None])
-    assert cap.next_pose_hint(one).startswith("move to a pose tilted")
-
-    def turned(rotvec, shift=(0.0, 0.0, 0.0)):
-        return base @ transform_from_pose_rotvec([*shift, *rotvec])
-
-    small = cap.pose_spread(np.array([base, turned([0.1, 0, 0])]))
-    assert small.rotation_deg == pytest.approx(np.degrees(0.1))
-    assert cap.next_pose_hint(small).startswith("more rotation needed")
-    one_axis = cap.pose_spread(np.array([base, turned([0.5, 0, 0]), turned([-0.4, 0, 0], (0.1, 0, 0))]))
-    assert one_axis.rotation_axes == 1 and one_axis.rotation_deg == pytest.approx(np.degrees(0.9))
-    assert one_axis.translation_mm == pytest.approx(100.0)
-    assert cap.next_pose_hint(one_axis).startswith("rotate about a different axis")
-    two_axes = cap.pose_spread(np.array([base, turned([0.5, 0, 0]), turned([0, 0.5, 0])]))
-    assert two_axes.rotation_axes == 2
-    views = [cap.ViewGeometry(0.0, y, 0.0, 0.5) for y in (-20.0, 0.0, 20.0)]
-    flat_x = cap.pose_spread(np.array([base, turned([0.5, 0, 0]), turned([0, 0.5, 0])]), views)
-    assert cap.next_pose_hint(flat_x).startswith("tilt about the camera's x axis")
-
-
-def test_video_file_plays_at_its_frame_rate_and_loops(tmp_path):
-    path = tmp_path / "ramp.avi"
-    fps, levels = 20.0, [20, 60, 100, 140, 180]  # frame k of the file is uniformly grey levels[k]
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), fps, (64, 48))
-    for level in levels:
-        writer.write(np.full((48, 64, 3), level, np.uint8))
-    writer.release()
-    camera = cap.CameraSource(str(path))
-    before = time.monotonic()
-    camera.open()
-    try:
-        assert (camera.kind, camera.fps, camera.frame_count, camera.image_size) == ("file", fps, 5, (64, 48))
-        time.sleep(0.6)  # 12 frame periods: the 5-frame file has looped twice
-        for _ in range(3):
-            mark = time.monotonic()
-            frame = camera.fresh_frame(after=mark)
-            assert frame.monotonic > mark  # never a frame buffered before the request
-            # frame n is delivered n / fps after opening (a little later under load, never earlier)
-            late = (frame.monotonic - before) * fps - frame.number
-            assert -1.0 < late < 5.0, late
-            # and shows frame n mod 5 of the file: it plays in real time and loops
-            assert abs(float(frame.image.mean()) - levels[frame.number % 5]) < 6
-            assert abs(frame.host_time - time.time()) < 1.0
-        assert camera.loops >= 2
-    finally:
-        camera.close()
-
-
-def test_crash_between_image_and_row_leaves_no_row_without_image(tmp_path, scene, monkeypatch):
-    out = tmp_path / "session"
-    board = cap.load_board(scene.board_file)
-    writer = cap.SessionWriter.create(out, "eye-in-hand", board, scene.board_file)
-    writer.begin_run({"robot_host": "test"})
-    frame = cap.Frame(np.zeros((4, 4), np.uint8), time.time(), time.monotonic(), 0)
-    png = cv2.imencode(".png", frame.image)[1].tobytes()
-    writer.add(png, _state([0.4, 0, 0.3, 0, 3.1, 0]), frame, 54, None)
-
-    def crash(*args, **kwargs):
-        raise OSError("disk pulled")
-
-    monkeypatch.setattr(cap, "atomic_write_text", crash)
-    with pytest.raises(OSError, match="disk pulled"):
-        writer.add(png, _state([0.5, 0, 0.3, 0, 3.1, 0]), frame, 54, None)
-    monkeypatch.undo()
-    writer.close()
-    # the image of the failed sample exists, its row does not; every row has its image
-    assert sorted(p.name for p in (out / "images").iterdir()) == ["000.png", "001.png"]
-    assert [r["image"] for r in csv_rows(out)] == ["000.png"]
-    assert_readable_session(out, 1)
-    # resuming notices the orphan and never reuses its number
-    resumed = cap.SessionWriter.resume(out, None, None)
-    assert resumed.orphans == ["001.png"] and resumed.next_image_name() == "002.png"
-    resumed.close()
-    with pytest.raises(UsageError, match="contradicts the session's setup"):
-        cap.SessionWriter.resume(out, "eye-to-hand", None)
-    (out / "images" / "000.png").unlink()
-    with pytest.raises(SessionError, match="000.png is not in"):
-        cap.SessionWriter.resume(out, None, None)
+            parse_min_motion(bad)

@@ -1,0 +1,28 @@
+"""Checks of a capture session folder, shared by the capture tests."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import yaml
+
+from handeye_cli.io.poses import read_robot_csv
+
+
+def csv_rows(session: Path) -> list[dict]:
+    with open(session / "robot.csv", newline="") as stream:
+        return list(csv.DictReader(stream))
+
+
+def assert_readable_session(session: Path, n: int) -> None:
+    """robot.csv, images/, board.yaml and session.yaml agree and are what solve reads."""
+    poses = read_robot_csv(session / "robot.csv")
+    assert poses.image_names is not None and len(poses.image_names) == n
+    for name in poses.image_names:
+        assert (session / "images" / name).is_file()
+    meta = yaml.safe_load((session / "session.yaml").read_text())
+    assert meta["setup"] == "eye-in-hand"
+    assert [s["image"] for s in meta["samples"]] == poses.image_names
+    assert (session / "board.yaml").is_file()
+    assert not [p for p in session.rglob("*.tmp")]

@@ -7,8 +7,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-#: Distortion vector lengths OpenCV accepts.
-DISTORTION_LENGTHS = (0, 4, 5, 8, 12, 14)
+#: Distortion vector lengths OpenCV accepts: none, (k1, k2, p1, p2), + k3, + k4..k6 (rational),
+#: + s1..s4 (thin prism), + tau_x, tau_y (tilt). The one list: every length check uses it.
+DISTORTION_LENGTHS: tuple[int, ...] = (0, 4, 5, 8, 12, 14)
+
+
+def distortion_lengths_text(lengths: tuple[int, ...] = DISTORTION_LENGTHS) -> str:
+    """``lengths`` as prose for messages and docs: ``"0, 4, 5, 8, 12 or 14"``."""
+    return ", ".join(str(n) for n in lengths[:-1]) + f" or {lengths[-1]}"
 
 
 @dataclass(frozen=True)
@@ -19,7 +25,7 @@ class CameraIntrinsics:
     ----------
     camera_matrix : (3, 3) ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
     dist_coeffs : (k,) OpenCV distortion ``(k1, k2, p1, p2[, k3[, k4, k5, k6[, s1..s4[, tx, ty]]]])``,
-        k in {0, 4, 5, 8, 12, 14}.
+        k in ``DISTORTION_LENGTHS`` (0, 4, 5, 8, 12 or 14).
     image_size : (width, height) in pixels, or None when the file did not say.
     source : where they came from: ``"file"`` or ``"calibrated"`` (from the session's images).
     calibration_rms_px : RMS reprojection error of the intrinsic calibration, when calibrated.
@@ -39,8 +45,10 @@ class CameraIntrinsics:
             raise ValueError(f"camera_matrix needs positive finite focal lengths, got {k.tolist()}")
         d = np.asarray(self.dist_coeffs, dtype=float).ravel()
         if d.size not in DISTORTION_LENGTHS:
+            # named without 0: a file states 4 or more coefficients, or leaves them out
             raise ValueError(
-                f"Expected distortion_coefficients of length 4, 5, 8, 12 or 14, got {d.size}"
+                "Expected distortion_coefficients of length "
+                f"{distortion_lengths_text(DISTORTION_LENGTHS[1:])}, got {d.size}"
             )
         if not np.all(np.isfinite(d)):
             raise ValueError("distortion_coefficients contain NaN or infinite values")

@@ -1,8 +1,10 @@
 """Camera files: OpenCV FileStorage (YAML, XML, JSON) and ROS ``camera_info`` YAML.
 
 OpenCV FileStorage keys: ``camera_matrix`` (3x3), ``distortion_coefficients``
-(4, 5, 8, 12 or 14 values), optional ``image_width``, ``image_height``.
-ROS ``camera_info`` YAML: ``camera_matrix: {rows, cols, data}``,
+(4, 5, 8, 12 or 14 values, or left out: the lengths of
+:data:`handeye_cli.core.camera.DISTORTION_LENGTHS`, which
+:class:`~handeye_cli.core.camera.CameraIntrinsics` checks), optional ``image_width``,
+``image_height``. ROS ``camera_info`` YAML: ``camera_matrix: {rows, cols, data}``,
 ``distortion_coefficients: {data}``, ``image_width``, ``image_height``.
 """
 

@@ -25,20 +25,21 @@ Conventions
 
 Method
 ------
-The undistorted normalised ray of every supersampled image position is computed
-once per camera and cached: Newton's method on the exact OpenCV distortion model on
-a grid every 4 pixels, Catmull-Rom interpolation in between (checked against the
-forward model; error ~1e-5 px), Newton again wherever that check fails. Each ray is
-intersected with the target plane through the homography ``[r1 r2 t]``. The texture
-is read from an area-averaged pyramid (two levels per octave, each aligned with level
-0), blending the two levels about half an octave coarser than the sample's footprint,
-each read as the box average of its texels over the footprint (a footprint of one
-texel or less reads level 0 alone, so magnified texels stay sharp squares). Samples
-are box-averaged to image pixels, composited over a background, lit, blurred with a
-Gaussian point spread and given sensor noise. Every filter is symmetric, so a
-point-symmetric feature such as a chessboard corner keeps its location; edges found
-by area land on their projection with no bias (mean < 0.001 px, single edges within
-~0.01-0.04 px, see tests/test_render.py).
+The undistorted normalised ray of every supersampled image position is computed once
+per camera and cached: Newton's method on the exact OpenCV distortion model
+(:func:`handeye_cli.core.projection.distort_with_jacobian`, the one implementation of
+the lens model, shared with the refinement) on a grid every 4 pixels, Catmull-Rom
+interpolation in between (checked against the forward model; error ~1e-5 px), Newton
+again wherever that check fails. Each ray is intersected with the target plane through
+the homography ``[r1 r2 t]``. The texture is read from an area-averaged pyramid (two
+levels per octave, each aligned with level 0), blending the two levels about half an
+octave coarser than the sample's footprint, each read as the box average of its texels
+over the footprint (a footprint of one texel or less reads level 0 alone, so magnified
+texels stay sharp squares). Samples are box-averaged to image pixels, composited over
+a background, lit, blurred with a Gaussian point spread and given sensor noise. Every
+filter is symmetric, so a point-symmetric feature such as a chessboard corner keeps
+its location; edges found by area land on their projection with no bias (mean < 0.001
+px, single edges within ~0.01-0.04 px, see tests/vision/test_render.py).
 
 The ray map of a camera (~45 MB at 1280 x 960, supersample 2) and the pyramid of a
 texture are cached, so the first view of a camera costs ~0.5 s more than the next
@@ -62,7 +63,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from handeye_cli.core.camera import DISTORTION_LENGTHS, distortion_lengths_text
 from handeye_cli.core.geometry import check_transform
+from handeye_cli.core.projection import distort, distort_with_jacobian, full_distortion, radial_factor
 
 __all__ = [
     "charuco_texture",
@@ -75,7 +78,6 @@ F32 = NDArray[np.float32]
 F64 = NDArray[np.float64]
 FArray = NDArray[np.floating[Any]]  # float32 or float64
 
-_DIST_SIZES = (0, 4, 5, 8, 12, 14)
 _COARSE_STEP_PX = 4  # image pixels between samples of the coarse ray grid
 _COARSE_PAD = 2  # coarse samples beyond each image border (cubic interpolation support)
 _CAMERA_CACHE: OrderedDict[tuple[Any, ...], _CameraRays] = OrderedDict()
@@ -128,13 +130,13 @@ def _check_dist_coeffs(dist_coeffs: ArrayLike | None) -> F64:
             f"Expected dist_coeffs with shape (n,), (1, n) or (n, 1), got {d.shape}"
         )
     d = d.ravel()
-    if d.size not in _DIST_SIZES:
+    if d.size not in DISTORTION_LENGTHS:
         raise ValueError(
-            f"Expected dist_coeffs with 0, 4, 5, 8, 12 or 14 elements, got {d.size}"
+            f"Expected dist_coeffs with {distortion_lengths_text()} elements, got {d.size}"
         )
     if not np.all(np.isfinite(d)):
         raise ValueError("dist_coeffs contains NaN or infinite values")
-    return np.concatenate([d, np.zeros(14 - d.size)])
+    return full_distortion(d)
 
 
 def _check_pair(value: Any, name: str, positive: bool) -> tuple[float, float]:
@@ -172,74 +174,6 @@ def _check_nonnegative(value: Any, name: str) -> float:
 # ------------------------------------------------------------ distortion model
 
 
-def _tilt_matrix(tau_x: float, tau_y: float) -> F64:
-    """OpenCV's tilted-sensor projection matrix (``computeTiltProjectionMatrix``)."""
-    cx, sx, cy, sy = math.cos(tau_x), math.sin(tau_x), math.cos(tau_y), math.sin(tau_y)
-    rot_x = np.array([[1.0, 0.0, 0.0], [0.0, cx, sx], [0.0, -sx, cx]])
-    rot_y = np.array([[cy, 0.0, -sy], [0.0, 1.0, 0.0], [sy, 0.0, cy]])
-    rot_xy = rot_y @ rot_x
-    proj_z = np.array(
-        [[rot_xy[2, 2], 0.0, -rot_xy[0, 2]], [0.0, rot_xy[2, 2], -rot_xy[1, 2]], [0.0, 0.0, 1.0]]
-    )
-    return proj_z @ rot_xy
-
-
-def _distort_with_jacobian(
-    x: FArray, y: FArray, d: FArray, jacobian: bool = True
-) -> tuple[FArray, ...]:
-    """Distorted normalised coordinates (and their 2x2 Jacobian) of undistorted ones.
-
-    ``d`` has length 14. Returns ``(xd, yd)`` or ``(xd, yd, j00, j01, j10, j11)`` with
-    ``j01 = d xd / d y``.
-    """
-    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4, tau_x, tau_y = d
-    r2 = x * x + y * y
-    num = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    rational = bool(k4 or k5 or k6)
-    if rational:
-        den = 1.0 + r2 * (k4 + r2 * (k5 + r2 * k6))
-        radial = num / den
-    else:
-        radial = num
-    xy = x * y
-    xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x) + s1 * r2 + s2 * r2 * r2
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy + s3 * r2 + s4 * r2 * r2
-    if jacobian:
-        dnum = k1 + r2 * (2.0 * k2 + 3.0 * k3 * r2)
-        if rational:
-            dden = k4 + r2 * (2.0 * k5 + 3.0 * k6 * r2)
-            dradial = (dnum - radial * dden) / den  # d radial / d r2
-        else:
-            dradial = dnum
-        prism_x = 2.0 * (s1 + 2.0 * s2 * r2)  # d(s1 r2 + s2 r2^2)/d r2, times 2
-        prism_y = 2.0 * (s3 + 2.0 * s4 * r2)
-        two_dr = 2.0 * dradial
-        j00 = radial + two_dr * x * x + 2.0 * p1 * y + 6.0 * p2 * x + prism_x * x
-        j01 = two_dr * xy + 2.0 * p1 * x + 2.0 * p2 * y + prism_x * y
-        j10 = two_dr * xy + 2.0 * p1 * x + 2.0 * p2 * y + prism_y * x
-        j11 = radial + two_dr * y * y + 6.0 * p1 * y + 2.0 * p2 * x + prism_y * y
-    if tau_x or tau_y:
-        m = _tilt_matrix(tau_x, tau_y)
-        v2 = m[2, 0] * xd + m[2, 1] * yd + m[2, 2]
-        xt = (m[0, 0] * xd + m[0, 1] * yd + m[0, 2]) / v2
-        yt = (m[1, 0] * xd + m[1, 1] * yd + m[1, 2]) / v2
-        if jacobian:
-            t00 = (m[0, 0] - xt * m[2, 0]) / v2
-            t01 = (m[0, 1] - xt * m[2, 1]) / v2
-            t10 = (m[1, 0] - yt * m[2, 0]) / v2
-            t11 = (m[1, 1] - yt * m[2, 1]) / v2
-            j00, j01, j10, j11 = (
-                t00 * j00 + t01 * j10,
-                t00 * j01 + t01 * j11,
-                t10 * j00 + t11 * j10,
-                t10 * j01 + t11 * j11,
-            )
-        xd, yd = xt, yt
-    if jacobian:
-        return xd, yd, j00, j01, j10, j11
-    return xd, yd
-
-
 def distort_normalised(xy_undistorted: ArrayLike, dist_coeffs: ArrayLike | None) -> F64:
     """Apply OpenCV's lens distortion to undistorted normalised image coordinates.
 
@@ -247,7 +181,7 @@ def distort_normalised(xy_undistorted: ArrayLike, dist_coeffs: ArrayLike | None)
     ----------
     xy_undistorted : array-like, shape (N, 2)
         ``(X / Z, Y / Z)`` of points in the camera frame.
-    dist_coeffs : array-like, length 0, 4, 5, 8, 12 or 14
+    dist_coeffs : array-like, length 0, 4, 5, 8, 12 or 14 (``DISTORTION_LENGTHS``), or None
         OpenCV distortion coefficients.
 
     Returns
@@ -260,7 +194,7 @@ def distort_normalised(xy_undistorted: ArrayLike, dist_coeffs: ArrayLike | None)
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"Expected xy_undistorted with shape (N, 2), got {pts.shape}")
     d = _check_dist_coeffs(dist_coeffs)
-    xd, yd = _distort_with_jacobian(pts[:, 0], pts[:, 1], d, jacobian=False)
+    xd, yd = distort(pts[:, 0], pts[:, 1], d)
     return np.stack([xd, yd], axis=1)
 
 
@@ -274,32 +208,30 @@ def _newton_undistort(
     """
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         for _ in range(iterations):
-            fx_, fy_, j00, j01, j10, j11 = _distort_with_jacobian(x, y, d)
+            fx_, fy_, j00, j01, j10, j11 = distort_with_jacobian(x, y, d)
             ex = fx_ - xd
             ey = fy_ - yd
             det = j00 * j11 - j01 * j10
             x = x - (j11 * ex - j01 * ey) / det
             y = y - (j00 * ey - j10 * ex) / det
         if not final_jacobian:
-            fx_, fy_ = _distort_with_jacobian(x, y, d, jacobian=False)
+            fx_, fy_ = distort(x, y, d)
             return x, y, np.hypot(fx_ - xd, fy_ - yd)
-        fx_, fy_, j00, j01, j10, j11 = _distort_with_jacobian(x, y, d)
+        fx_, fy_, j00, j01, j10, j11 = distort_with_jacobian(x, y, d)
         residual = np.hypot(fx_ - xd, fy_ - yd)
     return x, y, residual, j00, j01, j10, j11
 
 
 def _radial_monotonic(x: FArray, y: FArray, d: F64, samples: int = 32) -> NDArray[np.bool_]:
-    """True where the radial factor ``r * radial(r)`` increases from 0 to the point's radius.
+    """True where the radially distorted radius ``r * radial(r^2)`` increases from 0 to the point's radius.
 
     Rejects solutions on an outer branch of a radial model that folds back.
     """
-    k1, k2, _, _, k3, k4, k5, k6 = d[:8]
     r = np.hypot(x, y)
     t = np.linspace(0.0, 1.0, samples + 1)[:, None]
     rr = t * r[None, :]
-    r2 = rr * rr
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        g = rr * (1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1.0 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        g = rr * radial_factor(rr * rr, d)
         ok = np.all(np.diff(g, axis=0) > 0.0, axis=0) | (r == 0.0)
     return ok & np.isfinite(r)
 
@@ -382,7 +314,7 @@ class _CameraRays:
                 x64 = _upsample_coarse(x, region, g, cubic=True)
                 y64 = _upsample_coarse(y, region, g, cubic=True)
                 xf, yf = x64.astype(np.float32), y64.astype(np.float32)
-                ex, ey = _distort_with_jacobian(xf, yf, d32, jacobian=False)
+                ex, ey = distort(xf, yf, d32)
                 ex -= xd_f.astype(np.float32)
                 ey -= yd_f[b0:b1].astype(np.float32)
                 ok = _upsample_coarse(eroded, region, g) > 0.999
@@ -505,7 +437,7 @@ def undistorted_ray_map(
     Parameters
     ----------
     camera_matrix : (3, 3) K, no skew.
-    dist_coeffs : OpenCV distortion coefficients, length 0, 4, 5, 8, 12 or 14.
+    dist_coeffs : OpenCV distortion coefficients, length 0, 4, 5, 8, 12 or 14 (``DISTORTION_LENGTHS``).
     image_size : (width, height) in pixels.
     supersample : samples per pixel along each axis; sample ``(i, j)`` (column, row)
         sits at image coordinate ``((i + 1/2) / s - 1/2, (j + 1/2) / s - 1/2)``.

@@ -1,4 +1,4 @@
-"""Tests of handeye_cli.render: geometry exactness, detection accuracy, validation.
+"""Tests of handeye_cli.vision.render: geometry exactness, detection accuracy, validation.
 
 Two kinds of accuracy checks:
 

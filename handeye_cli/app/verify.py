@@ -100,47 +100,23 @@ def verify(
     matched to the images exactly as by handeye solve (same pose options). Exit status 1 when
     --max-rms-px is given and the overall RMS exceeds it.
     """
-    from handeye_cli.pipeline.verify import verify_session
-    from handeye_cli.report.html import (
-        check_overlay_dir,
-        overlay_images,
-        write_html_report,
-        write_overlays,
-        write_report_yaml,
-    )
+    from handeye_cli.report.verify_files import verify_files
 
     folds = parse_folds(cv_folds)
     if max_rms_px is not None and not (max_rms_px > 0 and math.isfinite(max_rms_px)):
         raise UsageError(f"--max-rms-px must be a positive number of pixels, got {max_rms_px}")
     _check_output_file(output, "-o")
     _check_output_file(report, "--report")
-    sv = verify_session(
-        result_file,
-        first,
-        robot_poses,
-        board,
-        camera,
-        max_rms_px,
-        folds,
+    done = verify_files(
+        result_file, first, robot_poses, board=board, camera=camera, max_rms_px=max_rms_px, cv_folds=folds,
+        pose_options=pose_options, output=output, overlays=overlays, report=report,
         progress=progress_reporter("detecting"),
-        outputs=[("-o", output), ("--report", report)],
-        pose_options=pose_options,
     )
-    if overlays is not None:
-        check_overlay_dir(overlays, sv.images_dir)
-    for line in summary_lines(sv):
+    for line in summary_lines(done.verification):
         click.echo(line)
-    drawn = overlay_images(sv) if (overlays is not None or report is not None) else None
-    if output is not None:
-        write_report_yaml(output, sv)
-        click.echo(f"wrote {output}")
-    if overlays is not None:
-        written = write_overlays(overlays, sv, drawn)
-        click.echo(f"wrote {len(written)} overlays to {overlays}")
-    if report is not None:
-        write_html_report(report, sv, drawn)
-        click.echo(f"wrote {report}")
-    if max_rms_px is not None and not sv.verification.passed:
+    for line in done.written:
+        click.echo(line)
+    if max_rms_px is not None and not done.verification.verification.passed:
         click.get_current_context().exit(1)
 
 

@@ -1,30 +1,22 @@
-"""``handeye verify --report/--overlays``: the HTML report's structure, the overlays, and Chromium's view of it."""
+"""``handeye verify --report``: the HTML page's structure, its escaping, and Chromium's view of it."""
 
 from __future__ import annotations
 
 import base64
 import shutil
 import subprocess
+from dataclasses import replace
 from html.parser import HTMLParser
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 import yaml
-from click.testing import CliRunner
 
-from handeye_cli.app.verify import verify
-from handeye_cli.io.board_file import load_board
-from handeye_cli.io.camera_file import load_camera
-from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.io.result_file import write_result
-from handeye_cli.pipeline.solve import solve_session
-from handeye_cli.report.html import BAD_CSS, CV_CSS, DETECTED_BGR, GOOD_CSS, error_magnification, nice_ticks
+from handeye_cli.report.html import render_html
+from handeye_cli.report.svg import BAD_CSS, CV_CSS, GOOD_CSS
 
-
-def run(*args: object):
-    return CliRunner().invoke(verify, [str(a) for a in args])
+from .conftest import run
 
 
 class Tree(HTMLParser):
@@ -63,57 +55,12 @@ class Tree(HTMLParser):
         ]
 
 
-@pytest.fixture(scope="module")
-def solved(tmp_path_factory, eye_in_hand_session) -> Path:
-    s = eye_in_hand_session
-    result = solve_session(
-        s / "images",
-        read_robot_csv(s / "robot.csv"),
-        load_board(s / "board.yaml"),
-        load_camera(s / "camera.yaml"),
-        "eye-in-hand",
-        jobs=2,
-    )
-    out = tmp_path_factory.mktemp("solved") / "handeye.yaml"
-    write_result(out, result)
-    return out
-
-
-@pytest.fixture(scope="module")
-def bad_result(tmp_path_factory, solved) -> Path:
-    """The solved result with its translation moved by 5 mm: every image fails."""
-    data = yaml.safe_load(solved.read_text())
-    m = np.array(data["transform"]["matrix"])
-    m[:3, 3] += [0.0, 0.005, 0.0]
-    data["transform"]["matrix"] = m.tolist()
-    out = tmp_path_factory.mktemp("bad") / "bad.yaml"
-    out.write_text(yaml.safe_dump(data))
-    return out
-
-
-@pytest.fixture(scope="module")
-def report_run(tmp_path_factory, solved, eye_in_hand_session):
-    out = tmp_path_factory.mktemp("report")
-    res = run(
-        solved,
-        eye_in_hand_session,
-        "--cv",
-        "5",
-        "--report",
-        out / "report.html",
-        "--overlays",
-        out / "overlays",
-        "-o",
-        out / "report.yaml",
-    )
-    assert res.exit_code == 0, res.output + res.stderr
-    return out, res
-
-
 def test_html_report_is_self_contained_with_every_plot(report_run):
     out, res = report_run
     assert f"wrote {out / 'report.html'}" in res.output
     text = (out / "report.html").read_text(encoding="utf-8")
+    assert text.startswith("<!DOCTYPE html>\n") and text.endswith("</body></html>")
+    assert "$" not in text  # every placeholder of the template was filled
     tree = Tree()
     tree.feed(text)
     ids = {a.get("id") for _, a, _ in tree.tags}
@@ -155,6 +102,8 @@ def test_html_report_is_self_contained_with_every_plot(report_run):
     assert not tree.find("script") and not tree.find("link")
     verdict = tree.find("div", "verdict")[0]
     assert "pass" in verdict["class"].split()
+    # Cross-validation adds a column to the per-image table; no skipped images, no skipped list.
+    assert "CV RMS px" in text and 'id="skipped"' not in text
 
 
 def test_failing_images_are_red_in_every_view(tmp_path, bad_result, eye_in_hand_session):
@@ -169,30 +118,23 @@ def test_failing_images_are_red_in_every_view(tmp_path, bad_result, eye_in_hand_
     assert len(tree.find("tr", "bad")) == 10 and len(tree.find("figure", "bad")) == 10
 
 
-def test_overlays_show_detected_corners_and_vectors(report_run, eye_in_hand_session):
-    out, res = report_run
-    files = sorted((out / "overlays").glob("*_overlay.png"))
-    assert [f.name for f in files] == [f"{k:03d}_overlay.png" for k in range(10)]
-    assert "wrote 10 overlays" in res.output
-    src = cv2.imread(str(eye_in_hand_session / "images" / "000.png"), cv2.IMREAD_COLOR)
-    ov = cv2.imread(str(files[0]), cv2.IMREAD_COLOR)
-    assert ov.shape == src.shape
-    # The source is grey; the overlay has the detected-corner green on it.
-    green = np.all(np.abs(ov.astype(int) - np.array(DETECTED_BGR)) < 40, axis=2)
-    assert green.sum() > 200
-    assert np.mean(np.any(ov != src, axis=2)) > 0.02
-
-
-def test_magnification_is_a_round_number_that_makes_errors_visible():
-    class C:  # stand-in with errors_px only: error_magnification reads nothing else
-        def __init__(self, e):
-            self.errors_px = np.asarray(e)
-
-    m = error_magnification([C([0.2, 0.3, 0.4]), C([0.25])], 960)
-    assert m in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
-    assert 10 <= m * 0.4 <= 60  # the 90th-percentile error drawn at ~24 px (2.5% of 960)
-    assert error_magnification([C([30.0])], 960) == 1.0
-    assert nice_ticks(0.83) == [0, 0.2, 0.4, 0.6, 0.8, 1.0]
+def test_strings_from_the_user_are_escaped(verified):
+    """Image names, skip reasons and the result's method cannot inject markup into the page."""
+    evil = '<b id="x">&"'
+    v = verified.verification
+    images = [replace(c, name=f"{evil}{k}.png") for k, c in enumerate(v.images)]
+    res = replace(v.result, method=evil)
+    v = replace(v, images=images, result=res, skipped={f"{evil}.png": evil}, cross_validation=None)
+    text = render_html(replace(verified, verification=v), overlays={})
+    tree = Tree()
+    tree.feed(text)
+    assert all(a.get("id") != "x" for a in tree.find("b"))  # the summary's own <b> only
+    assert "&lt;b id=&quot;x&quot;&gt;&amp;&quot;" in text
+    assert len(tree.find("li", inside=None)) == 1 + len(v.notes) and 'id="skipped"' in text
+    # Anchors keep only characters safe in an id; each bar still links to its row's image.
+    anchors = {a["href"] for a in tree.find("a", inside="plot-per-image")}
+    assert len(anchors) == 10 and all(set(h[1:]) <= set("img-_.0123456789abcdefghijklmnopqrstuvwxyz") for h in anchors)
+    assert not tree.find("figure")  # no overlays given: none embedded
 
 
 def chromium() -> str:

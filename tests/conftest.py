@@ -59,6 +59,25 @@ def eye_to_hand_session(tmp_path_factory) -> Path:
     return make_session(tmp_path_factory, "eye-to-hand", seed=4)
 
 
+def solve_to_file(session: Path, out: Path, setup: str) -> Path:
+    """Solve a session folder with the API's defaults and write the result file to ``out``."""
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.camera_file import load_camera
+    from handeye_cli.io.result_file import write_result
+    from handeye_cli.pipeline.solve import solve_session
+
+    result = solve_session(session / "images", session / "robot.csv", load_board(session / "board.yaml"),
+                           load_camera(session / "camera.yaml"), setup, jobs=2)
+    write_result(out, result)
+    return out
+
+
+@pytest.fixture(scope="session")
+def solved_eye_in_hand(tmp_path_factory, eye_in_hand_session) -> Path:
+    """The result file of the shared eye-in-hand session, solved once (written outside the session)."""
+    return solve_to_file(eye_in_hand_session, tmp_path_factory.mktemp("solved") / "handeye.yaml", "eye-in-hand")
+
+
 @pytest.fixture
 def session_copy(tmp_path, eye_in_hand_session) -> Path:
     """A private copy of the eye-in-hand session that a test may change."""

@@ -5,7 +5,7 @@ from handeye_cli.core.geometry import transform_difference
 from handeye_cli.core.refine import RefineProblem, refine_chain
 from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
 
-from .synthetic import perturbed, synthetic
+from ..synthetic import perturbed, synthetic
 
 
 def problem_of(obs):

@@ -5,7 +5,7 @@ from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import invert_transform
 from handeye_cli.vision import opencv_methods
 
-from .conftest import random_transform
+from ..conftest import random_transform
 
 
 @pytest.mark.parametrize("method", opencv_methods.METHODS)

@@ -28,7 +28,7 @@ from handeye_cli.pipeline.simulate import default_rig, simulate_poses, simulate_
 from handeye_cli.pipeline.solve import solve_observations
 from handeye_cli.vision.detect import estimate_target2cam
 
-from .conftest import shared_session
+from ..conftest import shared_session
 
 BOARD = Chessboard(9, 6, 0.03)
 

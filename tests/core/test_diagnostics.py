@@ -8,7 +8,7 @@ from handeye_cli.core.geometry import invert_transform, pose_rotvec_from_transfo
 from handeye_cli.pipeline.observe import board_outer_corners
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
 
-from .synthetic import synthetic
+from ..synthetic import synthetic
 
 
 def test_planted_bad_poses_are_found_and_nothing_else(rng):

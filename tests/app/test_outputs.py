@@ -15,7 +15,7 @@ from click.testing import CliRunner
 
 from handeye_cli.app.cli import main
 
-from .conftest import one_line_error
+from ..conftest import one_line_error
 
 
 def _digests(folder: Path) -> dict[str, str]:

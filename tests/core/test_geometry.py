@@ -3,7 +3,7 @@ import pytest
 
 from handeye_cli.core import geometry as g
 
-from .conftest import random_transform
+from ..conftest import random_transform
 
 
 def test_invert_transform_round_trip(rng):

@@ -28,7 +28,7 @@ from handeye_cli.core.timesync import (
 from handeye_cli.io.session import session_image_times
 from handeye_cli.io.timestamps import image_times_from_regex
 
-from .conftest import random_transform
+from ..conftest import random_transform
 
 
 def _track_from(fn, t0: float, t1: float, period: float = 0.008, with_speed: bool = False) -> PoseTrack:

@@ -14,16 +14,12 @@ from click.testing import CliRunner
 from handeye_cli.app.verify import verify
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.geometry import invert_transform, transform_from_pose_rotvec
-from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
-from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.io.result_file import write_result
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses, write_session
-from handeye_cli.pipeline.solve import solve_session
 from handeye_cli.pipeline.verify import board_plane_errors_m, check_folds, motion_residuals, verify_session
 from handeye_cli.vision.detect import project_points
 
-from .conftest import load_truth, random_transform
+from ..conftest import load_truth, random_transform, solve_to_file
 
 
 def run(*args: object):
@@ -40,23 +36,9 @@ def one_error_line(res) -> str:
     return lines[0]
 
 
-def solve_to_file(session: Path, out: Path, setup: str) -> Path:
-    result = solve_session(
-        session / "images",
-        read_robot_csv(session / "robot.csv"),
-        load_board(session / "board.yaml"),
-        load_camera(session / "camera.yaml"),
-        setup,
-        jobs=2,
-    )
-    write_result(out, result)
-    return out
-
-
-@pytest.fixture(scope="module")
-def solved(tmp_path_factory, eye_in_hand_session) -> Path:
-    """The result of solving the shared eye-in-hand session (written outside the session)."""
-    return solve_to_file(eye_in_hand_session, tmp_path_factory.mktemp("solved") / "handeye.yaml", "eye-in-hand")
+@pytest.fixture
+def solved(solved_eye_in_hand) -> Path:
+    return solved_eye_in_hand
 
 
 @pytest.fixture(scope="module")

@@ -31,7 +31,7 @@ from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
 from handeye_cli.io.export import FORMATS, export_transform
 from handeye_cli.io.result_file import load_result_mapping, transform_block
 
-from .conftest import one_line_error, random_transform
+from ..conftest import one_line_error, random_transform
 
 TOL = 1e-9  # the round-trip bound; floats are written with repr, so ~1e-16 is typical
 

@@ -34,7 +34,7 @@ from handeye_cli.vision.board_check import check_image
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam
 from handeye_cli.vision.render import render_view
 
-from .conftest import one_line_error
+from ..conftest import one_line_error
 
 BOARD = CharucoBoard(8, 6, 0.030, 0.022, DictionarySpec(name="DICT_5X5_100"))
 

@@ -16,7 +16,7 @@ from click.testing import CliRunner
 from handeye_cli.app.cli import main
 from handeye_cli.core.geometry import transform_difference
 
-from .conftest import load_truth, one_line_error
+from ..conftest import load_truth, one_line_error
 
 
 def run(*args: str) -> "CliRunner.invoke":

@@ -18,7 +18,7 @@ from handeye_cli.io.camera_file import load_camera
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses, write_session
 from handeye_cli.vision.intrinsics import coverage_grid, coverage_warnings
 
-from .conftest import one_line_error, shared_session
+from ..conftest import one_line_error, shared_session
 
 
 def run(*args) -> CliRunner.invoke:

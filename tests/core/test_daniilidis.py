@@ -5,7 +5,7 @@ import pytest
 from handeye_cli.core import daniilidis as dq
 from handeye_cli.core.geometry import invert_transform, transform_difference, transform_from_rotation_translation
 
-from .conftest import random_transform
+from ..conftest import random_transform
 
 
 def chain(rng, n, setup, noise_rot=0.0, noise_trans=0.0):

@@ -102,8 +102,13 @@ def main() -> None:
         for seed in range(args.seeds):
             path = session(cache, setup, seed, args.poses, size, images)
             truth = np.array(yaml.safe_load((path / "ground_truth.yaml").read_text())["transform"]["matrix"])
-            obs = gather_observations(path / "images", read_robot_csv(path / "robot.csv"), load_board(path / "board.yaml"),
-                                      load_camera(path / "camera.yaml"), setup)
+            obs = gather_observations(
+                path / "images",
+                read_robot_csv(path / "robot.csv"),
+                load_board(path / "board.yaml"),
+                load_camera(path / "camera.yaml"),
+                setup,
+            )
             for cond, o in conditions(obs, np.random.default_rng(seed)).items():
                 bucket = results.setdefault(f"{images} images, {setup}", {}).setdefault(cond, {m: [] for m in methods})
                 t0 = time.perf_counter()
@@ -143,13 +148,17 @@ def main() -> None:
             for m in methods:
                 if m in med:
                     print(f"  {m:<22} {med[m][0]:8.4f} mm {med[m][1]:8.5f} deg")
-            print(f"  ratio translation {med['handeye'][0] / best_t:.2f} (best OpenCV: {best_t_name}), "
-                  f"rotation {med['handeye'][1] / best_r:.2f} (best OpenCV: {best_r_name})")
+            print(
+                f"  ratio translation {med['handeye'][0] / best_t:.2f} (best OpenCV: {best_t_name}), "
+                f"rotation {med['handeye'][1] / best_r:.2f} (best OpenCV: {best_r_name})"
+            )
             # paired: in how many seeds handeye beats that method on the same detections
             wins_t = sum(h[0] < o[0] for h, o in zip(per["handeye"], per[best_t_name]))
             wins_r = sum(h[1] < o[1] for h, o in zip(per["handeye"], per[best_r_name]))
-            print(f"  seeds where handeye is closer to the truth: translation {wins_t}/{len(per['handeye'])} "
-                  f"(vs {best_t_name}), rotation {wins_r}/{len(per['handeye'])} (vs {best_r_name})")
+            print(
+                f"  seeds where handeye is closer to the truth: translation {wins_t}/{len(per['handeye'])} "
+                f"(vs {best_t_name}), rotation {wins_r}/{len(per['handeye'])} (vs {best_r_name})"
+            )
             rows = sigma_check.get((setup, cond), [])
             if rows:
                 err = np.array([r[0] for r in rows])
@@ -158,11 +167,15 @@ def main() -> None:
                 st_t = np.sqrt(np.mean(sig[:, :3] ** 2))
                 obs_r = np.sqrt(np.mean(err[:, 3:] ** 2))
                 st_r = np.sqrt(np.mean(sig[:, 3:] ** 2))
-                print(f"  stated / observed 1-sigma: translation {st_t * 1000:.4f} / {obs_t * 1000:.4f} mm "
-                      f"(ratio {st_t / obs_t:.2f}), rotation {np.rad2deg(st_r):.5f} / {np.rad2deg(obs_r):.5f} deg "
-                      f"(ratio {st_r / obs_r:.2f})")
-    print("\nsolve time per session (ms, median): " + ", ".join(
-        f"{m} {1000 * np.median(v):.1f}" for m, v in times.items()))
+                print(
+                    f"  stated / observed 1-sigma: translation {st_t * 1000:.4f} / {obs_t * 1000:.4f} mm "
+                    f"(ratio {st_t / obs_t:.2f}), rotation {np.rad2deg(st_r):.5f} / {np.rad2deg(obs_r):.5f} deg "
+                    f"(ratio {st_r / obs_r:.2f})"
+                )
+    print(
+        "\nsolve time per session (ms, median): "
+        + ", ".join(f"{m} {1000 * np.median(v):.1f}" for m, v in times.items())
+    )
 
 
 if __name__ == "__main__":

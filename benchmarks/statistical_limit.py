@@ -46,11 +46,21 @@ def observations(setup: str, seed: int, args: argparse.Namespace) -> tuple[Obser
     for k, target2cam in enumerate(sim.target2cam):
         pc = pts @ target2cam[:3, :3].T + target2cam[:3, 3]
         uv = project_camera_points(pc, rig.camera.camera_matrix, rig.camera.dist_coeffs)
-        det = Detection(f"{k:03d}.png", (960, 720), np.arange(len(pts)), uv + rng.normal(scale=args.pixel_sigma, size=uv.shape), pts)
+        det = Detection(
+            f"{k:03d}.png", (960, 720), np.arange(len(pts)), uv + rng.normal(scale=args.pixel_sigma, size=uv.shape), pts
+        )
         dets.append(det)
         poses.append(estimate_target2cam(det, rig.camera))
-    obs = Observations(setup, [d.image for d in dets], dets, sim.gripper2base_reported,
-                       np.array([p for p, _ in poses]), [r for _, r in poses], rig.camera, {})
+    obs = Observations(
+        setup,
+        [d.image for d in dets],
+        dets,
+        sim.gripper2base_reported,
+        np.array([p for p, _ in poses]),
+        [r for _, r in poses],
+        rig.camera,
+        {},
+    )
     return obs, rig.cam2hand
 
 
@@ -62,8 +72,10 @@ def main() -> None:
     ap.add_argument("--robot-mm", type=float, default=0.1)
     ap.add_argument("--robot-deg", type=float, default=0.01)
     args = ap.parse_args()
-    print(f"{args.seeds} seeds, {args.poses} poses, 960x720, corners {args.pixel_sigma} px, "
-          f"robot {args.robot_mm} mm / {args.robot_deg} deg per axis")
+    print(
+        f"{args.seeds} seeds, {args.poses} poses, 960x720, corners {args.pixel_sigma} px, "
+        f"robot {args.robot_mm} mm / {args.robot_deg} deg per axis"
+    )
     for setup in ("eye-in-hand", "eye-to-hand"):
         errs: dict[str, list[tuple[float, float]]] = {}
         bound = []
@@ -74,7 +86,9 @@ def main() -> None:
             bound.append((np.linalg.norm(res.transform_sigma[:3]), np.linalg.norm(res.transform_sigma[3:])))
             for m in METHODS:
                 try:
-                    errs.setdefault(m, []).append(transform_difference(closed_form(m, obs.hand2world, obs.target2cam)[0], truth))
+                    errs.setdefault(m, []).append(
+                        transform_difference(closed_form(m, obs.hand2world, obs.target2cam)[0], truth)
+                    )
                 except SolveError:
                     errs.setdefault(m, []).append((np.inf, np.inf))
         rms = {m: np.sqrt(np.mean(np.array(v) ** 2, axis=0)) for m, v in errs.items()}
@@ -82,17 +96,23 @@ def main() -> None:
         limit = np.sqrt(np.mean(np.array(bound) ** 2, axis=0))
         print(f"\n{setup}: RMS of the error norm (median in brackets)")
         for m in errs:
-            print(f"  {m:<18} {1000 * rms[m][0]:7.4f} mm ({1000 * med[m][0]:.4f})  "
-                  f"{np.rad2deg(rms[m][1]):8.5f} deg ({np.rad2deg(med[m][1]):.5f})")
+            print(
+                f"  {m:<18} {1000 * rms[m][0]:7.4f} mm ({1000 * med[m][0]:.4f})  "
+                f"{np.rad2deg(rms[m][1]):8.5f} deg ({np.rad2deg(med[m][1]):.5f})"
+            )
         print(f"  {'Cramer-Rao bound':<18} {1000 * limit[0]:7.4f} mm           {np.rad2deg(limit[1]):8.5f} deg")
         best_t = min(METHODS, key=lambda m: rms[m][0])
         best_r = min(METHODS, key=lambda m: rms[m][1])
-        print(f"  limit / best OpenCV (RMS): translation {limit[0] / rms[best_t][0]:.2f} ({best_t}), "
-              f"rotation {limit[1] / rms[best_r][1]:.2f} ({best_r})")
+        print(
+            f"  limit / best OpenCV (RMS): translation {limit[0] / rms[best_t][0]:.2f} ({best_t}), "
+            f"rotation {limit[1] / rms[best_r][1]:.2f} ({best_r})"
+        )
         best_t = min(METHODS, key=lambda m: med[m][0])
         best_r = min(METHODS, key=lambda m: med[m][1])
-        print(f"  handeye / best OpenCV (median): translation {med['handeye'][0] / med[best_t][0]:.2f} ({best_t}), "
-              f"rotation {med['handeye'][1] / med[best_r][1]:.2f} ({best_r})")
+        print(
+            f"  handeye / best OpenCV (median): translation {med['handeye'][0] / med[best_t][0]:.2f} ({best_t}), "
+            f"rotation {med['handeye'][1] / med[best_r][1]:.2f} ({best_r})"
+        )
 
 
 if __name__ == "__main__":

@@ -34,13 +34,23 @@ def synthetic(rng: np.random.Generator, setup: str = "eye-in-hand", n: int = 20,
     dets = []
     for k, target2cam in enumerate(sim.target2cam):
         pc = (target2cam[:3, :3] @ pts.T).T + target2cam[:3, 3]
-        uv = project_camera_points(pc, cam.camera_matrix, cam.dist_coeffs) + rng.normal(scale=sigmas[k], size=(len(pts), 2))
+        uv = project_camera_points(pc, cam.camera_matrix, cam.dist_coeffs) + rng.normal(
+            scale=sigmas[k], size=(len(pts), 2)
+        )
         dets.append(Detection(f"{k:03d}.png", cam.image_size, np.arange(len(pts)), uv, pts))
     from handeye_cli.vision.detect import estimate_target2cam
 
     poses = [estimate_target2cam(d, cam) for d in dets]
-    obs = Observations(setup, [d.image for d in dets], dets, sim.gripper2base_reported,
-                       np.array([p for p, _ in poses]), [r for _, r in poses], cam, {})
+    obs = Observations(
+        setup,
+        [d.image for d in dets],
+        dets,
+        sim.gripper2base_reported,
+        np.array([p for p, _ in poses]),
+        [r for _, r in poses],
+        cam,
+        {},
+    )
     return Synthetic(obs, rig.cam2hand, rig.target2world, sorted(sim.bad_poses))
 
 

@@ -27,19 +27,53 @@ def _image_size(value: str) -> tuple[int, int]:
 @click.option("--poses", "n_poses", type=click.IntRange(min=3), default=20, show_default=True, help="Number of images.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--image-size", default="1280x960", show_default=True, help="WIDTHxHEIGHT in pixels.")
-@click.option("--robot-noise-mm", type=click.FloatRange(min=0), default=0.1, show_default=True, help="1-sigma per axis.")
-@click.option("--robot-noise-deg", type=click.FloatRange(min=0), default=0.01, show_default=True, help="1-sigma per axis.")
-@click.option("--bad-poses", type=click.IntRange(min=0), default=0, show_default=True, help="Robot poses to make grossly wrong (4-8 mm, 1.5-3 deg).")
-@click.option("--blur-px", type=click.FloatRange(min=0), default=0.6, show_default=True,
-              help="Optical blur, 1-sigma of the point spread in pixels.")
-@click.option("--sensor-noise", type=click.FloatRange(min=0), default=2.0, show_default=True,
-              help="Sensor noise, 1-sigma in grey levels of 255 (8 with --blur-px 1 is about as noisy as good real images).")
-@click.option("--board", type=click.Path(path_type=Path), help="Board file (default: ChArUco 10x7, 30 mm, DICT_5X5_100).")
-@click.option("--jobs", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Render processes; 0 = all cores.")
+@click.option(
+    "--robot-noise-mm", type=click.FloatRange(min=0), default=0.1, show_default=True, help="1-sigma per axis."
+)
+@click.option(
+    "--robot-noise-deg", type=click.FloatRange(min=0), default=0.01, show_default=True, help="1-sigma per axis."
+)
+@click.option(
+    "--bad-poses",
+    type=click.IntRange(min=0),
+    default=0,
+    show_default=True,
+    help="Robot poses to make grossly wrong (4-8 mm, 1.5-3 deg).",
+)
+@click.option(
+    "--blur-px",
+    type=click.FloatRange(min=0),
+    default=0.6,
+    show_default=True,
+    help="Optical blur, 1-sigma of the point spread in pixels.",
+)
+@click.option(
+    "--sensor-noise",
+    type=click.FloatRange(min=0),
+    default=2.0,
+    show_default=True,
+    help="Sensor noise, 1-sigma in grey levels of 255 (8 with --blur-px 1 is about as noisy as good real images).",
+)
+@click.option(
+    "--board", type=click.Path(path_type=Path), help="Board file (default: ChArUco 10x7, 30 mm, DICT_5X5_100)."
+)
+@click.option(
+    "--jobs", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Render processes; 0 = all cores."
+)
 @handle_errors
 def simulate(
-    out_dir: Path, setup: str, n_poses: int, seed: int, image_size: str, robot_noise_mm: float,
-    robot_noise_deg: float, bad_poses: int, blur_px: float, sensor_noise: float, board: Path | None, jobs: int,
+    out_dir: Path,
+    setup: str,
+    n_poses: int,
+    seed: int,
+    image_size: str,
+    robot_noise_mm: float,
+    robot_noise_deg: float,
+    bad_poses: int,
+    blur_px: float,
+    sensor_noise: float,
+    board: Path | None,
+    jobs: int,
 ) -> None:
     """Render a photo-like calibration session of a virtual rig, with its ground truth.
 
@@ -54,8 +88,16 @@ def simulate(
         raise UsageError(f"{out_dir} exists and is not empty: choose a new folder")
     board_obj = load_board(board) if board else None
     sim = simulate_session(
-        out_dir, setup=setup, n_poses=n_poses, seed=seed, image_size=size, robot_noise_mm=robot_noise_mm,
-        robot_noise_deg=robot_noise_deg, bad_poses=bad_poses, board=board_obj, jobs=jobs or None,
+        out_dir,
+        setup=setup,
+        n_poses=n_poses,
+        seed=seed,
+        image_size=size,
+        robot_noise_mm=robot_noise_mm,
+        robot_noise_deg=robot_noise_deg,
+        bad_poses=bad_poses,
+        board=board_obj,
+        jobs=jobs or None,
         quality=ImageQuality(blur_px=blur_px, sensor_noise=sensor_noise),
     )
     click.echo(f"wrote {n_poses} images ({size[0]}x{size[1]}, {setup}) and ground_truth.yaml to {out_dir}")

@@ -20,24 +20,53 @@ from handeye_cli.pipeline.poses import PoseSourceOptions
 @click.argument("first", metavar="SESSION_DIR | IMAGES_DIR", type=click.Path(path_type=Path))
 @click.argument("robot_poses", metavar="[ROBOT_POSES]", required=False, type=click.Path(path_type=Path))
 @click.option("--board", type=click.Path(path_type=Path), help="Board file (default: board.yaml in the session).")
-@click.option("--camera", type=click.Path(path_type=Path), help="Camera intrinsics file (default: camera.yaml, else calibrate from the images).")
+@click.option(
+    "--camera",
+    type=click.Path(path_type=Path),
+    help="Camera intrinsics file (default: camera.yaml, else calibrate from the images).",
+)
 @click.option("--setup", type=click.Choice(SETUPS), help="Default: what session.yaml says, else eye-in-hand.")
-@click.option("-o", "--output", type=click.Path(path_type=Path), help="Result file (default: handeye.yaml in the session folder).")
-@click.option("--jobs", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Detection threads; 0 = all cores.")
-@click.option("--method", type=click.Choice(("daniilidis",) + OPENCV_METHODS + ("all",)), default="daniilidis", show_default=True,
-              help="Closed-form solver: ours (daniilidis) or OpenCV's, for comparison; 'all' prints a table and writes the default.")
+@click.option(
+    "-o", "--output", type=click.Path(path_type=Path), help="Result file (default: handeye.yaml in the session folder)."
+)
+@click.option(
+    "--jobs", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Detection threads; 0 = all cores."
+)
+@click.option(
+    "--method",
+    type=click.Choice(("daniilidis",) + OPENCV_METHODS + ("all",)),
+    default="daniilidis",
+    show_default=True,
+    help="Closed-form solver: ours (daniilidis) or OpenCV's, for comparison; "
+    "'all' prints a table and writes the default.",
+)
 @click.option("--keep-all", is_flag=True, help="Keep every image: no search for bad poses.")
 @click.option("--no-refine", is_flag=True, help="Write the closed-form result without refining it.")
-@click.option("--refine-intrinsics", type=click.Choice(("focal", "pinhole", "all")), is_flag=False, flag_value="all",
-              default=None, help="Also refine the intrinsics: focal (fx, fy), pinhole (fx, fy, cx, cy) or all "
-              "(with the distortion; the default when no value is given).")
-@click.option("--fixed-intrinsics", is_flag=True,
-              help="Never change the camera file's intrinsics (by default fx, fy are refined when the robot "
-              "motions say they are off by more than 3 sigma and 0.05%, with a warning).")
-@click.option("--robot-sigma-mm", type=click.FloatRange(min=1e-6),
-              help="Robot position error, 1-sigma per axis, for the refinement (default: estimated from the data).")
-@click.option("--robot-sigma-deg", type=click.FloatRange(min=1e-7),
-              help="Robot orientation error, 1-sigma per axis (default: estimated from the data).")
+@click.option(
+    "--refine-intrinsics",
+    type=click.Choice(("focal", "pinhole", "all")),
+    is_flag=False,
+    flag_value="all",
+    default=None,
+    help="Also refine the intrinsics: focal (fx, fy), pinhole (fx, fy, cx, cy) or all "
+    "(with the distortion; the default when no value is given).",
+)
+@click.option(
+    "--fixed-intrinsics",
+    is_flag=True,
+    help="Never change the camera file's intrinsics (by default fx, fy are refined when the robot "
+    "motions say they are off by more than 3 sigma and 0.05%, with a warning).",
+)
+@click.option(
+    "--robot-sigma-mm",
+    type=click.FloatRange(min=1e-6),
+    help="Robot position error, 1-sigma per axis, for the refinement (default: estimated from the data).",
+)
+@click.option(
+    "--robot-sigma-deg",
+    type=click.FloatRange(min=1e-7),
+    help="Robot orientation error, 1-sigma per axis (default: estimated from the data).",
+)
 @click.option("--skip-checks", is_flag=True, help="Do not refuse data that fit a convention mistake far better.")
 @pose_source_options
 @handle_errors
@@ -70,13 +99,26 @@ def solve(
     from handeye_cli.pipeline.solve import SolveOptions
 
     options = SolveOptions(
-        method="daniilidis" if method == "all" else method, keep_all=keep_all, refine=not no_refine,
-        refine_intrinsics=refine_intrinsics or False, robot_sigma_mm=robot_sigma_mm, robot_sigma_deg=robot_sigma_deg,
-        check_conventions=not skip_checks, check_focal_length=not fixed_intrinsics,
+        method="daniilidis" if method == "all" else method,
+        keep_all=keep_all,
+        refine=not no_refine,
+        refine_intrinsics=refine_intrinsics or False,
+        robot_sigma_mm=robot_sigma_mm,
+        robot_sigma_deg=robot_sigma_deg,
+        check_conventions=not skip_checks,
+        check_focal_length=not fixed_intrinsics,
     )
     solved = solve_files(
-        first, robot_poses, board=board, camera=camera, setup=setup, output=output, options=options,
-        pose_options=pose_options, compare_all=method == "all", jobs=jobs or None,
+        first,
+        robot_poses,
+        board=board,
+        camera=camera,
+        setup=setup,
+        output=output,
+        options=options,
+        pose_options=pose_options,
+        compare_all=method == "all",
+        jobs=jobs or None,
         progress=progress_reporter("detecting"),
     )
     result = solved.result
@@ -85,14 +127,18 @@ def solve(
     if solved.methods:
         click.echo("")
         click.echo(f"methods on the same {len(result.images_used)} images ({result.transform_name}):")
-        click.echo(f"  {'method':<20} {'x mm':>9} {'y mm':>9} {'z mm':>9} {'rotvec deg (x, y, z)':>27} "
-                   f"{'reproj px':>9} {'scatter mm':>10} {'scatter deg':>11} {'ms':>7}")
+        click.echo(
+            f"  {'method':<20} {'x mm':>9} {'y mm':>9} {'z mm':>9} {'rotvec deg (x, y, z)':>27} "
+            f"{'reproj px':>9} {'scatter mm':>10} {'scatter deg':>11} {'ms':>7}"
+        )
         for row in solved.methods:
             t = row.transform[:3, 3] * 1000
             rv = np.rad2deg(rotvec_from_rotation(row.transform[:3, :3]))
-            click.echo(f"  {row.method:<20} {t[0]:9.3f} {t[1]:9.3f} {t[2]:9.3f} {rv[0]:9.4f}{rv[1]:9.4f}{rv[2]:9.4f} "
-                       f"{row.reprojection_rms_px:9.3f} {row.target_scatter_translation_mm:10.3f} "
-                       f"{row.target_scatter_rotation_deg:11.4f} {row.seconds * 1000:7.1f}")
+            click.echo(
+                f"  {row.method:<20} {t[0]:9.3f} {t[1]:9.3f} {t[2]:9.3f} {rv[0]:9.4f}{rv[1]:9.4f}{rv[2]:9.4f} "
+                f"{row.reprojection_rms_px:9.3f} {row.target_scatter_translation_mm:10.3f} "
+                f"{row.target_scatter_rotation_deg:11.4f} {row.seconds * 1000:7.1f}"
+            )
         click.echo(f"  written: {result.method}")
     click.echo(f"wrote {solved.output}")
 
@@ -141,12 +187,11 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
                 "and 0.05%)"
             )
     fig = result.summary_figures()
-    lines.append(
-        f"motions: {result.motions_used} used, {result.motions_dropped} left out (rotation near 0 or 180 deg)"
-    )
+    lines.append(f"motions: {result.motions_used} used, {result.motions_dropped} left out (rotation near 0 or 180 deg)")
     lines.append(
         f"residuals: reprojection RMS {fig['reprojection_rms_px']:.3f} px (max {fig['reprojection_max_px']:.3f} px); "
-        f"target scatter {fig['target_scatter_translation_mm']:.3f} mm, {fig['target_scatter_rotation_deg']:.4f} deg RMS"
+        f"target scatter {fig['target_scatter_translation_mm']:.3f} mm, "
+        f"{fig['target_scatter_rotation_deg']:.4f} deg RMS"
     )
     worst = sorted(zip(result.images_used, result.residuals), key=lambda p: -p[1].reprojection_rms_px)[:3]
     lines.append("worst images: " + ", ".join(f"{n} {r.reprojection_rms_px:.2f} px" for n, r in worst))

@@ -5,9 +5,9 @@ the board as OpenCV draws it (``CharucoBoard.generateImage``), x to the right al
 the board's columns (``squares_x``), y down along its rows, z into the board
 (right-handed). Object points are in metres with z = 0.
 
-A board is a frozen dataclass (numpy only); :func:`handeye_cli.vision.board.cv_dictionary` and
-:func:`handeye_cli.vision.board.cv_charuco_board` build the OpenCV objects it stands for. Reading and writing board files is in
-:mod:`handeye_cli.io.board_file`.
+A board is a frozen dataclass (numpy only); :func:`handeye_cli.vision.board.cv_dictionary`
+and :func:`handeye_cli.vision.board.cv_charuco_board` build the OpenCV objects it stands
+for. Reading and writing board files is in :mod:`handeye_cli.io.board_file`.
 """
 
 from __future__ import annotations
@@ -41,10 +41,7 @@ class DictionarySpec:
             return self.name
         if self.file:
             return f"file {self.file}"
-        return (
-            f"generated ({self.generate_markers} markers, {self.generate_bits} bits, "
-            f"seed {self.generate_seed})"
-        )
+        return f"generated ({self.generate_markers} markers, {self.generate_bits} bits, seed {self.generate_seed})"
 
 
 @dataclass(frozen=True)
@@ -146,9 +143,3 @@ class Chessboard:
 
 
 Board = CharucoBoard | Chessboard
-
-
-
-
-
-

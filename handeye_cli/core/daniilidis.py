@@ -67,7 +67,7 @@ class DaniilidisSolution:
 
 def motions_from_poses(
     hand2world: ArrayLike, target2cam: ArrayLike, pairs: ArrayLike | None = None
-) -> tuple[Array, Array, Array]:
+) -> tuple[Array, Array, NDArray[np.int64]]:
     """Relative motions A (hand) and B (camera) of A X = X B from absolute poses.
 
     For eye-in-hand pass ``hand2world = gripper2base`` and get ``X = cam2gripper``;
@@ -95,9 +95,9 @@ def motions_from_poses(
         )
     if pairs is None:
         i, j = np.triu_indices(len(h), k=1)
-        pair_arr = np.stack([i, j], axis=1)
+        pair_arr = np.stack([i, j], axis=1).astype(np.int64)
     else:
-        pair_arr = np.asarray(pairs, dtype=int).reshape(-1, 2)
+        pair_arr = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     hi, hj = h[pair_arr[:, 0]], h[pair_arr[:, 1]]
     ci, cj = c[pair_arr[:, 0]], c[pair_arr[:, 1]]
     a_motions = invert_transform(hj) @ hi
@@ -154,9 +154,9 @@ def _combine_null_vectors(v7: Array, v8: Array) -> Array:
     """
     u1, w1 = v7[:4], v7[4:]
     u2, w2 = v8[:4], v8[4:]
-    c_aa = u1 @ w1
-    c_ab = u1 @ w2 + u2 @ w1
-    c_bb = u2 @ w2
+    c_aa = float(u1 @ w1)
+    c_ab = float(u1 @ w2 + u2 @ w1)
+    c_bb = float(u2 @ w2)
     candidates: list[tuple[float, float]] = []
     # Parametrise by whichever ratio keeps the leading coefficient large.
     if abs(c_aa) >= abs(c_bb):

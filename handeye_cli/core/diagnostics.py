@@ -15,6 +15,7 @@ error exceeds a multiple of that median (the data's own noise level) are outlier
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -123,7 +124,7 @@ def board_corner_error_mm(implied: Array, target2world: Array, corners: Array) -
     return np.sqrt(np.mean(np.sum((a[:, :3] - b[None, :3]) ** 2, axis=1), axis=1)) * 1000.0
 
 
-def _fit(hand2world: Array, target2cam: Array, idx: Array) -> tuple[Array, Array] | None:
+def _fit(hand2world: Array, target2cam: Array, idx: NDArray[np.integer[Any]]) -> tuple[Array, Array] | None:
     """X and target2world from the images ``idx``, or None when they are degenerate."""
     a, b, _ = daniilidis.motions_from_poses(hand2world[idx], target2cam[idx])
     try:
@@ -136,12 +137,12 @@ def _fit(hand2world: Array, target2cam: Array, idx: Array) -> tuple[Array, Array
     return sol.x, mean_transform(implied)
 
 
-def _fit_triplets(hand2world: Array, target2cam: Array, triplets: Array) -> Array:
+def _fit_triplets(hand2world: Array, target2cam: Array, triplets: NDArray[np.integer[Any]]) -> Array:
     """X (H, 4, 4) solved from each triplet of images at once (NaN where degenerate)."""
     pairs = np.concatenate([triplets[:, [0, 1]], triplets[:, [1, 2]], triplets[:, [0, 2]]], axis=0)
     a, b, _ = daniilidis.motions_from_poses(hand2world, target2cam, pairs)
     h = len(triplets)
-    usable = daniilidis.usable_motion_mask(a, b).reshape(3, h).all(axis=0)
+    usable: NDArray[np.bool_] = np.asarray(daniilidis.usable_motion_mask(a, b).reshape(3, h).all(axis=0))
     blocks = daniilidis.motion_blocks(a, b).reshape(3, h, 6, 8).transpose(1, 0, 2, 3).reshape(h, 18, 8)
     _, sv, vt = np.linalg.svd(blocks, full_matrices=False)
     xs = np.full((h, 4, 4), np.nan)
@@ -206,7 +207,8 @@ def find_bad_poses(
     all_idx = np.arange(n)
     if n < 6:
         fit = _fit(hand2world, target2cam, all_idx)
-        err = np.zeros(n) if fit is None else board_corner_error_mm(hand2world @ fit[0] @ target2cam, fit[1], board_corners)
+        err = (np.zeros(n) if fit is None
+               else board_corner_error_mm(hand2world @ fit[0] @ target2cam, fit[1], board_corners))
         return OutlierSearch(np.ones(n, dtype=bool), err, float("inf"), False)
     if n <= 8:
         triplets = np.array([(i, j, k) for i in range(n) for j in range(i + 1, n) for k in range(j + 1, n)])
@@ -354,13 +356,21 @@ def check_conventions(
         f"--setup {other}; otherwise the robot poses are inverted (give base -> TCP, as the robot reports them)",
     )
     for scale, name, advice in (
-        (1e-3, "the positions are in millimetres", "the pose file's x, y, z look like millimetres: rerun with --pose-units mm"),
+        (
+            1e-3,
+            "the positions are in millimetres",
+            "the pose file's x, y, z look like millimetres: rerun with --pose-units mm",
+        ),
         (1e3, "the positions are in metres but were scaled down", "check the units of x, y, z (metres expected)"),
     ):
         g = gripper2base.copy()
         g[:, :3, 3] *= scale
         alts[name] = (_reading(hand(g, setup), target2cam, board_corners), advice)
-    rv = pose_vectors[:, 3:6] if pose_vectors is not None else rotvec_from_rotation(gripper2base[:, :3, :3]).reshape(-1, 3)
+    rv = (
+        pose_vectors[:, 3:6]
+        if pose_vectors is not None
+        else rotvec_from_rotation(gripper2base[:, :3, :3]).reshape(-1, 3)
+    )
     for unit, factor in (("radians", 1.0), ("degrees", np.pi / 180)):
         if unit == "radians" and pose_vectors is None:
             continue

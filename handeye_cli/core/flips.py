@@ -325,7 +325,7 @@ def resolve_turns(hand2world: ArrayLike, target2cam: ArrayLike, generator: Array
     if x is None:
         method = "pairwise"
     else:
-        for iterations in range(1, MAX_ITERATIONS + 1):
+        for iterations in range(1, MAX_ITERATIONS + 1):  # noqa: B007 - the count is reported below
             target2world = _consensus(h @ x @ candidates[idx, turns])
             dr = np.stack([_pose_distance(h @ x @ candidates[:, r], target2world)[1] for r in range(order)], axis=1)
             new = np.argmin(dr, axis=1)

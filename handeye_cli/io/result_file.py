@@ -151,7 +151,9 @@ def load_result_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
     p = Path(path)
     data = load_yaml_mapping(p, "result", ResultFileError)
     if data.get("format") != FORMAT_NAME:
-        raise ResultFileError(f"{p}: not a handeye result file (no 'format: {FORMAT_NAME}'); write one with handeye solve")
+        raise ResultFileError(
+            f"{p}: not a handeye result file (no 'format: {FORMAT_NAME}'); write one with handeye solve"
+        )
     setup = data.get("setup")
     if setup not in TRANSFORM_NAMES:
         raise ResultFileError(f"{p}: 'setup' must be eye-in-hand or eye-to-hand, got {setup!r}")
@@ -218,7 +220,7 @@ class LoadedResult:
         residuals = self.data.get("residuals")
         per_image = residuals.get("per_image") if isinstance(residuals, dict) else None
         out: dict[str, float] = {}
-        for name, block in (per_image.items() if isinstance(per_image, dict) else []):
+        for name, block in per_image.items() if isinstance(per_image, dict) else []:
             if isinstance(block, dict) and isinstance(block.get("pnp_rms_px"), (int, float)):
                 out[str(name)] = float(block["pnp_rms_px"])
         return out

@@ -33,7 +33,9 @@ class MethodRow:
     seconds: float
 
 
-def compare_methods(obs: Observations, options: SolveOptions | None = None) -> tuple[CalibrationResult, list[MethodRow]]:
+def compare_methods(
+    obs: Observations, options: SolveOptions | None = None
+) -> tuple[CalibrationResult, list[MethodRow]]:
     """Every closed-form method on the same observations, plus the default solve.
 
     The bad-pose search of the default solve decides which images every method sees,
@@ -59,10 +61,28 @@ def compare_methods(obs: Observations, options: SolveOptions | None = None) -> t
             result.warnings.append(f"method {method} failed: {err}")
             continue
         seconds = time.perf_counter() - t0
-        fig = CalibrationResult(sub.setup, x, target, sub.camera, sub.images, {}, residuals_for(sub, x, target)).summary_figures()
-        rows.append(MethodRow(method, x, fig["reprojection_rms_px"], fig["target_scatter_translation_mm"],
-                              fig["target_scatter_rotation_deg"], seconds))
+        fig = CalibrationResult(
+            sub.setup, x, target, sub.camera, sub.images, {}, residuals_for(sub, x, target)
+        ).summary_figures()
+        rows.append(
+            MethodRow(
+                method,
+                x,
+                fig["reprojection_rms_px"],
+                fig["target_scatter_translation_mm"],
+                fig["target_scatter_rotation_deg"],
+                seconds,
+            )
+        )
     fig = result.summary_figures()
-    rows.append(MethodRow(result.method, result.transform, fig["reprojection_rms_px"],
-                          fig["target_scatter_translation_mm"], fig["target_scatter_rotation_deg"], elapsed))
+    rows.append(
+        MethodRow(
+            result.method,
+            result.transform,
+            fig["reprojection_rms_px"],
+            fig["target_scatter_translation_mm"],
+            fig["target_scatter_rotation_deg"],
+            elapsed,
+        )
+    )
     return result, rows

@@ -290,8 +290,12 @@ def write_session(
             "target": transform_block(TARGET_NAMES[rig.setup], rig.target2world),
             "camera": camera_to_mapping(replace(rig.camera, source="truth")),
             "robot_noise": {"translation_mm": rig.robot_noise_mm, "rotation_deg": rig.robot_noise_deg},
-            "bad_poses": {names[k]: {"translation_mm": mm, "rotation_deg": deg} for k, (mm, deg) in sim.bad_poses.items()},
-            "gripper2base_true": {n: pose_rotvec_from_transform(g).tolist() for n, g in zip(names, sim.gripper2base_true)},
+            "bad_poses": {
+                names[k]: {"translation_mm": mm, "rotation_deg": deg} for k, (mm, deg) in sim.bad_poses.items()
+            },
+            "gripper2base_true": {
+                n: pose_rotvec_from_transform(g).tolist() for n, g in zip(names, sim.gripper2base_true)
+            },
         },
         header="# handeye simulate: the truth behind this session (gripper2base_true: x,y,z m, rotation vector rad)\n",
     )

@@ -98,7 +98,9 @@ class SolveOptions:
     seed: int = 0
 
 
-def closed_form(method: str, hand2world: Array, target2cam: Array) -> tuple[Array, Array, daniilidis.DaniilidisSolution | None]:
+def closed_form(
+    method: str, hand2world: Array, target2cam: Array
+) -> tuple[Array, Array, daniilidis.DaniilidisSolution | None]:
     """X and target2world from a closed-form method; ours is ``daniilidis``."""
     if method == "daniilidis":
         a_motions, b_motions, _ = daniilidis.motions_from_poses(hand2world, target2cam)
@@ -201,11 +203,15 @@ def remove_bad_poses(obs: Observations, seed: int = 0) -> tuple[Observations, di
         obs.hand2world, obs.target2cam, board_outer_corners(obs), rng=np.random.default_rng(seed)
     )
     if search.capped:
-        return obs, {}, [
-            f"{int((search.error_mm > search.threshold_mm).sum())} of {n} images disagree with the consensus "
-            f"by more than {search.threshold_mm:.2f} mm: too many to be a few bad poses, so all are kept; "
-            "the error is systematic (check the intrinsics, the board dimensions and the setup)"
-        ]
+        return (
+            obs,
+            {},
+            [
+                f"{int((search.error_mm > search.threshold_mm).sum())} of {n} images disagree with the consensus "
+                f"by more than {search.threshold_mm:.2f} mm: too many to be a few bad poses, so all are kept; "
+                "the error is systematic (check the intrinsics, the board dimensions and the setup)"
+            ],
+        )
     typical = float(np.median(search.error_mm[search.inliers]))
     outliers = {
         obs.images[i]: (
@@ -229,16 +235,24 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
     camera = obs.camera
     pixel_sigma, image_scale = image_noise_from_pnp(obs.pnp_rms_px, [len(d.corner_ids) for d in obs.detections])
     problem = RefineProblem(
-        obs.setup, obs.gripper2base, [d.object_points for d in obs.detections],
-        [d.image_points for d in obs.detections], camera.camera_matrix, camera.dist_coeffs,
+        obs.setup,
+        obs.gripper2base,
+        [d.object_points for d in obs.detections],
+        [d.image_points for d in obs.detections],
+        camera.camera_matrix,
+        camera.dist_coeffs,
         image_noise_scale=image_scale,
     )
     fixed = opts.robot_sigma_mm is not None or opts.robot_sigma_deg is not None
     refined = refine_chain(
-        problem, x0, target0, pixel_sigma,
+        problem,
+        x0,
+        target0,
+        pixel_sigma,
         (opts.robot_sigma_mm if opts.robot_sigma_mm is not None else DEFAULT_ROBOT_SIGMA_MM) * 1e-3,
         np.deg2rad(opts.robot_sigma_deg if opts.robot_sigma_deg is not None else DEFAULT_ROBOT_SIGMA_DEG),
-        refine_intrinsics=opts.refine_intrinsics, estimate_noise=not fixed,
+        refine_intrinsics=opts.refine_intrinsics,
+        estimate_noise=not fixed,
     )
     info: dict[str, float | bool | str] = {
         "noise_model": "given" if fixed else "estimated from the data",
@@ -251,8 +265,15 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         "converged": refined.converged,
     }
     if not (refined.cost_end <= refined.cost_start and np.all(np.isfinite(refined.x))):
-        return Refinement(x0, target0, None, None, camera, info,
-                          ["the refinement did not lower the cost; the closed-form result is kept"])
+        return Refinement(
+            x0,
+            target0,
+            None,
+            None,
+            camera,
+            info,
+            ["the refinement did not lower the cost; the closed-form result is kept"],
+        )
     warnings: list[str] = []
     x, target, x_sigma, target_sigma = refined.x, refined.target, refined.x_sigma, refined.target_sigma
     moved_m, _ = transform_difference(x0, x)
@@ -265,8 +286,12 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         )
     intrinsics_free = opts.refine_intrinsics not in (False, "none")
     if intrinsics_free:
-        camera = replace(camera, camera_matrix=refined.camera_matrix, dist_coeffs=refined.dist_coeffs,
-                         source=camera.source + "+refined")
+        camera = replace(
+            camera,
+            camera_matrix=refined.camera_matrix,
+            dist_coeffs=refined.dist_coeffs,
+            source=camera.source + "+refined",
+        )
     elif opts.check_focal_length:
         focal = focal_check_step(problem, refined, camera, info)
         if focal is not None:
@@ -293,8 +318,16 @@ def focal_check_step(
 
     def with_focal(iterations: int) -> RefineResult:
         return refine_chain(
-            problem, refined.x, refined.target, refined.pixel_sigma, refined.robot_sigma_m, refined.robot_sigma_rad,
-            refine_intrinsics="focal", estimate_noise=False, max_iterations=iterations, compare_start=False,
+            problem,
+            refined.x,
+            refined.target,
+            refined.pixel_sigma,
+            refined.robot_sigma_m,
+            refined.robot_sigma_rad,
+            refine_intrinsics="focal",
+            estimate_noise=False,
+            max_iterations=iterations,
+            compare_start=False,
         )
 
     focal = with_focal(4)
@@ -436,6 +469,15 @@ def solve_session(
     -------
     CalibrationResult
     """
-    obs = observe_session(images_dir, poses, board, camera, setup, session_file=session_file,
-                          pose_options=pose_options, jobs=jobs, progress=progress)
+    obs = observe_session(
+        images_dir,
+        poses,
+        board,
+        camera,
+        setup,
+        session_file=session_file,
+        pose_options=pose_options,
+        jobs=jobs,
+        progress=progress,
+    )
     return solve_observations(obs, options)

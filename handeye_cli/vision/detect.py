@@ -76,7 +76,9 @@ class BoardDetector:
         return DetectionOutcome(image, Detection(image, size, ids, pts, self._points[ids]))
 
     @staticmethod
-    def _detect_chessboard(gray: NDArray[np.uint8], board: Chessboard) -> tuple[NDArray[np.int64] | None, NDArray[np.float64]]:
+    def _detect_chessboard(
+        gray: NDArray[np.uint8], board: Chessboard
+    ) -> tuple[NDArray[np.int64] | None, NDArray[np.float64]]:
         """Chessboard corners: the classic detector refined by ``cornerSubPix``, else the SB one.
 
         On the real ViSP session the classic corners fit their board poses better than
@@ -92,7 +94,10 @@ class BoardDetector:
             spacing = float(np.median(np.linalg.norm(np.diff(pts.reshape(pattern[1], pattern[0], 2), axis=1), axis=2)))
             half = int(np.clip(0.4 * spacing, 2, 11))  # the search window must stay inside a square
             corners = cv2.cornerSubPix(
-                gray, corners, (half, half), (-1, -1),
+                gray,
+                corners,
+                (half, half),
+                (-1, -1),
                 (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4),
             )
         else:
@@ -216,8 +221,11 @@ def project_points(
     """Pixel coordinates (K, 2) of target-frame points (K, 3) seen through ``target2cam``."""
     rvec, _ = cv2.Rodrigues(np.asarray(target2cam[:3, :3], dtype=np.float64))
     proj, _ = cv2.projectPoints(
-        np.asarray(object_points, dtype=np.float64), rvec, target2cam[:3, 3].astype(np.float64),
-        camera.camera_matrix, camera.dist_coeffs,
+        np.asarray(object_points, dtype=np.float64),
+        rvec,
+        target2cam[:3, 3].astype(np.float64),
+        camera.camera_matrix,
+        camera.dist_coeffs,
     )
     return proj.reshape(-1, 2)
 

@@ -19,7 +19,7 @@ from handeye_cli.core.geometry import transform_difference
 from ..conftest import load_truth, one_line_error
 
 
-def run(*args: str) -> "CliRunner.invoke":
+def run(*args: str) -> CliRunner.invoke:
     return CliRunner().invoke(main, [str(a) for a in args])
 
 
@@ -236,13 +236,19 @@ def test_entry_point_bad_input_is_one_line(tmp_path):
 def test_entry_point_verify_and_export_after_solve(tmp_path, eye_in_hand_session):
     out = tmp_path / "r.yaml"
     exe = handeye_exe()
-    subprocess.run([exe, "solve", str(eye_in_hand_session), "-o", str(out)], check=True, capture_output=True, timeout=300)
-    proc = subprocess.run([exe, "verify", str(out), str(eye_in_hand_session), "--max-rms-px", "1"],
-                          capture_output=True, text=True, timeout=300)
+    subprocess.run([exe, "solve", str(eye_in_hand_session), "-o", str(out)], check=True, capture_output=True,
+                   timeout=300)
+    proc = subprocess.run(
+        [exe, "verify", str(out), str(eye_in_hand_session), "--max-rms-px", "1"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert proc.returncode == 0, proc.stderr
     assert "PASS" in proc.stdout
-    proc = subprocess.run([exe, "export", str(out), "--format", "ros2-static-tf"], capture_output=True, text=True,
-                          timeout=120)
+    proc = subprocess.run(
+        [exe, "export", str(out), "--format", "ros2-static-tf"], capture_output=True, text=True, timeout=120
+    )
     assert proc.returncode == 0, proc.stderr
     assert "static_transform_publisher" in proc.stdout and "--child-frame-id" in proc.stdout
     proc = subprocess.run([exe, "verify", str(tmp_path / "missing.yaml")], capture_output=True, text=True, timeout=120)

@@ -25,4 +25,4 @@ def assert_readable_session(session: Path, n: int) -> None:
     assert meta["setup"] == "eye-in-hand"
     assert [s["image"] for s in meta["samples"]] == poses.image_names
     assert (session / "board.yaml").is_file()
-    assert not [p for p in session.rglob("*.tmp")]
+    assert not list(session.rglob("*.tmp"))

@@ -35,7 +35,9 @@ BOARD = Chessboard(9, 6, 0.03)
 
 def plant(obs, board, flipped):
     """Reverse the corner order of the images where ``flipped`` is True, as a detector would."""
-    detections = [relabel_detection(d, board, chessboard_half_turn(board)) if fl else d for d, fl in zip(obs.detections, flipped)]
+    detections = [
+        relabel_detection(d, board, chessboard_half_turn(board)) if fl else d for d, fl in zip(obs.detections, flipped)
+    ]
     # PnP on the reversed ids; equal to target2cam @ F (test_pnp_on_reversed_ids_is_half_turn)
     t2c = np.array(
         [estimate_target2cam(d, obs.camera)[0] if fl else t for d, t, fl in zip(detections, obs.target2cam, flipped)]
@@ -279,8 +281,14 @@ def turns_against_truth(session: Path, obs) -> np.ndarray:
 
 def test_square_board_quarter_turns_are_resolved_and_the_solve_recovers_the_truth(square_session):
     board = load_board(square_session / "board.yaml")
-    obs = gather_observations(square_session / "images", read_robot_csv(square_session / "robot.csv"), board,
-                              load_camera(square_session / "camera.yaml"), "eye-in-hand", jobs=2)
+    obs = gather_observations(
+        square_session / "images",
+        read_robot_csv(square_session / "robot.csv"),
+        board,
+        load_camera(square_session / "camera.yaml"),
+        "eye-in-hand",
+        jobs=2,
+    )
     # gather_observations resolved the orders: every image now agrees with the truth up to one common turn
     fixed = turns_against_truth(square_session, obs)
     assert np.all(fixed == fixed[0]), fixed
@@ -289,7 +297,9 @@ def test_square_board_quarter_turns_are_resolved_and_the_solve_recovers_the_trut
     rng = np.random.default_rng(2)
     for _ in range(4):
         planted = rng.integers(0, 4, size=len(obs.images))
-        dets = [relabel_detection(d, board, np.linalg.matrix_power(q, int(-k) % 4)) for d, k in zip(obs.detections, planted)]
+        dets = [
+            relabel_detection(d, board, np.linalg.matrix_power(q, int(-k) % 4)) for d, k in zip(obs.detections, planted)
+        ]
         t2c = np.array([estimate_target2cam(d, obs.camera)[0] for d in dets])
         # PnP on relabelled ids is the pose turned: detected @ Q^-k
         for t, t0, k in zip(t2c, obs.target2cam, planted):

@@ -31,7 +31,9 @@ def test_refines_intrinsics_from_a_wrong_start(rng):
     k_wrong = k_true.copy()
     k_wrong[0, 0] *= 1.01
     k_wrong[1, 1] *= 0.99
-    wrong = RefineProblem(prob.setup, prob.gripper2base, prob.object_points, prob.image_points, k_wrong, prob.dist_coeffs)
+    wrong = RefineProblem(
+        prob.setup, prob.gripper2base, prob.object_points, prob.image_points, k_wrong, prob.dist_coeffs
+    )
     res = refine_chain(wrong, syn.truth_x, syn.truth_target, 0.05, 5e-5, np.deg2rad(0.005), refine_intrinsics=True)
     # fx started 1% (13 px) off; the chain and 12 views pin it to a small fraction of that
     assert abs(res.camera_matrix[0, 0] - k_true[0, 0]) / k_true[0, 0] < 0.001
@@ -112,8 +114,15 @@ def test_noisier_images_weigh_less_and_that_helps():
         x0, t0, _ = closed_form("daniilidis", obs.hand2world, obs.target2cam)
         prob = problem_of(obs)
         for scales, out in ((None, flat), (scale, weighted)):
-            p = RefineProblem(prob.setup, prob.gripper2base, prob.object_points, prob.image_points,
-                              prob.camera_matrix, prob.dist_coeffs, image_noise_scale=scales)
+            p = RefineProblem(
+                prob.setup,
+                prob.gripper2base,
+                prob.object_points,
+                prob.image_points,
+                prob.camera_matrix,
+                prob.dist_coeffs,
+                image_noise_scale=scales,
+            )
             res = refine_chain(p, x0, t0, 0.1, 3e-5, np.deg2rad(0.003))
             out.append(transform_difference(res.x, syn.truth_x)[0])
     assert np.median(weighted) < 0.9 * np.median(flat), (np.median(weighted), np.median(flat))
@@ -124,8 +133,15 @@ def test_image_noise_scale_rejects_bad_shapes():
 
     syn = synthetic(np.random.default_rng(1), n=4, pixel_sigma=0.1)
     prob = problem_of(syn.obs)
-    bad = RefineProblem(prob.setup, prob.gripper2base, prob.object_points, prob.image_points,
-                        prob.camera_matrix, prob.dist_coeffs, image_noise_scale=np.ones(3))
+    bad = RefineProblem(
+        prob.setup,
+        prob.gripper2base,
+        prob.object_points,
+        prob.image_points,
+        prob.camera_matrix,
+        prob.dist_coeffs,
+        image_noise_scale=np.ones(3),
+    )
     with pytest.raises(ValueError, match="one positive number per image"):
         refine_chain(bad, syn.truth_x, syn.truth_target, 0.1, 1e-4, 1e-4)
     # a zero residual (a perfect fit) falls back to equal weights instead of dividing by zero

@@ -59,7 +59,9 @@ def test_dictionary_file(tmp_path):
 
 
 def test_chessboard(tmp_path):
-    board = load_board(write(tmp_path, "type: chessboard\ninner_corners_x: 9\ninner_corners_y: 6\nsquare_length: 0.025\n"))
+    board = load_board(
+        write(tmp_path, "type: chessboard\ninner_corners_x: 9\ninner_corners_y: 6\nsquare_length: 0.025\n")
+    )
     assert isinstance(board, Chessboard)
     pts = board.corner_points()
     assert pts.shape == (54, 3)
@@ -69,16 +71,30 @@ def test_chessboard(tmp_path):
 @pytest.mark.parametrize(
     "text, message",
     [
-        ("type: charuco\nsquares_x: 8\nsquares_y: 6\nsquare_length: 0.03\nmarker_length: 0.022\ndictionary: DICT_NOPE\n",
-         "unknown ArUco dictionary 'DICT_NOPE'"),
-        ("type: charuco\nsquares_x: 8\nsquare_length: 0.03\nmarker_length: 0.022\ndictionary: DICT_5X5_100\n",
-         "missing key 'squares_y'"),
-        ("type: charuco\nsquares_x: 8\nsquares_y: 6\nsquare_length: 30\nmarker_length: 22\ndictionary: DICT_5X5_100\n",
-         "lengths are in metres"),
-        ("type: charuco\nsquares_x: 8\nsquares_y: 6\nsquare_length: 0.02\nmarker_length: 0.03\ndictionary: DICT_5X5_100\n",
-         "must be smaller than"),
-        ("type: charuco\nsquares_x: 20\nsquares_y: 20\nsquare_length: 0.02\nmarker_length: 0.01\ndictionary: DICT_4X4_50\n",
-         "needs 200 markers"),
+        (
+            "type: charuco\nsquares_x: 8\nsquares_y: 6\n"
+            "square_length: 0.03\nmarker_length: 0.022\ndictionary: DICT_NOPE\n",
+            "unknown ArUco dictionary 'DICT_NOPE'",
+        ),
+        (
+            "type: charuco\nsquares_x: 8\nsquare_length: 0.03\nmarker_length: 0.022\ndictionary: DICT_5X5_100\n",
+            "missing key 'squares_y'",
+        ),
+        (
+            "type: charuco\nsquares_x: 8\nsquares_y: 6\n"
+            "square_length: 30\nmarker_length: 22\ndictionary: DICT_5X5_100\n",
+            "lengths are in metres",
+        ),
+        (
+            "type: charuco\nsquares_x: 8\nsquares_y: 6\n"
+            "square_length: 0.02\nmarker_length: 0.03\ndictionary: DICT_5X5_100\n",
+            "must be smaller than",
+        ),
+        (
+            "type: charuco\nsquares_x: 20\nsquares_y: 20\n"
+            "square_length: 0.02\nmarker_length: 0.01\ndictionary: DICT_4X4_50\n",
+            "needs 200 markers",
+        ),
         ("type: circles\n", "'type' must be 'charuco' or 'chessboard'"),
         ("type: [unclosed\n", "not valid YAML"),
         ("- a list\n", "expected a YAML mapping"),

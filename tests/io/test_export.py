@@ -479,7 +479,9 @@ def test_cli_parent_child_override_and_output_file(solved, tmp_path):
 def test_cli_warns_on_base_link_parent_for_eye_to_hand(solved):
     res = run_export(solved["eye-to-hand"], "-f", "ros2-static-tf", "--parent", "base_link")
     assert res.exit_code == 0
-    assert one_line_error(res, prefix="warning: ").startswith("warning: parent 'base_link': cam2base is in the robot controller's base")
+    assert one_line_error(res, prefix="warning: ").startswith(
+        "warning: parent 'base_link': cam2base is in the robot controller's base"
+    )
     _, parent, _ = read_ros2_static_tf(res.stdout)
     assert parent == "base_link"
 

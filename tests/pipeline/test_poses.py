@@ -191,7 +191,9 @@ def test_no_image_gets_a_pose_is_an_error(tmp_path):
         load_poses_for_images(files, log, None, PoseSourceOptions(image_time_regex=r"shot_(?P<t>[0-9.]+)\.png"))
     # the advice is right: with the limit raised above the arm's 100 mm/s both images get a pose
     result, _, skipped = load_poses_for_images(
-        files, log, None, PoseSourceOptions(image_time_regex=r"shot_(?P<t>[0-9.]+)\.png", max_speed=parse_max_speed("150")))
+        files, log, None,
+        PoseSourceOptions(image_time_regex=r"shot_(?P<t>[0-9.]+)\.png", max_speed=parse_max_speed("150")),
+    )
     assert result.image_names == ["shot_0.5.png", "shot_1.5.png"] and not skipped
 
 

@@ -109,3 +109,31 @@ def recorded(tmp_path_factory):
     from tests.support.recorded import make_recorded_session
 
     return make_recorded_session(tmp_path_factory)
+
+
+# ------------------------------------------------------------------ the fast subset
+
+#: markers of the tests plain ``pytest`` leaves out (``pytest --full`` runs them; CI does)
+FULL_ONLY_MARKERS = ("slow", "browser", "hardware")
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--full", action="store_true",
+                     help="run the whole suite: slow, browser and hardware tests too (CI and the README do)")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if config.getoption("--full") or config.getoption("markexpr"):
+        return  # everything, or what -m asks for
+    full_only = [any(it.get_closest_marker(m) for m in FULL_ONLY_MARKERS) for it in items]
+    keep = [it for it, drop in zip(items, full_only) if not drop]
+    dropped = [it for it, drop in zip(items, full_only) if drop]
+    if dropped:
+        config.hook.pytest_deselected(items=dropped)
+        items[:] = keep
+
+
+def pytest_report_header(config: pytest.Config) -> str:
+    if config.getoption("--full"):
+        return "handeye: the whole suite (--full)"
+    return "handeye: the fast subset; slow, browser and hardware tests run with --full"

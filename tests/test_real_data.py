@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.cli import main
 
 from .conftest import shared_session
+
+#: real public sessions from ../shared/data: solved in full, so part of the slow suite
+pytestmark = pytest.mark.slow
 
 
 def solve(tmp_path, session, *args):

@@ -168,33 +168,13 @@ def create(
 def check(image: Path, board_file: Path | None, camera: Path | None, output: Path | None) -> None:
     """Detect the board in one image: markers and corners found, optional annotated copy."""
     from handeye_cli.core.errors import DetectionError
-    from handeye_cli.io.atomic import refuse_overwriting_inputs
-    from handeye_cli.io.board_file import load_board
-    from handeye_cli.io.camera_file import load_camera
-    from handeye_cli.pipeline.board import write_annotated
-    from handeye_cli.vision.board_check import check_image, find_board_file
+    from handeye_cli.pipeline.board import check_board_image
 
-    if not image.is_file():
-        raise UsageError(f"image {image} does not exist")
-    if board_file is None:
-        board_file = find_board_file(image)
-        if board_file is None:
-            raise UsageError(
-                f"no --board given and no board.yaml beside {image} or in its parent folder: pass --board FILE"
-            )
-    elif not board_file.is_file():
-        raise UsageError(f"board file {board_file} does not exist")
-    if output is not None and not output.parent.is_dir():
-        raise UsageError(f"cannot write {output}: folder {output.parent} does not exist")
-    refuse_overwriting_inputs([("-o", output)], [image, board_file, camera])
-    board_obj = load_board(board_file)
-    camera_obj = load_camera(camera) if camera is not None else None
-    result = check_image(image, board_obj, camera_obj)
+    result, board_obj = check_board_image(image, board_file, camera, output)
     lines = result.summary_lines()
     for line in lines[:-1] if result.detection is None else lines:  # the error says why
         click.echo(line)
     if output is not None:
-        write_annotated(output, result)
         click.echo(f"wrote {output}")
     if result.detection is None:
         raise DetectionError(

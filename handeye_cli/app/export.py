@@ -7,7 +7,6 @@ from pathlib import Path
 import click
 
 from handeye_cli.app.common import handle_errors
-from handeye_cli.core.errors import UsageError
 from handeye_cli.io.export import FORMATS
 
 
@@ -35,29 +34,12 @@ def export(result_file: Path, fmt: str | None, parent: str | None, child: str | 
       eye-in-hand: tool0 -> camera_optical_frame
       eye-to-hand: base  -> camera_optical_frame  (UR base, not ROS base_link)
     """
-    from handeye_cli.io.atomic import atomic_write_text, refuse_overwriting_inputs
-    from handeye_cli.io.export import export_result
-    from handeye_cli.io.result_file import load_result
+    from handeye_cli.io.export import export_file
 
-    if fmt is None:
-        raise UsageError(f"--format is required: one of {', '.join(FORMATS)}")
-    if fmt not in FORMATS:
-        raise UsageError(f"unknown format {fmt!r}: choose one of {', '.join(FORMATS)}")
-    if not result_file.exists():
-        raise UsageError(f"{result_file} does not exist: give the result file written by handeye solve")
-    if output is not None and not output.parent.is_dir():
-        raise UsageError(f"cannot write {output}: folder {output.parent} does not exist")
-    refuse_overwriting_inputs([("-o", output)], [result_file])
-    result = load_result(result_file)
-    out = export_result(result, fmt, parent=parent, child=child, source=result_file.name)
+    out = export_file(result_file, fmt, parent=parent, child=child, output=output)
     for note in out.notes:
         click.echo(f"warning: {note}", err=True)
     if output is None:
         click.echo(out.text, nl=False)
         return
-    try:
-        atomic_write_text(output, out.text)
-    except OSError as err:
-        raise UsageError(f"cannot write {output}: {err.strerror or err}: choose a writable file") from err
     click.echo(f"wrote {output} ({fmt}: the pose of {out.child} in {out.parent})")
-

@@ -7,7 +7,6 @@ from pathlib import Path
 import click
 
 from handeye_cli.app.common import handle_errors, progress_reporter
-from handeye_cli.core.errors import SessionError, UsageError
 
 
 @click.command()
@@ -40,42 +39,10 @@ def intrinsics(session_dir: Path, output: Path | None, model: int, board: Path |
     model poorly determined (image corners not covered, too few tilted views).
     SESSION_DIR may also be a folder of images with a board.yaml beside it.
     """
-    from handeye_cli.io.board_file import load_board
-    from handeye_cli.io.camera_file import write_camera
-    from handeye_cli.pipeline.intrinsics import calibrate_session_images
-    from handeye_cli.vision.intrinsics import MODELS
+    from handeye_cli.pipeline.intrinsics import calibrate_session
 
-    if model not in MODELS:
-        raise UsageError(f"--model must be 5, 8 or 14 distortion coefficients, got {model}")
-
-    if not session_dir.exists():
-        raise UsageError(f"{session_dir} does not exist: give a session folder (images/, board.yaml)")
-    if not session_dir.is_dir():
-        raise UsageError(f"{session_dir} is not a folder: give a session folder (images/, board.yaml)")
-    images_dir = session_dir / "images" if (session_dir / "images").is_dir() else session_dir
-    if board is None:
-        candidates = [session_dir / "board.yaml", session_dir.parent / "board.yaml"]
-        board = next((c for c in candidates if c.is_file()), None)
-        if board is None:
-            raise SessionError(
-                f"no board.yaml in {session_dir}: describe the target in a board file and pass --board FILE"
-            )
-    elif not board.is_file():
-        raise UsageError(f"board file {board} does not exist")
-    out = output if output is not None else session_dir / "camera.yaml"
-    if not out.parent.is_dir():
-        raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
-    from handeye_cli.io.atomic import refuse_overwriting_inputs
-    from handeye_cli.io.session import list_images
-
-    refuse_overwriting_inputs([("-o", out)], [board, *list_images(images_dir)])
-    if out.exists() and not force:
-        raise UsageError(f"{out} exists: pass --force to replace it or -o FILE to write elsewhere")
-    board_obj = load_board(board)
-    report = calibrate_session_images(
-        images_dir, board_obj, model, jobs=jobs or None, progress=progress_reporter("detecting")
-    )
-    write_camera(out, report.camera)
+    report, out = calibrate_session(session_dir, output, model, board, force, jobs=jobs or None,
+                                    progress=progress_reporter("detecting"))
     cam = report.camera
     k = cam.camera_matrix
     w, h = cam.image_size or (0, 0)

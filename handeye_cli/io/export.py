@@ -33,9 +33,11 @@ publishes and which is exactly the frame the robot poses were recorded in. Askin
 from __future__ import annotations
 
 import json
+import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
@@ -606,3 +608,45 @@ def export_result(
     """:func:`export_transform` of a result (:class:`~handeye_cli.core.model.CalibrationResult` or a loaded one)."""
     return export_transform(fmt, result.setup, np.asarray(result.transform, dtype=float), parent, child, source)
 
+
+
+def export_file(
+    result_file: str | os.PathLike[str],
+    fmt: str | None,
+    parent: str | None = None,
+    child: str | None = None,
+    output: str | os.PathLike[str] | None = None,
+) -> Export:
+    """``handeye export``: read a result file, export it, and write it to ``output`` if given.
+
+    The result file is the input and ``output`` may not be it; the output is written
+    atomically (an existing file is replaced whole or not at all).
+
+    Raises
+    ------
+    UsageError
+        Unknown or missing format, a missing result file, an output that cannot be written.
+    ResultFileError
+        The result file is not a handeye result.
+    """
+    from handeye_cli.io.atomic import atomic_write_text, refuse_overwriting_inputs
+    from handeye_cli.io.result_file import load_result
+
+    if fmt is None:
+        raise UsageError(f"--format is required: one of {', '.join(FORMATS)}")
+    if fmt not in FORMATS:
+        raise UsageError(f"unknown format {fmt!r}: choose one of {', '.join(FORMATS)}")
+    source = Path(result_file)
+    if not source.exists():
+        raise UsageError(f"{source} does not exist: give the result file written by handeye solve")
+    out_path = None if output is None else Path(output)
+    if out_path is not None and not out_path.parent.is_dir():
+        raise UsageError(f"cannot write {out_path}: folder {out_path.parent} does not exist")
+    refuse_overwriting_inputs([("-o", out_path)], [source])
+    out = export_result(load_result(source), fmt, parent=parent, child=child, source=source.name)
+    if out_path is not None:
+        try:
+            atomic_write_text(out_path, out.text)
+        except OSError as err:
+            raise UsageError(f"cannot write {out_path}: {err.strerror or err}: choose a writable file") from err
+    return out

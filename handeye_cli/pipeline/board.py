@@ -1,4 +1,10 @@
-"""pipeline.board: split from io.board_page."""
+"""``handeye board create`` and ``handeye board check`` as functions.
+
+:func:`create_board` writes a board file and its printable page (page layout and
+encoders: :mod:`handeye_cli.io.board_page`); :func:`check_board_image` detects the board
+in one image as ``handeye solve`` would (:mod:`handeye_cli.vision.board_check`) and
+writes an annotated copy.
+"""
 
 from __future__ import annotations
 
@@ -96,3 +102,48 @@ def write_annotated(path: str | os.PathLike[str], check: BoardCheck) -> None:
     if not ok:
         raise UsageError(f"-o {p}: cannot write images of type {suffix!r}: use .png or .jpg")
     atomic_write_bytes(p, buf.tobytes())
+
+
+def check_board_image(
+    image: str | os.PathLike[str],
+    board_file: str | os.PathLike[str] | None = None,
+    camera_file: str | os.PathLike[str] | None = None,
+    output: str | os.PathLike[str] | None = None,
+) -> tuple[BoardCheck, Board]:
+    """Detect the board in one image; write the annotated copy to ``output`` if given.
+
+    ``board_file`` None: board.yaml beside the image or in its parent folder.
+
+    Returns
+    -------
+    (what detection found, the board looked for)
+    """
+    from handeye_cli.io.atomic import refuse_overwriting_inputs
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.camera_file import load_camera
+    from handeye_cli.vision.board_check import check_image, find_board_file
+
+    path = Path(image)
+    if not path.is_file():
+        raise UsageError(f"image {path} does not exist")
+    if board_file is None:
+        found = find_board_file(path)
+        if found is None:
+            raise UsageError(
+                f"no --board given and no board.yaml beside {path} or in its parent folder: pass --board FILE"
+            )
+        board_path = found
+    else:
+        board_path = Path(board_file)
+        if not board_path.is_file():
+            raise UsageError(f"board file {board_path} does not exist")
+    out = None if output is None else Path(output)
+    if out is not None and not out.parent.is_dir():
+        raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
+    refuse_overwriting_inputs([("-o", out)], [path, board_path, camera_file])
+    board_obj = load_board(board_path)
+    camera_obj = load_camera(camera_file) if camera_file is not None else None
+    check = check_image(path, board_obj, camera_obj)
+    if out is not None:
+        write_annotated(out, check)
+    return check, board_obj

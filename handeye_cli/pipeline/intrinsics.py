@@ -1,4 +1,9 @@
-"""pipeline.intrinsics: split from vision.intrinsics."""
+"""``handeye intrinsics``: a session's board images -> a camera file.
+
+:func:`calibrate_session` finds the images and the board file, detects the board,
+calibrates (:func:`handeye_cli.vision.intrinsics.calibrate_detections`) and writes the
+camera file; :func:`calibrate_session_images` is the part without files.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +13,12 @@ from pathlib import Path
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.errors import DetectionError, SessionError, UsageError
+from handeye_cli.io.atomic import refuse_overwriting_inputs
+from handeye_cli.io.board_file import load_board
+from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.session import list_images
 from handeye_cli.vision.detect import detect_images
-from handeye_cli.vision.intrinsics import IntrinsicsReport, calibrate_detections
+from handeye_cli.vision.intrinsics import MODELS, IntrinsicsReport, calibrate_detections
 
 
 def calibrate_session_images(
@@ -50,3 +58,54 @@ def calibrate_session_images(
     report = calibrate_detections(found, sizes[0], model)
     report.skipped = {**skipped, **report.skipped}
     return report
+
+
+def calibrate_session(
+    session_dir: str | os.PathLike[str],
+    output: str | os.PathLike[str] | None = None,
+    model: int = 5,
+    board: str | os.PathLike[str] | None = None,
+    force: bool = False,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[IntrinsicsReport, Path]:
+    """Calibrate the camera from SESSION_DIR/images (or SESSION_DIR itself) and write the camera file.
+
+    Parameters
+    ----------
+    session_dir : a session folder, or a folder of images with a board.yaml beside it.
+    output : the camera file (default: camera.yaml in ``session_dir``); an existing one is
+        replaced only with ``force``.
+    model : distortion coefficients, 5, 8 or 14.
+    board : the board file (default: board.yaml in ``session_dir`` or its parent).
+
+    Returns
+    -------
+    (the calibration report, the camera file written)
+    """
+    root = Path(session_dir)
+    if model not in MODELS:
+        raise UsageError(f"--model must be 5, 8 or 14 distortion coefficients, got {model}")
+    if not root.exists():
+        raise UsageError(f"{root} does not exist: give a session folder (images/, board.yaml)")
+    if not root.is_dir():
+        raise UsageError(f"{root} is not a folder: give a session folder (images/, board.yaml)")
+    images_dir = root / "images" if (root / "images").is_dir() else root
+    if board is None:
+        candidates = [root / "board.yaml", root.parent / "board.yaml"]
+        board_file = next((c for c in candidates if c.is_file()), None)
+        if board_file is None:
+            raise SessionError(f"no board.yaml in {root}: describe the target in a board file and pass --board FILE")
+    else:
+        board_file = Path(board)
+        if not board_file.is_file():
+            raise UsageError(f"board file {board_file} does not exist")
+    out = Path(output) if output is not None else root / "camera.yaml"
+    if not out.parent.is_dir():
+        raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
+    refuse_overwriting_inputs([("-o", out)], [board_file, *list_images(images_dir)])
+    if out.exists() and not force:
+        raise UsageError(f"{out} exists: pass --force to replace it or -o FILE to write elsewhere")
+    report = calibrate_session_images(images_dir, load_board(board_file), model, jobs=jobs, progress=progress)
+    write_camera(out, report.camera)
+    return report, out

@@ -50,6 +50,8 @@ except ImportError:  # pragma: no cover - ur_rtde missing
     rtde_receive = None
 
 needs_ur_rtde = pytest.mark.skipif(rtde_receive is None, reason="ur_rtde is not installed")
+#: every test here starts the RTDE emulator as a separate process: the slow part of the suite
+pytestmark = pytest.mark.slow
 
 IMAGE_SIZE = (640, 480)
 FPS = 10.0  # video frame rate

@@ -144,6 +144,7 @@ def chromium() -> str:
     return exe
 
 
+@pytest.mark.browser
 def test_report_renders_in_headless_chromium(tmp_path, report_run):
     exe = chromium()
     out, _ = report_run

@@ -28,7 +28,9 @@ try:
 except ImportError:  # pragma: no cover - ur_rtde missing
     rtde_receive = None
 
-needs_ur_rtde = pytest.mark.skipif(rtde_receive is None, reason="ur_rtde is not installed")
+#: for tests of the recorded session: skipped without ur_rtde, and slow (an emulator run)
+def needs_ur_rtde(test):  # type: ignore[no-untyped-def]
+    return pytest.mark.slow(pytest.mark.skipif(rtde_receive is None, reason="ur_rtde is not installed")(test))
 
 START_S = 1000.0
 TIME_SCALE = 4.0  # 125 Hz wall clock -> one package per 32 ms of controller time

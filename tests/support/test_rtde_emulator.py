@@ -37,6 +37,8 @@ except ImportError:  # pragma: no cover - ur_rtde missing
     rtde_io = rtde_receive = None
 
 needs_ur_rtde = pytest.mark.skipif(rtde_receive is None, reason="ur_rtde is not installed")
+#: every test here starts the RTDE emulator as a separate process: the slow part of the suite
+pytestmark = pytest.mark.slow
 
 START_S = 1234.5
 # Station A is rotated by ~3.11 rad (close to pi), so the move to B wraps the

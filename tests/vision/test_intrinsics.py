@@ -104,6 +104,7 @@ def test_real_session_without_tilted_views_is_flagged(tmp_path):
     assert abs(fx - shipped) < 6 * std_fx  # the uncertainty it states covers the shipped calibration
 
 
+@pytest.mark.slow
 def test_rosi_intrinsics_then_solve_reaches_the_stated_chain_scatter(tmp_path):
     """The shipped intrinsics have no lens model; calibrating it from the same images fixes the chain."""
     from handeye_cli.app.cli import main

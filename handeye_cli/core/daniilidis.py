@@ -65,6 +65,84 @@ class DaniilidisSolution:
     used_mask: NDArray[np.bool_]
 
 
+#: Up to this many image pairs every pair is a motion (all pairs of up to 63 images);
+#: beyond it :func:`motion_pairs` chooses this many, so that solvers and checks stay
+#: linear in the number of images.
+MAX_MOTION_PAIRS = 2000
+#: Candidate partners drawn per image and per chosen partner when choosing pairs.
+CANDIDATES_PER_PARTNER = 4
+
+
+def pair_count(n_images: int) -> int:
+    """Number of image pairs i < j."""
+    return n_images * (n_images - 1) // 2
+
+
+def pairs_from_linear_index(n_images: int, k: ArrayLike) -> NDArray[np.int64]:
+    """(P, 2) pairs i < j for linear indices k into the row-major upper triangle.
+
+    ``k = 0`` is (0, 1), ``k = n - 2`` is (0, n - 1), ``k = n - 1`` is (1, 2), ...: the
+    order of ``np.triu_indices(n, 1)``, without building all of it.
+    """
+    kk = np.asarray(k, dtype=np.int64)
+    n = int(n_images)
+    # row i holds n - 1 - i pairs; start(i) = i n - i (i + 1) / 2
+    i = (n - 2 - np.floor(np.sqrt(-8.0 * kk + 4.0 * n * (n - 1) - 7) / 2.0 - 0.5)).astype(np.int64)
+    start = i * n - i * (i + 1) // 2
+    # guard the float root at row boundaries
+    i = np.where(kk < start, i - 1, i)
+    start = i * n - i * (i + 1) // 2
+    nxt = (i + 1) * n - (i + 1) * (i + 2) // 2
+    i = np.where(kk >= nxt, i + 1, i)
+    start = i * n - i * (i + 1) // 2
+    j = kk - start + i + 1
+    return np.stack([i, j], axis=-1).astype(np.int64)
+
+
+def motion_pairs(hand2world: ArrayLike, max_pairs: int = MAX_MOTION_PAIRS, seed: int = 0) -> NDArray[np.int64]:
+    """Image pairs (P, 2), i < j, whose motions the solver and the checks use.
+
+    Every pair while there are at most ``max_pairs`` of them; beyond that about
+    ``max(max_pairs, N)`` pairs, each image paired with the partners it is rotated from most
+    (among candidates drawn at random over the whole session, so that the pairs spread
+    over it), leaving out rotations near 0 and 180 degrees, which carry no screw axis.
+    Large rotations between the poses of a motion are what determine X well (Tsai and
+    Lenz; HALCON's guidance); pairs of consecutive video frames carry almost none.
+
+    Parameters
+    ----------
+    hand2world : (N, 4, 4) hand poses (only their rotations are used).
+    max_pairs : the bound.
+    seed : the candidates' random draw (the choice is reproducible).
+    """
+    h = np.asarray(hand2world, dtype=float)
+    n = len(h)
+    if pair_count(n) <= max_pairs:
+        i, j = np.triu_indices(n, k=1)
+        return np.stack([i, j], axis=1).astype(np.int64)
+    partners = max(1, -(-max_pairs // n))  # at least one partner each: linear in N beyond max_pairs
+    draws = min(n - 1, CANDIDATES_PER_PARTNER * partners)
+    rng = np.random.default_rng(seed)
+    # candidates: j = i + offset (mod n), random offsets in 1..n-1 (a repeat only repeats a pair)
+    offsets = rng.integers(1, n, size=(n, draws))
+    cand = (np.arange(n)[:, None] + offsets) % n  # (n, draws)
+    rot = h[:, :3, :3]
+    # rotation angle between R_i and R_j from trace(R_i^T R_j), batched per image
+    cos = (np.einsum("nab,ncab->nc", rot, rot[cand]) - 1.0) / 2.0
+    angle = np.arccos(np.clip(cos, -1.0, 1.0))
+    usable = (angle > MIN_MOTION_ANGLE_RAD) & (angle < np.pi - MAX_MOTION_ANGLE_MARGIN_RAD)
+    score = np.where(usable, angle, -1.0)
+    best = np.argsort(-score, axis=1)[:, :partners]
+    chosen = np.take_along_axis(cand, best, axis=1)
+    keep = np.take_along_axis(score, best, axis=1) > 0
+    i = np.repeat(np.arange(n), partners)[keep.ravel()]
+    j = chosen.ravel()[keep.ravel()]
+    pairs = np.unique(np.sort(np.stack([i, j], axis=1), axis=1), axis=0)
+    if len(pairs) < 2:  # nothing rotates: let the solver say so on evenly spread pairs
+        pairs = pairs_from_linear_index(n, np.linspace(0, pair_count(n) - 1, max_pairs).astype(np.int64))
+    return pairs.astype(np.int64)
+
+
 def motions_from_poses(
     hand2world: ArrayLike, target2cam: ArrayLike, pairs: ArrayLike | None = None
 ) -> tuple[Array, Array, NDArray[np.int64]]:
@@ -81,7 +159,8 @@ def motions_from_poses(
     hand2world : (N, 4, 4)
     target2cam : (N, 4, 4) pose of the target (board) in the camera frame.
     pairs : (M, 2) int, optional
-        Index pairs (i, j); default: every pair i < j.
+        Index pairs (i, j); default: :func:`motion_pairs` (every pair i < j up to
+        :data:`MAX_MOTION_PAIRS` pairs, a bounded well-rotated set beyond).
 
     Returns
     -------
@@ -94,8 +173,7 @@ def motions_from_poses(
             f"Expected hand2world and target2cam with the same shape (N, 4, 4), got {h.shape} and {c.shape}"
         )
     if pairs is None:
-        i, j = np.triu_indices(len(h), k=1)
-        pair_arr = np.stack([i, j], axis=1).astype(np.int64)
+        pair_arr = motion_pairs(h)
     else:
         pair_arr = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     hi, hj = h[pair_arr[:, 0]], h[pair_arr[:, 1]]

@@ -66,12 +66,10 @@ class Congruence:
 
 
 def spread_pairs(n_images: int, max_pairs: int) -> NDArray[np.int64]:
-    """All index pairs i < j, or an evenly spread subset of ``max_pairs`` of them."""
-    i, j = np.triu_indices(n_images, k=1)
-    pairs = np.stack([i, j], axis=1)
-    if len(pairs) > max_pairs:
-        pairs = pairs[np.linspace(0, len(pairs) - 1, max_pairs).astype(int)]
-    return pairs
+    """All index pairs i < j, or an evenly spread subset of ``max_pairs`` of them (never all built)."""
+    total = daniilidis.pair_count(n_images)
+    k = np.arange(total) if total <= max_pairs else np.linspace(0, total - 1, max_pairs).astype(np.int64)
+    return daniilidis.pairs_from_linear_index(n_images, k)
 
 
 def per_image_median(pairs: NDArray[np.int64], values: Array, n: int) -> Array:

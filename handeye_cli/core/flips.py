@@ -72,6 +72,11 @@ AMBIGUOUS_MARGIN_DEG = 30.0
 #: picking the consensus board pose.
 LENGTH_SCALE_M = 0.1
 MAX_ITERATIONS = 10
+#: The pairwise votes (an N x N problem) are solved among at most this many images,
+#: spread over the session; the others are placed by their votes with those.
+SPECTRAL_MAX_IMAGES = 300
+#: The medoid of the implied board poses is looked for among at most this many images.
+MEDOID_CANDIDATES = 200
 
 
 def half_turn_transform(inner_corners_x: int, inner_corners_y: int, square_length: float) -> Array:
@@ -241,6 +246,32 @@ def turns_from_costs(costs: Array) -> NDArray[np.int64]:
     return (t - t[0]) % m
 
 
+def _turns_against(
+    hand2world: Array, target2cam: Array, powers: Array, rest: NDArray[np.int64], sub: NDArray[np.int64],
+    sub_turns: NDArray[np.int64], chunk: int = 256,
+) -> NDArray[np.int64]:
+    """Turns of the images ``rest`` that agree best with the images ``sub`` of known turns.
+
+    Image k's total mismatch with turn v is ``sum_s costs[k, s, (t_s - v) % m]`` over
+    ``s`` in ``sub`` (the costs of :func:`pair_costs`); O(len(rest) * len(sub) * m).
+    """
+    m = len(powers)
+    rh, rc = hand2world[:, :3, :3], target2cam[:, :3, :3]
+    out = np.zeros(len(rest), dtype=np.int64)
+    for start in range(0, len(rest), chunk):
+        k = rest[start:start + chunk]
+        # pairs (k as i, s as j): A = inv(h_s) h_k, camera C_s G^r inv(C_k)
+        ang_a = _angles(np.swapaxes(rh[sub], -1, -2)[None] @ rh[k][:, None])  # (K, S)
+        total = np.zeros((len(k), m))
+        for r in range(m):
+            ang_c = _angles(rc[sub][None] @ powers[r, :3, :3] @ np.swapaxes(rc[k], -1, -2)[:, None])
+            cost = np.abs(ang_a - ang_c)  # small when t_s - t_k = r
+            for v in range(m):
+                total[:, v] += np.sum(cost * ((sub_turns - v) % m == r)[None], axis=1)
+        out[start:start + chunk] = np.argmin(total, axis=1)
+    return out
+
+
 def _agreement(costs: Array, turns: NDArray[np.int64]) -> float:
     """Fraction of the pairwise decision weight that agrees with the turns."""
     m = costs.shape[2]
@@ -265,10 +296,11 @@ def _pose_distance(a2b: Array, c2b: Array) -> tuple[Array, Array]:
 def _consensus(implied: Array) -> Array:
     """Robust mean of (N, 4, 4) board poses: medoid, then the mean of those near it."""
     n = len(implied)
-    cost = np.zeros((n, n))
-    for k in range(n):
+    cands = np.unique(np.linspace(0, n - 1, min(n, MEDOID_CANDIDATES)).astype(np.int64))
+    cost = np.zeros((len(cands), n))
+    for row, k in enumerate(cands):
         dt, dr = _pose_distance(implied, implied[k])
-        cost[k] = dr + dt / LENGTH_SCALE_M
+        cost[row] = dr + dt / LENGTH_SCALE_M
     medoid = int(np.argmin(np.median(cost, axis=1)))
     dist = cost[medoid]
     near = dist <= max(3.0 * float(np.median(dist)), np.deg2rad(2.0))
@@ -316,8 +348,16 @@ def resolve_turns(hand2world: ArrayLike, target2cam: ArrayLike, generator: Array
     if not np.allclose(powers[-1] @ generator, np.eye(4), atol=1e-9):
         raise ValueError(f"generator is not a turn of order {order}")
     candidates = c[:, None] @ powers[None]  # (N, m, 4, 4)
-    costs = pair_costs(h, c, powers)
-    turns = turns_from_costs(costs)
+    # The pairwise votes decide among a spread subset of at most SPECTRAL_MAX_IMAGES
+    # images (all of them in an ordinary session); every other image then takes the
+    # turn its votes with that subset favour: linear in N beyond the subset.
+    sub = np.unique(np.linspace(0, n - 1, min(n, SPECTRAL_MAX_IMAGES)).astype(np.int64))
+    costs = pair_costs(h[sub], c[sub], powers)
+    turns = np.zeros(n, dtype=np.int64)
+    turns[sub] = turns_from_costs(costs)
+    if len(sub) < n:
+        rest = np.setdiff1d(np.arange(n), sub)
+        turns[rest] = _turns_against(h, c, powers, rest, sub, turns[sub])
     idx = np.arange(n)
     method = "chain"
     x = _solve_x(h, candidates[idx, turns])
@@ -368,7 +408,7 @@ def resolve_turns(hand2world: ArrayLike, target2cam: ArrayLike, generator: Array
         chain_rotation_deg=np.rad2deg(dr_c),
         other_translation_mm=dt_o * 1000.0,
         other_rotation_deg=np.rad2deg(dr_o),
-        pair_agreement=_agreement(costs, turns),
+        pair_agreement=_agreement(costs, turns[sub]),
         ambiguous=ambiguous,
         iterations=iterations,
         method=method,

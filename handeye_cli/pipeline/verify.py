@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from handeye_cli.core import daniilidis
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
@@ -159,8 +160,8 @@ def board_plane_errors_m(
     return dist
 
 
-def motion_residuals(hand2world: Array, x: Array, target2cam: Array) -> tuple[Array, Array]:
-    """AX = XB residuals of every pair of images.
+def motion_residuals(hand2world: Array, x: Array, target2cam: Array) -> tuple[NDArray[np.int64], Array, Array]:
+    """AX = XB residuals of the image pairs the solver uses (:func:`handeye_cli.core.daniilidis.motion_pairs`).
 
     Parameters
     ----------
@@ -170,24 +171,26 @@ def motion_residuals(hand2world: Array, x: Array, target2cam: Array) -> tuple[Ar
 
     Returns
     -------
-    translation_m, rotation_rad : (N, N) symmetric, zero on the diagonal; entry (i, j) is
-        the size of ``inv(A X) @ X B`` for ``A = inv(hand2world_j) @ hand2world_i``,
-        ``B = target2cam_j @ inv(target2cam_i)``.
+    pairs : (P, 2) image pairs (i, j): every pair up to
+        :data:`~handeye_cli.core.daniilidis.MAX_MOTION_PAIRS`, a bounded set beyond.
+    translation_m, rotation_rad : (P,) the size of ``inv(A X) @ X B`` for
+        ``A = inv(hand2world_j) @ hand2world_i``, ``B = target2cam_j @ inv(target2cam_i)``.
     """
-    n = len(hand2world)
-    dt = np.zeros((n, n))
-    dr = np.zeros((n, n))
-    if n < 2:
-        return dt, dr
-    i, j = np.triu_indices(n, k=1)
-    a = invert_transform(hand2world[j]) @ hand2world[i]
-    b = target2cam[j] @ invert_transform(target2cam[i])
+    if len(hand2world) < 2:
+        return np.zeros((0, 2), dtype=np.int64), np.zeros(0), np.zeros(0)
+    a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam)
     e = invert_transform(a @ x) @ (x @ b)
-    t = np.linalg.norm(e[:, :3, 3], axis=1)
-    r = np.asarray(rotation_angle(e[:, :3, :3]))
-    dt[i, j] = dt[j, i] = t
-    dr[i, j] = dr[j, i] = r
-    return dt, dr
+    return pairs, np.linalg.norm(e[:, :3, 3], axis=1), np.asarray(rotation_angle(e[:, :3, :3]))
+
+
+def _per_image_rms(pairs: NDArray[np.int64], values: Array, n: int) -> Array:
+    """(n,) RMS of ``values`` over the pairs each image is in; NaN for an image in none."""
+    img = pairs.ravel()
+    sq = np.repeat(values**2, 2)
+    counts = np.bincount(img, minlength=n).astype(float)
+    sums = np.bincount(img, weights=sq, minlength=n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(sums / counts)
 
 
 def check_images(obs: Observations, x: Array, target2world: Array) -> list[ImageCheck]:
@@ -200,8 +203,9 @@ def check_images(obs: Observations, x: Array, target2world: Array) -> list[Image
     target2world : (4, 4) ``target2base`` (eye-in-hand) or ``target2gripper`` (eye-to-hand).
     """
     hand2world = obs.hand2world
-    mt, mr = motion_residuals(hand2world, x, obs.target2cam)
+    pairs, mt, mr = motion_residuals(hand2world, x, obs.target2cam)
     n = len(obs.images)
+    per_mt, per_mr = _per_image_rms(pairs, mt, n), _per_image_rms(pairs, mr, n)
     out = []
     for k, det in enumerate(obs.detections):
         predicted = invert_transform(hand2world[k] @ x) @ target2world
@@ -211,7 +215,6 @@ def check_images(obs: Observations, x: Array, target2world: Array) -> list[Image
         mm = board_plane_errors_m(det.object_points, det.image_points, predicted, obs.camera) * 1000.0
         implied = hand2world[k] @ x @ obs.target2cam[k]
         dt, dr = transform_difference(implied, target2world)
-        others = np.arange(n) != k
         out.append(
             ImageCheck(
                 name=det.image,
@@ -224,8 +227,8 @@ def check_images(obs: Observations, x: Array, target2world: Array) -> list[Image
                 rms_mm=float(np.sqrt(np.nanmean(mm**2))) if np.isfinite(mm).any() else float("nan"),
                 target_translation_mm=dt * 1000.0,
                 target_rotation_deg=float(np.rad2deg(dr)),
-                motion_translation_mm=float(np.sqrt(np.mean(mt[k, others] ** 2)) * 1000.0) if n > 1 else float("nan"),
-                motion_rotation_deg=float(np.rad2deg(np.sqrt(np.mean(mr[k, others] ** 2)))) if n > 1 else float("nan"),
+                motion_translation_mm=float(per_mt[k] * 1000.0),
+                motion_rotation_deg=float(np.rad2deg(per_mr[k])),
                 pnp_rms_px=float(obs.pnp_rms_px[k]),
                 predicted_target2cam=predicted,
                 measured_target2cam=obs.target2cam[k],
@@ -503,9 +506,8 @@ def verify_observations(
     session_target = mean_transform(implied)
     off_t, off_r = transform_difference(session_target, target)
     refit = check_images(obs, x, session_target)
-    mt, mr = motion_residuals(hand2world, x, obs.target2cam)
-    iu = np.triu_indices(len(checks), k=1)
-    n_motions = len(iu[0])
+    _, mt, mr = motion_residuals(hand2world, x, obs.target2cam)
+    n_motions = len(mt)
     rms = pooled_rms_px(checks)
     per_rms = np.array([c.rms_px for c in checks])
     mm = np.array([c.rms_mm for c in checks])
@@ -547,8 +549,8 @@ def verify_observations(
         pnp_rms_px=float(pnp),
         consistency_translation_mm=float(np.sqrt(np.mean(ct**2))),
         consistency_rotation_deg=float(np.sqrt(np.mean(cr**2))),
-        motion_translation_mm=float(np.sqrt(np.mean(mt[iu] ** 2)) * 1000.0) if n_motions else float("nan"),
-        motion_rotation_deg=float(np.rad2deg(np.sqrt(np.mean(mr[iu] ** 2)))) if n_motions else float("nan"),
+        motion_translation_mm=float(np.sqrt(np.mean(mt**2)) * 1000.0) if n_motions else float("nan"),
+        motion_rotation_deg=float(np.rad2deg(np.sqrt(np.mean(mr**2)))) if n_motions else float("nan"),
         motions=n_motions,
         session_target=session_target,
         target_offset_translation_mm=off_t * 1000.0,

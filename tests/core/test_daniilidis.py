@@ -111,3 +111,42 @@ def test_parallel_axes_are_rank_deficient(rng):
 def test_shape_errors_name_expected_and_got():
     with pytest.raises(ValueError, match=r"\(M, 4, 4\), got \(3, 4, 4\) and \(2, 4, 4\)"):
         dq.solve_ax_xb(np.zeros((3, 4, 4)), np.zeros((2, 4, 4)))
+
+
+def test_pair_index_decoding_matches_triu_indices():
+    for n in (2, 3, 7, 64, 301):
+        i, j = np.triu_indices(n, k=1)
+        got = dq.pairs_from_linear_index(n, np.arange(dq.pair_count(n)))
+        np.testing.assert_array_equal(got, np.stack([i, j], axis=1))
+    n = 100_000  # 5e9 pairs: decoded without building them
+    got = dq.pairs_from_linear_index(n, [0, n - 2, n - 1, dq.pair_count(n) - 1])
+    np.testing.assert_array_equal(got, [[0, 1], [0, n - 1], [1, 2], [n - 2, n - 1]])
+
+
+def test_every_pair_while_few_then_a_bounded_well_rotated_set(rng):
+    small = np.array([random_transform(rng) for _ in range(40)])
+    np.testing.assert_array_equal(dq.motion_pairs(small), np.stack(np.triu_indices(40, 1), axis=1))
+    many = np.array([random_transform(rng) for _ in range(3000)])
+    pairs = dq.motion_pairs(many, max_pairs=2000)
+    assert len(pairs) <= 3000 and np.all(pairs[:, 0] < pairs[:, 1]) and len(np.unique(pairs, axis=0)) == len(pairs)
+    assert np.bincount(pairs.ravel(), minlength=3000).min() >= 1  # every image takes part
+    rot = many[:, :3, :3]
+    chosen = np.rad2deg(dq.rotation_angle(np.swapaxes(rot[pairs[:, 0]], 1, 2) @ rot[pairs[:, 1]]))
+    spread = dq.pairs_from_linear_index(3000, rng.integers(0, dq.pair_count(3000), 3000))
+    spread = spread[spread[:, 0] != spread[:, 1]]
+    typical = np.rad2deg(dq.rotation_angle(np.swapaxes(rot[spread[:, 0]], 1, 2) @ rot[spread[:, 1]]))
+    # the chosen motions rotate more than pairs drawn at random, and none is near 0 or 180 deg
+    assert np.median(chosen) > np.median(typical) + 10.0
+    assert chosen.min() > 2.0 and chosen.max() < 178.0
+
+
+def test_bounded_pairs_solve_as_well_as_all_pairs(rng):
+    """300 noisy poses: the bounded set (2000 of 44850 pairs) lands as close to the truth."""
+    hand, cam, x_true, _ = chain(rng, 300, "eye-in-hand", noise_rot=np.deg2rad(0.01), noise_trans=1e-4)
+    every = dq.solve_ax_xb(*dq.motions_from_poses(hand, cam, np.stack(np.triu_indices(300, 1), axis=1))[:2])
+    bounded = dq.solve_ax_xb(*dq.motions_from_poses(hand, cam)[:2])
+    assert bounded.motions_used + bounded.motions_dropped <= 2000 < every.motions_used
+    dt_all, dr_all = transform_difference(every.x, x_true)
+    dt_b, dr_b = transform_difference(bounded.x, x_true)
+    # the same accuracy within a factor 1.5 (a bound on sampling luck over 2000 of 44850 motions)
+    assert dt_b < 1.5 * dt_all + 5e-5 and dr_b < 1.5 * dr_all + 1e-5, (dt_b, dt_all, dr_b, dr_all)

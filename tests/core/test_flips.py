@@ -328,3 +328,27 @@ def test_square_board_solves_through_the_cli(square_session, tmp_path):
     truth = yaml.safe_load((square_session / "ground_truth.yaml").read_text())
     dt, dr = transform_difference(np.array(got["transform"]["matrix"]), np.array(truth["transform"]["matrix"]))
     assert dt * 1000 < 0.5 and np.rad2deg(dr) < 0.05
+
+
+def test_large_sessions_vote_on_a_subset_and_place_the_rest(monkeypatch):
+    """Beyond SPECTRAL_MAX_IMAGES the votes are solved on a spread subset; the other images
+    are placed by their votes with it, and come out as with the whole N x N problem."""
+    import handeye_cli.core.flips as flips
+
+    rng = np.random.default_rng(12)
+    rig = default_rig("eye-in-hand", board=SQUARE)
+    sim = simulate_poses(rig, 40, rng)
+    noise = [transform_from_pose_rotvec(np.r_[rng.normal(0, 3e-4, 3), rng.normal(0, 2e-3, 3)]) for _ in sim.target2cam]
+    t2c = np.array([t @ d for t, d in zip(sim.target2cam, noise)])
+    q, order = board_symmetry(SQUARE)
+    planted = rng.integers(0, order, size=40)
+    observed = np.array([t @ np.linalg.matrix_power(q, int(k)) for t, k in zip(t2c, planted)])
+    whole = resolve_turns(sim.gripper2base_reported, observed, q, order)
+    monkeypatch.setattr(flips, "SPECTRAL_MAX_IMAGES", 9)
+    monkeypatch.setattr(flips, "MEDOID_CANDIDATES", 7)
+    subset = resolve_turns(sim.gripper2base_reported, observed, q, order)
+    np.testing.assert_array_equal(subset.turns, whole.turns)
+    # and the turns undo the planted ones (up to one common turn)
+    assert len(set(((subset.turns + planted) % order).tolist())) == 1
+    dt, dr = transform_difference(subset.x, rig.cam2hand)
+    assert dt < 0.005 and np.rad2deg(dr) < 0.5

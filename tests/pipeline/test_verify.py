@@ -94,11 +94,11 @@ def test_motion_residuals_vanish_for_the_true_transform_only(rng):
     target2world = random_transform(rng, 1.0, 0.5)
     hand2world = np.array([random_transform(rng, 1.0, 0.4) for _ in range(6)])
     target2cam = np.array([invert_transform(h @ x) @ target2world for h in hand2world])
-    dt, dr = motion_residuals(hand2world, x, target2cam)
+    pairs, dt, dr = motion_residuals(hand2world, x, target2cam)
+    assert len(pairs) == 15 and np.all(pairs[:, 0] < pairs[:, 1])  # every pair of 6 images
     assert dt.max() < 1e-12 and dr.max() < 1e-9
-    assert np.allclose(dt, dt.T) and np.all(np.diag(dt) == 0)
     wrong = x @ transform_from_pose_rotvec([0.005, 0, 0, 0, 0, 0])
-    dt_wrong, _ = motion_residuals(hand2world, wrong, target2cam)
+    _, dt_wrong, _ = motion_residuals(hand2world, wrong, target2cam)
     assert dt_wrong.max() > 1e-3  # a 5 mm error in X shows up at the millimetre level
 
 

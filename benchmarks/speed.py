@@ -1,20 +1,25 @@
-"""Wall time of ``handeye solve`` against a plain single-process OpenCV script, same files, same run.
+"""Wall time and peak memory of ``handeye solve`` against a plain OpenCV script, same files, same run.
 
-    python benchmarks/speed.py [--poses 50] [--size 1280x960] [--repeat 3] [--keep DIR]
+    python benchmarks/speed.py [--sizes 20,50,300,1000] [--image-size 640x480] [--repeat 3]
+                               [--keep DIR] [--record]
 
-Renders a session with ``handeye simulate`` (once; reused with --keep), then times
-both as fresh processes (imports included) and prints the ratio
-handeye / OpenCV (target: <= 1.0 on a 2-core machine).
+For each size a session is rendered with ``handeye simulate`` (once; reused from
+``--keep DIR``), then both are timed as fresh processes (imports included), best of
+``--repeat``, with the peak resident memory of each process: ``handeye solve`` (all
+cores, refinement and checks included) and a single-process script doing OpenCV's
+detection, PnP and ``calibrateHandEye``. Prints the ratio handeye / OpenCV per size
+(target: <= 0.6). ``--record`` appends the table to benchmarks/RESULTS.md with the
+commit and the command.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 OPENCV_SCRIPT = r'''
@@ -43,45 +48,80 @@ print(t.ravel())
 '''
 
 
-def timed(cmd: list[str]) -> float:
-    start = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
-    elapsed = time.perf_counter() - start
-    if proc.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd[:3])} failed:\n{proc.stderr}")
-    return elapsed
+#: Runs a command and prints its wall time and the peak RSS of its process tree (children).
+MEASURE = r'''
+import json, resource, subprocess, sys, time
+start = time.perf_counter()
+proc = subprocess.run(sys.argv[1:], capture_output=True, text=True)
+elapsed = time.perf_counter() - start
+peak_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+fig = {"seconds": elapsed, "peak_mb": peak_kb / 1024.0, "rc": proc.returncode, "stderr": proc.stderr[-2000:]}
+print(json.dumps(fig))
+'''
+
+
+def measured(cmd: list[str]) -> tuple[float, float]:
+    """(wall seconds, peak MB) of ``cmd`` run in a fresh measuring process."""
+    out = subprocess.run([sys.executable, "-c", MEASURE, *cmd], capture_output=True, text=True, check=True)
+    fig = json.loads(out.stdout.strip().splitlines()[-1])
+    if fig["rc"] != 0:
+        raise SystemExit(f"{' '.join(cmd[:3])} failed:\n{fig['stderr']}")
+    return fig["seconds"], fig["peak_mb"]
+
+
+def session_for(handeye: str, folder: Path, n: int, size: str) -> Path:
+    session = folder / f"{n}-{size}"
+    if not (session / "robot.csv").is_file():
+        subprocess.run([handeye, "simulate", str(session), "--poses", str(n), "--image-size", size, "--seed", "7"],
+                       check=True, capture_output=True)
+    return session
+
+
+def commit() -> str:
+    try:
+        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                              check=True, cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--poses", type=int, default=50)
-    ap.add_argument("--size", default="1280x960")
+    ap.add_argument("--sizes", default="20,50,300,1000", help="numbers of images, comma-separated")
+    ap.add_argument("--image-size", default="640x480")
     ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--keep", type=Path, help="reuse/keep the rendered session in this folder")
+    ap.add_argument("--keep", type=Path, help="reuse/keep the rendered sessions in this folder")
+    ap.add_argument("--record", action="store_true", help="append the table to benchmarks/RESULTS.md")
     args = ap.parse_args()
     handeye = shutil.which("handeye") or str(Path(sys.executable).with_name("handeye"))
-    tmp = None
-    session = args.keep
-    if session is None:
-        tmp = tempfile.mkdtemp(prefix="handeye-speed-")
-        session = Path(tmp) / "session"
-    if not (session / "robot.csv").is_file():
-        subprocess.run([handeye, "simulate", str(session), "--poses", str(args.poses), "--image-size", args.size,
-                        "--seed", "7"], check=True)
+    folder = args.keep or Path(tempfile.mkdtemp(prefix="handeye-speed-"))
+    folder.mkdir(parents=True, exist_ok=True)
     script = Path(tempfile.mkdtemp()) / "opencv_handeye.py"
     script.write_text(OPENCV_SCRIPT)
     out = Path(tempfile.mkdtemp()) / "r.yaml"
-    t_ours, t_cv = [], []
-    for _ in range(args.repeat):
-        t_cv.append(timed([sys.executable, str(script), str(session)]))
-        t_ours.append(timed([handeye, "solve", str(session), "-o", str(out)]))
-    best_ours, best_cv = min(t_ours), min(t_cv)
-    print(f"session: {args.poses} images {args.size} ({session})")
-    print(f"plain OpenCV script (1 process): best {best_cv:.2f} s of {args.repeat}")
-    print(f"handeye solve (all cores):       best {best_ours:.2f} s of {args.repeat}")
-    print(f"ratio handeye / OpenCV: {best_ours / best_cv:.2f}  (target <= 1.0)")
-    if tmp:
-        shutil.rmtree(tmp, ignore_errors=True)
+    rows = []
+    for n in (int(v) for v in args.sizes.split(",")):
+        session = session_for(handeye, folder, n, args.image_size)
+        ours, cv = [], []
+        for _ in range(args.repeat):
+            cv.append(measured([sys.executable, str(script), str(session)]))
+            ours.append(measured([handeye, "solve", str(session), "-o", str(out)]))
+        t_ours, t_cv = min(t for t, _ in ours), min(t for t, _ in cv)
+        m_ours, m_cv = max(m for _, m in ours), max(m for _, m in cv)
+        rows.append((n, t_ours, t_cv, m_ours, m_cv))
+        print(f"{n:6d} images {args.image_size}: handeye {t_ours:7.2f} s {m_ours:7.0f} MB | OpenCV script "
+              f"{t_cv:7.2f} s {m_cv:7.0f} MB | ratio {t_ours / t_cv:.2f}", flush=True)
+    if args.record:
+        cmd = "python benchmarks/speed.py " + " ".join(sys.argv[1:])
+        lines = [f"\n## Speed and memory by session size ({commit()})\n", f"    {cmd}\n",
+                 "| images | handeye solve | peak MB | OpenCV script | peak MB | ratio |", "|---|---|---|---|---|---|"]
+        lines += [f"| {n} | {a:.2f} s | {ma:.0f} | {b:.2f} s | {mb:.0f} | {a / b:.2f} |" for n, a, b, ma, mb in rows]
+        results = Path(__file__).with_name("RESULTS.md")
+        with results.open("a") as fh:
+            fh.write("\n".join(lines) + "\n")
+        print(f"appended to {results}")
+    if args.keep is None:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -65,3 +65,45 @@ def test_visp_eye_in_hand_lands_near_the_published_result(tmp_path):
     assert np.all(np.abs(np.r_[diff_t, diff_r]) < sigma), (np.r_[diff_t, diff_r], sigma)
     assert dt * 1000 < 1.0
     assert np.rad2deg(dr) < 0.1
+
+
+def _sub_session(src, dst, names):
+    """A session folder holding only ``names`` of ``src`` (images, their robot.csv rows, board, camera)."""
+    import csv
+    import shutil
+
+    (dst / "images").mkdir(parents=True)
+    for name in names:
+        shutil.copyfile(src / "images" / name, dst / "images" / name)
+    rows = list(csv.DictReader((src / "robot.csv").open()))
+    with (dst / "robot.csv").open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        writer.writeheader()
+        writer.writerows([r for r in rows if r["image"] in names])
+    for f in ("board.yaml", "camera.yaml"):
+        shutil.copyfile(src / f, dst / f)
+    return dst
+
+
+def test_verify_judges_each_chessboard_image_at_its_true_error_alone(tmp_path):
+    """Verifying the visp result on a session of one image, or of a few, gives each image the
+    error it has in the full session: its corner order is oriented against the result itself."""
+    src = shared_session("visp_eye_in_hand")
+    result = tmp_path / "visp.yaml"
+    solved = CliRunner().invoke(main, ["solve", str(src), "-o", str(result)])
+    assert solved.exit_code == 0, solved.output + solved.stderr
+    full = tmp_path / "full.yaml"
+    res = CliRunner().invoke(main, ["verify", str(result), str(src), "-o", str(full)])
+    assert res.exit_code == 0, res.output + res.stderr
+    per_image = yaml.safe_load(full.read_text())["reprojection"]["per_image"]
+    names = sorted(per_image)
+    subsets = [["franka_image-8.png"], [names[0]], names[2:5], names[::2]]
+    for k, subset in enumerate(subsets):
+        session = _sub_session(src, tmp_path / f"sub{k}", subset)
+        out = tmp_path / f"sub{k}.yaml"
+        res = CliRunner().invoke(main, ["verify", str(result), str(session), "-o", str(out)])
+        assert res.exit_code == 0, res.output + res.stderr
+        got = yaml.safe_load(out.read_text())["reprojection"]["per_image"]
+        for name in subset:
+            assert abs(got[name]["rms_px"] - per_image[name]["rms_px"]) < 1e-6, (subset, name)
+            assert got[name]["rms_px"] < 20.0  # not the 273 px of a half-turned board

@@ -493,3 +493,33 @@ def resolve_observation_flips(obs: Observations, board: Chessboard) -> tuple[Obs
     detections = [relabel_detection(d, board, powers[t]) if t else d for d, t in zip(obs.detections, res.turns)]
     new_t2c = target2cam @ powers[res.turns]
     return replace(obs, detections=detections, target2cam=new_t2c), res
+
+
+def orient_to_chain(
+    obs: Observations, board: Chessboard, x: Array, target2world: Array
+) -> tuple[Observations, list[str]]:
+    """Give each image the corner order that agrees best with a known chain.
+
+    For ``handeye verify``: the result's ``x`` and ``target2world`` are the reference, so
+    every image is judged on its own, whatever else the session holds (a session of one
+    turned image included). Image i takes the turn ``G^r`` whose implied board pose
+    ``hand2world_i @ x @ target2cam_i @ G^r`` is nearest (rotation first, then
+    translation) to ``target2world``.
+
+    Returns
+    -------
+    the observations with the turned images relabelled (as
+    :func:`resolve_observation_flips` does), and the names of the turned images.
+    """
+    generator, order = board_symmetry(board)
+    powers = _powers(generator, order)
+    t2c = np.asarray(obs.target2cam, dtype=float)
+    h = obs.hand2world
+    dists = [_pose_distance(h @ x @ t2c @ powers[r], target2world) for r in range(order)]
+    score = np.stack([dr + dt / LENGTH_SCALE_M for dt, dr in dists], axis=1)  # (N, m)
+    turns = np.argmin(score, axis=1)
+    if not turns.any():
+        return obs, []
+    detections = [relabel_detection(d, board, powers[t]) if t else d for d, t in zip(obs.detections, turns)]
+    turned = [obs.images[k] for k in np.flatnonzero(turns)]
+    return replace(obs, detections=detections, target2cam=t2c @ powers[turns]), turned

@@ -37,9 +37,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core import daniilidis
-from handeye_cli.core.board import Board
+from handeye_cli.core.board import Board, Chessboard
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
+from handeye_cli.core.flips import orient_to_chain
 from handeye_cli.core.geometry import invert_transform, mean_transform, rotation_angle, transform_difference
 from handeye_cli.core.model import Observations
 from handeye_cli.io.result_file import LoadedResult, load_result
@@ -753,6 +754,17 @@ def verify_session(
         paths.images_dir, paths.robot_poses, board_obj, cam, result.setup, session_file=paths.session_file,
         pose_options=pose_options, jobs=jobs, progress=progress,
     )
+    if isinstance(board_obj, Chessboard) and obs.images:
+        # A chessboard's corner order may turn between images; the result is the reference
+        # here, so each image is oriented against it alone (any session, one image included).
+        obs, turned = orient_to_chain(obs, board_obj, result.transform, result.target)
+        notes = [n for n in obs.notes if not n.startswith("chessboard corner order")]
+        if turned:
+            notes.append(
+                f"chessboard corner order turned in {len(turned)} of {len(obs.images)} images "
+                f"({', '.join(turned[:5])}{', ...' if len(turned) > 5 else ''}) to agree with {result.path.name}"
+            )
+        obs = replace(obs, notes=tuple(notes), corner_order_reversed=tuple(turned))
     folds = None
     if cv_folds is not None:
         folds = len(obs.images) if str(cv_folds).lower() == "loo" else int(cv_folds)

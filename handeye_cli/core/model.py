@@ -76,6 +76,8 @@ class CalibrationResult:
     outliers : image -> reason, for images left out as bad poses (also in images_skipped).
     refinement : figures of the refinement (noise levels, costs, chi-square).
     notes : things done to the data the user should know of (not problems).
+    model_choice : how the model was chosen by held-out prediction (``chosen``, ``folds``,
+        ``images``, ``held_out_rms_px`` per candidate), or empty when it was given.
     corner_order_reversed : chessboard images whose corner order was turned (a half turn,
         or a quarter or half turn for a square board; see :mod:`handeye_cli.core.flips`).
     """
@@ -99,6 +101,7 @@ class CalibrationResult:
     refinement: dict[str, float | bool | str] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     corner_order_reversed: list[str] = field(default_factory=list)
+    model_choice: dict[str, object] = field(default_factory=dict)
 
     @property
     def transform_name(self) -> str:

@@ -33,6 +33,7 @@ from handeye_cli.core.geometry import mean_transform, transform_difference
 from handeye_cli.core.model import CalibrationResult, Observations
 from handeye_cli.core.refine import RefineProblem, RefineResult, image_noise_from_pnp, refine_chain
 from handeye_cli.io.poses import RobotPoses
+from handeye_cli.pipeline import model_choice
 from handeye_cli.pipeline.observe import (
     board_outer_corners,
     observe_session,
@@ -83,8 +84,13 @@ class SolveOptions:
     check_conventions : refuse data that fit a common convention mistake far better.
     check_focal_length : test whether the robot motions say the focal length is off
         (beyond :data:`FOCAL_SIGNIFICANCE` sigmas and :data:`FOCAL_MIN_RELATIVE`); if so,
-        refine fx, fy and warn.
+        refine fx, fy and warn. False also keeps the intrinsics out of the model choice.
     seed : seed of the robust search.
+    choose_model : when nothing above chose the model explicitly and the intrinsics come
+        from a camera file, choose it by held-out prediction
+        (:mod:`handeye_cli.pipeline.model_choice`): the camera file as is, fx and fy,
+        the pinhole, the lens model refined, or the closed form unrefined. The focal
+        check then does not run (the choice includes refining fx, fy).
     """
 
     method: str = "daniilidis"
@@ -96,6 +102,7 @@ class SolveOptions:
     check_conventions: bool = True
     check_focal_length: bool = True
     seed: int = 0
+    choose_model: bool = True
 
 
 def closed_form(
@@ -402,6 +409,12 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     if not opts.keep_all:
         obs, outliers, bad_pose_warnings = remove_bad_poses(obs, opts.seed)
         warnings += bad_pose_warnings
+    choice = None
+    if model_choice.applies(obs, opts):
+        choice = model_choice.choose_model(obs, opts)
+        opts = model_choice.options_for(choice.chosen, opts)  # type: ignore[assignment]
+        notes.append(choice.note())
+        warnings += choice.warnings
     x0, target0, sol = closed_form(opts.method, obs.hand2world, obs.target2cam)
     refined = None
     if opts.refine or opts.refine_intrinsics not in (False, "none"):
@@ -432,6 +445,7 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         outliers=outliers,
         refinement=refined.info if refined else {},
         corner_order_reversed=list(obs.corner_order_reversed),
+        model_choice=choice.as_mapping() if choice else {},
     )
 
 

@@ -473,6 +473,7 @@ def test_controller_refusing_to_stream_is_one_line_exit_1(tmp_path, scene):
     assert not out.exists()
 
 
+@needs_ur_rtde  # the capture command asks for the ur extra first
 @pytest.mark.parametrize(("camera", "code", "text"), [
     ("9", 1, "cannot open camera device 9"),
     ("no_such_video.avi", 2, "is no device index, existing file, URL"),
@@ -488,6 +489,7 @@ def test_unknown_camera_is_one_line(tmp_path, scene, camera, code, text):
     assert not out.exists()
 
 
+@needs_ur_rtde  # the capture command asks for the ur extra first
 def test_bad_options_are_one_line_exit_2(tmp_path, scene):
     common = ["--robot", "127.0.0.1", "--camera", scene.still_video, "--board", scene.board_file]
     cases = [

@@ -1,0 +1,207 @@
+"""Choosing the model by held-out evidence: which intrinsics to trust, and whether to refine.
+
+On rendered sessions the refinement through the whole chain is at the statistical limit.
+On real sessions the robot's own pose error (1-4 mm per axis, systematic rather than
+white) dominates, a camera file may lack the lens model, and a sigma test computed as if
+the errors were white overstates the evidence. So the default solve asks the session
+itself: each candidate model is solved on 4/5 of the images and predicts the other fifth
+(5-fold, interleaved; the reprojection of the held-out images' corners through their
+robot poses, the fold's transform, board pose and intrinsics). The default (``file``)
+stays the model unless another predicts the held-out images better by more than
+:data:`TOLERANCE` in RMS *and* significantly, image by image (its mean squared error
+per image lower by more than :data:`SIGNIFICANCE` standard errors of the paired
+differences): a difference the session's own noise could make is no evidence. Of the
+models that pass, the one with the lowest held-out RMS is used. The candidates:
+
+* ``file`` (the default): refined, the camera file's intrinsics, fx and fy refined only
+  when the robot motions say they are off (the focal check,
+  :func:`handeye_cli.pipeline.solve.focal_check_step`);
+* ``fixed``: refined, the camera file's intrinsics as they are (no focal check: on a
+  real robot, whose pose errors are systematic, the check's sigma can overstate the
+  evidence);
+* ``focal``: refined with fx, fy;
+* ``pinhole``: refined with fx, fy, cx, cy;
+* ``lens``: refined with the intrinsics and the distortion (the lens model);
+* ``closed-form``: Daniilidis' closed form, no refinement.
+
+``--fixed-intrinsics``, ``--refine-intrinsics``, ``--no-refine`` and ``--method`` choose
+the model explicitly and skip the comparison.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from handeye_cli.core.errors import SolveError
+from handeye_cli.core.model import Observations
+from handeye_cli.pipeline.observe import subset_observations
+
+#: The candidates: name -> (refine, refine_intrinsics, focal check).
+MODELS: dict[str, tuple[bool, bool | str, bool]] = {
+    "file": (True, False, True),
+    "fixed": (True, False, False),
+    "focal": (True, "focal", False),
+    "pinhole": (True, "pinhole", False),
+    "lens": (True, "all", False),
+    "closed-form": (False, False, False),
+}
+#: What each candidate is, for the user.
+MODEL_TEXT = {
+    "file": "refined, camera file with the focal check",
+    "fixed": "refined, camera file as is",
+    "focal": "refined with fx, fy",
+    "pinhole": "refined with fx, fy, cx, cy",
+    "lens": "refined with intrinsics and distortion",
+    "closed-form": "closed form, not refined",
+}
+#: Another model replaces the camera file as is only when its held-out RMS is lower by
+#: more than this fraction ...
+TOLERANCE = 0.01
+#: ... and its per-image mean squared error lower by more than this many standard errors
+#: of the paired differences. On the rendered sample (calib_data/, true intrinsics) the
+#: closed form's held-out RMS is 2.7% lower than the refinement's by chance (1.2 SE), while
+#: the refinement is the more accurate against the truth; on rosi_charuco (no lens model
+#: in its camera file) refining the distortion predicts 2.4 times better, far beyond it.
+SIGNIFICANCE = 2.0
+FOLDS = 5
+#: The comparison looks at most at this many images (evenly spread over the session),
+#: so that its cost stays bounded on large sessions.
+MAX_IMAGES = 60
+#: A camera file without a lens model is pointed out when refining the distortion
+#: predicts held-out images this many times better than the file.
+UNMODELLED_LENS_FACTOR = 1.3
+
+
+@dataclass(frozen=True)
+class ModelChoice:
+    """The held-out comparison of the candidate models.
+
+    Attributes
+    ----------
+    chosen : the model used (a key of :data:`MODELS`).
+    held_out_rms_px : model -> RMS over every corner of the held-out images, pixels
+        (``inf`` where a fold could not be solved).
+    folds, images : how the comparison was made.
+    seconds : what it cost.
+    """
+
+    chosen: str
+    held_out_rms_px: dict[str, float]
+    folds: int
+    images: int
+    seconds: float
+    warnings: list[str] = field(default_factory=list)
+
+    def note(self) -> str:
+        """One line for the user: what was chosen and what each model predicted."""
+        ranked = sorted(self.held_out_rms_px.items(), key=lambda kv: kv[1])
+        figures = "; ".join(f"{MODEL_TEXT[m]} {v:.3f} px" for m, v in ranked)
+        return (
+            f"model chosen by held-out prediction ({self.folds}-fold over {self.images} images, "
+            f"{self.seconds:.1f} s): {MODEL_TEXT[self.chosen]}; held-out RMS: {figures}"
+        )
+
+    def as_mapping(self) -> dict[str, object]:
+        return {
+            "chosen": self.chosen,
+            "folds": self.folds,
+            "images": self.images,
+            "held_out_rms_px": {m: (None if not np.isfinite(v) else round(float(v), 6))
+                                for m, v in self.held_out_rms_px.items()},
+        }
+
+
+def applies(obs: Observations, options: object) -> bool:
+    """Whether the default solve compares models: nothing chose one explicitly, and the
+    intrinsics come from a camera file (not calibrated from these very images)."""
+    return bool(
+        getattr(options, "choose_model", False)
+        and getattr(options, "refine", False)
+        and getattr(options, "refine_intrinsics", False) in (False, "none")
+        and getattr(options, "check_focal_length", False)
+        and getattr(options, "method", "") == "daniilidis"
+        and obs.camera.source == "file"
+        and enough_images(len(obs.images))
+    )
+
+
+def enough_images(n: int, folds: int = FOLDS) -> bool:
+    """Whether ``folds``-fold prediction leaves enough images in every training set."""
+    from handeye_cli.pipeline.solve import MIN_POSES
+
+    k = min(folds, n)
+    return k >= 2 and n - (-(-n // k)) >= MIN_POSES + 1
+
+
+def options_for(model: str, options: object) -> object:
+    """``options`` with the candidate ``model``'s refinement settings."""
+    refine, intrinsics, focal_check = MODELS[model]
+    return replace(options, refine=refine, refine_intrinsics=intrinsics,  # type: ignore[type-var]
+                   check_focal_length=focal_check, choose_model=False)
+
+
+def held_out_errors(obs: Observations, options: object, folds: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per image, the summed squared corner error (px^2) and the corner count, as predicted
+    by the solve of the fold that did not see it."""
+    from handeye_cli.pipeline.solve import solve_observations
+    from handeye_cli.pipeline.verify import check_images
+
+    n = len(obs.images)
+    sq, count = np.zeros(n), np.zeros(n)
+    for f in range(folds):
+        test = [k for k in range(n) if k % folds == f]
+        train = [k for k in range(n) if k % folds != f]
+        sol = solve_observations(subset_observations(obs, train), options)  # type: ignore[arg-type]
+        held = subset_observations(obs, test)
+        if sol.camera is not obs.camera:
+            held = replace(held, camera=sol.camera)
+        for k, check in zip(test, check_images(held, sol.transform, sol.target)):
+            sq[k], count[k] = float(np.sum(check.errors_px**2)), len(check.errors_px)
+    return sq, count
+
+
+def choose_model(obs: Observations, options: object, folds: int = FOLDS) -> ModelChoice:
+    """Compare the candidate models on held-out images; see the module docstring.
+
+    ``obs`` are the images the solve keeps (after the bad-pose search); the comparison's
+    fold solves skip that search and the convention checks, and fix the robot noise
+    levels to those the full data give, so that only the model differs.
+    """
+    start = time.perf_counter()
+    n = len(obs.images)
+    idx = np.unique(np.linspace(0, n - 1, min(n, MAX_IMAGES)).astype(int))
+    sub = subset_observations(obs, idx)
+    k = min(folds, len(sub.images))
+    base = replace(options, keep_all=True, check_conventions=False)  # type: ignore[type-var]
+    rms: dict[str, float] = {}
+    per_image: dict[str, np.ndarray] = {}
+    for model in MODELS:
+        try:
+            sq, count = held_out_errors(sub, options_for(model, base), k)
+        except SolveError:
+            rms[model] = float("inf")
+            continue
+        rms[model] = float(np.sqrt(sq.sum() / count.sum()))
+        per_image[model] = sq / count
+    chosen = "file"
+    if "file" in per_image:
+        for model, mse in per_image.items():
+            diff = mse - per_image["file"]
+            se = float(np.std(diff, ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("inf")
+            better = rms[model] < rms["file"] * (1.0 - TOLERANCE) and diff.mean() + SIGNIFICANCE * se < 0.0
+            if better and rms[model] < rms[chosen]:
+                chosen = model
+    elif per_image:
+        chosen = min(per_image, key=lambda m: rms[m])
+    warnings = []
+    dist = np.asarray(obs.camera.dist_coeffs, dtype=float)
+    if not np.any(dist) and rms["lens"] * UNMODELLED_LENS_FACTOR < rms["file"]:
+        warnings.append(
+            f"the camera file has no lens distortion model, and the images show one: with the distortion refined "
+            f"the solve predicts held-out images at {rms['lens']:.2f} px against {rms['file']:.2f} px with the file "
+            "as is; calibrate the camera (handeye intrinsics on a session of board images, or --refine-intrinsics)"
+        )
+    return ModelChoice(chosen, rms, k, len(sub.images), time.perf_counter() - start, warnings)

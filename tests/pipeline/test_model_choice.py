@@ -1,0 +1,65 @@
+"""The default solve chooses its model by held-out prediction (pipeline/model_choice.py)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from handeye_cli.io.board_file import load_board
+from handeye_cli.io.camera_file import load_camera
+from handeye_cli.pipeline import model_choice
+from handeye_cli.pipeline.observe import observe_session
+from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+
+from ..conftest import ROOT, shared_session
+
+
+def _observe(session, setup="eye-in-hand"):
+    return observe_session(session / "images", session / "robot.csv", load_board(session / "board.yaml"),
+                           load_camera(session / "camera.yaml"), setup, jobs=2)
+
+
+@pytest.fixture(scope="module")
+def sample_obs():
+    return _observe(ROOT / "calib_data")
+
+
+def test_true_intrinsics_keep_the_default_and_its_answer(sample_obs):
+    """On the rendered sample (true intrinsics) no model predicts significantly better:
+    the default stays, with the very answer the solve gives without the comparison."""
+    chosen = solve_observations(sample_obs)
+    plain = solve_observations(sample_obs, SolveOptions(choose_model=False))
+    assert chosen.model_choice["chosen"] == "file"
+    assert set(chosen.model_choice["held_out_rms_px"]) == set(model_choice.MODELS)
+    np.testing.assert_array_equal(chosen.transform, plain.transform)
+    assert any(n.startswith("model chosen by held-out prediction") for n in chosen.notes)
+
+
+@pytest.mark.parametrize("options", [
+    SolveOptions(check_focal_length=False),  # --fixed-intrinsics
+    SolveOptions(refine_intrinsics="focal"),  # --refine-intrinsics focal
+    SolveOptions(refine=False),  # --no-refine
+    SolveOptions(method="park"),  # --method park
+])
+def test_an_explicit_model_skips_the_comparison(sample_obs, options):
+    assert solve_observations(sample_obs, options).model_choice == {}
+
+
+def test_intrinsics_calibrated_from_the_same_images_skip_the_comparison(sample_obs):
+    calibrated = replace(sample_obs, camera=replace(sample_obs.camera, source="calibrated"))
+    assert not model_choice.applies(calibrated, SolveOptions())
+
+
+@pytest.mark.slow
+def test_a_camera_file_without_a_lens_model_is_noticed_and_the_lens_refined():
+    """rosi_charuco's camera file has no distortion: the default refines the lens model
+    (held out 2.3 px against 5.6 px with the file) and says what to run."""
+    obs = _observe(shared_session("rosi_charuco"), "eye-to-hand")
+    result = solve_observations(obs)
+    rms = result.model_choice["held_out_rms_px"]
+    assert result.model_choice["chosen"] == "lens"
+    assert rms["lens"] < 0.5 * rms["file"]
+    assert result.camera.source.endswith("+refined")
+    assert any("no lens distortion model" in w and "handeye intrinsics" in w for w in result.warnings)

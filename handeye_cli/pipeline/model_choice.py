@@ -69,7 +69,7 @@ SIGNIFICANCE = 2.0
 FOLDS = 5
 #: The comparison looks at most at this many images (evenly spread over the session),
 #: so that its cost stays bounded on large sessions.
-MAX_IMAGES = 60
+MAX_IMAGES = 30
 #: A camera file without a lens model is pointed out when refining the distortion
 #: predicts held-out images this many times better than the file.
 UNMODELLED_LENS_FACTOR = 1.3
@@ -168,7 +168,8 @@ def choose_model(obs: Observations, options: object, folds: int = FOLDS) -> Mode
 
     ``obs`` are the images the solve keeps (after the bad-pose search); the comparison's
     fold solves skip that search and the convention checks, and fix the robot noise
-    levels to those the full data give, so that only the model differs.
+    levels to those the default finds on the compared images, so that only the model
+    differs (and no fold repeats the noise estimation).
     """
     start = time.perf_counter()
     n = len(obs.images)
@@ -176,9 +177,22 @@ def choose_model(obs: Observations, options: object, folds: int = FOLDS) -> Mode
     sub = subset_observations(obs, idx)
     k = min(folds, len(sub.images))
     base = replace(options, keep_all=True, check_conventions=False)  # type: ignore[type-var]
+    # The noise levels the default finds on these images are fixed in every fold solve:
+    # only the model differs between candidates, and no fold repeats the estimation.
+    from handeye_cli.pipeline.solve import solve_observations
+
+    default = solve_observations(sub, options_for("file", base))  # type: ignore[arg-type]
+    if default.refinement:
+        base = replace(base, robot_sigma_mm=float(default.refinement["robot_sigma_mm"]),
+                       robot_sigma_deg=float(default.refinement["robot_sigma_deg"]))
+    # without a focal refinement on these images the focal check is the camera file as is
+    same_as_fixed = "focal refined" not in default.camera.source
     rms: dict[str, float] = {}
     per_image: dict[str, np.ndarray] = {}
     for model in MODELS:
+        if model == "fixed" and same_as_fixed and "file" in per_image:
+            rms[model], per_image[model] = rms["file"], per_image["file"]
+            continue
         try:
             sq, count = held_out_errors(sub, options_for(model, base), k)
         except SolveError:

@@ -271,6 +271,14 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         "chi2_reduced": refined.chi2_reduced,
         "converged": refined.converged,
     }
+    k = np.asarray(refined.camera_matrix, dtype=float)
+    if not (np.all(np.isfinite(k)) and k[0, 0] > 0 and k[1, 1] > 0 and np.all(np.isfinite(refined.dist_coeffs))):
+        # too few images for the intrinsics asked for: the refinement ran away
+        return Refinement(
+            x0, target0, None, None, camera, info,
+            ["refining the intrinsics diverged (too few images or views for them): the closed-form result is kept; "
+             "add images from more viewpoints, or refine fewer intrinsics"],
+        )
     if not (refined.cost_end <= refined.cost_start and np.all(np.isfinite(refined.x))):
         return Refinement(
             x0,

@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from handeye_cli.app.common import handle_errors
-from handeye_cli.core.errors import RobotConnectionError, SessionError
+from handeye_cli.core.errors import RobotConnectionError, SessionError, UsageError
 from handeye_cli.core.model import SETUPS
 
 
@@ -30,10 +30,15 @@ from handeye_cli.core.model import SETUPS
 @click.option("--min-motion", "min_motion", default="5,25", show_default=True, metavar="DEG,MM",
               help="--auto: rotation (deg) or translation (mm) since the last sample before the next.")
 @click.option("--resume", is_flag=True, help="Append to an existing session.")
+@click.option("--view", "view", metavar="[HOST:]PORT",
+              help="Serve a live view (camera, samples, coverage, predicted accuracy) at http://HOST:PORT/; "
+                   "host 127.0.0.1 unless given, port 0 picks a free one.")
+@click.option("--view-allow-remote", is_flag=True,
+              help="--view: take and undo samples from any host (default: only from 127.0.0.1; others may watch).")
 @handle_errors
 def capture(
     robot_host: str, camera_source: str, out_dir: Path, board: Path | None, setup: str | None, count: int,
-    auto: bool, settle_s: float, min_motion: str, resume: bool,
+    auto: bool, settle_s: float, min_motion: str, resume: bool, view: str | None, view_allow_remote: bool,
 ) -> None:
     """Record a calibration session (images/, robot.csv, board.yaml, session.yaml) from a UR arm and a camera.
 
@@ -42,15 +47,20 @@ def capture(
     after moving --min-motion since the last one, until --count samples. No sample
     while the arm moves or is in a protective or emergency stop. Every sample is
     committed atomically; a lost connection keeps all samples (rerun with --resume).
+    --view serves a page showing what the camera sees (docs/capture.md).
     """
     from handeye_cli.capture.camera import CameraError
     from handeye_cli.capture.loop import CaptureSettings, parse_min_motion, run_capture
+    from handeye_cli.capture.view import parse_view_address
 
     min_rotation_deg, min_translation_mm = parse_min_motion(min_motion)
+    if view_allow_remote and view is None:
+        raise UsageError("--view-allow-remote needs --view [HOST:]PORT")
+    view_address = parse_view_address(view) if view is not None else None
     settings = CaptureSettings(
         robot_host=robot_host, camera_source=camera_source, out_dir=out_dir, board_file=board, setup=setup,
         count=count, auto=auto, settle_s=settle_s, min_rotation_deg=min_rotation_deg,
-        min_translation_mm=min_translation_mm, resume=resume,
+        min_translation_mm=min_translation_mm, resume=resume, view=view_address, view_allow_remote=view_allow_remote,
     )
     report = run_capture(settings, echo=lambda line: click.echo(line))
     held = f"{_plural(report.samples_total, 'sample')} ({report.samples_added} added this run)"

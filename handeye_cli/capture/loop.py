@@ -18,6 +18,11 @@ sample gives the corners found, the pose spread so far and a hint for the next p
 (:mod:`handeye_cli.core.coverage`). A lost robot connection stops the capture cleanly:
 every sample taken is kept, the session stays readable, and the error says so (there
 is no automatic reconnection; rerun with ``resume``).
+
+With ``view`` (``--view``) a web page shows the camera, the session and its coverage
+while capturing, and takes or undoes samples (:mod:`handeye_cli.capture.view`): the
+loop tells it each iteration's robot state and every sample, and reads the page's
+actions as keys, beside the terminal's.
 """
 
 from __future__ import annotations
@@ -39,8 +44,9 @@ from numpy.typing import NDArray
 from handeye_cli._version import __version__
 from handeye_cli.capture.camera import CameraError, CameraSource, parse_camera_source
 from handeye_cli.capture.native_stderr import NativeStderr
-from handeye_cli.capture.robot import RobotSource, RobotState
+from handeye_cli.capture.robot import RobotSource, RobotState, import_rtde_receive
 from handeye_cli.capture.terminal import TerminalKeys, sample_status_line
+from handeye_cli.capture.view import CaptureHooks, LiveView
 from handeye_cli.core.coverage import ViewGeometry, hint_camera, pose_spread, view_from_target2cam
 from handeye_cli.core.errors import RobotConnectionError, SessionError, UsageError
 from handeye_cli.core.geometry import rotation_angle, transform_from_pose_rotvec
@@ -73,6 +79,8 @@ class CaptureSettings:
     min_rotation_deg, min_translation_mm : in auto mode, the motion since the last
         sample needed before the next (either suffices).
     resume : append to an existing session.
+    view : (host, port) to serve the live view on (port 0: a free one); None for none.
+    view_allow_remote : the live view takes and undoes samples for any host, not only 127.0.0.1.
     """
 
     robot_host: str
@@ -86,6 +94,8 @@ class CaptureSettings:
     min_rotation_deg: float = 5.0
     min_translation_mm: float = 25.0
     resume: bool = False
+    view: tuple[str, int] | None = None
+    view_allow_remote: bool = False
 
 
 @dataclass
@@ -133,12 +143,13 @@ class _Capturer:
     """The capture loop over an open robot, camera and session."""
 
     def __init__(self, settings: CaptureSettings, robot: RobotSource, camera: CameraSource,
-                 writer: SessionWriter, echo: Callable[[str], None]) -> None:
+                 writer: SessionWriter, echo: Callable[[str], None], live_view: CaptureHooks | None = None) -> None:
         self.settings = settings
         self.robot = robot
         self.camera = camera
         self.writer = writer
         self.echo = echo
+        self.live_view = live_view or CaptureHooks()  # the base class ignores everything (no --view)
         self.detector = BoardDetector(writer.board)
         self.still_since: float | None = None  # controller time the arm became still
         self.still_pose: Array | None = None
@@ -148,7 +159,7 @@ class _Capturer:
     # -- state tracking -------------------------------------------------------------------
 
     def update(self, state: RobotState) -> str:
-        """Track stillness; return ``blocked:<why>``, ``moving``, ``settling`` or ``ready``."""
+        """Track stillness; return ``blocked:<why>``, ``moving``, ``settling`` or ``ready`` (and tell the view)."""
         blocker = state.blocker()
         if blocker is not None or state.moving:
             self.still_since = None
@@ -168,6 +179,7 @@ class _Capturer:
                 self.echo("robot: moving" if category == "moving" else "robot: still")
         if category != "settling":
             self.category = category
+        self.live_view.robot(category, state)
         return category
 
     def motion_since_last(self, state: RobotState) -> tuple[float, float] | None:
@@ -210,6 +222,7 @@ class _Capturer:
         if not self.settings.auto and motion is not None and not self.far_enough(after):
             note = f" (only {motion[0]:.1f} deg, {motion[1]:.1f} mm from the last sample: it adds little)"
         sample = self.writer.add(png.tobytes(), after.tcp_pose, after.controller_time, frame.host_time, corners, view)
+        self.live_view.sample_added(self.writer.samples, image, outcome.detection)
         self.echo(self.status_line(sample) + note)
         return sample
 
@@ -269,7 +282,7 @@ class _Capturer:
                 elif time.monotonic() - pending > self.settings.settle_s + 10.0:
                     self.echo("no capture: the arm did not settle; press Enter again when it is still")
                     pending = None
-            for key in keys.read(0.01):
+            for key in keys.read(0.01) + self.live_view.keys():  # the live view's take/undo arrive as keys
                 if key in "\r\n":
                     if pending is None:
                         pending = time.monotonic()
@@ -278,6 +291,7 @@ class _Capturer:
                     if removed is None:
                         self.echo("nothing to undo in this run")
                     else:
+                        self.live_view.samples_changed(self.writer.samples)
                         self.echo(f"removed {removed.image} ({len(self.writer.samples)} samples left)")
                 elif key in "qQ":
                     return "finished"
@@ -357,9 +371,11 @@ def run_capture(settings: CaptureSettings, echo: Callable[[str], None] = print,
     Raises
     ------
     UsageError, DataError
-        Before anything is written: bad options, an existing session without
-        ``resume``, an unreachable robot, a camera that cannot be opened.
+        Before anything is written: ``ur_rtde`` (the ``ur`` extra) not installed, bad
+        options, an existing session without ``resume``, a ``view`` address that cannot
+        be listened on, an unreachable robot, a camera that cannot be opened.
     """
+    import_rtde_receive()  # first: without the ur extra no option or file is worth checking
     if settings.count < 1:
         raise UsageError(f"--count must be at least 1, got {settings.count}")
     if settings.settle_s < 0 or not math.isfinite(settings.settle_s):
@@ -383,6 +399,9 @@ def run_capture(settings: CaptureSettings, echo: Callable[[str], None] = print,
         keys = TerminalKeys()
     if keys is not None and not settings.auto:
         keys.check_terminal()  # before anything is opened or written
+    live_view = None
+    if settings.view is not None:  # listens now (a taken port fails here); serves once the session is open
+        live_view = LiveView.bind(settings.view, settings.view_allow_remote, interactive=not settings.auto)
     with NativeStderr() as native, _terminate_as_interrupt():
         camera = CameraSource(settings.camera_source, native)
         robot = RobotSource(settings.robot_host, native)
@@ -401,8 +420,10 @@ def run_capture(settings: CaptureSettings, echo: Callable[[str], None] = print,
                     f"cannot write the session in {root} ({err.strerror or err}): check the folder's permissions "
                     "and free space"
                 ) from err
-            return _capture_with(settings, robot, camera, writer, echo, keys)
+            return _capture_with(settings, robot, camera, writer, echo, keys, live_view)
         finally:
+            if live_view is not None:
+                live_view.close()
             robot.close()
             camera.close()
             if writer is not None:
@@ -410,7 +431,7 @@ def run_capture(settings: CaptureSettings, echo: Callable[[str], None] = print,
 
 
 def _capture_with(settings: CaptureSettings, robot: RobotSource, camera: CameraSource, writer: SessionWriter,
-                  echo: Callable[[str], None], keys: TerminalKeys | None) -> CaptureReport:
+                  echo: Callable[[str], None], keys: TerminalKeys | None, live_view: LiveView | None) -> CaptureReport:
     writer.begin_run({
         "mode": "auto" if settings.auto else "interactive",
         "robot_host": robot.host,
@@ -426,13 +447,17 @@ def _capture_with(settings: CaptureSettings, robot: RobotSource, camera: CameraS
     echo(f"session {writer.root} ({state}), {writer.setup}, board {writer.board.describe()}")
     for orphan in writer.orphans:
         echo(f"note: images/{orphan} has no row in robot.csv (left by an interrupted capture): ignored")
+    if live_view is not None:
+        live_view.start(camera, writer, settings.count, echo)
+        echo = live_view.echo  # every line from here on shows on the page too
+        echo(live_view.describe())
     if settings.auto:
         echo(f"auto: a sample whenever the arm has been still for {settings.settle_s:g} s after moving "
              f"{settings.min_rotation_deg:g} deg or {settings.min_translation_mm:g} mm; "
              f"{settings.count} samples wanted")
     else:
         echo(f"interactive: Enter captures, u undoes the last sample, q finishes; {settings.count} samples wanted")
-    capturer = _Capturer(settings, robot, camera, writer, echo)
+    capturer = _Capturer(settings, robot, camera, writer, echo, live_view)
     error: str | None = None
     try:
         if settings.auto:

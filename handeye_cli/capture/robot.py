@@ -15,6 +15,10 @@ calls it again, so the receiver is released by dropping its only reference (one 
 wait). ``ur_rtde`` prints its own messages on file descriptor 2;
 :class:`handeye_cli.capture.native_stderr.NativeStderr` keeps them off the terminal and
 hands the last one to our error messages.
+
+``ur_rtde`` is the optional ``ur`` extra (``pip install 'handeye-cli[ur]'``): it is imported
+by :func:`import_rtde_receive` (first thing in a capture, and when the robot is opened),
+never at module import, so the rest of handeye installs and runs without it.
 """
 
 from __future__ import annotations
@@ -25,13 +29,14 @@ import socket
 import struct
 import time
 from dataclasses import dataclass
+from types import ModuleType
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.capture.native_stderr import NativeStderr
-from handeye_cli.core.errors import RobotConnectionError
+from handeye_cli.core.errors import MissingExtraError, RobotConnectionError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 
 Array = NDArray[np.float64]
@@ -210,6 +215,23 @@ def _read_exactly(connection: socket.socket, n: int) -> bytes:
     return data
 
 
+def import_rtde_receive() -> ModuleType:
+    """``ur_rtde``'s ``rtde_receive`` module, which the ``ur`` extra installs.
+
+    Raises
+    ------
+    MissingExtraError
+        ``ur_rtde`` is not installed, or is installed but cannot be imported.
+    """
+    try:
+        import rtde_receive
+    except ImportError as err:
+        absent = isinstance(err, ModuleNotFoundError) and err.name == "rtde_receive"
+        raise MissingExtraError("ur", "handeye capture", "the ur_rtde robot client",
+                                None if absent else str(err)) from err
+    return rtde_receive
+
+
 class RobotSource:
     """A UR controller's TCP pose and modes over RTDE (``ur_rtde``'s receive interface).
 
@@ -240,16 +262,13 @@ class RobotSource:
 
         Raises
         ------
+        MissingExtraError
+            ``ur_rtde`` (the ``ur`` extra) is not installed.
         RobotConnectionError
             Unreachable host, refused stream, unsupported variable, no data.
         """
+        rtde_receive = import_rtde_receive()
         self.controller_version = query_controller_version(self.host)
-        try:
-            import rtde_receive
-        except ImportError as err:
-            raise RobotConnectionError(
-                f"the ur_rtde package is not installed ({err}): pip install ur_rtde"
-            ) from err
         mark = self._native.offset() if self._native else 0
         try:
             receiver = rtde_receive.RTDEReceiveInterface(self.host, self.frequency_hz, list(ROBOT_VARIABLES))

@@ -3,7 +3,9 @@
 The capture prints, after every sample, the spread of the poses so far
 (:func:`pose_spread`, :func:`format_spread`) and a hint for the next pose
 (:func:`next_pose_hint`): more rotation, a tilt about the camera axis the views lack,
-a different rotation axis, roll, distance. The board view of each sample
+a different rotation axis, roll, distance; :func:`spread_targets` sets the spread against
+what the hint asks for, and :func:`board_fill` tells how much of an image the board spans
+(both for the live view of ``handeye capture --view``). The board view of each sample
 (:class:`ViewGeometry`) comes from its pose in the camera frame (:func:`view_from_target2cam`),
 estimated through :func:`hint_camera` when the intrinsics are unknown. Numbers here only
 steer the operator; nothing in the solve depends on them.
@@ -145,26 +147,106 @@ def pose_spread(gripper2base: Array, views: Sequence[ViewGeometry | None] = ()) 
     return PoseSpread(n, rotation_deg, translation_mm, axes)
 
 
+#: What :func:`next_pose_hint` asks of a session before it moves on to the next need
+#: (:func:`spread_targets` lists the spread against them).
+TARGET_ROTATION_DEG = 20.0
+TARGET_TILT_RANGE_DEG = 20.0
+TARGET_ROTATION_AXES = 2
+TARGET_ROLL_RANGE_DEG = 30.0
+TARGET_DISTANCE_RATIO = 0.15
+
+
 def next_pose_hint(spread: PoseSpread) -> str:
     """A suggestion for the next pose, from what the samples so far lack."""
     if spread.samples == 0:
         return "put the board in view and hold still"
     if spread.samples == 1:
         return "move to a pose tilted 20-40 deg from this one"
-    if spread.rotation_deg < 20.0:
+    if spread.rotation_deg < TARGET_ROTATION_DEG:
         return f"more rotation needed (only {spread.rotation_deg:.0f} deg between poses so far): tilt 20-40 deg"
     if spread.tilt_x_range_deg is not None and spread.tilt_y_range_deg is not None:
-        if spread.tilt_x_range_deg < 20.0 and spread.tilt_x_range_deg <= spread.tilt_y_range_deg:
+        if spread.tilt_x_range_deg < TARGET_TILT_RANGE_DEG and spread.tilt_x_range_deg <= spread.tilt_y_range_deg:
             return "tilt about the camera's x axis (the board's top or bottom edge nearer)"
-        if spread.tilt_y_range_deg < 20.0:
+        if spread.tilt_y_range_deg < TARGET_TILT_RANGE_DEG:
             return "tilt about the camera's y axis (the board's left or right edge nearer)"
-    if spread.rotation_axes < 2:
+    if spread.rotation_axes < TARGET_ROTATION_AXES:
         return "rotate about a different axis: the rotations so far share one axis"
-    if spread.roll_range_deg is not None and spread.roll_range_deg < 30.0:
+    if spread.roll_range_deg is not None and spread.roll_range_deg < TARGET_ROLL_RANGE_DEG:
         return "rotate about the camera's optical axis"
-    if spread.distance_ratio is not None and spread.distance_ratio < 0.15:
+    if spread.distance_ratio is not None and spread.distance_ratio < TARGET_DISTANCE_RATIO:
         return "vary the distance to the board"
     return "good spread: keep varying tilt, roll and distance"
+
+
+@dataclass(frozen=True)
+class SpreadTarget:
+    """One figure of a :class:`PoseSpread` against what :func:`next_pose_hint` asks of it.
+
+    Attributes
+    ----------
+    name : what is measured, for people (``"rotation between poses"``).
+    value : the session's figure, None while unknown (no board views yet).
+    target : the figure :func:`next_pose_hint` asks for.
+    unit : ``"deg"``, ``"axes"`` or ``""`` (a ratio).
+    """
+
+    name: str
+    value: float | None
+    target: float
+    unit: str
+
+    @property
+    def met(self) -> bool:
+        return self.value is not None and self.value >= self.target
+
+
+def spread_targets(spread: PoseSpread) -> list[SpreadTarget]:
+    """The spread so far against the targets of :func:`next_pose_hint`, in the order it checks them."""
+    return [
+        SpreadTarget("rotation between poses", spread.rotation_deg if spread.samples >= 2 else None,
+                     TARGET_ROTATION_DEG, "deg"),
+        SpreadTarget("board tilt about camera x", spread.tilt_x_range_deg, TARGET_TILT_RANGE_DEG, "deg"),
+        SpreadTarget("board tilt about camera y", spread.tilt_y_range_deg, TARGET_TILT_RANGE_DEG, "deg"),
+        SpreadTarget("rotation axes", float(spread.rotation_axes) if spread.samples >= 2 else None,
+                     float(TARGET_ROTATION_AXES), "axes"),
+        SpreadTarget("roll about the optical axis", spread.roll_range_deg, TARGET_ROLL_RANGE_DEG, "deg"),
+        SpreadTarget("distance range / mean", spread.distance_ratio, TARGET_DISTANCE_RATIO, ""),
+    ]
+
+
+def board_fill(image_points: Array, image_size: tuple[int, int]) -> float:
+    """Fraction of the image the detected corners span: their convex hull's area over the image's.
+
+    Parameters
+    ----------
+    image_points : (K, 2) detected corners, pixels.
+    image_size : (width, height) of the image, pixels.
+
+    Returns
+    -------
+    float in [0, 1]; 0 for fewer than 3 corners or corners on one line.
+    """
+    points = np.unique(np.asarray(image_points, dtype=float).reshape(-1, 2), axis=0)  # sorted by x, then y
+    if len(points) < 3:
+        return 0.0
+
+    def half(ordered: Array) -> list[Array]:  # Andrew's monotone chain
+        chain: list[Array] = []
+        for p in ordered:
+            while len(chain) >= 2 and _cross(chain[-2], chain[-1], p) <= 0:
+                chain.pop()
+            chain.append(p)
+        return chain[:-1]
+
+    hull = np.array(half(points) + half(points[::-1]))
+    x, y = hull[:, 0], hull[:, 1]
+    area = 0.5 * abs(float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+    width, height = image_size
+    return min(area / float(width * height), 1.0)
+
+
+def _cross(o: Array, a: Array, b: Array) -> float:
+    return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
 
 
 def format_spread(spread: PoseSpread) -> str:

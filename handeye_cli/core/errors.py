@@ -25,6 +25,32 @@ class UsageError(HandEyeError):
     exit_code = 2
 
 
+class MissingExtraError(UsageError):
+    """A feature needs an optional dependency that is not installed (exit status 2).
+
+    The message names the ``handeye-cli`` extra that installs it, e.g. "handeye capture
+    needs the ur extra (the ur_rtde robot client): pip install 'handeye-cli[ur]'".
+
+    Parameters
+    ----------
+    extra : the extra of ``handeye-cli`` that installs the dependency (``"ur"``).
+    purpose : what needs it, as the user called it (``"handeye capture"``).
+    provides : what the dependency is (``"the ur_rtde robot client"``).
+    reason : None when the dependency is absent; the import error when it is installed
+        but cannot be imported (a broken install: the message says to reinstall it).
+    """
+
+    def __init__(self, extra: str, purpose: str, provides: str, reason: str | None = None) -> None:
+        self.extra = extra
+        self.purpose = purpose
+        if reason is None:
+            message = f"{purpose} needs the {extra} extra ({provides}): pip install 'handeye-cli[{extra}]'"
+        else:
+            message = (f"{purpose} needs the {extra} extra ({provides}), which is installed but cannot be "
+                       f"imported ({reason}): reinstall it: pip install --force-reinstall 'handeye-cli[{extra}]'")
+        super().__init__(message)
+
+
 class PoseFileError(DataError):
     """A robot pose file could not be read; the message names file and line."""
 
@@ -55,3 +81,24 @@ class SolveError(DataError):
 
 class RobotConnectionError(DataError):
     """The robot controller could not be reached or stopped streaming."""
+
+
+class ImageFileError(DataError):
+    """An image file is beyond the size limits or not an image format handeye reads."""
+
+
+class OutputFileError(DataError, OSError):
+    """An output file could not be written (a folder, a read-only or full disk...); the
+    message names the file and the reason, and an existing file of that name is unchanged.
+
+    It is an :class:`OSError` too, with the ``errno``, ``strerror`` and ``filename`` of
+    the failure, so code that handles write failures as OSErrors keeps doing so.
+    """
+
+    def __init__(self, message: str, cause: OSError | None = None) -> None:
+        super().__init__(message)
+        if cause is not None:
+            self.errno, self.strerror, self.filename = cause.errno, cause.strerror, cause.filename
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""

@@ -14,6 +14,9 @@ from handeye_cli.core.geometry import (
 
 Array = NDArray[np.float64]
 
+#: Fewest usable images (board found, pose estimated) a solve accepts.
+MIN_POSES = 3
+
 #: OpenCV's hand-eye methods, by the names ``--method`` takes
 #: (:mod:`handeye_cli.vision.opencv_methods` maps each to its OpenCV constant).
 OPENCV_METHODS = ("tsai", "park", "horaud", "andreff", "opencv-daniilidis", "shah", "li")

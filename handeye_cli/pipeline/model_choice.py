@@ -31,13 +31,19 @@ the model explicitly and skip the comparison.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from handeye_cli.core.errors import SolveError
-from handeye_cli.core.model import Observations
+from handeye_cli.core.model import MIN_POSES, CalibrationResult, Observations
 from handeye_cli.pipeline.observe import subset_observations
+from handeye_cli.pipeline.predict import check_images
+
+#: A solver: :func:`handeye_cli.pipeline.solve.solve_observations` (passed in, since the
+#: solve calls this module).
+Solver = Callable[[Observations, object], CalibrationResult]
 
 #: The candidates: name -> (refine, refine_intrinsics, focal check).
 MODELS: dict[str, tuple[bool, bool | str, bool]] = {
@@ -130,8 +136,6 @@ def applies(obs: Observations, options: object) -> bool:
 
 def enough_images(n: int, folds: int = FOLDS) -> bool:
     """Whether ``folds``-fold prediction leaves enough images in every training set."""
-    from handeye_cli.pipeline.solve import MIN_POSES
-
     k = min(folds, n)
     return k >= 2 and n - (-(-n // k)) >= MIN_POSES + 1
 
@@ -143,18 +147,17 @@ def options_for(model: str, options: object) -> object:
                    check_focal_length=focal_check, choose_model=False)
 
 
-def held_out_errors(obs: Observations, options: object, folds: int) -> tuple[np.ndarray, np.ndarray]:
+def held_out_errors(
+    obs: Observations, options: object, folds: int, solve: Solver
+) -> tuple[np.ndarray, np.ndarray]:
     """Per image, the summed squared corner error (px^2) and the corner count, as predicted
     by the solve of the fold that did not see it."""
-    from handeye_cli.pipeline.solve import solve_observations
-    from handeye_cli.pipeline.verify import check_images
-
     n = len(obs.images)
     sq, count = np.zeros(n), np.zeros(n)
     for f in range(folds):
         test = [k for k in range(n) if k % folds == f]
         train = [k for k in range(n) if k % folds != f]
-        sol = solve_observations(subset_observations(obs, train), options)  # type: ignore[arg-type]
+        sol = solve(subset_observations(obs, train), options)
         held = subset_observations(obs, test)
         if sol.camera is not obs.camera:
             held = replace(held, camera=sol.camera)
@@ -163,7 +166,7 @@ def held_out_errors(obs: Observations, options: object, folds: int) -> tuple[np.
     return sq, count
 
 
-def choose_model(obs: Observations, options: object, folds: int = FOLDS) -> ModelChoice:
+def choose_model(obs: Observations, options: object, solve: Solver, folds: int = FOLDS) -> ModelChoice:
     """Compare the candidate models on held-out images; see the module docstring.
 
     ``obs`` are the images the solve keeps (after the bad-pose search); the comparison's
@@ -179,9 +182,7 @@ def choose_model(obs: Observations, options: object, folds: int = FOLDS) -> Mode
     base = replace(options, keep_all=True, check_conventions=False)  # type: ignore[type-var]
     # The noise levels the default finds on these images are fixed in every fold solve:
     # only the model differs between candidates, and no fold repeats the estimation.
-    from handeye_cli.pipeline.solve import solve_observations
-
-    default = solve_observations(sub, options_for("file", base))  # type: ignore[arg-type]
+    default = solve(sub, options_for("file", base))
     if default.refinement:
         base = replace(base, robot_sigma_mm=float(default.refinement["robot_sigma_mm"]),
                        robot_sigma_deg=float(default.refinement["robot_sigma_deg"]))
@@ -194,7 +195,7 @@ def choose_model(obs: Observations, options: object, folds: int = FOLDS) -> Mode
             rms[model], per_image[model] = rms["file"], per_image["file"]
             continue
         try:
-            sq, count = held_out_errors(sub, options_for(model, base), k)
+            sq, count = held_out_errors(sub, options_for(model, base), k, solve)
         except SolveError:
             rms[model] = float("inf")
             continue

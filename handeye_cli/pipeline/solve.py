@@ -30,7 +30,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.diagnostics import check_motion_diversity
 from handeye_cli.core.errors import SolveError
 from handeye_cli.core.geometry import mean_transform, transform_difference
-from handeye_cli.core.model import CalibrationResult, Observations
+from handeye_cli.core.model import MIN_POSES, CalibrationResult, Observations
 from handeye_cli.core.refine import RefineProblem, RefineResult, image_noise_from_pnp, refine_chain
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.pipeline import model_choice
@@ -45,7 +45,6 @@ from handeye_cli.pipeline.poses import PoseSourceOptions
 
 Array = NDArray[np.float64]
 
-MIN_POSES = 3
 #: A focal length this many sigmas away from the camera file's is refined (and warned about).
 #: Measured on 160 rendered sessions (benchmarks/accuracy.py, 20 seeds): with the true
 #: focal length the largest z was 2.1; with fx, fy 0.1% off, z was 5.7-10.5 on images with
@@ -419,7 +418,7 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         warnings += bad_pose_warnings
     choice = None
     if model_choice.applies(obs, opts):
-        choice = model_choice.choose_model(obs, opts)
+        choice = model_choice.choose_model(obs, opts, solve_observations)  # type: ignore[arg-type]
         opts = model_choice.options_for(choice.chosen, opts)  # type: ignore[assignment]
         notes.append(choice.note())
         warnings += choice.warnings

@@ -19,7 +19,8 @@ from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError
 from handeye_cli.io.atomic import atomic_write_bytes, refuse_overwriting_inputs
-from handeye_cli.pipeline.verify import ImageCheck, SessionVerification
+from handeye_cli.pipeline.predict import ImageCheck
+from handeye_cli.pipeline.verify import SessionVerification
 from handeye_cli.vision.overlays import board_axes_px, draw_overlay, error_magnification, png_bytes, read_color
 
 Image = NDArray[np.uint8]

@@ -15,8 +15,9 @@ from handeye_cli.app.verify import verify
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.geometry import invert_transform, transform_from_pose_rotvec
 from handeye_cli.io.camera_file import load_camera
+from handeye_cli.pipeline.predict import board_plane_errors_m, motion_residuals
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses, write_session
-from handeye_cli.pipeline.verify import board_plane_errors_m, check_folds, motion_residuals, verify_session
+from handeye_cli.pipeline.verify import check_folds, verify_session
 from handeye_cli.vision.detect import project_points
 
 from ..conftest import load_truth, random_transform, solve_to_file

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -11,27 +13,43 @@ from handeye_cli.core.errors import UsageError
 from handeye_cli.core.model import SETUPS
 
 
-def _image_size(value: str) -> tuple[int, int]:
+class _FiniteFloat(click.FloatRange):
+    """A :class:`click.FloatRange` that also refuses ``nan`` and ``inf`` (which click lets through)."""
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        rv = super().convert(value, param, ctx)
+        if not math.isfinite(rv):
+            self.fail(f"{value!r} is not a finite number", param, ctx)
+        return rv
+
+
+def _image_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
+    from handeye_cli.pipeline.simulate import check_image_size
+
     try:
         w, h = (int(v) for v in value.lower().split("x"))
     except ValueError as err:
         raise click.BadParameter(f"expected WIDTHxHEIGHT such as 1280x960, got {value!r}") from err
-    if w < 64 or h < 64:
-        raise click.BadParameter(f"image size {value} is too small (at least 64x64)")
-    return w, h
+    try:
+        return check_image_size((w, h))
+    except UsageError as err:
+        raise click.BadParameter(str(err)) from err
 
 
 @click.command()
 @click.argument("out_dir", type=click.Path(path_type=Path))
 @click.option("--setup", type=click.Choice(SETUPS), default="eye-in-hand", show_default=True)
 @click.option("--poses", "n_poses", type=click.IntRange(min=3), default=20, show_default=True, help="Number of images.")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--image-size", default="1280x960", show_default=True, help="WIDTHxHEIGHT in pixels.")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
 @click.option(
-    "--robot-noise-mm", type=click.FloatRange(min=0), default=0.1, show_default=True, help="1-sigma per axis."
+    "--image-size", default="1280x960", show_default=True, callback=_image_size,
+    help="WIDTHxHEIGHT in pixels.",
 )
 @click.option(
-    "--robot-noise-deg", type=click.FloatRange(min=0), default=0.01, show_default=True, help="1-sigma per axis."
+    "--robot-noise-mm", type=_FiniteFloat(min=0), default=0.1, show_default=True, help="1-sigma per axis."
+)
+@click.option(
+    "--robot-noise-deg", type=_FiniteFloat(min=0), default=0.01, show_default=True, help="1-sigma per axis."
 )
 @click.option(
     "--bad-poses",
@@ -42,14 +60,14 @@ def _image_size(value: str) -> tuple[int, int]:
 )
 @click.option(
     "--blur-px",
-    type=click.FloatRange(min=0),
+    type=_FiniteFloat(min=0),
     default=0.6,
     show_default=True,
     help="Optical blur, 1-sigma of the point spread in pixels.",
 )
 @click.option(
     "--sensor-noise",
-    type=click.FloatRange(min=0),
+    type=_FiniteFloat(min=0),
     default=2.0,
     show_default=True,
     help="Sensor noise, 1-sigma in grey levels of 255 (8 with --blur-px 1 is about as noisy as good real images).",
@@ -58,7 +76,7 @@ def _image_size(value: str) -> tuple[int, int]:
     "--board", type=click.Path(path_type=Path), help="Board file (default: ChArUco 10x7, 30 mm, DICT_5X5_100)."
 )
 @click.option(
-    "--jobs", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Render processes; 0 = all cores."
+    "--jobs", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Render threads; 0 = all cores."
 )
 @handle_errors
 def simulate(
@@ -66,7 +84,7 @@ def simulate(
     setup: str,
     n_poses: int,
     seed: int,
-    image_size: str,
+    image_size: tuple[int, int],
     robot_noise_mm: float,
     robot_noise_deg: float,
     bad_poses: int,
@@ -79,20 +97,23 @@ def simulate(
 
     Writes OUT_DIR/images/, robot.csv, board.yaml, camera.yaml, session.yaml and
     ground_truth.yaml (the true transform and target in the result file's schema).
+    OUT_DIR must be a new or an empty folder; a run that fails leaves it as it was.
+
+    \b
+    eye-in-hand: the camera on the tool, the board face up on the table.
+    eye-to-hand: the board on a plate on the flange, facing out along the tool
+                 axis; the camera on a stand in front of the tool.
     """
     from handeye_cli.io.board_file import load_board
     from handeye_cli.pipeline.simulate import ImageQuality, simulate_session
 
-    size = _image_size(image_size)
-    if out_dir.exists() and any(out_dir.iterdir()):
-        raise UsageError(f"{out_dir} exists and is not empty: choose a new folder")
     board_obj = load_board(board) if board else None
     sim = simulate_session(
         out_dir,
         setup=setup,
         n_poses=n_poses,
         seed=seed,
-        image_size=size,
+        image_size=image_size,
         robot_noise_mm=robot_noise_mm,
         robot_noise_deg=robot_noise_deg,
         bad_poses=bad_poses,
@@ -100,6 +121,6 @@ def simulate(
         jobs=jobs or None,
         quality=ImageQuality(blur_px=blur_px, sensor_noise=sensor_noise),
     )
-    click.echo(f"wrote {n_poses} images ({size[0]}x{size[1]}, {setup}) and ground_truth.yaml to {out_dir}")
+    click.echo(f"wrote {n_poses} images ({image_size[0]}x{image_size[1]}, {setup}) and ground_truth.yaml to {out_dir}")
     if sim.bad_poses:
         click.echo(f"planted {len(sim.bad_poses)} bad robot poses (listed in ground_truth.yaml)")

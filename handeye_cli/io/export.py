@@ -13,21 +13,26 @@ transform from ``frame_id`` (parent) to ``child_frame_id`` (``geometry_msgs/Tran
 feature is (the new frame's pose in the flange or in base). handeye's answer is already
 of that form, so it is exported as it is, never inverted:
 
-============  ===============  ============================  ==========================
-setup         answer           default parent                default child
-============  ===============  ============================  ==========================
-eye-in-hand   ``cam2gripper``  ``tool0`` (the TCP/flange)    ``camera_optical_frame``
-eye-to-hand   ``cam2base``     ``base`` (the UR base frame)  ``camera_optical_frame``
-============  ===============  ============================  ==========================
+============  ===============  ================================  ==========================
+setup         answer           default parent                    default child
+============  ===============  ================================  ==========================
+eye-in-hand   ``cam2gripper``  ``tool0`` (the TCP, zero offset)  ``camera_optical_frame``
+eye-to-hand   ``cam2base``     ``base`` (the UR base frame)      ``camera_optical_frame``
+============  ===============  ================================  ==========================
 
 The child is the camera's *optical* frame (x right in the image, y down, z along the
 optical axis), which ROS names ``*_optical_frame`` (REP 103).
 
-ROS ``base_link`` on a UR arm is the controller's ``base`` turned by 180 degrees about z
-(``base2base_link = Rz(pi)``, docs/conventions.md). handeye never applies that turn on
-its own: the default parent for eye-to-hand is ``base``, which ``ur_description``
-publishes and which is exactly the frame the robot poses were recorded in. Asking for
-``base_link`` as the parent of a ``cam2base`` adds a note saying so to the output.
+The result's frames are the robot controller's (docs/conventions.md): ``gripper`` is the
+TCP as configured on the controller while the poses were recorded, which is
+``ur_description``'s ``tool0`` only when that TCP offset is zero; ``base`` is the
+controller's base. ``ur_description`` also has ``base_link`` (``base`` turned 180 degrees
+about z, ``base2base_link = Rz(pi)``) and ``flange`` (``tool0`` turned by rpy
+``(pi/2, 0, pi/2)``, x along the tool axis). handeye never applies either turn on its own:
+asking for ``base_link`` as the parent of a ``cam2base``, or ``flange`` as the parent of
+a ``cam2gripper``, adds a note saying so to the output (names are matched with any
+``tf_prefix``: ``base_link``, ``ur5e_base_link`` and ``robot1/base_link`` alike), and the
+header then says which frame the numbers are really in.
 """
 
 from __future__ import annotations
@@ -69,9 +74,21 @@ UR_BASE2BASE_LINK = np.array(
     [[-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 )
 
+#: ``tool02flange`` on a UR arm in ROS (``ur_description``'s fixed joint ``flange-tool0``,
+#: ``rpy = (pi/2, 0, pi/2)``): tool0's x, y, z are the flange's y, z, x.
+UR_TOOL02FLANGE = np.array(
+    [[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
+)
+
 _FRAME_NAME = re.compile(r"[A-Za-z0-9_./~][A-Za-z0-9_./~-]*")
-_BASE_LIKE = {"base", "base_link", "world", "map"}
-_TOOL_LIKE = {"tool0", "flange", "tcp", "tool", "ee_link", "wrist_3_link"}
+_BASE_LIKE = ("base", "base_link", "world", "map")
+_TOOL_LIKE = ("tool0", "flange", "tcp", "tool", "ee_link", "wrist_3_link")
+
+#: What the result's parent frame really is, per setup (for headers and notes).
+_RESULT_FRAME = {
+    "eye-in-hand": "the TCP frame configured on the robot controller",
+    "eye-to-hand": "the robot controller's base frame",
+}
 
 
 class HasTransform(Protocol):
@@ -142,28 +159,59 @@ def frames_for(setup: str, parent: str | None = None, child: str | None = None) 
     return p, c
 
 
-def frame_notes(setup: str, parent: str, child: str) -> list[str]:
-    """Warnings about frame names that look wrong for the setup (the base/base_link trap first)."""
+def frame_is(name: str, frame: str) -> bool:
+    """True when ``name`` is ``frame`` with or without a prefix (``ur5e_base_link``, ``robot1/base_link``).
+
+    ``ur_description`` prepends its ``tf_prefix`` as it is (``ur5e_`` or ``robot1/``), so a
+    frame is recognised as the whole name or as its end after a ``_`` or a ``/``.
+    """
+    return name == frame or name.endswith("_" + frame) or name.endswith("/" + frame)
+
+
+def _frame_in(name: str, frames: tuple[str, ...]) -> bool:
+    return any(frame_is(name, f) for f in frames)
+
+
+def _parent_notes(setup: str, parent: str) -> list[str]:
     name = TRANSFORM_NAMES[setup]
     notes = []
-    if setup == "eye-to-hand" and parent == "base_link":
+    if setup == "eye-to-hand" and frame_is(parent, "base_link"):
         notes.append(
-            "parent 'base_link': cam2base is in the robot controller's base frame (the one the robot "
+            f"parent {parent!r}: cam2base is in the robot controller's base frame (the one the robot "
             "poses were recorded in); on a UR arm ROS base_link is that frame turned 180 deg about z "
             "(x and y negated). Publish it under the parent 'base' (ur_description has that frame), "
             "unless this robot's base_link is its controller base"
         )
-    if setup == "eye-in-hand" and parent in _BASE_LIKE:
-        notes.append(
-            f"parent {parent!r}: an eye-in-hand result is {name}, the camera's pose in the gripper (TCP) "
-            "frame; its parent is the tool frame (tool0 or your TCP frame), not the robot base"
-        )
-    if setup == "eye-to-hand" and parent in _TOOL_LIKE:
+    elif setup == "eye-to-hand" and _frame_in(parent, _TOOL_LIKE):
         notes.append(
             f"parent {parent!r}: an eye-to-hand result is {name}, the camera's pose in the robot base "
             "frame; its parent is the base frame, not the tool"
         )
-    if child in _BASE_LIKE | _TOOL_LIKE:
+    if setup == "eye-in-hand" and frame_is(parent, "flange"):
+        notes.append(
+            f"parent {parent!r}: cam2gripper is in the TCP configured on the robot controller (the one "
+            "the robot poses were recorded with), which is ROS tool0 when that TCP offset is zero; "
+            "ur_description's flange is tool0 turned by rpy (pi/2, 0, pi/2) (the flange's x is tool0's z, "
+            "the tool axis). Publish it under the parent 'tool0' (or your TCP frame)"
+        )
+    elif setup == "eye-in-hand" and _frame_in(parent, _BASE_LIKE):
+        notes.append(
+            f"parent {parent!r}: an eye-in-hand result is {name}, the camera's pose in the gripper (TCP) "
+            "frame; its parent is the tool frame (tool0 or your TCP frame), not the robot base"
+        )
+    return notes
+
+
+def frame_notes(setup: str, parent: str, child: str) -> list[str]:
+    """Warnings about frame names that look wrong for the setup (the base/base_link trap first).
+
+    Frames are recognised with any ``tf_prefix`` (:func:`frame_is`): eye-to-hand under
+    ``base_link`` or a tool frame, eye-in-hand under ``flange`` or a base frame, and a
+    child named like a robot frame each get a note.
+    """
+    notes = _parent_notes(setup, parent)
+    bare_child = child.rsplit("/", 1)[-1]
+    if bare_child in _BASE_LIKE or bare_child in _TOOL_LIKE:
         notes.append(f"child {child!r}: the child is the camera's optical frame, not a robot frame")
     return notes
 
@@ -277,16 +325,28 @@ def _clean_source(source: str | None) -> str | None:
 
 
 def _header(setup: str, source: str | None, parent: str, child: str) -> list[str]:
+    """The comment lines every format starts with: what the numbers are, in which frame.
+
+    When the parent does not look like the result's frame (a note of :func:`frame_notes`),
+    the header does not call the numbers the pose in ``parent``: it says which frame they
+    are in and that they are written under ``parent`` as asked.
+    """
     name = TRANSFORM_NAMES[setup]
     origin = f" from {source}" if source else ""
-    lines = [
-        f"handeye {__version__}: {name} ({setup}){origin}",
-        f"The pose of '{child}' in '{parent}' (maps {child} points into {parent}); metres, radians.",
-    ]
+    lines = [f"handeye {__version__}: {name} ({setup}){origin}"]
+    if _parent_notes(setup, parent):
+        lines.append(
+            f"The numbers are {name}, the pose of '{child}' in {_RESULT_FRAME[setup]} (they map {child} "
+            f"points into it), written under the parent '{parent}' as given and NOT converted to it "
+            "(see the NOTE); metres, radians."
+        )
+    else:
+        lines.append(f"The pose of '{child}' in '{parent}' (maps {child} points into {parent}); metres, radians.")
     if setup == "eye-in-hand":
         lines.append(
-            "The gripper frame is the TCP that was active when the robot poses were recorded: "
-            "it is tool0 (the flange) only if that TCP offset was zero."
+            "The gripper frame is the TCP configured on the controller while the robot poses were "
+            "recorded: it is ROS tool0 only if that TCP offset was zero (ur_description's flange is "
+            "tool0 turned)."
         )
     else:
         lines.append("The base frame is the robot controller's base, the frame the robot poses were recorded in.")
@@ -430,6 +490,7 @@ def ur_pendant_text(
     values = ur_pendant_values(arr)
     pose = ur_pose(arr)
     lines = [f"# {ln}" for ln in _header(setup, source, parent, child)]
+    lines += [f"# NOTE: {n}" for n in frame_notes(setup, parent, child)]
     if setup == "eye-in-hand":
         lines += [
             "# UR teach pendant: Installation > General > TCP: add a TCP (e.g. 'camera') and enter",
@@ -456,9 +517,8 @@ def ur_pendant_text(
             f"# URScript (metres, radians): camera_pose = {_script_pose(pose)}",
             "# A point p_cam the camera sees is at pose_trans(camera_pose, p_cam) in Base.",
         ]
-        if parent == "base_link":
+        if frame_is(parent, "base_link"):
             bl = UR_BASE2BASE_LINK @ arr
-            lines += [f"# NOTE: {n}" for n in frame_notes(setup, parent, child)]
             lines += [
                 "# The pendant always works in the controller's base: type the values above.",
                 "# For comparison only, the same camera pose in ROS base_link (Rz(180 deg) @ cam2base):",
@@ -516,7 +576,7 @@ def yaml_text(setup: str, child2parent: ArrayLike, parent: str, child: str, sour
     data = export_mapping(setup, child2parent, parent, child)
     if source:
         data["source"] = source
-    out = _comment(_header(setup, source, parent, child))
+    out = _comment(_header(setup, source, parent, child) + [f"NOTE: {n}" for n in data["notes"]])
     for key, value in data.items():
         note = f"  # {_YAML_COMMENTS[key]}" if key in _YAML_COMMENTS else ""
         if key == "matrix":

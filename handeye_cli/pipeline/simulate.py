@@ -6,12 +6,27 @@ varied viewpoints (tilts of 15-40 degrees, distances from ``distance_m``), the
 images are rendered by :mod:`handeye_cli.vision.render`, and the robot poses written to
 ``robot.csv`` carry realistic noise. ``ground_truth.yaml`` holds the true
 ``transform`` and ``target`` in the result file's schema and the true intrinsics.
+
+The rigs are ones that can exist (tests/pipeline/test_simulate.py checks every point):
+the camera always sees the board's printed face; eye-in-hand, the board lies face up on
+the table and the camera looks down at it from the tool; eye-to-hand, the board is on a
+plate on the flange facing away from it (out along the tool axis), and the camera stands
+in front of the tool, outside the arm's reach, never behind the flange.
+
+:func:`simulate_session` checks every argument before it writes anything, and writes the
+session into a temporary folder that becomes ``out_dir`` only at the end: a run that fails
+leaves nothing behind that it created.
 """
 
 from __future__ import annotations
 
+import math
 import os
+import shutil
+import tempfile
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -43,6 +58,21 @@ Array = NDArray[np.float64]
 
 #: White paper around the printed board in rendered images, metres.
 PRINT_MARGIN_M = 0.012
+
+#: Rendered image size limits (pixels). Rendering takes about 85 bytes of memory per pixel
+#: and render job (measured: 185 MB at 1280x960, 500 MB at 2560x1920), so 40 megapixels
+#: is about 3.4 GB per job; 8192 px a side covers every machine-vision sensor.
+MIN_IMAGE_SIDE_PX = 64
+MAX_IMAGE_SIDE_PX = 8192
+MAX_IMAGE_MEGAPIXELS = 40
+
+#: Largest optical blur (1-sigma, pixels). OpenCV's Gaussian blur costs time in proportion
+#: to sigma (1280x960: 0.06 s at 20 px, 1.2 s at 100 px, 139 s at 1000 px), and at 50 px
+#: the 30 mm squares of the default board (about 85 px wide at 0.5 m) are long gone.
+MAX_BLUR_PX = 50.0
+
+#: Largest sensor noise (1-sigma, grey levels): the images are 8-bit.
+MAX_SENSOR_NOISE = 255.0
 
 
 @dataclass(frozen=True)
@@ -117,13 +147,19 @@ def default_rig(setup: str, board: Board | None = None, camera: CameraIntrinsics
         target2base = transform_from_pose_rotvec([0.45, -0.12, 0.01, np.pi, 0.0, 0.1])
         return RigSpec(setup, board, camera, cam2gripper, target2base)
     if setup == "eye-to-hand":
-        # Camera on a stand 1 m from the base, looking down at the work area (image rows point down).
-        eye = np.array([0.55, 1.05, 0.75])
+        # Camera on a stand beside the robot, 1.4 m from the base (outside the arm's reach)
+        # and 0.9 m up, looking down at the space in front of the robot where the arm holds
+        # the board up to it (image rows point down).
+        eye = np.array([0.5, 1.0, 0.9])
         cam2base = transform_from_rotation_translation(
-            _look_at(eye, np.array([0.45, 0.35, 0.25]), np.array([0.0, 0.0, -1.0])), eye
+            _look_at(eye, np.array([0.4, 0.3, 0.4]), np.array([0.0, 0.0, -1.0])), eye
         )
-        # Board on a plate on the flange, 80 mm out along the tool axis.
-        target2gripper = transform_from_pose_rotvec([-0.15, -0.105, 0.08, 0.0, 0.0, 0.0])
+        # Board on a plate on the flange, centred on the tool axis 80 mm out, its printed face
+        # facing away from the flange: a half turn about the TCP's x axis, so the board's z
+        # (into the board) is the TCP's -z and its front faces along the tool axis, towards
+        # the camera in front of the tool.
+        w_m, h_m = board.size_m
+        target2gripper = transform_from_pose_rotvec([-w_m / 2, h_m / 2, 0.08, np.pi, 0.0, 0.0])
         return RigSpec(setup, board, camera, cam2base, target2gripper, distance_m=(0.55, 0.9))
     raise UsageError(f"setup must be eye-in-hand or eye-to-hand, got {setup!r}")
 
@@ -264,8 +300,13 @@ def write_session(
                         quality)
             for k, (t2c, n) in enumerate(zip(sim.target2cam, names))
         ]
-        for fut in futures:
-            fut.result()
+        try:
+            for fut in futures:
+                fut.result()
+        except BaseException:
+            for fut in futures:  # a failed image (or Ctrl-C): do not render the rest
+                fut.cancel()
+            raise
     write_robot_csv(out / "robot.csv", names, pose_rotvec_from_transform(sim.gripper2base_reported))
     write_board(out / "board.yaml", rig.board)
     write_camera(out / "camera.yaml", rig.camera)
@@ -302,6 +343,154 @@ def write_session(
     return out
 
 
+def check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
+    """Return ``(width, height)`` if it is a renderable image size, else raise :class:`UsageError`.
+
+    Each side from :data:`MIN_IMAGE_SIDE_PX` to :data:`MAX_IMAGE_SIDE_PX` pixels, and at
+    most :data:`MAX_IMAGE_MEGAPIXELS` megapixels in all.
+    """
+    try:
+        w, h = (int(v) for v in image_size)
+    except (TypeError, ValueError) as err:
+        raise UsageError(f"image size must be (width, height) in pixels, got {image_size!r}") from err
+    text = f"{w}x{h}"
+    if w < MIN_IMAGE_SIDE_PX or h < MIN_IMAGE_SIDE_PX:
+        raise UsageError(f"image size {text} is too small (at least {MIN_IMAGE_SIDE_PX}x{MIN_IMAGE_SIDE_PX})")
+    if w > MAX_IMAGE_SIDE_PX or h > MAX_IMAGE_SIDE_PX or w * h > MAX_IMAGE_MEGAPIXELS * 1_000_000:
+        raise UsageError(
+            f"image size {text} ({w * h / 1e6:.1f} megapixels) is too large: at most "
+            f"{MAX_IMAGE_SIDE_PX} px a side and {MAX_IMAGE_MEGAPIXELS} megapixels"
+        )
+    return w, h
+
+
+def _check_float(option: str, value: float, high: float | None = None, unit: str = "") -> float:
+    """``value`` as a float if it is finite, >= 0 and at most ``high``, else :class:`UsageError` naming ``option``."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError) as err:
+        raise UsageError(f"{option} must be a number, got {value!r}") from err
+    what = "a finite number >= 0" if high is None else f"a finite number from 0 to {high:g}{unit}"
+    if not math.isfinite(v) or v < 0 or (high is not None and v > high):
+        raise UsageError(f"{option} must be {what}, got {value!r}")
+    return v
+
+
+def check_simulate_arguments(
+    n_poses: int,
+    seed: int,
+    image_size: tuple[int, int],
+    robot_noise_mm: float,
+    robot_noise_deg: float,
+    bad_poses: int,
+    quality: ImageQuality,
+) -> tuple[int, int]:
+    """Check :func:`simulate_session`'s arguments; return the image size as ``(width, height)``.
+
+    Raises
+    ------
+    UsageError
+        An argument out of range, named by its ``handeye simulate`` option: fewer than 3
+        poses, a negative seed, an image size outside :func:`check_image_size`, a noise or
+        blur that is not finite, negative, or above :data:`MAX_BLUR_PX` /
+        :data:`MAX_SENSOR_NOISE`, a bad-pose count not below the pose count.
+    """
+    if isinstance(n_poses, bool) or not isinstance(n_poses, (int, np.integer)) or n_poses < 3:
+        raise UsageError(f"--poses must be at least 3, got {n_poses}")
+    if isinstance(bad_poses, bool) or not isinstance(bad_poses, (int, np.integer)) or not 0 <= bad_poses < n_poses:
+        raise UsageError(f"--bad-poses must be between 0 and {n_poses - 1}, got {bad_poses}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise UsageError(f"--seed must be an integer >= 0, got {seed!r}")
+    size = check_image_size(image_size)
+    _check_float("--robot-noise-mm", robot_noise_mm)
+    _check_float("--robot-noise-deg", robot_noise_deg)
+    _check_float("--blur-px", quality.blur_px, MAX_BLUR_PX, " px")
+    _check_float("--sensor-noise", quality.sensor_noise, MAX_SENSOR_NOISE, " grey levels")
+    return size
+
+
+def _check_out_dir(out: Path) -> None:
+    """Refuse an ``out_dir`` that is a file, a non-empty folder, or under a file."""
+    if os.path.lexists(out) and not out.is_dir():
+        raise UsageError(f"{out} is a file, not a folder: give a new (or empty) folder for the session")
+    if out.is_dir():
+        try:
+            if any(out.iterdir()):
+                raise UsageError(f"{out} exists and is not empty: choose a new folder")
+        except OSError as err:
+            raise UsageError(f"cannot read {out}: {err.strerror or err}: choose a new folder") from err
+        return
+    for parent in Path(os.path.abspath(out)).parents:
+        if os.path.lexists(parent):
+            if not parent.is_dir():
+                raise UsageError(f"cannot create {out}: {parent} is a file, not a folder")
+            return
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        try:
+            path.unlink()
+        except FileNotFoundError:
+            pass
+
+
+@contextmanager
+def _staged_folder(out_dir: Path) -> Iterator[Path]:
+    """A temporary folder to write the session into; it becomes ``out_dir`` when the block ends.
+
+    ``out_dir`` does not exist: the temporary folder is made beside it (with any missing
+    parent folders) and renamed to it. ``out_dir`` is an empty folder: the temporary folder
+    is made inside it (same file system, no rights needed on the parent; the folder itself
+    is kept, with its mode and whoever has it open) and its entries are moved up into it.
+    On any error everything made here is removed again (``out_dir`` is left as it was) and
+    an ``OSError`` becomes a :class:`UsageError`.
+    """
+    out = Path(os.path.abspath(out_dir))
+    existed = out.is_dir()
+    made_parents: list[Path] = []  # folders created above out, outermost first
+    tmp: Path | None = None
+    moved: list[Path] = []
+    try:
+        if existed:
+            tmp = Path(tempfile.mkdtemp(prefix=".handeye-simulate-", suffix=".tmp", dir=out))
+        else:
+            missing = [p for p in reversed(out.parents) if not os.path.lexists(p)]
+            for folder in missing:
+                folder.mkdir()
+                made_parents.append(folder)
+            tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent))
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o777 & ~mask)  # mkdtemp makes it private (0700); give it a plain mkdir's mode
+        yield tmp
+        if existed:
+            for entry in sorted(tmp.iterdir()):
+                dest = out / entry.name
+                if os.path.lexists(dest):
+                    raise UsageError(f"{out_dir} is no longer empty ({entry.name} appeared): choose a new folder")
+                os.rename(entry, dest)
+                moved.append(dest)
+            tmp.rmdir()
+        else:
+            os.rename(tmp, out)
+    except BaseException as err:
+        for dest in moved:
+            _remove(dest)
+        if tmp is not None:
+            _remove(tmp)
+        for folder in reversed(made_parents):
+            try:
+                folder.rmdir()
+            except OSError:
+                break
+        if isinstance(err, OSError):
+            raise UsageError(f"cannot write {out_dir}: {err.strerror or err}: choose a writable folder") from err
+        raise
+
+
 def simulate_session(
     out_dir: str | os.PathLike[str],
     setup: str = "eye-in-hand",
@@ -315,14 +504,26 @@ def simulate_session(
     jobs: int | None = None,
     quality: ImageQuality = ImageQuality(),
 ) -> SimulatedSession:
-    """Simulate a session of ``n_poses`` images into ``out_dir``; return what was drawn."""
-    if n_poses < 3:
-        raise UsageError(f"--poses must be at least 3, got {n_poses}")
-    if bad_poses < 0 or bad_poses >= n_poses:
-        raise UsageError(f"--bad-poses must be between 0 and {n_poses - 1}, got {bad_poses}")
-    rig = default_rig(setup, board=board, camera=default_camera(image_size))
-    rig = replace(rig, robot_noise_mm=robot_noise_mm, robot_noise_deg=robot_noise_deg)
+    """Simulate a session of ``n_poses`` images into ``out_dir``; return what was drawn.
+
+    ``out_dir`` must be a new folder or an empty one. Every argument is checked
+    (:func:`check_simulate_arguments`) before anything is written; the session is
+    rendered into a temporary folder that becomes ``out_dir`` at the end, so a run that
+    fails (an error, Ctrl-C) leaves ``out_dir`` as it was and no folder it made behind.
+
+    Raises
+    ------
+    UsageError
+        A bad argument; ``out_dir`` is a file or a folder that is not empty; the board
+        cannot be placed in view; ``out_dir`` cannot be written.
+    """
+    size = check_simulate_arguments(n_poses, seed, image_size, robot_noise_mm, robot_noise_deg, bad_poses, quality)
+    out = Path(out_dir)
+    _check_out_dir(out)
+    rig = default_rig(setup, board=board, camera=default_camera(size))
+    rig = replace(rig, robot_noise_mm=float(robot_noise_mm), robot_noise_deg=float(robot_noise_deg))
     rng = np.random.default_rng(seed)
     sim = simulate_poses(rig, n_poses, rng, bad_poses=bad_poses)
-    write_session(out_dir, sim, seed, jobs=jobs, quality=quality)
+    with _staged_folder(out) as staging:
+        write_session(staging, sim, seed, jobs=jobs, quality=quality)
     return sim

@@ -61,11 +61,84 @@ def test_blur_and_sensor_noise_make_noisier_corners(tmp_path):
     (["--poses", "2"], 2, "--poses"),
     (["--poses", "5", "--bad-poses", "5"], 2, "--bad-poses must be between 0 and 4"),
     (["--setup", "eye-on-hand"], 2, "--setup"),
+    # issue 17: hostile numbers are usage errors (exit 2, one line), not internal errors
+    (["--blur-px", "nan"], 2, "'--blur-px': 'nan' is not a finite number"),
+    (["--sensor-noise", "inf"], 2, "'--sensor-noise': 'inf' is not a finite number"),
+    (["--robot-noise-mm", "nan"], 2, "'--robot-noise-mm': 'nan' is not a finite number"),
+    (["--robot-noise-mm", "inf"], 2, "'--robot-noise-mm': 'inf' is not a finite number"),
+    (["--robot-noise-deg", "-inf"], 2, "--robot-noise-deg"),
+    (["--robot-noise-deg", "-0.5"], 2, "--robot-noise-deg"),
+    (["--blur-px", "1000"], 2, "--blur-px must be a finite number from 0 to 50 px, got 1000.0"),
+    (["--sensor-noise", "300"], 2, "--sensor-noise must be a finite number from 0 to 255 grey levels"),
+    (["--image-size", "100000x100000"], 2, "is too large: at most 8192 px a side and 40 megapixels"),
+    (["--image-size", "8000x8000"], 2, "(64.0 megapixels) is too large"),
+    (["--image-size", "9000x100"], 2, "at most 8192 px a side"),
+    (["--seed", "-1"], 2, "--seed"),
 ])
 def test_bad_usage(tmp_path, args, code, message):
     res = run("simulate", tmp_path / "s", *args)
     assert res.exit_code == code
     assert message in one_line_error(res)
+    assert list(tmp_path.iterdir()) == []  # nothing made
+
+
+def test_hostile_numbers_through_the_installed_command(tmp_path):
+    # The issue's report: the real entry point, where an unexpected exception would print
+    # "internal error" and exit 1.
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = shutil.which("handeye") or str(Path(sys.executable).with_name("handeye"))
+    for args in (["--blur-px", "nan"], ["--sensor-noise", "inf"], ["--image-size", "100000x100000"]):
+        proc = subprocess.run([exe, "simulate", str(tmp_path / "s"), *args], capture_output=True, text=True,
+                              timeout=120)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2, proc.stderr
+        assert len(lines) == 1 and lines[0].startswith("error: ") and "internal error" not in proc.stderr, lines
+        assert proc.stdout == "" and list(tmp_path.iterdir()) == []
+
+
+def test_a_file_as_out_dir_is_a_usage_error(tmp_path):
+    target = tmp_path / "notes.txt"
+    target.write_text("mine")
+    res = run("simulate", target)
+    assert res.exit_code == 2
+    assert f"{target} is a file, not a folder" in one_line_error(res)
+    res = run("simulate", target / "session")
+    assert res.exit_code == 2
+    assert f"{target} is a file, not a folder" in one_line_error(res)
+    assert target.read_text() == "mine" and [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+
+
+def test_a_failed_run_leaves_nothing_and_the_rerun_works(tmp_path, monkeypatch):
+    # A render that fails half way (here: the disk fills up after two images) must not leave
+    # images/ behind, or the corrected rerun would be refused as "exists and is not empty".
+    import errno
+
+    from handeye_cli.pipeline import simulate as sim_mod
+
+    real = sim_mod._render_to_file
+    done = []
+
+    def fill_the_disk(*args, **kwargs):
+        done.append(1)
+        if len(done) > 2:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        real(*args, **kwargs)
+
+    out = tmp_path / "new" / "s"
+    monkeypatch.setattr(sim_mod, "_render_to_file", fill_the_disk)
+    res = run("simulate", out, "--poses", "4", "--image-size", "320x240", "-j", "1")
+    assert res.exit_code == 2
+    assert "No space left on device" in one_line_error(res)
+    assert list(tmp_path.iterdir()) == []  # not even the parent folder it made
+    monkeypatch.undo()
+    res = run("simulate", out, "--poses", "4", "--image-size", "320x240", "-j", "1")
+    assert res.exit_code == 0, res.stderr
+    assert len(list((out / "images").iterdir())) == 4
+    assert [p.name for p in tmp_path.iterdir()] == ["new"] and [p.name for p in (tmp_path / "new").iterdir()] == ["s"]
 
 
 def test_refuses_a_folder_that_is_not_empty(tmp_path):

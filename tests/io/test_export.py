@@ -28,7 +28,7 @@ from handeye_cli.app.export import export
 from handeye_cli.app.solve import solve
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
-from handeye_cli.io.export import FORMATS, export_transform
+from handeye_cli.io.export import FORMATS, UR_TOOL02FLANGE, export_transform, frame_notes
 from handeye_cli.io.result_file import load_result_mapping, transform_block
 
 from ..conftest import one_line_error, random_transform
@@ -280,6 +280,37 @@ def test_ros2_worked_example_of_the_conventions_page():
     assert np.allclose(quaternion_rotate_xyzw(q, [0, 0, 1]), [0, 0, 1], atol=1e-15)
 
 
+DOCS = Path(__file__).resolve().parents[2] / "docs"
+
+
+def test_the_conventions_diagram_draws_a_right_handed_camera_frame():
+    # The worked example's diagram: each camera axis is labelled with the TCP axis it equals,
+    # and drawn in the same oblique view as the TCP frame (a stroke down-left comes out of the
+    # page, up-right goes into it). The labels must form the example's rotation (+90 deg about
+    # z, right-handed), and the camera's y (= TCP -x) must be drawn opposite to the TCP's x.
+    text = (DOCS / "conventions.md").read_text()
+    block = text.split("### Worked example", 1)[1].split("```", 2)[1].splitlines()
+    unit = {"x": [1, 0, 0], "y": [0, 1, 0], "z": [0, 0, 1]}
+    cam_axes = {}
+    for ln in block:
+        for m in re.finditer(r"\b([xyz]) \((?:[^()]*), = TCP (-?)([xyz])\)", ln):
+            cam_axes[m.group(1)] = (-1 if m.group(2) else 1) * np.array(unit[m.group(3)])
+    assert set(cam_axes) == {"x", "y", "z"}, block
+    cam2gripper_rot = np.stack([cam_axes["x"], cam_axes["y"], cam_axes["z"]], axis=1)
+    assert np.array_equal(cam2gripper_rot, np.rint(rot_z(math.pi / 2)))
+    assert np.linalg.det(cam2gripper_rot) == 1.0
+    # where the strokes go, by the row of each axis label against the row of the origin '+'
+    origin_row = next(k for k, ln in enumerate(block) if "+----- y" in ln)
+    assert origin_row == next(k for k, ln in enumerate(block) if "+----- x" in ln)  # same origin row
+    half = len(block[origin_row].split("+----- y")[0]) + 20  # the TCP triad is left, the camera's right
+    tcp_x_row = next(k for k, ln in enumerate(block) if re.fullmatch(r"\s*x\s*", ln[:half]) and ln[:half].strip())
+    cam_y_row = next(k for k, ln in enumerate(block) if "y (image down" in ln)
+    assert tcp_x_row > origin_row  # TCP x: down-left, out of the page
+    assert cam_y_row < origin_row  # camera y = TCP -x: up-right, into the page
+    left_of = [ln[half:] for ln in block[cam_y_row + 1:origin_row]]
+    assert all(ln.strip() in ("|", "") or "/" in ln for ln in left_of)
+
+
 def test_urdf_rpy_is_the_fixed_axis_convention():
     roll, pitch, yaw = 0.1, 0.2, 0.3
     child2parent = homogeneous(rot_z(yaw) @ rot_y(pitch) @ rot_x(roll), [1.0, 2.0, 3.0])
@@ -335,9 +366,118 @@ def test_base_link_note_in_ros_formats_but_numbers_unchanged():
         if fmt in ("json", "yaml"):
             data = json.loads(out.text) if fmt == "json" else yaml.safe_load(out.text)
             assert data["notes"] == list(out.notes)
-        elif fmt != "ur-pendant":
+        else:
             assert "NOTE: parent 'base_link'" in out.text
     assert export_transform("urdf", "eye-to-hand", cam2base).notes == ()
+
+
+# Frame names as ur_description spells them with a tf_prefix (xacro's tf_prefix is prepended
+# as it is: "ur5e_" or "robot1/"), and names that only look alike.
+PREFIXED = ("{}", "ur5e_{}", "robot1/{}", "left_arm/ur_{}")
+NOT_THE_FRAME = {"base_link": ["base", "robot1/base", "base_link_inertia", "ur5ebase_link", "base_linkage"],
+                 "flange": ["tool0", "ur_tool0", "robot1/tool0", "flange_adapter", "myflange"]}
+
+
+@pytest.mark.parametrize("setup, frame", [("eye-to-hand", "base_link"), ("eye-in-hand", "flange")])
+def test_base_link_and_flange_notes_match_tf_prefixed_names(setup, frame):
+    for pattern in PREFIXED:
+        parent = pattern.format(frame)
+        notes = frame_notes(setup, parent, "camera_optical_frame")
+        assert len(notes) == 1 and notes[0].startswith(f"parent {parent!r}: "), (parent, notes)
+    for parent in NOT_THE_FRAME[frame]:
+        assert frame_notes(setup, parent, "camera_optical_frame") == [], parent
+
+
+def test_tool_and_base_notes_match_prefixed_names_too():
+    # the other setup's frames: a base frame under an eye-in-hand result, a tool frame under eye-to-hand
+    for pattern in PREFIXED:
+        for parent in (pattern.format("base_link"), pattern.format("base"), pattern.format("world")):
+            assert "its parent is the tool frame" in " ".join(frame_notes("eye-in-hand", parent, "cam")), parent
+        for parent in (pattern.format("tool0"), pattern.format("flange"), pattern.format("tcp")):
+            assert "its parent is the base frame" in " ".join(frame_notes("eye-to-hand", parent, "cam")), parent
+    assert frame_notes("eye-to-hand", "robot1/base", "camera_optical_frame") == []
+    assert frame_notes("eye-in-hand", "robot1/tool0", "camera_optical_frame") == []
+    assert frame_notes("eye-in-hand", "tool0", "robot1/tool0")  # a robot frame as the child
+    assert frame_notes("eye-in-hand", "tool0", "camera_base") == []  # e.g. the Azure Kinect's camera_base
+
+
+def test_ur_tool02flange_is_ur_descriptions_flange_tool0_joint():
+    # ur_description: <joint name="flange-tool0"> <parent link="flange"/> <child link="tool0"/>
+    # <origin xyz="0 0 0" rpy="${pi/2} 0 ${pi/2}"/>: tool0's pose in the flange, URDF rpy
+    assert np.abs(UR_TOOL02FLANGE - homogeneous(from_rpy(math.pi / 2, 0.0, math.pi / 2), [0, 0, 0])).max() < 1e-15
+    # the note's and the conventions page's words: the flange's x is tool0's z (the tool axis)
+    assert np.allclose(UR_TOOL02FLANGE[:3, 2], [1, 0, 0])
+    (note,) = frame_notes("eye-in-hand", "flange", "camera_optical_frame")
+    assert "rpy (pi/2, 0, pi/2)" in note and "flange's x is tool0's z" in note and "'tool0'" in note
+
+
+def test_flange_note_in_every_format_but_numbers_unchanged():
+    cam2gripper = homogeneous(rot_z(0.3) @ rot_x(0.2), [0.06, -0.04, 0.05])
+    for fmt in FORMATS:
+        out = export_transform(fmt, "eye-in-hand", cam2gripper, parent="robot1/flange")
+        assert len(out.notes) == 1 and "ur_description's flange is tool0 turned" in out.notes[0]
+        back, parent, _ = READERS[fmt](out.text)
+        assert np.abs(back - cam2gripper).max() < TOL  # never silently turned
+        if parent is not None:
+            assert parent == "robot1/flange"
+        if fmt in ("json", "yaml"):
+            data = json.loads(out.text) if fmt == "json" else yaml.safe_load(out.text)
+            assert data["notes"] == list(out.notes)
+        else:
+            assert "NOTE: parent 'robot1/flange'" in out.text
+    assert export_transform("urdf", "eye-in-hand", cam2gripper).notes == ()
+
+
+def comment_lines(fmt: str, text: str) -> list[str]:
+    """The header comment lines of an export, without their comment marks."""
+    if fmt == "urdf":
+        return [ln.strip() for ln in text.split("<!--", 1)[1].split("-->", 1)[0].splitlines() if ln.strip()]
+    if fmt == "json":
+        return []
+    return [ln.lstrip("#").strip() for ln in text.splitlines() if ln.startswith("#")]
+
+
+@pytest.mark.parametrize("setup, parent, true_frame", [
+    ("eye-to-hand", "base_link", "the robot controller's base frame"),
+    ("eye-to-hand", "robot1/base_link", "the robot controller's base frame"),
+    ("eye-in-hand", "flange", "the TCP frame configured on the robot controller"),
+    ("eye-to-hand", "tool0", "the robot controller's base frame"),
+])
+def test_the_header_never_contradicts_the_note(setup, parent, true_frame):
+    transform = homogeneous(rot_z(0.3), [0.5, -0.4, 1.2])
+    name = TRANSFORM_NAMES[setup]
+    for fmt in FORMATS:
+        text = export_transform(fmt, setup, transform, parent=parent).text
+        header = comment_lines(fmt, text)
+        if fmt == "json":
+            continue
+        head = " ".join(header[:3])
+        # the numbers are not called the pose in the parent, nor said to map into it
+        assert f"in '{parent}'" not in head and f"into {parent}" not in head, (fmt, head)
+        assert f"The numbers are {name}, the pose of 'camera_optical_frame' in {true_frame}" in head, (fmt, head)
+        assert f"written under the parent '{parent}' as given and NOT converted to it (see the NOTE)" in head
+        assert any(ln.startswith(f"NOTE: parent '{parent}'") for ln in header), fmt
+
+
+def test_ros2_static_tf_header_says_cam2base_under_base_link():
+    # issue 19, item 5: the first lines of the script, word for word
+    text = export_transform("ros2-static-tf", "eye-to-hand", homogeneous(rot_z(0.3), [0.5, -0.4, 1.2]),
+                            parent="base_link", source="handeye.yaml").text
+    lines = text.splitlines()
+    assert lines[0] == "# handeye 0.1.0: cam2base (eye-to-hand) from handeye.yaml" or lines[0].endswith(
+        ": cam2base (eye-to-hand) from handeye.yaml")
+    assert lines[1] == (
+        "# The numbers are cam2base, the pose of 'camera_optical_frame' in the robot controller's base frame "
+        "(they map camera_optical_frame points into it), written under the parent 'base_link' as given and NOT "
+        "converted to it (see the NOTE); metres, radians."
+    )
+    assert lines[2] == "# The base frame is the robot controller's base, the frame the robot poses were recorded in."
+    assert lines[4].startswith("# NOTE: parent 'base_link': cam2base is in the robot controller's base frame")
+    # the default frames keep the plain wording
+    plain = export_transform("ros2-static-tf", "eye-to-hand", np.eye(4)).text.splitlines()
+    assert plain[1] == (
+        "# The pose of 'camera_optical_frame' in 'base' (maps camera_optical_frame points into base); metres, radians."
+    )
 
 
 def test_opencv_file_holds_what_calibrateHandEye_returns(rng):
@@ -477,13 +617,26 @@ def test_cli_parent_child_override_and_output_file(solved, tmp_path):
 
 
 def test_cli_warns_on_base_link_parent_for_eye_to_hand(solved):
-    res = run_export(solved["eye-to-hand"], "-f", "ros2-static-tf", "--parent", "base_link")
-    assert res.exit_code == 0
-    assert one_line_error(res, prefix="warning: ").startswith(
-        "warning: parent 'base_link': cam2base is in the robot controller's base"
-    )
-    _, parent, _ = read_ros2_static_tf(res.stdout)
-    assert parent == "base_link"
+    for parent in ("base_link", "ur5e_base_link", "robot1/base_link"):
+        res = run_export(solved["eye-to-hand"], "-f", "ros2-static-tf", "--parent", parent)
+        assert res.exit_code == 0
+        assert one_line_error(res, prefix="warning: ").startswith(
+            f"warning: parent '{parent}': cam2base is in the robot controller's base"
+        )
+        _, got, _ = read_ros2_static_tf(res.stdout)
+        assert got == parent
+
+
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_cli_warns_on_flange_parent_for_eye_in_hand(solved, fmt):
+    res = run_export(solved["eye-in-hand"], "--format", fmt, "--parent", "flange")
+    assert res.exit_code == 0, res.stderr
+    line = one_line_error(res, prefix="warning: ")
+    assert line.startswith("warning: parent 'flange': cam2gripper is in the TCP configured on the robot controller")
+    assert "Publish it under the parent 'tool0'" in line
+    back, parent, _ = READERS[fmt](res.stdout)
+    assert np.abs(back - load_result_mapping(solved["eye-in-hand"])["transform_matrix"]).max() < TOL
+    assert parent in ("flange", None)
 
 
 def write_minimal_result(path: Path, setup: str, transform: np.ndarray) -> Path:
@@ -535,5 +688,6 @@ def test_cli_help_lists_formats_and_default_frames():
     assert res.exit_code == 0
     for fmt in FORMATS:
         assert fmt in res.stdout
-    assert "eye-in-hand: tool0 -> camera_optical_frame" in res.stdout
-    assert "eye-to-hand: base  -> camera_optical_frame" in res.stdout
+    assert "eye-in-hand: parent tool0, child camera_optical_frame" in res.stdout
+    assert "eye-to-hand: parent base, child camera_optical_frame" in res.stdout
+    assert "->" not in res.stdout  # an arrow reads as a2b, the wrong way round for a parent -> child

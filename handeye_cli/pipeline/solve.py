@@ -388,8 +388,9 @@ def final_checks(
         if median_mm > GROSS_ERROR_MM:
             raise SolveError(
                 f"the data do not fit one rigid hand-eye chain (the board poses implied by the images disagree by "
-                f"{median_mm:.0f} mm in the median): check the setup, the robot pose format (base -> TCP, metres, "
-                "rotation vector in radians) and that each pose belongs to its image (or rerun with --skip-checks)"
+                f"{median_mm:.0f} mm in the median): check the setup, the robot pose format (the TCP pose in the "
+                "base frame, metres, rotation vector in radians) and that each pose belongs to its image (or rerun "
+                "with --skip-checks)"
             )
     return warnings
 

@@ -32,7 +32,7 @@ Trajectory file (JSON)
       ]
     }
 
-``pose`` is base->TCP: position in metres and a rotation vector in radians, as in
+``pose`` is the TCP pose in the base frame: position in metres and a rotation vector in radians, as in
 ``actual_TCP_pose``. The TCP dwells ``dwell_s`` at the first station, then for every
 further station moves to it in ``move_s`` (the station's own ``move_s`` or the global
 one) and dwells there. Moves are straight lines in translation and slerp (shortest

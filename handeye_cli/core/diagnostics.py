@@ -351,7 +351,8 @@ def check_conventions(
     alts["the setup is " + other + " or the poses are TCP -> base"] = (
         _reading(hand(gripper2base, other), target2cam, board_corners),
         f"if the camera is {'fixed in the cell' if other == 'eye-to-hand' else 'on the gripper'} rerun with "
-        f"--setup {other}; otherwise the robot poses are inverted (give the TCP pose in the base frame, as the robot reports it)",
+        f"--setup {other}; otherwise the robot poses are inverted "
+        "(give the TCP pose in the base frame, as the robot reports it)",
     )
     for scale, name, advice in (
         (

@@ -8,9 +8,9 @@ itself: each candidate model is solved on 4/5 of the images and predicts the oth
 (5-fold, interleaved; the reprojection of the held-out images' corners through their
 robot poses, the fold's transform, board pose and intrinsics). The default (``file``)
 stays the model unless another predicts the held-out images better by more than
-:data:`TOLERANCE` in RMS *and* significantly, image by image (its mean squared error
-per image lower by more than :data:`SIGNIFICANCE` standard errors of the paired
-differences): a difference the session's own noise could make is no evidence. Of the
+:data:`TOLERANCE` in RMS *and* significantly, image by image (better in more images
+than chance allows: a one-sided sign test below :data:`SIGNIFICANCE`): a difference
+the session's own noise could make is no evidence. Of the
 models that pass, the one with the lowest held-out RMS is used. The candidates:
 
 * ``file`` (the default): refined, the camera file's intrinsics, fx and fy refined only
@@ -66,12 +66,26 @@ MODEL_TEXT = {
 #: Another model replaces the camera file as is only when its held-out RMS is lower by
 #: more than this fraction ...
 TOLERANCE = 0.01
-#: ... and its per-image mean squared error lower by more than this many standard errors
-#: of the paired differences. On the rendered sample (calib_data/, true intrinsics) the
-#: closed form's held-out RMS is 2.7% lower than the refinement's by chance (1.2 SE), while
-#: the refinement is the more accurate against the truth; on rosi_charuco (no lens model
-#: in its camera file) refining the distortion predicts 2.4 times better, far beyond it.
-SIGNIFICANCE = 2.0
+#: ... and it predicts more of the images better than a coin would: the one-sided sign
+#: test on the per-image errors (paired, image by image) must give p below this. Robust
+#: to a fold that goes wrong on few images (one image's huge error is one vote). On the
+#: rendered sample (calib_data/, true intrinsics) the closed form's held-out RMS is 2.7%
+#: lower than the refinement's by chance (better in 11 of 20 images, p 0.41), while the
+#: refinement is the more accurate against the truth; on rosi_charuco (no lens model in
+#: its camera file) refining the distortion predicts 2.4 times better.
+SIGNIFICANCE = 0.05
+
+
+def sign_test_p(errors: np.ndarray, reference: np.ndarray) -> float:
+    """One-sided sign test: the chance of ``errors`` beating ``reference`` in at least as
+    many images as they do, if each image were a fair coin (exact ties left out)."""
+    diff = np.asarray(errors, dtype=float) - np.asarray(reference, dtype=float)
+    wins, n = int(np.sum(diff < 0)), int(np.sum(diff != 0))
+    if n == 0:
+        return 1.0
+    from math import comb
+
+    return float(sum(comb(n, k) for k in range(wins, n + 1)) / 2.0**n)
 FOLDS = 5
 #: The comparison looks at most at this many images (evenly spread over the session),
 #: so that its cost stays bounded on large sessions.
@@ -204,9 +218,7 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
     chosen = "file"
     if "file" in per_image:
         for model, mse in per_image.items():
-            diff = mse - per_image["file"]
-            se = float(np.std(diff, ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("inf")
-            better = rms[model] < rms["file"] * (1.0 - TOLERANCE) and diff.mean() + SIGNIFICANCE * se < 0.0
+            better = rms[model] < rms["file"] * (1.0 - TOLERANCE) and sign_test_p(mse, per_image["file"]) < SIGNIFICANCE
             if better and rms[model] < rms[chosen]:
                 chosen = model
     elif per_image:

@@ -6,8 +6,10 @@ from pathlib import Path
 
 import click
 
-from handeye_cli.app.common import handle_errors
+from handeye_cli.app.common import FiniteFloat, handle_errors
 from handeye_cli.core.errors import BoardFileError, UsageError
+
+POSITIVE_MM = FiniteFloat(0.0, open_min=True, unit="mm")
 
 
 def _squares(value: str) -> tuple[int, int]:
@@ -17,12 +19,20 @@ def _squares(value: str) -> tuple[int, int]:
         raise UsageError(f"--squares: expected COLUMNSxROWS such as 8x6, got {value!r}") from err
     if x < 2 or y < 2:
         raise UsageError(f"--squares: a board needs at least 2x2 squares, got {value}")
+    from handeye_cli.vision.board import MAX_BOARD_CORNERS, MAX_BOARD_SQUARES_PER_SIDE
+
+    if max(x, y) > MAX_BOARD_SQUARES_PER_SIDE or (x - 1) * (y - 1) > MAX_BOARD_CORNERS:
+        raise UsageError(
+            f"--squares {value}: at most {MAX_BOARD_SQUARES_PER_SIDE} squares a side and "
+            f"{MAX_BOARD_CORNERS} inner corners"
+        )
     return x, y
 
 
 def parse_dictionary(value: str):  # type: ignore[no-untyped-def]
     """``--dictionary``: a predefined name, ``generate:MARKERS:BITS[:SEED]`` or ``file:PATH``."""
     from handeye_cli.core.board import DictionarySpec
+    from handeye_cli.vision.board import check_generated_dictionary
 
     if value.startswith("generate:"):
         parts = value.split(":")[1:]
@@ -30,11 +40,14 @@ def parse_dictionary(value: str):  # type: ignore[no-untyped-def]
             nums = [int(p) for p in parts]
         except ValueError:
             nums = []
-        if len(nums) not in (2, 3) or nums[0] < 1 or nums[1] < 3:
+        if len(nums) not in (2, 3):
             raise UsageError(
-                f"--dictionary {value!r}: expected generate:MARKERS:BITS[:SEED] such as generate:30:5:42 "
-                "(at least 1 marker, at least 3 bits)"
+                f"--dictionary {value!r}: expected generate:MARKERS:BITS[:SEED] such as generate:30:5:42"
             )
+        try:
+            check_generated_dictionary(nums[0], nums[1], nums[2] if len(nums) == 3 else 0, "--dictionary generate")
+        except BoardFileError as err:
+            raise UsageError(str(err)) from err
         return DictionarySpec(
             generate_markers=nums[0], generate_bits=nums[1], generate_seed=nums[2] if len(nums) == 3 else 0
         )
@@ -54,8 +67,8 @@ def board() -> None:
 @board.command()
 @click.option("--type", "kind", default="charuco", show_default=True, metavar="charuco|chessboard")
 @click.option("--squares", help="Squares along x and y (columns x rows), e.g. 8x6.")
-@click.option("--square-mm", type=float, help="Side of a square, millimetres.")
-@click.option("--marker-mm", type=float, help="ChArUco: side of a marker, millimetres (default: 0.75 x square).")
+@click.option("--square-mm", type=POSITIVE_MM, help="Side of a square, millimetres.")
+@click.option("--marker-mm", type=POSITIVE_MM, help="ChArUco: side of a marker, millimetres (default: 0.75 x square).")
 @click.option(
     "--dictionary",
     default="DICT_5X5_100",

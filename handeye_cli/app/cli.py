@@ -2,12 +2,15 @@
 
 One module per sub-command in :mod:`handeye_cli.app`. Errors the user can cause become
 one line on stderr: exit status 1 for bad data, 2 for bad usage; never a traceback.
+Ctrl-C stops at once with exit status 130 ("interrupted"). ``HANDEYE_DEBUG=1`` (or
+``true``, ``yes``) shows the traceback of an internal error and OpenCV's own log lines.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+import threading
 from typing import Any
 
 import click
@@ -15,11 +18,15 @@ import click
 from handeye_cli._version import __version__
 from handeye_cli.app.board import board
 from handeye_cli.app.capture import capture
+from handeye_cli.app.common import one_line
 from handeye_cli.app.export import export
 from handeye_cli.app.intrinsics import intrinsics
 from handeye_cli.app.simulate import simulate
 from handeye_cli.app.solve import solve
 from handeye_cli.app.verify import verify
+
+#: Exit status after Ctrl-C (128 + SIGINT), as ``handeye capture`` and shells use.
+INTERRUPTED = 130
 
 
 class OneLineErrors(click.Group):
@@ -37,15 +44,26 @@ class OneLineErrors(click.Group):
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except click.UsageError as err:
             where = err.ctx.command_path if err.ctx is not None else "handeye"
-            click.echo(f"error: {err.format_message()} (see '{where} --help')", err=True)
+            click.echo(one_line(f"error: {err.format_message()} (see '{where} --help')"), err=True)
             sys.exit(2)
         except click.ClickException as err:
             err.show()
             sys.exit(err.exit_code)
-        except click.exceptions.Abort:
+        except click.exceptions.Abort as err:
+            if isinstance(err.__cause__, KeyboardInterrupt):  # click turns Ctrl-C into Abort
+                click.echo("interrupted", err=True)
+                sys.exit(INTERRUPTED)
             click.echo("error: aborted", err=True)
             sys.exit(1)
+        except KeyboardInterrupt:
+            click.echo("interrupted", err=True)
+            sys.exit(INTERRUPTED)
         sys.exit(rv if isinstance(rv, int) else 0)
+
+
+def debug_enabled() -> bool:
+    """True when ``HANDEYE_DEBUG`` is 1, true or yes (any case); 0, no, false or empty are off."""
+    return os.environ.get("HANDEYE_DEBUG", "").strip().lower() in ("1", "true", "yes")
 
 
 @click.group(cls=OneLineErrors, context_settings={"help_option_names": ["-h", "--help"]})
@@ -63,18 +81,61 @@ main.add_command(board)
 main.add_command(intrinsics)
 
 
+def _prepare_process() -> None:
+    """Process settings of the command line (not of the Python API).
+
+    OpenCV's own log lines (``[ WARN:0@...]``, ``[ERROR:0@...]``) are silenced unless
+    HANDEYE_DEBUG is on or OPENCV_LOG_LEVEL is set: every problem reaches the user as
+    handeye's one line. OpenCV reads the variable when it loads; when cv2 is already
+    loaded its log level is set directly. Text that the terminal's encoding cannot show
+    (a file name that is not UTF-8) is printed as backslash escapes instead of failing.
+    """
+    if not debug_enabled() and "OPENCV_LOG_LEVEL" not in os.environ:
+        os.environ["OPENCV_LOG_LEVEL"] = "SILENT"  # read when OpenCV loads
+        cv2 = sys.modules.get("cv2")
+        if cv2 is not None:  # already loaded: set it directly
+            cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)
+    for stream in (sys.stdout, sys.stderr):
+        reconfigure = getattr(stream, "reconfigure", None)
+        if reconfigure is not None:
+            try:
+                reconfigure(errors="backslashreplace")
+            except (ValueError, OSError):  # pragma: no cover - a closed or unusual stream
+                pass
+
+
+def _exit_now(code: int) -> None:
+    """Exit with ``code`` at once, also when worker threads are still finishing an image."""
+    if threading.active_count() > 1:
+        # Python would wait for the detection threads' running images; Ctrl-C must not.
+        for stream in (sys.stdout, sys.stderr):
+            try:
+                stream.flush()
+            except (ValueError, OSError):  # pragma: no cover
+                pass
+        os._exit(code)
+    sys.exit(code)
+
+
 def run() -> None:
     """Console entry point: like :func:`main`, but an unexpected error is one line too."""
+    _prepare_process()
     try:
         main(standalone_mode=True)
     except KeyboardInterrupt:
         click.echo("interrupted", err=True)
-        sys.exit(130)
+        _exit_now(INTERRUPTED)
+    except SystemExit as done:
+        if done.code == INTERRUPTED:
+            _exit_now(INTERRUPTED)
+        raise
     except Exception as err:  # noqa: BLE001 - last resort so users never see a traceback
-        if os.environ.get("HANDEYE_DEBUG"):
+        if debug_enabled():
             raise
         click.echo(
-            f"internal error: {type(err).__name__}: {err} (rerun with HANDEYE_DEBUG=1 for details and report it)",
+            one_line(
+                f"internal error: {type(err).__name__}: {err} (rerun with HANDEYE_DEBUG=1 for details and report it)"
+            ),
             err=True,
         )
         sys.exit(1)

@@ -1,8 +1,10 @@
-"""Shared pieces of the click commands: error handling, progress, formatting."""
+"""Shared pieces of the click commands: error handling, option types, progress, formatting."""
 
 from __future__ import annotations
 
 import functools
+import math
+import re
 import sys
 from collections.abc import Callable
 from typing import Any, TypeVar
@@ -16,6 +18,19 @@ from handeye_cli.core.geometry import quaternion_wxyz_from_rotation, rotvec_from
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+
+
+def one_line(text: str) -> str:
+    """``text`` with line breaks and other control characters as escapes (``\\n``).
+
+    A message may quote a file name or a value from a file, and those may hold a line
+    break; the one-line promise of the command line holds anyway.
+    """
+    text = text.strip()
+    return _CONTROL.sub(lambda m: m.group().encode("unicode_escape").decode("ascii"), text)
+
+
 class HandEyeClickError(click.ClickException):
     """A handeye error shown as one line with its exit status."""
 
@@ -24,11 +39,23 @@ class HandEyeClickError(click.ClickException):
         self.exit_code = exit_code
 
     def show(self, file: Any = None) -> None:
-        click.echo(f"error: {self.format_message()}", err=True)
+        click.echo(f"error: {one_line(self.format_message())}", err=True)
+
+
+def os_error_message(err: OSError) -> str:
+    """One line for an OSError no handeye function turned into a domain error."""
+    from handeye_cli.io.atomic import os_error_reason
+
+    where = " -> ".join(str(f) for f in (err.filename, err.filename2) if f is not None)
+    return f"{where}: {os_error_reason(err)}" if where else os_error_reason(err)
 
 
 def handle_errors(func: F) -> F:
-    """Turn handeye errors into one-line click errors with the right exit status."""
+    """Turn handeye errors into one-line click errors with the right exit status.
+
+    An :class:`OSError` that reaches here (a folder that cannot be created, a file that
+    vanished mid-run) is one line too, exit status 1, naming the file and the reason.
+    """
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -36,8 +63,63 @@ def handle_errors(func: F) -> F:
             return func(*args, **kwargs)
         except HandEyeError as err:
             raise HandEyeClickError(str(err), err.exit_code) from err
+        except OSError as err:
+            raise HandEyeClickError(os_error_message(err), 1) from err
 
     return wrapper  # type: ignore[return-value]
+
+
+class FiniteFloat(click.ParamType):
+    """A finite number, optionally above (or at least) a minimum: the type of every float option.
+
+    click's ``FloatRange`` accepts ``nan`` (every comparison with it is false) and ``inf``;
+    this type refuses both, and says what it expected.
+
+    Parameters
+    ----------
+    minimum : the smallest value allowed, or None.
+    open_min : True when ``minimum`` itself is not allowed (``positive`` is ``FiniteFloat(0, True)``).
+    maximum : the largest value allowed, or None.
+    unit : the unit, for the message ("mm").
+    """
+
+    name = "number"
+
+    def __init__(self, minimum: float | None = None, open_min: bool = False, maximum: float | None = None,
+                 unit: str = "") -> None:
+        self.minimum, self.open_min, self.maximum, self.unit = minimum, open_min, maximum, unit
+
+    def _expected(self) -> str:
+        unit = f" ({self.unit})" if self.unit else ""
+        if self.minimum == 0 and self.open_min and self.maximum is None:
+            return f"a positive number{unit}"
+        parts = []
+        if self.minimum is not None:
+            parts.append(f"{'>' if self.open_min else '>='} {self.minimum:g}")
+        if self.maximum is not None:
+            parts.append(f"<= {self.maximum:g}")
+        return f"a finite number{unit}" + (f" {' and '.join(parts)}" if parts else "")
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
+        if isinstance(value, float) and math.isfinite(value):
+            number = value
+        else:
+            try:
+                number = float(value)
+            except (TypeError, ValueError):
+                self.fail(f"{value!r} is not a number: expected {self._expected()}", param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"{value!r} is not finite: expected {self._expected()}", param, ctx)
+        low_bad = self.minimum is not None and (number <= self.minimum if self.open_min else number < self.minimum)
+        high_bad = self.maximum is not None and number > self.maximum
+        if low_bad or high_bad:
+            self.fail(f"{number:g} is out of range: expected {self._expected()}", param, ctx)
+        return number
+
+
+#: A finite number > 0.
+POSITIVE = FiniteFloat(0.0, open_min=True)
+
 
 
 def progress_reporter(label: str) -> Callable[[int, int], None] | None:

@@ -9,8 +9,9 @@ import click
 import numpy as np
 
 from handeye_cli._version import __version__
-from handeye_cli.app.common import format_transform, handle_errors, progress_reporter
+from handeye_cli.app.common import FiniteFloat, format_transform, handle_errors, progress_reporter
 from handeye_cli.app.pose_options import pose_source_options
+from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import rotvec_from_rotation
 from handeye_cli.core.model import OPENCV_METHODS, SETUPS
 from handeye_cli.pipeline.poses import PoseSourceOptions
@@ -59,12 +60,12 @@ from handeye_cli.pipeline.poses import PoseSourceOptions
 )
 @click.option(
     "--robot-sigma-mm",
-    type=click.FloatRange(min=1e-6),
+    type=FiniteFloat(1e-6, unit="mm"),
     help="Robot position error, 1-sigma per axis, for the refinement (default: estimated from the data).",
 )
 @click.option(
     "--robot-sigma-deg",
-    type=click.FloatRange(min=1e-7),
+    type=FiniteFloat(1e-7, unit="deg"),
     help="Robot orientation error, 1-sigma per axis (default: estimated from the data).",
 )
 @click.option("--skip-checks", is_flag=True, help="Do not refuse data that fit a convention mistake far better.")
@@ -98,6 +99,11 @@ def solve(
     from handeye_cli.pipeline.calibrate import solve_files
     from handeye_cli.pipeline.solve import SolveOptions
 
+    if refine_intrinsics is not None and fixed_intrinsics:
+        raise UsageError(
+            f"--refine-intrinsics {refine_intrinsics} and --fixed-intrinsics contradict each other: "
+            "give one of them"
+        )
     options = SolveOptions(
         method="daniilidis" if method == "all" else method,
         keep_all=keep_all,
@@ -181,8 +187,12 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
             f"reduced chi-square {ref['chi2_reduced']:.2f}"
         )
         if "focal_check_sigmas" in ref and "focal refined" not in result.camera.source:
+            origin = "the camera file" if cam.source.startswith("file") else (
+                "the calibration on these images" if cam.source.startswith("calibrated")
+                else f"the intrinsics given ({cam.source})"
+            )
             lines.append(
-                f"focal length: kept from the camera file (the robot motions would move fx, fy by "
+                f"focal length: kept from {origin} (the robot motions would move fx, fy by "
                 f"{ref['focal_check_percent']:.3f}%, {ref['focal_check_sigmas']:.1f} sigma; refined beyond 3 sigma "
                 "and 0.05%)"
             )

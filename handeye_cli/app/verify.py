@@ -9,7 +9,7 @@ from typing import Any
 import click
 
 from handeye_cli._version import __version__
-from handeye_cli.app.common import handle_errors, progress_reporter
+from handeye_cli.app.common import FiniteFloat, handle_errors, progress_reporter
 from handeye_cli.app.pose_options import pose_source_options
 from handeye_cli.core.errors import UsageError
 from handeye_cli.pipeline.poses import PoseSourceOptions
@@ -58,7 +58,11 @@ def _check_output_file(path: Path | None, option: str) -> None:
     type=click.Path(path_type=Path),
     help="Camera intrinsics file (default: the intrinsics stored in the result).",
 )
-@click.option("--max-rms-px", type=float, help="Exit status 1 when the overall reprojection RMS exceeds this (pixels).")
+@click.option(
+    "--max-rms-px",
+    type=FiniteFloat(unit="px"),
+    help="Exit status 1 when the overall reprojection RMS exceeds this (pixels).",
+)
 @click.option(
     "-o", "--output", type=click.Path(path_type=Path), help="Write the figures as YAML (keys: docs/verify.md)."
 )

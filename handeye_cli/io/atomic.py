@@ -1,11 +1,84 @@
-"""Atomic file writes: write to a temporary name in the same folder, then rename."""
+"""Atomic file writes: write to a temporary name in the same folder, then rename.
+
+Every failure to write becomes one :class:`~handeye_cli.core.errors.OutputFileError`
+naming the file and the reason (a folder, a read-only file system, a full disk,
+permission denied); a file of that name that existed before is unchanged.
+"""
 
 from __future__ import annotations
 
+import errno
 import os
+import stat
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
+
+from handeye_cli.core.errors import OutputFileError
+
+#: Plain words for the reasons a write fails most often (else the system's own text).
+_REASONS = {
+    errno.ENOSPC: "the disk is full (no space left on device)",
+    errno.EDQUOT: "the disk quota is exceeded",
+    errno.EROFS: "the file system is read-only",
+    errno.EACCES: "permission denied",
+    errno.EPERM: "operation not permitted",
+    errno.EISDIR: "it is a folder",
+    errno.ENAMETOOLONG: "the file name is too long",
+}
+
+
+def os_error_reason(err: OSError) -> str:
+    """A short lower-case reason for an :class:`OSError` ("the file system is read-only")."""
+    if err.errno in _REASONS:
+        return _REASONS[err.errno]
+    text = err.strerror or str(err) or type(err).__name__
+    return text[:1].lower() + text[1:]
+
+
+def not_regular_file_kind(mode: int) -> str | None:
+    """What a non-regular file is ("a folder", "a FIFO (named pipe)", ...), or None for a regular file."""
+    if stat.S_ISREG(mode):
+        return None
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    return "not a regular file"
+
+
+def input_file_problem(path: str | os.PathLike[str]) -> str | None:
+    """Why ``path`` cannot be read as an input file, or None when it is a regular file.
+
+    "does not exist", "is a folder", "is a FIFO (named pipe)", ...: reading a FIFO or a
+    device would block or never end, so inputs must be regular files (links to them are fine).
+    """
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        return "does not exist"
+    except OSError as err:
+        return f"cannot be read ({os_error_reason(err)})"
+    kind = not_regular_file_kind(st.st_mode)
+    if kind is None:
+        return None
+    return f"is {kind}, not a regular file" if kind.startswith("a ") else f"is {kind}"
+
+
+def _write_into(target: Path, data: bytes) -> None:
+    """Write into an existing device or pipe (``/dev/null``, ``/dev/stdout``, a shell's ``>(...)``)."""
+    fd = os.open(target, os.O_WRONLY)
+    try:
+        view = memoryview(data)
+        while view:
+            done = os.write(fd, view)
+            view = view[done:]
+    finally:
+        os.close(fd)
 
 
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
@@ -13,15 +86,51 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
 
     The data go to a temporary file in the same folder, are flushed to disk, and the
     temporary file is renamed over ``path``. On any error the temporary file is removed
-    and ``path`` is untouched.
+    and ``path`` is untouched. A symbolic link is written through (the file it names is
+    replaced, the link stays); a device or pipe (``/dev/null``, a shell's ``>(...)``) is
+    written into, not replaced.
+
+    Raises
+    ------
+    OutputFileError
+        ``path`` is a folder, its folder does not exist, or the system refused the write
+        (read-only file system, disk full, permission denied...): one line naming the
+        file and the reason.
     """
     target = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent)
+    try:
+        st: os.stat_result | None = os.stat(target)
+    except FileNotFoundError:
+        st = None
+    except OSError as err:
+        raise OutputFileError(f"cannot write {target}: {os_error_reason(err)}", err) from err
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise OutputFileError(
+            f"cannot write {target}: it is a folder; give a file name",
+            IsADirectoryError(errno.EISDIR, os.strerror(errno.EISDIR), str(target)),
+        )
+    kept = "the existing file is unchanged" if st is not None else "nothing was written"
+    if st is not None and not stat.S_ISREG(st.st_mode):
+        try:
+            _write_into(target, data)
+        except OSError as err:
+            raise OutputFileError(f"cannot write {target}: {os_error_reason(err)}", err) from err
+        return
+    final = Path(os.path.realpath(target)) if target.is_symlink() else target
+    if not final.parent.is_dir():
+        raise OutputFileError(
+            f"cannot write {target}: folder {final.parent} does not exist",
+            FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(final.parent)),
+        )
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{final.name[:100]}.", suffix=".tmp", dir=final.parent)
+    except OSError as err:
+        raise OutputFileError(f"cannot write {target} in {final.parent}: {os_error_reason(err)}; {kept}", err) from err
     try:
         # mkstemp makes the file private (0600); give it the mode a plain open() would.
-        try:
-            mode = target.stat().st_mode & 0o777
-        except FileNotFoundError:
+        if st is not None:
+            mode = st.st_mode & 0o777
+        else:
             mask = os.umask(0)
             os.umask(mask)
             mode = 0o666 & ~mask
@@ -30,18 +139,24 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
-        os.replace(tmp, target)
-    except BaseException:
+        os.replace(tmp, final)
+    except BaseException as err:
         try:
             os.unlink(tmp)
-        except FileNotFoundError:
+        except OSError:
             pass
+        if isinstance(err, OSError):
+            raise OutputFileError(f"cannot write {target}: {os_error_reason(err)}; {kept}", err) from err
         raise
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """:func:`atomic_write_bytes` for UTF-8 text."""
-    atomic_write_bytes(path, text.encode("utf-8"))
+    """:func:`atomic_write_bytes` for UTF-8 text.
+
+    Characters that are not valid Unicode (the lone surrogates Python makes of file names
+    that are not UTF-8) are written as backslash escapes rather than failing the write.
+    """
+    atomic_write_bytes(path, text.encode("utf-8", "backslashreplace"))
 
 
 def _identity(path: Path) -> tuple[str, tuple[int, int] | None]:

@@ -31,7 +31,7 @@ from typing import Any
 from handeye_cli.core.board import Board, CharucoBoard, Chessboard, DictionarySpec
 from handeye_cli.core.errors import BoardFileError
 from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
-from handeye_cli.vision.board import cv_charuco_board
+from handeye_cli.vision.board import check_board_size, check_generated_dictionary, cv_charuco_board
 
 
 def _int(data: dict[str, Any], key: str, where: str, minimum: int) -> int:
@@ -39,7 +39,8 @@ def _int(data: dict[str, Any], key: str, where: str, minimum: int) -> int:
         raise BoardFileError(f"{where}: missing key '{key}'")
     value = data[key]
     if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise BoardFileError(f"{where}: '{key}' must be a whole number >= {minimum}, got {value!r}")
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:40] + "..."
+        raise BoardFileError(f"{where}: '{key}' must be a whole number >= {minimum}, got {shown}")
     return value
 
 
@@ -50,8 +51,13 @@ def _length(data: dict[str, Any], key: str, where: str) -> float:
         value, scale = data[f"{key}_mm"], 1e-3
     else:
         raise BoardFileError(f"{where}: missing key '{key}' (metres) or '{key}_mm'")
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
-        raise BoardFileError(f"{where}: '{key}' must be a positive length, got {value!r}")
+    try:
+        finite = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+    except OverflowError:  # an integer too large for a float
+        finite = False
+    if not finite or value <= 0:
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:40] + "..."
+        raise BoardFileError(f"{where}: '{key}' must be a positive length, got {shown}")
     length = float(value) * scale
     if length > 1.0:
         raise BoardFileError(
@@ -72,6 +78,7 @@ def _dictionary(value: Any, where: str, base_dir: Path) -> DictionarySpec:
         seed = gen.get("seed", 0)
         if isinstance(seed, bool) or not isinstance(seed, int):
             raise BoardFileError(f"{where}: dictionary.generate.seed must be a whole number")
+        check_generated_dictionary(markers, bits, seed, f"{where}: dictionary.generate")
         return DictionarySpec(generate_markers=markers, generate_bits=bits, generate_seed=seed)
     if isinstance(value, dict) and len(value) == 1 and "file" in value:
         if not isinstance(value["file"], str):
@@ -95,6 +102,7 @@ def board_from_mapping(data: dict[str, Any], where: str, base_dir: Path | None =
             dictionary=_dictionary(data.get("dictionary"), where, base_dir or Path(".")),
             legacy_pattern=bool(data.get("legacy_pattern", False)),
         )
+        check_board_size(board, where)
         if board.marker_length >= board.square_length:
             raise BoardFileError(
                 f"{where}: marker_length ({board.marker_length:g} m) must be smaller than "
@@ -103,11 +111,13 @@ def board_from_mapping(data: dict[str, Any], where: str, base_dir: Path | None =
         cv_charuco_board(board)  # unknown dictionary names and too-small dictionaries fail here
         return board
     if kind == "chessboard":
-        return Chessboard(
+        chessboard = Chessboard(
             inner_corners_x=_int(data, "inner_corners_x", where, 2),
             inner_corners_y=_int(data, "inner_corners_y", where, 2),
             square_length=_length(data, "square_length", where),
         )
+        check_board_size(chessboard, where)
+        return chessboard
     raise BoardFileError(f"{where}: 'type' must be 'charuco' or 'chessboard', got {kind!r}")
 
 

@@ -6,6 +6,11 @@ OpenCV FileStorage keys: ``camera_matrix`` (3x3), ``distortion_coefficients``
 :class:`~handeye_cli.core.camera.CameraIntrinsics` checks), optional ``image_width``,
 ``image_height``. ROS ``camera_info`` YAML: ``camera_matrix: {rows, cols, data}``,
 ``distortion_coefficients: {data}``, ``image_width``, ``image_height``.
+
+A camera file is untrusted: it must be a regular file of at most
+:data:`MAX_CAMERA_FILE_BYTES`, a matrix whose ``rows``/``cols`` disagree with its
+``data`` is one error naming the file, and image sizes must be whole numbers from 1 to
+:data:`MAX_IMAGE_SIDE`.
 """
 
 from __future__ import annotations
@@ -19,29 +24,73 @@ import numpy as np
 
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import CameraFileError
-from handeye_cli.io.atomic import atomic_write_text
-from handeye_cli.io.yamlio import load_yaml_mapping
+from handeye_cli.io.atomic import atomic_write_text, input_file_problem
+from handeye_cli.io.yamlio import MAX_YAML_BYTES, load_yaml_mapping
+
+#: Largest camera file read, bytes (a real one is under 2 kB).
+MAX_CAMERA_FILE_BYTES = MAX_YAML_BYTES
+#: Largest image width or height a camera file may state, pixels.
+MAX_IMAGE_SIDE = 1 << 20
 
 
 def _intrinsics(where: str, k: Any, d: Any, width: Any, height: Any) -> CameraIntrinsics:
     try:
         k_arr = np.asarray(k, dtype=float).reshape(3, 3)
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:
         raise CameraFileError(f"{where}: camera_matrix must hold 9 numbers (3x3)") from err
     try:
         d_arr = np.zeros(0) if d is None else np.asarray(d, dtype=float).ravel()
-    except (TypeError, ValueError) as err:
+    except (TypeError, ValueError, OverflowError) as err:
         raise CameraFileError(f"{where}: distortion_coefficients must be numbers") from err
     size = None
     if width is not None and height is not None:
         try:
             size = (int(width), int(height))
-        except (TypeError, ValueError) as err:
+        except (TypeError, ValueError, OverflowError) as err:
             raise CameraFileError(f"{where}: image_width/image_height must be whole numbers") from err
+        if not all(1 <= v <= MAX_IMAGE_SIDE for v in size) or size != (float(width), float(height)):
+            raise CameraFileError(
+                f"{where}: image_width/image_height must be whole numbers from 1 to {MAX_IMAGE_SIDE}, "
+                f"got {str(width)[:20]} x {str(height)[:20]}"
+            )
     try:
         return CameraIntrinsics(k_arr, d_arr, size, "file")
     except ValueError as err:
         raise CameraFileError(f"{where}: {err}") from err
+
+
+def _cv_reason(err: Exception) -> str:
+    """The one informative line of an OpenCV error ("(-215:Assertion failed) ... in function 'read'")."""
+    lines = [ln.strip() for ln in str(err).splitlines() if ln.strip()]
+    text = lines[-1] if lines else type(err).__name__
+    return text.split(" error: ", 1)[-1]
+
+
+def _matrix(p: Path, node: Any, key: str) -> Any:
+    """A FileStorage matrix node as an array; one error naming the file when it is malformed.
+
+    ``rows`` x ``cols`` (x channels) must match the number of ``data`` values, checked
+    before OpenCV allocates the matrix (a header of 100000 x 100000 would ask for 80 GB).
+    """
+    if not node.isMap():
+        raise CameraFileError(f"{p}: '{key}' is not an opencv-matrix (rows, cols, dt, data)")
+    rows, cols, dt, data = (node.getNode(k) for k in ("rows", "cols", "dt", "data"))
+    if not rows.empty() and not cols.empty() and data.isSeq():
+        if not (rows.isInt() and cols.isInt()):
+            raise CameraFileError(f"{p}: '{key}': rows and cols must be whole numbers")
+        n_rows, n_cols = rows.real(), cols.real()
+        kind = dt.string() if dt.isString() else "d"
+        digits = "".join(ch for ch in (kind or "") if ch.isdigit())
+        channels = int(digits) if digits and len(digits) <= 2 else 1
+        if n_rows * n_cols * channels != data.size():
+            raise CameraFileError(
+                f"{p}: '{key}' says rows {n_rows:g} x cols {n_cols:g} but its data hold {data.size()} values: "
+                "fix rows/cols or the data"
+            )
+    try:
+        return node.mat()
+    except (cv2.error, SystemError) as err:
+        raise CameraFileError(f"{p}: '{key}' is not a valid opencv-matrix ({_cv_reason(err)})") from err
 
 
 def _load_opencv(p: Path) -> CameraIntrinsics:
@@ -56,14 +105,17 @@ def _load_opencv(p: Path) -> CameraIntrinsics:
         k_node = fs.getNode("camera_matrix")
         if k_node.empty():
             raise CameraFileError(f"{p}: missing 'camera_matrix'")
-        k = k_node.mat()
+        k = _matrix(p, k_node, "camera_matrix")
         d_node = fs.getNode("distortion_coefficients")
-        d = None if d_node.empty() else d_node.mat()
+        d = None if d_node.empty() else _matrix(p, d_node, "distortion_coefficients")
         if k is None:
             raise CameraFileError(f"{p}: 'camera_matrix' is not a matrix")
         w_node, h_node = fs.getNode("image_width"), fs.getNode("image_height")
-        width = None if w_node.empty() else w_node.real()
-        height = None if h_node.empty() else h_node.real()
+        try:
+            width = None if w_node.empty() else w_node.real()
+            height = None if h_node.empty() else h_node.real()
+        except (cv2.error, SystemError) as err:
+            raise CameraFileError(f"{p}: image_width/image_height must be numbers ({_cv_reason(err)})") from err
     finally:
         fs.release()
     return _intrinsics(str(p), k, d, width, height)
@@ -91,12 +143,19 @@ def load_camera(path: str | os.PathLike[str]) -> CameraIntrinsics:
         Missing file, unparsable file, missing or malformed keys.
     """
     p = Path(path)
-    if not p.is_file():
-        raise CameraFileError(f"camera file {p} does not exist")
+    problem = input_file_problem(p)
+    if problem is not None:
+        raise CameraFileError(f"camera file {p} {problem}")
     try:
-        head = p.read_bytes()[:65536].decode("utf-8", errors="replace")
+        with open(p, "rb") as fh:
+            head = fh.read(65536).decode("utf-8", errors="replace")
+            size = os.fstat(fh.fileno()).st_size
     except OSError as err:
-        raise CameraFileError(f"{p}: cannot read the camera file ({err})") from err
+        raise CameraFileError(f"{p}: cannot read the camera file ({err.strerror or err})") from err
+    if size > MAX_CAMERA_FILE_BYTES:
+        raise CameraFileError(
+            f"{p}: the camera file is larger than {MAX_CAMERA_FILE_BYTES // (1024 * 1024)} MB, the most handeye reads"
+        )
     if p.suffix.lower() in (".xml", ".json") or "opencv-matrix" in head or head.lstrip().startswith("%YAML:"):
         return _load_opencv(p)
     return _load_ros(p)
@@ -125,6 +184,8 @@ def camera_from_mapping(data: Any, where: str) -> CameraIntrinsics:
         data.get("image_width"), data.get("image_height"),
     )
     rms = data.get("calibration_rms_px")
+    if rms is not None and (isinstance(rms, bool) or not isinstance(rms, (int, float))):
+        raise CameraFileError(f"{where}: calibration_rms_px must be a number, got {str(rms)[:40]!r}")
     return CameraIntrinsics(
         cam.camera_matrix, cam.dist_coeffs, cam.image_size, str(data.get("source", "file")),
         None if rms is None else float(rms),

@@ -35,7 +35,14 @@ image column is a pose log matched to images by time (see :mod:`handeye_cli.time
 
 Plausibility: positions beyond 20 m are refused as millimetres read as metres (a 400 m
 reach), positions all within 5 mm of the base as metres read as millimetres, rotation
-vectors or Euler angles beyond 2 pi as degrees read as radians.
+vectors or Euler angles beyond 4 pi as degrees read as radians (between 2 pi and 4 pi:
+refused as angles wound past a full turn).
+
+Bounds (the file is untrusted; it is read line by line, so a bad row fails at once
+and memory grows with the rows kept, 8 bytes a value): lines of at most
+:data:`MAX_LINE_CHARS` characters, at most :data:`MAX_IMAGE_ROWS` rows in a per-image
+table (one row per image) and :data:`MAX_LOG_ROWS` in a pose log with a time column,
+image names of at most :data:`MAX_NAME_CHARS` characters.
 """
 
 from __future__ import annotations
@@ -44,7 +51,8 @@ import csv
 import io
 import math
 import os
-from collections.abc import Sequence
+from array import array
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -53,6 +61,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.errors import PoseFileError, UsageError
 from handeye_cli.core.geometry import rotation_from_quaternion_wxyz, rotation_from_rotvec
+from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.timestamps import parse_time_value
 
 POSE_COLUMNS = ("x", "y", "z", "rx", "ry", "rz")
@@ -70,6 +79,16 @@ ROTATION_FORMATS = ("rotation-vector", "quaternion", "matrix", "euler")
 
 MAX_REACH_M = 20.0  # beyond this a position is millimetres read as metres
 MIN_REACH_M = 0.005  # every position this close to the base: metres read as millimetres
+
+#: Longest line read, characters (a ur_rtde recording of every field has about 2000 a line).
+MAX_LINE_CHARS = 1 << 20
+#: Most rows of a per-image table: one row per image, beyond any session (100 000 images).
+MAX_IMAGE_ROWS = 100_000
+#: Most rows of a pose log or recording matched by time (67 minutes at 500 Hz, 4.4 hours
+#: at 125 Hz; about 300 bytes of memory a row once read).
+MAX_LOG_ROWS = 2_000_000
+#: Longest image file name in a pose file (file systems allow 255 bytes).
+MAX_NAME_CHARS = 1024
 
 _AXIS_COLUMN_SETS = (("rx", "ry", "rz"), ("roll", "pitch", "yaw"))  # angle about x, y, z
 _KUKA_COLUMNS = {"z": "a", "y": "b", "x": "c"}
@@ -187,16 +206,21 @@ def check_position_units(
     reach = float(np.abs(positions_m).max())
     if reach > MAX_REACH_M:
         row, col = (int(v) for v in np.unravel_index(int(np.argmax(np.abs(positions_m))), positions_m.shape))
+        value = f"{positions_m[row, col]:.4g}"
         if lines is None:
             at = ":"
         elif unit == "line":
-            at = f":{lines[row]}: column '{columns[col]}' is {positions_m[row, col]:g} m:"
+            at = f":{lines[row]}: column '{columns[col]}' is {value} m:"
         else:
-            at = f": {unit} {lines[row]}, column '{columns[col]}' is {positions_m[row, col]:g} m:"
-        hint = "pass --pose-units mm" if pose_units == "m" else "check the pose columns"
+            at = f": {unit} {lines[row]}, column '{columns[col]}' is {value} m:"
+        if pose_units == "m" and reach * 1e-3 <= MAX_REACH_M:
+            raise PoseFileError(
+                f"{where}{at} positions up to {reach:.4g} m (a {reach:.4g} m reach) must be metres "
+                "(these look like millimetres; pass --pose-units mm)"
+            )
         raise PoseFileError(
-            f"{where}{at} positions up to {reach:g} m (a {reach:.0f} m reach) must be metres "
-            f"(these look like millimetres; {hint})"
+            f"{where}{at} positions up to {reach:.4g} m are beyond any robot's reach even as millimetres "
+            "(the limit is 20 m): check the pose columns"
         )
     if pose_units == "mm" and 0.0 < reach < MIN_REACH_M:
         raise PoseFileError(
@@ -208,41 +232,107 @@ def check_position_units(
 # ------------------------------------------------------------------ tokenising
 
 
-def read_text_rows(path: Path, what: str) -> tuple[list[tuple[int, list[str]]], str | None]:
-    """Rows ``(line number, fields)`` of a delimited text file; the first is the header.
+def iter_file_lines(fh: io.BufferedReader, path: Path, what: str) -> Iterator[tuple[int, str]]:
+    """(line number, text) of each line, decoded one line at a time (errors name the line).
 
-    The delimiter is sniffed from the header: comma, semicolon, tab, else whitespace
-    (returned as None). Blank and ``#`` lines are skipped; fields are stripped.
+    Lines end where ``str.splitlines`` ends them; a line longer than
+    :data:`MAX_LINE_CHARS` is refused before more of it is read.
+    """
+    line_no = 0
+    first = True
+    while True:
+        raw = fh.readline(MAX_LINE_CHARS + 1)
+        if not raw:
+            return
+        if len(raw) > MAX_LINE_CHARS and not raw.endswith(b"\n"):
+            raise PoseFileError(
+                f"{path}:{line_no + 1}: a line longer than {MAX_LINE_CHARS} characters: not a {what}"
+            )
+        try:
+            text = raw.decode("utf-8-sig" if first else "utf-8")
+        except UnicodeDecodeError as err:
+            raise PoseFileError(
+                f"{path}:{line_no + 1}: the {what} is not UTF-8 text (byte {err.start + 1} of the line)"
+            ) from err
+        first = False
+        for piece in text.splitlines() or [""]:
+            line_no += 1
+            yield line_no, piece
+
+
+def iter_text_rows(path: Path, what: str, fh: io.BufferedReader) -> tuple[str | None, Iterator[tuple[int, list[str]]]]:
+    """The delimiter and the rows ``(line number, fields)`` of a delimited text file open in ``fh``.
+
+    The first row is the header. The delimiter is sniffed from the header: comma,
+    semicolon, tab, else whitespace (returned as None). Blank and ``#`` lines are
+    skipped; fields are stripped. Rows are read as they are asked for.
 
     Raises
     ------
     PoseFileError
-        Missing, unreadable or empty file.
+        Empty file, a line too long, text that is not UTF-8, a field the CSV reader
+        refuses (all naming the line).
     """
-    if not path.is_file():
-        raise PoseFileError(f"{what} {path} does not exist")
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as err:
-        raise PoseFileError(f"{path}: cannot read the {what} as text ({err})") from err
-    lines = text.splitlines()
-    first = next((i for i, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")), None)
-    if first is None:
+    lines = iter_file_lines(fh, path, what)
+    header: tuple[int, str] | None = None
+    for line_no, text in lines:
+        if text.strip() and not text.lstrip().startswith("#"):
+            header = (line_no, text)
+            break
+    if header is None:
         raise PoseFileError(f"{path}: the {what} is empty; expected a header row naming the columns")
-    delim = _sniff_delimiter(lines[first])
-    rows: list[tuple[int, list[str]]] = []
-    if delim is None:
-        for i, line in enumerate(lines[first:], start=first + 1):
-            if line.strip() and not line.lstrip().startswith("#"):
-                rows.append((i, line.split()))
-    else:
+    delim = _sniff_delimiter(header[1])
+
+    def rows() -> Iterator[tuple[int, list[str]]]:
+        if delim is None:
+            yield header[0], header[1].split()
+            for line_no, text in lines:
+                if text.strip() and not text.lstrip().startswith("#"):
+                    yield line_no, text.split()
+            return
+
+        def csv_lines() -> Iterator[str]:
+            yield header[1] + "\n"
+            for _, text in lines:
+                yield text + "\n"
+
         # csv handles quoted fields; line numbers stay right as long as no field spans lines
-        reader = csv.reader(io.StringIO("\n".join(lines[first:])), delimiter=delim)
-        for fields in reader:
-            line_no = first + reader.line_num
+        reader = csv.reader(csv_lines(), delimiter=delim)
+        while True:
+            try:
+                fields = next(reader)
+            except StopIteration:
+                return
+            except csv.Error as err:
+                raise PoseFileError(f"{path}:{header[0] - 1 + reader.line_num}: not a valid CSV row ({err})") from err
+            line_no = header[0] - 1 + reader.line_num
             if fields and any(f.strip() for f in fields) and not fields[0].lstrip().startswith("#"):
-                rows.append((line_no, [f.strip() for f in fields]))
-    return rows, delim
+                yield line_no, [f.strip() for f in fields]
+
+    return delim, rows()
+
+
+def read_text_rows(path: Path, what: str) -> tuple[list[tuple[int, list[str]]], str | None]:
+    """All rows ``(line number, fields)`` of a delimited text file; see :func:`iter_text_rows`.
+
+    Raises
+    ------
+    PoseFileError
+        Missing, not a regular file, unreadable or empty file.
+    """
+    with _open_table(path, what) as fh:
+        delim, rows = iter_text_rows(path, what, fh)
+        return list(rows), delim
+
+
+def _open_table(path: Path, what: str) -> io.BufferedReader:
+    problem = input_file_problem(path)
+    if problem is not None:
+        raise PoseFileError(f"{what} {path} {problem}")
+    try:
+        return open(path, "rb")
+    except OSError as err:
+        raise PoseFileError(f"{path}: cannot read the {what} ({err.strerror or err})") from err
 
 
 def _sniff_delimiter(header: str) -> str | None:
@@ -276,12 +366,19 @@ def field_value(path: Path | str, line_no: int, fields: list[str], idx: int, nam
     try:
         value = float(text)
     except ValueError as err:
-        raise PoseFileError(f"{path}:{line_no}: column '{name}': {text!r} is not a number (field {idx + 1})") from err
+        raise PoseFileError(
+            f"{path}:{line_no}: column '{name}': {_shown(text)!r} is not a number (field {idx + 1})"
+        ) from err
     if not math.isfinite(value):
         raise PoseFileError(
-            f"{path}:{line_no}: column '{name}' is {text} (field {idx + 1}); every value must be finite"
+            f"{path}:{line_no}: column '{name}' is {_shown(text)} (field {idx + 1}); every value must be finite"
         )
     return value
+
+
+def _shown(text: str, limit: int = 40) -> str:
+    """``text`` cut to ``limit`` characters for a message ("1234567...(5000 characters)")."""
+    return text if len(text) <= limit else f"{text[:limit]}...({len(text)} characters)"
 
 
 # ------------------------------------------------------------- rotation formats
@@ -387,11 +484,18 @@ def _rotations(
             limit_what = "Euler angle of"
         bad = np.flatnonzero(size > 2 * math.pi + 1e-6)
         if bad.size:
-            k = int(bad[0])
-            hint = "pass --angle-units deg" if angle_units == "rad" else "check the angle columns"
+            # Degrees read as radians make angles of tens or hundreds; just past a full turn
+            # (2 pi .. 4 pi) is rather an angle wound once more, which degrees rarely give.
+            wild = np.flatnonzero(size > 4 * math.pi + 1e-6)
+            k = int(wild[0]) if wild.size else int(bad[0])
+            where = f"{path}:{lines[k]}: {limit_what} {size[k]:.4g} rad in columns {','.join(rot_cols)}"
+            if angle_units == "deg":
+                raise PoseFileError(f"{where} (read as degrees): beyond a full turn; check the angle columns")
+            if wild.size:
+                raise PoseFileError(f"{where}: angles beyond 2 pi look like degrees; pass --angle-units deg")
             raise PoseFileError(
-                f"{path}:{lines[k]}: {limit_what} {size[k]:.4g} rad in columns {','.join(rot_cols)}: angles beyond "
-                f"2 pi look like degrees; {hint}"
+                f"{where}: more than a full turn (2 pi = 6.283 rad), the same rotation as "
+                f"{size[k] - 2 * math.pi:.4g} rad: write angles within 2 pi (as robots report them)"
             )
         if angle_units == "deg" and n >= 3 and float(size.max()) * 180 / math.pi <= 2 * math.pi + 1e-6:
             notes.append(
@@ -464,38 +568,54 @@ def read_pose_table(
     """
     check_units(pose_units, angle_units)
     p = Path(path)
-    rows, _ = read_text_rows(p, what)
-    header_line, header = rows[0]
-    index = header_index(p, header_line, header)
-    fmt, trans_cols, rot_cols, notes = _choose_rotation(p, header_line, index, euler)
-    image_col = next((index[c] for c in IMAGE_COLUMNS if c in index), None)
-    time_name = next((c for c in TIME_COLUMNS if c in index), None)
-    ncols = len(header)
-    used = trans_cols + rot_cols
-    col_idx = [index[c] for c in used]
-    values: list[list[float]] = []
-    names: list[str] = []
-    times: list[float] = []
-    line_numbers: list[int] = []
-    for line_no, fields in rows[1:]:
-        values.append([field_value(p, line_no, fields, idx, name, ncols)
-                       for idx, name in zip(col_idx, used, strict=True)])
-        if image_col is not None:
-            if image_col >= len(fields) or not fields[image_col]:
-                raise PoseFileError(f"{p}:{line_no}: column 'image' is empty (field {image_col + 1})")
-            names.append(fields[image_col])
-        if time_name is not None:
-            t_idx = index[time_name]
-            if t_idx >= len(fields) or not fields[t_idx]:
-                raise PoseFileError(f"{p}:{line_no}: column '{time_name}' is empty (field {t_idx + 1})")
-            try:
-                times.append(parse_time_value(fields[t_idx]))
-            except ValueError as err:
-                raise PoseFileError(f"{p}:{line_no}: column '{time_name}' (field {t_idx + 1}): {err}") from err
-        line_numbers.append(line_no)
-    if not values:
+    with _open_table(p, what) as fh:
+        _, row_iter = iter_text_rows(p, what, fh)
+        header_line, header = next(row_iter)
+        index = header_index(p, header_line, header)
+        fmt, trans_cols, rot_cols, notes = _choose_rotation(p, header_line, index, euler)
+        image_col = next((index[c] for c in IMAGE_COLUMNS if c in index), None)
+        time_name = next((c for c in TIME_COLUMNS if c in index), None)
+        per_image = image_col is not None or time_name is None
+        max_rows = MAX_IMAGE_ROWS if per_image else MAX_LOG_ROWS
+        ncols = len(header)
+        used = trans_cols + rot_cols
+        col_idx = [index[c] for c in used]
+        values = array("d")
+        names: list[str] = []
+        times = array("d")
+        line_numbers: list[int] = []
+        for line_no, fields in row_iter:
+            if len(line_numbers) >= max_rows:
+                kind = "per-image pose table (one row per image)" if per_image else "pose log"
+                raise PoseFileError(
+                    f"{p}:{line_no}: more than {max_rows} rows, the most handeye reads from a {kind}"
+                )
+            values.extend([field_value(p, line_no, fields, idx, name, ncols)
+                           for idx, name in zip(col_idx, used, strict=True)])
+            if image_col is not None:
+                if image_col >= len(fields) or not fields[image_col]:
+                    raise PoseFileError(f"{p}:{line_no}: column 'image' is empty (field {image_col + 1})")
+                if len(fields[image_col]) > MAX_NAME_CHARS:
+                    raise PoseFileError(
+                        f"{p}:{line_no}: column 'image' holds {len(fields[image_col])} characters, more than "
+                        f"{MAX_NAME_CHARS}: not a file name"
+                    )
+                names.append(fields[image_col])
+            if time_name is not None:
+                t_idx = index[time_name]
+                if t_idx >= len(fields) or not fields[t_idx]:
+                    raise PoseFileError(f"{p}:{line_no}: column '{time_name}' is empty (field {t_idx + 1})")
+                try:
+                    times.append(parse_time_value(fields[t_idx]))
+                except ValueError as err:
+                    raise PoseFileError(
+                        f"{p}:{line_no}: column '{time_name}' (field {t_idx + 1}): {_shown(str(err), 200)}"
+                    ) from err
+            line_numbers.append(line_no)
+    if not line_numbers:
         raise PoseFileError(f"{p}: no pose rows after the header")
-    arr = np.asarray(values, dtype=float)
+    arr = np.frombuffer(values, dtype=float).reshape(len(line_numbers), len(used)).copy()
+    del values
     positions = arr[:, :3] * POSE_UNITS[pose_units]
     check_position_units(positions, str(p), pose_units, line_numbers, trans_cols)
     rotations, rot_notes = _rotations(
@@ -516,7 +636,7 @@ def read_pose_table(
     return PoseTable(
         gripper2base=g2b,
         image_names=names if image_col is not None else None,
-        times_s=np.asarray(times) if time_name is not None else None,
+        times_s=np.frombuffer(times, dtype=float).copy() if time_name is not None else None,
         source=str(p),
         lines=line_numbers,
         rotation_format=fmt,

@@ -33,12 +33,17 @@ rows are counted (``mixed_rows``). Mixing matters only while the arm moves (it s
 pose by one period's motion), and images taken then are left out anyway. A last row
 without a line end or a truncated last record (a recording cut off) is dropped with a
 note; any other malformed row is an error naming the file, the line and the column.
+
+Files are read a line (or a block of records) at a time and at most
+:data:`handeye_cli.io.poses.MAX_LOG_ROWS` rows are kept, so memory grows with the
+columns used, not with the file.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -48,7 +53,8 @@ from numpy.typing import NDArray
 from handeye_cli.core.errors import PoseFileError, UsageError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.core.timesync import MAX_GAP_PERIODS, PoseTrack
-from handeye_cli.io.poses import check_position_units
+from handeye_cli.io.atomic import input_file_problem
+from handeye_cli.io.poses import MAX_LINE_CHARS, MAX_LOG_ROWS, check_position_units, iter_file_lines
 
 POSE_FIELDS = ("actual_TCP_pose", "target_TCP_pose")
 RECORDING_FORMATS = ("ur-rtde", "record", "record-binary")
@@ -147,6 +153,8 @@ def sniff_recording(path: str | os.PathLike[str]) -> str | None:
     second line made of type names only.
     """
     p = Path(path)
+    if input_file_problem(p) is not None:  # a FIFO or device would block: not a recording
+        return None
     try:
         head = _head(p)
     except OSError:
@@ -235,8 +243,9 @@ def read_recording(
     if format not in ("auto", "record", *RECORDING_FORMATS):
         raise UsageError(f"recording format must be auto, ur-rtde, record or record-binary, got {format!r}")
     p = Path(path)
-    if not p.is_file():
-        raise PoseFileError(f"robot recording {p} does not exist")
+    problem = input_file_problem(p)
+    if problem is not None:
+        raise PoseFileError(f"robot recording {p} {problem}")
     sniffed = sniff_recording(p)
     if format == "auto" and sniffed is None:
         raise PoseFileError(
@@ -260,101 +269,137 @@ def _read_text(
     path: Path, pose_field: str
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.int64], int, list[str]]:
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as err:
-        raise PoseFileError(f"{path}: cannot read the recording as text ({err})") from err
-    all_lines = text.splitlines()
-    first = next((i for i, line in enumerate(all_lines) if line.strip()), None)
-    if first is None:
-        raise PoseFileError(f"{path}: the recording is empty")
-    header_line = all_lines[first]
-    delim = "," if "," in header_line else (";" if ";" in header_line else ("\t" if "\t" in header_line else None))
-    header = header_line.split(delim) if delim else header_line.split()
-    ts_idx, pose_idx, speed_idx = _columns(path, first + 1, header, pose_field)
-    wanted = [ts_idx, *pose_idx, *(speed_idx or [])]
-    names = ["timestamp", *(f"{pose_field}_{i}" for i in range(6))]
-    if speed_idx:
-        names += [f"{SPEED_FIELD}_{i}" for i in range(6)]
-    ncols = len(header)
-    data_lines = [(i, line) for i, line in enumerate(all_lines[first + 1 :], start=first + 2) if line.strip()]
-    notes: list[str] = []
-    if data_lines and not text.endswith(("\n", "\r")):
-        line_no = data_lines.pop()[0]
-        notes.append(f"{path}:{line_no}: the last row has no line end (recording cut off?): ignored")
-    values = np.empty((len(data_lines), len(wanted)))
-    line_numbers = np.empty(len(data_lines), dtype=np.int64)
-    for row, (line_no, line) in enumerate(data_lines):
-        fields = line.split(delim) if delim else line.split()
-        if len(fields) != ncols:
-            raise PoseFileError(
-                f"{path}:{line_no}: the row has {len(fields)} fields, the header has {ncols}: "
-                "a damaged recording, or two recordings with different columns in one file"
-            )
-        try:
-            values[row] = [float(fields[idx]) for idx in wanted]
-        except ValueError:
-            for idx, name in zip(wanted, names):
-                try:
-                    float(fields[idx])
-                except ValueError as err:
+        fh = open(path, "rb")
+    except OSError as err:
+        raise PoseFileError(f"{path}: cannot read the recording as text ({err.strerror or err})") from err
+    with fh:
+        lines = iter_file_lines(fh, path, "recording")
+        first = next(((n, text) for n, text in lines if text.strip()), None)
+        if first is None:
+            raise PoseFileError(f"{path}: the recording is empty")
+        header_no, header_line = first
+        delim = "," if "," in header_line else (";" if ";" in header_line else ("\t" if "\t" in header_line else None))
+        header = header_line.split(delim) if delim else header_line.split()
+        ts_idx, pose_idx, speed_idx = _columns(path, header_no, header, pose_field)
+        wanted = [ts_idx, *pose_idx, *(speed_idx or [])]
+        names = ["timestamp", *(f"{pose_field}_{i}" for i in range(6))]
+        if speed_idx:
+            names += [f"{SPEED_FIELD}_{i}" for i in range(6)]
+        ncols = len(header)
+        values = array("d")
+        line_numbers = array("q")
+
+        def parse(line_no: int, line: str) -> None:
+            fields = line.split(delim) if delim else line.split()
+            if len(fields) != ncols:
+                raise PoseFileError(
+                    f"{path}:{line_no}: the row has {len(fields)} fields, the header has {ncols}: "
+                    "a damaged recording, or two recordings with different columns in one file"
+                )
+            try:
+                row = [float(fields[idx]) for idx in wanted]
+            except ValueError:
+                for idx, name in zip(wanted, names):
+                    try:
+                        float(fields[idx])
+                    except ValueError as err:
+                        shown = fields[idx].strip()[:40]
+                        raise PoseFileError(
+                            f"{path}:{line_no}: column '{name}' (field {idx + 1}): {shown!r} is not a number"
+                        ) from err
+                raise  # pragma: no cover - one of the fields failed above
+            for j, value in enumerate(row):
+                if not math.isfinite(value):
                     raise PoseFileError(
-                        f"{path}:{line_no}: column '{name}' (field {idx + 1}): {fields[idx].strip()!r} is not a number"
-                    ) from err
-        if not np.all(np.isfinite(values[row])):
-            j = int(np.flatnonzero(~np.isfinite(values[row]))[0])
-            raise PoseFileError(
-                f"{path}:{line_no}: column '{names[j]}' (field {wanted[j] + 1}) is {fields[wanted[j]].strip()}; "
-                "values must be finite"
-            )
-        line_numbers[row] = line_no
-    kept = len(data_lines)
-    values = values[:kept]
-    speed = values[:, 7:13] if speed_idx else None
-    return values[:, 0], values[:, 1:7], speed, line_numbers[:kept], kept + len(notes), notes
+                        f"{path}:{line_no}: column '{names[j]}' (field {wanted[j] + 1}) is "
+                        f"{fields[wanted[j]].strip()[:40]}; values must be finite"
+                    )
+            values.extend(row)
+            line_numbers.append(line_no)
+
+        # One row of look-ahead: the last row is only parsed once the file is known to end
+        # with a line end (a recording cut off mid-row drops that row with a note).
+        pending: tuple[int, str] | None = None
+        for line_no, text in lines:
+            if not text.strip():
+                continue
+            if pending is not None:
+                parse(*pending)
+                if len(line_numbers) >= MAX_LOG_ROWS:
+                    raise PoseFileError(
+                        f"{path}:{line_no}: more than {MAX_LOG_ROWS} rows, the most handeye reads from a recording "
+                        "(cut it to the calibration)"
+                    )
+            pending = (line_no, text)
+        notes: list[str] = []
+        if pending is not None:
+            fh.seek(-1, os.SEEK_END)
+            if fh.read(1) in (b"\n", b"\r"):
+                parse(*pending)
+            else:
+                notes.append(f"{path}:{pending[0]}: the last row has no line end (recording cut off?): ignored")
+    kept = len(line_numbers)
+    table = np.frombuffer(values, dtype=float).reshape(kept, len(wanted)).copy()
+    speed = table[:, 7:13] if speed_idx else None
+    lines_arr = np.frombuffer(line_numbers, dtype=np.int64).copy()
+    return table[:, 0], table[:, 1:7], speed, lines_arr, kept + len(notes), notes
 
 
 def _read_binary(
     path: Path, pose_field: str
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None, NDArray[np.int64], int, list[str]]:
     try:
-        data = path.read_bytes()
+        fh = open(path, "rb")
     except OSError as err:
-        raise PoseFileError(f"{path}: cannot read the recording ({err})") from err
-    first_end = data.find(b"\n")
-    second_end = data.find(b"\n", first_end + 1) if first_end >= 0 else -1
-    if first_end < 0 or second_end < 0:
-        raise PoseFileError(f"{path}: a binary record.py file needs a line of names and a line of types")
-    try:
-        header = data[:first_end].decode("ascii").split()
-        types = data[first_end + 1 : second_end].decode("ascii").split()
-    except UnicodeDecodeError as err:
-        raise PoseFileError(f"{path}:1: the header lines are not ASCII text ({err})") from err
-    if len(types) != len(header):
-        raise PoseFileError(f"{path}:2: {len(types)} types for {len(header)} column names on line 1")
-    for k, tname in enumerate(types):
-        if tname not in BINARY_TYPES:
-            raise PoseFileError(
-                f"{path}:2: column '{header[k]}' (field {k + 1}) has unknown type {tname!r}; "
-                f"expected one of {', '.join(BINARY_TYPES)}"
+        raise PoseFileError(f"{path}: cannot read the recording ({err.strerror or err})") from err
+    with fh:
+        first = fh.readline(MAX_LINE_CHARS + 1)
+        second = fh.readline(MAX_LINE_CHARS + 1) if first.endswith(b"\n") else b""
+        if not first.endswith(b"\n") or not second.endswith(b"\n"):
+            raise PoseFileError(f"{path}: a binary record.py file needs a line of names and a line of types")
+        try:
+            header = first[:-1].decode("ascii").split()
+            types = second[:-1].decode("ascii").split()
+        except UnicodeDecodeError as err:
+            raise PoseFileError(f"{path}:1: the header lines are not ASCII text ({err})") from err
+        if len(types) != len(header):
+            raise PoseFileError(f"{path}:2: {len(types)} types for {len(header)} column names on line 1")
+        for k, tname in enumerate(types):
+            if tname not in BINARY_TYPES:
+                raise PoseFileError(
+                    f"{path}:2: column '{header[k]}' (field {k + 1}) has unknown type {tname[:40]!r}; "
+                    f"expected one of {', '.join(BINARY_TYPES)}"
+                )
+        ts_idx, pose_idx, speed_idx = _columns(path, 1, header, pose_field)
+        dtype = np.dtype([(f"f{k}", BINARY_TYPES[t]) for k, t in enumerate(types)])
+        start = len(first) + len(second)
+        payload_size = os.fstat(fh.fileno()).st_size - start
+        n_records, rest = divmod(payload_size, dtype.itemsize)
+        notes: list[str] = []
+        if rest:
+            notes.append(
+                f"{path}: the last record is cut off ({rest} of {dtype.itemsize} bytes, recording interrupted?): "
+                "ignored"
             )
-    ts_idx, pose_idx, speed_idx = _columns(path, 1, header, pose_field)
-    dtype = np.dtype([(f"f{k}", BINARY_TYPES[t]) for k, t in enumerate(types)])
-    payload = data[second_end + 1 :]
-    n_records, rest = divmod(len(payload), dtype.itemsize)
-    notes: list[str] = []
-    if rest:
-        notes.append(
-            f"{path}: the last record is cut off ({rest} of {dtype.itemsize} bytes, recording interrupted?): ignored"
-        )
-    if n_records == 0:
-        raise PoseFileError(f"{path}: no complete records after the two header lines ({len(payload)} bytes)")
-    records = np.frombuffer(payload[: n_records * dtype.itemsize], dtype=dtype)
-    cols = [ts_idx, *pose_idx, *(speed_idx or [])]
-    values = np.stack([records[f"f{c}"].astype(float) for c in cols], axis=1)
+        if n_records == 0:
+            raise PoseFileError(f"{path}: no complete records after the two header lines ({payload_size} bytes)")
+        if n_records > MAX_LOG_ROWS:
+            raise PoseFileError(
+                f"{path}: {n_records} records, more than the {MAX_LOG_ROWS} handeye reads from a recording "
+                "(cut it to the calibration)"
+            )
+        cols = [ts_idx, *pose_idx, *(speed_idx or [])]
+        values = np.empty((n_records, len(cols)))
+        block = max(1, (16 << 20) // dtype.itemsize)  # read 16 MB of records at a time
+        for at in range(0, n_records, block):
+            records = np.fromfile(fh, dtype=dtype, count=min(block, n_records - at))
+            if len(records) == 0:  # pragma: no cover - the file shrank while being read
+                raise PoseFileError(f"{path}: the file changed while it was read")
+            values[at : at + len(records)] = np.stack([records[f"f{c}"].astype(float) for c in cols], axis=1)
     bad = np.argwhere(~np.isfinite(values))
     if bad.size:
         r, j = (int(v) for v in bad[0])
-        byte = second_end + 1 + r * dtype.itemsize + dtype.fields[f"f{cols[j]}"][1]  # type: ignore[index]
+        byte = start + r * dtype.itemsize + dtype.fields[f"f{cols[j]}"][1]  # type: ignore[index]
         raise PoseFileError(
             f"{path}: record {r + 1} (byte {byte}), column '{header[cols[j]]}' is {values[r, j]}; values must be finite"
         )

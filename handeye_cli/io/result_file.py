@@ -8,6 +8,11 @@ A transform block (``transform``, ``target``) has the keys::
     quaternion_wxyz: [w, x, y, z]       # Hamilton, scalar first, w >= 0
     rotation_vector: [rx, ry, rz]       # axis * angle, radians
     rpy_deg: [roll, pitch, yaw]         # fixed-axis x-y-z (ROS/URDF), degrees
+
+Reading, the matrix is the transform; the other keys say it again and must agree with
+it (to :data:`AGREE_M` and :data:`AGREE_RAD`) when present, so that a file edited in one
+place only is refused rather than verified or exported with the number not looked at.
+A ``format_version`` other than :data:`FORMAT_VERSION` is refused (a newer handeye's file).
 """
 
 from __future__ import annotations
@@ -27,6 +32,10 @@ from handeye_cli.core.errors import ResultFileError, UsageError
 from handeye_cli.core.geometry import (
     check_transform,
     quaternion_wxyz_from_rotation,
+    rotation_angle,
+    rotation_from_quaternion_wxyz,
+    rotation_from_rotvec,
+    rotation_from_rpy,
     rotvec_from_rotation,
     rpy_from_rotation,
 )
@@ -36,6 +45,10 @@ from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
 
 FORMAT_NAME = "handeye-result"
 FORMAT_VERSION = 1
+#: How far a block's translation may be from its matrix's, metres (files hold 17 digits).
+AGREE_M = 1e-6
+#: How far a block's quaternion, rotation vector or RPY may be from its matrix's rotation, radians.
+AGREE_RAD = 1e-6
 
 
 def transform_block(name: str, a2b: np.ndarray) -> dict[str, Any]:
@@ -135,9 +148,55 @@ def _transform(data: dict[str, Any], key: str, expected_name: str, where: str) -
             f"{where}: '{key}.name' is {block.get('name')!r} but a {data.get('setup')} result has {expected_name!r}"
         )
     try:
-        return check_transform(np.asarray(block["matrix"], dtype=float), f"{key}.matrix")
-    except (TypeError, ValueError) as err:
+        matrix = check_transform(np.asarray(block["matrix"], dtype=float), f"{key}.matrix")
+    except (TypeError, ValueError, OverflowError) as err:
         raise ResultFileError(f"{where}: {err}") from err
+    _check_agreement(block, key, matrix, where)
+    return matrix
+
+
+def _vector(block: dict[str, Any], key: str, name: str, size: int, where: str) -> np.ndarray | None:
+    if name not in block:
+        return None
+    try:
+        value = np.asarray(block[name], dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        value = np.zeros(0)
+    if value.shape != (size,) or not np.all(np.isfinite(value)):
+        raise ResultFileError(f"{where}: '{key}.{name}' must be {size} finite numbers")
+    return value
+
+
+def _check_agreement(block: dict[str, Any], key: str, matrix: np.ndarray, where: str) -> None:
+    """Refuse a block whose translation, quaternion, rotation vector or RPY contradict its matrix."""
+    translation = _vector(block, key, "translation", 3, where)
+    if translation is not None:
+        off = float(np.linalg.norm(translation - matrix[:3, 3]))
+        if off > AGREE_M:
+            raise ResultFileError(
+                f"{where}: '{key}.translation' is {off * 1000:.4g} mm from the translation of '{key}.matrix': "
+                "the file was edited in one place; make them agree (the matrix is what handeye uses)"
+            )
+    rotations = {
+        "quaternion_wxyz": (4, rotation_from_quaternion_wxyz),
+        "rotation_vector": (3, rotation_from_rotvec),
+        "rpy_deg": (3, lambda v: rotation_from_rpy(np.deg2rad(v))),
+    }
+    for name, (size, to_matrix) in rotations.items():
+        value = _vector(block, key, name, size, where)
+        if value is None:
+            continue
+        try:
+            rotation = to_matrix(value)
+        except ValueError as err:  # a zero quaternion
+            raise ResultFileError(f"{where}: '{key}.{name}': {err}") from err
+        off = float(rotation_angle(rotation.T @ matrix[:3, :3]))
+        if off > AGREE_RAD or (name == "quaternion_wxyz" and abs(float(np.linalg.norm(value)) - 1.0) > 1e-6):
+            raise ResultFileError(
+                f"{where}: '{key}.{name}' is a rotation {np.rad2deg(off):.4g} deg from that of '{key}.matrix'"
+                + (f" (norm {np.linalg.norm(value):.6g}, not 1)" if name == "quaternion_wxyz" else "")
+                + ": the file was edited in one place; make them agree (the matrix is what handeye uses)"
+            )
 
 
 def load_result_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
@@ -153,6 +212,13 @@ def load_result_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
     if data.get("format") != FORMAT_NAME:
         raise ResultFileError(
             f"{p}: not a handeye result file (no 'format: {FORMAT_NAME}'); write one with handeye solve"
+        )
+    version = data.get("format_version", FORMAT_VERSION)
+    if version != FORMAT_VERSION or isinstance(version, bool):
+        shown = repr(version) if len(repr(version)) <= 20 else repr(version)[:20] + "..."
+        raise ResultFileError(
+            f"{p}: format_version {shown} is not the version {FORMAT_VERSION} this handeye "
+            f"{__version__} reads: read it with the handeye that wrote it, or solve again"
         )
     setup = data.get("setup")
     if setup not in TRANSFORM_NAMES:

@@ -52,10 +52,11 @@ from handeye_cli.core.board import Board, CharucoBoard
 from handeye_cli.core.coverage import ViewGeometry
 from handeye_cli.core.errors import SessionError, UsageError
 from handeye_cli.core.model import SETUPS
-from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
+from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text, input_file_problem
 from handeye_cli.io.poses import (
     CAPTURE_CSV_COLUMNS,
     CAPTURE_TIME_COLUMNS,
+    MAX_IMAGE_ROWS,
     POSE_COLUMNS,
     format_robot_csv,
     read_robot_csv,
@@ -90,10 +91,63 @@ def natural_key(name: str) -> list[Any]:
     return [int(tok) if tok.isdigit() else tok.lower() for tok in re.split(r"(\d+)", name)]
 
 
+#: Most images in a session folder (video frames of half an hour at 50 fps).
+MAX_SESSION_IMAGES = MAX_IMAGE_ROWS
+
+
+def display_name(name: str) -> str:
+    """A file name as text that can be printed and written to YAML: bytes that are not
+    UTF-8 (which Python holds as lone surrogates) become ``\\xNN`` escapes."""
+    try:
+        name.encode("utf-8")
+    except UnicodeEncodeError:
+        return name.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    return name
+
+
+def scan_images(images_dir: Path) -> tuple[list[Path], dict[str, str]]:
+    """Image files in a folder (not recursive), in natural order, and those left out.
+
+    A file whose name is not valid UTF-8 is left out, not renamed in the output: its
+    name could not be written to a result file or matched against a pose file's
+    ``image`` column, and a name changed for printing would name no file. Things named
+    like images that are not regular files (folders, FIFOs) are left out too.
+
+    Returns
+    -------
+    images : the image files.
+    left_out : printable name (see :func:`display_name`) -> why it was left out.
+
+    Raises
+    ------
+    SessionError
+        More than :data:`MAX_SESSION_IMAGES` images.
+    """
+    files: list[Path] = []
+    left_out: dict[str, str] = {}
+    for p in images_dir.iterdir():
+        if p.suffix.lower() not in IMAGE_SUFFIXES:
+            continue
+        problem = input_file_problem(p)
+        if problem is not None:
+            if problem != "does not exist":  # a dangling link is not an image either
+                left_out[display_name(p.name)] = f"{problem.removeprefix('is ')}: left out"
+            continue
+        if display_name(p.name) != p.name:
+            left_out[display_name(p.name)] = "the file name is not valid UTF-8: left out (rename the file)"
+            continue
+        files.append(p)
+        if len(files) > MAX_SESSION_IMAGES:
+            raise SessionError(
+                f"{images_dir} holds more than {MAX_SESSION_IMAGES} images, the most handeye reads: "
+                "calibrate from a subset"
+            )
+    return sorted(files, key=lambda p: natural_key(p.name)), left_out
+
+
 def list_images(images_dir: Path) -> list[Path]:
-    """Image files in a folder (not recursive), in natural file-name order."""
-    files = [p for p in images_dir.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES]
-    return sorted(files, key=lambda p: natural_key(p.name))
+    """Image files in a folder (not recursive), in natural file-name order (see :func:`scan_images`)."""
+    return scan_images(images_dir)[0]
 
 
 def resolve_session(
@@ -115,6 +169,12 @@ def resolve_session(
     SessionError
         The session folder lacks images/, robot.csv or a board file.
     """
+    def given(path: Path, what: str) -> Path:
+        problem = input_file_problem(path)
+        if problem is not None:
+            raise UsageError(f"{what} {path} {problem}")
+        return path
+
     first_path = Path(first)
     if not first_path.exists():
         raise UsageError(f"{first_path} does not exist: give a session folder or an images folder")
@@ -129,26 +189,27 @@ def resolve_session(
                 f"{root} has no images/ folder: give a session folder (images/, robot.csv, board.yaml) "
                 "or IMAGES_DIR ROBOT_POSES"
             )
-        if not poses.is_file():
+        if not poses.exists():
             raise SessionError(f"{root} has no robot.csv: give the robot pose file as a second argument")
+        if input_file_problem(poses) is not None:
+            raise SessionError(f"{poses} {input_file_problem(poses)}: the robot poses must be a file")
     else:
         images_dir = first_path
-        poses = Path(robot_poses)
-        if not poses.is_file():
-            raise UsageError(f"robot pose file {poses} does not exist")
+        poses = given(Path(robot_poses), "robot pose file")
         root = poses.parent
     candidates = [root] if robot_poses is None else [poses.parent, images_dir.parent]
 
     def find(name: str) -> Path | None:
         for folder in candidates:
-            if (folder / name).is_file():
+            problem = input_file_problem(folder / name)
+            if problem is None:
                 return folder / name
+            if problem != "does not exist":  # a camera.yaml folder or FIFO must not be skipped silently
+                raise SessionError(f"{folder / name} {problem}: remove or rename it, or pass the file explicitly")
         return None
 
     if board is not None:
-        board_file: Path | None = Path(board)
-        if not board_file.is_file():
-            raise UsageError(f"board file {board_file} does not exist")
+        board_file: Path | None = given(Path(board), "board file")
     else:
         board_file = find("board.yaml")
         if board_file is None:
@@ -156,13 +217,13 @@ def resolve_session(
                 f"no board.yaml in {root}: describe the target in a board file and pass --board FILE"
             )
     if camera is not None:
-        camera_file: Path | None = Path(camera)
-        if not camera_file.is_file():
-            raise UsageError(f"camera file {camera_file} does not exist")
+        camera_file: Path | None = given(Path(camera), "camera file")
     else:
         camera_file = find("camera.yaml")
     session_file = find("session.yaml")
     out = Path(output) if output is not None else root / "handeye.yaml"
+    if output is not None and out.is_dir():
+        raise UsageError(f"-o {out} is a folder: give a file name for the result")
     if not out.parent.is_dir():
         raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
     return SessionPaths(images_dir, poses, board_file, camera_file, session_file, out)
@@ -195,8 +256,11 @@ def resolve_image_name(images_dir: Path, name: str, where: str) -> Path:
     candidate = (images_dir / name).resolve()
     if root != candidate.parent and root not in candidate.parents:
         raise SessionError(f"{where}: image name {name!r} points outside the images folder {images_dir}")
-    if not candidate.is_file():
+    problem = input_file_problem(candidate)
+    if problem == "does not exist":
         raise SessionError(f"{where}: image {name!r} not found in {images_dir}")
+    if problem is not None:
+        raise SessionError(f"{where}: image {name!r} in {images_dir} {problem}")
     return candidate
 
 

@@ -1,6 +1,16 @@
 """Safe YAML reading and writing shared by the file formats.
 
-Every file is untrusted: YAML is read with ``yaml.safe_load`` only.
+Every file is untrusted: YAML is read with PyYAML's safe loader only, and within
+bounds, all checked before the data are built:
+
+* at most :data:`MAX_YAML_BYTES` per file;
+* aliases (``*name``) may add at most :data:`MAX_ALIAS_NODES` nodes to the document
+  when expanded (a "billion laughs" file of a few hundred bytes would expand to
+  hundreds of millions of nodes; no handeye file needs aliases, a few are allowed for
+  hand-written files), and never refer to themselves;
+* nesting at most :data:`MAX_YAML_DEPTH` levels deep, aliases expanded.
+
+Any problem is one error naming the file (and the line where YAML says it).
 """
 
 from __future__ import annotations
@@ -13,34 +23,147 @@ import numpy as np
 import yaml
 
 from handeye_cli.core.errors import DataError
-from handeye_cli.io.atomic import atomic_write_text
+from handeye_cli.io.atomic import atomic_write_text, input_file_problem
+
+#: Largest YAML file read, bytes (a result of 100 000 images is about 40 MB).
+MAX_YAML_BYTES = 64 * 1024 * 1024
+#: Most nodes aliases may add to a document when expanded (beyond the nodes written out).
+MAX_ALIAS_NODES = 100_000
+#: Deepest nesting of a document, aliases expanded (handeye's files nest 4 levels).
+MAX_YAML_DEPTH = 100
+
+_Loader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+
+
+def _check_node_graph(root: yaml.Node, where: str, error: type[DataError]) -> None:
+    """Refuse a composed document whose aliases expand too far, nest too deep or recurse.
+
+    One pass over the distinct nodes (an alias is the same node object met again), so
+    the cost is the size of the file, not of its expansion.
+    """
+    expanded: dict[int, int] = {}  # node id -> nodes of its expansion (itself included)
+    depth: dict[int, int] = {}  # node id -> nesting depth of its expansion
+    on_path: set[int] = set()
+    stack: list[tuple[yaml.Node, bool]] = [(root, False)]
+    while stack:
+        node, children_done = stack.pop()
+        key = id(node)
+        if children_done:
+            kids = _children(node)
+            expanded[key] = 1 + sum(expanded[id(k)] for k in kids)
+            depth[key] = 1 + max((depth[id(k)] for k in kids), default=0)
+            on_path.discard(key)
+            continue
+        if key in expanded:
+            continue
+        if key in on_path:
+            raise error(f"{where}: a YAML alias refers to a node that contains it (a recursive document)")
+        on_path.add(key)
+        stack.append((node, True))
+        for kid in _children(node):
+            if id(kid) in on_path:
+                raise error(f"{where}: a YAML alias refers to a node that contains it (a recursive document)")
+            if id(kid) not in expanded:
+                stack.append((kid, False))
+    distinct = len(expanded)
+    total, deepest = expanded[id(root)], depth[id(root)]
+    if total - distinct > MAX_ALIAS_NODES:
+        raise error(
+            f"{where}: YAML aliases (*name) expand this {distinct}-node document to {total:.3g} nodes, "
+            f"more than the {MAX_ALIAS_NODES} extra nodes allowed (an alias bomb?): write the values out"
+        )
+    if deepest > MAX_YAML_DEPTH:
+        raise error(f"{where}: YAML nested {deepest} levels deep, more than the {MAX_YAML_DEPTH} allowed")
+
+
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    if isinstance(node, yaml.MappingNode):
+        return [part for pair in node.value for part in pair]
+    return []
+
+
+def parse_yaml(text: str, where: str, error: type[DataError]) -> Any:
+    """Parse untrusted YAML text within the bounds of this module; ``where`` names it in errors.
+
+    Raises
+    ------
+    error
+        Invalid YAML (with the line), aliases that expand too far, too deep, or values
+        the safe loader cannot build (a date such as 2024-02-30, a 5000-digit integer).
+    """
+    loader = _Loader(text)
+    try:
+        node = loader.get_single_node()
+        if node is None:
+            return None
+        _check_node_graph(node, where, error)
+        return loader.construct_document(node)
+    except yaml.YAMLError as err:
+        mark = getattr(err, "problem_mark", None)
+        at = f":{mark.line + 1}" if mark is not None else ""
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise error(f"{where}{at}: not valid YAML ({problem})") from err
+    except (ValueError, TypeError, OverflowError) as err:  # e.g. "day is out of range for month"
+        raise error(f"{where}: a value cannot be read ({str(err).splitlines()[0]})") from err
+    except RecursionError as err:
+        raise error(f"{where}: YAML nested too deeply") from err
+    finally:
+        loader.dispose()
+
+
+def read_text_bounded(path: Path, what: str, error: type[DataError], limit: int) -> str:
+    """The UTF-8 text of a regular file of at most ``limit`` bytes; ``error`` otherwise."""
+    problem = input_file_problem(path)
+    if problem == "does not exist":
+        raise error(f"{what} file {path} does not exist")
+    if problem is not None:
+        raise error(f"{what} file {path} {problem}")
+    try:
+        with open(path, "rb") as fh:
+            data = fh.read(limit + 1)
+    except OSError as err:
+        raise error(f"{path}: cannot read the {what} file ({err.strerror or err})") from err
+    if len(data) > limit:
+        size = f"{limit // 2**20} MB" if limit >= 2**20 else f"{limit} bytes"
+        raise error(f"{path}: the {what} file is larger than {size}, the most handeye reads")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as err:
+        line = data[: err.start].count(b"\n") + 1
+        raise error(f"{path}:{line}: the {what} file is not UTF-8 text (byte {err.start})") from err
 
 
 def load_yaml_mapping(path: str | os.PathLike[str], what: str, error: type[DataError]) -> dict[str, Any]:
-    """Read a YAML file that must hold a mapping; raise ``error`` with the path otherwise."""
+    """Read a YAML file that must hold a mapping; raise ``error`` with the path otherwise.
+
+    Within the bounds of this module (size, aliases, nesting); the file must be a
+    regular file (a FIFO or a device would block or never end).
+    """
     p = Path(path)
-    if not p.is_file():
-        raise error(f"{what} file {p} does not exist")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as err:
-        raise error(f"{p}: cannot read the {what} file ({err})") from err
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as err:
-        mark = getattr(err, "problem_mark", None)
-        where = f":{mark.line + 1}" if mark is not None else ""
-        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise error(f"{p}{where}: not valid YAML ({problem})") from err
+    text = read_text_bounded(p, what, error, MAX_YAML_BYTES)
+    data = parse_yaml(text, str(p), error)
     if not isinstance(data, dict):
         raise error(f"{p}: expected a YAML mapping of keys for a {what} file, got {type(data).__name__}")
     return data
 
 
+def _safe_text(value: str) -> str:
+    """``value``, with characters UTF-8 cannot hold (lone surrogates) as backslash escapes."""
+    if value.isascii():
+        return value
+    try:
+        value.encode("utf-8")
+    except UnicodeEncodeError:
+        return value.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    return value
+
+
 def _plain(value: Any) -> Any:
     """Convert numpy scalars/arrays (recursively) to plain Python for YAML output."""
     if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
+        return {_safe_text(str(k)): _plain(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [_plain(v) for v in value]
     if isinstance(value, np.ndarray):
@@ -49,6 +172,8 @@ def _plain(value: Any) -> Any:
         return value.item()
     if isinstance(value, float):
         return float(value)
+    if isinstance(value, str):
+        return _safe_text(value)
     return value
 
 

@@ -6,12 +6,18 @@ detects the board (once, also when ``--time-offset auto`` needed the board poses
 calibrates the intrinsics when there is no camera file, estimates each board pose
 (``target2cam``) and settles chessboard corner orders. :func:`gather_observations` is its
 second half, for poses already matched to images.
+
+Copies are left out: images whose board corners and robot pose are both identical to an
+earlier image's add no information but would shrink the stated uncertainty (15 copies of
+each image: 4 times smaller), so one of each is kept and a note says so. Image files
+whose names are not UTF-8 are left out with their reason (see
+:func:`handeye_cli.io.session.scan_images`).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
@@ -31,7 +37,7 @@ from handeye_cli.core.model import (
     Observations,
 )
 from handeye_cli.io.poses import RobotPoses
-from handeye_cli.io.session import list_images, resolve_image_name
+from handeye_cli.io.session import list_images, resolve_image_name, scan_images
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
 from handeye_cli.vision.detect import calibrate_intrinsics, detect_images, estimate_target2cam, project_points
 
@@ -77,7 +83,7 @@ def observe_session(
         raise UsageError(f"images folder {folder} does not exist")
     detected: dict[str, DetectionOutcome] = {}  # filled when --time-offset auto detects the board first
     matched, notes, pose_skipped = load_poses_for_images(
-        list_images(folder), Path(poses), None if session_file is None else Path(session_file), pose_options,
+        scan_images(folder)[0], Path(poses), None if session_file is None else Path(session_file), pose_options,
         board_poses_fn=board_poses_from_detection(board, camera, jobs=jobs, keep=detected),
     )
     obs = gather_observations(folder, matched, board, camera, setup, jobs=jobs, progress=progress, detected=detected)
@@ -138,16 +144,15 @@ def gather_observations(
             skipped[path.name] = outcome.reason or "not detected"
         else:
             found.append((outcome.detection, k))
+    skipped.update(scan_images(images_dir)[1])
     if not found:
         reasons = sorted(set(skipped.values()))
         raise DetectionError(
             f"the board ({board.describe()}) was found in none of the {len(pairs)} images "
             f"({'; '.join(reasons[:3])}): check the board file matches the printed board"
         )
-    sizes = {d.image_size for d, _ in found}
-    if len(sizes) > 1:
-        raise SessionError(f"images have different sizes {sorted(sizes)}: one camera at one resolution is needed")
-    image_size = sizes.pop()
+    found, copy_notes = _drop_copies(found, poses.gripper2base, skipped)
+    image_size = _one_image_size([d for d, _ in found], images_dir)
     if camera is None:
         try:
             camera, _ = calibrate_intrinsics([d for d, _ in found], image_size)
@@ -166,8 +171,11 @@ def gather_observations(
             return str(err)
 
     # OpenCV releases the GIL in solvePnP: the board poses run in parallel too.
-    with ThreadPoolExecutor(max_workers=max(1, min(jobs or os.cpu_count() or 1, len(found)))) as pool:
+    pool = ThreadPoolExecutor(max_workers=max(1, min(jobs or os.cpu_count() or 1, len(found))))
+    try:
         board_poses = list(pool.map(board_pose, [det for det, _ in found]))
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)  # Ctrl-C: do not wait for the rest
     for (det, k), pose in zip(found, board_poses):
         if isinstance(pose, str):
             skipped[det.image] = pose
@@ -180,7 +188,8 @@ def gather_observations(
         pnp.append(rms)
         rows.append(k)
     vectors = None if poses.pose_vectors is None else np.asarray(poses.pose_vectors)[rows]
-    obs = Observations(setup, images, detections, np.array(g2b), np.array(t2c), pnp, camera, skipped, vectors)
+    obs = Observations(setup, images, detections, np.array(g2b), np.array(t2c), pnp, camera, skipped, vectors,
+                       notes=tuple(copy_notes))
     if isinstance(board, Chessboard) and len(images) >= 2:
         # A chessboard's corner order can turn by a half turn (a quarter turn if square)
         # between images; only one ordering per image makes the chain consistent
@@ -196,6 +205,70 @@ def gather_observations(
             corner_order_ambiguous=tuple(obs.images[k] for k in flips.ambiguous),
         )
     return obs
+
+
+def _one_image_size(detections: Sequence[Detection], images_dir: Path) -> tuple[int, int]:
+    """The one image size of the detections; raises SessionError naming an image of each size."""
+    by_size: dict[tuple[int, int], list[str]] = {}
+    for det in detections:
+        by_size.setdefault(det.image_size, []).append(det.image)
+    if len(by_size) == 1:
+        return next(iter(by_size))
+    parts = sorted(by_size.items(), key=lambda item: -len(item[1]))
+    described = ", ".join(
+        f"{len(names)} {'is' if len(names) == 1 else 'are'} {w}x{h} (" + (
+            names[0] if len(names) == 1 else f"e.g. {names[0]}") + ")"
+        for (w, h), names in parts
+    )
+    odd = parts[-1][1][0]
+    raise SessionError(
+        f"the images in {images_dir} have different sizes: {described}; one camera at one resolution is "
+        f"needed: move the others (such as {odd}) out of the folder"
+    )
+
+
+def _drop_copies(
+    found: list[tuple[Detection, int]], gripper2base: NDArray[np.float64], skipped: dict[str, str]
+) -> tuple[list[tuple[Detection, int]], list[str]]:
+    """Leave out images whose corners and robot pose repeat an earlier image's; notes for the user.
+
+    Corners are compared to 1e-6 px (a copy of a file detects the same to the last bit;
+    two photographs never agree that well), poses exactly. Images with the same corners
+    but another robot pose are kept, with a note (one image filed under two poses?).
+    """
+    first_of: dict[tuple[bytes, bytes, bytes], str] = {}
+    first_by_corners: dict[tuple[bytes, bytes], tuple[str, bytes]] = {}
+    kept: list[tuple[Detection, int]] = []
+    copies: list[tuple[str, str]] = []
+    same_corners: list[tuple[str, str]] = []
+    for det, k in found:
+        corners = (np.asarray(det.corner_ids).tobytes(), np.round(det.image_points, 6).tobytes())
+        pose = np.asarray(gripper2base[k], dtype=float).tobytes()
+        key = (*corners, pose)
+        if key in first_of:
+            copies.append((det.image, first_of[key]))
+            skipped[det.image] = f"a copy of {first_of[key]} (identical board corners and robot pose): left out"
+            continue
+        first_of[key] = det.image
+        earlier = first_by_corners.setdefault(corners, (det.image, pose))
+        if earlier[0] != det.image and earlier[1] != pose:
+            same_corners.append((det.image, earlier[0]))
+        kept.append((det, k))
+    notes = []
+    if copies:
+        examples = ", ".join(f"{c} of {o}" for c, o in copies[:3])
+        notes.append(
+            f"{len(copies)} image(s) are copies of others (identical board corners and robot pose: {examples}"
+            f"{', ...' if len(copies) > 3 else ''}): one of each kept; copies add no information and would make "
+            "the stated uncertainty too small"
+        )
+    if same_corners:
+        examples = ", ".join(f"{a} and {b}" for a, b in same_corners[:3])
+        notes.append(
+            f"{len(same_corners)} image(s) have the same board corners as another image but a different robot "
+            f"pose ({examples}): one image filed under two poses? check the pose file"
+        )
+    return kept, notes
 
 
 def subset_observations(

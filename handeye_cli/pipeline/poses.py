@@ -90,6 +90,26 @@ def parse_max_speed(text: str | None) -> SpeedLimit:
     return SpeedLimit(lin_mm / 1000.0, math.radians(ang_deg))
 
 
+def check_image_time_regex(pattern: str) -> None:
+    """Refuse an ``--image-time-regex`` that does not compile or has no named group ``t``.
+
+    Raises
+    ------
+    UsageError
+        With the regular expression's own error (exit status 2).
+    """
+    import re
+
+    try:
+        regex = re.compile(pattern)
+    except re.error as err:
+        raise UsageError(f"--image-time-regex {pattern!r} is not a valid regular expression ({err})") from err
+    if "t" not in regex.groupindex:
+        raise UsageError(
+            f"--image-time-regex {pattern!r} has no named group t: write it as e.g. 'frame_(?P<t>[0-9.]+)\\.png'"
+        )
+
+
 def _coerce(options: PoseSourceOptions | Mapping[str, Any] | None) -> PoseSourceOptions:
     if options is None:
         return PoseSourceOptions()
@@ -136,6 +156,8 @@ def load_poses_for_images(
         Bad files, or no image got a pose (exit status 1).
     """
     opts = _coerce(options)
+    if opts.image_time_regex is not None:
+        check_image_time_regex(opts.image_time_regex)  # refused even where the pose file does not need it
     images = [Path(p) for p in images]
     notes: list[str] = []
     fmt = opts.pose_format

@@ -61,7 +61,8 @@ def test_refinement_beats_or_matches_the_closed_form_and_states_honest_sigmas(se
     for seed in range(24):
         rng = np.random.default_rng(100 + seed)
         syn = synthetic(rng, setup, n=15, pixel_sigma=0.1, robot_mm=0.2, robot_deg=0.02)
-        res = solve_observations(syn.obs, SolveOptions(keep_all=True, check_conventions=False))
+        # the refinement itself, not the model choice (which may keep the closed form)
+        res = solve_observations(syn.obs, SolveOptions(keep_all=True, check_conventions=False, choose_model=False))
         closed_t.append(transform_difference(res.closed_form[0], syn.truth_x)[0])
         refined_t.append(transform_difference(res.transform, syn.truth_x)[0])
         assert res.refinement["cost_refined"] <= res.refinement["cost_closed_form"]

@@ -10,6 +10,7 @@ import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.verify import verify
+from handeye_cli.io.result_file import transform_block
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
 
 
@@ -29,7 +30,7 @@ def bad_result(tmp_path_factory, solved) -> Path:
     data = yaml.safe_load(solved.read_text())
     m = np.array(data["transform"]["matrix"])
     m[:3, 3] += [0.0, 0.005, 0.0]
-    data["transform"]["matrix"] = m.tolist()
+    data["transform"] = transform_block(data["transform"]["name"], m)
     out = tmp_path_factory.mktemp("bad") / "bad.yaml"
     out.write_text(yaml.safe_dump(data))
     return out

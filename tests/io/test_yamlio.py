@@ -1,0 +1,107 @@
+"""Every YAML file handeye reads goes through io/yamlio.py: bounded size, aliases, nesting."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import pytest
+import yaml
+
+from handeye_cli.core.errors import DataError, ResultFileError
+from handeye_cli.io import yamlio
+from handeye_cli.io.yamlio import MAX_ALIAS_NODES, dump_yaml, load_yaml_mapping, parse_yaml, write_yaml
+
+
+def billion_laughs(levels: int = 9, width: int = 9, key: str = "a") -> str:
+    """The classic alias bomb: ``width ** levels`` strings from a few hundred bytes."""
+    text = f"{key}: &l0 [" + ", ".join(['"lol"'] * width) + "]\n"
+    for k in range(1, levels):
+        text += f"k{k}: &l{k} [" + ", ".join([f"*l{k - 1}"] * width) + "]\n"
+    return text
+
+
+def test_alias_bomb_is_refused_at_once_naming_the_file(tmp_path):
+    path = tmp_path / "handeye.yaml"
+    path.write_text(billion_laughs())
+    start = time.perf_counter()
+    with pytest.raises(ResultFileError) as err:
+        load_yaml_mapping(path, "result", ResultFileError)
+    assert time.perf_counter() - start < 1.0  # one pass over the 90 distinct nodes
+    message = str(err.value)
+    assert message.startswith(f"{path}: YAML aliases")
+    assert f"more than the {MAX_ALIAS_NODES} extra nodes allowed" in message and "\n" not in message
+
+
+@pytest.mark.parametrize("text", ["a: &x [*x]", "a: &x {b: [1, *x]}", "a: &x [[[*x]]]"])
+def test_recursive_aliases_are_refused(text):
+    with pytest.raises(DataError, match="refers to a node that contains it"):
+        parse_yaml(text, "f.yaml", DataError)
+
+
+def test_a_few_aliases_and_merge_keys_still_read():
+    text = "base: &b {square_length: 0.03}\nboard:\n  <<: *b\n  type: chessboard\nsame: *b\n"
+    data = parse_yaml(text, "f.yaml", DataError)
+    assert data["board"] == {"square_length": 0.03, "type": "chessboard"} and data["same"] == data["base"]
+    # up to MAX_ALIAS_NODES extra nodes are fine: a hand-written file may repeat a block
+    assert parse_yaml(billion_laughs(levels=3, width=9), "f.yaml", DataError)["k2"][0][0] == ["lol"] * 9
+
+
+def test_deep_nesting_is_refused_without_recursion_error():
+    with pytest.raises(DataError, match="nest"):
+        parse_yaml("a: " + "[" * 5000 + "]" * 5000, "f.yaml", DataError)
+    with pytest.raises(DataError, match=f"more than the {yamlio.MAX_YAML_DEPTH} allowed"):
+        parse_yaml("a: " + "[" * 200 + "]" * 200, "f.yaml", DataError)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("a: 2024-02-30", "day is out of range"),  # a date the safe loader cannot build: ValueError
+        ("a: " + "1" * 5000, "a value cannot be read"),  # beyond Python's int-string limit
+        ("a: !!binary zz$$", "not valid YAML"),
+        ("? [1, 2]\n: 3", "not valid YAML"),
+        ("a: !!python/object:os.system x", "not valid YAML"),
+        ("a: [1, 2\nb: 3", "f.yaml:2: not valid YAML"),
+    ],
+)
+def test_values_the_loader_cannot_build_are_one_error(text, message):
+    with pytest.raises(DataError, match=message) as err:
+        parse_yaml(text, "f.yaml", DataError)
+    assert "\n" not in str(err.value)
+
+
+def test_size_limit_is_checked_before_parsing(tmp_path, monkeypatch):
+    monkeypatch.setattr(yamlio, "MAX_YAML_BYTES", 1024)
+    path = tmp_path / "board.yaml"
+    path.write_text("a: 1\n" * 1000)
+    with pytest.raises(DataError, match="the board file is larger than"):
+        load_yaml_mapping(path, "board", DataError)
+
+
+def test_fifo_and_folder_are_refused_without_blocking(tmp_path):
+    fifo = tmp_path / "session.yaml"
+    os.mkfifo(fifo)
+    with pytest.raises(DataError, match=r"is a FIFO \(named pipe\), not a regular file"):
+        load_yaml_mapping(fifo, "session", DataError)
+    (tmp_path / "dir.yaml").mkdir()
+    with pytest.raises(DataError, match="is a folder, not a regular file"):
+        load_yaml_mapping(tmp_path / "dir.yaml", "session", DataError)
+    with pytest.raises(DataError, match="does not exist"):
+        load_yaml_mapping(tmp_path / "none.yaml", "session", DataError)
+
+
+def test_not_utf8_names_the_line(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_bytes(b"a: 1\nb: caf\xe9\n")
+    with pytest.raises(DataError, match=r"s.yaml:2: the session file is not UTF-8"):
+        load_yaml_mapping(path, "session", DataError)
+
+
+def test_names_that_are_not_utf8_are_written_escaped(tmp_path):
+    # a file name Python decoded with surrogateescape (bytes b"img\xff.png")
+    name = os.fsdecode(b"img\xff.png")
+    text = dump_yaml({"used": [name], name: 1})
+    assert "img\\xff.png" in text
+    write_yaml(tmp_path / "r.yaml", {"used": [name]})
+    assert yaml.safe_load((tmp_path / "r.yaml").read_text()) == {"used": ["img\\xff.png"]}

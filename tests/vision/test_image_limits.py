@@ -1,0 +1,181 @@
+"""Images are untrusted: sizes come from the header before decoding, the decoders' own
+messages stay off the terminal, and detection is bounded (boards, the SB fallback)."""
+
+from __future__ import annotations
+
+import struct
+import time
+import zlib
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from handeye_cli.core.board import Chessboard
+from handeye_cli.core.errors import BoardFileError, ImageFileError
+from handeye_cli.vision import detect
+from handeye_cli.vision.board import board_texture
+from handeye_cli.vision.detect import (
+    MAX_IMAGE_PIXELS,
+    UNREADABLE,
+    BoardDetector,
+    detect_images,
+    image_header_size,
+    read_gray,
+)
+
+
+def png_bomb(path: Path, width: int, height: int) -> Path:
+    """A valid grey PNG of ``width`` x ``height`` zeros: under 1 MB on disk for 100+ megapixels."""
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    comp = zlib.compressobj(9)
+    row = b"\x00" * (width + 1)
+    body = b"".join(comp.compress(row) for _ in range(height)) + comp.flush()
+    header = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", body) + chunk(b"IEND", b""))
+    return path
+
+
+@pytest.fixture(scope="module")
+def bomb(tmp_path_factory) -> Path:
+    """11000 x 10000 (110 megapixels, just past the limit) in about 0.3 MB."""
+    return png_bomb(tmp_path_factory.mktemp("bomb") / "bomb.png", 11000, 10000)
+
+
+def _noise(shape=(123, 457, 3)) -> np.ndarray:
+    return (np.random.default_rng(0).random(shape) * 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize(
+    "ext, params",
+    [(".png", []), (".jpg", []), (".jpg", [cv2.IMWRITE_JPEG_PROGRESSIVE, 1]), (".bmp", []), (".tif", []),
+     (".pgm", []), (".ppm", []), (".pbm", []), (".pam", []), (".webp", []), (".webp", [cv2.IMWRITE_WEBP_QUALITY, 101])],
+)
+def test_header_sizes_of_every_format_opencv_writes(tmp_path, ext, params):
+    img = _noise()[:, :, 0] if ext in (".pgm", ".pbm") else _noise()
+    ok, buf = cv2.imencode(ext, img, params)
+    assert ok
+    path = tmp_path / f"x{ext}"
+    path.write_bytes(buf.tobytes())
+    assert image_header_size(path) == (457, 123)
+    assert read_gray(path).shape == (123, 457)
+
+
+def test_jpeg_frame_header_after_large_metadata(tmp_path):
+    ok, buf = cv2.imencode(".jpg", _noise())
+    data = buf.tobytes()
+    app = b"\xff\xe1" + struct.pack(">H", 65535) + b"\x00" * 65533  # a full-size EXIF-like segment
+    path = tmp_path / "exif.jpg"
+    path.write_bytes(data[:2] + app * 3 + data[2:])
+    assert image_header_size(path) == (457, 123)
+    assert read_gray(path).shape == (123, 457)
+
+
+@pytest.mark.parametrize(
+    "content",
+    [b"not a png", b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"GIF89a" + b"\x00" * 20, b"P5\n# only a comment\n",
+     b"RIFF\x00\x00\x00\x00WEBPVP8 ", b"II*\x00\xff\xff\xff\x7f", b""],
+)
+def test_unknown_or_cut_headers_are_unreadable_not_decoded(tmp_path, content):
+    path = tmp_path / "x.png"
+    path.write_bytes(content)
+    assert read_gray(path) is None
+    if content:
+        with pytest.raises(ImageFileError, match="unreadable image file"):
+            image_header_size(path)
+
+
+def test_a_decompression_bomb_is_refused_from_its_header(bomb):
+    start = time.perf_counter()
+    with pytest.raises(ImageFileError) as err:
+        read_gray(bomb)
+    assert time.perf_counter() - start < 0.5
+    assert str(err.value) == (
+        f"{bomb}: 11000x10000 pixels (110 megapixels), more than the {MAX_IMAGE_PIXELS / 1e6:.3g} megapixels "
+        "handeye decodes: not a calibration image"
+    )
+    # in a session the image is skipped with that reason
+    (outcome,) = detect_images([bomb], Chessboard(9, 6, 0.02), jobs=1)
+    assert outcome.detection is None and outcome.reason.startswith("11000x10000 pixels (110 megapixels)")
+
+
+def test_a_huge_file_is_refused_before_it_is_read(tmp_path, monkeypatch):
+    monkeypatch.setattr(detect, "MAX_IMAGE_FILE_BYTES", 1000)
+    ok, buf = cv2.imencode(".bmp", _noise())
+    path = tmp_path / "big.bmp"
+    path.write_bytes(buf.tobytes())
+    with pytest.raises(ImageFileError, match=r"MB file, more than the 0 MB handeye reads as an image"):
+        read_gray(path)
+
+
+def _damaged_files(tmp_path: Path) -> tuple[Path, Path]:
+    """A JPEG with junk before its end marker (decodes; libjpeg warns) and a PNG with a bad byte (libpng errors)."""
+    ok, buf = cv2.imencode(".jpg", _noise((480, 640, 3)))
+    data = buf.tobytes()
+    jpeg = tmp_path / "junk.jpg"
+    jpeg.write_bytes(data[:-2] + b"\x00\x11\x22" + data[-2:])
+    ok, buf = cv2.imencode(".png", _noise((64, 64, 3)))
+    damaged = bytearray(buf.tobytes())
+    damaged[60] ^= 0xFF
+    png = tmp_path / "bad.png"
+    png.write_bytes(bytes(damaged))
+    return jpeg, png
+
+
+def test_decoder_messages_stay_off_file_descriptor_2(tmp_path, capfd, monkeypatch):
+    jpeg, png = _damaged_files(tmp_path)
+    monkeypatch.delenv("HANDEYE_DEBUG", raising=False)
+    capfd.readouterr()
+    assert read_gray(jpeg).shape == (480, 640)  # junk after the data: still an image
+    assert read_gray(png) is None
+    assert capfd.readouterr().err == ""
+    # the messages exist (libjpeg and libpng write them to fd 2): HANDEYE_DEBUG=1 lets them through
+    monkeypatch.setenv("HANDEYE_DEBUG", "1")
+    read_gray(jpeg)
+    read_gray(png)
+    err = capfd.readouterr().err
+    assert "Corrupt JPEG data" in err and "libpng error" in err
+
+
+def test_oversized_boards_are_refused_by_the_detector():
+    with pytest.raises(BoardFileError, match="more than 1000 squares along a side"):
+        BoardDetector(Chessboard(5000, 5000, 0.001))
+
+
+def _chessboard_image(board: Chessboard, px: int, margin: int) -> np.ndarray:
+    tex = board_texture(board, px_per_square=px)
+    img = np.full((tex.shape[0] + 2 * margin, tex.shape[1] + 2 * margin), 255, np.uint8)
+    img[margin:-margin, margin:-margin] = tex
+    return cv2.GaussianBlur(img, (0, 0), 1.0)
+
+
+def test_the_sb_fallback_searches_large_images_at_bounded_size(monkeypatch):
+    board = Chessboard(9, 6, 0.02)
+    img = _chessboard_image(board, 60, 100)  # 800 x 620
+    # the corner k = (col, row) sits at margin + (col + 1) * px, pixel centres at integers
+    cols, rows = np.meshgrid(np.arange(9), np.arange(6))
+    truth = np.c_[cols.ravel(), rows.ravel()] * 60.0 + 100 + 60 - 0.5
+    searched: list[tuple[int, int]] = []
+    real_sb = cv2.findChessboardCornersSB
+
+    def spy_sb(gray, pattern, flags):
+        searched.append(gray.shape)
+        return real_sb(gray, pattern, flags=flags)
+
+    monkeypatch.setattr(detect.cv2, "findChessboardCorners", lambda *a, **k: (False, None))
+    monkeypatch.setattr(detect.cv2, "findChessboardCornersSB", spy_sb)
+    monkeypatch.setattr(detect, "SB_MAX_PIXELS", 120_000)
+    ids, pts = BoardDetector._detect_chessboard(img, board)
+    assert ids is not None
+    assert searched[0][0] * searched[0][1] <= 120_000  # searched at the bounded size ...
+    order = pts if pts[0, 0] < pts[-1, 0] else pts[::-1]
+    assert np.abs(order - truth).max() < 0.2  # ... and refined at full resolution
+
+
+def test_unreadable_reason_is_kept_for_sessions(tmp_path):
+    (tmp_path / "a.png").write_bytes(b"not a png")
+    (outcome,) = detect_images([tmp_path / "a.png"], Chessboard(9, 6, 0.02), jobs=1)
+    assert outcome.reason == UNREADABLE == "unreadable image file"

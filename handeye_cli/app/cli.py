@@ -21,6 +21,7 @@ from handeye_cli.app.capture import capture
 from handeye_cli.app.common import one_line
 from handeye_cli.app.export import export
 from handeye_cli.app.intrinsics import intrinsics
+from handeye_cli.app.plan import plan
 from handeye_cli.app.simulate import simulate
 from handeye_cli.app.solve import solve
 from handeye_cli.app.verify import verify
@@ -79,6 +80,7 @@ main.add_command(verify)
 main.add_command(capture)
 main.add_command(board)
 main.add_command(intrinsics)
+main.add_command(plan)
 
 
 def _prepare_process() -> None:

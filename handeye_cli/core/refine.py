@@ -432,13 +432,7 @@ def refine_chain(
     dof = max(2 * len(nm.res) - ng, 1)  # pixel residuals + prior terms - all parameters
     chi2 = float(2.0 * cost / dof)
     try:
-        cov = np.linalg.inv(s_mat) * max(chi2, 1.0)
-        # The right perturbations move the translations by R @ d_t: rotate their
-        # covariance into the destination frames (where the translation vectors live).
-        to_dest = np.eye(ng)
-        to_dest[0:3, 0:3] = st.x[:3, :3]
-        to_dest[6:9, 6:9] = st.t[:3, :3]
-        cov = to_dest @ cov @ to_dest.T
+        cov = covariance_in_destination_frames(np.linalg.inv(s_mat) * max(chi2, 1.0), st.x, st.t)
         sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
         sig = np.full(ng, np.nan)
@@ -462,6 +456,70 @@ def refine_chain(
         robot_sigma_rad=sig_r,
         intrinsics_sigma=sig[12:] if chain.refine_intrinsics else None,
     )
+
+
+def covariance_in_destination_frames(cov: Array, x: Array, target: Array) -> Array:
+    """The covariance of the global parameters with the translations in their destination frames.
+
+    The right perturbations ``X @ exp(d)`` move X's translation by ``R_X @ d_t`` (and T's
+    by ``R_T @ d_t``): their covariance blocks are rotated into the frames the translation
+    vectors are written in; the rotations stay about the source frames' axes.
+
+    Parameters
+    ----------
+    cov : (G, G) covariance of (dX (6), dT (6)[, intrinsics]) as right perturbations.
+    x, target : (4, 4) the hand-eye transform and ``target2world`` it was computed at.
+
+    Returns
+    -------
+    (G, G) the same covariance, translations of X and T in their destination frames.
+    """
+    to_dest = np.eye(len(cov))
+    to_dest[0:3, 0:3] = np.asarray(x, dtype=float)[:3, :3]
+    to_dest[6:9, 6:9] = np.asarray(target, dtype=float)[:3, :3]
+    return to_dest @ cov @ to_dest.T
+
+
+def image_information(
+    problem: RefineProblem, x: Array, target: Array, pixel_sigma: float, robot_sigma_m: float, robot_sigma_rad: float
+) -> Array:
+    """What each image adds to the information on (X, T), its robot pose correction eliminated.
+
+    The normal matrix of :func:`refine_chain` (intrinsics fixed) at ``(x, target)`` with
+    zero robot corrections and unit Huber weights, split by image: image i's block of the
+    Schur complement ``S_i = U_i - W_i V_i^-1 W_i^T``, where ``U_i`` is its corners'
+    information on the 12 global parameters, ``V_i`` the 6x6 block of its own correction
+    (prior included) and ``W_i`` the cross block. The correction is per image, so the
+    reduced information of a set of images is the sum of theirs, and the marginal
+    covariance of (X, T) from that set is ``inv(sum S_i)``: the covariance
+    :func:`refine_chain` states, without its chi-square scaling, for data at ``(x, target)``
+    (pass it through :func:`covariance_in_destination_frames` for the frames of
+    ``RefineResult.x_sigma``). Only the geometry of the image points matters, not their
+    residuals.
+
+    Parameters
+    ----------
+    problem : the images (their ``image_points`` are not used but must have the right shapes).
+    x, target : (4, 4) the hand-eye transform and ``target2world``.
+    pixel_sigma : per-coordinate corner noise, pixels.
+    robot_sigma_m, robot_sigma_rad : per-axis robot pose noise in the TCP frame.
+
+    Returns
+    -------
+    (N, 12, 12) per image, over (dX (6), dT (6)) as right perturbations.
+    """
+    prior_w = 1.0 / np.r_[np.full(3, float(robot_sigma_m)), np.full(3, float(robot_sigma_rad))] ** 2
+    scale = problem.image_noise_scale
+    out = np.empty((len(problem.object_points), 12, 12))
+    for i in range(len(out)):
+        one = RefineProblem(problem.setup, np.asarray(problem.gripper2base)[i : i + 1], [problem.object_points[i]],
+                            [problem.image_points[i]], problem.camera_matrix, problem.dist_coeffs,
+                            None if scale is None else np.asarray(scale)[i : i + 1])
+        solver = _Solver(_Chain(one, False), huber_sigmas=np.inf)
+        st = _State(np.asarray(x, dtype=float), np.asarray(target, dtype=float), np.zeros((1, 6)), solver.chain.intr)
+        nm = solver.normal(st, float(pixel_sigma), prior_w)
+        out[i] = nm.u - nm.w[0] @ np.linalg.solve(nm.v[0], nm.w[0].T)
+    return out
 
 
 def _variance_components(

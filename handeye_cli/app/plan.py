@@ -1,0 +1,197 @@
+"""``handeye plan``: choose the capture's robot stations for accuracy, before moving (docs/plan.md)."""
+
+from __future__ import annotations
+
+import math
+import re
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from handeye_cli.app.common import POSITIVE, FiniteFloat, handle_errors
+from handeye_cli.core import plan as core_plan
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.geometry import pose_rotvec_from_transform
+from handeye_cli.core.model import SETUPS, TARGET_NAMES, TRANSFORM_NAMES
+
+_BRACKETS = re.compile(r"^\s*p?\s*\[(.*)\]\s*$", re.DOTALL)
+
+
+def parse_numbers(text: str, count: int, what: str) -> tuple[float, ...]:
+    """``count`` finite numbers from ``"a,b,c"`` (also ``[a, b, c]`` and URScript's ``p[a, b, c]``).
+
+    Raises
+    ------
+    click.BadParameter
+        Not ``count`` finite numbers (exit status 2, one line saying what was expected).
+    """
+    inner = _BRACKETS.match(text)
+    body = inner.group(1) if inner else text
+    parts = [p for p in re.split(r"[,\s]+", body.strip()) if p]
+    try:
+        values = tuple(float(p) for p in parts)
+    except ValueError:
+        values = ()
+    if len(values) != count or not all(math.isfinite(v) for v in values):
+        raise click.BadParameter(f"expected {what}, got {text!r}")
+    return values
+
+
+def _pose(ctx: click.Context, param: click.Parameter, value: str | None) -> np.ndarray | None:
+    if value is None:
+        return None
+    return np.array(parse_numbers(value, 6, "6 numbers x,y,z,rx,ry,rz (metres, rotation vector in radians)"))
+
+
+def _range(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    lo, hi = parse_numbers(value, 2, "MIN,MAX in metres")
+    if not 0 < lo < hi:
+        raise click.BadParameter(f"expected MIN,MAX with 0 < MIN < MAX metres, got {value!r}")
+    return lo, hi
+
+
+def _box(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, ...] | None:
+    if value is None:
+        return None
+    box = parse_numbers(value, 6, "6 numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX (base frame, metres)")
+    if not all(box[i] < box[i + 3] for i in range(3)):
+        raise click.BadParameter(f"expected each MIN below its MAX, got {value!r}")
+    return box
+
+
+def _for_setup(setup: str, answer: dict[str, Any], board: dict[str, Any]) -> tuple[Any, Any]:
+    """The rough answer and the board pose given for ``setup``; the other setup's options are refused."""
+    for kind, given in (("answer", answer), ("board pose", board)):
+        names = TRANSFORM_NAMES if kind == "answer" else TARGET_NAMES
+        mine = names[setup]
+        for other_setup, other in names.items():
+            if other_setup != setup and given[other] is not None:
+                raise UsageError(f"{setup}: the {kind} is {mine}: give --{mine} (--{other} is for {other_setup})")
+    return answer[TRANSFORM_NAMES[setup]], board[TARGET_NAMES[setup]]
+
+
+POSE = "X,Y,Z,RX,RY,RZ"
+
+
+@click.command()
+@click.option("--setup", type=click.Choice(SETUPS), default="eye-in-hand", show_default=True)
+@click.option("--start-pose", required=True, metavar=POSE, callback=_pose,
+              help="The TCP pose now (gripper2base, as the UR reports it): metres, rotation vector in radians.")
+@click.option("--board", "board_file", required=True, type=click.Path(path_type=Path), help="Board file.")
+@click.option("--camera", "camera_file", required=True, type=click.Path(path_type=Path),
+              help="Camera file (with the image size).")
+@click.option("--cam2gripper", metavar=POSE, callback=_pose, help="eye-in-hand: the rough answer (camera on the TCP).")
+@click.option("--cam2base", metavar=POSE, callback=_pose, help="eye-to-hand: the rough answer (camera in the base).")
+@click.option("--target2base", metavar=POSE, callback=_pose, help="eye-in-hand: the board pose in the base frame.")
+@click.option("--target2gripper", metavar=POSE, callback=_pose, help="eye-to-hand: the board pose on the TCP.")
+@click.option("--image", type=click.Path(path_type=Path),
+              help="An image taken at the start pose: with the rough answer it gives the board pose, or the other way.")
+@click.option("--stations", type=int, default=core_plan.DEFAULT_STATIONS, show_default=True,
+              help="Stations to plan.")
+@click.option("-o", "--out", type=click.Path(path_type=Path), default=Path("plan.yaml"), show_default=True,
+              help="Plan file to write.")
+@click.option("--max-travel-mm", type=POSITIVE, default=core_plan.DEFAULT_MAX_TRAVEL_M * 1000, show_default=True,
+              help="Largest distance of the TCP from its start position.")
+@click.option("--max-rotation-deg", type=FiniteFloat(0.0, True, 180.0), default=core_plan.DEFAULT_MAX_ROTATION_DEG,
+              show_default=True, help="Largest rotation of the TCP from its start orientation.")
+@click.option("--workspace-m", metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX", callback=_box,
+              help="A box in the base frame the TCP stays in (default: none).")
+@click.option("--max-tilt-deg", type=FiniteFloat(0.0, True, 85.0), default=core_plan.DEFAULT_MAX_TILT_DEG,
+              show_default=True, help="Largest angle between the optical axis and the board normal.")
+@click.option("--distance-m", metavar="MIN,MAX", callback=_range,
+              help="Camera-board distance (default: from the field of view and the board size).")
+@click.option("--min-fill", type=FiniteFloat(0.0, False, 1.0), default=core_plan.DEFAULT_MIN_FILL,
+              show_default=True, help="Smallest fraction of the image the board's corners span.")
+@click.option("--pixel-sigma", type=POSITIVE, default=core_plan.DEFAULT_PIXEL_SIGMA, show_default=True,
+              help="Corner noise assumed, pixels per coordinate.")
+@click.option("--robot-sigma-mm", type=POSITIVE, default=core_plan.DEFAULT_ROBOT_SIGMA_MM, show_default=True,
+              help="Robot position noise assumed, per axis.")
+@click.option("--robot-sigma-deg", type=POSITIVE, default=core_plan.DEFAULT_ROBOT_SIGMA_DEG, show_default=True,
+              help="Robot rotation noise assumed, per axis.")
+@click.option("--lever-m", type=POSITIVE,
+              help="Lever arm of the score (default: the camera-board distance at the start).")
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the candidate draw.")
+@click.option("--preview", "preview_dir", type=click.Path(path_type=Path),
+              help="Render what the camera sees at each station into DIR/<k>.png.")
+@click.option("--urscript", type=click.Path(path_type=Path),
+              help="Also write the stations as a URScript program (for the pendant).")
+@click.option("--urscript-move", "move", type=click.Choice(("movel", "movej")), default="movel", show_default=True,
+              help="How the program moves: straight lines of the TCP, or in joint space.")
+@click.option("--dwell", "dwell_s", type=POSITIVE, default=3.0, show_default=True,
+              help="Seconds the program holds still at each station (more than capture's --settle).")
+@handle_errors
+def plan(
+    setup: str, start_pose: np.ndarray, board_file: Path, camera_file: Path, cam2gripper: np.ndarray | None,
+    cam2base: np.ndarray | None, target2base: np.ndarray | None, target2gripper: np.ndarray | None,
+    image: Path | None, stations: int, out: Path, max_travel_mm: float, max_rotation_deg: float,
+    workspace_m: tuple[float, float, float, float, float, float] | None, max_tilt_deg: float,
+    distance_m: tuple[float, float] | None, min_fill: float, pixel_sigma: float, robot_sigma_mm: float,
+    robot_sigma_deg: float, lever_m: float | None, seed: int, preview_dir: Path | None, urscript: Path | None,
+    move: str, dwell_s: float,
+) -> None:
+    """Plan the robot stations of a calibration for the lowest predicted error, before moving.
+
+    From the TCP's start pose and two of: the rough answer (--cam2gripper or --cam2base),
+    the board pose (--target2base or --target2gripper) and an image taken at the start
+    pose (--image), draws stations that meet the constraints, picks the N whose predicted
+    1-sigma of the answer is lowest, and writes them to plan.yaml with that prediction.
+    Poses are X,Y,Z,RX,RY,RZ: metres and a rotation vector in radians (UR's format;
+    p[...] is accepted too).
+
+    \b
+    eye-in-hand: the camera on the TCP, the board fixed in the cell.
+    eye-to-hand: the board on the TCP, the camera fixed in the cell.
+    """
+    from handeye_cli.core.plan import PlanNoise
+    from handeye_cli.pipeline.plan import PlanRequest, plan_capture
+
+    x_pose, t_pose = _for_setup(setup, {"cam2gripper": cam2gripper, "cam2base": cam2base},
+                                {"target2base": target2base, "target2gripper": target2gripper})
+    outcome = plan_capture(PlanRequest(
+        setup=setup, start_tcp_pose=start_pose, board_file=board_file, camera_file=camera_file, stations=stations,
+        cam2hand_pose=x_pose, target2world_pose=t_pose, image=image, distance_m=distance_m,
+        max_tilt_deg=max_tilt_deg, min_fill=min_fill, max_travel_mm=max_travel_mm, max_rotation_deg=max_rotation_deg,
+        workspace_m=workspace_m,
+        noise=PlanNoise(pixel_sigma, robot_sigma_mm / 1000.0, math.radians(robot_sigma_deg)),
+        lever_m=lever_m, seed=seed, out=out, urscript=urscript, move=move, dwell_s=dwell_s, preview_dir=preview_dir,
+    ))
+    for line in summary_lines(outcome):
+        click.echo(line)
+
+
+def summary_lines(outcome: Any) -> list[str]:
+    """What ``handeye plan`` prints: the stations, the predicted 1-sigma, the files."""
+    p = outcome.plan
+    ps, f = p.plan_setup, p.figures
+    n = len(p.gripper2base)
+    lines = [f"note: {note}" for note in outcome.notes]
+    lines.append(f"{n} stations ({ps.setup}), chosen from {p.candidates} candidates ({p.tried} drawn):")
+    lines.append("   #   x [mm]   y [mm]   z [mm]   rx [rad]  ry [rad]  rz [rad]  distance [m]  tilt [deg]  fill")
+    for k, g2b in enumerate(p.gripper2base):
+        v = pose_rotvec_from_transform(g2b)
+        lines.append(
+            f"  {k + 1:2d} {v[0] * 1000:8.1f} {v[1] * 1000:8.1f} {v[2] * 1000:8.1f}  {v[3]:8.4f}  {v[4]:8.4f}  "
+            f"{v[5]:8.4f}  {f.distance_m[k]:12.3f}  {math.degrees(f.tilt_rad[k]):10.1f}  {f.fill[k]:4.2f}"
+        )
+    noise = p.noise
+    t_mm = p.sigma[:3] * 1000.0
+    r_deg = np.rad2deg(p.sigma[3:])
+    lines.append(
+        f"predicted 1-sigma of {TRANSFORM_NAMES[ps.setup]} (corners {noise.pixel_sigma:g} px, robot "
+        f"{noise.robot_sigma_m * 1000:g} mm / {math.degrees(noise.robot_sigma_rad):g} deg per axis):"
+    )
+    lines.append(f"  translation [mm]  {t_mm[0]:.4f} {t_mm[1]:.4f} {t_mm[2]:.4f}   "
+                 f"rotation [deg]  {r_deg[0]:.5f} {r_deg[1]:.5f} {r_deg[2]:.5f}")
+    first = n - len(p.score_by_stations) + 1
+    scores = " ".join(f"{s * 1000:.3f}" for s in p.score_by_stations)
+    lines.append(f"  score [mm, lever {p.lever_m:.2f} m] after {first}..{n} stations: {scores}")
+    files = [str(w) for w in outcome.written if w.suffix != ".png"]
+    previews = [w for w in outcome.written if w.suffix == ".png"]
+    if previews:
+        files.append(f"{len(previews)} previews in {previews[0].parent}")
+    lines.append("wrote " + ", ".join(files))
+    return lines

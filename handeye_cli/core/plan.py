@@ -1,0 +1,831 @@
+"""Planned capture: robot stations chosen for the most accurate hand-eye result (numpy only).
+
+Before the arm moves, what is known is the TCP's start pose ``gripper2base_start``, a
+rough hand-eye transform ``X`` (``cam2gripper`` eye-in-hand, ``cam2base`` eye-to-hand),
+the board pose ``T = target2world`` (``target2base`` eye-in-hand, ``target2gripper``
+eye-to-hand), the camera and the board. A station is a board pose in the camera frame,
+``target2cam``; the chain of docs/conventions.md gives the TCP pose that produces it::
+
+    hand2world   = T @ inv(X @ target2cam)
+    gripper2base = hand2world (eye-in-hand), inv(hand2world) (eye-to-hand)
+
+The plan, step by step:
+
+1. **Candidates** (:func:`sample_target2cam`, :func:`generate_candidates`). The camera is
+   placed around the board: its optical axis aims at a point near the board centre
+   (offsets of 10% of the board's size, 1-sigma), from a distance ``d ~ U(distance_m)``,
+   tilted from the board normal by ``t`` with ``cos t ~ U(cos t_max, 1)`` (uniform over
+   the spherical cap) at a uniform azimuth. Its orientation is the start orientation
+   turned by the smallest rotation that takes the start's optical axis onto the new one,
+   then rolled about the optical axis by ``U(-r_max, r_max)``, ``r_max`` the largest
+   rotation from the start: a rotation of the camera about the board, not a fixed pattern.
+   A candidate is kept when every constraint of :class:`PlanConstraints` holds
+   (:func:`station_figures`, :meth:`StationFigures.violations`).
+2. **Prediction** (:func:`station_information`, :func:`predicted_sigma`). Each candidate's
+   corners are projected exactly (no rendering);
+   :func:`handeye_cli.core.refine.image_information` gives what that image adds to the
+   information on (X, T), its own robot pose correction eliminated (the Schur complement
+   of the refinement's normal equations) under the stated corner noise and robot noise.
+   The robot corrections are per image, so the information of a set of stations is the
+   sum of theirs, and the marginal covariance of X is the X block of its inverse: the
+   1-sigma ``handeye solve`` states for such data (``uncertainty.transform``). The
+   intrinsics count as exact, as the solve takes a camera file's.
+3. **Score** (:func:`score_m`): ``sqrt(mean(sigma_t^2) + L^2 mean(sigma_r^2))``, metres,
+   with ``sigma_t`` the translation sigmas (m), ``sigma_r`` the rotation sigmas (rad) and
+   ``L`` the lever arm (default: the camera-board distance at the start pose). A rotation
+   error ``e`` moves a point the camera sees at distance ``L`` by ``L e``, so the score is
+   the RMS per-axis error of such a point: 1 mm of translation sigma weighs as much as
+   ``1 / L`` mrad (at L = 0.5 m, 0.115 deg) of rotation sigma. It is the square root of a
+   weighted trace of the covariance (A-optimal design).
+4. **Selection** (:func:`select_stations`). Greedy: each step adds the candidate that
+   lowers the score most (a weak prior, :data:`PRIOR_RELATIVE`, makes the first two
+   steps' information invertible); then exchange (Fedorov's algorithm): every chosen
+   station is swapped for the candidate that lowers the score most, sweep after sweep,
+   until no swap helps. Last, the chosen set is put in capture order: its best three
+   stations first (every triple tried), then each next one the one that lowers the score
+   most, so that an operator who stops after k stations has (close to) the best k of the
+   plan; ``sigma_by_stations`` (after 3, 4, ..., N) is that sequence.
+   It never rises: information only adds. Every two stations, and every station and the
+   start, differ by at least :data:`MIN_MOTION_DEG` or :data:`MIN_MOTION_MM`, the
+   defaults of ``handeye capture --auto --min-motion``, so that the capture takes each.
+
+:func:`easy_handeye_stations` is the fixed pattern of easy_handeye's automatic movements,
+the baseline the plan is measured against (benchmarks/plan.py).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli.core.board import Board
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.geometry import (
+    check_transform,
+    invert_transform,
+    rotation_angle,
+    rotation_from_rotvec,
+    transform_from_pose_rotvec,
+)
+from handeye_cli.core.model import SETUPS
+from handeye_cli.core.projection import full_distortion, project_camera_points, radial_factor
+from handeye_cli.core.refine import RefineProblem, covariance_in_destination_frames, image_information
+
+Array = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: Stations of a plan unless asked otherwise (easy_handeye's automatic movements make 17).
+DEFAULT_STATIONS = 17
+#: Largest distance of the TCP from its start position, metres.
+DEFAULT_MAX_TRAVEL_M = 0.25
+#: Largest rotation of the TCP from its start orientation, degrees.
+DEFAULT_MAX_ROTATION_DEG = 90.0
+#: Largest angle between the camera's optical axis and the board normal, degrees.
+DEFAULT_MAX_TILT_DEG = 45.0
+#: Smallest fraction of the image the board's corners span.
+DEFAULT_MIN_FILL = 0.10
+#: The board's outline stays this far inside the image edges, pixels.
+DEFAULT_MARGIN_PX = 25.0
+#: Stations differ from each other and from the start by at least this rotation or this
+#: translation: ``handeye capture --auto``'s default ``--min-motion 5,25``.
+MIN_MOTION_DEG = 5.0
+MIN_MOTION_MM = 25.0
+#: Noise assumed for the prediction unless told: corners per coordinate, robot per axis.
+DEFAULT_PIXEL_SIGMA = 0.1
+DEFAULT_ROBOT_SIGMA_MM = 0.1
+DEFAULT_ROBOT_SIGMA_DEG = 0.01
+#: Candidates to choose from. The score of 17 stations for the simulator's rigs (mean of 3
+#: seeds) with 400 / 800 / 1600 / 3200 candidates: eye-in-hand 0.113 / 0.108 / 0.105 / 0.103 mm,
+#: eye-to-hand 0.061 / 0.059 / 0.057 / 0.055 mm, in 0.4 / 0.8 / 1.8 / 4.7 s (2 cores).
+DEFAULT_CANDIDATES = 800
+#: Weak prior of the selection's first steps: this fraction of the candidates' mean
+#: information on each parameter.
+PRIOR_RELATIVE = 1e-9
+#: A station whose board shows fewer corners than this in view gives no information.
+MIN_CORNERS = 6
+#: The capture order starts with the best three stations of the plan, found among all
+#: triples when the plan has at most this many stations (9880 triples), else greedily.
+MAX_ORDER_SEARCH = 40
+#: The names of the constraints, in the order the checks run (see :class:`PlanConstraints`).
+CONSTRAINTS = ("in_view", "distance", "tilt", "fill", "travel", "rotation", "workspace", "min_motion")
+
+_BATCH = 2000
+_EDGE_SAMPLES = 8
+
+
+@dataclass(frozen=True)
+class PlanConstraints:
+    """What every station must satisfy; the names in :data:`CONSTRAINTS` refer to these.
+
+    Attributes
+    ----------
+    distance_m : (min, max) distance from the camera's optical centre to the board centre,
+        metres (``distance``); :func:`default_distance_range` gives one from the camera and board.
+    max_tilt_rad : largest angle between the optical axis and the board normal (``tilt``).
+    min_fill : smallest fraction of the image the board's corners span (``fill``).
+    max_travel_m : largest distance of the TCP from its start position (``travel``).
+    max_rotation_rad : largest rotation of the TCP from its start orientation (``rotation``).
+    workspace_m : ``(x_min, y_min, z_min, x_max, y_max, z_max)``, the box of the base frame
+        the TCP stays in, metres, or None (``workspace``).
+    margin_px : the board's outline stays this far inside the image edges (``in_view``).
+    border_m : a border around the board's squares that must be in view too, metres.
+    min_motion_rad, min_motion_m : every station at least this rotation or this
+        translation away from every other and from the start (``min_motion``).
+    """
+
+    distance_m: tuple[float, float]
+    max_tilt_rad: float = math.radians(DEFAULT_MAX_TILT_DEG)
+    min_fill: float = DEFAULT_MIN_FILL
+    max_travel_m: float = DEFAULT_MAX_TRAVEL_M
+    max_rotation_rad: float = math.radians(DEFAULT_MAX_ROTATION_DEG)
+    workspace_m: tuple[float, float, float, float, float, float] | None = None
+    margin_px: float = DEFAULT_MARGIN_PX
+    border_m: float = 0.0
+    min_motion_rad: float = math.radians(MIN_MOTION_DEG)
+    min_motion_m: float = MIN_MOTION_MM / 1000.0
+
+    def __post_init__(self) -> None:
+        lo, hi = self.distance_m
+        if not 0 < lo < hi:
+            raise ValueError(f"Expected distance_m as (min, max) with 0 < min < max, got {self.distance_m}")
+        if self.workspace_m is not None:
+            box = np.asarray(self.workspace_m, dtype=float)
+            if box.shape != (6,) or not np.all(box[:3] < box[3:]):
+                raise ValueError(f"Expected workspace_m as (x_min, y_min, z_min, x_max, y_max, z_max), got {box}")
+
+
+@dataclass(frozen=True)
+class PlanNoise:
+    """Noise the prediction assumes.
+
+    Attributes
+    ----------
+    pixel_sigma : corner noise, pixels per coordinate.
+    robot_sigma_m, robot_sigma_rad : robot pose noise per axis of the TCP frame, metres and radians.
+    """
+
+    pixel_sigma: float = DEFAULT_PIXEL_SIGMA
+    robot_sigma_m: float = DEFAULT_ROBOT_SIGMA_MM / 1000.0
+    robot_sigma_rad: float = math.radians(DEFAULT_ROBOT_SIGMA_DEG)
+
+
+@dataclass(frozen=True)
+class PlanSetup:
+    """The cell as it is known before the plan.
+
+    Attributes
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
+    gripper2base_start : (4, 4) the TCP pose in the base frame at the start.
+    cam2hand : (4, 4) the (rough) answer, ``cam2gripper`` or ``cam2base``.
+    target2world : (4, 4) the board pose, ``target2base`` or ``target2gripper``.
+    board : the target.
+    camera : the intrinsics; ``image_size`` must be known.
+    """
+
+    setup: str
+    gripper2base_start: Array
+    cam2hand: Array
+    target2world: Array
+    board: Board
+    camera: CameraIntrinsics
+
+    def __post_init__(self) -> None:
+        if self.setup not in SETUPS:
+            raise ValueError(f"Expected setup eye-in-hand or eye-to-hand, got {self.setup!r}")
+        for name in ("gripper2base_start", "cam2hand", "target2world"):
+            object.__setattr__(self, name, check_transform(getattr(self, name), name))
+        if self.camera.image_size is None:
+            raise ValueError("the camera's image size is needed to plan stations")
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        assert self.camera.image_size is not None  # checked in __post_init__
+        return self.camera.image_size
+
+    def gripper2base(self, target2cam: Array) -> Array:
+        """TCP poses (..., 4, 4) in the base frame at which the camera sees the board at ``target2cam``."""
+        hand2world = self.target2world @ invert_transform(self.cam2hand @ np.asarray(target2cam, dtype=float))
+        return hand2world if self.setup == "eye-in-hand" else invert_transform(hand2world)
+
+    def target2cam(self, gripper2base: Array) -> Array:
+        """Board poses (..., 4, 4) in the camera frame with the TCP at ``gripper2base``."""
+        g = np.asarray(gripper2base, dtype=float)
+        hand2world = g if self.setup == "eye-in-hand" else invert_transform(g)
+        return invert_transform(hand2world @ self.cam2hand) @ self.target2world
+
+    @property
+    def target2cam_start(self) -> Array:
+        return self.target2cam(self.gripper2base_start)
+
+    @property
+    def board_centre(self) -> Array:
+        """(3,) the board centre in the target frame, metres."""
+        w, h = self.board.size_m
+        return np.array([w / 2.0, h / 2.0, 0.0])
+
+
+@dataclass(frozen=True)
+class StationFigures:
+    """How each of M stations sees the board and how far it is from the start.
+
+    Attributes
+    ----------
+    distance_m : (M,) optical centre to board centre, metres.
+    tilt_rad : (M,) angle between the optical axis and the board normal.
+    fill : (M,) fraction of the image the board's corners span (the area of the polygon of
+        the outermost corners, as :func:`handeye_cli.core.coverage.board_fill` gives for
+        the corners' convex hull).
+    in_view : (M,) the board's outline (with the border) in front of the camera, facing it,
+        inside the image by the margin, and where the lens model is monotonic.
+    tcp_position_m : (M, 3) the TCP's position in the base frame.
+    travel_m : (M,) distance of the TCP from its start position.
+    rotation_rad : (M,) rotation of the TCP from its start orientation.
+    """
+
+    distance_m: Array
+    tilt_rad: Array
+    fill: Array
+    in_view: BoolArray
+    tcp_position_m: Array
+    travel_m: Array
+    rotation_rad: Array
+
+    def violations(self, constraints: PlanConstraints) -> dict[str, BoolArray]:
+        """Per name of :data:`CONSTRAINTS`, (M,) True where the station breaks it.
+
+        ``min_motion`` here is the distance from the start only (stations from each other:
+        :func:`too_close`).
+        """
+        c = constraints
+        lo, hi = c.distance_m
+        if c.workspace_m is None:
+            outside = np.zeros(len(self.distance_m), dtype=bool)
+        else:
+            box = np.asarray(c.workspace_m, dtype=float)
+            outside = np.any((self.tcp_position_m < box[:3]) | (self.tcp_position_m > box[3:]), axis=1)
+        return {
+            "in_view": ~self.in_view,
+            "distance": (self.distance_m < lo) | (self.distance_m > hi),
+            "tilt": self.tilt_rad > c.max_tilt_rad,
+            "fill": self.fill < c.min_fill,
+            "travel": self.travel_m > c.max_travel_m,
+            "rotation": self.rotation_rad > c.max_rotation_rad,
+            "workspace": outside,
+            "min_motion": (self.rotation_rad < c.min_motion_rad) & (self.travel_m < c.min_motion_m),
+        }
+
+
+@dataclass(frozen=True)
+class Candidates:
+    """Stations that meet every constraint, and what was tried to find them.
+
+    Attributes
+    ----------
+    target2cam, gripper2base : (C, 4, 4) the board in the camera frame, the TCP in the base frame.
+    figures : their :class:`StationFigures`.
+    tried : random stations drawn.
+    violated : constraint name -> how many of those tried break it.
+    only_violated : constraint name -> how many break it and nothing else (relaxing it
+        alone would have admitted them).
+    """
+
+    target2cam: Array
+    gripper2base: Array
+    figures: StationFigures
+    tried: int
+    violated: dict[str, int]
+    only_violated: dict[str, int]
+
+    def __len__(self) -> int:
+        return len(self.target2cam)
+
+    def most_limiting(self) -> str:
+        """The constraint whose relaxing would admit the most stations (a name of :data:`CONSTRAINTS`)."""
+        if any(self.only_violated.values()):
+            return max(CONSTRAINTS, key=lambda k: self.only_violated[k])
+        return max(CONSTRAINTS, key=lambda k: self.violated[k])
+
+
+@dataclass(frozen=True)
+class Plan:
+    """N stations in capture order and the accuracy predicted for them.
+
+    Attributes
+    ----------
+    plan_setup, constraints, noise : what the plan was made for.
+    lever_m : lever arm of the score, metres (see :func:`score_m`).
+    gripper2base : (N, 4, 4) the stations' TCP poses in the base frame.
+    target2cam : (N, 4, 4) the board in the camera frame at each.
+    figures : the stations' :class:`StationFigures`.
+    sigma : (6,) predicted 1-sigma of the answer from all N stations: translation (m) per
+        axis of its destination frame, rotation (rad) about the axes of its source frame
+        (as ``uncertainty.transform`` of the result file).
+    sigma_by_stations : (N - 2, 6) the same after the first 3, 4, ..., N stations.
+    score_by_stations : (N - 2,) :func:`score_m` of those, metres.
+    candidates, tried : candidates chosen from, random stations drawn to find them.
+    violated : constraint name -> how many of the stations drawn broke it.
+    """
+
+    plan_setup: PlanSetup
+    constraints: PlanConstraints
+    noise: PlanNoise
+    lever_m: float
+    gripper2base: Array
+    target2cam: Array
+    figures: StationFigures
+    sigma: Array
+    sigma_by_stations: Array
+    score_by_stations: Array
+    candidates: int
+    tried: int
+    violated: dict[str, int] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------ geometry of a view
+
+
+def board_outline(size_m: tuple[float, float], border_m: float = 0.0, per_edge: int = _EDGE_SAMPLES) -> Array:
+    """Points along the board's outer edge in the target frame, in order round it.
+
+    Parameters
+    ----------
+    size_m : (width, height) of the board's squares, metres.
+    border_m : grow the outline by this much on every side, metres.
+    per_edge : points per edge (the corners included once).
+
+    Returns
+    -------
+    (4 * per_edge, 3) metres, z = 0.
+    """
+    w, h = size_m
+    b = border_m
+    s = np.linspace(0.0, 1.0, per_edge, endpoint=False)
+    x0, x1, y0, y1 = -b, w + b, -b, h + b
+    top = np.stack([x0 + s * (x1 - x0), np.full_like(s, y0)], axis=1)
+    right = np.stack([np.full_like(s, x1), y0 + s * (y1 - y0)], axis=1)
+    bottom = np.stack([x1 - s * (x1 - x0), np.full_like(s, y1)], axis=1)
+    left = np.stack([np.full_like(s, x0), y1 - s * (y1 - y0)], axis=1)
+    xy = np.concatenate([top, right, bottom, left])
+    return np.c_[xy, np.zeros(len(xy))]
+
+
+def _corner_ring(board: Board) -> Array:
+    """The board's outermost corners (K, 3), in order round the grid (its convex hull)."""
+    pts = board.corner_points()
+    xs, ys = np.unique(pts[:, 0]), np.unique(pts[:, 1])
+    nx, ny = len(xs), len(ys)
+    grid = pts[np.lexsort((pts[:, 0], pts[:, 1]))].reshape(ny, nx, 3)  # rows by y, then x
+    if nx < 2 or ny < 2:
+        return grid.reshape(-1, 3)
+    # top row left to right, right column down, bottom row right to left, left column up
+    return np.concatenate([grid[0, :-1], grid[:-1, -1], grid[-1, :0:-1], grid[:0:-1, 0]])
+
+
+def _points_cam(target2cam: Array, points: Array) -> Array:
+    """(M, K, 3) target-frame points (K, 3) in the camera frames of M poses."""
+    return np.einsum("mij,kj->mki", target2cam[:, :3, :3], points) + target2cam[:, None, :3, 3]
+
+
+def _project(pts: Array, camera: CameraIntrinsics) -> Array:
+    """(M, K, 2) pixels of camera-frame points (M, K, 3) with z > 0."""
+    m, k, _ = pts.shape
+    return project_camera_points(pts.reshape(-1, 3), camera.camera_matrix, camera.dist_coeffs).reshape(m, k, 2)
+
+
+def _monotonic(pts: Array, camera: CameraIntrinsics) -> BoolArray:
+    """(M,) whether the lens model's radial part grows with the radius out to every point.
+
+    Beyond that radius a polynomial lens model folds back: points far outside the field
+    of view would land inside the image.
+    """
+    d14 = full_distortion(camera.dist_coeffs)
+    r_max = np.sqrt(np.max((pts[..., 0] ** 2 + pts[..., 1] ** 2) / pts[..., 2] ** 2, axis=1))
+    s = np.linspace(0.0, 1.0, 33)[None, :] * r_max[:, None]
+    rd = s * radial_factor(s * s, d14)
+    return np.all(np.diff(rd, axis=1) > 0, axis=1)
+
+
+def _polygon_area(uv: Array) -> Array:
+    """(M,) area of M polygons (M, K, 2) given in order round them (shoelace)."""
+    x, y = uv[..., 0], uv[..., 1]
+    return 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - y * np.roll(x, -1, axis=1), axis=1))
+
+
+def station_figures(plan_setup: PlanSetup, constraints: PlanConstraints, target2cam: Array) -> StationFigures:
+    """The figures the constraints are checked on, for M stations.
+
+    Parameters
+    ----------
+    plan_setup : the cell.
+    constraints : for the border and margin of ``in_view``.
+    target2cam : (M, 4, 4) board poses in the camera frame.
+    """
+    ps = plan_setup
+    t2c = np.asarray(target2cam, dtype=float).reshape(-1, 4, 4)
+    m = len(t2c)
+    w, h = ps.image_size
+    outline = _points_cam(t2c, board_outline(ps.board.size_m, constraints.border_m))
+    front = np.all(outline[..., 2] > 0.05, axis=1)
+    centre = t2c[:, :3, :3] @ ps.board_centre + t2c[:, :3, 3]
+    distance = np.linalg.norm(centre, axis=1)
+    # the board's z (into the board), seen from its front, points away from the camera
+    facing = np.einsum("mi,mi->m", t2c[:, :3, 2], centre / np.maximum(distance, 1e-12)[:, None]) >= 0.2
+    in_view = front & facing
+    fill = np.zeros(m)
+    if np.any(in_view):
+        idx = np.flatnonzero(in_view)
+        ok = _monotonic(outline[idx], ps.camera)
+        uv = _project(outline[idx], ps.camera)
+        margin = constraints.margin_px
+        inside = np.all((uv > margin) & (uv < np.array([w, h], dtype=float) - margin), axis=(1, 2))
+        in_view[idx] = ok & inside
+        ring = _project(_points_cam(t2c[idx], _corner_ring(ps.board)), ps.camera)
+        fill[idx] = np.minimum(_polygon_area(ring) / float(w * h), 1.0)
+    tilt = np.arccos(np.clip(t2c[:, 2, 2], -1.0, 1.0))
+    g2b = ps.gripper2base(t2c)
+    start = ps.gripper2base_start
+    travel = np.linalg.norm(g2b[:, :3, 3] - start[:3, 3], axis=1)
+    rotation = np.asarray(rotation_angle(np.swapaxes(g2b[:, :3, :3], 1, 2) @ start[:3, :3]), dtype=float)
+    return StationFigures(distance, tilt, fill, in_view, g2b[:, :3, 3].copy(), travel, rotation.reshape(m))
+
+
+def default_distance_range(
+    board: Board, camera: CameraIntrinsics, min_fill: float = DEFAULT_MIN_FILL, margin_px: float = DEFAULT_MARGIN_PX,
+    border_m: float = 0.0,
+) -> tuple[float, float]:
+    """A camera-board distance range from the field of view and the board's size, metres.
+
+    Looking straight at it, the board (with its border) just fits in the image, inside the
+    margin, at the near end, and its corners span ``min_fill`` of the image at the far end
+    (pinhole, mean focal length). A tilted board fits only further away; the constraints
+    check every station exactly.
+
+    Raises
+    ------
+    ValueError
+        The camera's image size is unknown, or the board would span less than ``min_fill``
+        of the image even where it just fits.
+    """
+    if camera.image_size is None:
+        raise ValueError("the camera's image size is needed for a distance range")
+    w, h = camera.image_size
+    fx, fy = camera.camera_matrix[0, 0], camera.camera_matrix[1, 1]
+    bw, bh = board.size_m
+    near = max(fx * (bw + 2 * border_m) / max(w - 2 * margin_px, 1.0),
+               fy * (bh + 2 * border_m) / max(h - 2 * margin_px, 1.0))
+    ring = _corner_ring(board)
+    span = (np.ptp(ring[:, 0]) * np.ptp(ring[:, 1])) if len(ring) > 2 else 0.0
+    far = math.sqrt(fx * fy * span / (min_fill * w * h)) if min_fill > 0 else 4.0 * near
+    if far <= near:
+        raise ValueError(
+            f"the board's corners span {span * fx * fy / near**2 / (w * h):.0%} of the image where the board just "
+            f"fits, less than the minimum fill {min_fill:.0%}"
+        )
+    return float(near), float(far)
+
+
+# ------------------------------------------------------------------------- candidates
+
+
+def sample_target2cam(
+    plan_setup: PlanSetup, constraints: PlanConstraints, rng: np.random.Generator, count: int
+) -> Array:
+    """``count`` random board poses in the camera frame (see step 1 of the module docstring).
+
+    Returns
+    -------
+    (count, 4, 4) ``target2cam``; they still need the constraints checked.
+    """
+    ps, c = plan_setup, constraints
+    w, h = ps.board.size_m
+    cam2target0 = invert_transform(ps.target2cam_start)
+    r0 = cam2target0[:3, :3]
+    z0 = r0[:, 2]
+    dist = rng.uniform(c.distance_m[0], c.distance_m[1], count)
+    cos_t = rng.uniform(math.cos(min(c.max_tilt_rad, math.pi / 2)), 1.0, count)
+    sin_t = np.sqrt(1.0 - cos_t**2)
+    azimuth = rng.uniform(0.0, 2.0 * math.pi, count)
+    # from the aim point to the camera, on the board's front side (its -z)
+    direction = np.stack([sin_t * np.cos(azimuth), sin_t * np.sin(azimuth), -cos_t], axis=1)
+    aim = ps.board_centre + np.stack([rng.normal(scale=0.1 * w, size=count), rng.normal(scale=0.1 * h, size=count),
+                                      np.zeros(count)], axis=1)
+    eye = aim + dist[:, None] * direction
+    z_new = -direction
+    axis = np.cross(z0, z_new)
+    s = np.linalg.norm(axis, axis=1)
+    cos_a = z_new @ z0
+    angle = np.arctan2(s, cos_a)
+    unit = np.where(s[:, None] > 1e-12, axis / np.maximum(s, 1e-12)[:, None], r0[:, 0])  # antiparallel: about x
+    r_align = rotation_from_rotvec(unit * angle[:, None])
+    roll = rng.uniform(-c.max_rotation_rad, c.max_rotation_rad, count)
+    r_roll = rotation_from_rotvec(np.stack([np.zeros(count), np.zeros(count), roll], axis=1))
+    cam2target = np.zeros((count, 4, 4))
+    cam2target[:, :3, :3] = r_align @ r0 @ r_roll
+    cam2target[:, :3, 3] = eye
+    cam2target[:, 3, 3] = 1.0
+    return invert_transform(cam2target)
+
+
+def generate_candidates(
+    plan_setup: PlanSetup,
+    constraints: PlanConstraints,
+    rng: np.random.Generator,
+    count: int = DEFAULT_CANDIDATES,
+    max_tries: int | None = None,
+) -> Candidates:
+    """Draw stations (:func:`sample_target2cam`) until ``count`` meet every constraint.
+
+    Parameters
+    ----------
+    max_tries : stop after drawing this many (default ``50 * count``) even with fewer.
+
+    Returns
+    -------
+    Candidates : those found (possibly fewer than ``count``, or none), with how many of
+        those tried broke each constraint.
+    """
+    limit = max_tries if max_tries is not None else 50 * count
+    kept: list[Array] = []
+    n_kept = tried = 0
+    violated = dict.fromkeys(CONSTRAINTS, 0)
+    only = dict.fromkeys(CONSTRAINTS, 0)
+    while n_kept < count and tried < limit:
+        batch = min(_BATCH, limit - tried)
+        t2c = sample_target2cam(plan_setup, constraints, rng, batch)
+        bad = station_figures(plan_setup, constraints, t2c).violations(constraints)
+        table = np.array([bad[k] for k in CONSTRAINTS])  # (constraints, batch)
+        n_bad = table.sum(axis=0)
+        for row, name in enumerate(CONSTRAINTS):
+            violated[name] += int(table[row].sum())
+            only[name] += int((table[row] & (n_bad == 1)).sum())
+        good = t2c[n_bad == 0][: count - n_kept]
+        kept.append(good)
+        n_kept += len(good)
+        tried += batch
+    t2c_all = np.concatenate(kept) if kept else np.zeros((0, 4, 4))
+    return Candidates(t2c_all, plan_setup.gripper2base(t2c_all), station_figures(plan_setup, constraints, t2c_all),
+                      tried, violated, only)
+
+
+def too_close(gripper2base: Array, min_motion_rad: float, min_motion_m: float) -> BoolArray:
+    """(M, M) True where two TCP poses (M, 4, 4) differ by less than both minimum motions (diagonal True)."""
+    g = np.asarray(gripper2base, dtype=float)
+    t = g[:, :3, 3]
+    sq = np.sum(t * t, axis=1)
+    dt2 = sq[:, None] + sq[None, :] - 2.0 * t @ t.T
+    r = g[:, :3, :3].reshape(len(g), 9)
+    # trace(R_a^T R_b) = 1 + 2 cos(angle): below the minimum angle the trace is above this
+    trace = r @ r.T
+    return (dt2 < min_motion_m**2) & (trace > 1.0 + 2.0 * math.cos(min_motion_rad))
+
+
+# ------------------------------------------------------------------------- prediction
+
+
+def station_information(plan_setup: PlanSetup, noise: PlanNoise, target2cam: Array) -> Array:
+    """What each station adds to the information on (X, T): (M, 12, 12).
+
+    The board's corners are projected exactly through ``target2cam``; corners behind the
+    camera or outside the image are left out, and a station with fewer than
+    :data:`MIN_CORNERS` in view adds nothing (the board is not found). See
+    :func:`handeye_cli.core.refine.image_information`; parameters (dX, dT) are right
+    perturbations of ``plan_setup.cam2hand`` and ``plan_setup.target2world``.
+    """
+    ps = plan_setup
+    t2c = np.asarray(target2cam, dtype=float).reshape(-1, 4, 4)
+    pts = ps.board.corner_points()
+    w, h = ps.image_size
+    cam_pts = _points_cam(t2c, pts)
+    objs, uvs, keep = [], [], []
+    for i in range(len(t2c)):
+        front = cam_pts[i, :, 2] > 0.05
+        uv = np.full((len(pts), 2), -1.0)
+        if np.any(front):
+            uv[front] = project_camera_points(cam_pts[i, front], ps.camera.camera_matrix, ps.camera.dist_coeffs)
+        seen = front & np.all((uv >= 0) & (uv <= np.array([w - 1, h - 1], dtype=float)), axis=1)
+        if seen.sum() >= MIN_CORNERS:
+            objs.append(pts[seen])
+            uvs.append(uv[seen])
+            keep.append(i)
+    out = np.zeros((len(t2c), 12, 12))
+    if keep:
+        problem = RefineProblem(ps.setup, ps.gripper2base(t2c[keep]), objs, uvs, ps.camera.camera_matrix,
+                                ps.camera.dist_coeffs)
+        out[keep] = image_information(problem, ps.cam2hand, ps.target2world, noise.pixel_sigma,
+                                      noise.robot_sigma_m, noise.robot_sigma_rad)
+    return out
+
+
+def predicted_sigma(plan_setup: PlanSetup, information: Array) -> Array:
+    """(6,) predicted 1-sigma of X from the summed information (12, 12) of a set of stations.
+
+    Translation (m) per axis of X's destination frame, rotation (rad) about the axes of
+    its source frame, as ``RefineResult.x_sigma``; NaN where the stations do not determine X.
+    """
+    try:
+        cov = np.linalg.inv(np.asarray(information, dtype=float))
+    except np.linalg.LinAlgError:
+        return np.full(6, np.nan)
+    cov = covariance_in_destination_frames(cov, plan_setup.cam2hand, plan_setup.target2world)
+    var = np.diag(cov)[:6]
+    if not np.all(np.isfinite(var)) or np.any(var <= 0):
+        return np.full(6, np.nan)
+    return np.sqrt(var)
+
+
+def score_m(sigma: Array, lever_m: float) -> float:
+    """The plan's score of a 1-sigma (6,) of X: ``sqrt(mean(sigma_t^2) + lever^2 mean(sigma_r^2))``, metres."""
+    s = np.asarray(sigma, dtype=float)
+    return float(math.sqrt(np.mean(s[:3] ** 2) + lever_m**2 * np.mean(s[3:6] ** 2)))
+
+
+def _weighted_traces(base: Array, information: Array, weights: Array) -> Array:
+    """(E,) ``sum_j weights_j inv(base + information_e)_jj`` over the 6 parameters of X."""
+    try:
+        cov = np.linalg.inv(base[None] + information)
+    except np.linalg.LinAlgError:  # one singular sum among them: one at a time
+        cov = np.array([np.linalg.pinv(base + s) for s in information])
+    return np.einsum("eii,i->e", cov[:, :6, :6], weights)
+
+
+def _greedy_order(information: Array, pool: list[int], n: int, prior: Array, weights: Array,
+                  close: BoolArray | None, first: list[int] | None = None) -> list[int]:
+    """Up to ``n`` of ``pool``, each the one that lowers the weighted trace most, after ``first``."""
+    chosen: list[int] = list(first or [])
+    total = prior + information[chosen].sum(axis=0)
+    free = np.zeros(len(information), dtype=bool)
+    free[pool] = True
+    free[chosen] = False
+    for _ in range(n - len(chosen)):
+        idx = np.flatnonzero(free)
+        if len(idx) == 0:
+            break
+        best = int(idx[np.argmin(_weighted_traces(total, information[idx], weights))])
+        chosen.append(best)
+        total = total + information[best]
+        free[best] = False
+        if close is not None:
+            free &= ~close[best]
+    return chosen
+
+
+def select_stations(
+    information: Array, n: int, lever_m: float, close: BoolArray | None = None, sweeps: int = 10
+) -> NDArray[np.int64]:
+    """Choose ``n`` of C stations that minimise the score, in the order to capture them.
+
+    Greedy, then exchange, then the capture order: the best three, then greedy (step 4
+    of the module docstring).
+
+    Parameters
+    ----------
+    information : (C, 12, 12) per station, from :func:`station_information`.
+    n : stations to choose.
+    lever_m : lever arm of the score (:func:`score_m`).
+    close : (C, C) True for pairs too close to both be chosen (:func:`too_close`), or None.
+    sweeps : most exchange sweeps.
+
+    Returns
+    -------
+    (k,) indices into the candidates, k = n unless the separation leaves fewer.
+
+    Raises
+    ------
+    ValueError
+        Fewer than ``n`` candidates.
+    """
+    info = np.asarray(information, dtype=float)
+    if len(info) < n:
+        raise ValueError(f"Expected at least {n} candidate stations, got {len(info)}")
+    weights = np.r_[np.ones(3), np.full(3, lever_m**2)]
+    scale = np.maximum(np.mean(np.diagonal(info, axis1=1, axis2=2), axis=0), 1e-300)
+    prior = np.diag(PRIOR_RELATIVE * scale)
+    chosen = _greedy_order(info, list(range(len(info))), n, prior, weights, close)
+    total = prior + info[chosen].sum(axis=0)
+    current = float(_weighted_traces(total, np.zeros((1, 12, 12)), weights)[0])
+    for _ in range(sweeps):
+        swapped = False
+        for j in range(len(chosen)):
+            others = chosen[:j] + chosen[j + 1:]
+            base = total - info[chosen[j]]
+            free = np.ones(len(info), dtype=bool)
+            free[others] = False
+            if close is not None and others:
+                free &= ~np.any(close[others], axis=0)
+            idx = np.flatnonzero(free)
+            traces = _weighted_traces(base, info[idx], weights)
+            best = int(np.argmin(traces))
+            if traces[best] < current * (1.0 - 1e-9) and idx[best] != chosen[j]:
+                chosen[j] = int(idx[best])
+                total = base + info[chosen[j]]
+                current = float(traces[best])
+                swapped = True
+        if not swapped:
+            break
+    # the capture order: the best three of the set first (every triple tried when there are
+    # few), then each next station the one that lowers the score most
+    first = None
+    if 3 <= len(chosen) <= MAX_ORDER_SEARCH:
+        triples = np.array(list(itertools.combinations(chosen, 3)))
+        first = [int(i) for i in triples[np.argmin(_weighted_traces(prior, info[triples].sum(axis=1), weights))]]
+    return np.array(_greedy_order(info, chosen, len(chosen), prior, weights, None, first), dtype=np.int64)
+
+
+def sigma_by_stations(plan_setup: PlanSetup, information: Array, first: int = 3) -> Array:
+    """(N - first + 1, 6) predicted 1-sigma of X after the first k = first, ..., N stations (in order)."""
+    cumulative = np.cumsum(np.asarray(information, dtype=float), axis=0)
+    return np.array([predicted_sigma(plan_setup, cumulative[k - 1]) for k in range(first, len(information) + 1)])
+
+
+def plan_stations(
+    plan_setup: PlanSetup,
+    constraints: PlanConstraints,
+    noise: PlanNoise,
+    candidates: Candidates,
+    n: int,
+    lever_m: float | None = None,
+) -> Plan:
+    """Choose ``n`` stations among ``candidates`` for the lowest predicted error (steps 2-4).
+
+    Parameters
+    ----------
+    lever_m : the score's lever arm; None: the camera-board distance at the start pose.
+
+    Raises
+    ------
+    ValueError
+        Fewer than ``n`` candidates, or fewer than ``n`` of them far enough apart
+        (``min_motion``).
+    """
+    ps = plan_setup
+    if lever_m is None:
+        lever_m = float(np.linalg.norm(ps.target2cam_start[:3, :3] @ ps.board_centre + ps.target2cam_start[:3, 3]))
+    info = station_information(ps, noise, candidates.target2cam)
+    close = too_close(candidates.gripper2base, constraints.min_motion_rad, constraints.min_motion_m)
+    order = select_stations(info, n, lever_m, close)
+    if len(order) < n:
+        raise ValueError(
+            f"only {len(order)} candidate stations differ by at least {math.degrees(constraints.min_motion_rad):g} deg "
+            f"or {constraints.min_motion_m * 1000:g} mm, {n} are needed"
+        )
+    t2c = candidates.target2cam[order]
+    by_k = sigma_by_stations(ps, info[order])
+    return Plan(
+        plan_setup=ps,
+        constraints=constraints,
+        noise=noise,
+        lever_m=float(lever_m),
+        gripper2base=candidates.gripper2base[order],
+        target2cam=t2c,
+        figures=station_figures(ps, constraints, t2c),
+        sigma=by_k[-1],
+        sigma_by_stations=by_k,
+        score_by_stations=np.array([score_m(s, lever_m) for s in by_k]),
+        candidates=len(candidates),
+        tried=candidates.tried,
+        violated=dict(candidates.violated),
+    )
+
+
+# ------------------------------------------------------------------------- a baseline
+
+
+def easy_handeye_stations(
+    gripper2base_start: Array, rotation_deg: float = 25.0, translation_m: float = 0.1
+) -> Array:
+    """The 17 TCP poses of easy_handeye's automatic movements around a start pose.
+
+    easy_handeye (``CalibrationMovements._compute_poses_around_state``, defaults
+    ``rotation_delta_degrees: 25``, ``translation_delta_meters: 0.1``) makes:
+
+    * 12 rotations of the TCP about its own x, y and z axes (the orientation multiplied on
+      the right), position unchanged: +-25 deg about each axis, then +-12.5 deg about each;
+    * 5 translations at the start orientation, along the base frame's axes: x +-5 cm,
+      y +-10 cm, z +3.3 cm (half, all and a third of the translation delta).
+
+    Parameters
+    ----------
+    gripper2base_start : (4, 4) the start pose.
+
+    Returns
+    -------
+    (17, 4, 4) TCP poses in the base frame, in easy_handeye's order.
+    """
+    start = check_transform(gripper2base_start, "gripper2base_start")
+    a = math.radians(rotation_deg)
+    out = []
+    for angle in (a, a / 2):
+        for axis in np.eye(3):
+            for sign in (1.0, -1.0):
+                out.append(start @ transform_from_pose_rotvec(np.r_[0.0, 0.0, 0.0, sign * angle * axis]))
+    d = translation_m
+    for offset in ([d / 2, 0, 0], [-d / 2, 0, 0], [0, d, 0], [0, -d, 0], [0, 0, d / 3]):
+        moved = start.copy()
+        moved[:3, 3] += offset
+        out.append(moved)
+    return np.array(out)

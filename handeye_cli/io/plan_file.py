@@ -1,0 +1,277 @@
+"""The plan file (``plan.yaml``) and its URScript program, written by ``handeye plan``.
+
+Every key of ``plan.yaml`` is in docs/plan.md. A pose is a UR pose ``[x, y, z, rx, ry,
+rz]``: metres and a rotation vector in radians; ``tcp_pose`` is ``gripper2base``, the TCP
+pose in the base frame, as the robot reports it (docs/conventions.md). The URScript
+program (:func:`urscript_text`) moves to the same poses, one after the other, and holds
+still at each so that ``handeye capture --auto`` takes a sample there.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli._version import __version__
+from handeye_cli.core.errors import DataError
+from handeye_cli.core.geometry import pose_rotvec_from_transform
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.plan import Plan, score_m
+from handeye_cli.io.atomic import atomic_write_text
+from handeye_cli.io.result_file import sigma_block
+from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
+
+Array = NDArray[np.float64]
+
+FORMAT_NAME = "handeye-plan"
+FORMAT_VERSION = 1
+#: How the URScript program moves: linear in tool space (movel, metres) or in joint space
+#: (movej to a pose, radians of the joints).
+MOVES = ("movel", "movej")
+#: Conservative motion settings of the URScript program: (acceleration, speed) per move type,
+#: m/s^2 and m/s for movel (UR's defaults: 1.2, 0.25), rad/s^2 and rad/s for movej (1.4, 1.05).
+MOVE_SETTINGS = {"movel": (0.3, 0.1), "movej": (0.5, 0.3)}
+#: Seconds the program holds still at each station unless told (``handeye capture --auto``
+#: waits ``--settle`` seconds, 1 by default, before it takes a sample).
+DEFAULT_DWELL_S = 3.0
+
+
+def _pose(a2b: Array) -> list[float]:
+    return [float(v) for v in pose_rotvec_from_transform(a2b)]
+
+
+def _sigma(sigma: Array, lever_m: float) -> dict[str, Any]:
+    out = sigma_block(sigma)
+    out["score_mm"] = score_m(sigma, lever_m) * 1000.0
+    return out
+
+
+def plan_to_mapping(plan: Plan, sources: dict[str, str] | None = None) -> dict[str, Any]:
+    """The mapping written as ``plan.yaml`` (keys in docs/plan.md).
+
+    Parameters
+    ----------
+    plan : the plan.
+    sources : file names the plan was made from (``board_file``, ``camera_file``,
+        ``image_file``), as the user gave them.
+    """
+    ps, c, f = plan.plan_setup, plan.constraints, plan.figures
+    x_name, t_name = TRANSFORM_NAMES[ps.setup], TARGET_NAMES[ps.setup]
+    stations = [
+        {
+            "station": k + 1,
+            "tcp_pose": _pose(g2b),
+            "target2cam_pose": _pose(t2c),
+            "camera_board_distance_m": float(f.distance_m[k]),
+            "tilt_deg": math.degrees(float(f.tilt_rad[k])),
+            "board_fill": float(f.fill[k]),
+            "travel_mm": float(f.travel_m[k]) * 1000.0,
+            "rotation_from_start_deg": math.degrees(float(f.rotation_rad[k])),
+        }
+        for k, (g2b, t2c) in enumerate(zip(plan.gripper2base, plan.target2cam))
+    ]
+    first = len(plan.gripper2base) - len(plan.sigma_by_stations) + 1
+    by_stations = []
+    for k, sigma in enumerate(plan.sigma_by_stations):
+        row: dict[str, Any] = {"stations": first + k}
+        row.update(_sigma(sigma, plan.lever_m))
+        by_stations.append(row)
+    sigma_all: dict[str, Any] = {"name": x_name}
+    sigma_all.update(_sigma(plan.sigma, plan.lever_m))
+    return {
+        "format": FORMAT_NAME,
+        "format_version": FORMAT_VERSION,
+        "handeye_version": __version__,
+        "setup": ps.setup,
+        **dict(sources or {}),
+        "start": {
+            "tcp_pose": _pose(ps.gripper2base_start),
+            f"{x_name}_pose": _pose(ps.cam2hand),
+            f"{t_name}_pose": _pose(ps.target2world),
+        },
+        "stations": stations,
+        "sigma": sigma_all,
+        "sigma_by_stations": by_stations,
+        "score": {
+            "lever_m": plan.lever_m,
+            "definition": "sqrt(mean(translation_mm^2) + (1000 * lever_m)^2 * mean(rotation_rad^2)), mm",
+        },
+        "constraints": {
+            "camera_board_distance_m": [float(v) for v in c.distance_m],
+            "max_tilt_deg": math.degrees(c.max_tilt_rad),
+            "min_board_fill": c.min_fill,
+            "max_travel_mm": c.max_travel_m * 1000.0,
+            "max_rotation_deg": math.degrees(c.max_rotation_rad),
+            "workspace_m": None if c.workspace_m is None else [float(v) for v in c.workspace_m],
+            "image_margin_px": c.margin_px,
+            "board_border_m": c.border_m,
+            "min_motion": {"rotation_deg": math.degrees(c.min_motion_rad), "translation_mm": c.min_motion_m * 1000.0},
+        },
+        "noise": {
+            "pixel_sigma_px": plan.noise.pixel_sigma,
+            "robot_sigma_mm": plan.noise.robot_sigma_m * 1000.0,
+            "robot_sigma_deg": math.degrees(plan.noise.robot_sigma_rad),
+        },
+        "candidates": {"tried": plan.tried, "kept": plan.candidates, "violated": dict(plan.violated)},
+    }
+
+
+def write_plan(path: str | os.PathLike[str], plan: Plan, sources: dict[str, str] | None = None) -> None:
+    """Write ``plan.yaml`` atomically (temporary name, then rename)."""
+    header = (
+        "# handeye plan. tcp_pose = gripper2base, the TCP pose in the base frame: x, y, z metres,\n"
+        "# rx, ry, rz rotation vector radians (as the UR reports it). Keys: docs/plan.md\n"
+    )
+    write_yaml(path, plan_to_mapping(plan, sources), header=header)
+
+
+@dataclass(frozen=True)
+class LoadedPlan:
+    """``plan.yaml`` as read back by :func:`load_plan`.
+
+    Attributes
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
+    start_tcp_pose : (6,) the start pose (gripper2base, metres, rotation vector radians).
+    tcp_poses : (N, 6) the stations' TCP poses, same units, in capture order.
+    data : the whole mapping.
+    """
+
+    setup: str
+    start_tcp_pose: Array
+    tcp_poses: Array
+    data: dict[str, Any]
+
+
+def _ur_pose(value: Any, where: str) -> Array:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        arr = np.zeros(0)
+    if arr.shape != (6,) or not np.all(np.isfinite(arr)):
+        raise DataError(f"{where} must be 6 finite numbers [x, y, z, rx, ry, rz], got {str(value)[:60]}")
+    return arr
+
+
+def load_plan(path: str | os.PathLike[str]) -> LoadedPlan:
+    """Read ``plan.yaml`` back: the setup, the start pose and the stations' TCP poses.
+
+    Raises
+    ------
+    DataError
+        Not a plan file, another format version, or a malformed pose (naming the file and key).
+    """
+    p = Path(path)
+    data = load_yaml_mapping(p, "plan", DataError)
+    if data.get("format") != FORMAT_NAME:
+        raise DataError(f"{p}: not a handeye plan file (no 'format: {FORMAT_NAME}'); write one with handeye plan")
+    version = data.get("format_version")
+    if version != FORMAT_VERSION or isinstance(version, bool):
+        raise DataError(f"{p}: format_version {str(version)[:20]!r} is not the version {FORMAT_VERSION} this "
+                        f"handeye {__version__} reads: plan again")
+    setup = data.get("setup")
+    if setup not in TRANSFORM_NAMES:
+        raise DataError(f"{p}: 'setup' must be eye-in-hand or eye-to-hand, got {str(setup)[:40]!r}")
+    start = data.get("start")
+    stations = data.get("stations")
+    if not isinstance(start, dict) or not isinstance(stations, list) or not stations:
+        raise DataError(f"{p}: expected a 'start' mapping and a list of 'stations'")
+    start_pose = _ur_pose(start.get("tcp_pose"), f"{p}: start.tcp_pose")
+    poses = []
+    for k, station in enumerate(stations):
+        if not isinstance(station, dict):
+            raise DataError(f"{p}: stations[{k}] must be a mapping with a tcp_pose")
+        poses.append(_ur_pose(station.get("tcp_pose"), f"{p}: stations[{k}].tcp_pose"))
+    return LoadedPlan(str(setup), start_pose, np.array(poses), data)
+
+
+# -------------------------------------------------------------------------- URScript
+
+
+def _num(value: float) -> str:
+    """Shortest text that reads back as the same float, -0.0 and |v| < 1e-15 as 0.0."""
+    v = float(value)
+    return repr(0.0 if abs(v) < 1e-15 else v)
+
+
+def script_pose(pose: Array) -> str:
+    """A UR pose (6,) as a URScript pose literal ``p[x, y, z, rx, ry, rz]``."""
+    return "p[" + ", ".join(_num(v) for v in pose) + "]"
+
+
+def urscript_text(
+    setup: str,
+    start_tcp_pose: Array,
+    tcp_poses: Array,
+    move: str = "movel",
+    dwell_s: float = DEFAULT_DWELL_S,
+    source: str | None = None,
+) -> str:
+    """A URScript program that visits the stations and returns to the start.
+
+    Parameters
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"`` (for the header).
+    start_tcp_pose : (6,) the start pose (gripper2base).
+    tcp_poses : (N, 6) the stations' TCP poses (gripper2base), in order.
+    move : ``movel`` or ``movej`` (see :data:`MOVES`, :data:`MOVE_SETTINGS`).
+    dwell_s : seconds to hold still at each station.
+    source : the plan file named in the header, or None.
+
+    Raises
+    ------
+    ValueError
+        An unknown ``move`` or a ``dwell_s`` that is not a positive number.
+    """
+    if move not in MOVES:
+        raise ValueError(f"Expected move in {MOVES}, got {move!r}")
+    if not (math.isfinite(dwell_s) and dwell_s > 0):
+        raise ValueError(f"Expected a positive dwell time in seconds, got {dwell_s!r}")
+    poses = np.asarray(tcp_poses, dtype=float).reshape(-1, 6)
+    acc, speed = MOVE_SETTINGS[move]
+    units = "m/s^2, m/s" if move == "movel" else "rad/s^2, rad/s (joints)"
+    n = len(poses)
+    lines = [
+        f"# handeye plan: {n} stations for an {setup} calibration"
+        + (f" (from {source})" if source else "") + f", written by handeye {__version__}.",
+        "# Each p[x, y, z, rx, ry, rz] is a TCP pose in the base frame (gripper2base): metres and a",
+        "# rotation vector in radians, for the TCP that was active when the start pose was read.",
+        f"# Moves: {move} at a={_num(acc)}, v={_num(speed)} ({units}); {_num(dwell_s)} s still at each station;",
+        "# back to the start pose at the end. Check the path with the robot at low speed first.",
+        "# Load it in a Script node (Program > Advanced > Script > File). Start first:",
+        f"#   handeye capture --robot HOST --camera SOURCE --out SESSION --auto --count {n + 1}",
+        "# (the capture also takes the start pose while the arm is still there: N + 1 samples).",
+        "def handeye_plan():",
+    ]
+    for k, pose in enumerate(poses, start=1):
+        lines += [
+            f'  textmsg("handeye plan: station {k} of {n}")',
+            f"  {move}({script_pose(pose)}, a={_num(acc)}, v={_num(speed)})",
+            f"  sleep({_num(dwell_s)})",
+        ]
+    lines += [
+        '  textmsg("handeye plan: back to the start pose")',
+        f"  {move}({script_pose(np.asarray(start_tcp_pose, dtype=float))}, a={_num(acc)}, v={_num(speed)})",
+        "end",
+        "handeye_plan()",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def write_urscript(
+    path: str | os.PathLike[str],
+    plan: Plan,
+    move: str = "movel",
+    dwell_s: float = DEFAULT_DWELL_S,
+    source: str | None = None,
+) -> None:
+    """Write the plan's URScript program (:func:`urscript_text`) atomically."""
+    text = urscript_text(plan.plan_setup.setup, pose_rotvec_from_transform(plan.plan_setup.gripper2base_start),
+                         pose_rotvec_from_transform(plan.gripper2base), move, dwell_s, source)
+    atomic_write_text(path, text)

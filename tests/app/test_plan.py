@@ -1,0 +1,130 @@
+"""``handeye plan`` through CliRunner and the installed entry point: the plan, and one-line errors."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from handeye_cli.app.cli import main
+from handeye_cli.core.geometry import pose_rotvec_from_transform
+from handeye_cli.io.board_file import write_board
+from handeye_cli.io.camera_file import write_camera
+
+from ..conftest import one_line_error
+from ..core.test_plan import rig_plan_setup
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def pose_text(a2b) -> str:
+    return ",".join(f"{v:.9f}" for v in pose_rotvec_from_transform(a2b))
+
+
+@pytest.fixture(scope="module")
+def cell(tmp_path_factory):
+    """Board and camera files and the pose options of the simulator's eye-in-hand rig."""
+    folder = tmp_path_factory.mktemp("plan-cell")
+    ps = rig_plan_setup("eye-in-hand")
+    write_board(folder / "board.yaml", ps.board)
+    write_camera(folder / "camera.yaml", ps.camera)
+    args = ["--board", folder / "board.yaml", "--camera", folder / "camera.yaml",
+            "--start-pose", pose_text(ps.gripper2base_start), "--cam2gripper", pose_text(ps.cam2hand),
+            "--target2base", pose_text(ps.target2world)]
+    return folder, args
+
+
+def test_plan_prints_the_stations_and_the_prediction_and_writes_the_files(cell, tmp_path):
+    _, args = cell
+    res = run("plan", *args, "--stations", "5", "-o", tmp_path / "plan.yaml", "--urscript", tmp_path / "plan.script",
+              "--urscript-move", "movej", "--dwell", "2.5")
+    assert res.exit_code == 0, res.stderr
+    assert "5 stations (eye-in-hand)" in res.output
+    assert "predicted 1-sigma of cam2gripper (corners 0.1 px, robot 0.1 mm / 0.01 deg per axis)" in res.output
+    assert "after 3..5 stations" in res.output
+    assert f"wrote {tmp_path / 'plan.yaml'}, {tmp_path / 'plan.script'}" in res.output
+    data = yaml.safe_load((tmp_path / "plan.yaml").read_text())
+    assert len(data["stations"]) == 5
+    script = (tmp_path / "plan.script").read_text()
+    assert script.count("  movej(p[") == 6 and script.count("  sleep(2.5)") == 5
+
+
+def test_plan_accepts_urscript_pose_literals_and_the_eye_to_hand_options(tmp_path):
+    ps = rig_plan_setup("eye-to-hand")
+    write_board(tmp_path / "board.yaml", ps.board)
+    write_camera(tmp_path / "camera.yaml", ps.camera)
+    literal = "p[" + ", ".join(f"{v:.9f}" for v in pose_rotvec_from_transform(ps.gripper2base_start)) + "]"
+    res = run("plan", "--setup", "eye-to-hand", "--board", tmp_path / "board.yaml", "--camera",
+              tmp_path / "camera.yaml", "--start-pose", literal, "--cam2base", pose_text(ps.cam2hand),
+              "--target2gripper", pose_text(ps.target2world), "--stations", "4", "-o", tmp_path / "p.yaml")
+    assert res.exit_code == 0, res.stderr
+    data = yaml.safe_load((tmp_path / "p.yaml").read_text())
+    assert data["sigma"]["name"] == "cam2base" and "target2gripper_pose" in data["start"]
+    np.testing.assert_allclose(data["start"]["tcp_pose"], pose_rotvec_from_transform(ps.gripper2base_start),
+                               atol=1e-9)
+
+
+@pytest.mark.parametrize("change, code, message", [
+    ({"--start-pose": "0.1,0.2,0.3"}, 2, "expected 6 numbers x,y,z,rx,ry,rz"),
+    ({"--start-pose": "0.1,0.2,0.3,a,b,c"}, 2, "expected 6 numbers"),
+    ({"--cam2gripper": "1,2,3,4,5,nan"}, 2, "expected 6 numbers"),
+    ({"--target2base": None}, 2, "give two of --cam2gripper"),
+    ({"--target2base": None, "--target2gripper": "0,0,0,0,0,0"}, 2, "give --target2base (--target2gripper is for"),
+    ({"--stations": "2"}, 2, "--stations must be from 3"),
+    ({"--max-travel-mm": "1"}, 2, "relax --max-travel-mm"),
+    ({"--max-tilt-deg": "95"}, 2, "--max-tilt-deg"),
+    ({"--distance-m": "0.9,0.3"}, 2, "0 < MIN < MAX"),
+    ({"--workspace-m": "1,1,1,0,0,0"}, 2, "each MIN below its MAX"),
+    ({"--board": "missing.yaml"}, 1, "missing.yaml"),
+])
+def test_bad_input_is_one_line_with_the_right_exit_status(cell, tmp_path, change, code, message):
+    folder, args = cell
+    opts = dict(zip(args[::2], args[1::2]))
+    for key, value in change.items():
+        if value is None:
+            opts.pop(key)
+        else:
+            opts[key] = value
+    flat = [x for kv in opts.items() for x in kv]
+    res = run("plan", *flat, "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == code, res.output
+    assert message in one_line_error(res)
+    assert not (tmp_path / "plan.yaml").exists()
+
+
+def test_a_camera_file_without_the_image_size_is_a_data_error(cell, tmp_path):
+    folder, args = cell
+    text = (folder / "camera.yaml").read_text()
+    lines = [ln for ln in text.splitlines() if not ln.startswith(("image_width", "image_height"))]
+    (tmp_path / "camera.yaml").write_text("\n".join(lines) + "\n")
+    opts = dict(zip(args[::2], args[1::2]))
+    opts["--camera"] = tmp_path / "camera.yaml"
+    res = run("plan", *[x for kv in opts.items() for x in kv], "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == 1
+    assert "image size" in one_line_error(res)
+
+
+@pytest.mark.slow
+def test_the_installed_command_gives_one_line_and_exit_2_for_a_bad_pose():
+    exe = shutil.which("handeye", path=str(__import__("pathlib").Path(sys.executable).parent))
+    if exe is None:
+        pytest.skip("the handeye entry point is not installed beside this Python")
+    res = subprocess.run([exe, "plan", "--start-pose", "1,2", "--board", "b.yaml", "--camera", "c.yaml"],
+                         capture_output=True, text=True)
+    assert res.returncode == 2
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "--start-pose" in lines[0], res.stderr
+
+
+def test_plan_help_loads_no_opencv():
+    code = ("from handeye_cli.app.cli import main\ntry:\n    main(['plan', '--help'])\nexcept SystemExit:\n    pass\n"
+            "import sys\nprint('cv2' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "False"

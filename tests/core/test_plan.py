@@ -1,0 +1,193 @@
+"""core.plan: candidates meet their constraints, the prediction is the refinement's covariance,
+the selection beats chance, and easy_handeye's pattern is what easy_handeye makes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from handeye_cli.core import plan as cp
+from handeye_cli.core.coverage import board_fill
+from handeye_cli.core.geometry import (
+    invert_transform,
+    rotation_angle,
+    rotvec_from_rotation,
+    transform_from_rotation_translation,
+)
+from handeye_cli.core.projection import project_camera_points
+from handeye_cli.core.refine import RefineProblem, refine_chain
+from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, board_in_view, default_rig
+
+SETUPS = ("eye-in-hand", "eye-to-hand")
+
+
+def rig_plan_setup(setup: str, distance_m: float = 0.6) -> cp.PlanSetup:
+    """The simulator's rig, the TCP at a start where the camera looks straight at the board centre."""
+    rig = default_rig(setup)
+    w, h = rig.board.size_m
+    cam2target = transform_from_rotation_translation(np.eye(3), [w / 2, h / 2, -distance_m])
+    anywhere = cp.PlanSetup(setup, np.eye(4), rig.cam2hand, rig.target2world, rig.board, rig.camera)
+    start = anywhere.gripper2base(invert_transform(cam2target))
+    return cp.PlanSetup(setup, start, rig.cam2hand, rig.target2world, rig.board, rig.camera)
+
+
+def rig_constraints(ps: cp.PlanSetup, **kw) -> cp.PlanConstraints:
+    distance = cp.default_distance_range(ps.board, ps.camera, border_m=PRINT_MARGIN_M)
+    return cp.PlanConstraints(distance_m=distance, border_m=PRINT_MARGIN_M, **kw)
+
+
+_PLANS: dict[tuple, tuple[cp.PlanSetup, cp.PlanConstraints, cp.Candidates, cp.Plan]] = {}
+
+
+def rig_plan(setup: str, n: int = 17, **constraints) -> tuple[cp.PlanSetup, cp.PlanConstraints, cp.Candidates, cp.Plan]:
+    """A plan for the simulator's rig (cached per test run: the same seed gives the same plan)."""
+    key = (setup, n, tuple(sorted(constraints.items())))
+    if key not in _PLANS:
+        ps = rig_plan_setup(setup)
+        c = rig_constraints(ps, **constraints)
+        cand = cp.generate_candidates(ps, c, np.random.default_rng(0))
+        _PLANS[key] = (ps, c, cand, cp.plan_stations(ps, c, cp.PlanNoise(), cand, n))
+    return _PLANS[key]
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+def test_every_station_meets_the_constraints(setup):
+    # eye-in-hand also with a workspace box that cuts the reachable region in half
+    extra = {"workspace_m": (-2.0, -2.0, -2.0, 2.0, -0.25, 2.0)} if setup == "eye-in-hand" else {}
+    ps, c, cand, plan = rig_plan(setup, **extra)
+    assert len(plan.gripper2base) == 17
+    f = plan.figures
+    for figures in (f, cand.figures):
+        assert np.all(figures.in_view)
+        assert np.all((figures.distance_m >= c.distance_m[0]) & (figures.distance_m <= c.distance_m[1]))
+        assert np.all(figures.tilt_rad <= c.max_tilt_rad)
+        assert np.all(figures.fill >= c.min_fill)
+        assert np.all(figures.travel_m <= c.max_travel_m)
+        assert np.all(figures.rotation_rad <= c.max_rotation_rad)
+    if "workspace_m" in extra:
+        assert np.all(plan.gripper2base[:, 1, 3] <= -0.25)
+    rig = default_rig(setup)
+    w, h = ps.image_size
+    for g2b, t2c, fill in zip(plan.gripper2base, plan.target2cam, f.fill):
+        # the station is what it says: the chain at its TCP pose gives its board pose
+        np.testing.assert_allclose(ps.target2cam(g2b), t2c, atol=1e-12)
+        # the simulator's own check (its 12 mm paper border, 25 px margin) agrees: wholly in view
+        assert board_in_view(rig, t2c)
+        corners = project_camera_points(rig.board.corner_points() @ t2c[:3, :3].T + t2c[:3, 3],
+                                        ps.camera.camera_matrix, ps.camera.dist_coeffs)
+        # the fill is that of the corners' convex hull, as the capture's live view reports it
+        assert fill == pytest.approx(board_fill(corners, (w, h)), rel=0.01)
+        assert abs(math.degrees(float(np.arccos(t2c[2, 2])))) <= math.degrees(c.max_tilt_rad) + 1e-9
+    # every two stations, and every station and the start, differ by the capture's --min-motion
+    g = np.concatenate([plan.gripper2base, ps.gripper2base_start[None]])
+    close = cp.too_close(g, c.min_motion_rad, c.min_motion_m)
+    assert not np.any(close[~np.eye(len(g), dtype=bool)])
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+def test_predicted_sigma_never_rises_as_stations_are_added(setup):
+    ps, _, _, plan = rig_plan(setup)
+    by_k = plan.sigma_by_stations
+    assert by_k.shape == (15, 6) and np.all(np.isfinite(by_k))
+    # information only adds: every axis's sigma is non-increasing (to rounding)
+    assert np.all(np.diff(by_k, axis=0) <= 1e-12 * by_k[:-1])
+    assert np.all(np.diff(plan.score_by_stations) <= 0)
+    np.testing.assert_array_equal(plan.sigma, by_k[-1])
+    # 17 stations do far better than 3
+    assert plan.score_by_stations[-1] < 0.5 * plan.score_by_stations[0]
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+def test_the_prediction_is_the_covariance_the_refinement_states(setup, rng):
+    # Exact corners at the truth: refine_chain stays there (chi-square 0, no scaling) and states
+    # the inverse of the Schur complement; the per-image information summed must give the same.
+    ps, _, cand, _ = rig_plan(setup)
+    idx = rng.choice(len(cand), size=9, replace=False)
+    t2c = cand.target2cam[idx]
+    noise = cp.PlanNoise(0.2, 2e-4, math.radians(0.02))
+    pts = ps.board.corner_points()
+    uv = [project_camera_points(pts @ t[:3, :3].T + t[:3, 3], ps.camera.camera_matrix, ps.camera.dist_coeffs)
+          for t in t2c]
+    problem = RefineProblem(setup, ps.gripper2base(t2c), [pts] * len(idx), uv, ps.camera.camera_matrix,
+                            ps.camera.dist_coeffs)
+    res = refine_chain(problem, ps.cam2hand, ps.target2world, noise.pixel_sigma, noise.robot_sigma_m,
+                       noise.robot_sigma_rad, estimate_noise=False, compare_start=False)
+    predicted = cp.predicted_sigma(ps, cp.station_information(ps, noise, t2c).sum(axis=0))
+    np.testing.assert_allclose(predicted, res.x_sigma, rtol=1e-6)
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+def test_the_selection_beats_random_sets_of_the_same_candidates(setup, rng):
+    ps, _, cand, plan = rig_plan(setup)
+    info = cp.station_information(ps, plan.noise, cand.target2cam)
+    random_scores = [cp.score_m(cp.predicted_sigma(ps, info[rng.choice(len(cand), 17, replace=False)].sum(0)),
+                                plan.lever_m) for _ in range(200)]
+    chosen = plan.score_by_stations[-1]
+    # better than the best of 200 random sets, and by a margin over the typical one
+    assert chosen < min(random_scores)
+    assert chosen < 0.8 * float(np.median(random_scores))
+
+
+def test_a_constraint_nothing_meets_is_named():
+    ps = rig_plan_setup("eye-in-hand")
+    c = rig_constraints(ps, max_travel_m=0.001)
+    cand = cp.generate_candidates(ps, c, np.random.default_rng(0), count=50, max_tries=4000)
+    assert len(cand) == 0 and cand.tried == 4000
+    assert cand.most_limiting() == "travel"
+    assert cand.violated["travel"] > 0.9 * cand.tried
+    with pytest.raises(ValueError, match="at least 17 candidate"):
+        cp.select_stations(np.zeros((0, 12, 12)), 17, 0.5)
+
+
+def test_default_distance_range_fits_the_board_and_fills_the_image():
+    ps = rig_plan_setup("eye-in-hand")
+    near, far = cp.default_distance_range(ps.board, ps.camera, min_fill=0.1, border_m=PRINT_MARGIN_M)
+    c = cp.PlanConstraints(distance_m=(near, far), border_m=PRINT_MARGIN_M, margin_px=20.0)
+    w, h = ps.board.size_m
+    views = [invert_transform(transform_from_rotation_translation(np.eye(3), [w / 2, h / 2, -d]))
+             for d in (near * 1.01, far * 0.99, far * 1.01)]
+    f = cp.station_figures(ps, c, np.array(views))
+    assert f.in_view[0]  # just fits straight on (a 25 px margin asked for, 20 px checked)
+    assert f.fill[1] >= 0.1 > f.fill[2]  # principal point and lens bend it a little: 1% either side
+    with pytest.raises(ValueError, match="minimum fill"):
+        cp.default_distance_range(ps.board, ps.camera, min_fill=0.9)
+
+
+def test_easy_handeye_pattern_is_easy_handeyes():
+    start = rig_plan_setup("eye-in-hand").gripper2base_start
+    poses = cp.easy_handeye_stations(start)
+    assert poses.shape == (17, 4, 4)
+    rel = invert_transform(start) @ poses  # in the start TCP frame: rotations about its own axes
+    angles = np.rad2deg([rotation_angle(r) for r in rel[:, :3, :3]])
+    np.testing.assert_allclose(angles[:6], 25.0)
+    np.testing.assert_allclose(angles[6:12], 12.5)
+    np.testing.assert_allclose(angles[12:], 0.0, atol=1e-9)
+    axes = np.array([rotvec_from_rotation(r) for r in rel[:12, :3, :3]])
+    expected = np.deg2rad(np.repeat([25.0, 12.5], 6))[:, None] * np.tile(np.repeat(np.eye(3), 2, axis=0)
+                                                                        * np.tile([[1], [-1]], (3, 1)), (2, 1))
+    np.testing.assert_allclose(axes, expected, atol=1e-12)
+    np.testing.assert_allclose(poses[:12, :3, 3], np.tile(start[:3, 3], (12, 1)))
+    moves = poses[12:, :3, 3] - start[:3, 3]  # along the base frame's axes
+    np.testing.assert_allclose(moves, [[0.05, 0, 0], [-0.05, 0, 0], [0, 0.1, 0], [0, -0.1, 0], [0, 0, 0.1 / 3]],
+                               atol=1e-12)
+
+
+def test_stations_outside_the_view_add_no_information():
+    ps = rig_plan_setup("eye-in-hand")
+    away = ps.target2cam_start.copy()
+    away[:3, 3] += [5.0, 0.0, 0.0]  # the board 5 m to the side
+    info = cp.station_information(ps, cp.PlanNoise(), np.array([ps.target2cam_start, away]))
+    assert np.all(info[1] == 0) and np.trace(info[0]) > 0
+    assert np.all(np.isnan(cp.predicted_sigma(ps, info.sum(0))))  # one view does not determine X
+
+
+def test_plan_setup_refuses_bad_input():
+    ps = rig_plan_setup("eye-in-hand")
+    with pytest.raises(ValueError, match="setup"):
+        cp.PlanSetup("eye-on-hand", ps.gripper2base_start, ps.cam2hand, ps.target2world, ps.board, ps.camera)
+    with pytest.raises(ValueError, match="shape"):
+        cp.PlanSetup("eye-in-hand", np.eye(3), ps.cam2hand, ps.target2world, ps.board, ps.camera)
+    with pytest.raises(ValueError, match="0 < min < max"):
+        cp.PlanConstraints(distance_m=(0.9, 0.3))

@@ -118,6 +118,8 @@ def result_to_mapping(result: CalibrationResult) -> dict[str, Any]:
         out["notes"] = list(result.notes)
     if result.refinement:
         out["refinement"] = dict(result.refinement)
+    if result.model_choice:
+        out["model_choice"] = dict(result.model_choice)
     return out
 
 

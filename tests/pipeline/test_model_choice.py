@@ -63,3 +63,14 @@ def test_a_camera_file_without_a_lens_model_is_noticed_and_the_lens_refined():
     assert rms["lens"] < 0.5 * rms["file"]
     assert result.camera.source.endswith("+refined")
     assert any("no lens distortion model" in w and "handeye intrinsics" in w for w in result.warnings)
+
+
+def test_the_choice_is_written_into_the_result_file(sample_obs, tmp_path):
+    from handeye_cli.io.result_file import load_result_mapping, write_result
+
+    result = solve_observations(sample_obs)
+    write_result(tmp_path / "r.yaml", result)
+    block = load_result_mapping(tmp_path / "r.yaml")["model_choice"]
+    assert block["chosen"] == "file" and block["folds"] == 5 and block["images"] == 20
+    assert set(block["held_out_rms_px"]) == set(model_choice.MODELS)
+    assert all(0.0 < v < 5.0 for v in block["held_out_rms_px"].values())

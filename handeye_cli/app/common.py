@@ -6,6 +6,7 @@ import functools
 import math
 import re
 import sys
+import time
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -122,19 +123,42 @@ POSITIVE = FiniteFloat(0.0, open_min=True)
 
 
 
-def progress_reporter(label: str) -> Callable[[int, int], None] | None:
-    if not sys.stderr.isatty():
-        return None
+#: On a non-terminal (a log, CI), a step says how far it is only once it has run this long ...
+STATUS_AFTER_S = 10.0
+#: ... and then at most this often.
+STATUS_EVERY_S = 10.0
 
-    def report(done: int, total: int) -> None:
-        width = 30
-        filled = int(width * done / max(total, 1))
-        sys.stderr.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
-        if done == total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
 
-    return report
+def progress_reporter(label: str) -> Callable[[int, int], None]:
+    """A ``progress(done, total)`` callback for a long step, on stderr.
+
+    On a terminal: a bar redrawn in place. Elsewhere (a log file, CI): a counted status
+    line (``detecting: 400/1000 images, 12 s``) once the step has run for
+    :data:`STATUS_AFTER_S` seconds, then every :data:`STATUS_EVERY_S` seconds and at the
+    end, so that short runs print nothing extra.
+    """
+    if sys.stderr.isatty():
+        def bar(done: int, total: int) -> None:
+            width = 30
+            filled = int(width * done / max(total, 1))
+            sys.stderr.write(f"\r{label} [{'#' * filled}{'.' * (width - filled)}] {done}/{total}")
+            if done == total:
+                sys.stderr.write("\n")
+            sys.stderr.flush()
+
+        return bar
+    start = time.monotonic()
+    last = [-1.0]
+
+    def status(done: int, total: int) -> None:
+        now = time.monotonic() - start
+        due = now >= STATUS_AFTER_S and (now - last[0] >= STATUS_EVERY_S or done == total)
+        if due and (done < total or last[0] >= 0):
+            sys.stderr.write(f"{label}: {done}/{total} images, {now:.0f} s\n")
+            sys.stderr.flush()
+            last[0] = now
+
+    return status
 
 
 def format_transform(name: str, a2b: np.ndarray, indent: str = "  ") -> list[str]:

@@ -41,6 +41,10 @@ Files (:mod:`handeye_cli.io`): :func:`load_board`, :func:`load_camera`,
 :func:`load_result` (-> :class:`LoadedResult`), :func:`load_result_mapping` (the raw
 mapping).
 
+ROS bags (:mod:`handeye_cli.pipeline.bags`, the ``ros`` extra; docs/bags.md):
+:func:`solve_files` takes a bag as its session with ``bag_options`` (:class:`BagOptions`:
+topics and tf frames); :func:`session_from_bag` writes a bag out as a session folder.
+
 Simulation (:mod:`handeye_cli.pipeline.simulate`): :func:`simulate_session` renders a session
 folder of a virtual rig with its ``ground_truth.yaml``.
 
@@ -73,6 +77,7 @@ from handeye_cli.io.export import (
 )
 from handeye_cli.io.poses import RobotPoses, read_robot_csv
 from handeye_cli.io.result_file import LoadedResult, load_result, load_result_mapping, write_result
+from handeye_cli.pipeline.bags import BagOptions, session_from_bag
 from handeye_cli.pipeline.calibrate import SolvedSession, solve_files
 from handeye_cli.pipeline.observe import gather_observations, observe_session
 from handeye_cli.pipeline.poses import PoseSourceOptions
@@ -81,6 +86,7 @@ from handeye_cli.pipeline.solve import SolveOptions, solve_observations, solve_s
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
 
 __all__ = [
+    "BagOptions",
     "CalibrationResult",
     "CameraIntrinsics",
     "CharucoBoard",
@@ -105,6 +111,7 @@ __all__ = [
     "read_robot_csv",
     "RobotPoses",
     "ros_translation_quaternion",
+    "session_from_bag",
     "SessionVerification",
     "simulate_session",
     "SimulatedSession",

@@ -21,7 +21,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "handeye_cli"
 LAYERS = {"_version": 0, "__init__": 0, "core": 0, "vision": 1, "io": 2, "pipeline": 3, "report": 4, "capture": 4,
           "app": 5, "api": 5, "__main__": 6}
 #: third-party modules each layer may import (beyond the standard library and lower layers' allowances)
-THIRD_PARTY = {"core": {"numpy"}, "vision": {"cv2"}, "io": {"yaml"}, "pipeline": set(), "report": set(),
+THIRD_PARTY = {"core": {"numpy"}, "vision": {"cv2"}, "io": {"yaml", "rosbags"}, "pipeline": set(), "report": set(),
                "capture": {"rtde_receive", "rtde_control"}, "app": {"click"}}
 KNOWN_THIRD_PARTY = {"numpy", "cv2", "yaml", "click", "scipy", "rtde_receive", "rtde_control", "rosbags"}
 

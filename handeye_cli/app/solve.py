@@ -9,16 +9,18 @@ import click
 import numpy as np
 
 from handeye_cli._version import __version__
+from handeye_cli.app.bag_options import bag_source_options
 from handeye_cli.app.common import FiniteFloat, format_transform, handle_errors, progress_reporter
 from handeye_cli.app.pose_options import pose_source_options
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import rotvec_from_rotation
 from handeye_cli.core.model import OPENCV_METHODS, SETUPS
+from handeye_cli.pipeline.bags import BagOptions
 from handeye_cli.pipeline.poses import PoseSourceOptions
 
 
 @click.command()
-@click.argument("first", metavar="SESSION_DIR | IMAGES_DIR", type=click.Path(path_type=Path))
+@click.argument("first", metavar="SESSION_DIR | IMAGES_DIR | BAG", type=click.Path(path_type=Path))
 @click.argument("robot_poses", metavar="[ROBOT_POSES]", required=False, type=click.Path(path_type=Path))
 @click.option("--board", type=click.Path(path_type=Path), help="Board file (default: board.yaml in the session).")
 @click.option(
@@ -70,6 +72,7 @@ from handeye_cli.pipeline.poses import PoseSourceOptions
 )
 @click.option("--skip-checks", is_flag=True, help="Do not refuse data that fit a convention mistake far better.")
 @pose_source_options
+@bag_source_options
 @handle_errors
 def solve(
     first: Path,
@@ -88,11 +91,14 @@ def solve(
     robot_sigma_deg: float | None,
     skip_checks: bool,
     pose_options: PoseSourceOptions,
+    bag_options: BagOptions,
 ) -> None:
     """Solve AX = XB from board images and robot poses; write the transform as YAML.
 
     Give a session folder (images/, robot.csv, board.yaml, optional camera.yaml and
-    session.yaml) or an images folder and a robot pose file. Robot poses are the TCP
+    session.yaml) or an images folder and a robot pose file, or a ROS bag (.bag, .db3,
+    .mcap, a ROS 2 bag folder) with --image-topic and --base-frame/--tool-frame or
+    --pose-topic (docs/bags.md). Robot poses are the TCP
     pose as the robot reports it: the TCP pose in the base frame (gripper2base), metres,
     rotation vector in radians.
     """
@@ -126,6 +132,7 @@ def solve(
         compare_all=method == "all",
         jobs=jobs or None,
         progress=progress_reporter("detecting"),
+        bag_options=bag_options,
     )
     result = solved.result
     for line in summary_lines(result, solved.board.describe()):

@@ -9,9 +9,11 @@ from typing import Any
 import click
 
 from handeye_cli._version import __version__
+from handeye_cli.app.bag_options import bag_source_options
 from handeye_cli.app.common import FiniteFloat, handle_errors, progress_reporter
 from handeye_cli.app.pose_options import pose_source_options
 from handeye_cli.core.errors import UsageError
+from handeye_cli.pipeline.bags import BagOptions
 from handeye_cli.pipeline.poses import PoseSourceOptions
 
 
@@ -50,7 +52,7 @@ def _check_output_file(path: Path | None, option: str) -> None:
 
 @click.command()
 @click.argument("result_file", metavar="RESULT.yaml", type=click.Path(path_type=Path))
-@click.argument("first", metavar="[SESSION_DIR | IMAGES_DIR", required=False, type=click.Path(path_type=Path))
+@click.argument("first", metavar="[SESSION_DIR | IMAGES_DIR | BAG", required=False, type=click.Path(path_type=Path))
 @click.argument("robot_poses", metavar="ROBOT_POSES]", required=False, type=click.Path(path_type=Path))
 @click.option("--board", type=click.Path(path_type=Path), help="Board file (default: board.yaml in the session).")
 @click.option(
@@ -81,6 +83,7 @@ def _check_output_file(path: Path | None, option: str) -> None:
     help="K-fold cross-validation on this session (solve without each fold, predict it); loo = leave-one-out.",
 )
 @pose_source_options
+@bag_source_options
 @handle_errors
 def verify(
     result_file: Path,
@@ -94,6 +97,7 @@ def verify(
     report: Path | None,
     cv_folds: str | None,
     pose_options: PoseSourceOptions,
+    bag_options: BagOptions,
 ) -> None:
     """Check a hand-eye result on a session: reprojection, consistency, AX = XB.
 
@@ -115,6 +119,7 @@ def verify(
         result_file, first, robot_poses, board=board, camera=camera, max_rms_px=max_rms_px, cv_folds=folds,
         pose_options=pose_options, output=output, overlays=overlays, report=report,
         progress=progress_reporter("detecting"),
+        bag_options=bag_options,
     )
     for line in summary_lines(done.verification):
         click.echo(line)

@@ -6,6 +6,9 @@ robot poses into observations (:func:`handeye_cli.pipeline.observe.observe_sessi
 pose source), solves (:func:`handeye_cli.pipeline.solve.solve_observations`, or every
 method side by side, :func:`handeye_cli.pipeline.compare.compare_methods`) and writes the
 result file. The command prints what it returns; the Python API offers the same call.
+
+A ROS bag as ``first`` (:mod:`handeye_cli.pipeline.bags`) is extracted into a temporary
+session folder first, which then goes the same way.
 """
 
 from __future__ import annotations
@@ -18,10 +21,12 @@ from pathlib import Path
 from handeye_cli.core.board import Board
 from handeye_cli.core.model import CalibrationResult
 from handeye_cli.io.atomic import refuse_overwriting_inputs
+from handeye_cli.io.bags import bag_files
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.result_file import write_result
-from handeye_cli.io.session import read_session_setup, resolve_session
+from handeye_cli.io.session import SessionPaths, read_session_setup, resolve_session
+from handeye_cli.pipeline.bags import BagOptions, BagSession, check_bag_arguments, default_bag_output, extracted_bag
 from handeye_cli.pipeline.compare import MethodRow, compare_methods
 from handeye_cli.pipeline.observe import observe_session
 from handeye_cli.pipeline.poses import PoseSourceOptions
@@ -59,13 +64,17 @@ def solve_files(
     compare_all: bool = False,
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
+    bag_options: BagOptions | None = None,
 ) -> SolvedSession:
     """Calibrate a session on disk and write the result file, as ``handeye solve`` does.
 
     Parameters
     ----------
     first : a session folder (images/, robot.csv, board.yaml, optional camera.yaml and
-        session.yaml), or an images folder when ``robot_poses`` is given.
+        session.yaml), or an images folder when ``robot_poses`` is given, or a ROS bag
+        (``.bag``, ``.db3``, ``.mcap``, a ROS 2 bag folder; read as ``bag_options`` say; its
+        board file ``board`` or board.yaml beside it; default output
+        ``<bag name>.handeye.yaml`` beside it).
     robot_poses : the robot pose file (any format :mod:`handeye_cli.pipeline.poses` reads).
     board, camera : board and camera files (default: board.yaml / camera.yaml of the
         session; no camera file: the intrinsics are calibrated from the images).
@@ -75,13 +84,35 @@ def solve_files(
     pose_options : how to read the pose file and match it to the images.
     compare_all : also run every closed-form method on the same images (``--method all``).
     jobs : detection threads (None: all cores).
+    bag_options : the topics and frames of a bag (see :class:`handeye_cli.pipeline.bags.BagOptions`).
 
     Raises
     ------
     UsageError, DataError
         See their messages; nothing is written then (an earlier result file survives).
     """
+    if check_bag_arguments(first, robot_poses, bag_options):
+        out = Path(output) if output is not None else default_bag_output(first)
+        refuse_overwriting_inputs([("-o", out)], bag_files(first))
+        with extracted_bag(first, bag_options, board=board, setup=setup) as bag_session:
+            return _solve_paths(
+                resolve_session(bag_session.root, None, bag_session.board_file, camera, out), setup, options,
+                pose_options, compare_all, jobs, progress, bag_session,
+            )
     paths = resolve_session(first, robot_poses, board, camera, output)
+    return _solve_paths(paths, setup, options, pose_options, compare_all, jobs, progress, None)
+
+
+def _solve_paths(
+    paths: SessionPaths,
+    setup: str | None,
+    options: SolveOptions | None,
+    pose_options: PoseSourceOptions | None,
+    compare_all: bool,
+    jobs: int | None,
+    progress: Callable[[int, int], None] | None,
+    bag_session: BagSession | None,
+) -> SolvedSession:
     refuse_overwriting_inputs([("-o", paths.output)], paths.input_files())
     assert paths.board_file is not None  # resolve_session finds one or raises
     board_obj = load_board(paths.board_file)
@@ -91,6 +122,8 @@ def solve_files(
         paths.images_dir, paths.robot_poses, board_obj, camera_obj, setup, session_file=paths.session_file,
         pose_options=pose_options, jobs=jobs, progress=progress,
     )
+    if bag_session is not None:
+        obs = replace(obs, notes=(*bag_session.notes, *map(bag_session.name_the_bag, obs.notes)))
     opts = options or SolveOptions()
     rows = None
     if compare_all:

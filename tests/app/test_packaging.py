@@ -29,7 +29,7 @@ PACKAGE = Path(handeye_cli.__file__).resolve().parent
 #: the distribution that provides each third-party module the package imports at run time
 RUNTIME_MODULES = {"cv2": "opencv-contrib-python-headless", "numpy": "numpy", "click": "click", "yaml": "pyyaml"}
 #: modules of optional dependencies, and the extra that installs each
-OPTIONAL_MODULES = {"rtde_receive": "ur", "rtde_control": "ur"}
+OPTIONAL_MODULES = {"rtde_receive": "ur", "rtde_control": "ur", "rosbags": "ros"}
 MISSING_UR = "error: handeye capture needs the ur extra (the ur_rtde robot client): pip install 'handeye-cli[ur]'"
 
 

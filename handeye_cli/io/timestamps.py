@@ -78,14 +78,7 @@ def image_times_from_regex(names: Sequence[str], pattern: str) -> tuple[Array, l
     UsageError
         Invalid regex, no group ``t``, no name matches, or a matched ``t`` is not a time.
     """
-    try:
-        regex = re.compile(pattern)
-    except re.error as err:
-        raise UsageError(f"--image-time-regex {pattern!r} is not a valid regular expression ({err})") from err
-    if "t" not in regex.groupindex:
-        raise UsageError(
-            f"--image-time-regex {pattern!r} has no named group t: write it as e.g. 'frame_(?P<t>[0-9.]+)\\.png'"
-        )
+    regex = compile_image_time_regex(pattern)
     times = np.full(len(names), np.nan)
     unmatched = []
     for k, name in enumerate(names):
@@ -103,3 +96,22 @@ def image_times_from_regex(names: Sequence[str], pattern: str) -> tuple[Array, l
             f"(e.g. {names[0] if names else '-'}): fix the expression"
         )
     return times, unmatched
+
+
+def compile_image_time_regex(pattern: str) -> re.Pattern[str]:
+    """``--image-time-regex``: compiled, with its named group ``t`` checked.
+
+    Raises
+    ------
+    UsageError
+        The pattern does not compile, or has no named group ``t`` (exit status 2).
+    """
+    try:
+        regex = re.compile(pattern)
+    except re.error as err:
+        raise UsageError(f"--image-time-regex {pattern!r} is not a valid regular expression ({err})") from err
+    if "t" not in regex.groupindex:
+        raise UsageError(
+            f"--image-time-regex {pattern!r} has no named group t: write it as e.g. 'frame_(?P<t>[0-9.]+)\\.png'"
+        )
+    return regex

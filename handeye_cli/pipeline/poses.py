@@ -23,7 +23,7 @@ from handeye_cli.core.timesync import (
 from handeye_cli.io.poses import RobotPoses, read_pose_table
 from handeye_cli.io.recordings import PoseRecording, read_recording, recording_from_table, sniff_recording
 from handeye_cli.io.session import resolve_image_name, session_image_times
-from handeye_cli.io.timestamps import image_times_from_regex
+from handeye_cli.io.timestamps import compile_image_time_regex, image_times_from_regex
 
 Array = NDArray[np.float64]
 
@@ -98,16 +98,7 @@ def check_image_time_regex(pattern: str) -> None:
     UsageError
         With the regular expression's own error (exit status 2).
     """
-    import re
-
-    try:
-        regex = re.compile(pattern)
-    except re.error as err:
-        raise UsageError(f"--image-time-regex {pattern!r} is not a valid regular expression ({err})") from err
-    if "t" not in regex.groupindex:
-        raise UsageError(
-            f"--image-time-regex {pattern!r} has no named group t: write it as e.g. 'frame_(?P<t>[0-9.]+)\\.png'"
-        )
+    compile_image_time_regex(pattern)
 
 
 def _coerce(options: PoseSourceOptions | Mapping[str, Any] | None) -> PoseSourceOptions:

@@ -64,10 +64,59 @@ def board() -> None:
     """Create printable calibration boards and check board images."""
 
 
+def _grid(value: str | None, kind: str) -> tuple[int, int]:
+    what = "circles" if kind == "circles" else "tags"
+    if value is None:
+        raise UsageError(f"--type {kind} needs --grid COLUMNSxROWS ({what} along x and y), e.g. --grid 6x6")
+    try:
+        x, y = (int(v) for v in value.lower().split("x"))
+    except ValueError as err:
+        raise UsageError(f"--grid: expected COLUMNSxROWS ({what} along x and y) such as 6x6, got {value!r}") from err
+    return x, y
+
+
+def _grid_board(kind: str, grid: str | None, options: dict[str, object]):  # type: ignore[no-untyped-def]
+    """A circle grid or AprilGrid from the options, checked as a board file would be."""
+    from handeye_cli.io.board_file import board_from_mapping
+
+    cols, rows = _grid(grid, kind)
+    data: dict[str, object]
+    if kind == "circles":
+        if options["spacing_mm"] is None:
+            raise UsageError("--type circles needs --spacing-mm MM (between neighbouring centres), e.g. 25")
+        data = {"type": "circles", "pattern": options["pattern"], "circles_x": cols, "circles_y": rows,
+                "spacing_mm": options["spacing_mm"], "white_on_black": options["white_on_black"]}
+        if options["diameter_mm"] is not None:
+            data["diameter_mm"] = options["diameter_mm"]
+    else:
+        if options["tag_mm"] is None:
+            raise UsageError("--type aprilgrid needs --tag-mm MM (a tag's black square), e.g. 30")
+        data = {"target_type": "aprilgrid", "tagCols": cols, "tagRows": rows, "tagSize": options["tag_mm"] / 1000.0,
+                "tagSpacing": options["tag_spacing"], "border_bits": options["border_bits"]}
+    try:
+        return board_from_mapping(data, "the --type " + kind + " options")
+    except BoardFileError as err:
+        raise UsageError(str(err)) from err
+
+
+BOARD_TYPES = ("charuco", "chessboard", "circles", "aprilgrid")
+
+
 @board.command()
-@click.option("--type", "kind", default="charuco", show_default=True, metavar="charuco|chessboard")
-@click.option("--squares", help="Squares along x and y (columns x rows), e.g. 8x6.")
-@click.option("--square-mm", type=POSITIVE_MM, help="Side of a square, millimetres.")
+@click.option("--type", "kind", default="charuco", show_default=True, metavar="|".join(BOARD_TYPES))
+@click.option("--squares", help="ChArUco, chessboard: squares along x and y (columns x rows), e.g. 8x6.")
+@click.option("--square-mm", type=POSITIVE_MM, help="ChArUco, chessboard: side of a square, millimetres.")
+@click.option("--grid", help="Circles, AprilGrid: circles or tags along x and y (columns x rows), e.g. 6x6.")
+@click.option("--pattern", type=click.Choice(["symmetric", "asymmetric"]), default="symmetric", show_default=True,
+              help="Circles: OpenCV's symmetric grid or asymmetric grid (every other row shifted).")
+@click.option("--spacing-mm", type=POSITIVE_MM, help="Circles: between neighbouring centres (asymmetric: rows).")
+@click.option("--diameter-mm", type=POSITIVE_MM, help="Circles: circle diameter (default: half the spacing).")
+@click.option("--white-on-black", is_flag=True, help="Circles: white circles on a black area.")
+@click.option("--tag-mm", type=POSITIVE_MM, help="AprilGrid: side of a tag's black square (Kalibr's tagSize).")
+@click.option("--tag-spacing", type=float, default=0.3, show_default=True,
+              help="AprilGrid: gap between tags as a fraction of the tag (Kalibr's tagSpacing).")
+@click.option("--border-bits", type=click.IntRange(1, 2), default=2, show_default=True,
+              help="AprilGrid: black border of the tags, bits (Kalibr prints 2).")
 @click.option("--marker-mm", type=POSITIVE_MM, help="ChArUco: side of a marker, millimetres (default: 0.75 x square).")
 @click.option(
     "--dictionary",
@@ -95,6 +144,14 @@ def create(
     kind: str,
     squares: str | None,
     square_mm: float | None,
+    grid: str | None,
+    pattern: str,
+    spacing_mm: float | None,
+    diameter_mm: float | None,
+    white_on_black: bool,
+    tag_mm: float | None,
+    tag_spacing: float,
+    border_bits: int,
     marker_mm: float | None,
     dictionary: str,
     legacy: bool,
@@ -109,14 +166,14 @@ def create(
     The page carries a scale bar of a stated length: measure it after printing to
     check that nothing scaled the page. Print PDFs and PNGs at "actual size".
     """
-    from handeye_cli.core.board import CharucoBoard, Chessboard
+    from handeye_cli.core.board import Board, CharucoBoard, Chessboard
     from handeye_cli.io.atomic import refuse_overwriting_inputs
-    from handeye_cli.io.board_page import PAPER_SIZES_MM, page_pixels
+    from handeye_cli.io.board_page import PAPER_SIZES_MM
     from handeye_cli.pipeline.board import create_board
     from handeye_cli.vision.board import cv_charuco_board
 
-    if kind not in ("charuco", "chessboard"):
-        raise UsageError(f"--type must be charuco or chessboard, got {kind!r}")
+    if kind not in BOARD_TYPES:
+        raise UsageError(f"--type must be one of {', '.join(BOARD_TYPES)}, got {kind!r}")
     if paper is not None:
         names = {name.lower(): name for name in PAPER_SIZES_MM}
         if paper.lower() not in names:
@@ -131,12 +188,21 @@ def create(
                     f"{option} {path} exists: a board file describes a printed board, so it is not replaced "
                     "silently; choose another name or pass --force"
                 )
+    board_obj: Board
+    if kind in ("circles", "aprilgrid"):
+        board_obj = _grid_board(kind, grid, {
+            "pattern": pattern, "spacing_mm": spacing_mm, "diameter_mm": diameter_mm,
+            "white_on_black": white_on_black, "tag_mm": tag_mm, "tag_spacing": tag_spacing,
+            "border_bits": border_bits,
+        })
+        created = create_board(board_obj, output, image, paper, dpi)
+        _report_created(board_obj, output, image, created)
+        return
     if squares is None or square_mm is None:
         raise UsageError("--squares COLUMNSxROWS and --square-mm MM are required, e.g. --squares 8x6 --square-mm 30")
     sx, sy = _squares(squares)
     if not 1.0 <= square_mm <= 1000.0:
         raise UsageError(f"--square-mm must be between 1 and 1000 mm, got {square_mm:g}")
-    board_obj: CharucoBoard | Chessboard
     if kind == "chessboard":
         board_obj = Chessboard(sx - 1, sy - 1, square_mm / 1000.0)
     else:
@@ -151,6 +217,12 @@ def create(
         except BoardFileError as err:
             raise UsageError(f"--dictionary: {err}") from err
     created = create_board(board_obj, output, image, paper, dpi)
+    _report_created(board_obj, output, image, created)
+
+
+def _report_created(board_obj, output: Path, image: Path | None, created) -> None:  # type: ignore[no-untyped-def]
+    from handeye_cli.io.board_page import page_pixels
+
     layout = created.layout
     click.echo(f"wrote {output}: {board_obj.describe()}")
     if image is not None:

@@ -3,7 +3,20 @@
 The target frame (``target``) of every board: origin at the outer top-left corner of
 the board as OpenCV draws it (``CharucoBoard.generateImage``), x to the right along
 the board's columns (``squares_x``), y down along its rows, z into the board
-(right-handed). Object points are in metres with z = 0.
+(right-handed). Object points are in metres with z = 0. Every board's printed area
+(``size_m``, what :func:`handeye_cli.vision.board.board_texture` draws) starts at the
+origin:
+
+* chessboard: the outer corner of the squares; inner corner (col, row) at
+  ``((col + 1) s, (row + 1) s)``;
+* circle grid (:class:`CircleGrid`): the outer corner of a margin of one ``spacing``
+  around the centres; centre (col, row) at ``((col + 1) s, (row + 1) s)`` (symmetric)
+  or ``((2 col + row % 2 + 1) s, (row + 1) s)`` (asymmetric);
+* AprilGrid (:class:`AprilGrid`): the outer corner of the top-left tag as printed
+  (tag 0 is at the bottom left, as in Kalibr).
+
+Grid boards (chessboards, circle grids) number their points row by row:
+id ``k`` is column ``k % columns``, row ``k // columns`` (:class:`PointGrid`).
 
 A board is a frozen dataclass (numpy only); :func:`handeye_cli.vision.board.cv_dictionary`
 and :func:`handeye_cli.vision.board.cv_charuco_board` build the OpenCV objects it stands
@@ -142,4 +155,189 @@ class Chessboard:
         )
 
 
-Board = CharucoBoard | Chessboard
+CIRCLE_PATTERNS = ("symmetric", "asymmetric")
+#: Default circle diameter, as a fraction of ``spacing`` (symmetric grids: half the
+#: distance between neighbours; asymmetric: ``spacing`` is half a row's pitch, see
+#: :class:`CircleGrid`, so the diagonal neighbours are ``sqrt(2) spacing`` apart).
+DEFAULT_DIAMETER_RATIO = 0.5
+
+
+@dataclass(frozen=True)
+class CircleGrid:
+    """A grid of circles found by OpenCV's ``findCirclesGrid``.
+
+    Attributes
+    ----------
+    circles_x, circles_y : circles along the board's x axis (per row) and y axis (rows);
+        OpenCV's ``patternSize``.
+    spacing : metres. Symmetric grid: between neighbouring centres. Asymmetric grid (as in
+        OpenCV's calibration sample): rows are ``spacing`` apart and every other row is
+        shifted by ``spacing``, so centres in a row are ``2 spacing`` apart.
+    pattern : ``"symmetric"`` or ``"asymmetric"``.
+    diameter : circle diameter, metres (default ``0.5 spacing``).
+    white_on_black : white circles on a black area (the detector also tries the
+        inverted image when the grid is not found, so this matters for printing).
+
+    Centre id ``k`` is column ``col = k % circles_x`` and row ``row = k // circles_x``,
+    at ``((col + 1) s, (row + 1) s, 0)`` (symmetric) or
+    ``((2 col + row % 2 + 1) s, (row + 1) s, 0)`` (asymmetric): the origin is the outer
+    corner of a margin of one spacing around the centres, as for chessboards.
+    """
+
+    circles_x: int
+    circles_y: int
+    spacing: float
+    pattern: str = "symmetric"
+    diameter: float | None = None
+    white_on_black: bool = False
+
+    type = "circles"
+
+    @property
+    def symmetric(self) -> bool:
+        return self.pattern == "symmetric"
+
+    @property
+    def diameter_m(self) -> float:
+        return self.diameter if self.diameter is not None else DEFAULT_DIAMETER_RATIO * self.spacing
+
+    @property
+    def corner_count(self) -> int:
+        """Number of circles (ids 0..count-1)."""
+        return self.circles_x * self.circles_y
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """Width and height of the printed area (centres plus a margin of one spacing)."""
+        across = self.circles_x + 1 if self.symmetric else 2 * self.circles_x + 1
+        return across * self.spacing, (self.circles_y + 1) * self.spacing
+
+    def corner_points(self) -> NDArray[np.float64]:
+        """Circle centres in the target frame, shape (corner_count, 3), metres, by id."""
+        ids = np.arange(self.corner_count)
+        col, row = ids % self.circles_x, ids // self.circles_x
+        pts = np.zeros((self.corner_count, 3))
+        pts[:, 0] = ((col + 1) if self.symmetric else (2 * col + row % 2 + 1)) * self.spacing
+        pts[:, 1] = (row + 1) * self.spacing
+        return pts
+
+    def describe(self) -> str:
+        colour = ", white on black" if self.white_on_black else ""
+        return (
+            f"{self.pattern} circle grid {self.circles_x}x{self.circles_y}, "
+            f"{self.spacing * 1000:g} mm spacing, {self.diameter_m * 1000:g} mm circles{colour}"
+        )
+
+
+@dataclass(frozen=True)
+class AprilGrid:
+    """A Kalibr AprilGrid: ``tag_cols`` x ``tag_rows`` AprilTags 36h11, ids row by row from the bottom left.
+
+    Attributes
+    ----------
+    tag_cols, tag_rows : tags along the board's x axis and y axis (Kalibr's ``tagCols``,
+        ``tagRows``).
+    tag_size : side of a tag's black square, metres (Kalibr's ``tagSize``).
+    tag_spacing : the gap between neighbouring tags as a fraction of ``tag_size``
+        (Kalibr's ``tagSpacing``).
+    border_bits : width of a tag's black border in bits: 2 as Kalibr prints them (its
+        ``blackTagBorder``), 1 as OpenCV's ``generateImageMarker`` draws by default. The
+        tag's 6 x 6 data bits and its border fill ``tag_size``.
+
+    Tag ``t`` is in column ``t % tag_cols`` and, counted from the bottom as printed,
+    row ``t // tag_cols`` (Kalibr's layout); in the target frame (origin top left, y
+    down) its top-left corner is at ``(col p, (tag_rows - 1 - row_from_bottom) p)``,
+    ``p = tag_size (1 + tag_spacing)``. Corner id ``4 t + k``: k = 0 bottom-left,
+    1 bottom-right, 2 top-right, 3 top-left of the tag as printed (Kalibr's
+    counter-clockwise order from the tag's origin).
+    """
+
+    tag_cols: int
+    tag_rows: int
+    tag_size: float
+    tag_spacing: float
+    border_bits: int = 2
+
+    type = "aprilgrid"
+
+    @property
+    def pitch(self) -> float:
+        """Distance between the same corners of neighbouring tags, metres."""
+        return self.tag_size * (1.0 + self.tag_spacing)
+
+    @property
+    def tag_count(self) -> int:
+        return self.tag_cols * self.tag_rows
+
+    @property
+    def corner_count(self) -> int:
+        """Number of tag corners (ids 0..count-1; 4 per tag)."""
+        return 4 * self.tag_count
+
+    @property
+    def size_m(self) -> tuple[float, float]:
+        """Width and height of the tags' area (no margin beyond the outer tags)."""
+        gap = self.tag_size * self.tag_spacing
+        return self.tag_cols * self.pitch - gap, self.tag_rows * self.pitch - gap
+
+    def tag_origins(self) -> NDArray[np.float64]:
+        """Top-left corner (x, y) of each tag as printed, shape (tag_count, 2), metres, by tag id."""
+        tags = np.arange(self.tag_count)
+        col, row_up = tags % self.tag_cols, tags // self.tag_cols
+        return np.stack([col * self.pitch, (self.tag_rows - 1 - row_up) * self.pitch], axis=1)
+
+    def corner_points(self) -> NDArray[np.float64]:
+        """Tag corners in the target frame, shape (corner_count, 3), metres, by id ``4 t + k``."""
+        s = self.tag_size
+        # k = 0 bottom-left, 1 bottom-right, 2 top-right, 3 top-left (y down: bottom is +s)
+        offsets = np.array([[0.0, s], [s, s], [s, 0.0], [0.0, 0.0]])
+        pts = np.zeros((self.corner_count, 3))
+        pts[:, :2] = (self.tag_origins()[:, None, :] + offsets[None]).reshape(-1, 2)
+        return pts
+
+    def describe(self) -> str:
+        return (
+            f"AprilGrid {self.tag_cols}x{self.tag_rows} tags 36h11, {self.tag_size * 1000:g} mm tags, "
+            f"spacing {self.tag_spacing:g} ({self.tag_size * self.tag_spacing * 1000:g} mm gaps)"
+        )
+
+
+@dataclass(frozen=True)
+class PointGrid:
+    """A rectangular grid of points: id ``k`` at column ``k % columns``, row ``k // columns``.
+
+    Point (col, row) is at ``((col + 1) spacing, (row + 1) spacing, 0)`` (symmetric
+    grids: chessboard inner corners, symmetric circle grids) or, when ``staggered``,
+    ``((2 col + row % 2 + 1) spacing, (row + 1) spacing, 0)`` (asymmetric circle grids).
+    """
+
+    columns: int
+    rows: int
+    spacing: float
+    staggered: bool = False
+
+    @property
+    def extent_m(self) -> tuple[float, float]:
+        """(width, height) of the area the grid is centred in, metres (one spacing of margin)."""
+        across = 2 * self.columns + 1 if self.staggered else self.columns + 1
+        return across * self.spacing, (self.rows + 1) * self.spacing
+
+
+def point_grid(board: Chessboard | CircleGrid) -> PointGrid:
+    """The grid of a chessboard's inner corners or of a circle grid's centres."""
+    if isinstance(board, Chessboard):
+        return PointGrid(board.inner_corners_x, board.inner_corners_y, board.square_length)
+    return PointGrid(board.circles_x, board.circles_y, board.spacing, staggered=not board.symmetric)
+
+
+Board = CharucoBoard | Chessboard | CircleGrid | AprilGrid
+
+
+def feature_pitch_m(board: Board) -> float:
+    """Distance between neighbouring features of a board, metres: a square (ChArUco,
+    chessboard), the centre spacing (circle grid), a tag plus its gap (AprilGrid)."""
+    if isinstance(board, CircleGrid):
+        return float(board.spacing)
+    if isinstance(board, AprilGrid):
+        return float(board.pitch)
+    return float(board.square_length)

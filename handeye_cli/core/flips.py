@@ -1,4 +1,10 @@
-"""The corner-order ambiguity of chessboards (half turns; quarter turns if square), resolved with the robot poses.
+"""The point-order ambiguity of grid boards (half turns; quarter turns if square), resolved with the robot poses.
+
+Grid boards are chessboards (their inner corners) and circle grids (their centres):
+both are a :class:`handeye_cli.core.board.PointGrid` of ``nx`` columns by ``ny`` rows,
+``s`` apart, point (col, row) at ``((col + 1) s, (row + 1) s)`` (an asymmetric circle
+grid staggers every other row, see :func:`grid_symmetry`). Below, "corner" is any
+grid point and the chessboard's formulas hold for every grid with its ``nx, ny, s``.
 
 A chessboard detector returns the inner corners row by row, but it cannot tell which
 end of the board is which: from one image to the next the order may start at either
@@ -57,11 +63,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core import daniilidis
+from handeye_cli.core.board import Chessboard, CircleGrid, PointGrid, point_grid
 from handeye_cli.core.geometry import invert_transform, mean_transform, rotation_angle
 
 if TYPE_CHECKING:  # pragma: no cover
-    from handeye_cli.core.board import Chessboard
+    from handeye_cli.core.board import Board
     from handeye_cli.core.model import Observations
+
+#: The boards whose points form a :class:`PointGrid` (and may look alike after a turn).
+GridBoard = Chessboard | CircleGrid
 
 Array = NDArray[np.float64]
 
@@ -415,35 +425,37 @@ def resolve_turns(hand2world: ArrayLike, target2cam: ArrayLike, generator: Array
     )
 
 
-def relabel_detection(detection, board: Chessboard, turn: Array):  # type: ignore[no-untyped-def]
-    """The same detection with its corners relabelled so that its board pose becomes ``target2cam @ turn``.
+def relabel_detection(detection, board: GridBoard, turn: Array):  # type: ignore[no-untyped-def]
+    """The same detection with its points relabelled so that its board pose becomes ``target2cam @ turn``.
 
-    ``turn`` (4, 4) maps the board's corner grid onto itself (a power of
-    :func:`board_symmetry`'s turn). The corner seen at a pixel keeps its pixel; its id
+    ``turn`` (4, 4) maps the board's point grid onto itself (a power of
+    :func:`board_symmetry`'s turn). The point seen at a pixel keeps its pixel; its id
     becomes that of ``inv(turn) @ p`` for its old position ``p``. Works on
     :class:`handeye_cli.core.model.Detection` (any dataclass with ``corner_ids``,
-    ``image_points``, ``object_points``); the result is sorted by id again.
+    ``image_points``, ``object_points``) of a chessboard or a circle grid; the result is
+    sorted by id again.
     """
+    grid = point_grid(board)
+    all_points = board.corner_points()
     ids = np.asarray(detection.corner_ids, dtype=np.int64)
-    pts = board.corner_points()[ids]
+    pts = all_points[ids]
     inv = invert_transform(np.asarray(turn, dtype=float))
     moved = pts @ inv[:3, :3].T + inv[:3, 3]
-    col = np.rint(moved[:, 0] / board.square_length - 1.0).astype(np.int64)
-    row = np.rint(moved[:, 1] / board.square_length - 1.0).astype(np.int64)
-    if (col.min(initial=0) < 0 or row.min(initial=0) < 0 or col.max(initial=0) >= board.inner_corners_x
-            or row.max(initial=0) >= board.inner_corners_y):
-        raise ValueError("turn does not map the board's corner grid onto itself")
-    new_ids = row * board.inner_corners_x + col
+    # every grid point is at whole multiples of the spacing: look the moved points up there
+    index = {(int(x), int(y)): k for k, (x, y) in enumerate(np.rint(all_points[:, :2] / grid.spacing).astype(np.int64))}
+    cells = np.rint(moved[:, :2] / grid.spacing).astype(np.int64)
+    found = [index.get((int(x), int(y)), -1) for x, y in cells]
+    new_ids = np.array(found, dtype=np.int64)
+    if len(new_ids) and (new_ids.min() < 0 or not np.allclose(all_points[new_ids], moved, atol=1e-6 * grid.spacing)):
+        raise ValueError("turn does not map the board's point grid onto itself")
     order = np.argsort(new_ids, kind="stable")
     new_ids = new_ids[order]
     return replace(
         detection,
         corner_ids=new_ids,
         image_points=np.asarray(detection.image_points)[order],
-        object_points=board.corner_points()[new_ids],
+        object_points=all_points[new_ids],
     )
-
-
 
 
 def quarter_turn_transform(inner_corners: int, square_length: float) -> Array:
@@ -458,28 +470,63 @@ def quarter_turn_transform(inner_corners: int, square_length: float) -> Array:
     return q
 
 
-def board_symmetry(board: Chessboard) -> tuple[Array, int]:
-    """The turn of a chessboard onto itself that a detector cannot tell apart, and its order.
+def grid_symmetry(grid: PointGrid) -> tuple[Array, int] | None:
+    """The turn of a point grid onto itself that a detector cannot tell apart, and its order; None if none.
 
-    A rectangular board (nx != ny) looks the same after a half turn (order 2); a square
-    one (nx == ny) after a quarter turn (order 4).
+    A symmetric grid (``staggered`` False) looks the same after a half turn about its
+    centre (order 2); a square one (``columns == rows``) after a quarter turn (order 4).
+    A staggered grid (asymmetric circles, rows shifted by turns) maps onto itself under
+    the half turn only when it has an even number of rows (the half turn swaps the
+    shifted and unshifted rows); with an odd number it has no turn (None).
     """
-    if board.inner_corners_x == board.inner_corners_y:
-        return quarter_turn_transform(board.inner_corners_x, board.square_length), 4
-    return chessboard_half_turn(board), 2
+    if not grid.staggered and grid.columns == grid.rows:
+        return quarter_turn_transform(grid.columns, grid.spacing), 4
+    if grid.staggered and grid.rows % 2:
+        return None
+    w, h = grid.extent_m
+    f = np.eye(4)
+    f[0, 0] = f[1, 1] = -1.0
+    f[0, 3], f[1, 3] = w, h
+    return f, 2
 
 
-def resolve_observation_flips(obs: Observations, board: Chessboard) -> tuple[Observations, FlipResolution]:
-    """Resolve the corner-order ambiguity of a chessboard session's observations.
+def has_turn_symmetry(board: Board) -> bool:
+    """True for the boards whose point order a detector may turn between images (see :func:`board_symmetry`)."""
+    return isinstance(board, (Chessboard, CircleGrid)) and grid_symmetry(point_grid(board)) is not None
+
+
+def board_symmetry(board: GridBoard) -> tuple[Array, int]:
+    """The turn of a grid board onto itself that a detector cannot tell apart, and its order.
+
+    A rectangular chessboard or symmetric circle grid (nx != ny) looks the same after a
+    half turn (order 2); a square one (nx == ny) after a quarter turn (order 4); an
+    asymmetric circle grid after a half turn if its number of rows is even.
+
+    Raises
+    ------
+    ValueError
+        The board has no such turn (:func:`has_turn_symmetry` is False).
+    """
+    found = grid_symmetry(point_grid(board)) if isinstance(board, (Chessboard, CircleGrid)) else None
+    if found is None:
+        raise ValueError(f"{board.describe()} does not look the same after any turn")
+    return found
+
+
+def resolve_observation_flips(obs: Observations, board: Board) -> tuple[Observations, FlipResolution]:
+    """Resolve the point-order ambiguity of a grid board session's observations.
 
     Returns the observations with the turned images' detections relabelled
     (:func:`relabel_detection`) and their board poses replaced by ``target2cam @ G^k``
     (what PnP gives on the relabelled ids), and the :class:`FlipResolution`.
-    With fewer than 3 images nothing is changed (the solver refuses them anyway).
+    With fewer than 3 images, or a board without a turn onto itself
+    (:func:`has_turn_symmetry`: ChArUco, AprilGrid, asymmetric circle grids with an odd
+    number of rows), nothing is changed.
     """
     n = len(obs.images)
-    generator, order = board_symmetry(board)
-    if n < 3:
+    grid_board = board if isinstance(board, (Chessboard, CircleGrid)) and has_turn_symmetry(board) else None
+    generator, order = board_symmetry(grid_board) if grid_board is not None else (np.eye(4), 1)
+    if n < 3 or grid_board is None:
         empty = np.zeros(n)
         return obs, FlipResolution(
             np.zeros(n, dtype=np.int64), order, np.full((4, 4), np.nan), np.eye(4), empty, empty, empty, empty, 1.0,
@@ -490,13 +537,15 @@ def resolve_observation_flips(obs: Observations, board: Chessboard) -> tuple[Obs
     if not res.n_flipped:
         return obs, res
     powers = _powers(generator, order)
-    detections = [relabel_detection(d, board, powers[t]) if t else d for d, t in zip(obs.detections, res.turns)]
+    detections = [
+        relabel_detection(d, grid_board, powers[t]) if t else d for d, t in zip(obs.detections, res.turns)
+    ]
     new_t2c = target2cam @ powers[res.turns]
     return replace(obs, detections=detections, target2cam=new_t2c), res
 
 
 def orient_to_chain(
-    obs: Observations, board: Chessboard, x: Array, target2world: Array
+    obs: Observations, board: GridBoard, x: Array, target2world: Array
 ) -> tuple[Observations, list[str]]:
     """Give each image the corner order that agrees best with a known chain.
 

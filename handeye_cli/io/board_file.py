@@ -17,8 +17,28 @@ Chessboard::
     inner_corners_y: 6
     square_length: 0.025    # metres
 
-Lengths may instead be given in millimetres with the keys ``square_length_mm`` and
-``marker_length_mm``. A dictionary ``file`` is resolved relative to the board file.
+Circle grid (OpenCV's ``findCirclesGrid``)::
+
+    type: circles
+    pattern: symmetric      # or asymmetric (every other row shifted by one spacing)
+    circles_x: 10           # circles along the board's x axis (per row)
+    circles_y: 10           # rows
+    spacing: 0.0254         # metres between neighbouring centres (asymmetric: between rows)
+    diameter: 0.0127        # optional, metres (default half the spacing)
+    white_on_black: false   # optional
+
+AprilGrid, as Kalibr writes its target file (``type`` is optional then)::
+
+    target_type: 'aprilgrid'
+    tagCols: 6
+    tagRows: 6
+    tagSize: 0.088          # metres, a tag's black square
+    tagSpacing: 0.3         # the gap between tags as a fraction of tagSize
+    border_bits: 2          # optional (handeye's): the tags' black border, bits (Kalibr: 2)
+
+Lengths may instead be given in millimetres with the keys ``square_length_mm``,
+``marker_length_mm``, ``spacing_mm``, ``diameter_mm``. A dictionary ``file`` is
+resolved relative to the board file. See ``docs/boards.md``.
 """
 
 from __future__ import annotations
@@ -28,7 +48,15 @@ import os
 from pathlib import Path
 from typing import Any
 
-from handeye_cli.core.board import Board, CharucoBoard, Chessboard, DictionarySpec
+from handeye_cli.core.board import (
+    CIRCLE_PATTERNS,
+    AprilGrid,
+    Board,
+    CharucoBoard,
+    Chessboard,
+    CircleGrid,
+    DictionarySpec,
+)
 from handeye_cli.core.errors import BoardFileError
 from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
 from handeye_cli.vision.board import check_board_size, check_generated_dictionary, cv_charuco_board
@@ -90,9 +118,85 @@ def _dictionary(value: Any, where: str, base_dir: Path) -> DictionarySpec:
     )
 
 
+#: Kalibr's ``tagSpacing`` (gap / tag size) accepted: tags that touch or are far apart are not a grid.
+TAG_SPACING_RANGE = (0.05, 2.0)
+BOARD_TYPES = ("charuco", "chessboard", "circles", "aprilgrid")
+
+
+def _bool(data: dict[str, Any], key: str, where: str) -> bool:
+    value = data.get(key, False)
+    if not isinstance(value, bool):
+        raise BoardFileError(f"{where}: '{key}' must be true or false, got {str(value)[:40]!r}")
+    return value
+
+
+def _circle_grid(data: dict[str, Any], where: str) -> CircleGrid:
+    pattern = data.get("pattern", "symmetric")
+    if pattern not in CIRCLE_PATTERNS:
+        raise BoardFileError(f"{where}: 'pattern' must be symmetric or asymmetric, got {str(pattern)[:40]!r}")
+    has_diameter = "diameter" in data or "diameter_mm" in data
+    board = CircleGrid(
+        circles_x=_int(data, "circles_x", where, 2 if pattern == "symmetric" else 1),
+        circles_y=_int(data, "circles_y", where, 2 if pattern == "symmetric" else 3),
+        spacing=_length(data, "spacing", where),
+        pattern=pattern,
+        diameter=_length(data, "diameter", where) if has_diameter else None,
+        white_on_black=_bool(data, "white_on_black", where),
+    )
+    check_board_size(board, where)
+    if board.corner_count < 4:
+        raise BoardFileError(f"{where}: a circle grid needs at least 4 circles, got {board.corner_count}")
+    # symmetric: neighbours are spacing apart; asymmetric: rows are (the printed page
+    # draws each row of circles in its own band)
+    if board.diameter_m >= board.spacing:
+        raise BoardFileError(
+            f"{where}: 'diameter' ({board.diameter_m:g} m) must be smaller than 'spacing' ({board.spacing:g} m)"
+        )
+    return board
+
+
+def _aprilgrid(data: dict[str, Any], where: str) -> AprilGrid:
+    for key in ("tagCols", "tagRows", "tagSize", "tagSpacing"):
+        if key not in data:
+            raise BoardFileError(f"{where}: missing key '{key}' (a Kalibr aprilgrid target file)")
+    spacing = data["tagSpacing"]
+    low, high = TAG_SPACING_RANGE
+    if isinstance(spacing, bool) or not isinstance(spacing, (int, float)) or not low <= spacing <= high:
+        raise BoardFileError(
+            f"{where}: 'tagSpacing' is the gap between tags as a fraction of tagSize, {low:g} to {high:g} "
+            f"(Kalibr's example: 0.3), got {str(spacing)[:40]!r}"
+        )
+    border = data.get("border_bits", 2)
+    if border not in (1, 2) or isinstance(border, bool):
+        raise BoardFileError(f"{where}: 'border_bits' must be 1 or 2 (Kalibr prints 2), got {str(border)[:40]!r}")
+    board = AprilGrid(
+        tag_cols=_int(data, "tagCols", where, 1),
+        tag_rows=_int(data, "tagRows", where, 1),
+        tag_size=_length(data, "tagSize", where),
+        tag_spacing=float(spacing),
+        border_bits=int(border),
+    )
+    check_board_size(board, where)
+    if board.tag_count < 2:
+        raise BoardFileError(f"{where}: an AprilGrid needs at least 2 tags, got {board.tag_count}")
+    return board
+
+
 def board_from_mapping(data: dict[str, Any], where: str, base_dir: Path | None = None) -> Board:
     """Build a board from a parsed board file; ``where`` names the file in messages."""
     kind = data.get("type")
+    kalibr = data.get("target_type")
+    if kalibr is not None and kind in (None, "aprilgrid"):
+        if kalibr != "aprilgrid":
+            raise BoardFileError(
+                f"{where}: Kalibr target_type {str(kalibr)[:40]!r} is not read (only 'aprilgrid'): "
+                "describe the board in a handeye board file (docs/boards.md)"
+            )
+        kind = "aprilgrid"
+    if kind == "circles":
+        return _circle_grid(data, where)
+    if kind == "aprilgrid":
+        return _aprilgrid(data, where)
     if kind == "charuco":
         board = CharucoBoard(
             squares_x=_int(data, "squares_x", where, 2),
@@ -118,7 +222,10 @@ def board_from_mapping(data: dict[str, Any], where: str, base_dir: Path | None =
         )
         check_board_size(chessboard, where)
         return chessboard
-    raise BoardFileError(f"{where}: 'type' must be 'charuco' or 'chessboard', got {kind!r}")
+    raise BoardFileError(
+        f"{where}: 'type' must be one of {', '.join(BOARD_TYPES)} (or a Kalibr 'target_type: aprilgrid'), "
+        f"got {str(kind)[:40]!r}"
+    )
 
 
 def load_board(path: str | os.PathLike[str]) -> Board:
@@ -135,7 +242,33 @@ def load_board(path: str | os.PathLike[str]) -> Board:
 
 
 def board_to_mapping(board: Board) -> dict[str, Any]:
-    """The board-file mapping of a board (lengths in metres)."""
+    """The board-file mapping of a board (lengths in metres).
+
+    An AprilGrid is written with Kalibr's keys (and ``type``), so Kalibr reads the file too.
+    """
+    if isinstance(board, CircleGrid):
+        out: dict[str, Any] = {
+            "type": "circles",
+            "pattern": board.pattern,
+            "circles_x": board.circles_x,
+            "circles_y": board.circles_y,
+            "spacing": board.spacing,
+        }
+        if board.diameter is not None:  # else the default, half the spacing
+            out["diameter"] = board.diameter
+        if board.white_on_black:
+            out["white_on_black"] = True
+        return out
+    if isinstance(board, AprilGrid):
+        return {
+            "type": "aprilgrid",
+            "target_type": "aprilgrid",
+            "tagCols": board.tag_cols,
+            "tagRows": board.tag_rows,
+            "tagSize": board.tag_size,
+            "tagSpacing": board.tag_spacing,
+            "border_bits": board.border_bits,
+        }
     if isinstance(board, Chessboard):
         return {
             "type": "chessboard",

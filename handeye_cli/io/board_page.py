@@ -31,10 +31,10 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, CharucoBoard, Chessboard
+from handeye_cli.core.board import AprilGrid, Board, CharucoBoard, Chessboard, CircleGrid
 from handeye_cli.core.errors import UsageError
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
-from handeye_cli.vision.board import cv_charuco_board, cv_dictionary
+from handeye_cli.vision.board import aprilgrid_black_rects_m, aprilgrid_dictionary, cv_charuco_board, cv_dictionary
 
 #: Paper sizes (width, height) in millimetres, portrait.
 PAPER_SIZES_MM: dict[str, tuple[float, float]] = {
@@ -51,6 +51,10 @@ MIN_BIT_PX = 3.0
 DPI_RANGE = (72, 600)
 IMAGE_SUFFIXES = (".png", ".svg", ".pdf")
 MM_PER_INCH = 25.4
+#: A printed circle is a stack of this tall strips (metres), each as wide as the circle's
+#: area in it (so the stack has the circle's area and centroid), within CIRCLE_STRIPS.
+CIRCLE_STRIP_M = 0.15e-3
+CIRCLE_STRIPS = (16, 128)
 
 
 @dataclass(frozen=True)
@@ -116,8 +120,14 @@ def board_black_rects_m(board: Board) -> list[tuple[float, float, float, float]]
     each marker, placed by the board's own marker corners (``getObjPoints``) and
     coloured by ``Dictionary.generateImageMarker``. Chessboard: squares whose row +
     column is even (the top-left square is black, as in :func:`handeye_cli.core.board.board_texture`).
+    Circle grid: :func:`circle_grid_black_rects_m`. AprilGrid:
+    :func:`handeye_cli.vision.board.aprilgrid_black_rects_m`.
     """
     out: list[tuple[float, float, float, float]] = []
+    if isinstance(board, CircleGrid):
+        return circle_grid_black_rects_m(board)
+    if isinstance(board, AprilGrid):
+        return aprilgrid_black_rects_m(board)
     if isinstance(board, Chessboard):
         s = board.square_length
         for r in range(board.inner_corners_y + 1):
@@ -155,6 +165,53 @@ def board_black_rects_m(board: Board) -> list[tuple[float, float, float, float]]
     return out
 
 
+def _disk_area_below(y: float, r: float) -> float:
+    """Area of a disk of radius r below height y (from its centre; y in [-r, r])."""
+    y = min(max(y, -r), r)
+    return y * math.sqrt(max(r * r - y * y, 0.0)) + r * r * math.asin(y / r) + 0.5 * math.pi * r * r
+
+
+def circle_grid_black_rects_m(board: CircleGrid) -> list[tuple[float, float, float, float]]:
+    """Black areas of a circle grid's printed area (target frame, metres), as horizontal strips.
+
+    Each circle is a stack of strips (:data:`CIRCLE_STRIP_M` tall) whose widths give
+    each strip the circle's area within it: the stack has the circle's area and, by
+    symmetry, its centre. White on black: the printed area (``size_m``) minus those
+    strips. Circle rows do not overlap (the diameter is below the row spacing).
+    """
+    r = board.diameter_m / 2.0
+    n = int(min(max(math.ceil(board.diameter_m / CIRCLE_STRIP_M), CIRCLE_STRIPS[0]), CIRCLE_STRIPS[1]))
+    h = board.diameter_m / n
+    half_widths = [
+        (_disk_area_below(-r + (j + 1) * h, r) - _disk_area_below(-r + j * h, r)) / (2.0 * h) for j in range(n)
+    ]
+    centres = board.corner_points()
+    rows: dict[float, list[float]] = {}
+    for x, y, _ in centres:
+        rows.setdefault(round(float(y), 12), []).append(float(x))
+    width, height = board.size_m
+    out: list[tuple[float, float, float, float]] = []
+    top = 0.0
+    for yc in sorted(rows):
+        xs = sorted(rows[yc])
+        if board.white_on_black and yc - r > top:
+            out.append((0.0, top, width, yc - r))
+        for j, w in enumerate(half_widths):
+            y0, y1 = yc - r + j * h, yc - r + (j + 1) * h
+            if not board.white_on_black:
+                out.extend((x - w, y0, x + w, y1) for x in xs)
+                continue
+            left = 0.0
+            for x in xs:
+                out.append((left, y0, x - w, y1))
+                left = x + w
+            out.append((left, y0, width, y1))
+        top = yc + r
+    if board.white_on_black and top < height:
+        out.append((0.0, top, width, height))
+    return out
+
+
 def _page_for(board: Board, paper: str) -> tuple[float, float] | None:
     """The page (width, height) mm, portrait or landscape, that the board fits; None if neither."""
     w_m, h_m = board.size_m
@@ -171,14 +228,45 @@ def _fits(board_mm: tuple[float, float], page: tuple[float, float]) -> bool:
     )
 
 
-def _squares(board: Board) -> tuple[int, int]:
+def _unit_length(board: Board) -> float:
+    """The board's length that ``--square-mm`` sets: square side, circle spacing or tag size (metres)."""
+    if isinstance(board, CircleGrid):
+        return board.spacing
+    if isinstance(board, AprilGrid):
+        return board.tag_size
+    return board.square_length
+
+
+def _unit_name(board: Board) -> str:
+    if isinstance(board, CircleGrid):
+        return "circle spacing"
+    if isinstance(board, AprilGrid):
+        return "tag"
+    return "square"
+
+
+def _size_options(board: Board) -> str:
+    """The ``handeye board create`` options that set the board's size."""
+    if isinstance(board, CircleGrid):
+        return "--spacing-mm, fewer --grid circles"
+    if isinstance(board, AprilGrid):
+        return "--tag-mm, fewer --grid tags"
+    return "--square-mm, fewer --squares"
+
+
+def _squares(board: Board) -> tuple[float, float]:
+    """Width and height of the board in units of :func:`_unit_length`."""
     if isinstance(board, Chessboard):
         return board.inner_corners_x + 1, board.inner_corners_y + 1
-    return board.squares_x, board.squares_y
+    if isinstance(board, CharucoBoard):
+        return board.squares_x, board.squares_y
+    w_m, h_m = board.size_m
+    unit = _unit_length(board)
+    return w_m / unit, h_m / unit
 
 
 def largest_square_mm(board: Board, paper: str) -> float:
-    """The largest square side (mm, rounded down to 0.5 mm) that fits the paper either way round."""
+    """The largest square side, circle spacing or tag size (mm, rounded down to 0.5 mm) that fits the paper."""
     w, h = PAPER_SIZES_MM[paper]
     sx, sy = _squares(board)
     best = 0.0
@@ -193,6 +281,17 @@ def _fmt_mm(value_m: float) -> str:
 
 def board_caption(board: Board) -> str:
     """First text line of the page: what the board is, in the units of the board file."""
+    if isinstance(board, CircleGrid):
+        colour = ", white on black" if board.white_on_black else ""
+        return (
+            f"{board.pattern} circle grid {board.circles_x}x{board.circles_y}, spacing {_fmt_mm(board.spacing)} mm, "
+            f"diameter {_fmt_mm(board.diameter_m)} mm{colour}"
+        )
+    if isinstance(board, AprilGrid):
+        return (
+            f"AprilGrid {board.tag_cols}x{board.tag_rows} tags 36h11, tag {_fmt_mm(board.tag_size)} mm, "
+            f"tagSpacing {board.tag_spacing:g}, black border {board.border_bits} bits"
+        )
     if isinstance(board, Chessboard):
         return (
             f"chessboard {board.inner_corners_x + 1}x{board.inner_corners_y + 1} squares "
@@ -244,12 +343,16 @@ def layout_page(board: Board, paper: str | None = None) -> PageLayout:
     board_mm = (board_m[0] * 1000.0, board_m[1] * 1000.0)
     page = _page_for(board, paper)
     if page is None:
-        sx, sy = _squares(board)
         best = largest_square_mm(board, paper)
+        if isinstance(board, (Chessboard, CharucoBoard)):
+            sx, sy = _squares(board)
+            what = f"{sx}x{sy} squares"
+        else:
+            what = board.describe()
         raise UsageError(
-            f"the board ({sx}x{sy} squares, {board_mm[0]:.1f} x {board_mm[1]:.1f} mm) does not fit {paper} paper "
-            f"with {PAGE_MARGIN_MM:g} mm margins and the scale bar: the largest square that fits is {best:g} mm "
-            "(pass a smaller --square-mm, fewer --squares or a larger --paper)"
+            f"the board ({what}, {board_mm[0]:.1f} x {board_mm[1]:.1f} mm) does not fit {paper} paper "
+            f"with {PAGE_MARGIN_MM:g} mm margins and the scale bar: the largest {_unit_name(board)} that fits is "
+            f"{best:g} mm (pass a smaller {_size_options(board)} or a larger --paper)"
         )
     pw, ph = page
     x0 = (pw - board_mm[0]) / 2.0
@@ -277,14 +380,10 @@ def layout_page(board: Board, paper: str | None = None) -> PageLayout:
             bar_y + 9.5,
             2.5,
             f"Print at actual size (100 %, no fit to page); the bar must measure {bar_len:g} mm, "
-            f"a square {_fmt_mm(_squares_length(board))} mm.",
+            f"a {_unit_name(board)} {_fmt_mm(_unit_length(board))} mm.",
         ),
     ]
     return PageLayout(paper, (pw, ph), board, (x0, y0), rects, texts, bar_len, (left, bar_y))
-
-
-def _squares_length(board: Board) -> float:
-    return board.square_length
 
 
 # ----------------------------------------------------------------------- PNG
@@ -503,6 +602,13 @@ def check_dpi(dpi: int) -> None:
 def print_warnings(board: Board, dpi: int | None) -> list[str]:
     """Things that make a printed board hard to detect."""
     warnings = []
+    if isinstance(board, AprilGrid) and dpi is not None:
+        bit_mm = board.tag_size * 1000.0 / (aprilgrid_dictionary().markerSize + 2 * board.border_bits)
+        if bit_mm / MM_PER_INCH * dpi < MIN_BIT_PX:
+            warnings.append(
+                f"a tag cell is {bit_mm:.2f} mm = {bit_mm / MM_PER_INCH * dpi:.1f} px at {dpi} dpi: "
+                f"raise --dpi or --square-mm (at least {MIN_BIT_PX:g} px per cell)"
+            )
     if isinstance(board, CharucoBoard):
         bits = cv_dictionary(board.dictionary).markerSize + 2
         bit_mm = board.marker_length * 1000.0 / bits

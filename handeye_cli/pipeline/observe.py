@@ -25,9 +25,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, Chessboard
+from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, SessionError, UsageError
+from handeye_cli.core.flips import has_turn_symmetry
 from handeye_cli.core.geometry import invert_transform, rotation_angle
 from handeye_cli.core.model import (
     TRANSFORM_NAMES,
@@ -190,7 +191,7 @@ def gather_observations(
     vectors = None if poses.pose_vectors is None else np.asarray(poses.pose_vectors)[rows]
     obs = Observations(setup, images, detections, np.array(g2b), np.array(t2c), pnp, camera, skipped, vectors,
                        notes=tuple(copy_notes))
-    if isinstance(board, Chessboard) and len(images) >= 2:
+    if has_turn_symmetry(board) and len(images) >= 2:
         # A chessboard's corner order can turn by a half turn (a quarter turn if square)
         # between images; only one ordering per image makes the chain consistent
         # (handeye_cli.core.flips).

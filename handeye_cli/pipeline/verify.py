@@ -35,10 +35,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, Chessboard
+from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
-from handeye_cli.core.flips import orient_to_chain
+from handeye_cli.core.flips import has_turn_symmetry, orient_to_chain
 from handeye_cli.core.geometry import mean_transform, transform_difference
 from handeye_cli.core.model import Observations
 from handeye_cli.io.result_file import LoadedResult, load_result
@@ -588,7 +588,7 @@ def verify_session(
         paths.images_dir, paths.robot_poses, board_obj, cam, result.setup, session_file=paths.session_file,
         pose_options=pose_options, jobs=jobs, progress=progress,
     )
-    if isinstance(board_obj, Chessboard) and obs.images:
+    if has_turn_symmetry(board_obj) and obs.images:
         # A chessboard's corner order may turn between images; the result is the reference
         # here, so each image is oriented against it alone (any session, one image included).
         obs, turned = orient_to_chain(obs, board_obj, result.transform, result.target)

@@ -17,7 +17,7 @@ from html import escape
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, CharucoBoard
+from handeye_cli.core.board import Board, CharucoBoard, Chessboard, feature_pitch_m
 from handeye_cli.core.geometry import invert_transform
 from handeye_cli.pipeline.verify import Verification
 
@@ -272,10 +272,14 @@ def svg_camera_poses(
     def poly(points: Array) -> str:
         return " ".join(f"{x:.1f},{y:.1f}" for x, y in (scr(p) for p in points))
 
-    # Board: squares as a light checker, then its axes.
-    nx = board.squares_x if isinstance(board, CharucoBoard) else board.inner_corners_x + 1
-    ny = board.squares_y if isinstance(board, CharucoBoard) else board.inner_corners_y + 1
-    sq = board.square_length
+    # Board: squares as a light checker (boards of squares), then its axes.
+    if isinstance(board, CharucoBoard):
+        nx, ny = board.squares_x, board.squares_y
+    elif isinstance(board, Chessboard):
+        nx, ny = board.inner_corners_x + 1, board.inner_corners_y + 1
+    else:
+        nx = ny = 0  # circle grids and AprilGrids: the outline only
+    sq = feature_pitch_m(board)
     board_svg = [
         f'<polygon class="board" points="{poly(board_corners)}" fill="#f4f4f4" stroke="#555" stroke-width="1"/>'
     ]

@@ -1,7 +1,7 @@
 import cv2
 import pytest
 
-from handeye_cli.core.board import CharucoBoard, Chessboard
+from handeye_cli.core.board import AprilGrid, CharucoBoard, Chessboard, CircleGrid
 from handeye_cli.core.errors import BoardFileError
 from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.vision.board import cv_charuco_board, cv_dictionary
@@ -95,7 +95,7 @@ def test_chessboard(tmp_path):
             "square_length: 0.02\nmarker_length: 0.01\ndictionary: DICT_4X4_50\n",
             "needs 200 markers",
         ),
-        ("type: circles\n", "'type' must be 'charuco' or 'chessboard'"),
+        ("type: hexagons\n", "'type' must be one of charuco, chessboard, circles, aprilgrid"),
         ("type: [unclosed\n", "not valid YAML"),
         ("- a list\n", "expected a YAML mapping"),
         ("type: charuco\nsquares_x: !!python/object/apply:os.system ['true']\n", "not valid YAML"),
@@ -109,3 +109,77 @@ def test_bad_board_files(tmp_path, text, message):
 def test_missing_board_file(tmp_path):
     with pytest.raises(BoardFileError, match="does not exist"):
         load_board(tmp_path / "nope.yaml")
+
+
+# ------------------------------------------------------------------ circle grids and AprilGrids
+
+KALIBR_APRILGRID = """\
+target_type: 'aprilgrid' #gridtype
+tagCols: 6               #number of apriltags
+tagRows: 6               #number of apriltags
+tagSize: 0.088           #size of apriltag, edge to edge [m]
+tagSpacing: 0.3          #ratio of space between tags to tagSize
+"""
+
+
+def test_kalibr_aprilgrid_file_reads_as_the_same_grid(tmp_path):
+    # Kalibr's documented example target (github.com/ethz-asl/kalibr/wiki/calibration-targets)
+    board = load_board(write(tmp_path, KALIBR_APRILGRID))
+    assert board == AprilGrid(6, 6, 0.088, 0.3, border_bits=2)
+    pts = board.corner_points()
+    assert pts.shape == (144, 3)
+    # gap between tags = tagSize * tagSpacing = 26.4 mm; tag 0's bottom-right to tag 1's bottom-left
+    assert pts[4 * 1 + 0, 0] - pts[4 * 0 + 1, 0] == pytest.approx(0.0264)
+    # the grid is 6 * 88 + 5 * 26.4 = 660 mm a side
+    assert board.size_m == pytest.approx((0.66, 0.66))
+    # written back with Kalibr's keys, so Kalibr reads handeye's file
+    write_board(tmp_path / "out.yaml", board)
+    text = (tmp_path / "out.yaml").read_text()
+    for key in ("target_type: aprilgrid", "tagCols: 6", "tagRows: 6", "tagSize: 0.088", "tagSpacing: 0.3"):
+        assert key in text
+    assert load_board(tmp_path / "out.yaml") == board
+
+
+def test_shared_circle_grid_board_file_keys(tmp_path):
+    # the keys of ../shared/data/rosi_circles_10x10/board.yaml
+    text = "type: circles\npattern: symmetric\ncircles_x: 10\ncircles_y: 10\nspacing: 0.0254\n"
+    board = load_board(write(tmp_path, text))
+    assert board == CircleGrid(10, 10, 0.0254)
+    assert board.diameter_m == pytest.approx(0.0127)
+    write_board(tmp_path / "out.yaml", board)
+    assert load_board(tmp_path / "out.yaml") == board
+
+
+def test_circle_grid_round_trip_with_every_key(tmp_path):
+    board = CircleGrid(4, 11, 0.02, "asymmetric", diameter=0.012, white_on_black=True)
+    write_board(tmp_path / "b.yaml", board)
+    assert load_board(tmp_path / "b.yaml") == board
+    mm = load_board(write(tmp_path, "type: circles\ncircles_x: 7\ncircles_y: 5\nspacing_mm: 30\ndiameter_mm: 12\n"))
+    assert mm == CircleGrid(7, 5, 0.03, diameter=0.012)
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("type: circles\ncircles_x: 7\ncircles_y: 5\n", "missing key 'spacing'"),
+        ("type: circles\ncircles_x: 7\ncircles_y: 5\nspacing: 25\n", "lengths are in metres"),
+        ("type: circles\npattern: hex\ncircles_x: 7\ncircles_y: 5\nspacing: 0.02\n", "symmetric or asymmetric"),
+        ("type: circles\ncircles_x: 7\ncircles_y: 5\nspacing: 0.02\ndiameter: 0.02\n", "smaller than 'spacing'"),
+        ("type: circles\ncircles_x: 7\ncircles_y: 5\nspacing: 0.02\nwhite_on_black: 3\n", "true or false"),
+        ("type: circles\ncircles_x: 1\ncircles_y: 5\nspacing: 0.02\n", "'circles_x' must be a whole number >= 2"),
+        ("type: circles\ncircles_x: 2000\ncircles_y: 2\nspacing: 0.0001\n", "not a printable board"),
+        ("type: circles\ncircles_x: 200\ncircles_y: 200\nspacing: 0.001\n", "more than the 10000"),
+        ("target_type: aprilgrid\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\n", "missing key 'tagSpacing'"),
+        ("target_type: aprilgrid\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\ntagSpacing: 26.4\n", "fraction of tagSize"),
+        ("target_type: aprilgrid\ntagCols: 30\ntagRows: 30\ntagSize: 0.01\ntagSpacing: 0.3\n", "587 of the"),
+        ("target_type: aprilgrid\ntagCols: 6\ntagRows: 6\ntagSize: 88\ntagSpacing: 0.3\n", "lengths are in metres"),
+        ("target_type: aprilgrid\ntagCols: 6\ntagRows: 6\ntagSize: 0.08\ntagSpacing: 0.3\nborder_bits: 3\n",
+         "'border_bits' must be 1 or 2"),
+        ("target_type: checkerboard\ntargetCols: 6\ntargetRows: 7\n", "only 'aprilgrid'"),
+    ],
+)
+def test_bad_grid_board_files_are_one_line(tmp_path, text, message):
+    with pytest.raises(BoardFileError, match=message) as info:
+        load_board(write(tmp_path, text))
+    assert "\n" not in str(info.value)
+    assert str(info.value).startswith(str(tmp_path))  # names the file

@@ -115,10 +115,10 @@ def test_rosi_intrinsics_then_solve_reaches_the_stated_chain_scatter(tmp_path):
     rms = float(res.output.split("reprojection RMS ")[1].split()[0])
     assert rms < 0.6  # measured 0.504 px (the shared README: 0.52 px with OpenCV's calibrateCamera)
 
-    def scatter(camera: Path, name: str) -> tuple[float, float]:
+    def scatter(camera: Path, name: str, *options: str) -> tuple[float, float]:
         out = tmp_path / name
         r = CliRunner().invoke(
-            main, ["solve", str(session), "--camera", str(camera), "--setup", "eye-to-hand", "-o", str(out)]
+            main, ["solve", str(session), "--camera", str(camera), "--setup", "eye-to-hand", "-o", str(out), *options]
         )
         assert r.exit_code == 0, r.output + r.stderr
         residuals = yaml.safe_load(out.read_text())["residuals"]
@@ -127,8 +127,13 @@ def test_rosi_intrinsics_then_solve_reaches_the_stated_chain_scatter(tmp_path):
     mm, deg = scatter(tmp_path / "camera.yaml", "calibrated.yaml")
     # measured 1.15 mm / 0.196 deg (the shared README: about 1.4 mm / 0.19 deg)
     assert mm < 1.6 and deg < 0.25, (mm, deg)
-    mm_shipped, deg_shipped = scatter(session / "camera.yaml", "shipped.yaml")
+    # the shipped file kept as it is: the chain does not close
+    mm_shipped, deg_shipped = scatter(session / "camera.yaml", "shipped.yaml", "--fixed-intrinsics")
     assert mm_shipped > 2 * mm and deg_shipped > 2 * deg, (mm_shipped, deg_shipped)
+    # the default notices the missing lens model by held-out prediction and refines it:
+    # as good as a calibration (measured 0.92 mm / 0.13 deg against 1.15 / 0.20)
+    mm_default, deg_default = scatter(session / "camera.yaml", "default.yaml")
+    assert mm_default < 1.2 * mm and deg_default < 1.2 * deg, (mm_default, deg_default)
 
 
 def test_bad_input(tmp_path):

@@ -15,6 +15,9 @@ from handeye_cli.app.solve import solve
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import transform_difference
 
+#: solves rendered sessions through the API and the command line: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def api_session(tmp_path_factory) -> tuple[Path, api.SimulatedSession]:

@@ -38,6 +38,9 @@ from handeye_cli.io import atomic
 
 from ..conftest import one_line_error
 
+#: runs the installed command on hostile sessions under memory and time limits: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 HANDEYE = Path(sys.executable).with_name("handeye")
 MEMORY_LIMIT = 4_000_000_000
 

@@ -17,6 +17,9 @@ from handeye_cli.app.cli import main
 
 from ..conftest import one_line_error
 
+#: solves a session copy before refusing each output: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 
 def _digests(folder: Path) -> dict[str, str]:
     return {

@@ -18,6 +18,10 @@ from handeye_cli.core.geometry import transform_difference
 
 from ..conftest import load_truth, one_line_error
 
+#: solves rendered sessions through the command line and the installed entry point:
+#: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 
 def run(*args: str) -> CliRunner.invoke:
     return CliRunner().invoke(main, [str(a) for a in args])

@@ -49,6 +49,9 @@ from tests.capture.test_loop import (
 )
 from tests.support.emulator_process import free_loopback_host, running_emulator
 
+#: serves the live view and talks to it over HTTP: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 #: the fixture of test_loop.py (stations, their videos, the board), shared: pytest finds it by this name
 video_scene = test_loop.scene
 

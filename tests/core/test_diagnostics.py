@@ -25,6 +25,7 @@ def test_clean_data_lose_no_image():
         assert found.inliers.all()
 
 
+@pytest.mark.slow  # a whole solve of a rendered session
 def test_bad_poses_are_left_out_and_named_by_the_solve(rng):
     syn = synthetic(rng, "eye-in-hand", n=30, bad=2)
     res = solve_observations(syn.obs)

@@ -30,6 +30,9 @@ from handeye_cli.vision.detect import estimate_target2cam
 
 from ..conftest import shared_session
 
+#: renders chessboard sessions and resolves their turns: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 BOARD = Chessboard(9, 6, 0.03)
 
 

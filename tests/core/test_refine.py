@@ -7,6 +7,9 @@ from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observat
 
 from ..synthetic import perturbed, synthetic
 
+#: refines many seeded synthetic sessions: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 
 def problem_of(obs):
     return RefineProblem(obs.setup, obs.gripper2base, [d.object_points for d in obs.detections],

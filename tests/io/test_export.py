@@ -579,6 +579,7 @@ def run_export(*args) -> object:
     return CliRunner().invoke(export, [str(a) for a in args])
 
 
+@pytest.mark.slow  # solves rendered sessions through the command line
 @pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
 def test_cli_round_trip_every_format_of_a_real_solve(solved, setup):
     path = solved[setup]

@@ -18,6 +18,9 @@ from handeye_cli.io.verify_report import FORMAT_NAME, FORMAT_VERSION, HEADER, re
 from handeye_cli.pipeline.solve import solve_session
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
 
+#: verifies a rendered session with cross-validation: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "verify.md"
 
 

@@ -14,6 +14,9 @@ from handeye_cli.core.errors import SessionError, UsageError
 from handeye_cli.pipeline.calibrate import solve_files
 from handeye_cli.pipeline.poses import PoseSourceOptions
 
+#: solves rendered sessions with copied and hostile images: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 
 def _rows(session: Path) -> dict[str, str]:
     lines = (session / "robot.csv").read_text().splitlines()

@@ -22,6 +22,9 @@ from handeye_cli.vision.detect import project_points
 
 from ..conftest import load_truth, random_transform, solve_to_file
 
+#: solves and cross-validates rendered sessions: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 
 def run(*args: object):
     return CliRunner().invoke(verify, [str(a) for a in args])

@@ -18,6 +18,9 @@ from handeye_cli.report.svg import BAD_CSS, CV_CSS, GOOD_CSS
 
 from .conftest import run
 
+#: verifies rendered sessions with every output, and opens the page in Chromium: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 
 class Tree(HTMLParser):
     """Every start tag with its attributes, and the text inside <svg> elements by id."""

@@ -10,6 +10,9 @@ from handeye_cli.core.errors import UsageError
 from handeye_cli.report.overlays import check_overlay_dir, overlay_file_name, overlay_title
 from handeye_cli.vision.overlays import DETECTED_BGR
 
+#: verifies a rendered session to draw its overlays: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 
 def test_overlays_show_detected_corners_and_vectors(report_run, eye_in_hand_session):
     out, res = report_run

@@ -21,6 +21,9 @@ import pytest
 from handeye_cli.core.geometry import rotation_from_rpy, transform_difference
 from handeye_cli.vision.render import charuco_texture, distort_normalised, render_view, undistorted_ray_map
 
+#: renders and detects many full-size views: part of the slow suite (pytest --full)
+pytestmark = pytest.mark.slow
+
 IMAGE_SIZE = (1280, 960)
 K = np.array([[1000.0, 0.0, 640.3], [0.0, 1000.0, 479.6], [0.0, 0.0, 1.0]])
 DIST_MILD = np.array([-0.05, 0.01, 0.0005, -0.0003, 0.0])

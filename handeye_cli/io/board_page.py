@@ -34,7 +34,13 @@ from numpy.typing import NDArray
 from handeye_cli.core.board import AprilGrid, Board, CharucoBoard, Chessboard, CircleGrid
 from handeye_cli.core.errors import UsageError
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
-from handeye_cli.vision.board import aprilgrid_black_rects_m, aprilgrid_dictionary, cv_charuco_board, cv_dictionary
+from handeye_cli.vision.board import (
+    aprilgrid_black_rects_m,
+    aprilgrid_dictionary,
+    cv_charuco_board,
+    cv_dictionary,
+    marker_black_rects,
+)
 
 #: Paper sizes (width, height) in millimetres, portrait.
 PAPER_SIZES_MM: dict[str, tuple[float, float]] = {
@@ -146,18 +152,7 @@ def board_black_rects_m(board: Board) -> list[tuple[float, float, float, float]]
         side = pts[1, 0] - pts[0, 0]
         with_marker.add((math.floor((y0 + 1e-9) / s), math.floor((x0 + 1e-9) / s)))
         bits = dictionary.generateImageMarker(int(marker_id), cells, borderBits=1)
-        step = side / cells
-        for r in range(cells):
-            c = 0
-            while c < cells:  # merge runs of black cells along a row
-                if bits[r, c] >= 128:
-                    c += 1
-                    continue
-                c_end = c
-                while c_end < cells and bits[r, c_end] < 128:
-                    c_end += 1
-                out.append((x0 + c * step, y0 + r * step, x0 + c_end * step, y0 + (r + 1) * step))
-                c = c_end
+        out += marker_black_rects(bits, x0, y0, side / cells)
     for r in range(board.squares_y):
         for c in range(board.squares_x):
             if (r, c) not in with_marker:

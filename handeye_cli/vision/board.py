@@ -181,6 +181,30 @@ def aprilgrid_dictionary() -> cv2.aruco.Dictionary:
     return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, APRILTAG_DICTIONARY))
 
 
+def marker_black_rects(
+    bits: NDArray[np.uint8], x0: float, y0: float, step: float
+) -> list[tuple[float, float, float, float]]:
+    """Black areas of a marker bitmap (cells x cells, black < 128) as (x0, y0, x1, y1) rectangles.
+
+    The bitmap's top-left corner is at (``x0``, ``y0``) and each cell is ``step`` wide
+    (metres, target frame); runs of black cells along a row are merged.
+    """
+    out: list[tuple[float, float, float, float]] = []
+    rows, cols = bits.shape
+    for r in range(rows):
+        c = 0
+        while c < cols:
+            if bits[r, c] >= 128:
+                c += 1
+                continue
+            c_end = c
+            while c_end < cols and bits[r, c_end] < 128:
+                c_end += 1
+            out.append((x0 + c * step, y0 + r * step, x0 + c_end * step, y0 + (r + 1) * step))
+            c = c_end
+    return out
+
+
 def aprilgrid_black_rects_m(board: AprilGrid) -> list[tuple[float, float, float, float]]:
     """Black areas of an AprilGrid in its target frame: (x0, y0, x1, y1) metres, disjoint.
 
@@ -195,17 +219,7 @@ def aprilgrid_black_rects_m(board: AprilGrid) -> list[tuple[float, float, float,
     out: list[tuple[float, float, float, float]] = []
     for tag, (x0, y0) in enumerate(board.tag_origins()):
         bits = dictionary.generateImageMarker(tag, cells, borderBits=board.border_bits)
-        for r in range(cells):
-            c = 0
-            while c < cells:
-                if bits[r, c] >= 128:
-                    c += 1
-                    continue
-                c_end = c
-                while c_end < cells and bits[r, c_end] < 128:
-                    c_end += 1
-                out.append((x0 + c * step, y0 + r * step, x0 + c_end * step, y0 + (r + 1) * step))
-                c = c_end
+        out += marker_black_rects(bits, x0, y0, step)
     return out
 
 

@@ -197,8 +197,8 @@ class _Capturer:
 
     # -- taking a sample ------------------------------------------------------------------
 
-    def attempt(self, state: RobotState) -> Sample | None:
-        """Take an image after ``state`` (still, unblocked), check, detect, commit."""
+    def attempt(self, state: RobotState, station: int | None = None) -> Sample | None:
+        """Take an image after ``state`` (still, unblocked), check, detect, commit (as plan ``station``)."""
         decided = time.monotonic()
         frame = self.camera.fresh_frame(after=decided)
         after = self.robot.read()
@@ -221,7 +221,8 @@ class _Capturer:
         motion = self.motion_since_last(after)
         if not self.settings.auto and motion is not None and not self.far_enough(after):
             note = f" (only {motion[0]:.1f} deg, {motion[1]:.1f} mm from the last sample: it adds little)"
-        sample = self.writer.add(png.tobytes(), after.tcp_pose, after.controller_time, frame.host_time, corners, view)
+        sample = self.writer.add(png.tobytes(), after.tcp_pose, after.controller_time, frame.host_time, corners, view,
+                                 after.joints_rad, station)
         self.live_view.sample_added(self.writer.samples, image, outcome.detection)
         self.echo(self.status_line(sample) + note)
         return sample

@@ -28,7 +28,7 @@ import re
 import socket
 import struct
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import ModuleType
 from typing import Any
 
@@ -47,6 +47,7 @@ ROBOT_VARIABLES = (
     "timestamp",
     "actual_TCP_pose",
     "actual_TCP_speed",
+    "actual_q",
     "robot_mode",
     "safety_mode",
     "safety_status_bits",
@@ -98,6 +99,7 @@ class RobotState:
         rotation vector (radians), base frame.
     tcp_speed : (6,) ``actual_TCP_speed``: linear (m/s) and angular (rad/s) velocity.
     robot_mode, safety_mode, safety_status_bits : as the controller reports them.
+    joints_rad : (6,) ``actual_q``: joint angles, radians, base to wrist 3.
     """
 
     controller_time: float
@@ -107,6 +109,7 @@ class RobotState:
     robot_mode: int
     safety_mode: int
     safety_status_bits: int
+    joints_rad: Array = field(default_factory=lambda: np.full(6, np.nan))
 
     @property
     def gripper2base(self) -> Array:
@@ -328,6 +331,7 @@ class RobotSource:
             robot_mode = receiver.getRobotMode()
             safety_mode = receiver.getSafetyMode()
             bits = receiver.getSafetyStatusBits()
+            joints = receiver.getActualQ()
             if receiver.getTimestamp() == stamp:
                 break
         now = time.monotonic()
@@ -340,7 +344,7 @@ class RobotSource:
             )
         return RobotState(
             float(stamp), now, np.asarray(pose, dtype=float), np.asarray(speed, dtype=float),
-            int(robot_mode), int(safety_mode), int(bits),
+            int(robot_mode), int(safety_mode), int(bits), np.asarray(joints, dtype=float),
         )
 
     def close(self) -> None:

@@ -72,7 +72,13 @@ ROBOT_CSV_COLUMNS = ("image", *POSE_COLUMNS)
 #: The columns ``handeye capture`` adds: the RTDE ``timestamp`` of the pose (seconds since the
 #: controller started) and the host's Unix time when the image was read (seconds).
 CAPTURE_TIME_COLUMNS = ("controller_time", "host_time")
-CAPTURE_CSV_COLUMNS = (*ROBOT_CSV_COLUMNS, *CAPTURE_TIME_COLUMNS)
+#: The joint angles ``handeye capture`` records with every sample (RTDE ``actual_q``, radians,
+#: base to wrist 3), after the times. Sessions captured before they were recorded lack them.
+CAPTURE_JOINT_COLUMNS = ("q_base_rad", "q_shoulder_rad", "q_elbow_rad", "q_wrist1_rad", "q_wrist2_rad",
+                         "q_wrist3_rad")
+CAPTURE_CSV_COLUMNS = (*ROBOT_CSV_COLUMNS, *CAPTURE_TIME_COLUMNS, *CAPTURE_JOINT_COLUMNS)
+#: The header of sessions captured before the joint angles were recorded (still resumed).
+CAPTURE_CSV_COLUMNS_WITHOUT_JOINTS = (*ROBOT_CSV_COLUMNS, *CAPTURE_TIME_COLUMNS)
 POSE_UNITS = {"m": 1.0, "mm": 1e-3}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 ROTATION_FORMATS = ("rotation-vector", "quaternion", "matrix", "euler")
@@ -666,6 +672,7 @@ def format_robot_csv(
     times: Sequence[tuple[float | None, float | None]] | None = None,
     *,
     decimals: int | None = 9,
+    joints_rad: Sequence[Sequence[float] | None] | None = None,
 ) -> str:
     """The text of a per-image robot.csv: the header :data:`ROBOT_CSV_COLUMNS`, then one row per image.
 
@@ -676,7 +683,9 @@ def format_robot_csv(
         ``rx, ry, rz`` (radians), base frame.
     times : N ``(controller_time, host_time)`` pairs, seconds, None where unknown (an
         empty field); when given the header is :data:`CAPTURE_CSV_COLUMNS`, what
-        ``handeye capture`` writes.
+        ``handeye capture`` writes (with ``joints_rad``).
+    joints_rad : with ``times``, N joint-angle 6-vectors (radians, base to wrist 3; None
+        where unknown: empty fields), written as :data:`CAPTURE_JOINT_COLUMNS`.
     decimals : digits after the point of every number; None writes each number exactly
         (the shortest text that reads back as the same float).
 
@@ -697,6 +706,8 @@ def format_robot_csv(
         raise ValueError(f"expected poses of shape ({len(image_names)}, 6), one per image, got {poses.shape}")
     if times is not None and len(times) != len(image_names):
         raise ValueError(f"expected {len(image_names)} (controller_time, host_time) pairs, got {len(times)}")
+    if joints_rad is not None and (times is None or len(joints_rad) != len(image_names)):
+        raise ValueError(f"expected times and {len(image_names)} joint-angle vectors, got {len(joints_rad)}")
 
     def number(value: float | None) -> str:
         if value is None:
@@ -705,9 +716,13 @@ def format_robot_csv(
 
     out = io.StringIO()
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(ROBOT_CSV_COLUMNS if times is None else CAPTURE_CSV_COLUMNS)
+    header = ROBOT_CSV_COLUMNS if times is None else CAPTURE_CSV_COLUMNS_WITHOUT_JOINTS
+    writer.writerow(header if joints_rad is None else CAPTURE_CSV_COLUMNS)
     for k, (name, pose) in enumerate(zip(image_names, poses, strict=True)):
         extra = [] if times is None else [number(t) for t in times[k]]
+        if joints_rad is not None:
+            q = joints_rad[k]
+            extra += [""] * 6 if q is None else [number(v) for v in q]
         writer.writerow([name, *(number(v) for v in pose), *extra])
     return out.getvalue()
 
@@ -721,6 +736,8 @@ def write_robot_csv(path: str | os.PathLike[str], image_names: list[str], poses_
 
 __all__ = [
     "CAPTURE_CSV_COLUMNS",
+    "CAPTURE_CSV_COLUMNS_WITHOUT_JOINTS",
+    "CAPTURE_JOINT_COLUMNS",
     "CAPTURE_TIME_COLUMNS",
     "POSE_COLUMNS",
     "ROBOT_CSV_COLUMNS",

@@ -22,14 +22,18 @@ an image without a row (ignored, and its number never reused) but never a row wi
 its image. Existing files are never overwritten; ``resume`` appends.
 
 The capture's ``robot.csv`` has the columns
-:data:`handeye_cli.io.poses.CAPTURE_CSV_COLUMNS`, ``image,x,y,z,rx,ry,rz,controller_time,host_time``:
-the image file name, the TCP pose ``gripper2base`` as the controller reports it
-(``actual_TCP_pose``: metres, rotation vector in radians), the RTDE ``timestamp`` of that
-pose (seconds since the controller started) and the host's Unix time (seconds) when the
-image was read. Its ``session.yaml`` holds ``setup``, the robot host and controller
-version, the camera source, tool versions, one entry per run (start, end, why it
-stopped) and one per sample (``image``, ``controller_time``, ``host_time``, ``corners``,
-``run``).
+:data:`handeye_cli.io.poses.CAPTURE_CSV_COLUMNS`,
+``image,x,y,z,rx,ry,rz,controller_time,host_time,q_base_rad,...,q_wrist3_rad``: the image
+file name, the TCP pose ``gripper2base`` as the controller reports it (``actual_TCP_pose``:
+metres, rotation vector in radians), the RTDE ``timestamp`` of that pose (seconds since the
+controller started), the host's Unix time (seconds) when the image was read, and the joint
+angles (``actual_q``, radians, base to wrist 3) of the same data package. Sessions
+captured before the joint angles were recorded lack those six columns; resuming one writes
+them, empty for its old samples. Its ``session.yaml`` holds ``setup``, the robot host and
+controller version, the camera source, tool versions, one entry per run (start, end, why
+it stopped) and one per sample (``image``, ``controller_time``, ``host_time``,
+``actual_q_rad``, ``corners``, ``run`` and, for a planned capture, ``station``: the
+plan's station number, from 1).
 """
 
 from __future__ import annotations
@@ -55,6 +59,8 @@ from handeye_cli.core.model import SETUPS
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text, input_file_problem
 from handeye_cli.io.poses import (
     CAPTURE_CSV_COLUMNS,
+    CAPTURE_CSV_COLUMNS_WITHOUT_JOINTS,
+    CAPTURE_JOINT_COLUMNS,
     CAPTURE_TIME_COLUMNS,
     MAX_IMAGE_ROWS,
     POSE_COLUMNS,
@@ -388,6 +394,9 @@ class Sample:
     run : which capture run took it (1 for the first).
     corners : board corners found in the image.
     view : how the board was seen (for hints), when known.
+    joints_rad : (6,) joint angles (``actual_q``, radians, base to wrist 3) of the same data
+        package as ``tcp_pose``; None when not recorded (sessions of older versions).
+    station : the plan's station number (from 1) in a planned capture, else None.
     """
 
     image: str
@@ -397,6 +406,8 @@ class Sample:
     run: int
     corners: int | None = None
     view: ViewGeometry | None = None
+    joints_rad: Array | None = None
+    station: int | None = None
 
 
 def _now_iso() -> str:
@@ -560,7 +571,8 @@ class SessionWriter:
             self._next_number += 1
 
     def add(self, png: bytes, tcp_pose: Array, controller_time: float | None, host_time: float | None,
-            corners: int, view: ViewGeometry | None) -> Sample:
+            corners: int, view: ViewGeometry | None, joints_rad: Array | None = None,
+            station: int | None = None) -> Sample:
         """Commit one sample: the image, then its row in robot.csv, then session.yaml.
 
         Parameters
@@ -572,6 +584,8 @@ class SessionWriter:
         host_time : host Unix time when the image was read, seconds.
         corners : board corners found in the image.
         view : how the board was seen (for hints), when known.
+        joints_rad : (6,) joint angles (``actual_q``, radians) of the same data package, if known.
+        station : the plan's station number (from 1) in a planned capture.
         """
         name = self.next_image_name()
         path = self.images_dir / name
@@ -579,8 +593,9 @@ class SessionWriter:
             raise SessionError(f"{path} exists: never overwritten")
         atomic_write_bytes(path, png)
         self._next_number += 1
+        joints = None if joints_rad is None else np.asarray(joints_rad, dtype=float).copy()
         sample = Sample(name, np.asarray(tcp_pose, dtype=float).copy(), controller_time, host_time, self.run,
-                        corners, view)
+                        corners, view, joints, station)
         self.samples.append(sample)
         try:
             self._write_csv()
@@ -617,7 +632,8 @@ class SessionWriter:
 
     def _write_csv(self) -> None:
         text = format_robot_csv([s.image for s in self.samples], np.array([s.tcp_pose for s in self.samples]),
-                                [(s.controller_time, s.host_time) for s in self.samples], decimals=None)
+                                [(s.controller_time, s.host_time) for s in self.samples], decimals=None,
+                                joints_rad=[s.joints_rad for s in self.samples])
         atomic_write_text(self.root / "robot.csv", text)
 
     def _write_meta(self) -> None:
@@ -651,6 +667,10 @@ class SessionWriter:
 def _sample_meta(sample: Sample) -> dict[str, Any]:
     entry: dict[str, Any] = {"image": sample.image, "controller_time": sample.controller_time,
                              "host_time": sample.host_time, "run": sample.run}
+    if sample.joints_rad is not None:
+        entry["actual_q_rad"] = [float(v) for v in sample.joints_rad]
+    if sample.station is not None:
+        entry["station"] = sample.station
     if sample.corners is not None:
         entry["corners"] = sample.corners
     if sample.view is not None:
@@ -678,7 +698,8 @@ def _read_capture_csv(path: Path, images_dir: Path, meta: dict[str, Any]) -> lis
         raise SessionError(f"{path.parent} has no robot.csv: the session is incomplete")
     text = path.read_text(encoding="utf-8")
     rows = list(csv.reader(io.StringIO(text)))
-    if not rows or tuple(h.strip() for h in rows[0]) != CAPTURE_CSV_COLUMNS:
+    header = tuple(h.strip() for h in rows[0]) if rows else ()
+    if header not in (CAPTURE_CSV_COLUMNS, CAPTURE_CSV_COLUMNS_WITHOUT_JOINTS):
         raise SessionError(
             f"{path}: header is not {','.join(CAPTURE_CSV_COLUMNS)}: robot.csv was not written by handeye capture, "
             "cannot resume; capture into a new folder"
@@ -686,15 +707,16 @@ def _read_capture_csv(path: Path, images_dir: Path, meta: dict[str, Any]) -> lis
     if len(rows) > 1:
         read_robot_csv(path)  # the solve reader accepts it: values, names, units
     extra = {e.get("image"): e for e in meta.get("samples") or [] if isinstance(e, dict)}
-    column = {name: k for k, name in enumerate(CAPTURE_CSV_COLUMNS)}
+    column = {name: k for k, name in enumerate(header)}
     pose_at = [column[c] for c in POSE_COLUMNS]
     controller_at, host_at = (column[c] for c in CAPTURE_TIME_COLUMNS)
+    joints_at = [column[c] for c in CAPTURE_JOINT_COLUMNS] if header == CAPTURE_CSV_COLUMNS else []
     samples = []
     for line, row in enumerate(rows[1:], start=2):
         if not row:
             continue
-        if len(row) != len(CAPTURE_CSV_COLUMNS):
-            raise SessionError(f"{path}:{line}: expected {len(CAPTURE_CSV_COLUMNS)} columns, got {len(row)}")
+        if len(row) != len(header):
+            raise SessionError(f"{path}:{line}: expected {len(header)} columns, got {len(row)}")
         name = row[column["image"]]
         if not (images_dir / name).is_file():
             raise SessionError(
@@ -702,6 +724,8 @@ def _read_capture_csv(path: Path, images_dir: Path, meta: dict[str, Any]) -> lis
             )
         info = extra.get(name, {})
         view = info.get("view_deg")
+        joints = _joints(row, joints_at, f"{path}:{line}")
+        station = info.get("station")
         samples.append(Sample(
             name, np.array([float(row[k]) for k in pose_at]),
             float(row[controller_at]) if row[controller_at] else None,
@@ -709,5 +733,20 @@ def _read_capture_csv(path: Path, images_dir: Path, meta: dict[str, Any]) -> lis
             int(info.get("run", 0) or 0), info.get("corners"),
             ViewGeometry(*map(float, view), float(info.get("distance", 1.0)))
             if isinstance(view, list) and len(view) == 3 else None,
+            joints, station if isinstance(station, int) and not isinstance(station, bool) else None,
         ))
     return samples
+
+
+def _joints(row: Sequence[str], columns: Sequence[int], where: str) -> Array | None:
+    """The joint angles of a robot.csv row (radians), None when the columns are absent or empty."""
+    fields = [row[k].strip() for k in columns]
+    if not fields or all(not f for f in fields):
+        return None
+    try:
+        values = np.array([float(f) for f in fields])
+    except ValueError:
+        values = np.full(6, np.nan)
+    if not np.all(np.isfinite(values)):
+        raise SessionError(f"{where}: the joint angles {','.join(fields)} are not 6 finite numbers (radians)")
+    return values

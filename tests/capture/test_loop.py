@@ -38,6 +38,7 @@ from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
+from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
 from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.render import render_view
@@ -125,7 +126,8 @@ def scene(tmp_path_factory) -> Scene:
         dt, dr = transform_difference(transform_from_pose_rotvec(poses[a]), transform_from_pose_rotvec(poses[b]))
         assert np.degrees(dr) > 10 or dt > 0.05
     trajectory = {"move_s": MOVE_S, "start_time_s": 1000.0, "stations": [
-        {"pose": pose.tolist(), "dwell_s": DWELL_S, **extra} for pose, _, extra, _ in stations
+        {"pose": pose.tolist(), "dwell_s": DWELL_S, "q": station_q(index), **extra}
+        for index, (pose, _, extra, _) in enumerate(stations)
     ]}
     windows = []
     segments = []
@@ -146,6 +148,11 @@ def scene(tmp_path_factory) -> Scene:
     camera_file = folder / "camera.yaml"
     write_camera(camera_file, rig.camera)
     return Scene(poses[:N_GOOD], trajectory, windows, video, still_video, board_file, camera_file, rig.cam2hand)
+
+
+def station_q(index: int) -> list[float]:
+    """Joint angles the emulator reports at station ``index`` (distinct per station), radians."""
+    return [0.1 * index + 0.01 * j - 1.0 for j in range(6)]
 
 
 def simple_trajectory(scene: Scene, n: int, dwell_s: float = 1.2, move_s: float = 0.6) -> dict:
@@ -202,6 +209,11 @@ def test_auto_capture_against_emulator_then_solve_recovers_truth(tmp_path, scene
     # with the pose exactly as the controller reported it
     recorded = np.array([[float(r[c]) for c in ("x", "y", "z", "rx", "ry", "rz")] for r in rows])
     np.testing.assert_allclose(recorded, scene.good_poses, rtol=0, atol=1e-12)
+    # the joint angles (actual_q) of the same data package: those of the station
+    joints = np.array([[float(r[c]) for c in CAPTURE_JOINT_COLUMNS] for r in rows])
+    station_of_sample = [next(i for i, st in enumerate(scene.trajectory["stations"])
+                              if np.allclose(st["pose"], pose, rtol=0, atol=1e-12)) for pose in scene.good_poses]
+    np.testing.assert_allclose(joints, [station_q(i) for i in station_of_sample], rtol=0, atol=1e-12)
     # no sample while the trajectory moves: each pose was read during its station's
     # dwell, after the arm had been still for --settle seconds
     for row, (arrive, leave) in zip(rows, scene.dwell_windows, strict=True):
@@ -216,6 +228,7 @@ def test_auto_capture_against_emulator_then_solve_recovers_truth(tmp_path, scene
     assert meta["tools"]["handeye"] and meta["tools"]["ur_rtde"] and meta["tools"]["opencv"] == cv2.__version__
     assert meta["runs"][0]["stopped"] == "count reached"
     assert [s["controller_time"] for s in meta["samples"]] == [float(r["controller_time"]) for r in rows]
+    assert [s["actual_q_rad"] for s in meta["samples"]] == joints.tolist()
     assert (out / "board.yaml").read_bytes() == scene.board_file.read_bytes()
     assert_readable_session(out, N_GOOD)
 

@@ -6,7 +6,9 @@ thread reads frames continuously and keeps only the newest, so no stale buffered
 is ever used: :meth:`CameraSource.fresh_frame` takes an image from the frames that
 arrive *after* the arm is known to be still. A video file plays at its own frame rate
 against the wall clock, like a live camera, and loops at its end, so a short video can
-stand in for a camera.
+stand in for a camera. ``sim:RIG`` is a simulated camera (:mod:`handeye_cli.capture.sim_camera`):
+it renders the rig's board as seen from the robot's current TCP pose, read over its own
+RTDE connection, for digital-twin runs against a controller emulator or URSim.
 """
 
 from __future__ import annotations
@@ -59,7 +61,7 @@ def parse_camera_source(source: str) -> tuple[str, str | int]:
     Returns
     -------
     (kind, target) with kind ``"device"`` (target an int index), ``"file"`` (an
-    absolute path), ``"url"`` or ``"gstreamer"``.
+    absolute path), ``"url"``, ``"gstreamer"`` or ``"sim"`` (the rig file or folder).
 
     Raises
     ------
@@ -71,6 +73,12 @@ def parse_camera_source(source: str) -> tuple[str, str | int]:
         raise UsageError("--camera is empty: give a device index (0), a video file, a URL or a GStreamer pipeline")
     if text.isdigit():
         return "device", int(text)
+    if text.startswith("sim:"):
+        rig = Path(text[4:]).expanduser()
+        if not text[4:].strip() or not rig.exists():
+            raise UsageError(f"camera source {source!r}: no rig file {text[4:]!r}; give sim:RIG.yaml or "
+                             "sim:SESSION (a folder written by handeye simulate)")
+        return "sim", str(rig.resolve())
     path = Path(text).expanduser()
     if path.is_dir():
         raise UsageError(f"camera source {source} is a folder: give a video file, a device index, a URL or a pipeline")
@@ -95,10 +103,12 @@ class CameraSource:
     at the end of the file.
     """
 
-    def __init__(self, source: str, native: NativeStderr | None = None) -> None:
+    def __init__(self, source: str, native: NativeStderr | None = None, robot_host: str | None = None) -> None:
         self.source = source
         self.kind, self._target = parse_camera_source(source)
         self._native = native
+        self._robot_host = robot_host  # the pose a simulated camera renders from
+        self._demand = threading.Event()  # a simulated camera renders when a frame is wanted
         self._capture: Any = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -127,18 +137,26 @@ class CameraSource:
             The source cannot be opened or delivers no frame.
         """
         mark = self._native.offset() if self._native else 0
-        capture = self._open_capture()
-        if not capture.isOpened():
-            capture.release()
-            raise CameraError(self._open_failure(mark))
+        if self.kind == "sim":
+            from handeye_cli.capture.sim_camera import SimulatedCamera
+
+            if self._robot_host is None:
+                raise UsageError(f"camera source {self.source}: a simulated camera needs the robot (--robot HOST)")
+            self._capture = SimulatedCamera.open(Path(str(self._target)), self._robot_host)
+        else:
+            self._capture = self._open_capture()
+            if not self._capture.isOpened():
+                self._capture.release()
+                self._capture = None
+                raise CameraError(self._open_failure(mark))
+        capture = self._capture
         if self.kind == "file":
             fps = capture.get(cv2.CAP_PROP_FPS)
             self.fps = float(fps) if math.isfinite(fps) and 0.1 <= fps <= 1000.0 else 30.0
             count = capture.get(cv2.CAP_PROP_FRAME_COUNT)
             self.frame_count = int(count) if math.isfinite(count) and count > 0 else None
-        else:
+        elif self.kind != "sim":
             capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)
-        self._capture = capture
         self._thread = threading.Thread(target=self._run, name="handeye-camera", daemon=True)
         self._thread.start()
         with self._cond:
@@ -184,6 +202,8 @@ class CameraSource:
         try:
             if self.kind == "file":
                 self._run_file()
+            elif self.kind == "sim":
+                self._run_sim()
             else:
                 self._run_live()
         except Exception as err:  # noqa: BLE001 - reported to the capture loop, never lost
@@ -232,6 +252,15 @@ class CameraSource:
             self._publish(image, number)
             number += 1
 
+    def _run_sim(self) -> None:
+        """Render a frame whenever one is wanted (and at least every second, for a preview)."""
+        number = 0
+        while not self._stop.is_set():
+            self._publish(self._capture.render(number), number)
+            number += 1
+            self._demand.wait(1.0)
+            self._demand.clear()
+
     def _rewind(self) -> None:
         """Start the video file again (it loops like an endless camera)."""
         self._capture.release()
@@ -270,6 +299,7 @@ class CameraSource:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
                     raise CameraError(f"camera {self.source} delivered no new frame for {timeout_s:g} s")
+                self._demand.set()
                 self._cond.wait(min(remaining, 0.1))
 
     def close(self) -> None:
@@ -285,6 +315,8 @@ class CameraSource:
         size = f"{self.image_size[0]}x{self.image_size[1]}" if self.image_size else "size unknown"
         if self.kind == "file":
             return f"camera {self.source} ({size}, video file played at {self.fps:g} fps, looping)"
+        if self.kind == "sim":
+            return f"camera {self.source} ({size}, simulated: the rig's board seen from the robot's TCP pose)"
         return f"camera {self.source} ({size}, {self.kind})"
 
     def metadata(self) -> dict[str, Any]:

@@ -119,18 +119,18 @@ class CaptureReport:
     error: str | None = None
 
 
-class _Terminated(Exception):
+class Terminated(Exception):
     """SIGTERM arrived: finish like Ctrl-C."""
 
 
 @contextmanager
-def _terminate_as_interrupt() -> Iterator[None]:
+def terminate_as_interrupt() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
     def handler(signum: int, frame: object) -> None:
-        raise _Terminated()
+        raise Terminated()
 
     previous = signal.signal(signal.SIGTERM, handler)
     try:
@@ -139,7 +139,7 @@ def _terminate_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-class _Capturer:
+class Capturer:
     """The capture loop over an open robot, camera and session."""
 
     def __init__(self, settings: CaptureSettings, robot: RobotSource, camera: CameraSource,
@@ -403,8 +403,8 @@ def run_capture(settings: CaptureSettings, echo: Callable[[str], None] = print,
     live_view = None
     if settings.view is not None:  # listens now (a taken port fails here); serves once the session is open
         live_view = LiveView.bind(settings.view, settings.view_allow_remote, interactive=not settings.auto)
-    with NativeStderr() as native, _terminate_as_interrupt():
-        camera = CameraSource(settings.camera_source, native)
+    with NativeStderr() as native, terminate_as_interrupt():
+        camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host)
         robot = RobotSource(settings.robot_host, native)
         writer: SessionWriter | None = None
         try:
@@ -458,7 +458,7 @@ def _capture_with(settings: CaptureSettings, robot: RobotSource, camera: CameraS
              f"{settings.count} samples wanted")
     else:
         echo(f"interactive: Enter captures, u undoes the last sample, q finishes; {settings.count} samples wanted")
-    capturer = _Capturer(settings, robot, camera, writer, echo, live_view)
+    capturer = Capturer(settings, robot, camera, writer, echo, live_view)
     error: str | None = None
     try:
         if settings.auto:
@@ -467,7 +467,7 @@ def _capture_with(settings: CaptureSettings, robot: RobotSource, camera: CameraS
             assert keys is not None
             with keys:
                 stopped = capturer.run_interactive(keys)
-    except (KeyboardInterrupt, _Terminated):
+    except (KeyboardInterrupt, Terminated):
         stopped = "interrupted"
     except RobotConnectionError as err:
         stopped, error = "robot connection lost", str(err)

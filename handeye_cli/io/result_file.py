@@ -141,7 +141,14 @@ def write_result(path: str | os.PathLike[str], result: CalibrationResult) -> Non
     write_yaml(path, result_to_mapping(result), header=header)
 
 
-def _transform(data: dict[str, Any], key: str, expected_name: str, where: str) -> np.ndarray:
+def transform_from_block(data: dict[str, Any], key: str, expected_name: str, where: str) -> np.ndarray:
+    """The 4x4 matrix of the transform block ``data[key]`` named ``expected_name``, checked.
+
+    Raises
+    ------
+    ResultFileError
+        Missing, misnamed, not a rigid transform, or its other keys contradict the matrix.
+    """
     block = data.get(key)
     if not isinstance(block, dict) or "matrix" not in block:
         raise ResultFileError(f"{where}: missing '{key}.matrix'")
@@ -226,8 +233,8 @@ def load_result_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
     if setup not in TRANSFORM_NAMES:
         raise ResultFileError(f"{p}: 'setup' must be eye-in-hand or eye-to-hand, got {setup!r}")
     out = dict(data)
-    out["transform_matrix"] = _transform(data, "transform", TRANSFORM_NAMES[setup], str(p))
-    out["target_matrix"] = _transform(data, "target", TARGET_NAMES[setup], str(p))
+    out["transform_matrix"] = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], str(p))
+    out["target_matrix"] = transform_from_block(data, "target", TARGET_NAMES[setup], str(p))
     out["camera_intrinsics"] = camera_from_mapping(data.get("camera"), f"{p}: camera") if "camera" in data else None
     return out
 

@@ -1,0 +1,159 @@
+"""Rig files: the truth of a virtual rig, for the simulated camera ``--camera sim:RIG``.
+
+A rig is what ``handeye simulate`` draws a session from: a camera (intrinsics with the
+image size), a board, a setup and the true transforms. Its file has the keys of the
+``ground_truth.yaml`` that ``handeye simulate`` writes into every session, so a simulated
+session folder is a rig as it stands::
+
+    setup: eye-in-hand                  # or eye-to-hand
+    transform: {name: cam2gripper, matrix: [[...], ...]}   # eye-to-hand: cam2base
+    target: {name: target2base, matrix: [[...], ...]}      # eye-to-hand: target2gripper
+    camera: {camera_matrix: ..., distortion_coefficients: ..., image_width: ..., image_height: ...}
+    board: board.yaml                   # optional: the board file, relative to the rig file
+    image: {blur_px: 0.6, sensor_noise: 2.0}   # optional: rendering quality
+
+``camera`` may also be the name of a camera file (relative to the rig file). The
+transform blocks are those of the result file (:mod:`handeye_cli.io.result_file`): the
+matrix is the transform, the other keys must agree with it. Everything is read with
+``yaml.safe_load`` and checked; a bad rig is a one-line :class:`RigFileError`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli.core.board import Board
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import DataError
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.io.yamlio import load_yaml_mapping
+
+Array = NDArray[np.float64]
+
+#: The file a session folder's rig is read from.
+SESSION_RIG_FILE = "ground_truth.yaml"
+#: Rendering quality when the rig does not say (that of ``handeye simulate``'s default).
+DEFAULT_BLUR_PX = 0.6
+DEFAULT_SENSOR_NOISE = 2.0
+
+
+class RigFileError(DataError):
+    """A rig file is missing, malformed or inconsistent (exit status 1)."""
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A virtual rig.
+
+    Attributes
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
+    board : the target.
+    camera : intrinsics, with the image size.
+    hand_eye : (4, 4) the true answer: cam2gripper (eye-in-hand) or cam2base (eye-to-hand), metres.
+    target : (4, 4) the board's pose: target2base (eye-in-hand) or target2gripper (eye-to-hand), metres.
+    blur_px : 1-sigma optical blur of the rendered images, pixels.
+    sensor_noise : 1-sigma sensor noise of the rendered images, grey levels.
+    path : the file it was read from.
+    """
+
+    setup: str
+    board: Board
+    camera: CameraIntrinsics
+    hand_eye: Array
+    target: Array
+    blur_px: float
+    sensor_noise: float
+    path: Path
+
+    def target2cam(self, gripper2base: Array) -> Array:
+        """(4, 4) the board in the camera frame with the TCP at ``gripper2base`` (4, 4), metres."""
+        if self.setup == "eye-in-hand":
+            # target2cam = cam2gripper^-1 @ gripper2base^-1 @ target2base
+            return np.linalg.inv(self.hand_eye) @ np.linalg.inv(gripper2base) @ self.target
+        # eye-to-hand: target2cam = cam2base^-1 @ gripper2base @ target2gripper
+        return np.linalg.inv(self.hand_eye) @ gripper2base @ self.target
+
+
+def _relative_file(value: Any, key: str, base: Path, where: str) -> Path:
+    if not isinstance(value, str) or not value.strip():
+        raise RigFileError(f"{where}: '{key}' must be a file name, got {str(value)[:40]!r}")
+    path = (base / value).resolve()
+    if not path.is_relative_to(base.resolve()):
+        raise RigFileError(f"{where}: the {key} file {value} is not in {base}: rig files name files beside them")
+    if not path.is_file():
+        raise RigFileError(f"{where}: the {key} file {value} is not in {base}")
+    return path
+
+
+def _quality(data: Any, where: str) -> tuple[float, float]:
+    if data is None:
+        return DEFAULT_BLUR_PX, DEFAULT_SENSOR_NOISE
+    if not isinstance(data, dict):
+        raise RigFileError(f"{where}: 'image' must be a mapping with blur_px and sensor_noise")
+    values = []
+    for key, default, high in (("blur_px", DEFAULT_BLUR_PX, 50.0), ("sensor_noise", DEFAULT_SENSOR_NOISE, 255.0)):
+        value = data.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                math.isfinite(value) and 0 <= value <= high):
+            raise RigFileError(f"{where}: image.{key} must be a number in [0, {high:g}], got {str(value)[:40]!r}")
+        values.append(float(value))
+    return values[0], values[1]
+
+
+def load_rig(path: str | os.PathLike[str]) -> Rig:
+    """Read a rig file, or the ``ground_truth.yaml`` of a simulated session folder.
+
+    Raises
+    ------
+    RigFileError
+        No such file, not a rig, a bad transform, camera or board (naming the file and key).
+    """
+    from handeye_cli.io.board_file import load_board  # loads OpenCV: not when this module is imported
+    from handeye_cli.io.camera_file import camera_from_mapping, load_camera
+    from handeye_cli.io.result_file import transform_from_block
+
+    p = Path(path)
+    if p.is_dir():
+        if not (p / SESSION_RIG_FILE).is_file():
+            raise RigFileError(
+                f"{p} has no {SESSION_RIG_FILE}: give a rig file or a session written by handeye simulate"
+            )
+        p = p / SESSION_RIG_FILE
+    if not p.is_file():
+        raise RigFileError(f"rig file {p} does not exist: give a rig file or a session written by handeye simulate")
+    data = load_yaml_mapping(p, "rig", RigFileError)
+    where = str(p)
+    setup = data.get("setup")
+    if setup not in TRANSFORM_NAMES:
+        raise RigFileError(f"{where}: 'setup' must be eye-in-hand or eye-to-hand, got {str(setup)[:40]!r}")
+    try:
+        hand_eye = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], where)
+        target = transform_from_block(data, "target", TARGET_NAMES[setup], where)
+    except DataError as err:
+        raise RigFileError(str(err)) from err
+    camera_value = data.get("camera")
+    try:
+        if isinstance(camera_value, str):
+            camera = load_camera(_relative_file(camera_value, "camera", p.parent, where))
+        else:
+            camera = camera_from_mapping(camera_value, f"{where}: camera")
+        board = load_board(_relative_file(data.get("board", "board.yaml"), "board", p.parent, where))
+    except RigFileError:
+        raise
+    except DataError as err:
+        raise RigFileError(f"{where}: {err}") from err
+    if camera.image_size is None:
+        raise RigFileError(f"{where}: the camera has no image size: add image_width and image_height")
+    blur_px, sensor_noise = _quality(data.get("image"), where)
+    return Rig(str(setup), board, camera, hand_eye, target, blur_px, sensor_noise, p)
+
+
+__all__ = ["Rig", "RigFileError", "load_rig"]

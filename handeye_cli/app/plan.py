@@ -79,8 +79,10 @@ POSE = "X,Y,Z,RX,RY,RZ"
 
 @click.command()
 @click.option("--setup", type=click.Choice(SETUPS), default="eye-in-hand", show_default=True)
-@click.option("--start-pose", required=True, metavar=POSE, callback=_pose,
+@click.option("--start-pose", metavar=POSE, callback=_pose,
               help="The TCP pose now (gripper2base, as the UR reports it): metres, rotation vector in radians.")
+@click.option("--robot", "robot_host", metavar="HOST",
+              help="Read the start pose from the UR controller at HOST (RTDE) instead of --start-pose.")
 @click.option("--board", "board_file", required=True, type=click.Path(path_type=Path), help="Board file.")
 @click.option("--camera", "camera_file", required=True, type=click.Path(path_type=Path),
               help="Camera file (with the image size).")
@@ -125,7 +127,8 @@ POSE = "X,Y,Z,RX,RY,RZ"
               help="Seconds the program holds still at each station (more than capture's --settle).")
 @handle_errors
 def plan(
-    setup: str, start_pose: np.ndarray, board_file: Path, camera_file: Path, cam2gripper: np.ndarray | None,
+    setup: str, start_pose: np.ndarray | None, robot_host: str | None, board_file: Path, camera_file: Path,
+    cam2gripper: np.ndarray | None,
     cam2base: np.ndarray | None, target2base: np.ndarray | None, target2gripper: np.ndarray | None,
     image: Path | None, stations: int, out: Path, max_travel_mm: float, max_rotation_deg: float,
     workspace_m: tuple[float, float, float, float, float, float] | None, max_tilt_deg: float,
@@ -135,10 +138,11 @@ def plan(
 ) -> None:
     """Plan the robot stations of a calibration for the lowest predicted error, before moving.
 
-    From the TCP's start pose and two of: the rough answer (--cam2gripper or --cam2base),
-    the board pose (--target2base or --target2gripper) and an image taken at the start
-    pose (--image), draws stations that meet the constraints, picks the N whose predicted
-    1-sigma of the answer is lowest, and writes them to plan.yaml with that prediction.
+    From the TCP's start pose (--start-pose, or read from the robot with --robot) and two
+    of: the rough answer (--cam2gripper or --cam2base), the board pose (--target2base or
+    --target2gripper) and an image taken at the start pose (--image), draws stations
+    that meet the constraints, picks the N whose predicted 1-sigma of the answer is
+    lowest, and writes them to plan.yaml with that prediction.
     Poses are X,Y,Z,RX,RY,RZ: metres and a rotation vector in radians (UR's format;
     p[...] is accepted too).
 
@@ -149,6 +153,13 @@ def plan(
     from handeye_cli.core.plan import PlanNoise
     from handeye_cli.pipeline.plan import PlanRequest, plan_capture
 
+    if (start_pose is None) == (robot_host is None):
+        raise UsageError("give the TCP's start pose: --start-pose X,Y,Z,RX,RY,RZ or --robot HOST (not both)")
+    if robot_host is not None:
+        from handeye_cli.capture.robot import read_tcp_pose
+
+        start_pose = read_tcp_pose(robot_host)
+        click.echo(f"start pose read from {robot_host}: " + ",".join(f"{v:.6f}" for v in start_pose))
     x_pose, t_pose = _for_setup(setup, {"cam2gripper": cam2gripper, "cam2base": cam2base},
                                 {"target2base": target2base, "target2gripper": target2gripper})
     outcome = plan_capture(PlanRequest(

@@ -354,3 +354,26 @@ class RobotSource:
 
     def describe(self) -> str:
         return f"robot {self.host} (controller {self.controller_version or 'version unknown'})"
+
+
+def read_tcp_pose(host: str) -> Array:
+    """The TCP pose (gripper2base, ``actual_TCP_pose``: metres, rotation vector radians) the controller reports now.
+
+    Raises
+    ------
+    MissingExtraError, RobotConnectionError
+        As :meth:`RobotSource.open`; also when the arm is moving or stopped (the pose is no start pose then).
+    """
+    with NativeStderr() as native:
+        robot = RobotSource(host, native)
+        robot.open()
+        try:
+            state = robot.read()
+        finally:
+            robot.close()
+    blocker = state.blocker()
+    if blocker is not None or state.moving:
+        raise RobotConnectionError(
+            f"the robot at {host} is " + (blocker or "moving") + ": plan from a still, enabled arm"
+        )
+    return state.tcp_pose.copy()

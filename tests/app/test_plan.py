@@ -5,6 +5,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -83,6 +84,8 @@ def test_plan_accepts_urscript_pose_literals_and_the_eye_to_hand_options(tmp_pat
     ({"--distance-m": "0.9,0.3"}, 2, "0 < MIN < MAX"),
     ({"--workspace-m": "1,1,1,0,0,0"}, 2, "each MIN below its MAX"),
     ({"--board": "missing.yaml"}, 1, "missing.yaml"),
+    ({"--start-pose": None}, 2, "give the TCP's start pose: --start-pose X,Y,Z,RX,RY,RZ or --robot HOST"),
+    ({"--robot": "127.0.0.1"}, 2, "(not both)"),
 ])
 def test_bad_input_is_one_line_with_the_right_exit_status(cell, tmp_path, change, code, message):
     folder, args = cell
@@ -128,3 +131,29 @@ def test_plan_help_loads_no_opencv():
             "import sys\nprint('cv2' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip().splitlines()[-1] == "False"
+
+
+@pytest.mark.slow
+def test_the_start_pose_is_read_from_the_robot(cell, tmp_path):
+    """--robot HOST: the start pose is the TCP pose the controller reports (the RTDE emulator, real ur_rtde)."""
+    pytest.importorskip("rtde_receive")
+    from tests.support.emulator_process import free_loopback_host, running_emulator
+
+    folder, args = cell
+    opts = dict(zip(args[::2], args[1::2]))
+    start = [float(v) for v in opts.pop("--start-pose").split(",")]
+    flat = [x for kv in opts.items() for x in kv]
+    host = free_loopback_host()
+    with running_emulator({"stations": [{"pose": start, "dwell_s": 60}]}, host):
+        res = run("plan", *flat, "--robot", host, "--stations", "4", "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == 0, res.output + res.stderr
+    assert f"start pose read from {host}: " in res.output
+    data = yaml.safe_load((tmp_path / "plan.yaml").read_text())
+    np.testing.assert_allclose(data["start"]["tcp_pose"], start, rtol=0, atol=1e-12)
+    with running_emulator({"move_s": 10, "stations": [{"pose": start, "dwell_s": 0.1},
+                                                      {"pose": [0.3, 0.1, 0.4, 0, 3.1, 0], "dwell_s": 1}]}, host,
+                          clock_origin="launch"):
+        time.sleep(3.0)  # in the middle of the 10 s move
+        res = run("plan", *flat, "--robot", host, "-o", tmp_path / "moving.yaml")
+    assert res.exit_code == 1 and "is moving: plan from a still, enabled arm" in one_line_error(res)
+    assert not (tmp_path / "moving.yaml").exists()

@@ -72,7 +72,8 @@ def test_sessions_without_joint_columns_resume_and_gain_them(tmp_path, board_fil
     resumed.add(PNG, np.array([0.2, 0.0, 0.3, 0.0, 3.1, 0.0]), 1001.0, None, 54, None, np.arange(6.0))
     resumed.close()
     rows = (out / "robot.csv").read_text().splitlines()
-    assert rows[0].endswith(JOINTS_HEADER) and rows[1].endswith(",,,,,,") and rows[2].endswith(",0.0,1.0,2.0,3.0,4.0,5.0")
+    assert rows[0].endswith(JOINTS_HEADER) and rows[1].endswith(",,,,,,")
+    assert rows[2].endswith(",0.0,1.0,2.0,3.0,4.0,5.0")
     (out / "robot.csv").write_text((out / "robot.csv").read_text().replace(",0.0,1.0,2.0,", ",0.0,nan,2.0,"))
     with pytest.raises(SessionError, match="joint angles .* are not 6 finite numbers"):
         SessionWriter.resume(out, None, None)

@@ -13,6 +13,14 @@ Example
         receiver = rtde_receive.RTDEReceiveInterface(host, 125.0, ["timestamp"])
         ...
         receiver.disconnect()
+
+Control mode (the dashboard and script servers listen on the same host, so
+:func:`free_loopback_host` checks ports 29999 and 30003 too)::
+
+    with running_emulator({"control": {"auto_unlock_s": 2.0}}, host, time_scale=4.0):
+        control = rtde_control.RTDEControlInterface(host)
+        control.moveJ([0.0, -1.56, 2.06, -2.07, -1.57, 0.0], 1.0, 2.0)
+        control.disconnect()
 """
 
 from __future__ import annotations
@@ -27,13 +35,16 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 EMULATOR_SCRIPT = Path(__file__).with_name("rtde_emulator.py")
 RTDE_PORT = 30004
+#: the dashboard and script servers of control mode (fixed: ur_rtde's control interface
+#: always connects to these)
+DASHBOARD_PORT, SCRIPT_PORT = 29999, 30003
 
 
 class EmulatorStartError(RuntimeError):
@@ -109,7 +120,9 @@ def running_emulator(trajectory: Mapping[str, object], host: str, *,
     Parameters
     ----------
     trajectory : mapping
-        Trajectory description (see ``rtde_emulator``), written to a JSON file.
+        Trajectory description (see ``rtde_emulator``): stations to replay, or a
+        ``"control"`` object for an arm driven by ``rtde_control.RTDEControlInterface``;
+        written to a JSON file.
     host : str
         Loopback address, e.g. from :func:`free_loopback_host`.
     ready_timeout_s : float
@@ -191,29 +204,37 @@ def running_emulator(trajectory: Mapping[str, object], host: str, *,
             shutil.rmtree(directory, ignore_errors=True)
 
 
+def _port_free(host: str, port: int) -> bool:
+    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    try:
+        probe.bind((host, port))
+    except OSError:
+        return False
+    finally:
+        probe.close()
+    return True
+
+
 def free_loopback_host(port: int = RTDE_PORT, first: int = 2, last: int = 254,
-                       rng: random.Random | None = None) -> str:
-    """Pick an address 127.0.0.N whose ``port`` nobody listens on or lingers on.
+                       rng: random.Random | None = None,
+                       extra_ports: Sequence[int] = (DASHBOARD_PORT, SCRIPT_PORT)) -> str:
+    """Pick an address 127.0.0.N where nobody listens on or lingers on ``port`` and ``extra_ports``.
 
     Tries N in ``first..last`` starting at a random offset, so concurrent test runs
     rarely collide. Binding without SO_REUSEADDR also skips addresses with
-    connections still in TIME_WAIT.
+    connections still in TIME_WAIT. ``extra_ports`` defaults to the dashboard (29999)
+    and script (30003) ports the emulator's control mode listens on as well.
 
     Raises
     ------
     RuntimeError
         If every address in the range is taken.
     """
+    ports = [port, *extra_ports]
     numbers = list(range(first, last + 1))
     offset = (rng or random.Random()).randrange(len(numbers))
     for number in numbers[offset:] + numbers[:offset]:
         host = f"127.0.0.{number}"
-        probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        try:
-            probe.bind((host, port))
-        except OSError:
-            continue
-        finally:
-            probe.close()
-        return host
-    raise RuntimeError(f"no free loopback address 127.0.0.{first}..{last} for port {port}")
+        if all(_port_free(host, p) for p in ports):
+            return host
+    raise RuntimeError(f"no free loopback address 127.0.0.{first}..{last} for ports {ports}")

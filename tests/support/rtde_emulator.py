@@ -3,7 +3,11 @@
 Standard library only, so the script runs with any Python >= 3.10 and can be imported
 by tests without numpy. It listens on ``HOST:30004`` and speaks enough of RTDE
 protocol version 2 for ``ur_rtde`` 1.6.5 (``rtde_receive.RTDEReceiveInterface`` and
-``rtde_io.RTDEIOInterface``) while the TCP replays a scripted trajectory.
+``rtde_io.RTDEIOInterface``) while the TCP replays a scripted trajectory. In control
+mode (a ``"control"`` object in the trajectory file, see below) it also serves the
+dashboard (``HOST:29999``) and the script server (``HOST:30003``), so that
+``rtde_control.RTDEControlInterface`` connects, uploads its control script and drives
+an emulated UR5e (``controller.py``, kinematics in ``ur_kinematics.py``).
 
 Run it as a separate process (the ``ur_rtde`` constructors hold the GIL, so an
 emulator thread inside the test process would deadlock)::
@@ -75,7 +79,87 @@ ur_rtde notices after its 2.5 s read deadline). ``--refuse-start`` answers START
 "not accepted"; ur_rtde's receive constructor then returns after its 2.5 s deadline with
 ``isConnected()`` False. Setup requests are answered as a controller does: ``NOT_FOUND``
 for unknown names (recipe id 0, ur_rtde raises RuntimeError) and ``IN_USE`` for input
-fields another connection owns (released when it closes).
+fields another connection owns (released when it closes). Dying applies to the
+dashboard and script connections of control mode too.
+
+Control mode
+------------
+::
+
+    {
+      "start_time_s": 1000.0,                 # as above
+      "outputs": {"payload": 1.2},            # as above, minus what the arm drives
+      "control": {
+        "start_q": [q1, q2, q3, q4, q5, q6],  # rad; default controller.DEFAULT_START_Q: tool
+                                              # pointing down, TCP about (-0.448, -0.133, 0.300) m
+        "tcp_offset": [x, y, z, rx, ry, rz],  # TCP in the flange frame (tcp2flange), UR pose;
+                                              # default zeros (the flange)
+        "safety_box": {"min": [x, y, z], "max": [x, y, z]},   # TCP position limits, base
+                                              # frame, metres; default none. The TCP at start_q
+                                              # must be inside.
+        "protective_stop_on_move": [2, 5],    # 1-based numbers of the motion commands (moveJ,
+                                              # moveJ_IK, moveL, moveL_FK, counted over the
+                                              # emulator's life) that a protective stop halts
+                                              # halfway through their planned duration
+        "auto_unlock_s": 2.0                  # controller seconds after a protective stop at
+                                              # which it clears by itself (default: never)
+      }
+    }
+
+``stations`` must then be absent or empty, ``move_s`` and ``profile`` are errors, and
+so are unknown keys. The arm is a UR5e (DH parameters in ``ur_kinematics``) that only
+moves on commands from ``RTDEControlInterface``; the motion model, the command
+handshake and the protective stops are described in ``controller.py``. Per server:
+
+* Dashboard server (29999): greets with ``Connected: Universal Robots Dashboard
+  Server``; one reply line per command line. ``PolyscopeVersion`` ->
+  ``URSoftware <--controller-version> (Sep 05 2022)``, ``get serial number`` ->
+  digits, ``is in remote control`` -> ``true``, ``stop`` -> ``Stopped`` (ends the
+  program: runtime STOPPED), ``unlock protective stop`` -> ``Protective stop
+  releasing`` (clears a protective stop; the program stays PAUSED), ``programState``
+  -> ``PLAYING rtde_control`` / ``PAUSED ...`` / ``STOPPED <unnamed>``, ``robotmode``
+  -> ``Robotmode: RUNNING``, ``safetystatus`` / ``safetymode`` -> ``Safetystatus:
+  NORMAL`` or ``PROTECTIVE_STOP``, ``running`` -> ``Program running: true``,
+  ``close safety popup``, ``close popup``, ``popup``, ``power on``, ``power off``,
+  ``brake release``, ``get robot model`` (``UR5``), ``get loaded program``,
+  ``addToLog``, ``restart safety`` -> a plausible acknowledgement; ``play`` and
+  ``pause`` -> ``Failed to execute: ...`` (no program is ever loaded); ``quit`` ->
+  ``Disconnected`` and the connection closes; anything else -> ``could not
+  understand: '<line>'``.
+* Script server (30003): never answers. A program ``def name(): ... end`` (the
+  top-level ``end`` at column 0) runs once its last line has arrived and replaces a
+  running or paused one. ur_rtde's control script (recognised by its ``rtde_cmd()``;
+  its register offsets, 0 or 24, are read from the injected ``reg_offset_int`` and
+  ``reg_offset_float``) starts at once: runtime_state PLAYING, ``output_int_register_0``
+  1 (ready), the async progress register reset. Any other program, or a statement
+  outside ``def``, stops the running program and ends at once; of its code only the
+  ``write_output_integer_register(n, v)`` calls take effect (so that
+  ``sendCustomScriptFunction``, which waits for the 2 its wrapper writes, returns).
+  ``sec`` programs are logged and ignored. ``disconnect()`` of the client leaves the program running, so a
+  second ``RTDEControlInterface`` takes the stop-and-re-upload path.
+* RTDE (30004): as above; every client, the control interface's and any
+  ``RTDEReceiveInterface``, sees the arm: ``actual_q``/``target_q``,
+  ``actual_qd``/``target_qd``, ``actual_TCP_pose``/``target_TCP_pose`` (FK with the
+  active TCP), ``actual_TCP_speed``/``target_TCP_speed`` (exact derivative, same units
+  as above), ``tcp_offset``, ``robot_mode`` 7, ``safety_mode`` 1 or 3,
+  ``runtime_state`` (1 STOPPED before a script runs or after it ended, 2 PLAYING, 4
+  PAUSED after a protective stop), ``safety_status_bits`` and ``robot_status_bits``
+  derived from them, and the registers the script writes (``output_int_register_0..2``
+  and ``output_double_register_0..5``, plus the offset).
+
+Behaviour of the ur_rtde 1.6.5 client worth knowing, reproduced here because the
+control script does it: ``getForwardKinematics(q)`` without ``tcp_offset`` sends only
+``q`` (input registers 0..5) but the script's command 44 reads the TCP from registers
+6..11, which still hold whatever an earlier command left there (``qnear`` of the last
+``getInverseKinematics``, zeros at first: then it returns the flange pose). Pass
+``tcp_offset`` explicitly, or call ``getForwardKinematics()`` for the current pose.
+And ``getForwardKinematics(q, tcp_offset)`` sends q and the TCP, 12 doubles, as
+input recipe 6, which holds 6: the emulator ignores the package, as it does every data
+package whose size does not match its recipe, so the call blocks until ur_rtde's
+300 s execution timeout. ``getInverseKinematics`` without a solution is a script
+runtime error on a controller:
+the program stops, the call returns ``[]`` and every later command returns False until
+``reuploadScript()``; ask ``getInverseKinematicsHasSolution`` first.
 """
 
 from __future__ import annotations
@@ -93,6 +177,11 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
+try:
+    from . import controller as ctl
+except ImportError:  # run as a script: tests/support is on sys.path
+    import controller as ctl  # type: ignore[no-redef]
+
 # --------------------------------------------------------------------------------------
 # Protocol constants
 # --------------------------------------------------------------------------------------
@@ -109,7 +198,11 @@ RTDE_CONTROL_PACKAGE_PAUSE = 80  # 'P'
 SUPPORTED_PROTOCOL_VERSION = 2
 HEADER = struct.Struct(">HB")  # package size (header included), package type
 DEFAULT_PORT = 30004
+DASHBOARD_PORT = 29999  # control mode: the dashboard server
+SCRIPT_PORT = 30003  # control mode: the script server (secondary client interface)
 DEFAULT_CONTROLLER_VERSION = "5.11.6.0"
+SERIAL_NUMBER = "20235500001"  # dashboard "get serial number"
+INTERPRETER_INTERVAL_S = 0.004  # wall-clock interval at which control mode advances the arm
 
 # struct format of every RTDE field type (all big-endian)
 TYPE_FORMATS = {
@@ -454,7 +547,8 @@ class MotionState:
     station: int | None
 
 
-_TOP_KEYS = {"stations", "move_s", "start_time_s", "profile", "outputs"}
+_TOP_KEYS = {"stations", "move_s", "start_time_s", "profile", "outputs", "control"}
+_CONTROL_TOP_KEYS = {"stations", "start_time_s", "outputs", "control"}
 _STATION_KEYS = {"pose", "dwell_s", "move_s", "q", "robot_mode", "safety_mode",
                  "runtime_state", "safety_status_bits", "robot_status_bits", "label"}
 
@@ -509,6 +603,20 @@ _INT_RANGES = {"UINT8": (0, 2**8 - 1), "UINT32": (0, 2**32 - 1), "UINT64": (0, 2
                "INT32": (-(2**31), 2**31 - 1)}
 
 
+def _check_outputs(outputs_data: object, driven: frozenset[str], driven_by: str) -> dict[str, object]:
+    """Validate the ``outputs`` constants; names in ``driven`` are refused."""
+    if not isinstance(outputs_data, Mapping):
+        raise TrajectoryError(f"outputs: expected an object, got {outputs_data!r}")
+    outputs: dict[str, object] = {}
+    for name, value in outputs_data.items():
+        if name not in OUTPUT_TYPES:
+            raise TrajectoryError(f"outputs: {name!r} is not an RTDE output field")
+        if name in driven:
+            raise TrajectoryError(f"outputs: {name!r} is {driven_by}")
+        outputs[name] = _check_output_value(name, value, f"outputs.{name}")
+    return outputs
+
+
 class Trajectory:
     """A scripted TCP trajectory: dwell at stations, move between them.
 
@@ -556,6 +664,10 @@ class Trajectory:
         if unknown:
             raise TrajectoryError(
                 f"trajectory: unknown keys {sorted(unknown)}; allowed: {sorted(_TOP_KEYS)}")
+        if "control" in data:
+            raise TrajectoryError(
+                "control: a commanded arm is not a scripted trajectory; load it with "
+                "scenario_from_dict() or load_trajectory()")
         stations_data = data.get("stations")
         if not isinstance(stations_data, list) or not stations_data:
             raise TrajectoryError(
@@ -563,17 +675,8 @@ class Trajectory:
         move_s = _check_number(data.get("move_s", 1.0), "move_s", positive=True)
         start_time_s = _check_number(data.get("start_time_s", 1000.0), "start_time_s", minimum=0.0)
         profile = data.get("profile", "cubic")
-        outputs_data = data.get("outputs", {})
-        if not isinstance(outputs_data, Mapping):
-            raise TrajectoryError(f"outputs: expected an object, got {outputs_data!r}")
-        outputs: dict[str, object] = {}
-        for name, value in outputs_data.items():
-            if name not in OUTPUT_TYPES:
-                raise TrajectoryError(f"outputs: {name!r} is not an RTDE output field")
-            if name in _TRAJECTORY_OUTPUTS:
-                raise TrajectoryError(
-                    f"outputs: {name!r} is driven by the stations; set it per station instead")
-            outputs[name] = _check_output_value(name, value, f"outputs.{name}")
+        outputs = _check_outputs(data.get("outputs", {}), _TRAJECTORY_OUTPUTS,
+                                 "driven by the stations; set it per station instead")
         with_q = sum(1 for s in stations_data if isinstance(s, Mapping) and "q" in s)
         if with_q not in (0, len(stations_data)):
             raise TrajectoryError(
@@ -686,8 +789,71 @@ class Trajectory:
         return tuple((b - a) / (2.0 * h) for a, b in zip(before, after))
 
 
-def load_trajectory(path: str) -> Trajectory:
-    """Read and validate a trajectory JSON file.
+# Outputs the controlled arm and its control script drive (registers with offset 0 or 24)
+_CONTROL_OUTPUTS = _TRAJECTORY_OUTPUTS | {"tcp_offset"} | frozenset(
+    [f"output_int_register_{offset + i}" for offset in (0, 24) for i in range(3)]
+    + [f"output_double_register_{offset + i}" for offset in (0, 24) for i in range(6)])
+
+
+@dataclass(frozen=True)
+class ControlScenario:
+    """A trajectory file with a ``control`` object: the arm moves on ur_rtde commands.
+
+    Attributes
+    ----------
+    config : controller.ControlConfig
+        Start joints, TCP, safety box, planned protective stops.
+    start_time_s : float
+        Controller time when the clock starts.
+    outputs : dict
+        Constant outputs (fields the arm does not drive).
+    """
+
+    config: ctl.ControlConfig
+    start_time_s: float
+    outputs: Mapping[str, object]
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, object]) -> ControlScenario:
+        """Validate a decoded trajectory file that holds a ``control`` object.
+
+        Raises
+        ------
+        TrajectoryError
+            With the offending key and what was expected.
+        """
+        unknown = set(data) - _CONTROL_TOP_KEYS
+        if unknown:
+            station_only = sorted(unknown & {"move_s", "profile"})
+            if station_only:
+                raise TrajectoryError(
+                    f"{station_only[0]}: only for stations; with 'control' the moves come from "
+                    "RTDEControlInterface commands")
+            raise TrajectoryError(
+                f"trajectory: unknown keys {sorted(unknown)}; allowed with 'control': "
+                f"{sorted(_CONTROL_TOP_KEYS)}")
+        if data.get("stations", []) != []:
+            raise TrajectoryError(
+                "stations: expected none (absent or []) with 'control': the arm moves on commands")
+        try:
+            config = ctl.ControlConfig.from_dict(data["control"])
+        except ctl.ControlConfigError as err:
+            raise TrajectoryError(str(err)) from err
+        start_time_s = _check_number(data.get("start_time_s", 1000.0), "start_time_s", minimum=0.0)
+        outputs = _check_outputs(data.get("outputs", {}), _CONTROL_OUTPUTS,
+                                 "driven by the controlled arm or its control script")
+        return cls(config, start_time_s, outputs)
+
+
+def scenario_from_dict(data: object) -> Trajectory | ControlScenario:
+    """A :class:`ControlScenario` if ``data`` holds ``control``, else a :class:`Trajectory`."""
+    if isinstance(data, Mapping) and "control" in data:
+        return ControlScenario.from_dict(data)
+    return Trajectory.from_dict(data)  # type: ignore[arg-type]
+
+
+def load_trajectory(path: str) -> Trajectory | ControlScenario:
+    """Read and validate a trajectory JSON file (stations or control mode).
 
     Raises
     ------
@@ -702,7 +868,7 @@ def load_trajectory(path: str) -> Trajectory:
     except json.JSONDecodeError as err:
         raise TrajectoryError(f"{path}:{err.lineno}: not valid JSON: {err.msg}") from err
     try:
-        return Trajectory.from_dict(data)
+        return scenario_from_dict(data)
     except TrajectoryError as err:
         raise TrajectoryError(f"{path}: {err}") from err
 
@@ -737,6 +903,18 @@ _CONSTANT_OUTPUTS: dict[str, object] = {
     "joint_mode": (JOINT_MODE_RUNNING,) * 6,
     "elbow_position": (0.0, 0.0, 0.4),
     "tool_temperature": 30.0,
+}
+
+# control mode: outputs from the arm's kinematics, and the attribute that holds each
+_KINEMATIC_OUTPUTS = {
+    "actual_q": "q", "target_q": "q", "actual_qd": "qd", "target_qd": "qd",
+    "actual_TCP_pose": "tcp2base", "target_TCP_pose": "tcp2base",
+    "actual_TCP_speed": "tcp_speed", "target_TCP_speed": "tcp_speed",
+}
+_KINEMATIC_NAMES = frozenset(_KINEMATIC_OUTPUTS)
+_OUTPUT_REGISTERS = {
+    **{f"output_int_register_{i}": ("int", i) for i in range(48)},
+    **{f"output_double_register_{i}": ("double", i) for i in range(48)},
 }
 
 
@@ -793,14 +971,15 @@ class _InputRecipe:
 
 
 class Emulator:
-    """The emulated controller: a listening socket and one thread per client.
+    """The emulated controller: listening sockets and one thread per client.
 
     Parameters
     ----------
     host, port : str, int
-        Address to listen on.
-    trajectory : Trajectory
-        What the TCP does.
+        Address to listen on (RTDE). In control mode the dashboard and script
+        servers listen on the same host, ports 29999 and 30003.
+    trajectory : Trajectory or ControlScenario
+        What the TCP does: a scripted trajectory, or an arm driven by commands.
     settings : ControllerSettings
         Reported version, control period and maximum output frequency.
     time_scale : float
@@ -820,7 +999,8 @@ class Emulator:
         Log more protocol events.
     """
 
-    def __init__(self, host: str, port: int, trajectory: Trajectory, settings: ControllerSettings,
+    def __init__(self, host: str, port: int, trajectory: Trajectory | ControlScenario,
+                 settings: ControllerSettings,
                  *, time_scale: float = 1.0, clock_origin: str = "start", at_end: str = "hold",
                  die_after_s: float | None = None, die_mode: str = "close",
                  refuse_start: bool = False, verbose: bool = False) -> None:
@@ -842,8 +1022,12 @@ class Emulator:
         self._first_start_wall: float | None = None
         self._input_owners: dict[str, int] = {}
         self._input_values: dict[str, object] = {}
-        self._sessions: list[_Session] = []
+        self._sessions: list[_Connection] = []
         self._next_session_id = 1
+        self.arm: ctl.ControlledArm | None = None
+        if isinstance(trajectory, ControlScenario):
+            self.arm = ctl.ControlledArm(trajectory.config, trajectory.start_time_s,
+                                         settings.period_s, lambda message: _log(f"[arm] {message}"))
 
     # -- shared state ------------------------------------------------------------------
 
@@ -887,12 +1071,24 @@ class Emulator:
                 del self._input_owners[name]
 
     def store_inputs(self, values: Mapping[str, object]) -> None:
-        """Remember input values; outputs with the same name report them."""
+        """Remember input values; outputs with the same name report them.
+
+        In control mode the arm's script sees them from the next control cycle on.
+        """
         with self._lock:
             self._input_values.update(values)
+        if self.arm is not None:
+            self.arm.write_inputs(values, self.controller_time(time.monotonic()))
+
+    def now(self) -> float:
+        """Controller time now."""
+        return self.controller_time(time.monotonic())
 
     def outputs_at(self, controller_time: float, names: Sequence[str]) -> list[object]:
         """Values of output fields at a controller time, in the order of ``names``."""
+        if self.arm is not None:
+            return self._control_outputs_at(controller_time, names)
+        assert isinstance(self.trajectory, Trajectory)
         tau = controller_time - self.trajectory.start_time_s
         state = self.trajectory.state_at(tau)
         speed = None
@@ -930,56 +1126,129 @@ class Emulator:
             values.append(value)
         return values
 
+    def _control_outputs_at(self, controller_time: float, names: Sequence[str]) -> list[object]:
+        arm = self.arm
+        assert arm is not None
+        status = arm.status_at(controller_time)
+        kinematics = None if _KINEMATIC_NAMES.isdisjoint(names) else arm.kinematics_at(controller_time)
+        constants = self.trajectory.outputs
+        values: list[object] = []
+        for name in names:
+            register = _OUTPUT_REGISTERS.get(name)
+            if register is not None:
+                kind, index = register
+                written = status.output_int if kind == "int" else status.output_double
+                if index in written:
+                    value: object = written[index]
+                else:
+                    value = constants.get(name, zero_value(OUTPUT_TYPES[name]))
+            elif name == "timestamp":
+                value = controller_time
+            elif kinematics is not None and name in _KINEMATIC_NAMES:
+                value = getattr(kinematics, _KINEMATIC_OUTPUTS[name])
+            elif name == "robot_mode":
+                value = ROBOT_MODE_RUNNING
+            elif name in ("safety_mode", "safety_status"):
+                value = status.safety_mode
+            elif name == "safety_status_bits":
+                value = safety_status_bits_from_mode(status.safety_mode)
+            elif name == "robot_status_bits":
+                value = robot_status_bits_from_modes(ROBOT_MODE_RUNNING, status.runtime_state)
+            elif name == "runtime_state":
+                value = status.runtime_state
+            elif name == "tcp_offset":
+                value = status.tcp_offset
+            elif name in constants:
+                value = constants[name]
+            elif name.startswith("input_"):
+                with self._lock:
+                    value = self._input_values.get(name, zero_value(OUTPUT_TYPES[name]))
+            else:
+                value = _CONSTANT_OUTPUTS.get(name, zero_value(OUTPUT_TYPES[name]))
+            values.append(value)
+        return values
+
     # -- main loop ---------------------------------------------------------------------
 
-    def serve(self) -> int:
-        """Listen, print READY, accept clients until stopped; return the exit status."""
+    def _listen(self, port: int) -> socket.socket | None:
         listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
-            listener.bind((self.host, self.port))
+            listener.bind((self.host, port))
         except OSError as err:
-            _log(f"cannot listen on {self.host}:{self.port}: {err}")
+            _log(f"cannot listen on {self.host}:{port}: {err}")
             listener.close()
-            return 1
+            return None
         listener.listen(8)
-        self.port = listener.getsockname()[1]
+        return listener
+
+    def serve(self) -> int:
+        """Listen, print READY, accept clients until stopped; return the exit status."""
+        wanted = [("rtde", self.port)]
+        if self.arm is not None:
+            wanted += [("dashboard", DASHBOARD_PORT), ("script", SCRIPT_PORT)]
+        listeners: dict[socket.socket, str] = {}
+        for kind, port in wanted:
+            listener = self._listen(port)
+            if listener is None:
+                for opened in listeners:
+                    opened.close()
+                return 1
+            listeners[listener] = kind
+            if kind == "rtde":
+                self.port = listener.getsockname()[1]
         if self.clock_origin == "launch":
             with self._lock:
                 self._origin_wall = time.monotonic()
+        interpreter = None
+        if self.arm is not None:
+            interpreter = threading.Thread(target=self._interpret, name="rtde-interpreter", daemon=True)
+            interpreter.start()
         sys.stdout.write(f"READY {self.host}:{self.port}\n")
         sys.stdout.flush()
-        _log(f"listening on {self.host}:{self.port}, controller version "
+        servers = "" if self.arm is None else \
+            f" (dashboard {DASHBOARD_PORT}, script {SCRIPT_PORT}: control mode)"
+        _log(f"listening on {self.host}:{self.port}{servers}, controller version "
              f"{'.'.join(map(str, self.settings.version))}, time scale {self.time_scale}")
         try:
             while not self.stop_event.is_set():
-                if listener is not None:
-                    readable, _, _ = select.select([listener], [], [], 0.05)
+                if listeners:
+                    readable, _, _ = select.select(list(listeners), [], [], 0.05)
                 else:
                     readable = []
                     self.stop_event.wait(0.05)
-                if readable and listener is not None:
+                for listener in readable:
                     try:
                         connection, address = listener.accept()
                     except OSError as err:
                         _log(f"accept failed: {err}")
                     else:
-                        self._start_session(connection, address)
+                        self._start_session(listeners[listener], connection, address)
                 if self._check_die():
                     if self.die_mode == "hang":
-                        if listener is not None:
+                        for listener in listeners:
                             listener.close()
-                            listener = None
+                        listeners = {}
                         continue
                     break
                 if self._trajectory_finished():
                     _log("trajectory finished (--at-end exit): closing connections")
                     break
         finally:
-            if listener is not None:
+            for listener in listeners:
                 listener.close()
+            self.stop_event.set()
             self._stop_sessions()
+            if interpreter is not None:
+                interpreter.join(timeout=2.0)
         return 0
+
+    def _interpret(self) -> None:
+        """Advance the controlled arm every few milliseconds (commands run without readers too)."""
+        assert self.arm is not None
+        while not self.stop_event.is_set() and not self.dead:
+            self.arm.advance_to(self.now())
+            self.stop_event.wait(INTERPRETER_INTERVAL_S)
 
     def _check_die(self) -> bool:
         if self.die_after_s is None or self.dead:
@@ -993,7 +1262,7 @@ class Emulator:
         return True
 
     def _trajectory_finished(self) -> bool:
-        if self.at_end != "exit":
+        if self.at_end != "exit" or not isinstance(self.trajectory, Trajectory):
             return False
         with self._lock:
             started = self._origin_wall is not None
@@ -1002,11 +1271,12 @@ class Emulator:
         tau = self.controller_time(time.monotonic()) - self.trajectory.start_time_s
         return tau >= self.trajectory.duration_s
 
-    def _start_session(self, connection: socket.socket, address: tuple[str, int]) -> None:
+    def _start_session(self, kind: str, connection: socket.socket, address: tuple[str, int]) -> None:
         with self._lock:
             session_id = self._next_session_id
             self._next_session_id += 1
-        session = _Session(self, session_id, connection, address)
+        session_class = {"rtde": _Session, "dashboard": _DashboardSession, "script": _ScriptSession}[kind]
+        session = session_class(self, session_id, connection, address)
         self._sessions = [s for s in self._sessions if s.is_alive()]
         self._sessions.append(session)
         session.start()
@@ -1022,26 +1292,59 @@ class _ProtocolError(Exception):
     """The client sent something the emulator cannot parse."""
 
 
-class _Session(threading.Thread):
-    """One client connection: answers requests and streams data packages."""
+class _Connection(threading.Thread):
+    """One accepted connection, served by its own thread; knows how to close and to die."""
+
+    label = "client"
 
     def __init__(self, emulator: Emulator, session_id: int, connection: socket.socket,
                  address: tuple[str, int]) -> None:
-        super().__init__(name=f"rtde-session-{session_id}", daemon=True)
+        super().__init__(name=f"rtde-{self.label}-{session_id}", daemon=True)
         self.emulator = emulator
         self.session_id = session_id
         self.sock = connection
         self.address = address
         self.closing = False  # set by the server: close gracefully
+        self._closed = False
+
+    def log(self, message: str) -> None:
+        _log(f"[{self.label} {self.session_id} {self.address[0]}:{self.address[1]}] {message}")
+
+    def _close_quietly(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self.sock.shutdown(socket.SHUT_RDWR)
+        except OSError:
+            pass
+        self.sock.close()
+
+    def _die(self) -> None:
+        mode = self.emulator.die_mode
+        self.log(f"dying ({mode})")
+        if mode == "reset":
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            self._closed = True
+            self.sock.close()
+        elif mode == "close":
+            self._close_quietly()
+        else:  # hang: keep the socket open, never read or write again
+            while not self.closing:
+                time.sleep(0.05)
+
+
+class _Session(_Connection):
+    """One RTDE client connection: answers requests and streams data packages."""
+
+    def __init__(self, emulator: Emulator, session_id: int, connection: socket.socket,
+                 address: tuple[str, int]) -> None:
+        super().__init__(emulator, session_id, connection, address)
         self.protocol_version: int | None = None
         self.started = False
         self.outputs: list[_OutputRecipe] = []
         self.inputs: dict[int, _InputRecipe] = {}
         self._buffer = b""
-        self._closed = False
-
-    def log(self, message: str) -> None:
-        _log(f"[client {self.session_id} {self.address[0]}:{self.address[1]}] {message}")
 
     def run(self) -> None:
         self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
@@ -1073,29 +1376,6 @@ class _Session(threading.Thread):
             self._close_quietly()
             self.emulator.release_inputs(self.session_id)
         self.log(f"disconnected ({reason})")
-
-    def _close_quietly(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
-        try:
-            self.sock.shutdown(socket.SHUT_RDWR)
-        except OSError:
-            pass
-        self.sock.close()
-
-    def _die(self) -> None:
-        mode = self.emulator.die_mode
-        self.log(f"dying ({mode})")
-        if mode == "reset":
-            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
-            self._closed = True
-            self.sock.close()
-        elif mode == "close":
-            self._close_quietly()
-        else:  # hang: keep the socket open, never read or write again
-            while not self.closing:
-                time.sleep(0.05)
 
     # -- streaming ---------------------------------------------------------------------
 
@@ -1268,6 +1548,173 @@ class _Session(threading.Thread):
                  + ",".join(f"{n}={v!r}" for n, v in values.items()))
 
 
+class _TextSession(_Connection):
+    """A connection that receives text: the dashboard and script servers of control mode."""
+
+    def greeting(self) -> bytes:
+        return b""
+
+    def feed(self, data: bytes) -> None:
+        raise NotImplementedError
+
+    def run(self) -> None:
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.sock.settimeout(2.0)
+        self.log("connected")
+        reason = "client closed the connection"
+        try:
+            if self.greeting():
+                self.sock.sendall(self.greeting())
+            while True:
+                if self.emulator.dead:
+                    self._die()
+                    reason = f"died ({self.emulator.die_mode})"
+                    break
+                if self.closing:
+                    reason = "emulator shutting down"
+                    break
+                readable, _, _ = select.select([self.sock], [], [], 0.05)
+                if readable:
+                    data = self.sock.recv(65536)
+                    if not data:
+                        break
+                    self.feed(data)
+                    if self._closed:
+                        reason = "closed after quit"
+                        break
+        except OSError as err:
+            reason = f"connection error: {err}"
+        finally:
+            self._close_quietly()
+        self.log(f"disconnected ({reason})")
+
+
+_RUNTIME_WORDS = {ctl.RUNTIME_STATE_STOPPED: "STOPPED", ctl.RUNTIME_STATE_PLAYING: "PLAYING",
+                  ctl.RUNTIME_STATE_PAUSED: "PAUSED"}
+_SAFETY_WORDS = {ctl.SAFETY_MODE_NORMAL: "NORMAL", ctl.SAFETY_MODE_PROTECTIVE_STOP: "PROTECTIVE_STOP"}
+# dashboard commands answered with a fixed line (lower case, as matched)
+_DASHBOARD_FIXED = {
+    "is in remote control": "true",
+    "get serial number": SERIAL_NUMBER,
+    "robotmode": "Robotmode: RUNNING",
+    "close safety popup": "closing safety popup",
+    "close popup": "closing popup",
+    "power on": "Powering on",
+    "power off": "Powering off",
+    "brake release": "Brake releasing",
+    "get robot model": "UR5",
+    "get loaded program": "No program loaded",
+    "restart safety": "Restarting safety",
+    "play": "Failed to execute: play",
+    "pause": "Failed to execute: pause",
+}
+
+
+class _DashboardSession(_TextSession):
+    """Dashboard server (port 29999): one reply line per command line."""
+
+    label = "dashboard"
+
+    def __init__(self, *args: object) -> None:
+        super().__init__(*args)  # type: ignore[arg-type]
+        self._pending = b""
+
+    def greeting(self) -> bytes:
+        return b"Connected: Universal Robots Dashboard Server\n"
+
+    def feed(self, data: bytes) -> None:
+        self._pending += data
+        while b"\n" in self._pending and not self._closed:
+            raw, self._pending = self._pending.split(b"\n", 1)
+            line = raw.decode("utf-8", "replace").strip()
+            reply = self.reply(line)
+            self.log(f"{line!r} -> {reply!r}")
+            self.sock.sendall(reply.encode("utf-8") + b"\n")
+            if line.lower() == "quit":
+                self._close_quietly()
+
+    def reply(self, line: str) -> str:
+        """The dashboard server's answer to one command line (without the newline)."""
+        arm = self.emulator.arm
+        assert arm is not None
+        command = line.lower()
+        now = self.emulator.now()
+        if command == "polyscopeversion":
+            version = ".".join(map(str, self.emulator.settings.version))
+            return f"URSoftware {version} (Sep 05 2022)"
+        if command in _DASHBOARD_FIXED:
+            return _DASHBOARD_FIXED[command]
+        if command == "stop":
+            arm.stop_program(now, "dashboard 'stop'")
+            return "Stopped"
+        if command == "unlock protective stop":
+            arm.unlock_protective_stop(now, "dashboard 'unlock protective stop'")
+            return "Protective stop releasing"
+        if command == "quit":
+            return "Disconnected"
+        if command in ("programstate", "running", "safetystatus", "safetymode"):
+            status = arm.status_at(now)
+            if command == "programstate":
+                name = status.program or "<unnamed>"
+                return f"{_RUNTIME_WORDS.get(status.runtime_state, 'STOPPED')} {name}"
+            if command == "running":
+                return f"Program running: {'true' if status.runtime_state == ctl.RUNTIME_STATE_PLAYING else 'false'}"
+            word = _SAFETY_WORDS.get(status.safety_mode, "NORMAL")
+            return f"Safetystatus: {word}" if command == "safetystatus" else f"Safetymode: {word}"
+        if command.startswith("popup "):
+            return "showing popup"
+        if command.startswith("addtolog "):
+            return "Added log message"
+        return f"could not understand: '{line}'"
+
+
+class _ScriptSession(_TextSession):
+    """Script server (port 30003): programs ``def name(): ... end`` run once complete."""
+
+    label = "script"
+
+    def __init__(self, *args: object) -> None:
+        super().__init__(*args)  # type: ignore[arg-type]
+        self._pending = ""
+        self._program: list[str] | None = None
+        self._program_kind = ""
+        self._program_name = ""
+
+    def feed(self, data: bytes) -> None:
+        self._pending += data.decode("utf-8", "replace")
+        while "\n" in self._pending:
+            line, self._pending = self._pending.split("\n", 1)
+            self._line(line.rstrip("\r"))
+
+    def _line(self, line: str) -> None:
+        arm = self.emulator.arm
+        assert arm is not None
+        if self._program is None:
+            if not line.strip() or line.lstrip().startswith("#"):
+                return
+            head = line.split("(", 1)[0].split()
+            if len(head) == 2 and head[0] in ("def", "sec") and line.rstrip().endswith(":") \
+                    and not line[0].isspace():
+                self._program, self._program_kind, self._program_name = [line], head[0], head[1]
+                return
+            self.log(f"statement outside a program: {line.strip()!r}")
+            arm.run_script("<statement>", line, self.emulator.now())
+            return
+        self._program.append(line)
+        if line.rstrip() != "end":  # the program ends at a top-level "end" (column 0)
+            return
+        text = "\n".join(self._program) + "\n"
+        name, kind = self._program_name, self._program_kind
+        self._program = None
+        self.log(f"received {kind} {name}() ({text.count(chr(10))} lines, {len(text)} bytes)")
+        if self.emulator.verbose:
+            self.log("script text:\n" + text)
+        if kind == "sec":
+            self.log(f"secondary program {name}() ignored (no effect on the arm)")
+            return
+        arm.run_script(name, text, self.emulator.now())
+
+
 # --------------------------------------------------------------------------------------
 # Command line
 # --------------------------------------------------------------------------------------
@@ -1292,7 +1739,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--host", required=True, help="address to listen on, e.g. 127.0.0.7")
     parser.add_argument("--port", type=int, default=DEFAULT_PORT,
                         help="TCP port (default 30004, the port ur_rtde always uses)")
-    parser.add_argument("--trajectory", required=True, help="trajectory JSON file")
+    parser.add_argument("--trajectory", required=True,
+                        help="trajectory JSON file (stations, or a 'control' object)")
     parser.add_argument("--time-scale", type=_positive_float, default=1.0,
                         help="controller seconds per wall-clock second (default 1)")
     parser.add_argument("--clock-origin", choices=("start", "launch"), default="start",
@@ -1329,6 +1777,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(str(err))
     if not 0 < args.port < 65536:
         parser.error(f"--port: expected 1..65535, got {args.port}")
+    if args.at_end == "exit" and isinstance(trajectory, ControlScenario):
+        parser.error("--at-end exit: needs stations; a commanded arm never finishes")
     emulator = Emulator(
         args.host, args.port, trajectory, settings, time_scale=args.time_scale,
         clock_origin=args.clock_origin, at_end=args.at_end, die_after_s=args.die_after,

@@ -48,6 +48,13 @@ topics and tf frames); :func:`session_from_bag` writes a bag out as a session fo
 Simulation (:mod:`handeye_cli.pipeline.simulate`): :func:`simulate_session` renders a session
 folder of a virtual rig with its ``ground_truth.yaml``.
 
+Planning (:mod:`handeye_cli.pipeline.plan`, docs/plan.md): :func:`plan_capture` (what
+``handeye plan`` does: a :class:`PlanRequest` in, ``plan.yaml`` out, -> :class:`PlanOutcome`),
+:func:`load_plan` (-> :class:`LoadedPlan`). Moving the arm through a plan
+(:mod:`handeye_cli.capture.planned`, the ``ur`` extra): :func:`run_planned_capture` with
+:class:`PlannedCaptureSettings` (what ``handeye capture --plan`` does: a dry run, or
+``execute=True``). :func:`load_rig` reads the rig a simulated camera (``sim:RIG``) renders.
+
 Export (:mod:`handeye_cli.io.export`): :func:`export_result`, :func:`export_transform`
 (-> :class:`Export`), :data:`FORMATS`, :data:`DEFAULT_FRAMES`, and the values behind
 them: :func:`ros_translation_quaternion`, :func:`urdf_origin`, :func:`ur_pendant_values`.
@@ -59,6 +66,7 @@ Errors (:mod:`handeye_cli.core.errors`): everything raised on purpose derives fr
 
 from __future__ import annotations
 
+from handeye_cli.capture.planned import PlannedCaptureReport, PlannedCaptureSettings, run_planned_capture
 from handeye_cli.core.board import CharucoBoard, Chessboard
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, HandEyeError, UsageError
@@ -75,11 +83,14 @@ from handeye_cli.io.export import (
     ur_pendant_values,
     urdf_origin,
 )
+from handeye_cli.io.plan_file import LoadedPlan, load_plan
 from handeye_cli.io.poses import RobotPoses, read_robot_csv
 from handeye_cli.io.result_file import LoadedResult, load_result, load_result_mapping, write_result
+from handeye_cli.io.rig_file import Rig, load_rig
 from handeye_cli.pipeline.bags import BagOptions, session_from_bag
 from handeye_cli.pipeline.calibrate import SolvedSession, solve_files
 from handeye_cli.pipeline.observe import gather_observations, observe_session
+from handeye_cli.pipeline.plan import PlanOutcome, PlanRequest, plan_capture
 from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.simulate import SimulatedSession, simulate_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations, solve_session
@@ -104,12 +115,22 @@ __all__ = [
     "load_camera",
     "load_result",
     "load_result_mapping",
+    "LoadedPlan",
     "LoadedResult",
+    "load_plan",
+    "load_rig",
     "Observations",
     "observe_session",
+    "PlanOutcome",
+    "PlanRequest",
+    "PlannedCaptureReport",
+    "PlannedCaptureSettings",
+    "plan_capture",
     "PoseSourceOptions",
     "read_robot_csv",
+    "Rig",
     "RobotPoses",
+    "run_planned_capture",
     "ros_translation_quaternion",
     "session_from_bag",
     "SessionVerification",

@@ -46,3 +46,4 @@ def test_a_real_controller_streams_a_plausible_tcp_pose():
     g2b = state.gripper2base
     np.testing.assert_allclose(g2b[:3, :3] @ g2b[:3, :3].T, np.eye(3), atol=1e-9)
     assert 0.05 < np.linalg.norm(g2b[:3, 3]) < 2.0  # metres: within a UR arm's reach
+    assert np.all(np.abs(state.joints_rad) <= 2 * np.pi + 1e-9)  # actual_q: radians, within UR's joint limits

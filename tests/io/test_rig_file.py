@@ -51,7 +51,7 @@ def test_eye_to_hand_chain(tmp_path):
     (lambda d: d["transform"].update(name="cam2base"), "'transform.name' is 'cam2base'"),
     (lambda d: d["target"].update(translation=[0, 0, 0]), "'target.translation' is .* mm from"),
     (lambda d: d.update(camera="nowhere.yaml"), "the camera file nowhere.yaml is not in"),
-    (lambda d: d.update(board="../../etc/passwd"), "board file ../../etc/passwd is not in .*: rig files name files beside"),
+    (lambda d: d.update(board="../../etc/passwd"), "../../etc/passwd is not in .*: rig files name files beside"),
     (lambda d: d.update(image={"blur_px": -1}), r"image.blur_px must be a number in \[0, 50\]"),
     (lambda d: d["camera"].pop("image_width"), "image"),
 ])

@@ -1,0 +1,365 @@
+"""``handeye capture --plan plan.yaml``: the arm moved through a plan's stations, a sample at each.
+
+By default a **dry run**: nothing moves. The controller checks every station of the
+plan (:meth:`handeye_cli.capture.mover.RobotMover.check_station`: its safety limits, its
+inverse kinematics from the previous station's joint angles, the joint moves between
+stations) and the moves are printed. With ``execute`` the arm moves through the
+stations that passed, with conservative speed and acceleration, waits at each until it
+has been still for ``settle_s`` seconds, and takes a sample (image, TCP pose, joint
+angles and the station's number) exactly as ``handeye capture --auto`` does
+(:class:`handeye_cli.capture.loop.Capturer`); a station where the board is not found
+is reported and passed.
+
+Safety: nothing moves without ``execute``; a plan with refused stations does not start
+unless ``skip_refused``; the caller asks before the first move (``confirm``); Ctrl-C or
+SIGTERM stop the arm (``stopJ``) and keep every sample; a protective stop pauses the
+capture with its reason until it is cleared on the pendant, then ur_rtde's control
+script is uploaded again and the station tried again. ``resume`` skips the stations the
+session already holds.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from handeye_cli._version import __version__
+from handeye_cli.capture.camera import CameraError, CameraSource, parse_camera_source
+from handeye_cli.capture.loop import (
+    Capturer,
+    CaptureSettings,
+    Terminated,
+    terminate_as_interrupt,
+    tool_versions,
+)
+from handeye_cli.capture.mover import (
+    DEFAULT_JOINT_ACCELERATION_DEG_S2,
+    DEFAULT_JOINT_SPEED_DEG_S,
+    DEFAULT_MAX_JOINT_MOVE_DEG,
+    MAX_JOINT_ACCELERATION_DEG_S2,
+    MAX_JOINT_SPEED_DEG_S,
+    RobotMover,
+    StationCheck,
+    import_rtde_control,
+    move_time_s,
+)
+from handeye_cli.capture.native_stderr import NativeStderr
+from handeye_cli.capture.robot import RobotSource, import_rtde_receive
+from handeye_cli.core.errors import DataError, RobotConnectionError, SessionError, UsageError
+from handeye_cli.io.board_file import load_board
+from handeye_cli.io.plan_file import LoadedPlan, load_plan
+from handeye_cli.io.session import SessionWriter
+
+Array = NDArray[np.float64]
+
+#: Tries of one station when protective stops interrupt its move.
+MAX_TRIES = 3
+#: How long to wait for the still arm to settle at a station before passing it, seconds.
+SETTLE_TIMEOUT_S = 30.0
+
+
+@dataclass(frozen=True)
+class PlannedCaptureSettings:
+    """What ``handeye capture --plan`` was asked to do.
+
+    Attributes
+    ----------
+    robot_host : controller address.
+    plan_file : the plan (``handeye plan``).
+    camera_source, out_dir : the camera and the session folder (needed with ``execute``).
+    board_file : the board file; None for the plan's, else ./board.yaml (the session's on resume).
+    execute : move the arm; False is a dry run.
+    resume : append to the session, skipping the stations it holds.
+    joint_speed_deg_s, joint_acceleration_deg_s2 : of every moveJ.
+    settle_s : controller seconds the arm must be still before a sample.
+    max_joint_move_deg : refuse stations needing a larger move of any joint.
+    skip_refused : move through the stations that passed when others were refused.
+    """
+
+    robot_host: str
+    plan_file: Path
+    camera_source: str | None = None
+    out_dir: Path | None = None
+    board_file: Path | None = None
+    execute: bool = False
+    resume: bool = False
+    joint_speed_deg_s: float = DEFAULT_JOINT_SPEED_DEG_S
+    joint_acceleration_deg_s2: float = DEFAULT_JOINT_ACCELERATION_DEG_S2
+    settle_s: float = 1.0
+    max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
+    skip_refused: bool = False
+
+
+@dataclass
+class PlannedCaptureReport:
+    """How a planned capture ended.
+
+    Attributes
+    ----------
+    checks : the controller's verdict on every station, in plan order.
+    stopped : ``dry run``, ``plan done``, ``declined``, ``interrupted``, ``robot connection lost``,
+        ``camera lost`` or ``write failed``.
+    session_dir : the session folder (None for a dry run).
+    samples_total, samples_added : samples in the session, and added by this run.
+    missed : station numbers visited without a sample (board not found, arm would not settle).
+    error : the message when the robot, the camera or the disk failed.
+    """
+
+    checks: list[StationCheck]
+    stopped: str
+    session_dir: Path | None = None
+    samples_total: int = 0
+    samples_added: int = 0
+    missed: list[int] = field(default_factory=list)
+    error: str | None = None
+
+
+def check_settings(settings: PlannedCaptureSettings) -> None:
+    """Refuse bad options before anything is opened (:class:`UsageError`, exit status 2)."""
+    for name, value, high in (("--joint-speed-deg-s", settings.joint_speed_deg_s, MAX_JOINT_SPEED_DEG_S),
+                              ("--joint-acceleration-deg-s2", settings.joint_acceleration_deg_s2,
+                               MAX_JOINT_ACCELERATION_DEG_S2)):
+        if not (math.isfinite(value) and 0 < value <= high):
+            raise UsageError(f"{name} must be a number in (0, {high:g}], got {value}")
+    if not (math.isfinite(settings.settle_s) and settings.settle_s >= 0):
+        raise UsageError(f"--settle must be a number of seconds >= 0, got {settings.settle_s}")
+    if not (math.isfinite(settings.max_joint_move_deg) and settings.max_joint_move_deg > 0):
+        raise UsageError(f"--max-joint-move-deg must be a number > 0, got {settings.max_joint_move_deg}")
+    if settings.execute:
+        if settings.camera_source is None or settings.out_dir is None:
+            raise UsageError("--execute captures: give --camera SOURCE and --out SESSION_DIR")
+        parse_camera_source(settings.camera_source)
+    elif settings.resume:
+        raise UsageError("--resume continues an executed plan: add --execute")
+
+
+def _plan_board_file(plan: LoadedPlan, plan_file: Path) -> Path | None:
+    """The board file the plan was made with, when it can be found (beside the plan, or here)."""
+    name = plan.data.get("board_file")
+    if not isinstance(name, str) or not name:
+        return None
+    for candidate in (plan_file.parent / name, Path(name)):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def check_stations(mover: RobotMover, plan: LoadedPlan, start_joints_rad: Array,
+                   max_joint_move_deg: float) -> list[StationCheck]:
+    """The controller's checks of every station, chained from the start joints (nothing moves)."""
+    checks = []
+    previous = np.asarray(start_joints_rad, dtype=float)
+    for pose in plan.tcp_poses:
+        check = mover.check_station(pose, previous, max_joint_move_deg)
+        checks.append(check)
+        if check.joints_rad is not None and check.refused is None:
+            previous = check.joints_rad
+    return checks
+
+
+def dry_run_lines(checks: list[StationCheck], speed_rad_s: float, acceleration_rad_s2: float) -> list[str]:
+    """One line per station (its verdict, largest joint move, time) and a summary line."""
+    lines = []
+    total_s = 0.0
+    for k, check in enumerate(checks, start=1):
+        if check.refused is not None:
+            lines.append(f"  station {k:2d}: refused: {check.refused}")
+            continue
+        degrees, joint = check.largest_move
+        seconds = move_time_s(math.radians(degrees), speed_rad_s, acceleration_rad_s2)
+        total_s += seconds
+        lines.append(f"  station {k:2d}: ok, largest joint move {degrees:5.1f} deg ({joint}), about {seconds:.1f} s")
+    refused = sum(1 for c in checks if c.refused is not None)
+    lines.append(f"{len(checks)} stations: {len(checks) - refused} can be reached, {refused} refused; "
+                 f"the moves take about {total_s:.0f} s")
+    return lines
+
+
+def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], None] = print,
+                        confirm: Callable[[str], bool] | None = None) -> PlannedCaptureReport:
+    """Check a plan on the controller (dry run) or move through it and capture (``execute``).
+
+    Parameters
+    ----------
+    settings : what to do.
+    echo : prints one status line.
+    confirm : asked before the first move (the prompt); a False answer moves nothing.
+        None moves without asking (the caller made sure that was wanted: ``--yes``).
+
+    Raises
+    ------
+    UsageError, DataError
+        Before anything moves: ``ur_rtde`` missing, bad options, a bad plan, an unreachable
+        robot, refused stations (without ``skip_refused``), a session that contradicts the plan.
+    """
+    import_rtde_receive()
+    import_rtde_control()
+    check_settings(settings)
+    plan = load_plan(settings.plan_file)
+    speed = math.radians(settings.joint_speed_deg_s)
+    acceleration = math.radians(settings.joint_acceleration_deg_s2)
+    board_file = settings.board_file or _plan_board_file(plan, settings.plan_file)
+    if settings.execute and not settings.resume:
+        assert settings.out_dir is not None  # check_settings
+        SessionWriter.check_new(settings.out_dir)
+        board_file = board_file or Path("board.yaml")
+        if not board_file.is_file():
+            raise UsageError(f"board file {board_file} does not exist: pass --board FILE")
+    with NativeStderr() as native, terminate_as_interrupt():
+        robot = RobotSource(settings.robot_host, native)
+        mover = RobotMover(settings.robot_host, native)
+        camera: CameraSource | None = None
+        writer: SessionWriter | None = None
+        try:
+            robot.open()
+            mover.open()
+            start = robot.read()
+            if not np.all(np.isfinite(start.joints_rad)):
+                raise RobotConnectionError(f"the controller at {settings.robot_host} reports no joint angles")
+            checks = check_stations(mover, plan, start.joints_rad, settings.max_joint_move_deg)
+            mode = "checking on the controller" if settings.execute else "dry run (nothing moves)"
+            echo(f"handeye capture {__version__}: {settings.plan_file}, {len(checks)} stations, {plan.setup}; "
+                 f"{mode} on {settings.robot_host}; joints at {settings.joint_speed_deg_s:g} deg/s, "
+                 f"{settings.joint_acceleration_deg_s2:g} deg/s^2")
+            for line in dry_run_lines(checks, speed, acceleration):
+                echo(line)
+            if not settings.execute:
+                echo("dry run: nothing moved; add --execute to move the arm through the stations and capture")
+                return PlannedCaptureReport(checks, "dry run")
+            refused = [k for k, c in enumerate(checks, start=1) if c.refused is not None]
+            if refused and not settings.skip_refused:
+                raise DataError(
+                    f"{len(refused)} of {len(checks)} stations refused by the controller (station "
+                    f"{', '.join(map(str, refused))}): nothing moved; plan again within the limits "
+                    "(--workspace-m, --max-travel-mm) or pass --skip-refused"
+                )
+            assert settings.camera_source is not None and settings.out_dir is not None  # check_settings
+            camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host)
+            camera.open()
+            try:
+                if settings.resume:
+                    writer = SessionWriter.resume(settings.out_dir, plan.setup, settings.board_file)
+                else:
+                    assert board_file is not None
+                    writer = SessionWriter.create(settings.out_dir, plan.setup, load_board(board_file), board_file)
+            except OSError as err:
+                raise SessionError(f"cannot write the session in {settings.out_dir} ({err.strerror or err}): "
+                                   "check the folder's permissions and free space") from err
+            return _execute(settings, plan, checks, robot, mover, camera, writer, echo, confirm, speed, acceleration)
+        finally:
+            mover.close()
+            robot.close()
+            if camera is not None:
+                camera.close()
+            if writer is not None:
+                writer.close()
+
+
+def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[StationCheck], robot: RobotSource,
+             mover: RobotMover, camera: CameraSource, writer: SessionWriter, echo: Callable[[str], None],
+             confirm: Callable[[str], bool] | None, speed: float, acceleration: float) -> PlannedCaptureReport:
+    done = {s.station for s in writer.samples if s.station is not None}
+    todo = [k for k, c in enumerate(checks, start=1) if c.refused is None and k not in done]
+    if done:
+        echo(f"resumed: the session holds stations {', '.join(map(str, sorted(done)))}; {len(todo)} to go")
+    capture_settings = CaptureSettings(
+        robot_host=settings.robot_host, camera_source=str(settings.camera_source), out_dir=writer.root,
+        setup=plan.setup, count=len(writer.samples) + len(todo), auto=True, settle_s=settings.settle_s,
+    )
+    capturer = Capturer(capture_settings, robot, camera, writer, echo)
+    report = PlannedCaptureReport(checks, "plan done", writer.root)
+    if not todo:
+        echo("every station of the plan is in the session: nothing to do")
+        return _finish(report, writer)
+    first = checks[todo[0] - 1]
+    degrees, joint = first.largest_move
+    prompt = (f"move the arm to station {todo[0]} ({degrees:.0f} deg at the {joint} joint, "
+              f"{settings.joint_speed_deg_s:g} deg/s) and on through {len(todo)} stations?")
+    if confirm is not None and not confirm(prompt):
+        report.stopped = "declined"
+        return _finish(report, writer)
+    writer.begin_run({
+        "mode": "planned", "plan": str(settings.plan_file), "robot_host": robot.host,
+        "controller_version": robot.controller_version, "camera": camera.metadata(), "tools": tool_versions(),
+        "settle_s": settings.settle_s, "joint_speed_deg_s": settings.joint_speed_deg_s,
+        "joint_acceleration_deg_s2": settings.joint_acceleration_deg_s2, "count": capture_settings.count,
+    })
+    echo(f"session {writer.root}, {writer.setup}, board {writer.board.describe()}; {camera.describe()}")
+    try:
+        for k in todo:
+            _visit(k, len(checks), checks[k - 1], capturer, robot, mover, echo, speed, acceleration, report)
+    except (KeyboardInterrupt, Terminated):
+        report.stopped = "interrupted"
+        echo("interrupted: the arm was stopped (stopJ); every sample is kept")
+    except RobotConnectionError as err:
+        report.stopped, report.error = "robot connection lost", str(err)
+    except CameraError as err:
+        report.stopped, report.error = "camera lost", str(err)
+    except OSError as err:
+        report.stopped = "write failed"
+        report.error = f"cannot write to {writer.root} ({err.strerror or err}); the last sample was not saved"
+    return _finish(report, writer)
+
+
+def _finish(report: PlannedCaptureReport, writer: SessionWriter) -> PlannedCaptureReport:
+    try:
+        writer.end_run(report.stopped)
+    except OSError:
+        pass
+    report.samples_total = len(writer.samples)
+    report.samples_added = writer.samples_this_run()
+    return report
+
+
+def _visit(k: int, n: int, check: StationCheck, capturer: Capturer, robot: RobotSource, mover: RobotMover,
+           echo: Callable[[str], None], speed: float, acceleration: float, report: PlannedCaptureReport) -> None:
+    """Move to station ``k``, wait until still, take its sample (protective stops pause it)."""
+    assert check.joints_rad is not None
+    for attempt in range(1, MAX_TRIES + 1):
+        state = robot.read()
+        joint_move = float(np.max(np.abs(check.joints_rad - state.joints_rad)))
+        echo(f"station {k}/{n}: moving ({math.degrees(joint_move):.1f} deg at the most)")
+        outcome = mover.move_joints(check.joints_rad, speed, acceleration, robot, joint_move)
+        if outcome.arrived:
+            break
+        echo(f"station {k}/{n}: the arm stopped: {outcome.reason}")
+        _wait_until_cleared(robot, mover, echo)
+        if attempt == MAX_TRIES:
+            echo(f"station {k}/{n}: passed after {MAX_TRIES} interrupted moves")
+            report.missed.append(k)
+            return
+    deadline = time.monotonic() + SETTLE_TIMEOUT_S
+    while True:
+        state = robot.read()
+        category = capturer.update(state)
+        if category == "ready":
+            break
+        if category.startswith("blocked:") or time.monotonic() > deadline:
+            echo(f"station {k}/{n}: no sample: " + (category[8:] if category.startswith("blocked:")
+                                                    else "the arm did not settle"))
+            report.missed.append(k)
+            return
+        time.sleep(0.005)
+    if capturer.attempt(state, station=k) is None:
+        report.missed.append(k)
+
+
+def _wait_until_cleared(robot: RobotSource, mover: RobotMover, echo: Callable[[str], None]) -> None:
+    """Pause until the arm is out of its stop, then restart the control script."""
+    state = robot.read()
+    if state.blocker() is not None:
+        echo("paused: clear the stop on the pendant; the capture goes on by itself (Ctrl-C ends it, "
+             "keeping every sample)")
+        while robot.read().blocker() is not None:
+            time.sleep(0.05)
+        echo("the stop is cleared: going on")
+    if not mover.recover():
+        raise RobotConnectionError(
+            f"the control script on {robot.host} did not start again after the stop: check the pendant"
+        )

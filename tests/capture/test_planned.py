@@ -1,0 +1,262 @@
+"""Planned capture through the real ur_rtde control client, against a digital twin.
+
+The twin: the RTDE emulator (a separate process) in control mode, which ur_rtde's own
+``RTDEControlInterface`` drives (dashboard, uploaded control script, register protocol),
+with a UR5e's kinematics and a safety box; and the simulated camera ``--camera sim:RIG``,
+which renders the rig's board from the TCP pose the emulator reports. The chain is the
+one a user runs: ``handeye plan --robot`` -> ``handeye capture --plan`` (dry run) ->
+``--execute`` -> ``handeye solve``, and the answer is compared with the rig's truth.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from handeye_cli.app.cli import main
+from handeye_cli.core.geometry import (
+    invert_transform,
+    pose_rotvec_from_transform,
+    transform_difference,
+    transform_from_pose_rotvec,
+    transform_from_rotation_translation,
+)
+from handeye_cli.io.board_file import write_board
+from handeye_cli.io.camera_file import write_camera
+from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, POSE_COLUMNS
+from handeye_cli.io.result_file import transform_block
+from handeye_cli.pipeline.simulate import default_camera, default_rig
+from tests.capture.session_files import csv_rows
+from tests.conftest import one_line_error
+from tests.support import ur_kinematics
+from tests.support.emulator_process import free_loopback_host, running_emulator
+
+rtde_control = pytest.importorskip("rtde_control")
+rtde_receive = pytest.importorskip("rtde_receive")
+pytestmark = pytest.mark.slow
+
+IMAGE_SIZE = (960, 720)
+STATIONS = 8
+TIME_SCALE = 4.0  # controller seconds per wall second: the moves take a quarter of their time
+SETTLE_S = 0.3
+
+
+class Twin:
+    """Files of the digital twin: rig, board, camera, and the emulator's control section."""
+
+    def __init__(self, folder: Path) -> None:
+        rig = default_rig("eye-in-hand", camera=default_camera(IMAGE_SIZE))
+        # the board flat on the table, printed side up, nearer the base than simulate's rig puts it:
+        # every station of the plans below is then within the UR5e's reach
+        rig = replace(rig, target2world=transform_from_pose_rotvec([0.30, -0.25, 0.01, math.pi, 0.0, 0.1]))
+        self.folder = folder
+        self.cam2gripper = rig.cam2hand
+        self.target2base = rig.target2world
+        write_board(folder / "board.yaml", rig.board)
+        write_camera(folder / "camera.yaml", rig.camera)
+        (folder / "rig.yaml").write_text(yaml.safe_dump({
+            "setup": "eye-in-hand", "camera": "camera.yaml", "board": "board.yaml",
+            "transform": transform_block("cam2gripper", rig.cam2hand),
+            "target": transform_block("target2base", rig.target2world),
+        }))
+        # the start: the camera 0.45 m straight above the board's centre, looking down at it
+        w, h = rig.board.size_m
+        target2cam = invert_transform(transform_from_rotation_translation(np.eye(3), [w / 2, h / 2, -0.45]))
+        self.start_g2b = rig.target2world @ invert_transform(rig.cam2hand @ target2cam)
+        self.start_pose = pose_rotvec_from_transform(self.start_g2b)
+        start_q = ur_kinematics.inverse_kinematics(list(self.start_pose), list(ur_kinematics_seed()))
+        assert start_q is not None, "the twin's start pose is out of the UR5e's reach"
+        self.start_q = [float(v) for v in start_q]
+
+    @property
+    def camera(self) -> str:
+        """The simulated camera's --camera source."""
+        return f"sim:{self.folder / 'rig.yaml'}"
+
+    def control(self, **extra: object) -> dict:
+        return {"control": {"start_q": self.start_q, **extra}}
+
+    def rough(self) -> list[str]:
+        """plan's pose options: the rough answer and board pose (the truth off by ~5 mm and ~1 deg)."""
+        off = transform_from_pose_rotvec([0.004, -0.003, 0.002, 0.01, -0.012, 0.008])
+        return ["--cam2gripper", _pose_text(self.cam2gripper @ off), "--target2base", _pose_text(self.target2base)]
+
+
+def ur_kinematics_seed() -> tuple[float, ...]:
+    """Joint angles near the twin's start (elbow up, wrist down) to seed its inverse kinematics."""
+    return (-0.3, -1.4, 1.7, -1.9, -1.57, 0.0)
+
+
+def _pose_text(a2b: np.ndarray) -> str:
+    return ",".join(repr(float(v)) for v in pose_rotvec_from_transform(a2b))
+
+
+def run(*args: object):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def twin(tmp_path_factory) -> Twin:
+    return Twin(tmp_path_factory.mktemp("twin"))
+
+
+def make_plan(twin: Twin, host: str, out: Path, stations: int = STATIONS) -> dict:
+    res = run("plan", "--robot", host, "--board", twin.folder / "board.yaml", "--camera", twin.folder / "camera.yaml",
+              *twin.rough(), "--stations", stations, "--max-travel-mm", 150, "--max-rotation-deg", 35, "-o", out)
+    assert res.exit_code == 0, res.output + res.stderr
+    return yaml.safe_load(out.read_text())
+
+
+def tcp_pose_now(host: str) -> np.ndarray:
+    receiver = rtde_receive.RTDEReceiveInterface(host, 125.0, ["actual_TCP_pose", "actual_TCP_speed"])
+    try:
+        return np.array(receiver.getActualTCPPose())
+    finally:
+        del receiver
+
+
+def test_plan_dry_run_execute_solve_lands_on_the_twins_truth(twin, tmp_path):
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE) as emulator:
+        plan = make_plan(twin, host, tmp_path / "plan.yaml")
+        np.testing.assert_allclose(plan["start"]["tcp_pose"], twin.start_pose, atol=1e-9)
+        # dry run: every station checked on the controller, nothing moves
+        dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        assert dry.exit_code == 0, dry.output + dry.stderr
+        assert f"{STATIONS} stations: {STATIONS} can be reached, 0 refused" in dry.output
+        assert dry.output.count(": ok, largest joint move") == STATIONS
+        assert "dry run: nothing moved" in dry.output
+        np.testing.assert_allclose(tcp_pose_now(host), twin.start_pose, atol=1e-9)
+        assert not session.exists()
+        # execute: the arm moves through the stations, a sample at each
+        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
+                  "--out", session, "--execute", "--yes", "--settle", SETTLE_S)
+        log = emulator.log_text()
+    assert res.exit_code == 0, res.output + res.stderr
+    assert f"stopped: plan done; {STATIONS} samples ({STATIONS} added this run)" in res.output
+    assert "moveJ" in log or "movej" in log.lower()
+    rows = csv_rows(session)
+    assert len(rows) == STATIONS
+    # each sample was taken at its station: the recorded TCP pose is the plan's
+    for row, station in zip(rows, plan["stations"], strict=True):
+        recorded = transform_from_pose_rotvec([float(row[c]) for c in POSE_COLUMNS])
+        dt, dr = transform_difference(recorded, transform_from_pose_rotvec(station["tcp_pose"]))
+        assert dt < 2e-4 and dr < math.radians(0.05), (dt, dr)
+        # and the joint angles of the same package reach it: forward kinematics of actual_q
+        q = [float(row[c]) for c in CAPTURE_JOINT_COLUMNS]
+        fk = transform_from_pose_rotvec(ur_kinematics.forward_kinematics(q))
+        dt, dr = transform_difference(fk, recorded)
+        assert dt < 1e-9 and dr < 1e-9, (dt, dr)
+    meta = yaml.safe_load((session / "session.yaml").read_text())
+    assert [s["station"] for s in meta["samples"]] == list(range(1, STATIONS + 1))
+    assert meta["runs"][0]["mode"] == "planned" and meta["runs"][0]["joint_speed_deg_s"] == 20.0
+    # solve with the camera's intrinsics: the twin's truth
+    shutil.copy(twin.folder / "camera.yaml", session / "camera.yaml")
+    solved = run("solve", session, "--jobs", "1")
+    assert solved.exit_code == 0, solved.output + solved.stderr
+    result = yaml.safe_load((session / "handeye.yaml").read_text())
+    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.cam2gripper)
+    # the robot poses are exact (the emulator reports its kinematics), so what is left is the
+    # board-pose error of 8 rendered 960x720 views: measured 0.025 mm / 0.0025 deg; the issue's
+    # bound is 0.3 mm / 0.03 deg
+    assert dt * 1000 < 0.3 and math.degrees(dr) < 0.03, (dt * 1000, math.degrees(dr))
+
+
+def test_stations_outside_the_safety_limits_are_refused(twin, tmp_path):
+    host = free_loopback_host()
+    start = twin.start_pose
+    # a safety box whose top is 20 mm above the start: stations higher than that are refused
+    box = {"min": [start[0] - 1, start[1] - 1, 0.0], "max": [start[0] + 1, start[1] + 1, start[2] + 0.02]}
+    with running_emulator(twin.control(safety_box=box), host, time_scale=TIME_SCALE):
+        plan = make_plan(twin, host, tmp_path / "plan.yaml")
+        high = [k + 1 for k, s in enumerate(plan["stations"]) if s["tcp_pose"][2] > start[2] + 0.02]
+        assert high, "the plan should have stations above the box"
+        dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        assert dry.exit_code == 0, dry.output + dry.stderr
+        for k in high:
+            assert f"station {k:2d}: refused: outside the robot's safety limits" in dry.output
+        assert f"{len(high)} refused" in dry.output
+        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
+                  "--out", tmp_path / "session", "--execute", "--yes")
+        assert res.exit_code == 1
+        assert f"{len(high)} of {STATIONS} stations refused by the controller" in one_line_error(res)
+        assert not (tmp_path / "session").exists()
+        np.testing.assert_allclose(tcp_pose_now(host), start, atol=1e-9)  # nothing moved
+
+
+def test_execute_needs_a_terminal_or_yes_and_options_are_checked(twin, tmp_path):
+    (tmp_path / "plan.yaml").write_text("format: handeye-plan\n")
+    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--camera", "0", "--out",
+              tmp_path / "s", "--execute")
+    assert res.exit_code == 2 and "without a terminal to ask in, add --yes" in one_line_error(res)
+    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--execute", "--yes")
+    assert res.exit_code == 2 and "--execute captures: give --camera SOURCE and --out" in one_line_error(res)
+    res = run("capture", "--robot", "127.0.0.1", "--camera", "0", "--out", tmp_path / "s", "--execute")
+    assert res.exit_code == 2 and "--execute is for a planned capture" in one_line_error(res)
+    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--resume")
+    assert res.exit_code == 2 and "--resume continues an executed plan" in one_line_error(res)
+
+
+def test_ctrl_c_stops_the_arm_keeps_the_samples_and_resume_finishes(twin, tmp_path):
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    rig = twin.camera
+    with running_emulator(twin.control(), host, time_scale=1.0) as emulator:
+        make_plan(twin, host, tmp_path / "plan.yaml", stations=5)
+        argv = [sys.executable, "-m", "handeye_cli", "capture", "--plan", str(tmp_path / "plan.yaml"), "--robot",
+                host, "--camera", rig, "--out", str(session), "--execute", "--yes", "--settle", str(SETTLE_S),
+                "--joint-speed-deg-s", "10"]
+        process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not (session / "images" / "001.png").exists():
+                time.sleep(0.05)
+            assert (session / "images" / "001.png").exists(), "two samples within 60 s"
+            time.sleep(0.8)  # on the way to station 3 (10 deg/s: every move takes over a second)
+            process.send_signal(signal.SIGINT)
+            out, err = process.communicate(timeout=30)
+        finally:
+            if process.poll() is None:
+                process.kill()
+        assert process.returncode == 130, out + err
+        assert "interrupted: the arm was stopped (stopJ)" in out and "Traceback" not in err
+        held = len(csv_rows(session))
+        assert held >= 2
+        stopped_at = tcp_pose_now(host)
+        time.sleep(0.5)
+        np.testing.assert_allclose(tcp_pose_now(host), stopped_at, atol=1e-9)  # the arm is at rest
+        assert "stopj" in emulator.log_text().lower()
+        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", rig, "--out", session,
+                  "--execute", "--yes", "--resume", "--settle", SETTLE_S)
+    assert res.exit_code == 0, res.output + res.stderr
+    assert "resumed: the session holds stations" in res.output
+    meta = yaml.safe_load((session / "session.yaml").read_text())
+    assert sorted(s["station"] for s in meta["samples"]) == [1, 2, 3, 4, 5]
+    assert len(csv_rows(session)) == 5
+
+
+def test_a_protective_stop_pauses_with_its_reason_then_goes_on(twin, tmp_path):
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    with running_emulator(twin.control(protective_stop_on_move=[2], auto_unlock_s=1.0), host,
+                          time_scale=TIME_SCALE):
+        make_plan(twin, host, tmp_path / "plan.yaml", stations=4)
+        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
+                  "--out", session, "--execute", "--yes", "--settle", SETTLE_S)
+    assert res.exit_code == 0, res.output + res.stderr
+    assert "station 2/4: the arm stopped: protective stop" in res.output
+    assert "paused: clear the stop on the pendant" in res.output and "the stop is cleared: going on" in res.output
+    meta = yaml.safe_load((session / "session.yaml").read_text())
+    assert [s["station"] for s in meta["samples"]] == [1, 2, 3, 4]

@@ -128,7 +128,7 @@ def _capture_plan(robot_host: str, plan_file: Path, camera_source: str | None, o
     if execute and not yes:
         if not sys.stdin.isatty():
             raise UsageError("--execute moves the arm: without a terminal to ask in, add --yes")
-        confirm = lambda prompt: click.confirm(prompt, default=False)  # noqa: E731
+        confirm = _ask
     settings = PlannedCaptureSettings(
         robot_host=robot_host, plan_file=plan_file, camera_source=camera_source, out_dir=out_dir, board_file=board,
         execute=execute, resume=resume, joint_speed_deg_s=joint_speed_deg_s,
@@ -150,6 +150,17 @@ def _capture_plan(robot_host: str, plan_file: Path, camera_source: str | None, o
     if report.stopped == "interrupted":
         click.echo("rerun with --execute --resume to capture the remaining stations")
         sys.exit(130)
+
+
+def _ask(question: str) -> bool:
+    """Ask on the terminal; only y or yes is a yes.
+
+    Not ``click.confirm``: it hands the prompt to ``input()``, which writes it to file
+    descriptor 2 when readline is not loaded, and the capture keeps descriptor 2 for
+    ur_rtde's own messages while the robot is open (the prompt would never show).
+    """
+    click.echo(f"{question} [y/N]: ", nl=False)
+    return sys.stdin.readline().strip().lower() in ("y", "yes")
 
 
 def _plural(n: int, word: str) -> str:

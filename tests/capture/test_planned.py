@@ -260,3 +260,35 @@ def test_a_protective_stop_pauses_with_its_reason_then_goes_on(twin, tmp_path):
     assert "paused: clear the stop on the pendant" in res.output and "the stop is cleared: going on" in res.output
     meta = yaml.safe_load((session / "session.yaml").read_text())
     assert [s["station"] for s in meta["samples"]] == [1, 2, 3, 4]
+
+
+def test_in_a_terminal_execute_asks_before_the_first_move(twin, tmp_path):
+    """Without --yes the capture asks on the terminal; 'n' moves nothing, 'y' goes through the plan."""
+    from tests.capture.test_loop import Terminal
+
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE):
+        make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
+        argv = [sys.executable, "-m", "handeye_cli", "capture", "--plan", str(tmp_path / "plan.yaml"), "--robot",
+                host, "--camera", twin.camera, "--out", str(session), "--execute", "--settle", str(SETTLE_S)]
+        term = Terminal(argv)
+        try:
+            term.expect("move the arm to station 1 (", timeout_s=30)
+            term.expect("[y/N]:")
+            term.send("n\n")
+            term.expect("stopped: declined; 0 samples")
+            assert term.process.wait(timeout=30) == 0
+        finally:
+            term.close()
+        np.testing.assert_allclose(tcp_pose_now(host), twin.start_pose, atol=1e-9)  # nothing moved
+        shutil.rmtree(session)
+        term = Terminal(argv)
+        try:
+            term.expect("[y/N]:")
+            term.send("y\n")
+            term.expect("stopped: plan done; 3 samples", timeout_s=60)
+            assert term.process.wait(timeout=30) == 0
+        finally:
+            term.close()
+    assert len(csv_rows(session)) == 3

@@ -32,6 +32,7 @@ from handeye_cli.core.geometry import (
     transform_from_pose_rotvec,
     transform_from_rotation_translation,
 )
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, POSE_COLUMNS
@@ -53,27 +54,36 @@ SETTLE_S = 0.3
 
 
 class Twin:
-    """Files of the digital twin: rig, board, camera, and the emulator's control section."""
+    """Files of the digital twin: rig, board, camera, and the emulator's control section.
 
-    def __init__(self, folder: Path) -> None:
-        rig = default_rig("eye-in-hand", camera=default_camera(IMAGE_SIZE))
-        # the board flat on the table, printed side up, nearer the base than simulate's rig puts it:
-        # every station of the plans below is then within the UR5e's reach
-        rig = replace(rig, target2world=transform_from_pose_rotvec([0.30, -0.25, 0.01, math.pi, 0.0, 0.1]))
+    eye-in-hand: simulate's rig with the board nearer the base; eye-to-hand: simulate's rig
+    (camera on a stand 1.1 m from the base) with the start 0.5 m in front of the camera.
+    Every station of the plans below is then within the UR5e's reach.
+    """
+
+    def __init__(self, folder: Path, setup: str = "eye-in-hand") -> None:
+        rig = default_rig(setup, camera=default_camera(IMAGE_SIZE))
+        if setup == "eye-in-hand":  # the board flat on the table, printed side up
+            rig = replace(rig, target2world=transform_from_pose_rotvec([0.30, -0.25, 0.01, math.pi, 0.0, 0.1]))
+        self.setup = setup
         self.folder = folder
-        self.cam2gripper = rig.cam2hand
-        self.target2base = rig.target2world
+        self.hand_eye = rig.cam2hand  # cam2gripper or cam2base
+        self.target = rig.target2world  # target2base or target2gripper
         write_board(folder / "board.yaml", rig.board)
         write_camera(folder / "camera.yaml", rig.camera)
         (folder / "rig.yaml").write_text(yaml.safe_dump({
-            "setup": "eye-in-hand", "camera": "camera.yaml", "board": "board.yaml",
-            "transform": transform_block("cam2gripper", rig.cam2hand),
-            "target": transform_block("target2base", rig.target2world),
+            "setup": setup, "camera": "camera.yaml", "board": "board.yaml",
+            "transform": transform_block(TRANSFORM_NAMES[setup], rig.cam2hand),
+            "target": transform_block(TARGET_NAMES[setup], rig.target2world),
         }))
-        # the start: the camera 0.45 m straight above the board's centre, looking down at it
+        # the start: the board's centre straight ahead of the camera, its face square to the optical axis
         w, h = rig.board.size_m
-        target2cam = invert_transform(transform_from_rotation_translation(np.eye(3), [w / 2, h / 2, -0.45]))
-        self.start_g2b = rig.target2world @ invert_transform(rig.cam2hand @ target2cam)
+        distance = 0.45 if setup == "eye-in-hand" else 0.5
+        target2cam = invert_transform(transform_from_rotation_translation(np.eye(3), [w / 2, h / 2, -distance]))
+        if setup == "eye-in-hand":  # target2base = gripper2base @ cam2gripper @ target2cam
+            self.start_g2b = rig.target2world @ invert_transform(rig.cam2hand @ target2cam)
+        else:  # target2cam = cam2base^-1 @ gripper2base @ target2gripper
+            self.start_g2b = rig.cam2hand @ target2cam @ invert_transform(rig.target2world)
         self.start_pose = pose_rotvec_from_transform(self.start_g2b)
         start_q = ur_kinematics.inverse_kinematics(list(self.start_pose), list(ur_kinematics_seed()))
         assert start_q is not None, "the twin's start pose is out of the UR5e's reach"
@@ -88,9 +98,10 @@ class Twin:
         return {"control": {"start_q": self.start_q, **extra}}
 
     def rough(self) -> list[str]:
-        """plan's pose options: the rough answer and board pose (the truth off by ~5 mm and ~1 deg)."""
+        """plan's pose options: the rough answer (the truth off by ~5 mm and ~1 deg) and the board pose."""
         off = transform_from_pose_rotvec([0.004, -0.003, 0.002, 0.01, -0.012, 0.008])
-        return ["--cam2gripper", _pose_text(self.cam2gripper @ off), "--target2base", _pose_text(self.target2base)]
+        return [f"--{TRANSFORM_NAMES[self.setup]}", _pose_text(self.hand_eye @ off),
+                f"--{TARGET_NAMES[self.setup]}", _pose_text(self.target)]
 
 
 def ur_kinematics_seed() -> tuple[float, ...]:
@@ -167,7 +178,7 @@ def test_plan_dry_run_execute_solve_lands_on_the_twins_truth(twin, tmp_path):
     solved = run("solve", session, "--jobs", "1")
     assert solved.exit_code == 0, solved.output + solved.stderr
     result = yaml.safe_load((session / "handeye.yaml").read_text())
-    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.cam2gripper)
+    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.hand_eye)
     # the robot poses are exact (the emulator reports its kinematics), so what is left is the
     # board-pose error of 8 rendered 960x720 views: measured 0.025 mm / 0.0025 deg; the issue's
     # bound is 0.3 mm / 0.03 deg
@@ -292,3 +303,35 @@ def test_in_a_terminal_execute_asks_before_the_first_move(twin, tmp_path):
         finally:
             term.close()
     assert len(csv_rows(session)) == 3
+
+
+def test_eye_to_hand_twin_refuses_a_flip_and_solves_with_the_rest(tmp_path):
+    """Eye-to-hand: the board on the flange in front of a fixed camera. A station whose joint
+    solution needs a turn beyond --max-joint-move-deg is refused as a configuration flip;
+    --skip-refused captures the others, and the solve lands on the twin's cam2base."""
+    (tmp_path / "twin").mkdir()
+    twin = Twin(tmp_path / "twin", "eye-to-hand")
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE):
+        res = run("plan", "--setup", "eye-to-hand", "--robot", host, "--board", twin.folder / "board.yaml",
+                  "--camera", twin.folder / "camera.yaml", *twin.rough(), "--stations", STATIONS,
+                  "--max-travel-mm", 150, "--max-rotation-deg", 35, "-o", tmp_path / "plan.yaml")
+        assert res.exit_code == 0, res.output + res.stderr
+        dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        assert dry.exit_code == 0, dry.output + dry.stderr
+        flips = dry.output.count("joint would turn")
+        assert flips >= 1 and "more than 120, --max-joint-move-deg): a configuration flip" in dry.output
+        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
+                  "--out", session, "--execute", "--yes", "--skip-refused", "--settle", SETTLE_S)
+    assert res.exit_code == 0, res.output + res.stderr
+    taken = STATIONS - flips
+    assert f"stopped: plan done; {taken} samples" in res.output
+    shutil.copy(twin.folder / "camera.yaml", session / "camera.yaml")
+    solved = run("solve", session, "--jobs", "1")
+    assert solved.exit_code == 0, solved.output + solved.stderr
+    result = yaml.safe_load((session / "handeye.yaml").read_text())
+    assert result["transform"]["name"] == "cam2base"
+    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.hand_eye)
+    # measured with 7 of 8 stations: 0.041 mm / 0.0026 deg
+    assert dt * 1000 < 0.3 and math.degrees(dr) < 0.03, (dt * 1000, math.degrees(dr))

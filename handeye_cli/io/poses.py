@@ -60,7 +60,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import PoseFileError, UsageError
-from handeye_cli.core.geometry import rotation_from_quaternion_wxyz, rotation_from_rotvec
+from handeye_cli.core.geometry import (
+    quaternion_wxyz_from_rotation,
+    rotation_from_quaternion_wxyz,
+    rotation_from_rotvec,
+)
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.timestamps import parse_time_value
 
@@ -727,6 +731,27 @@ def format_robot_csv(
     return out.getvalue()
 
 
+#: The header of a pose log with times (what a ROS bag's session gets): time (s), position (m),
+#: quaternion (w, x, y, z).
+POSE_LOG_COLUMNS = ("time", "x", "y", "z", "qw", "qx", "qy", "qz")
+
+
+def format_pose_log(times_s: NDArray[np.float64], gripper2base: NDArray[np.float64]) -> str:
+    """The text of a pose log with a time column, :data:`POSE_LOG_COLUMNS`, every number exact.
+
+    Parameters
+    ----------
+    times_s : (M,) sample times, seconds.
+    gripper2base : (M, 4, 4) poses of the gripper in the base frame, metres; written as
+        position (metres) and quaternion (w, x, y, z).
+    """
+    q_wxyz = np.asarray(quaternion_wxyz_from_rotation(np.asarray(gripper2base)[:, :3, :3])).reshape(-1, 4)
+    lines = [",".join(POSE_LOG_COLUMNS)]
+    for t, g2b, q in zip(times_s, gripper2base, q_wxyz, strict=True):
+        lines.append(",".join(repr(float(v)) for v in (t, *g2b[:3, 3], *q)))
+    return "\n".join(lines) + "\n"
+
+
 def write_robot_csv(path: str | os.PathLike[str], image_names: list[str], poses_rotvec: NDArray[np.float64]) -> None:
     """Write a per-image CSV ``image,x,y,z,rx,ry,rz`` (metres, rotation vector radians, 9 decimals), atomically."""
     from handeye_cli.io.atomic import atomic_write_text
@@ -739,12 +764,14 @@ __all__ = [
     "CAPTURE_CSV_COLUMNS_WITHOUT_JOINTS",
     "CAPTURE_JOINT_COLUMNS",
     "CAPTURE_TIME_COLUMNS",
+    "POSE_LOG_COLUMNS",
     "POSE_COLUMNS",
     "ROBOT_CSV_COLUMNS",
     "PoseTable",
     "RobotPoses",
     "check_euler_sequence",
     "check_position_units",
+    "format_pose_log",
     "format_robot_csv",
     "parse_time_value",
     "read_pose_table",

@@ -378,6 +378,33 @@ _HOST_KEYS = ("host_time_s", "host_time", "time_s", "time")
 
 #: ``format`` of the session.yaml ``handeye capture`` writes (``--resume`` refuses any other).
 SESSION_FORMAT = "handeye-capture-session"
+#: ``format`` of the session.yaml of a session written from a ROS bag.
+BAG_SESSION_FORMAT = "handeye-bag-session"
+
+
+def write_bag_session_file(root: Path, bag: Path, image_topic: str, robot_poses: str, setup: str | None,
+                           images: Sequence[Mapping[str, object]]) -> None:
+    """Write the session.yaml of a session made from a ROS bag, atomically.
+
+    Parameters
+    ----------
+    root : the session folder.
+    bag : the bag it was read from.
+    image_topic : the image topic.
+    robot_poses : where the robot poses came from (the tf chain or the pose topic), as said to the user.
+    setup : recorded when given.
+    images : one ``{"image": name, "controller_time": stamp_s}`` per image (the stamp, seconds).
+    """
+    session: dict[str, object] = {
+        "format": BAG_SESSION_FORMAT,
+        "bag": str(bag),
+        "image_topic": image_topic,
+        "robot_poses": robot_poses,
+    }
+    if setup is not None:
+        session["setup"] = setup
+    session["images"] = [dict(entry) for entry in images]
+    atomic_write_text(root / "session.yaml", "# handeye session file, written from a ROS bag\n" + dump_yaml(session))
 _IMAGE_NUMBER = re.compile(r"^(\d+)\.[A-Za-z0-9]+$")
 
 

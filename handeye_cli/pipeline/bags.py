@@ -27,10 +27,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-import numpy as np
-
 from handeye_cli.core.errors import HandEyeError, SessionError, UsageError
-from handeye_cli.core.geometry import quaternion_wxyz_from_rotation
 from handeye_cli.core.timesync import PoseTrack
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text, input_file_problem
 from handeye_cli.io.bags import (
@@ -40,12 +37,8 @@ from handeye_cli.io.bags import (
     BagReader,
     is_bag,
 )
-from handeye_cli.io.yamlio import dump_yaml
-
-#: The header of the pose log written: time (s), position (m), quaternion (w, x, y, z).
-POSE_LOG_COLUMNS = ("time", "x", "y", "z", "qw", "qx", "qy", "qz")
-#: ``format`` of the session.yaml written.
-BAG_SESSION_FORMAT = "handeye-bag-session"
+from handeye_cli.io.poses import format_pose_log
+from handeye_cli.io.session import write_bag_session_file
 
 
 @dataclass(frozen=True)
@@ -183,18 +176,6 @@ def _write_image(path: Path, image: BagImage) -> None:
     atomic_write_bytes(path, buf.tobytes())
 
 
-def format_pose_log(track: PoseTrack) -> str:
-    """The text of a pose log with a time column, :data:`POSE_LOG_COLUMNS`, every number exact.
-
-    ``track.gripper2base`` (M, 4, 4) is written as position (metres) and quaternion (w, x, y, z).
-    """
-    q_wxyz = np.asarray(quaternion_wxyz_from_rotation(track.gripper2base[:, :3, :3])).reshape(-1, 4)
-    lines = [",".join(POSE_LOG_COLUMNS)]
-    for t, g2b, q in zip(track.times_s, track.gripper2base, q_wxyz, strict=True):
-        lines.append(",".join(repr(float(v)) for v in (t, *g2b[:3, 3], *q)))
-    return "\n".join(lines) + "\n"
-
-
 def session_from_bag(
     bag: str | os.PathLike[str],
     options: BagOptions | None,
@@ -252,7 +233,7 @@ def session_from_bag(
             entries.append({"image": name, "controller_time": image.stamp_s})
     if not entries:
         raise SessionError(f"{bag_path}: no messages on {image_topic}")
-    atomic_write_text(root / "robot.csv", format_pose_log(track))
+    atomic_write_text(root / "robot.csv", format_pose_log(track.times_s, track.gripper2base))
     notes.append(
         f"{bag_path}: {len(entries)} images from {image_topic}, robot poses from {described} "
         f"({len(track.times_s)} samples, {track.span_s[1] - track.span_s[0]:.1f} s)"
@@ -272,16 +253,7 @@ def session_from_bag(
     if board_file is not None:
         copied = root / "board.yaml"
         atomic_write_bytes(copied, board_file.read_bytes())
-    session: dict[str, object] = {
-        "format": BAG_SESSION_FORMAT,
-        "bag": str(bag_path),
-        "image_topic": image_topic,
-        "robot_poses": described,
-    }
-    if setup is not None:
-        session["setup"] = setup
-    session["images"] = entries
-    atomic_write_text(root / "session.yaml", "# handeye session file, written from a ROS bag\n" + dump_yaml(session))
+    write_bag_session_file(root, bag_path, image_topic, described, setup, entries)
     return BagSession(root, bag_path, len(entries), copied, camera_file, notes)
 
 

@@ -66,7 +66,6 @@ from handeye_cli.core.board import Board
 from handeye_cli.core.coverage import (
     board_fill,
     format_spread,
-    hint_camera,
     next_pose_hint,
     pose_spread,
     spread_targets,
@@ -75,9 +74,9 @@ from handeye_cli.core.errors import HandEyeError, UsageError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.core.model import Detection, DetectionOutcome
 from handeye_cli.io.session import Sample, SessionWriter
-from handeye_cli.vision.detect import BoardDetector, detect_images, estimate_target2cam
+from handeye_cli.vision.detect import BoardDetector, detect_images
 from handeye_cli.vision.intrinsics import COVERAGE_GRID, coverage_grid
-from handeye_cli.vision.overlays import AXIS_BGR, DETECTED_BGR, board_axes_px
+from handeye_cli.vision.overlays import DETECTED_BGR, draw_detection
 
 Image = NDArray[np.uint8]
 
@@ -546,32 +545,6 @@ def render_preview(image: Image, detector: BoardDetector, board: Board,
     if not ok:  # pragma: no cover - JPEG encoding of a uint8 image does not fail
         raise cv2.error("cannot encode the preview as JPEG")
     return buf.tobytes(), corners
-
-
-def draw_detection(bgr: Image, detection: Detection, board: Board) -> None:
-    """Draw the detected corners (green circles) and the board axes (x red, y green, z blue) in place.
-
-    The axes come from the board pose through :func:`handeye_cli.core.coverage.hint_camera`
-    (the intrinsics are not known while capturing): right in direction, roughly in length.
-    """
-    height, width = bgr.shape[:2]
-    s = max(1.0, width / 900.0)
-    radius = max(2, int(round(4 * s)))
-    for x, y in detection.image_points:
-        cv2.circle(bgr, (int(round(x * 16)), int(round(y * 16))), radius * 16, DETECTED_BGR,
-                   max(1, int(round(1.5 * s))), cv2.LINE_AA, 4)
-    camera = hint_camera((width, height))
-    try:
-        target2cam, _ = estimate_target2cam(detection, camera)
-    except (ValueError, cv2.error):
-        return
-    axes = board_axes_px(target2cam, camera, 0.5 * min(board.size_m))
-    if not (np.all(np.isfinite(axes)) and np.all(np.abs(axes) < 4 * max(width, height))):
-        return
-    origin = (int(round(axes[0, 0])), int(round(axes[0, 1])))
-    for k in range(3):
-        tip = (int(round(axes[k + 1, 0])), int(round(axes[k + 1, 1])))
-        cv2.arrowedLine(bgr, origin, tip, AXIS_BGR[k], max(2, int(round(2.5 * s))), cv2.LINE_AA, 0, 0.12)
 
 
 # --------------------------------------------------------------------------------------

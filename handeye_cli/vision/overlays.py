@@ -20,8 +20,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.vision.detect import project_points
+from handeye_cli.core.coverage import hint_camera
+from handeye_cli.core.model import Detection
+from handeye_cli.vision.detect import estimate_target2cam, project_points
 
 Array = NDArray[np.float64]
 Image = NDArray[np.uint8]
@@ -198,6 +201,33 @@ def draw_overlay(
     _text(img, title, (int(8 * s), int(band * 0.72)), 0.6 * s, TEXT_BGR)
     _draw_legend(img, h - int(band * 0.3), magnification, s, lw)
     return img
+
+
+def draw_detection(bgr: Image, detection: Detection, board: Board) -> None:
+    """Draw the detected corners (green circles) and the board axes (x red, y green, z blue) in place.
+
+    The axes come from the board pose through :func:`handeye_cli.core.coverage.hint_camera`
+    (the intrinsics are not known while capturing: ``handeye capture --view``'s preview):
+    right in direction, roughly in length.
+    """
+    height, width = bgr.shape[:2]
+    s = max(1.0, width / 900.0)
+    radius = max(2, int(round(4 * s)))
+    for x, y in detection.image_points:
+        cv2.circle(bgr, (int(round(x * 16)), int(round(y * 16))), radius * 16, DETECTED_BGR,
+                   max(1, int(round(1.5 * s))), cv2.LINE_AA, 4)
+    camera = hint_camera((width, height))
+    try:
+        target2cam, _ = estimate_target2cam(detection, camera)
+    except (ValueError, cv2.error):
+        return
+    axes = board_axes_px(target2cam, camera, 0.5 * min(board.size_m))
+    if not (np.all(np.isfinite(axes)) and np.all(np.abs(axes) < 4 * max(width, height))):
+        return
+    origin = (int(round(axes[0, 0])), int(round(axes[0, 1])))
+    for k in range(3):
+        tip = (int(round(axes[k + 1, 0])), int(round(axes[k + 1, 1])))
+        cv2.arrowedLine(bgr, origin, tip, AXIS_BGR[k], max(2, int(round(2.5 * s))), cv2.LINE_AA, 0, 0.12)
 
 
 def png_bytes(image: Image) -> bytes | None:

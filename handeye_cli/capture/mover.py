@@ -72,6 +72,32 @@ def import_rtde_control() -> ModuleType:
     return rtde_control
 
 
+def check_controller_version(version: str | None, host: str) -> None:
+    """Refuse controllers whose control script lacks the inverse-kinematics check (PolyScope < 5.10 / 3.15).
+
+    ur_rtde's control script only has ``get_inverse_kin_has_solution`` from PolyScope 5.10
+    (e-Series) and 3.15 (CB3) on; before, the check answers with a stale register, and
+    ``get_inverse_kin`` without a solution stops the script. An unknown version passes.
+
+    Raises
+    ------
+    RobotConnectionError
+        The version is known and too old.
+    """
+    if version is None:
+        return
+    try:
+        major, minor = (int(part) for part in version.split(".")[:2])
+    except ValueError:
+        return
+    if (major >= 5 and (major, minor) < (5, 10)) or (major == 3 and minor < 15) or major < 3:
+        raise RobotConnectionError(
+            f"the controller at {host} runs PolyScope {version}: a planned capture needs 5.10 or later (e-Series) "
+            "or 3.15 or later (CB3) for the controller's inverse-kinematics check; update PolyScope, or use "
+            "handeye plan --urscript and capture --auto"
+        )
+
+
 def move_time_s(joint_move_rad: float, speed_rad_s: float, acceleration_rad_s2: float) -> float:
     """Duration of a moveJ whose largest joint move is ``joint_move_rad`` (trapezoidal profile), seconds."""
     d = abs(joint_move_rad)

@@ -46,6 +46,7 @@ from handeye_cli.capture.mover import (
     MAX_JOINT_SPEED_DEG_S,
     RobotMover,
     StationCheck,
+    check_controller_version,
     import_rtde_control,
     move_time_s,
 )
@@ -218,6 +219,7 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
         writer: SessionWriter | None = None
         try:
             robot.open()
+            check_controller_version(robot.controller_version, settings.robot_host)
             mover.open()
             start = robot.read()
             if not np.all(np.isfinite(start.joints_rad)):

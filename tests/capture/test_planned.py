@@ -335,3 +335,22 @@ def test_eye_to_hand_twin_refuses_a_flip_and_solves_with_the_rest(tmp_path):
     dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.hand_eye)
     # measured with 7 of 8 stations: 0.041 mm / 0.0026 deg
     assert dt * 1000 < 0.3 and math.degrees(dr) < 0.03, (dt * 1000, math.degrees(dr))
+
+
+def test_controllers_without_the_inverse_kinematics_check_are_refused():
+    from handeye_cli.capture.mover import check_controller_version
+    from handeye_cli.core.errors import RobotConnectionError
+
+    for ok in ("5.10.0.0", "5.11.6.0", "3.15.7.0", "10.7.0.0", None, "garbled"):
+        check_controller_version(ok, "robot")
+    for old in ("5.9.4.0", "3.14.1.0", "1.8.0.0"):
+        with pytest.raises(RobotConnectionError, match=f"runs PolyScope {old}: a planned capture needs 5.10"):
+            check_controller_version(old, "robot")
+
+
+def test_an_old_controller_is_refused_before_anything_moves(twin, tmp_path):
+    host = free_loopback_host()
+    with running_emulator(twin.control(), host, controller_version="5.9.4.0"):
+        make_plan(twin, host, tmp_path / "plan.yaml", stations=4)
+        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+    assert res.exit_code == 1 and "runs PolyScope 5.9.4.0" in one_line_error(res)

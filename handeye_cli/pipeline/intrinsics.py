@@ -17,6 +17,7 @@ from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.session import list_images
+from handeye_cli.pipeline.observe import one_image_size
 from handeye_cli.vision.detect import detect_images
 from handeye_cli.vision.intrinsics import MODELS, IntrinsicsReport, calibrate_detections
 
@@ -52,10 +53,7 @@ def calibrate_session_images(
             f"the board ({board.describe()}) was found in none of the {len(files)} images in {folder} "
             f"({'; '.join(reasons[:3])}): check the board file matches the printed board"
         )
-    sizes = sorted({d.image_size for d in found})
-    if len(sizes) > 1:
-        raise SessionError(f"images have different sizes {sizes}: calibrate one camera at one resolution")
-    report = calibrate_detections(found, sizes[0], model)
+    report = calibrate_detections(found, one_image_size(found, folder), model)
     report.skipped = {**skipped, **report.skipped}
     return report
 

@@ -153,7 +153,7 @@ def gather_observations(
             f"({'; '.join(reasons[:3])}): check the board file matches the printed board"
         )
     found, copy_notes = _drop_copies(found, poses.gripper2base, skipped)
-    image_size = _one_image_size([d for d, _ in found], images_dir)
+    image_size = one_image_size([d for d, _ in found], images_dir)
     if camera is None:
         try:
             camera, _ = calibrate_intrinsics([d for d, _ in found], image_size)
@@ -208,7 +208,7 @@ def gather_observations(
     return obs
 
 
-def _one_image_size(detections: Sequence[Detection], images_dir: Path) -> tuple[int, int]:
+def one_image_size(detections: Sequence[Detection], images_dir: Path) -> tuple[int, int]:
     """The one image size of the detections; raises SessionError naming an image of each size."""
     by_size: dict[tuple[int, int], list[str]] = {}
     for det in detections:

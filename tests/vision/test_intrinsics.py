@@ -162,3 +162,17 @@ def test_bad_input(tmp_path):
     res = run(session)
     assert res.exit_code == 1 and "unknown ArUco dictionary" in one_line_error(res)
     assert not (session / "camera.yaml").exists()
+
+
+def test_images_of_different_sizes_are_named(session_copy):
+    """handeye intrinsics says which images have the odd size (as solve does), not just the sizes."""
+    from handeye_cli.core.errors import SessionError
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.pipeline.intrinsics import calibrate_session_images
+
+    img = cv2.imread(str(session_copy / "images" / "004.png"), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(session_copy / "images" / "004.png"), cv2.resize(img, (1280, 960)))
+    with pytest.raises(SessionError) as err:
+        calibrate_session_images(session_copy / "images", load_board(session_copy / "board.yaml"), jobs=1)
+    assert "have different sizes: 9 are 960x720 (e.g. 000.png), 1 is 1280x960 (004.png)" in str(err.value)
+    assert "move the others (such as 004.png) out of the folder" in str(err.value)

@@ -118,14 +118,15 @@ def check_board_image(
     -------
     (what detection found, the board looked for)
     """
-    from handeye_cli.io.atomic import refuse_overwriting_inputs
+    from handeye_cli.io.atomic import input_file_problem, refuse_overwriting_inputs
     from handeye_cli.io.board_file import load_board
     from handeye_cli.io.camera_file import load_camera
     from handeye_cli.vision.board_check import check_image, find_board_file
 
     path = Path(image)
-    if not path.is_file():
-        raise UsageError(f"image {path} does not exist")
+    problem = input_file_problem(path)
+    if problem is not None:
+        raise UsageError(f"image {path} {problem}: give an image file")
     if board_file is None:
         found = find_board_file(path)
         if found is None:
@@ -135,8 +136,9 @@ def check_board_image(
         board_path = found
     else:
         board_path = Path(board_file)
-        if not board_path.is_file():
-            raise UsageError(f"board file {board_path} does not exist")
+        problem = input_file_problem(board_path)
+        if problem is not None:
+            raise UsageError(f"board file {board_path} {problem}")
     out = None if output is None else Path(output)
     if out is not None and not out.parent.is_dir():
         raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")

@@ -99,13 +99,13 @@ def check_image(image: str | os.PathLike[str], board: Board, camera: CameraIntri
     Raises
     ------
     UsageError
-        The image file does not exist.
+        The image file does not exist or is not a regular file.
     DataError
         The file is not a readable image.
     """
     path = Path(image)
     if not path.is_file():
-        raise UsageError(f"image {path} does not exist")
+        raise UsageError(f"image {path} is not a regular file" if path.exists() else f"image {path} does not exist")
     gray = read_gray(path)
     if gray is None:
         raise DataError(f"{path}: not a readable image (PNG, JPEG, ...)")

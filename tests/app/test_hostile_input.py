@@ -427,6 +427,15 @@ def test_a_fifo_named_like_an_image_is_not_called_missing(session_copy):
     assert "image '000.png' in" in line and r"is a FIFO (named pipe), not a regular file" in line
 
 
+def test_board_check_of_a_fifo_says_what_it_is(session_copy):
+    os.mkfifo(session_copy / "pipe.png")
+    res = invoke("board", "check", session_copy / "pipe.png", "--board", session_copy / "board.yaml")
+    assert res.exit_code == 2
+    assert "pipe.png is a FIFO (named pipe), not a regular file: give an image file" in one_line_error(res)
+    res = invoke("board", "check", session_copy / "images" / "000.png", "--board", session_copy / "pipe.png")
+    assert res.exit_code == 2 and "board file" in one_line_error(res) and "is a FIFO" in one_line_error(res)
+
+
 def test_solve_without_a_camera_file_does_not_mention_one(session_copy):
     (session_copy / "camera.yaml").unlink()
     res = invoke("solve", session_copy, "-j", "2")

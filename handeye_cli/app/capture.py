@@ -78,7 +78,8 @@ def capture(
     """
     if plan_file is not None:
         _capture_plan(robot_host, plan_file, camera_source, out_dir, board, setup, resume, settle_s, execute, yes,
-                      skip_refused, joint_speed_deg_s, joint_acceleration_deg_s2, max_joint_move_deg, auto, view)
+                      skip_refused, joint_speed_deg_s, joint_acceleration_deg_s2, max_joint_move_deg, auto, view,
+                      view_allow_remote)
         return
     for flag, given in (("--execute", execute), ("--yes", yes), ("--skip-refused", skip_refused)):
         if given:
@@ -118,12 +119,15 @@ def capture(
 def _capture_plan(robot_host: str, plan_file: Path, camera_source: str | None, out_dir: Path | None,
                   board: Path | None, setup: str | None, resume: bool, settle_s: float, execute: bool, yes: bool,
                   skip_refused: bool, joint_speed_deg_s: float, joint_acceleration_deg_s2: float,
-                  max_joint_move_deg: float, auto: bool, view: str | None) -> None:
+                  max_joint_move_deg: float, auto: bool, view: str | None, view_allow_remote: bool) -> None:
     from handeye_cli.capture.camera import CameraError
     from handeye_cli.capture.planned import PlannedCaptureSettings, run_planned_capture
+    from handeye_cli.capture.view import parse_view_address
 
-    if auto or view is not None or setup is not None:
-        raise UsageError("--plan moves through the plan's stations for its setup: leave out --auto, --view and --setup")
+    if auto or setup is not None:
+        raise UsageError("--plan moves through the plan's stations for its setup: leave out --auto and --setup")
+    if view_allow_remote and view is None:
+        raise UsageError("--view-allow-remote needs --view [HOST:]PORT")
     confirm = None
     if execute and not yes:
         if not sys.stdin.isatty():
@@ -134,6 +138,7 @@ def _capture_plan(robot_host: str, plan_file: Path, camera_source: str | None, o
         execute=execute, resume=resume, joint_speed_deg_s=joint_speed_deg_s,
         joint_acceleration_deg_s2=joint_acceleration_deg_s2, settle_s=settle_s,
         max_joint_move_deg=max_joint_move_deg, skip_refused=skip_refused,
+        view=parse_view_address(view) if view is not None else None, view_allow_remote=view_allow_remote,
     )
     report = run_planned_capture(settings, echo=lambda line: click.echo(line), confirm=confirm)
     if report.stopped == "dry run":

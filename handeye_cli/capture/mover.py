@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
@@ -222,8 +223,11 @@ class RobotMover:
         return check
 
     def move_joints(self, joints_rad: Array, speed_rad_s: float, acceleration_rad_s2: float,
-                    robot: RobotSource, joint_move_rad: float) -> MoveOutcome:
+                    robot: RobotSource, joint_move_rad: float,
+                    watch: Callable[[RobotState], None] | None = None) -> MoveOutcome:
         """Move to ``joints_rad`` (asynchronous moveJ) and watch until there, stopped or blocked.
+
+        ``watch`` is told every robot state read while the arm moves (for the live view).
 
         Ctrl-C (KeyboardInterrupt) and SIGTERM (any BaseException) stop the arm with ``stopJ``
         and are raised again.
@@ -248,6 +252,8 @@ class RobotMover:
         try:
             while True:
                 state = robot.read()
+                if watch is not None:
+                    watch(state)
                 blocker = state.blocker()
                 if blocker is not None:
                     return MoveOutcome(False, blocker, state)

@@ -51,7 +51,8 @@ from handeye_cli.capture.mover import (
     move_time_s,
 )
 from handeye_cli.capture.native_stderr import NativeStderr
-from handeye_cli.capture.robot import RobotSource, import_rtde_receive
+from handeye_cli.capture.robot import RobotSource, RobotState, import_rtde_receive
+from handeye_cli.capture.view import LiveView
 from handeye_cli.core.errors import DataError, RobotConnectionError, SessionError, UsageError
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import LoadedPlan, load_plan
@@ -81,6 +82,8 @@ class PlannedCaptureSettings:
     settle_s : controller seconds the arm must be still before a sample.
     max_joint_move_deg : refuse stations needing a larger move of any joint.
     skip_refused : move through the stations that passed when others were refused.
+    view : (host, port) to serve the live view on while executing (port 0: a free one); None for none.
+    view_allow_remote : the live view may be watched from any host (it never takes samples here).
     """
 
     robot_host: str
@@ -95,6 +98,8 @@ class PlannedCaptureSettings:
     settle_s: float = 1.0
     max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
     skip_refused: bool = False
+    view: tuple[str, int] | None = None
+    view_allow_remote: bool = False
 
 
 @dataclass
@@ -138,6 +143,8 @@ def check_settings(settings: PlannedCaptureSettings) -> None:
         parse_camera_source(settings.camera_source)
     elif settings.resume:
         raise UsageError("--resume continues an executed plan: add --execute")
+    elif settings.view is not None:
+        raise UsageError("--view shows a capture: add --execute (a dry run shows nothing)")
 
 
 def _plan_board_file(plan: LoadedPlan, plan_file: Path) -> Path | None:
@@ -212,6 +219,9 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
         board_file = board_file or Path("board.yaml")
         if not board_file.is_file():
             raise UsageError(f"board file {board_file} does not exist: pass --board FILE")
+    live_view = None
+    if settings.view is not None:  # listens now (a taken port fails here, before anything moves)
+        live_view = LiveView.bind(settings.view, settings.view_allow_remote, interactive=False)
     with NativeStderr() as native, terminate_as_interrupt():
         robot = RobotSource(settings.robot_host, native)
         mover = RobotMover(settings.robot_host, native)
@@ -253,8 +263,11 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
             except OSError as err:
                 raise SessionError(f"cannot write the session in {settings.out_dir} ({err.strerror or err}): "
                                    "check the folder's permissions and free space") from err
-            return _execute(settings, plan, checks, robot, mover, camera, writer, echo, confirm, speed, acceleration)
+            return _execute(settings, plan, checks, robot, mover, camera, writer, echo, confirm, speed, acceleration,
+                            live_view)
         finally:
+            if live_view is not None:
+                live_view.close()
             mover.close()
             robot.close()
             if camera is not None:
@@ -265,7 +278,8 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
 
 def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[StationCheck], robot: RobotSource,
              mover: RobotMover, camera: CameraSource, writer: SessionWriter, echo: Callable[[str], None],
-             confirm: Callable[[str], bool] | None, speed: float, acceleration: float) -> PlannedCaptureReport:
+             confirm: Callable[[str], bool] | None, speed: float, acceleration: float,
+             live_view: LiveView | None = None) -> PlannedCaptureReport:
     done = {s.station for s in writer.samples if s.station is not None}
     todo = [k for k, c in enumerate(checks, start=1) if c.refused is None and k not in done]
     if done:
@@ -274,7 +288,6 @@ def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[St
         robot_host=settings.robot_host, camera_source=str(settings.camera_source), out_dir=writer.root,
         setup=plan.setup, count=len(writer.samples) + len(todo), auto=True, settle_s=settings.settle_s,
     )
-    capturer = Capturer(capture_settings, robot, camera, writer, echo)
     report = PlannedCaptureReport(checks, "plan done", writer.root)
     if not todo:
         echo("every station of the plan is in the session: nothing to do")
@@ -293,6 +306,11 @@ def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[St
         "joint_acceleration_deg_s2": settings.joint_acceleration_deg_s2, "count": capture_settings.count,
     })
     echo(f"session {writer.root}, {writer.setup}, board {writer.board.describe()}; {camera.describe()}")
+    if live_view is not None:
+        live_view.start(camera, writer, capture_settings.count, echo)
+        echo = live_view.echo  # every line from here on shows on the page too
+        echo(live_view.describe())
+    capturer = Capturer(capture_settings, robot, camera, writer, echo, live_view)
     try:
         for k in todo:
             _visit(k, len(checks), checks[k - 1], capturer, robot, mover, echo, speed, acceleration, report)
@@ -327,7 +345,8 @@ def _visit(k: int, n: int, check: StationCheck, capturer: Capturer, robot: Robot
         state = robot.read()
         joint_move = float(np.max(np.abs(check.joints_rad - state.joints_rad)))
         echo(f"station {k}/{n}: moving ({math.degrees(joint_move):.1f} deg at the most)")
-        outcome = mover.move_joints(check.joints_rad, speed, acceleration, robot, joint_move)
+        outcome = mover.move_joints(check.joints_rad, speed, acceleration, robot, joint_move,
+                                    watch=lambda state: capturer.live_view.robot(_category(state), state))
         if outcome.arrived:
             break
         echo(f"station {k}/{n}: the arm stopped: {outcome.reason}")
@@ -350,6 +369,14 @@ def _visit(k: int, n: int, check: StationCheck, capturer: Capturer, robot: Robot
         time.sleep(0.005)
     if capturer.attempt(state, station=k) is None:
         report.missed.append(k)
+
+
+def _category(state: RobotState) -> str:
+    """The live view's word for a state read during a move: blocked, moving or settling."""
+    blocker = state.blocker()
+    if blocker is not None:
+        return f"blocked:{blocker}"
+    return "moving" if state.moving else "settling"
 
 
 def _wait_until_cleared(robot: RobotSource, mover: RobotMover, echo: Callable[[str], None]) -> None:

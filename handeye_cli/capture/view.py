@@ -414,7 +414,7 @@ class LiveView(CaptureHooks):
         host = str(self.server.server_address[0])
         who = "any host" if self.server.allow_remote else "this machine only"
         where = " (listening on all interfaces)" if host in ("0.0.0.0", "::") else ""
-        actions = f"take/undo from {who}" if self.interactive else "watch only (--auto takes the samples)"
+        actions = f"take/undo from {who}" if self.interactive else "watch only (the capture takes the samples itself)"
         return f"live view: {self.url}{where}; {actions}"
 
     def start(self, camera: CameraSource, writer: SessionWriter, count: int, echo: Callable[[str], None]) -> None:

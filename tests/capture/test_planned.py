@@ -354,3 +354,46 @@ def test_an_old_controller_is_refused_before_anything_moves(twin, tmp_path):
         make_plan(twin, host, tmp_path / "plan.yaml", stations=4)
         res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
     assert res.exit_code == 1 and "runs PolyScope 5.9.4.0" in one_line_error(res)
+
+
+def test_the_live_view_watches_a_planned_capture(twin, tmp_path):
+    """--view with --execute: the page shows the robot moving, the log and the samples; it takes none itself."""
+    import json
+    import re
+    import urllib.request
+
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE):
+        make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
+        argv = [sys.executable, "-m", "handeye_cli", "capture", "--plan", str(tmp_path / "plan.yaml"), "--robot",
+                host, "--camera", twin.camera, "--out", str(session), "--execute", "--yes", "--settle", str(SETTLE_S),
+                "--view", "127.0.0.1:0"]
+        process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            url = None
+            assert process.stdout is not None
+            for line in process.stdout:
+                found = re.search(r"live view: (http://127\.0\.0\.1:\d+/); watch only", line)
+                if found:
+                    url = found.group(1)
+                    break
+            assert url is not None, "no live view line"
+            states = []
+            while process.poll() is None:
+                try:
+                    with urllib.request.urlopen(url + "state.json", timeout=5) as reply:
+                        states.append(json.loads(reply.read()))
+                except OSError:  # the capture closed the page at its end
+                    break
+                time.sleep(0.1)
+            out, err = process.communicate(timeout=60)
+        finally:
+            if process.poll() is None:
+                process.kill()
+    assert process.returncode == 0, out + err
+    assert "stopped: plan done; 3 samples" in out
+    assert states and all(not s["actions"]["allowed"] for s in states)
+    seen = {s["robot"]["category"] for s in states if s["robot"]}
+    assert {"moving", "ready"} <= seen, seen
+    assert any("station 2/3: moving" in line for s in states for line in s["log"])

@@ -143,6 +143,10 @@ def _capture_plan(robot_host: str, plan_file: Path, camera_source: str | None, o
     report = run_planned_capture(settings, echo=lambda line: click.echo(line), confirm=confirm)
     if report.stopped == "dry run":
         return
+    if report.stopped == "declined":
+        click.echo("declined: nothing moved" + ("" if report.session_dir is None else
+                                                 f"; {report.session_dir} is as it was"))
+        return
     held = f"{_plural(report.samples_total, 'sample')} ({report.samples_added} added this run)"
     if report.error is not None:
         lost = {"camera lost": CameraError, "write failed": SessionError}.get(report.stopped, RobotConnectionError)

@@ -252,18 +252,32 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
                     "(--workspace-m, --max-travel-mm) or pass --skip-refused"
                 )
             assert settings.camera_source is not None and settings.out_dir is not None  # check_settings
+            out_dir = settings.out_dir
+            if settings.resume:
+                writer = _open_session(out_dir, lambda: SessionWriter.resume(out_dir, plan.setup, settings.board_file))
+            done = {s.station for s in writer.samples if s.station is not None} if writer is not None else set()
+            todo = [k for k, c in enumerate(checks, start=1) if c.refused is None and k not in done]
+            if done:
+                echo(f"resumed: the session holds stations {', '.join(map(str, sorted(done)))}; {len(todo)} to go")
+            if writer is not None and not todo:
+                echo("every station of the plan is in the session: nothing to do")
+                return _finish(PlannedCaptureReport(checks, "plan done", writer.root), writer)
+            first = checks[todo[0] - 1]
+            degrees, joint = first.largest_move
+            prompt = (f"move the arm to station {todo[0]} ({degrees:.0f} deg at the {joint} joint, "
+                      f"{settings.joint_speed_deg_s:g} deg/s) and on through {len(todo)} stations?")
+            if confirm is not None and not confirm(prompt):  # before any file is written or the camera opened
+                return PlannedCaptureReport(checks, "declined", out_dir if writer is not None else None,
+                                            len(writer.samples) if writer is not None else 0)
             camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host)
             camera.open()
-            try:
-                if settings.resume:
-                    writer = SessionWriter.resume(settings.out_dir, plan.setup, settings.board_file)
-                else:
-                    assert board_file is not None
-                    writer = SessionWriter.create(settings.out_dir, plan.setup, load_board(board_file), board_file)
-            except OSError as err:
-                raise SessionError(f"cannot write the session in {settings.out_dir} ({err.strerror or err}): "
-                                   "check the folder's permissions and free space") from err
-            return _execute(settings, plan, checks, robot, mover, camera, writer, echo, confirm, speed, acceleration,
+            if writer is None:
+                board_path = board_file
+                assert board_path is not None  # checked above for a new session
+                new_board = load_board(board_path)
+                writer = _open_session(
+                    out_dir, lambda: SessionWriter.create(out_dir, plan.setup, new_board, board_path))
+            return _execute(settings, plan, checks, todo, robot, mover, camera, writer, echo, speed, acceleration,
                             live_view)
         finally:
             if live_view is not None:
@@ -276,29 +290,24 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
                 writer.close()
 
 
-def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[StationCheck], robot: RobotSource,
-             mover: RobotMover, camera: CameraSource, writer: SessionWriter, echo: Callable[[str], None],
-             confirm: Callable[[str], bool] | None, speed: float, acceleration: float,
+def _open_session(root: Path, opener: Callable[[], SessionWriter]) -> SessionWriter:
+    """Open (or create) the session folder, a disk error as one line."""
+    try:
+        return opener()
+    except OSError as err:
+        raise SessionError(f"cannot write the session in {root} ({err.strerror or err}): "
+                           "check the folder's permissions and free space") from err
+
+
+def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[StationCheck], todo: list[int],
+             robot: RobotSource, mover: RobotMover, camera: CameraSource, writer: SessionWriter,
+             echo: Callable[[str], None], speed: float, acceleration: float,
              live_view: LiveView | None = None) -> PlannedCaptureReport:
-    done = {s.station for s in writer.samples if s.station is not None}
-    todo = [k for k, c in enumerate(checks, start=1) if c.refused is None and k not in done]
-    if done:
-        echo(f"resumed: the session holds stations {', '.join(map(str, sorted(done)))}; {len(todo)} to go")
     capture_settings = CaptureSettings(
         robot_host=settings.robot_host, camera_source=str(settings.camera_source), out_dir=writer.root,
         setup=plan.setup, count=len(writer.samples) + len(todo), auto=True, settle_s=settings.settle_s,
     )
     report = PlannedCaptureReport(checks, "plan done", writer.root)
-    if not todo:
-        echo("every station of the plan is in the session: nothing to do")
-        return _finish(report, writer)
-    first = checks[todo[0] - 1]
-    degrees, joint = first.largest_move
-    prompt = (f"move the arm to station {todo[0]} ({degrees:.0f} deg at the {joint} joint, "
-              f"{settings.joint_speed_deg_s:g} deg/s) and on through {len(todo)} stations?")
-    if confirm is not None and not confirm(prompt):
-        report.stopped = "declined"
-        return _finish(report, writer)
     writer.begin_run({
         "mode": "planned", "plan": str(settings.plan_file), "robot_host": robot.host,
         "controller_version": robot.controller_version, "camera": camera.metadata(), "tools": tool_versions(),

@@ -288,12 +288,12 @@ def test_in_a_terminal_execute_asks_before_the_first_move(twin, tmp_path):
             term.expect("move the arm to station 1 (", timeout_s=30)
             term.expect("[y/N]:")
             term.send("n\n")
-            term.expect("stopped: declined; 0 samples")
+            term.expect("declined: nothing moved")
             assert term.process.wait(timeout=30) == 0
         finally:
             term.close()
         np.testing.assert_allclose(tcp_pose_now(host), twin.start_pose, atol=1e-9)  # nothing moved
-        shutil.rmtree(session)
+        assert not session.exists()  # nor written
         term = Terminal(argv)
         try:
             term.expect("[y/N]:")

@@ -11,6 +11,7 @@ one a user runs: ``handeye plan --robot`` -> ``handeye capture --plan`` (dry run
 from __future__ import annotations
 
 import math
+import os
 import shutil
 import signal
 import subprocess
@@ -397,3 +398,21 @@ def test_the_live_view_watches_a_planned_capture(twin, tmp_path):
     seen = {s["robot"]["category"] for s in states if s["robot"]}
     assert {"moving", "ready"} <= seen, seen
     assert any("station 2/3: moving" in line for s in states for line in s["log"])
+
+
+@pytest.mark.hardware
+@pytest.mark.skipif(not os.environ.get("HANDEYE_TEST_ROBOT"), reason="no robot: set HANDEYE_TEST_ROBOT=HOST")
+def test_a_real_controller_checks_a_plan_without_moving(tmp_path):
+    """On a real UR controller or URSim (in remote control): plan --robot, then the dry run. Nothing moves."""
+    host = os.environ["HANDEYE_TEST_ROBOT"]
+    twin = Twin(tmp_path, "eye-in-hand")  # its board and camera files; the board is placed below the TCP
+    before = tcp_pose_now(host)
+    board_below = transform_from_pose_rotvec(before) @ transform_from_pose_rotvec([0, 0, 0.45, 0, 0, 0])
+    res = run("plan", "--robot", host, "--board", tmp_path / "board.yaml", "--camera", tmp_path / "camera.yaml",
+              "--cam2gripper", _pose_text(twin.hand_eye), "--target2base", _pose_text(board_below),
+              "--stations", 5, "--max-travel-mm", 100, "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == 0, res.output + res.stderr
+    dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+    assert dry.exit_code == 0, dry.output + dry.stderr
+    assert "5 stations: " in dry.output and "dry run: nothing moved" in dry.output
+    np.testing.assert_allclose(tcp_pose_now(host), before, atol=1e-4)

@@ -32,6 +32,7 @@ from click.testing import CliRunner
 
 from handeye_cli.app.capture import capture
 from handeye_cli.capture import view as view_module
+from handeye_cli.capture import view_server, view_state
 from handeye_cli.capture.view import LiveView, PreviewFrame, ViewState, parse_view_address
 from handeye_cli.core.coverage import TARGET_ROTATION_DEG, PoseSpread, board_fill, next_pose_hint, spread_targets
 from handeye_cli.core.errors import UsageError
@@ -233,7 +234,7 @@ def served_state(mode: str = "interactive", host: str = "127.0.0.1"):
 
 
 def test_server_routes_actions_and_refusals(monkeypatch):
-    monkeypatch.setattr(view_module, "FRAME_WAIT_S", 0.2)
+    monkeypatch.setattr(view_server, "FRAME_WAIT_S", 0.2)
     with served_state() as (live, state, lines):
         url = live.url
         status, headers, body = request(url, "/")
@@ -268,7 +269,7 @@ def test_server_routes_actions_and_refusals(monkeypatch):
         assert live.keys() == "\nu"  # the keys the terminal gives for Enter and u
         assert lines == ["live view: take a sample", "live view: undo the last sample"]
         assert live.keys() == ""
-        for _ in range(view_module.MAX_PENDING_ACTIONS):
+        for _ in range(view_state.MAX_PENDING_ACTIONS):
             assert post_action(url, "take")[0] == 202
         assert post_action(url, "take")[0] == 429  # the loop is not reading: bounded
         state.take_actions()
@@ -291,7 +292,7 @@ def test_auto_mode_page_watches_only():
 
 
 def test_stalled_and_vanished_stream_clients_block_nobody(monkeypatch):
-    monkeypatch.setattr(view_module._Handler, "timeout", 4.0)  # CLIENT_TIMEOUT_S, shortened
+    monkeypatch.setattr(view_server.Handler, "timeout", 4.0)  # CLIENT_TIMEOUT_S, shortened
     with served_state() as (live, state, _):
         frame = np.random.default_rng(1).integers(0, 255, 200_000, dtype=np.uint8).tobytes()  # incompressible
         stop = threading.Event()

@@ -83,6 +83,11 @@ POSE = "X,Y,Z,RX,RY,RZ"
               help="The TCP pose now (gripper2base, as the UR reports it): metres, rotation vector in radians.")
 @click.option("--robot", "robot_host", metavar="HOST",
               help="Read the start pose from the UR controller at HOST (RTDE) instead of --start-pose.")
+@click.option("--check-on-robot", is_flag=True,
+              help="--robot: the controller checks every chosen station (safety limits, inverse kinematics, "
+                   "flips); refused ones are replaced. Needs remote control; nothing moves.")
+@click.option("--max-joint-move-deg", type=FiniteFloat(0.0, False, 360.0), default=120.0, show_default=True,
+              help="--check-on-robot: refuse a station needing a larger turn of any joint from the start.")
 @click.option("--board", "board_file", required=True, type=click.Path(path_type=Path), help="Board file.")
 @click.option("--camera", "camera_file", required=True, type=click.Path(path_type=Path),
               help="Camera file (with the image size).")
@@ -127,7 +132,8 @@ POSE = "X,Y,Z,RX,RY,RZ"
               help="Seconds the program holds still at each station (more than capture's --settle).")
 @handle_errors
 def plan(
-    setup: str, start_pose: np.ndarray | None, robot_host: str | None, board_file: Path, camera_file: Path,
+    setup: str, start_pose: np.ndarray | None, robot_host: str | None, check_on_robot: bool,
+    max_joint_move_deg: float, board_file: Path, camera_file: Path,
     cam2gripper: np.ndarray | None,
     cam2base: np.ndarray | None, target2base: np.ndarray | None, target2gripper: np.ndarray | None,
     image: Path | None, stations: int, out: Path, max_travel_mm: float, max_rotation_deg: float,
@@ -155,21 +161,31 @@ def plan(
 
     if (start_pose is None) == (robot_host is None):
         raise UsageError("give the TCP's start pose: --start-pose X,Y,Z,RX,RY,RZ or --robot HOST (not both)")
-    if robot_host is not None:
+    if check_on_robot and robot_host is None:
+        raise UsageError("--check-on-robot asks the robot: give --robot HOST")
+    if robot_host is not None and not check_on_robot:
         from handeye_cli.capture.robot import read_tcp_pose
 
         start_pose = read_tcp_pose(robot_host)
         click.echo(f"start pose read from {robot_host}: " + ",".join(f"{v:.6f}" for v in start_pose))
     x_pose, t_pose = _for_setup(setup, {"cam2gripper": cam2gripper, "cam2base": cam2base},
                                 {"target2base": target2base, "target2gripper": target2gripper})
-    outcome = plan_capture(PlanRequest(
-        setup=setup, start_tcp_pose=start_pose, board_file=board_file, camera_file=camera_file, stations=stations,
+    request = PlanRequest(
+        setup=setup, start_tcp_pose=np.zeros(6) if start_pose is None else start_pose,  # --check-on-robot: read there
+        board_file=board_file, camera_file=camera_file, stations=stations,
         cam2hand_pose=x_pose, target2world_pose=t_pose, image=image, distance_m=distance_m,
         max_tilt_deg=max_tilt_deg, min_fill=min_fill, max_travel_mm=max_travel_mm, max_rotation_deg=max_rotation_deg,
         workspace_m=workspace_m,
         noise=PlanNoise(pixel_sigma, robot_sigma_mm / 1000.0, math.radians(robot_sigma_deg)),
         lever_m=lever_m, seed=seed, out=out, urscript=urscript, move=move, dwell_s=dwell_s, preview_dir=preview_dir,
-    ))
+    )
+    if check_on_robot:
+        from handeye_cli.capture.planned import plan_on_robot
+
+        assert robot_host is not None
+        outcome = plan_on_robot(request, robot_host, max_joint_move_deg)  # the start pose is read from the robot
+    else:
+        outcome = plan_capture(request)
     for line in summary_lines(outcome):
         click.echo(line)
 

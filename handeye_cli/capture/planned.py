@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -54,9 +54,11 @@ from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.capture.robot import RobotSource, RobotState, import_rtde_receive
 from handeye_cli.capture.view import LiveView
 from handeye_cli.core.errors import DataError, RobotConnectionError, SessionError, UsageError
+from handeye_cli.core.geometry import pose_rotvec_from_transform
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import LoadedPlan, load_plan
 from handeye_cli.io.session import SessionWriter
+from handeye_cli.pipeline.plan import PlanOutcome, PlanRequest, plan_capture
 
 Array = NDArray[np.float64]
 
@@ -401,3 +403,58 @@ def _wait_until_cleared(robot: RobotSource, mover: RobotMover, echo: Callable[[s
         raise RobotConnectionError(
             f"the control script on {robot.host} did not start again after the stop: check the pendant"
         )
+
+
+def _short_reason(refused: str) -> str:
+    """A refusal of :meth:`RobotMover.check_station`, without its station's figures (to count alike ones)."""
+    if "safety limits" in refused:
+        return "outside the safety limits"
+    if "inverse kinematics" in refused or "joint solution" in refused:
+        return "out of reach"
+    return "a configuration flip"
+
+
+def plan_on_robot(request: PlanRequest, host: str, max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
+                  ) -> PlanOutcome:
+    """``handeye plan --robot HOST --check-on-robot``: plan from the arm's pose, every chosen station checked by it.
+
+    The start pose is the TCP pose the controller reports; each station the plan chooses
+    is checked on the controller (:meth:`RobotMover.check_station` from the arm's present
+    joints: safety limits, inverse kinematics, no joint turning more than
+    ``max_joint_move_deg``), and refused stations are replaced by the next best
+    (:func:`handeye_cli.pipeline.plan.plan_capture` with a ``station_check``). Nothing moves.
+
+    Raises
+    ------
+    MissingExtraError, RobotConnectionError
+        ur_rtde missing; the robot unreachable, not in remote control, moving or stopped.
+    UsageError, DataError
+        As :func:`handeye_cli.pipeline.plan.plan_capture`.
+    """
+    import_rtde_receive()
+    import_rtde_control()
+    with NativeStderr() as native:
+        robot = RobotSource(host, native)
+        mover = RobotMover(host, native)
+        try:
+            robot.open()
+            check_controller_version(robot.controller_version, host)
+            state = robot.read()
+            blocker = state.blocker()
+            if blocker is not None or state.moving:
+                raise RobotConnectionError(f"the robot at {host} is {blocker or 'moving'}: plan from a still, "
+                                           "enabled arm")
+            mover.open()
+            start_joints = state.joints_rad.copy()
+
+            def check(gripper2base: Array) -> str | None:
+                verdict = mover.check_station(pose_rotvec_from_transform(gripper2base), start_joints,
+                                              max_joint_move_deg)
+                return None if verdict.refused is None else _short_reason(verdict.refused)
+
+            outcome = plan_capture(replace(request, start_tcp_pose=state.tcp_pose.copy(), station_check=check))
+            outcome.notes.insert(0, f"start pose read from {host}: " + ",".join(f"{v:.6f}" for v in state.tcp_pose))
+            return outcome
+        finally:
+            mover.close()
+            robot.close()

@@ -304,6 +304,14 @@ class Candidates:
     def __len__(self) -> int:
         return len(self.target2cam)
 
+    def subset(self, keep: BoolArray) -> Candidates:
+        """The candidates where ``keep`` (C,) is True (the counts of what was tried stay)."""
+        f = self.figures
+        figures = StationFigures(f.distance_m[keep], f.tilt_rad[keep], f.fill[keep], f.in_view[keep],
+                                 f.tcp_position_m[keep], f.travel_m[keep], f.rotation_rad[keep])
+        return Candidates(self.target2cam[keep], self.gripper2base[keep], figures, self.tried, dict(self.violated),
+                          dict(self.only_violated))
+
     def most_limiting(self) -> str:
         """The constraint whose relaxing would admit the most stations (a name of :data:`CONSTRAINTS`)."""
         if any(self.only_violated.values()):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -84,6 +85,9 @@ class PlanRequest:
     out : where to write plan.yaml.
     urscript : where to write the URScript program, or None; ``move``, ``dwell_s`` its moves.
     preview_dir : where to render each station's view (``<k>.png``), or None.
+    station_check : the robot's own check of a station, ``gripper2base`` (4, 4) -> why it is
+        refused, or None when it may be used (``handeye plan --check-on-robot``: the controller's
+        safety limits, inverse kinematics and joint moves); refused stations are replaced.
     """
 
     setup: str
@@ -108,6 +112,11 @@ class PlanRequest:
     move: str = "movel"
     dwell_s: float = DEFAULT_DWELL_S
     preview_dir: Path | None = None
+    station_check: Callable[[Array], str | None] | None = None
+
+
+#: Rounds of plan -> check on the robot -> replace the refused stations, at the most.
+MAX_CHECK_ROUNDS = 12
 
 
 @dataclass
@@ -268,6 +277,47 @@ def render_preview(plan: Plan, folder: Path, quality: ImageQuality | None = None
         return list(pool.map(one, range(n)))
 
 
+def _plan_stations(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest,
+                   candidates: core_plan.Candidates) -> Plan:
+    try:
+        return core_plan.plan_stations(ps, constraints, r.noise, candidates, r.stations, r.lever_m)
+    except ValueError as err:
+        raise UsageError(f"{err}: relax --max-travel-mm or --max-rotation-deg, or plan fewer --stations") from err
+
+
+def _plan_checked(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest, candidates: core_plan.Candidates,
+                  check: Callable[[Array], str | None], notes: list[str]) -> Plan:
+    """Plan, let the robot check the chosen stations, drop the refused ones from the pool, plan again."""
+    verdicts: dict[bytes, str | None] = {}
+    refused: dict[str, int] = {}
+    pool = candidates
+    for _ in range(MAX_CHECK_ROUNDS):
+        plan = _plan_stations(ps, constraints, r, pool)
+        fresh = [g2b for g2b in plan.gripper2base if g2b.tobytes() not in verdicts]
+        for g2b in fresh:
+            verdict = check(g2b)
+            verdicts[g2b.tobytes()] = verdict
+            if verdict is not None:
+                refused[verdict] = refused.get(verdict, 0) + 1
+        if all(verdicts[g2b.tobytes()] is None for g2b in plan.gripper2base):
+            if refused:
+                reasons = "; ".join(f"{n} {why}" for why, n in sorted(refused.items(), key=lambda kv: -kv[1]))
+                notes.append(f"the robot refused {sum(refused.values())} of the {len(verdicts)} stations it checked "
+                             f"({reasons}): replaced by others")
+            else:
+                notes.append(f"the robot accepted every one of the {len(verdicts)} stations it checked")
+            return plan
+        keep = np.array([verdicts.get(g2b.tobytes(), None) is None for g2b in pool.gripper2base])
+        if keep.sum() < r.stations:
+            break
+        pool = pool.subset(keep)
+    raise UsageError(
+        f"the robot refused {sum(refused.values())} of the {len(verdicts)} stations it checked and too few are left: "
+        "relax --max-travel-mm or --max-rotation-deg, plan fewer --stations, or start from a pose nearer the middle "
+        "of the arm's reach"
+    )
+
+
 def plan_capture(request: PlanRequest) -> PlanOutcome:
     """Plan the stations, write ``plan.yaml`` (and the URScript program and previews if asked).
 
@@ -315,10 +365,10 @@ def plan_capture(request: PlanRequest) -> PlanOutcome:
     candidates = core_plan.generate_candidates(ps, constraints, np.random.default_rng(r.seed))
     if len(candidates) < r.stations:
         raise UsageError(_too_few_message(candidates, r.stations, constraints))
-    try:
-        plan = core_plan.plan_stations(ps, constraints, r.noise, candidates, r.stations, r.lever_m)
-    except ValueError as err:
-        raise UsageError(f"{err}: relax --max-travel-mm or --max-rotation-deg, or plan fewer --stations") from err
+    if r.station_check is None:
+        plan = _plan_stations(ps, constraints, r, candidates)
+    else:
+        plan = _plan_checked(ps, constraints, r, candidates, r.station_check, notes)
     sources = {"board_file": str(r.board_file), "camera_file": str(r.camera_file)}
     if r.image is not None:
         sources["image_file"] = str(r.image)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -416,3 +417,31 @@ def test_a_real_controller_checks_a_plan_without_moving(tmp_path):
     assert dry.exit_code == 0, dry.output + dry.stderr
     assert "5 stations: " in dry.output and "dry run: nothing moved" in dry.output
     np.testing.assert_allclose(tcp_pose_now(host), before, atol=1e-4)
+
+
+def test_plan_check_on_robot_replaces_the_stations_the_controller_refuses(tmp_path):
+    """plan --robot --check-on-robot: the eye-to-hand plan above had a configuration flip; checked on the
+    controller while planning, the flip is replaced and the dry run finds every station reachable."""
+    (tmp_path / "twin").mkdir()
+    twin = Twin(tmp_path / "twin", "eye-to-hand")
+    host = free_loopback_host()
+    args = ["plan", "--setup", "eye-to-hand", "--robot", host, "--board", twin.folder / "board.yaml",
+            "--camera", twin.folder / "camera.yaml", *twin.rough(), "--stations", STATIONS,
+            "--max-travel-mm", 150, "--max-rotation-deg", 35]
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE):
+        res = run(*args, "--check-on-robot", "-o", tmp_path / "plan.yaml")
+        assert res.exit_code == 0, res.output + res.stderr
+        assert f"note: start pose read from {host}: " in res.output
+        replaced = re.search(r"note: the robot refused (\d+) of the (\d+) stations it checked \((.*)\): replaced",
+                             res.output)
+        assert replaced is not None and int(replaced.group(1)) >= 1, res.output
+        assert "a configuration flip" in replaced.group(3)
+        dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        assert dry.exit_code == 0, dry.output + dry.stderr
+        assert f"{STATIONS} stations: {STATIONS} can be reached, 0 refused" in dry.output
+        np.testing.assert_allclose(tcp_pose_now(host), twin.start_pose, atol=1e-9)  # planning moved nothing
+    res = run(*args, "--start-pose", "0,0,0,0,0,0", "--check-on-robot", "-o", tmp_path / "x.yaml")
+    assert res.exit_code == 2 and "(not both)" in one_line_error(res)
+    res = run("plan", "--start-pose", "0.4,0,0.4,0,3.1,0", "--check-on-robot", "--board", twin.folder / "board.yaml",
+              "--camera", twin.folder / "camera.yaml", *twin.rough(), "-o", tmp_path / "x.yaml")
+    assert res.exit_code == 2 and "--check-on-robot asks the robot: give --robot HOST" in one_line_error(res)

@@ -51,7 +51,8 @@ folder of a virtual rig with its ``ground_truth.yaml``.
 Planning (:mod:`handeye_cli.pipeline.plan`, docs/plan.md): :func:`plan_capture` (what
 ``handeye plan`` does: a :class:`PlanRequest` in, ``plan.yaml`` out, -> :class:`PlanOutcome`),
 :func:`load_plan` (-> :class:`LoadedPlan`). Moving the arm through a plan
-(:mod:`handeye_cli.capture.planned`, the ``ur`` extra): :func:`run_planned_capture` with
+(:mod:`handeye_cli.capture.planned`, the ``ur`` extra): :func:`plan_on_robot` (``plan --robot
+--check-on-robot``: every chosen station checked by the controller), :func:`run_planned_capture` with
 :class:`PlannedCaptureSettings` (what ``handeye capture --plan`` does: a dry run, or
 ``execute=True``). :func:`load_rig` reads the rig a simulated camera (``sim:RIG``) renders.
 
@@ -66,7 +67,12 @@ Errors (:mod:`handeye_cli.core.errors`): everything raised on purpose derives fr
 
 from __future__ import annotations
 
-from handeye_cli.capture.planned import PlannedCaptureReport, PlannedCaptureSettings, run_planned_capture
+from handeye_cli.capture.planned import (
+    PlannedCaptureReport,
+    PlannedCaptureSettings,
+    plan_on_robot,
+    run_planned_capture,
+)
 from handeye_cli.core.board import CharucoBoard, Chessboard
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, HandEyeError, UsageError
@@ -126,6 +132,7 @@ __all__ = [
     "PlannedCaptureReport",
     "PlannedCaptureSettings",
     "plan_capture",
+    "plan_on_robot",
     "PoseSourceOptions",
     "read_robot_csv",
     "Rig",

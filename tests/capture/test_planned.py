@@ -220,6 +220,17 @@ def test_execute_needs_a_terminal_or_yes_and_options_are_checked(twin, tmp_path)
     assert res.exit_code == 2 and "--execute is for a planned capture" in one_line_error(res)
     res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--resume")
     assert res.exit_code == 2 and "--resume continues an executed plan" in one_line_error(res)
+    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--view", "0")
+    assert res.exit_code == 2 and "--view shows a capture: add --execute" in one_line_error(res)
+    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--auto")
+    assert res.exit_code == 2 and "leave out --auto and --setup" in one_line_error(res)
+    for option, value, message in (("--joint-speed-deg-s", "nan", "--joint-speed-deg-s"),
+                                   ("--joint-speed-deg-s", "500", "--joint-speed-deg-s"),
+                                   ("--max-joint-move-deg", "0", "--max-joint-move-deg")):
+        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", option, value)
+        assert res.exit_code == 2 and message in one_line_error(res), (option, value, res.output)
+    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1")
+    assert res.exit_code == 1 and "plan.yaml" in one_line_error(res)  # not a plan file: one line, exit 1
 
 
 def test_ctrl_c_stops_the_arm_keeps_the_samples_and_resume_finishes(twin, tmp_path):

@@ -57,8 +57,9 @@ class Rig:
     setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
     board : the target.
     camera : intrinsics, with the image size.
-    hand_eye : (4, 4) the true answer: cam2gripper (eye-in-hand) or cam2base (eye-to-hand), metres.
-    target : (4, 4) the board's pose: target2base (eye-in-hand) or target2gripper (eye-to-hand), metres.
+    cam2hand : (4, 4) the true answer: cam2gripper (eye-in-hand) or cam2base (eye-to-hand), metres
+        (the names of :class:`handeye_cli.core.plan.PlanSetup`).
+    target2world : (4, 4) the board's pose: target2base (eye-in-hand) or target2gripper (eye-to-hand), metres.
     blur_px : 1-sigma optical blur of the rendered images, pixels.
     sensor_noise : 1-sigma sensor noise of the rendered images, grey levels.
     path : the file it was read from.
@@ -67,8 +68,8 @@ class Rig:
     setup: str
     board: Board
     camera: CameraIntrinsics
-    hand_eye: Array
-    target: Array
+    cam2hand: Array
+    target2world: Array
     blur_px: float
     sensor_noise: float
     path: Path
@@ -77,9 +78,9 @@ class Rig:
         """(4, 4) the board in the camera frame with the TCP at ``gripper2base`` (4, 4), metres."""
         if self.setup == "eye-in-hand":
             # target2cam = cam2gripper^-1 @ gripper2base^-1 @ target2base
-            return np.linalg.inv(self.hand_eye) @ np.linalg.inv(gripper2base) @ self.target
+            return np.linalg.inv(self.cam2hand) @ np.linalg.inv(gripper2base) @ self.target2world
         # eye-to-hand: target2cam = cam2base^-1 @ gripper2base @ target2gripper
-        return np.linalg.inv(self.hand_eye) @ gripper2base @ self.target
+        return np.linalg.inv(self.cam2hand) @ gripper2base @ self.target2world
 
 
 def _relative_file(value: Any, key: str, base: Path, where: str) -> Path:
@@ -135,8 +136,8 @@ def load_rig(path: str | os.PathLike[str]) -> Rig:
     if setup not in TRANSFORM_NAMES:
         raise RigFileError(f"{where}: 'setup' must be eye-in-hand or eye-to-hand, got {str(setup)[:40]!r}")
     try:
-        hand_eye = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], where)
-        target = transform_from_block(data, "target", TARGET_NAMES[setup], where)
+        cam2hand = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], where)
+        target2world = transform_from_block(data, "target", TARGET_NAMES[setup], where)
     except DataError as err:
         raise RigFileError(str(err)) from err
     camera_value = data.get("camera")
@@ -153,7 +154,7 @@ def load_rig(path: str | os.PathLike[str]) -> Rig:
     if camera.image_size is None:
         raise RigFileError(f"{where}: the camera has no image size: add image_width and image_height")
     blur_px, sensor_noise = _quality(data.get("image"), where)
-    return Rig(str(setup), board, camera, hand_eye, target, blur_px, sensor_noise, p)
+    return Rig(str(setup), board, camera, cam2hand, target2world, blur_px, sensor_noise, p)
 
 
 __all__ = ["Rig", "RigFileError", "load_rig"]

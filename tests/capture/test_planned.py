@@ -69,8 +69,8 @@ class Twin:
             rig = replace(rig, target2world=transform_from_pose_rotvec([0.30, -0.25, 0.01, math.pi, 0.0, 0.1]))
         self.setup = setup
         self.folder = folder
-        self.hand_eye = rig.cam2hand  # cam2gripper or cam2base
-        self.target = rig.target2world  # target2base or target2gripper
+        self.cam2hand = rig.cam2hand  # cam2gripper or cam2base
+        self.target2world = rig.target2world  # target2base or target2gripper
         write_board(folder / "board.yaml", rig.board)
         write_camera(folder / "camera.yaml", rig.camera)
         (folder / "rig.yaml").write_text(yaml.safe_dump({
@@ -102,8 +102,8 @@ class Twin:
     def rough(self) -> list[str]:
         """plan's pose options: the rough answer (the truth off by ~5 mm and ~1 deg) and the board pose."""
         off = transform_from_pose_rotvec([0.004, -0.003, 0.002, 0.01, -0.012, 0.008])
-        return [f"--{TRANSFORM_NAMES[self.setup]}", _pose_text(self.hand_eye @ off),
-                f"--{TARGET_NAMES[self.setup]}", _pose_text(self.target)]
+        return [f"--{TRANSFORM_NAMES[self.setup]}", _pose_text(self.cam2hand @ off),
+                f"--{TARGET_NAMES[self.setup]}", _pose_text(self.target2world)]
 
 
 def ur_kinematics_seed() -> tuple[float, ...]:
@@ -180,7 +180,7 @@ def test_plan_dry_run_execute_solve_lands_on_the_twins_truth(twin, tmp_path):
     solved = run("solve", session, "--jobs", "1")
     assert solved.exit_code == 0, solved.output + solved.stderr
     result = yaml.safe_load((session / "handeye.yaml").read_text())
-    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.hand_eye)
+    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.cam2hand)
     # the robot poses are exact (the emulator reports its kinematics), so what is left is the
     # board-pose error of 8 rendered 960x720 views: measured 0.025 mm / 0.0025 deg; the issue's
     # bound is 0.3 mm / 0.03 deg
@@ -345,7 +345,7 @@ def test_eye_to_hand_twin_refuses_a_flip_and_solves_with_the_rest(tmp_path):
     assert solved.exit_code == 0, solved.output + solved.stderr
     result = yaml.safe_load((session / "handeye.yaml").read_text())
     assert result["transform"]["name"] == "cam2base"
-    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.hand_eye)
+    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.cam2hand)
     # measured with 7 of 8 stations: 0.041 mm / 0.0026 deg
     assert dt * 1000 < 0.3 and math.degrees(dr) < 0.03, (dt * 1000, math.degrees(dr))
 
@@ -421,7 +421,7 @@ def test_a_real_controller_checks_a_plan_without_moving(tmp_path):
     before = tcp_pose_now(host)
     board_below = transform_from_pose_rotvec(before) @ transform_from_pose_rotvec([0, 0, 0.45, 0, 0, 0])
     res = run("plan", "--robot", host, "--board", tmp_path / "board.yaml", "--camera", tmp_path / "camera.yaml",
-              "--cam2gripper", _pose_text(twin.hand_eye), "--target2base", _pose_text(board_below),
+              "--cam2gripper", _pose_text(twin.cam2hand), "--target2base", _pose_text(board_below),
               "--stations", 5, "--max-travel-mm", 100, "-o", tmp_path / "plan.yaml")
     assert res.exit_code == 0, res.output + res.stderr
     dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)

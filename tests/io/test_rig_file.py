@@ -19,12 +19,12 @@ def test_a_simulated_session_is_a_rig():
     rig = load_rig(SAMPLE)
     truth = yaml.safe_load((SAMPLE / "ground_truth.yaml").read_text())
     assert rig.setup == "eye-in-hand" and rig.path.name == "ground_truth.yaml"
-    np.testing.assert_array_equal(rig.hand_eye, truth["transform"]["matrix"])
-    np.testing.assert_array_equal(rig.target, truth["target"]["matrix"])
+    np.testing.assert_array_equal(rig.cam2hand, truth["transform"]["matrix"])
+    np.testing.assert_array_equal(rig.target2world, truth["target"]["matrix"])
     assert rig.camera.image_size == (1280, 960) and rig.board.corner_count == 54
     # target2cam = cam2gripper^-1 @ gripper2base^-1 @ target2base, the chain of the sample's truth
     gripper2base = transform_from_pose_rotvec(truth["gripper2base_true"]["000.png"])
-    expected = invert_transform(rig.hand_eye) @ invert_transform(gripper2base) @ rig.target
+    expected = invert_transform(rig.cam2hand) @ invert_transform(gripper2base) @ rig.target2world
     np.testing.assert_allclose(rig.target2cam(gripper2base), expected, atol=1e-12)
 
 

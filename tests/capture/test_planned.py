@@ -16,7 +16,6 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -41,6 +40,7 @@ from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, POSE_COLUMNS
 from handeye_cli.io.result_file import transform_block
 from handeye_cli.pipeline.simulate import default_camera, default_rig
 from tests.capture.session_files import csv_rows
+from tests.capture.test_loop import capture_argv
 from tests.conftest import one_line_error
 from tests.support import ur_kinematics
 from tests.support.emulator_process import free_loopback_host, running_emulator
@@ -129,6 +129,12 @@ def make_plan(twin: Twin, host: str, out: Path, stations: int = STATIONS) -> dic
               *twin.rough(), "--stations", stations, "--max-travel-mm", 150, "--max-rotation-deg", 35, "-o", out)
     assert res.exit_code == 0, res.output + res.stderr
     return yaml.safe_load(out.read_text())
+
+
+def execute_argv(plan: Path, host: str, camera: str, session: Path, *extra: object) -> list[str]:
+    """``handeye capture --plan ... --execute`` as a subprocess, settling SETTLE_S at each station."""
+    return capture_argv("--plan", plan, "--robot", host, "--camera", camera, "--out", session, "--execute",
+                        "--settle", SETTLE_S, *extra)
 
 
 def tcp_pose_now(host: str) -> np.ndarray:
@@ -239,9 +245,7 @@ def test_ctrl_c_stops_the_arm_keeps_the_samples_and_resume_finishes(twin, tmp_pa
     rig = twin.camera
     with running_emulator(twin.control(), host, time_scale=1.0) as emulator:
         make_plan(twin, host, tmp_path / "plan.yaml", stations=5)
-        argv = [sys.executable, "-m", "handeye_cli", "capture", "--plan", str(tmp_path / "plan.yaml"), "--robot",
-                host, "--camera", rig, "--out", str(session), "--execute", "--yes", "--settle", str(SETTLE_S),
-                "--joint-speed-deg-s", "10"]
+        argv = execute_argv(tmp_path / "plan.yaml", host, rig, session, "--yes", "--joint-speed-deg-s", 10)
         process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             deadline = time.monotonic() + 60
@@ -294,8 +298,7 @@ def test_in_a_terminal_execute_asks_before_the_first_move(twin, tmp_path):
     session = tmp_path / "session"
     with running_emulator(twin.control(), host, time_scale=TIME_SCALE):
         make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
-        argv = [sys.executable, "-m", "handeye_cli", "capture", "--plan", str(tmp_path / "plan.yaml"), "--robot",
-                host, "--camera", twin.camera, "--out", str(session), "--execute", "--settle", str(SETTLE_S)]
+        argv = execute_argv(tmp_path / "plan.yaml", host, twin.camera, session)
         term = Terminal(argv)
         try:
             term.expect("move the arm to station 1 (", timeout_s=30)
@@ -372,16 +375,13 @@ def test_an_old_controller_is_refused_before_anything_moves(twin, tmp_path):
 def test_the_live_view_watches_a_planned_capture(twin, tmp_path):
     """--view with --execute: the page shows the robot moving, the log and the samples; it takes none itself."""
     import json
-    import re
     import urllib.request
 
     host = free_loopback_host()
     session = tmp_path / "session"
     with running_emulator(twin.control(), host, time_scale=TIME_SCALE):
         make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
-        argv = [sys.executable, "-m", "handeye_cli", "capture", "--plan", str(tmp_path / "plan.yaml"), "--robot",
-                host, "--camera", twin.camera, "--out", str(session), "--execute", "--yes", "--settle", str(SETTLE_S),
-                "--view", "127.0.0.1:0"]
+        argv = execute_argv(tmp_path / "plan.yaml", host, twin.camera, session, "--yes", "--view", "127.0.0.1:0")
         process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             url = None

@@ -117,12 +117,15 @@ class StationCheck:
     joints_rad : (6,) the joint angles that reach it (radians, base to wrist 3), None without a solution.
     joint_move_rad : (6,) joint moves from the previous station (or the start), radians; None without a solution.
     refused : why the station cannot be used, or None.
+    refused_as : the kind of refusal, to count alike ones: ``"outside the safety limits"``,
+        ``"out of reach"`` or ``"a configuration flip"``; None when not refused.
     """
 
     tcp_pose: Array
     joints_rad: Array | None
     joint_move_rad: Array | None
     refused: str | None
+    refused_as: str | None = None
 
     @property
     def largest_move(self) -> tuple[float, str]:
@@ -205,12 +208,15 @@ class RobotMover:
         near = [float(v) for v in qnear]
         if not control.isPoseWithinSafetyLimits(pose):
             return StationCheck(np.asarray(tcp_pose, float), None, None,
-                                "outside the robot's safety limits (the controller's isPoseWithinSafetyLimits)")
+                                "outside the robot's safety limits (the controller's isPoseWithinSafetyLimits)",
+                                "outside the safety limits")
         if not control.getInverseKinematicsHasSolution(pose, near):
-            return StationCheck(np.asarray(tcp_pose, float), None, None, "out of reach: no inverse kinematics solution")
+            return StationCheck(np.asarray(tcp_pose, float), None, None, "out of reach: no inverse kinematics solution",
+                                "out of reach")
         joints = np.asarray(control.getInverseKinematics(pose, near), dtype=float)
         if joints.shape != (6,) or not np.all(np.isfinite(joints)):
-            return StationCheck(np.asarray(tcp_pose, float), None, None, "the controller returned no joint solution")
+            return StationCheck(np.asarray(tcp_pose, float), None, None, "the controller returned no joint solution",
+                                "out of reach")
         move = joints - np.asarray(qnear, dtype=float)
         check = StationCheck(np.asarray(tcp_pose, float), joints, move, None)
         degrees, joint = check.largest_move
@@ -218,7 +224,7 @@ class RobotMover:
             return StationCheck(
                 check.tcp_pose, joints, move,
                 f"the {joint} joint would turn {degrees:.0f} deg (more than {max_joint_move_deg:g}, "
-                "--max-joint-move-deg): a configuration flip",
+                "--max-joint-move-deg): a configuration flip", "a configuration flip",
             )
         return check
 

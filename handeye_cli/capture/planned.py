@@ -405,15 +405,6 @@ def _wait_until_cleared(robot: RobotSource, mover: RobotMover, echo: Callable[[s
         )
 
 
-def _short_reason(refused: str) -> str:
-    """A refusal of :meth:`RobotMover.check_station`, without its station's figures (to count alike ones)."""
-    if "safety limits" in refused:
-        return "outside the safety limits"
-    if "inverse kinematics" in refused or "joint solution" in refused:
-        return "out of reach"
-    return "a configuration flip"
-
-
 def plan_on_robot(request: PlanRequest, host: str, max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
                   ) -> PlanOutcome:
     """``handeye plan --robot HOST --check-on-robot``: plan from the arm's pose, every chosen station checked by it.
@@ -450,7 +441,7 @@ def plan_on_robot(request: PlanRequest, host: str, max_joint_move_deg: float = D
             def check(gripper2base: Array) -> str | None:
                 verdict = mover.check_station(pose_rotvec_from_transform(gripper2base), start_joints,
                                               max_joint_move_deg)
-                return None if verdict.refused is None else _short_reason(verdict.refused)
+                return verdict.refused_as
 
             outcome = plan_capture(replace(request, start_tcp_pose=state.tcp_pose.copy(), station_check=check))
             outcome.notes.insert(0, f"start pose read from {host}: " + ",".join(f"{v:.6f}" for v in state.tcp_pose))

@@ -89,6 +89,7 @@ def capture(
     from handeye_cli.capture.camera import CameraError
     from handeye_cli.capture.loop import CaptureSettings, parse_min_motion, run_capture
     from handeye_cli.capture.view import parse_view_address
+    from handeye_cli.io.session import SessionSetupError
 
     min_rotation_deg, min_translation_mm = parse_min_motion(min_motion)
     if view_allow_remote and view is None:
@@ -99,7 +100,13 @@ def capture(
         count=count, auto=auto, settle_s=settle_s, min_rotation_deg=min_rotation_deg,
         min_translation_mm=min_translation_mm, resume=resume, view=view_address, view_allow_remote=view_allow_remote,
     )
-    report = run_capture(settings, echo=lambda line: click.echo(line))
+    try:
+        report = run_capture(settings, echo=lambda line: click.echo(line))
+    except SessionSetupError as err:
+        raise UsageError(
+            f"--setup {err.asked_setup} contradicts {err.session_file}, which records an {err.session_setup} "
+            f"session: leave out --setup to resume it, or capture {err.asked_setup} into a new folder"
+        ) from err
     held = f"{_plural(report.samples_total, 'sample')} ({report.samples_added} added this run)"
     if report.error is not None:
         lost = {"camera lost": CameraError, "write failed": SessionError}.get(report.stopped, RobotConnectionError)

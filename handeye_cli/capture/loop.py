@@ -9,7 +9,8 @@
     controller time after moving at least ``min_rotation_deg`` degrees or
     ``min_translation_mm`` millimetres from the last sample, until ``count`` samples.
 Interactive
-    Enter captures, ``u`` undoes the last sample of this run, ``q`` finishes
+    Enter captures, ``u`` undoes the last sample this run took (never one of an earlier
+    run: :meth:`~handeye_cli.io.session.SessionWriter.undo`), ``q`` finishes
     (:mod:`handeye_cli.capture.terminal`).
 
 No sample is taken while the arm moves or is in a protective or emergency stop (the

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from collections.abc import Callable
 from pathlib import Path
 
 import yaml
@@ -26,3 +27,16 @@ def assert_readable_session(session: Path, n: int) -> None:
     assert [s["image"] for s in meta["samples"]] == poses.image_names
     assert (session / "board.yaml").is_file()
     assert not list(session.rglob("*.tmp"))
+
+
+def session_files(session: Path) -> dict[str, bytes]:
+    """Every file of a session folder (its path inside the folder -> its bytes)."""
+    return {str(p.relative_to(session)): p.read_bytes() for p in sorted(session.rglob("*")) if p.is_file()}
+
+
+def edit_session_yaml(session: Path, edit: Callable[[dict], object]) -> None:
+    """Change session.yaml as a user's editor would: read it, ``edit`` the mapping in place, write it back."""
+    path = session / "session.yaml"
+    meta = yaml.safe_load(path.read_text())
+    edit(meta)
+    path.write_text(yaml.safe_dump(meta, sort_keys=False))

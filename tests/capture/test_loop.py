@@ -36,13 +36,14 @@ from handeye_cli.capture.loop import parse_min_motion
 from handeye_cli.capture.robot import ROBOT_VARIABLES
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
-from handeye_cli.io.board_file import write_board
+from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS
+from handeye_cli.io.session import SessionWriter, session_image_times
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
 from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.render import render_view
-from tests.capture.session_files import assert_readable_session, csv_rows
+from tests.capture.session_files import assert_readable_session, csv_rows, edit_session_yaml, session_files
 from tests.support.emulator_process import free_loopback_host, running_emulator
 
 try:
@@ -455,6 +456,149 @@ def test_interactive_enter_undo_quit_through_a_terminal(tmp_path, scene):
     assert sorted(p.name for p in (out / "images").iterdir()) == ["000.png", "001.png"]
     assert_readable_session(out, 2)
     assert yaml.safe_load((out / "session.yaml").read_text())["runs"][0]["mode"] == "interactive"
+
+
+# --------------------------------------------------------------------------------------
+# Resume after hand edits: nothing earlier is lost, undone or mislabelled
+# --------------------------------------------------------------------------------------
+
+
+def _auto_capture(out: Path, scene: Scene, count: int, *extra: object) -> None:
+    """Capture ``count`` samples in --auto against a fresh emulator (the first run of a session)."""
+    host = free_loopback_host()
+    with running_emulator(simple_trajectory(scene, count), host, time_scale=TIME_SCALE):
+        result = run_capture_cli("--robot", host, "--camera", scene.still_video, "--out", out, "--board",
+                                 scene.board_file, "--auto", "--count", count, "--settle", SETTLE_S, *extra)
+    assert result.exit_code == 0, result.output + result.stderr
+    assert_readable_session(out, count)
+
+
+@needs_ur_rtde
+def test_resume_of_a_session_without_runs_undoes_only_its_own_samples(tmp_path, scene):
+    out = tmp_path / "session"
+    _auto_capture(out, scene, 3)
+    edit_session_yaml(out, lambda meta: meta.pop("runs"))  # the runs: key deleted by hand
+    before = session_files(out)
+    old_rows = csv_rows(out)
+    host = free_loopback_host()
+    trajectory = {"move_s": 1.0, "stations": [{"pose": scene.good_poses[4].tolist(), "dwell_s": 120.0}]}
+    with running_emulator(trajectory, host, time_scale=TIME_SCALE):
+        term = Terminal(capture_argv("--robot", host, "--camera", scene.still_video, "--out", out, "--resume",
+                                     "--count", 30, "--settle", SETTLE_S))
+        try:
+            at = term.expect("resumed with 3 samples")
+            at = term.expect("robot: still", start=at)
+            term.send("u")  # the earlier run's samples are not this run's
+            at = term.expect("nothing to undo in this run", start=at)
+            term.send("\r")
+            at = term.expect("sample 4/30: 003.png", start=at)
+            term.send("u")
+            at = term.expect("removed 003.png (3 samples left)", start=at)
+            term.send("u")
+            at = term.expect("nothing to undo in this run", start=at)
+            term.send("\r")
+            at = term.expect("sample 4/30: 003.png", start=at)
+            term.send("q")
+            term.expect("stopped: finished; 4 samples (1 added this run)", start=at)
+            assert term.process.wait(timeout=15) == 0
+            assert term.process.stderr is not None
+            assert term.process.stderr.read() == b""
+        finally:
+            term.close()
+    after = session_files(out)
+    for name, data in before.items():
+        if name.startswith("images/"):
+            assert after[name] == data, name  # every earlier image still there, byte for byte
+    assert sorted(n for n in after if n.startswith("images/")) == [f"images/{k:03d}.png" for k in range(4)]
+    rows = csv_rows(out)
+    assert rows[:3] == old_rows and rows[3]["image"] == "003.png"  # every earlier row, unchanged
+    assert after["robot.csv"].startswith(before["robot.csv"])
+    np.testing.assert_allclose([float(rows[3][c]) for c in ("x", "y", "z", "rx", "ry", "rz")], scene.good_poses[4],
+                               rtol=0, atol=1e-12)
+    meta = yaml.safe_load(after["session.yaml"])
+    assert [s["run"] for s in meta["samples"]] == [1, 1, 1, 2]  # a new run number, above the samples' 1
+    assert [(r["run"], r["samples_added"], r["stopped"]) for r in meta["runs"]] == [(2, 1, "finished")]
+    assert_readable_session(out, 4)
+
+
+@needs_ur_rtde
+def test_resume_keeps_the_clock_offset_and_the_notes(tmp_path, scene):
+    out = tmp_path / "session"
+    _auto_capture(out, scene, 2)
+
+    def annotate(meta: dict) -> None:
+        meta["clock_offset_s"] = 1000.0 - meta["samples"][0]["host_time"]  # as measured by hand
+        meta["notes"] = "lens refocused before 001.png"
+        meta["samples"][1]["note"] = "board partly in shadow"
+        meta["samples"][0]["checked_by"] = {"name": "operator", "ok": True}
+
+    edit_session_yaml(out, annotate)
+    before = session_files(out)
+    old = yaml.safe_load(before["session.yaml"])
+    host = free_loopback_host()
+    with running_emulator(simple_trajectory(scene, 6), host, time_scale=TIME_SCALE):
+        resumed = run_capture_cli("--robot", host, "--camera", scene.still_video, "--out", out, "--auto",
+                                  "--count", 4, "--settle", SETTLE_S, "--resume")
+    assert resumed.exit_code == 0, resumed.output + resumed.stderr
+    assert "stopped: count reached; 4 samples (2 added this run)" in resumed.output
+    after = session_files(out)
+    for name in ("images/000.png", "images/001.png"):
+        assert after[name] == before[name]
+    meta = yaml.safe_load(after["session.yaml"])
+    assert meta["clock_offset_s"] == old["clock_offset_s"] and meta["notes"] == old["notes"]
+    assert meta["samples"][:2] == old["samples"]  # the notes and every recorded value of the earlier samples
+    assert [s["run"] for s in meta["samples"]] == [1, 1, 2, 2]
+    assert_readable_session(out, 4)
+    # solve reads the offset that was kept
+    times = session_image_times(meta, [s["image"] for s in meta["samples"]], "session.yaml")
+    assert times.clock_offset_s == old["clock_offset_s"]
+
+
+def _session_of_three(out: Path, scene: Scene, setup: str = "eye-in-hand") -> None:
+    """A captured session of 3 samples written by the session writer itself (no robot needed to refuse it)."""
+    board = load_board(scene.board_file)
+    writer = SessionWriter.create(out, setup, board, scene.board_file)
+    writer.begin_run({"robot_host": "earlier"})
+    for k in range(3):
+        ok, png = cv2.imencode(".png", np.full((8, 8), 40 * k, np.uint8))
+        writer.add(png.tobytes(), scene.good_poses[k], 1000.0 + k, 1.7e9 + k, board.corner_count, None)
+    writer.end_run("finished")
+    writer.close()
+
+
+@needs_ur_rtde  # the capture command asks for the ur extra first
+@pytest.mark.parametrize(("edit", "key"), [
+    (lambda meta: meta.update(samples=5), "samples"),
+    (lambda meta: meta.update(runs=7), "runs"),
+    (lambda meta: meta["samples"][1].update(run="abc"), "samples[1].run"),
+    (lambda meta: meta["samples"][0].update(view_deg=["a", "b", "c"]), "samples[0].view_deg"),
+])
+def test_plain_resume_of_a_bad_session_yaml_is_one_line_exit_1(tmp_path, scene, edit, key):
+    out = tmp_path / "session"
+    _session_of_three(out, scene)
+    edit_session_yaml(out, edit)
+    before = session_files(out)
+    result = run_capture_cli("--robot", "127.0.0.1", "--camera", scene.still_video, "--out", out, "--auto",
+                             "--resume", "--count", 5)
+    assert result.exit_code == 1, result.output + result.stderr
+    line = one_error_line(result.stderr)
+    assert line.startswith(f"error: {out / 'session.yaml'}: {key} must be ") and "resume again" in line, line
+    assert session_files(out) == before
+
+
+@needs_ur_rtde  # the capture command asks for the ur extra first
+def test_plain_resume_for_another_setup_names_the_option(tmp_path, scene):
+    out = tmp_path / "session"
+    _session_of_three(out, scene, "eye-to-hand")
+    before = session_files(out)
+    result = run_capture_cli("--robot", "127.0.0.1", "--camera", scene.still_video, "--out", out, "--auto",
+                             "--resume", "--count", 5, "--setup", "eye-in-hand")
+    assert result.exit_code == 2, result.output + result.stderr
+    assert one_error_line(result.stderr) == (
+        f"error: --setup eye-in-hand contradicts {out / 'session.yaml'}, which records an eye-to-hand session: "
+        "leave out --setup to resume it, or capture eye-in-hand into a new folder"
+    )
+    assert session_files(out) == before
 
 
 # --------------------------------------------------------------------------------------

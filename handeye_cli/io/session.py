@@ -663,7 +663,10 @@ def read_capture_session_file(session_file: Path, corner_count: int) -> CaptureS
         keys.numbers("actual_q_rad", 6, MAX_JOINT_RAD)  # checked only: robot.csv holds the joint angles
         view_deg = keys.numbers("view_deg", 3, MAX_VIEW_ANGLE_DEG)
         distance_m = keys.positive("distance", MAX_VIEW_DISTANCE_M)
-        view = None if view_deg is None else ViewGeometry(*view_deg, 1.0 if distance_m is None else distance_m)
+        view = None
+        if view_deg is not None:
+            tilt_x_deg, tilt_y_deg, roll_deg = view_deg
+            view = ViewGeometry(tilt_x_deg, tilt_y_deg, roll_deg, 1.0 if distance_m is None else distance_m)
         extra_keys = {key: value for key, value in entry.items() if key not in SAMPLE_KEYS}
         samples[image] = SampleEntry(keys.whole("run", 0, MAX_RUN_NUMBER) or 0, keys.whole("corners", 0, corner_count),
                                      view, keys.whole("station", 1, MAX_STATION_NUMBER), extra_keys)
@@ -955,7 +958,7 @@ class SessionWriter:
         if self._created is not None:
             data["created"] = self._created
         data["updated"] = _now_iso()
-        last = self._run_entry or (self._runs[-1] if self._runs else None)
+        last = self._run_entry if self._run_entry is not None else (self._runs[-1] if self._runs else None)
         if last is not None:
             data["robot"] = {"host": last.get("robot_host"), "controller_version": last.get("controller_version")}
             data["camera"] = last.get("camera")

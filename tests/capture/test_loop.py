@@ -405,6 +405,21 @@ class Terminal:
     def send(self, keys: str) -> None:
         os.write(self.master, keys.encode())
 
+    def converse(self, steps: list[tuple[str, str]], start: int = 0) -> int:
+        """Send each (keys, reply) pair's keys, then wait for its reply; return the offset after the last."""
+        for keys, reply in steps:
+            self.send(keys)
+            start = self.expect(reply, start=start)
+        return start
+
+    def quit(self, summary: str, start: int = 0) -> None:
+        """Press q; the capture prints ``summary`` and exits 0 with nothing on stderr."""
+        self.send("q")
+        self.expect(summary, start=start)
+        assert self.process.wait(timeout=15) == 0
+        assert self.process.stderr is not None
+        assert self.process.stderr.read() == b""
+
     def close(self) -> None:
         if self.process.poll() is None:
             os.killpg(self.process.pid, signal.SIGKILL)
@@ -428,25 +443,19 @@ def test_interactive_enter_undo_quit_through_a_terminal(tmp_path, scene):
         try:
             at = term.expect("Enter captures, u undoes the last sample, q finishes")
             at = term.expect("robot: still", start=at)
-            term.send("\r")
-            at = term.expect("sample 1/5: 000.png, 54 of 54 corners", start=at)
-            term.send("u")
-            at = term.expect("removed 000.png (0 samples left)", start=at)
-            term.send("u")
-            at = term.expect("nothing to undo in this run", start=at)
-            term.send("\r")
-            at = term.expect("sample 1/5: 000.png", start=at)
+            at = term.converse([
+                ("\r", "sample 1/5: 000.png, 54 of 54 corners"),
+                ("u", "removed 000.png (0 samples left)"),
+                ("u", "nothing to undo in this run"),
+                ("\r", "sample 1/5: 000.png"),
+            ], start=at)
             at = term.expect("robot: protective stop", start=at)
             term.send("\r")
             at = term.expect("no capture: protective stop", start=at)
             at = term.expect("robot: still", start=at)
             term.send("\r")
             at = term.expect("sample 2/5: 001.png", start=at)
-            term.send("q")
-            term.expect("stopped: finished; 2 samples", start=at)
-            assert term.process.wait(timeout=15) == 0
-            assert term.process.stderr is not None
-            assert term.process.stderr.read() == b""
+            term.quit("stopped: finished; 2 samples", start=at)
         finally:
             term.close()
     rows = csv_rows(out)
@@ -488,21 +497,14 @@ def test_resume_of_a_session_without_runs_undoes_only_its_own_samples(tmp_path, 
         try:
             at = term.expect("resumed with 3 samples")
             at = term.expect("robot: still", start=at)
-            term.send("u")  # the earlier run's samples are not this run's
-            at = term.expect("nothing to undo in this run", start=at)
-            term.send("\r")
-            at = term.expect("sample 4/30: 003.png", start=at)
-            term.send("u")
-            at = term.expect("removed 003.png (3 samples left)", start=at)
-            term.send("u")
-            at = term.expect("nothing to undo in this run", start=at)
-            term.send("\r")
-            at = term.expect("sample 4/30: 003.png", start=at)
-            term.send("q")
-            term.expect("stopped: finished; 4 samples (1 added this run)", start=at)
-            assert term.process.wait(timeout=15) == 0
-            assert term.process.stderr is not None
-            assert term.process.stderr.read() == b""
+            at = term.converse([
+                ("u", "nothing to undo in this run"),  # the earlier run's samples are not this run's
+                ("\r", "sample 4/30: 003.png"),
+                ("u", "removed 003.png (3 samples left)"),
+                ("u", "nothing to undo in this run"),
+                ("\r", "sample 4/30: 003.png"),
+            ], start=at)
+            term.quit("stopped: finished; 4 samples (1 added this run)", start=at)
         finally:
             term.close()
     after = session_files(out)

@@ -424,9 +424,10 @@ MAX_STATION_NUMBER = 1_000_000
 #: Largest board tilt or roll in the image (a sample's ``view_deg``), degrees.
 MAX_VIEW_ANGLE_DEG = 180.0
 #: Largest camera-to-board distance (a sample's ``distance``), metres.
-MAX_VIEW_DISTANCE_M = 100.0
-#: Largest joint angle a sample may hold, radians: a UR joint turns +-360 deg.
-MAX_JOINT_RAD = 2 * math.pi
+MAX_VIEW_DISTANCE_M = 1000.0
+#: Largest joint angle a sample may hold, radians: a UR joint turns +-360 deg (5 deg of slack
+#: for readings at the limit).
+MAX_JOINT_RAD = math.radians(365.0)
 
 #: The session.yaml keys the capture writer writes itself; any other top-level key
 #: (``clock_offset_s``, ``notes``, ...) is kept as it was.
@@ -567,12 +568,12 @@ class _Keys:
             raise self.fail(key, f"a whole number from {low} to {high}", value)
         return value
 
-    def positive(self, key: str, high: float) -> float | None:
+    def number(self, key: str, low: float, high: float) -> float | None:
         value = self.data.get(key)
         if value is None:
             return None
-        if not _is_number(value) or not 0 < value <= high:
-            raise self.fail(key, f"a number above 0 and at most {high:g}", value)
+        if not _is_number(value) or not low <= value <= high:
+            raise self.fail(key, f"a number from {low:g} to {high:g}", value)
         return float(value)
 
     def numbers(self, key: str, count: int, bound: float) -> list[float] | None:
@@ -613,8 +614,8 @@ def read_capture_session_file(session_file: Path, corner_count: int) -> CaptureS
     ``setup``, ``clock_offset_s`` (which solve reads), ``runs`` (a list of mappings, each
     ``run`` a whole number) and ``samples`` (a list of mappings with an ``image`` each, their
     ``run``, ``station`` and ``corners`` whole numbers within bounds, times as solve reads
-    them, ``actual_q_rad`` and ``view_deg`` lists of finite numbers, ``distance`` a positive
-    number). Keys the writer does not know are returned as they were, to be kept.
+    them, ``actual_q_rad`` and ``view_deg`` lists of finite numbers, ``distance`` a number of
+    metres within bounds). Keys the writer does not know are returned as they were, to be kept.
 
     Parameters
     ----------
@@ -662,7 +663,7 @@ def read_capture_session_file(session_file: Path, corner_count: int) -> CaptureS
         keys.time("host_time")
         keys.numbers("actual_q_rad", 6, MAX_JOINT_RAD)  # checked only: robot.csv holds the joint angles
         view_deg = keys.numbers("view_deg", 3, MAX_VIEW_ANGLE_DEG)
-        distance_m = keys.positive("distance", MAX_VIEW_DISTANCE_M)
+        distance_m = keys.number("distance", 0.0, MAX_VIEW_DISTANCE_M)
         view = None
         if view_deg is not None:
             tilt_x_deg, tilt_y_deg, roll_deg = view_deg
@@ -895,6 +896,8 @@ class SessionWriter:
         atomic_write_bytes(path, png)
         self._next_number += 1
         joints = None if joints_rad is None else np.asarray(joints_rad, dtype=float).copy()
+        if view is not None and not _view_within_bounds(view):
+            view = None  # a hint only: left out rather than written beyond what resume reads back
         sample = Sample(name, np.asarray(tcp_pose, dtype=float).copy(), controller_time, host_time, self.run,
                         corners, view, joints, station)
         self.samples.append(sample)
@@ -972,6 +975,13 @@ class SessionWriter:
             "# controller_time: RTDE timestamp (s since controller start); host_time: Unix time (s)\n"
             + dump_yaml(data),
         )
+
+
+def _view_within_bounds(view: ViewGeometry) -> bool:
+    """True when ``view`` holds what :func:`read_capture_session_file` reads back."""
+    angles = (view.tilt_x_deg, view.tilt_y_deg, view.roll_deg)
+    return (all(_is_number(a) and abs(a) <= MAX_VIEW_ANGLE_DEG for a in angles)
+            and _is_number(view.distance_m) and 0.0 <= view.distance_m <= MAX_VIEW_DISTANCE_M)
 
 
 def _sample_meta(sample: Sample) -> dict[Any, Any]:

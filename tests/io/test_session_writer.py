@@ -262,7 +262,7 @@ BAD_VALUES = {
     "runs: 7": (_top("runs", 7), r"runs must be a list of mappings .*got 7"),
     "run: abc": (_sample("run", "abc"), r"samples\[0\].run must be a whole number .*got 'abc'"),
     "view_deg: [a,b,c]": (_sample("view_deg", ["a", "b", "c"]), r"samples\[0\].view_deg must be a list of 3 numbers"),
-    "distance: far": (_sample("distance", "far"), r"samples\[0\].distance must be a number above 0 .*got 'far'"),
+    "distance: far": (_sample("distance", "far"), r"samples\[0\].distance must be a number from 0 to .*got 'far'"),
     # their neighbours
     "runs: [x]": (_top("runs", ["x"]), r"runs\[0\] must be a mapping of keys, got 'x'"),
     "runs[0].run: x": (_yaml_edit(lambda meta: meta["runs"][0].update(run="x")), r"runs\[0\].run must be a whole"),
@@ -291,15 +291,15 @@ BAD_VALUES = {
     "view_deg: 1e308": (_sample("view_deg", [1e308, 0, 0]), r"samples\[0\].view_deg must be a list of 3 numbers"),
     "view_deg: 3 of nan": (_sample("view_deg", [float("nan")] * 3), r"samples\[0\].view_deg must be a list of 3"),
     "view_deg: x": (_sample("view_deg", "x"), r"samples\[0\].view_deg must be a list of 3 numbers"),
-    "distance: 0": (_sample("distance", 0), r"samples\[0\].distance must be a number above 0"),
-    "distance: nan": (_sample("distance", float("nan")), r"samples\[0\].distance must be a number above 0"),
-    "distance: 1e308": (_sample("distance", 1e308), r"samples\[0\].distance must be a number above 0 and at most"),
+    "distance: -1": (_sample("distance", -1), r"samples\[0\].distance must be a number from 0 to"),
+    "distance: nan": (_sample("distance", float("nan")), r"samples\[0\].distance must be a number from 0 to"),
+    "distance: 1e308": (_sample("distance", 1e308), r"samples\[0\].distance must be a number from 0 to"),
     "format_version: 2": (_top("format_version", 2), r"format_version 2 is not 1"),
     "setup: [eye-in-hand]": (_top("setup", ["eye-in-hand"]), r"setup must be eye-in-hand or eye-to-hand"),
     "robot.csv controller_time abc": (_csv_edit(b",1001.0,", b",abc,"), r"robot.csv:3: column 'controller_time'"),
     "robot.csv host_time inf": (_csv_edit(b",1700000002.0,", b",inf,"), r"robot.csv:4: column 'host_time' is inf"),
     "robot.csv joints 1e308": (_csv_edit(b",0.2,0.2,0.2,", b",1e308,0.2,0.2,"), r"robot.csv:4: the joint angles"),
-    "robot.csv joints 7 rad": (_csv_edit(b",0.2,0.2,0.2,", b",7.0,0.2,0.2,"), r"robot.csv:4: the joint angles"),
+    "robot.csv joints 6.4 rad": (_csv_edit(b",0.2,0.2,0.2,", b",-6.4,0.2,0.2,"), r"robot.csv:4: the joint angles"),
     "robot.csv row too short": (_csv_edit(b"\n003.png,", b"\n003.png,1,2\n004.png,"),
                                 r"robot.csv:5: column 'z' is empty"),
     "robot.csv row too long": (_csv_edit(b"\n003.png,", b"\n003.png,1,"), r"robot.csv:5: expected 15 columns, got 16"),
@@ -352,3 +352,17 @@ def test_a_setup_contradiction_speaks_of_the_data(tmp_path, board_file, session_
     err = caught.value
     assert (err.session_file, err.session_setup, err.asked_setup) == (out / "session.yaml", session_setup, asked)
     SessionWriter.resume(out, session_setup, None).close()  # the same setup resumes
+
+
+@pytest.mark.parametrize("view", [ViewGeometry(10.0, 5.0, 30.0, 5000.0), ViewGeometry(np.nan, 5.0, 30.0, 0.5)])
+def test_a_view_beyond_what_resume_reads_is_not_written(tmp_path, board_file, view):
+    out = tmp_path / "session"
+    writer = SessionWriter.create(out, "eye-in-hand", load_board(board_file), board_file)
+    writer.begin_run({"robot_host": "test"})
+    writer.add(_png(0), _pose(0), 1000.0, 1.7e9, 54, view)  # a hint from a degenerate board pose
+    writer.close()
+    entry = yaml.safe_load((out / "session.yaml").read_text())["samples"][0]
+    assert "view_deg" not in entry and "distance" not in entry
+    resumed = SessionWriter.resume(out, None, None)  # the session the writer wrote resumes
+    assert resumed.samples[0].view is None
+    resumed.close()

@@ -22,7 +22,12 @@ from ``tool_frame`` up to the common ancestor and down to ``base_frame`` gives
 ``tool2base = inv(base2ancestor) @ tool2ancestor``, which is ``gripper2base``.
 
 Bounds: at most :data:`MAX_TF_SAMPLES` tf samples per link and
-:data:`MAX_IMAGE_BYTES` bytes a decoded image.
+:data:`MAX_IMAGE_BYTES` bytes a decoded image. Before rosbags opens anything,
+:func:`check_bag` bounds what it will be given (rosbags reads whatever it is handed: a
+FIFO blocks it forever, YAML aliases in metadata.yaml keep its parser busy for minutes):
+regular files only, a small metadata.yaml with next to no aliases, a bounded number of
+storage files. An error of rosbags, SQLite or MCAP while the bag is read (a truncated
+or damaged file) is one :class:`DataError` naming the bag.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
+from pathlib import Path, PurePath
 from types import ModuleType
 from typing import Any
 
@@ -41,6 +46,8 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, MissingExtraError
 from handeye_cli.core.geometry import rotation_from_quaternion_wxyz
 from handeye_cli.core.timesync import PoseTrack, interpolate_gripper2base
+from handeye_cli.io.atomic import input_file_problem
+from handeye_cli.io.yamlio import load_yaml_mapping
 
 Array = NDArray[np.float64]
 
@@ -58,15 +65,78 @@ ENCODINGS = {"mono8": (1, 1), "8uc1": (1, 1), "bgr8": (3, 1), "rgb8": (3, 1), "b
 MAX_TF_SAMPLES = 2_000_000
 #: Largest decoded image, bytes (an 8K colour image).
 MAX_IMAGE_BYTES = 8192 * 8192 * 4
+#: Largest metadata.yaml of a ROS 2 bag folder, bytes. 2000 topics and 2000 split storage
+#: files take about 1 MB; rosbags parses the file again with ruamel.yaml, about 3 s a MB.
+MAX_METADATA_BYTES = 2**20
+#: Most nodes YAML aliases may add to metadata.yaml: ROS 2 and rosbags write none, and
+#: rosbags' parser takes time in the expanded size (20 000 chained merge keys take minutes).
+MAX_METADATA_ALIAS_NODES = 1000
+#: Most storage files of one bag folder (a bag split every minute for 16 hours); rosbags
+#: opens all of them at once, one file descriptor and database each.
+MAX_STORAGE_FILES = 1000
+#: What to do about a metadata.yaml that cannot be read.
+_REINDEX = "ros2 bag reindex rebuilds metadata.yaml from the storage files"
 _DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "")
 
 
 def is_bag(path: str | os.PathLike[str]) -> bool:
-    """True for a ``.bag``/``.db3``/``.mcap`` file or a folder holding a ROS 2 ``metadata.yaml``."""
+    """True for a ``.bag``/``.db3``/``.mcap`` path or a folder holding a ROS 2 ``metadata.yaml``.
+
+    By name: whether the files are readable (regular files, not FIFOs) is for
+    :func:`check_bag` to say, naming the file.
+    """
     p = Path(path)
     if p.is_dir():
-        return (p / "metadata.yaml").is_file()
-    return p.suffix.lower() in BAG_SUFFIXES and p.is_file()
+        return os.path.lexists(p / "metadata.yaml")
+    return p.suffix.lower() in BAG_SUFFIXES and os.path.lexists(p)
+
+
+def check_bag(path: str | os.PathLike[str]) -> list[Path]:
+    """The files rosbags will open for the bag at ``path``, checked so that reading them ends.
+
+    A bag file must be a regular file. A ROS 2 bag folder's ``metadata.yaml`` must be a
+    regular file of at most :data:`MAX_METADATA_BYTES`, its aliases adding at most
+    :data:`MAX_METADATA_ALIAS_NODES` nodes, and list at most :data:`MAX_STORAGE_FILES`
+    storage files (``rosbag2_bagfile_information.relative_file_paths``, looked up by
+    name in the folder as rosbags does), each a regular file. Nothing is opened but
+    metadata.yaml.
+
+    Returns
+    -------
+    The bag file, or metadata.yaml followed by the storage files.
+
+    Raises
+    ------
+    DataError
+        One line naming the file and what to do.
+    """
+    p = Path(path)
+    if not p.is_dir():
+        problem = input_file_problem(p)
+        if problem is not None:
+            raise DataError(f"bag {p} {problem}: give the bag file itself (a regular file)")
+        return [p]
+    metadata = p / "metadata.yaml"
+    try:
+        data = load_yaml_mapping(metadata, "ROS 2 bag metadata", DataError, max_bytes=MAX_METADATA_BYTES,
+                                 max_alias_nodes=MAX_METADATA_ALIAS_NODES)
+    except DataError as err:
+        raise DataError(f"{err}; {_REINDEX}") from err
+    info = data.get("rosbag2_bagfile_information")
+    names = info.get("relative_file_paths") if isinstance(info, dict) else None
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise DataError(f"{metadata}: expected rosbag2_bagfile_information.relative_file_paths, a list of the bag's "
+                        f"storage files; {_REINDEX}")
+    if len(names) > MAX_STORAGE_FILES:
+        raise DataError(f"{metadata} lists {len(names)} storage files, more than the {MAX_STORAGE_FILES} read: "
+                        "merge them into one with ros2 bag convert")
+    files = [p / PurePath(name).name for name in names]
+    for file in files:
+        problem = input_file_problem(file)
+        if problem is not None:
+            raise DataError(f"{p}: storage file {file.name} (listed in metadata.yaml) {problem}: give the bag folder "
+                            f"with its storage files as regular files (copy the whole folder again; {_REINDEX})")
+    return [metadata, *files]
 
 
 def bag_files(path: str | os.PathLike[str]) -> list[Path]:
@@ -173,14 +243,16 @@ class BagReader:
 
     Raises
     ------
+    DataError
+        A file of the bag is not within :func:`check_bag`'s bounds (checked first, before
+        rosbags is imported), or the bag cannot be read.
     MissingExtraError
         rosbags is not installed.
-    DataError
-        The bag cannot be read.
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
         self.path = Path(path)
+        check_bag(self.path)
         self._highlevel = import_rosbags()
         self._reader: Any = None
 
@@ -191,9 +263,14 @@ class BagReader:
         try:
             self._reader = self._highlevel.AnyReader([self.path], default_typestore=get_typestore(store))
             self._reader.open()
-        except Exception as err:  # rosbags raises its own errors, OSError, sqlite3 and KeyError
-            raise DataError(f"{self.path}: cannot read the bag ({type(err).__name__}: {err})") from err
+        except Exception as err:  # rosbags raises its own errors, OSError, SQLite's (apsw) and KeyError
+            raise self._unreadable(err, "cannot read the bag", "if it was cut short, copy or record it again") from err
         return self
+
+    def _unreadable(self, err: Exception, what: str, advice: str) -> DataError:
+        """One line for an error of rosbags or of the storage below it (SQLite, MCAP, the file system)."""
+        detail = (str(err).strip().splitlines() or [""])[0][:200]
+        return DataError(f"{self.path}: {what} ({type(err).__name__}{': ' + detail if detail else ''}): {advice}")
 
     def __exit__(self, *exc: object) -> None:
         if self._reader is not None:
@@ -211,7 +288,15 @@ class BagReader:
 
     def _messages(self, topics: Sequence[str]) -> Iterator[tuple[str, int, Any]]:
         connections = [c for c in self._reader.connections if c.topic in topics]
-        for connection, timestamp_ns, raw in self._reader.messages(connections=connections):
+        stream = self._reader.messages(connections=connections)
+        while True:
+            try:
+                connection, timestamp_ns, raw = next(stream)
+            except StopIteration:
+                return
+            except Exception as err:  # a truncated or damaged storage file: SQLite's CorruptError, rosbags' errors
+                raise self._unreadable(err, f"the bag is damaged or cut short: reading {', '.join(topics)} failed",
+                                       "copy or record it again") from err
             try:
                 msg = self._reader.deserialize(raw, connection.msgtype)
             except Exception as err:

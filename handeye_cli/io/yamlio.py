@@ -10,6 +10,9 @@ bounds, all checked before the data are built:
   hand-written files), and never refer to themselves;
 * nesting at most :data:`MAX_YAML_DEPTH` levels deep, aliases expanded.
 
+A format may ask for smaller size and alias bounds (a ROS 2 bag's metadata.yaml, which
+rosbags parses again with a slower parser, :mod:`handeye_cli.io.bags`).
+
 Any problem is one error naming the file (and the line where YAML says it).
 """
 
@@ -35,8 +38,8 @@ MAX_YAML_DEPTH = 100
 _Loader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
-def _check_node_graph(root: yaml.Node, where: str, error: type[DataError]) -> None:
-    """Refuse a composed document whose aliases expand too far, nest too deep or recurse.
+def _check_node_graph(root: yaml.Node, where: str, error: type[DataError], max_alias_nodes: int) -> None:
+    """Refuse a composed document whose aliases add more than ``max_alias_nodes``, nest too deep or recurse.
 
     One pass over the distinct nodes (an alias is the same node object met again), so
     the cost is the size of the file, not of its expansion.
@@ -67,10 +70,10 @@ def _check_node_graph(root: yaml.Node, where: str, error: type[DataError]) -> No
                 stack.append((kid, False))
     distinct = len(expanded)
     total, deepest = expanded[id(root)], depth[id(root)]
-    if total - distinct > MAX_ALIAS_NODES:
+    if total - distinct > max_alias_nodes:
         raise error(
             f"{where}: YAML aliases (*name) expand this {distinct}-node document to {total:.3g} nodes, "
-            f"more than the {MAX_ALIAS_NODES} extra nodes allowed (an alias bomb?): write the values out"
+            f"more than the {max_alias_nodes} extra nodes allowed (an alias bomb?): write the values out"
         )
     if deepest > MAX_YAML_DEPTH:
         raise error(f"{where}: YAML nested {deepest} levels deep, more than the {MAX_YAML_DEPTH} allowed")
@@ -84,8 +87,11 @@ def _children(node: yaml.Node) -> list[yaml.Node]:
     return []
 
 
-def parse_yaml(text: str, where: str, error: type[DataError]) -> Any:
+def parse_yaml(text: str, where: str, error: type[DataError], *, max_alias_nodes: int | None = None) -> Any:
     """Parse untrusted YAML text within the bounds of this module; ``where`` names it in errors.
+
+    ``max_alias_nodes``: the most nodes aliases may add (None: :data:`MAX_ALIAS_NODES`; a
+    format that never has aliases, or whose next reader is slow on them, gives less).
 
     Raises
     ------
@@ -98,7 +104,7 @@ def parse_yaml(text: str, where: str, error: type[DataError]) -> Any:
         node = loader.get_single_node()
         if node is None:
             return None
-        _check_node_graph(node, where, error)
+        _check_node_graph(node, where, error, MAX_ALIAS_NODES if max_alias_nodes is None else max_alias_nodes)
         return loader.construct_document(node)
     except yaml.YAMLError as err:
         mark = getattr(err, "problem_mark", None)
@@ -135,15 +141,23 @@ def read_text_bounded(path: Path, what: str, error: type[DataError], limit: int)
         raise error(f"{path}:{line}: the {what} file is not UTF-8 text (byte {err.start})") from err
 
 
-def load_yaml_mapping(path: str | os.PathLike[str], what: str, error: type[DataError]) -> dict[str, Any]:
+def load_yaml_mapping(
+    path: str | os.PathLike[str],
+    what: str,
+    error: type[DataError],
+    *,
+    max_bytes: int | None = None,
+    max_alias_nodes: int | None = None,
+) -> dict[str, Any]:
     """Read a YAML file that must hold a mapping; raise ``error`` with the path otherwise.
 
-    Within the bounds of this module (size, aliases, nesting); the file must be a
-    regular file (a FIFO or a device would block or never end).
+    Within the bounds of this module (size, aliases, nesting), or the smaller ``max_bytes``
+    and ``max_alias_nodes`` given (None: :data:`MAX_YAML_BYTES`, :data:`MAX_ALIAS_NODES`);
+    the file must be a regular file (a FIFO or a device would block or never end).
     """
     p = Path(path)
-    text = read_text_bounded(p, what, error, MAX_YAML_BYTES)
-    data = parse_yaml(text, str(p), error)
+    text = read_text_bounded(p, what, error, MAX_YAML_BYTES if max_bytes is None else max_bytes)
+    data = parse_yaml(text, str(p), error, max_alias_nodes=max_alias_nodes)
     if not isinstance(data, dict):
         raise error(f"{p}: expected a YAML mapping of keys for a {what} file, got {type(data).__name__}")
     return data

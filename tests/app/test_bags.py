@@ -8,6 +8,11 @@ still-frame selection of a recording.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import yaml
@@ -141,3 +146,42 @@ def test_bag_without_board_and_bag_options_without_bag(tmp_path, in_hand):
     res = run("solve", bag, in_hand / "robot.csv", *TF_OPTIONS)
     assert res.exit_code == 2
     assert "give no ROBOT_POSES" in one_line_error(res)
+
+
+@pytest.mark.parametrize(
+    "kind, fifo",
+    [
+        ("sqlite3", "run_sqlite3/run_sqlite3.db3"),
+        ("mcap", "run_mcap/run_mcap.mcap"),
+        ("sqlite3", "run_sqlite3/metadata.yaml"),
+        ("ros1", "run.bag"),
+    ],
+)
+def test_a_fifo_in_a_bag_is_refused_in_one_line(tmp_path, in_hand, kind, fifo):
+    # reading a FIFO blocks until a writer comes: the command runs in its own process,
+    # so that a regression fails this test (the timeout) rather than hanging the suite
+    bag = bag_path(tmp_path, kind)
+    write_bag(in_hand, bag, kind)
+    os.remove(tmp_path / fifo)
+    os.mkfifo(tmp_path / fifo)
+    exe = Path(sys.executable).with_name("handeye")
+    proc = subprocess.run([str(exe), "solve", str(bag), "--image-topic", "/camera/image_raw", *TF_OPTIONS,
+                           "--board", str(in_hand / "board.yaml")], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 1, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "Traceback" not in proc.stderr
+    assert f"{Path(fifo).name} " in lines[0] and "is a FIFO (named pipe), not a regular file" in lines[0]
+    assert not list(tmp_path.glob("*.handeye.yaml"))
+
+
+def test_truncated_sqlite3_bag_is_one_line_naming_the_bag(tmp_path, in_hand):
+    bag = bag_path(tmp_path, "sqlite3")
+    write_bag(in_hand, bag, "sqlite3")
+    db3 = bag / "run_sqlite3.db3"
+    os.truncate(db3, db3.stat().st_size - 2000)  # less than a page: SQLite opens it, the messages are cut
+    res = run("solve", bag, "--image-topic", "/camera/image_raw", *TF_OPTIONS, "--board", in_hand / "board.yaml")
+    assert res.exit_code == 1
+    line = one_line_error(res)
+    assert line.startswith(f"error: {bag}: the bag is damaged or cut short: reading ")
+    assert "CorruptError: database disk image is malformed" in line and line.endswith("copy or record it again")
+    assert not (tmp_path / "run_sqlite3.handeye.yaml").exists()

@@ -10,6 +10,8 @@ interpolated at them.
 
 from __future__ import annotations
 
+import os
+import struct
 import subprocess
 import sys
 import textwrap
@@ -350,7 +352,8 @@ def test_no_frames_given_lists_the_frames(tmp_path, small_session):
         session_from_bag(bag, BagOptions(image_topic="/camera/image_raw"), tmp_path / "s")
 
 
-def test_without_rosbags_one_line_names_the_extra(tmp_path):
+def open_without_rosbags(bag: Path) -> str:
+    """What ``BagReader(bag)`` raises (type: message) in a Python where rosbags cannot be imported."""
     code = textwrap.dedent(f"""
         import sys
         class Refuse:
@@ -359,14 +362,154 @@ def test_without_rosbags_one_line_names_the_extra(tmp_path):
                     raise ModuleNotFoundError(f"No module named {{name!r}}", name=name)
                 return None
         sys.meta_path.insert(0, Refuse())
-        from handeye_cli.core.errors import MissingExtraError
+        from handeye_cli.core.errors import HandEyeError
         from handeye_cli.io.bags import BagReader
         try:
-            BagReader({str(tmp_path / "run.bag")!r})
-        except MissingExtraError as err:
-            print(err)
+            BagReader({str(bag)!r})
+        except HandEyeError as err:
+            print(f"{{type(err).__name__}}: {{err}}")
     """)
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out == ("reading ROS bags needs the ros extra (the rosbags bag reader): "
-                   "pip install 'handeye-cli[ros]'\n")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          timeout=120).stdout
+
+
+def test_without_rosbags_one_line_names_the_extra(tmp_path):
+    (tmp_path / "run.bag").write_bytes(b"")  # a bag file: the extra is what is missing
+    assert open_without_rosbags(tmp_path / "run.bag") == (
+        "MissingExtraError: reading ROS bags needs the ros extra (the rosbags bag reader): "
+        "pip install 'handeye-cli[ros]'\n")
     assert issubclass(MissingExtraError, UsageError)
+
+
+# --------------------------------------------------------------------------------------
+# Hostile bags: bounded before rosbags reads anything, damage reported in one line
+# --------------------------------------------------------------------------------------
+
+
+def _custom_data(bag: Path, yaml_text: str) -> None:
+    """Put ``yaml_text`` (indented YAML lines) under ``custom_data`` of a ROS 2 bag's metadata.yaml."""
+    metadata = bag / "metadata.yaml"
+    text = metadata.read_text()
+    assert "  custom_data: null\n" in text
+    metadata.write_text(text.replace("  custom_data: null\n", "  custom_data:\n" + yaml_text))
+
+
+@pytest.mark.parametrize("bomb", ["aliases", "merge_chain"])
+def test_metadata_alias_bombs_are_refused_before_rosbags_is_asked(tmp_path, small_session, bomb):
+    # rosbags parses metadata.yaml with ruamel.yaml, whose time grows with the expanded
+    # document: chained merge keys grow quadratically (2000 links took 4 s, 20000 minutes).
+    bag = bag_path(tmp_path, "sqlite3")
+    write_bag(small_session, bag, "sqlite3")
+    if bomb == "aliases":  # 20 000 aliases of one list: 80 000 nodes once expanded
+        _custom_data(bag, "    list: &a [1, 2, 3]\n    copies: [" + ", ".join(["*a"] * 20000) + "]\n")
+    else:
+        _custom_data(bag, "    k0: &k0 {v0: 0}\n" + "".join(
+            f"    k{i}: &k{i} {{<<: *k{i - 1}, v{i}: {i}}}\n" for i in range(1, 2000)))
+    with pytest.raises(DataError) as err:
+        BagReader(bag)
+    line = str(err.value)
+    assert line.startswith(f"{bag / 'metadata.yaml'}: YAML aliases (*name) expand") and "\n" not in line
+    assert "more than the 1000 extra nodes allowed" in line and "ros2 bag reindex" in line
+    # the refusal comes before rosbags is imported: where it cannot be, the answer is the same
+    assert open_without_rosbags(bag) == f"DataError: {line}\n"
+
+
+def _many_storage_files(bag: Path, count: int) -> None:
+    """List ``count`` storage files in metadata.yaml, hard links of the bag's one."""
+    metadata = bag / "metadata.yaml"
+    data = yaml.safe_load(metadata.read_text())
+    info = data["rosbag2_bagfile_information"]
+    (db3,) = info["relative_file_paths"]
+    for k in range(count):
+        (bag / f"part_{k}.db3").hardlink_to(bag / db3)
+    info["relative_file_paths"] = [f"part_{k}.db3" for k in range(count)]
+    metadata.write_text(yaml.safe_dump(data))
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda bag: (bag / "metadata.yaml").write_text((bag / "metadata.yaml").read_text() + "#" * 2**20),
+         "metadata.yaml: the ROS 2 bag metadata file is larger than 1 MB"),
+        (lambda bag: (bag / "metadata.yaml").write_bytes(b"\xff\xfe" + (bag / "metadata.yaml").read_bytes()),
+         "metadata.yaml:1: the ROS 2 bag metadata file is not UTF-8 text"),
+        (lambda bag: _many_storage_files(bag, 1001),
+         "metadata.yaml lists 1001 storage files, more than the 1000 read: merge them into one with ros2 bag convert"),
+        (lambda bag: (bag / "run_sqlite3.db3").unlink() or (bag / "run_sqlite3.db3").mkdir(),
+         "storage file run_sqlite3.db3 (listed in metadata.yaml) is a folder, not a regular file"),
+    ],
+    ids=["huge_metadata", "metadata_not_utf8", "thousand_storage_files", "storage_is_a_folder"],
+)
+def test_bag_folders_beyond_bounds_are_one_line(tmp_path, small_session, damage, message):
+    bag = bag_path(tmp_path, "sqlite3")
+    write_bag(small_session, bag, "sqlite3")
+    damage(bag)
+    with pytest.raises(DataError) as err:
+        BagReader(bag)
+    assert message in str(err.value) and "\n" not in str(err.value)
+    assert str(err.value).startswith(str(bag))
+
+
+def _zero_middle_third(path: Path) -> None:
+    size = path.stat().st_size
+    with open(path, "r+b") as fh:
+        fh.seek(size // 3)
+        fh.write(bytes(size // 3))
+
+
+def _truncate_within_last_page(path: Path) -> None:
+    # SQLite rounds the file size up to whole pages: it opens the database and meets
+    # the missing bytes when the messages are read (apsw.CorruptError)
+    os.truncate(path, path.stat().st_size - 2000)
+
+
+def _overwrite_an_mcap_message_length(path: Path) -> None:
+    # MCAP: magic (8 bytes), then records of opcode (uint8) and length (uint64 LE).
+    # Inside the one chunk (opcode 0x06: start, end, uncompressed size, crc, compression,
+    # records length, records), the 11th message record (0x05) gets a length of 2**63 - 1.
+    data = bytearray(path.read_bytes())
+    pos = 8
+    while data[pos] != 0x06:
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    pos += 9 + 8 + 8 + 8 + 4
+    pos += 4 + struct.unpack_from("<I", data, pos)[0] + 8
+    messages = 0
+    while True:
+        if data[pos] == 0x05:
+            messages += 1
+            if messages == 11:
+                break
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    struct.pack_into("<Q", data, pos + 1, 2**63 - 1)
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize(
+    "kind, storage, damage",
+    [
+        ("sqlite3", "run_sqlite3/run_sqlite3.db3", _truncate_within_last_page),
+        ("ros1", "run.bag", _zero_middle_third),
+        ("mcap", "run_mcap/run_mcap.mcap", _overwrite_an_mcap_message_length),
+    ],
+)
+def test_damaged_storage_read_is_one_error_naming_the_bag(tmp_path, small_session, kind, storage, damage):
+    bag = bag_path(tmp_path, kind)
+    write_bag(small_session, bag, kind)
+    damage(tmp_path / storage)
+    with pytest.raises(DataError) as err:
+        with BagReader(bag) as reader:  # opens: the damage is met when the messages are read
+            list(reader.images("/camera/image_raw"))
+            reader.tf_tree()
+    line = str(err.value)
+    assert line.startswith(f"{bag}: the bag is damaged or cut short: reading ") and "\n" not in line
+    assert line.endswith("copy or record it again")
+
+
+def test_check_bag_lists_the_files_rosbags_opens(tmp_path, small_session):
+    from handeye_cli.io.bags import check_bag
+
+    bag = bag_path(tmp_path, "mcap")
+    write_bag(small_session, bag, "mcap")
+    (bag / "notes.txt").write_text("not part of the bag")
+    assert check_bag(bag) == [bag / "metadata.yaml", bag / "run_mcap.mcap"]
+    assert check_bag(bag / "run_mcap.mcap") == [bag / "run_mcap.mcap"]

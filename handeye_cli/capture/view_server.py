@@ -11,7 +11,7 @@ from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from importlib import resources
 from typing import Any
-from urllib.parse import parse_qs, unquote, urlsplit
+from urllib.parse import SplitResult, parse_qs, unquote, urlsplit
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +28,33 @@ from handeye_cli.capture.view_state import (
 )
 
 Image = NDArray[np.uint8]
+#: Largest POST /action body read, bytes (the page sends ``{"action": "take"}``).
+MAX_ACTION_BYTES = 4096
+
+
+def parse_action(body: bytes) -> str | None:
+    """The action a POST body asks for, or None unless it is exactly ``{"action": NAME}``, NAME a known action.
+
+    Any other body is None: not UTF-8, not JSON, JSON nested past the parser's recursion
+    limit, JSON that is not an object, an object with other keys, an action that is not
+    a string (``["take"]``) or not one of :data:`ACTION_KEYS`.
+    """
+    try:
+        data = json.loads(body.decode("utf-8"))
+    except (ValueError, RecursionError):  # UnicodeDecodeError and JSONDecodeError are ValueErrors
+        return None
+    if not isinstance(data, dict) or list(data) != ["action"]:
+        return None
+    action = data["action"]
+    return action if isinstance(action, str) and action in ACTION_KEYS else None
+
+
+def _split_url(text: str) -> SplitResult | None:
+    """``urlsplit(text)``, or None where it refuses the text (``//[``: "Invalid IPv6 URL")."""
+    try:
+        return urlsplit(text)
+    except ValueError:
+        return None
 
 # --------------------------------------------------------------------------------------
 # The HTTP server
@@ -120,8 +147,10 @@ class Handler(BaseHTTPRequestHandler):
 
     def do_GET(self) -> None:  # noqa: N802 - BaseHTTPRequestHandler's name
         state = self.server.state
-        url = urlsplit(self.path)
-        if url.path in ("/", "/index.html"):
+        url = _split_url(self.path)
+        if url is None:
+            self._error(HTTPStatus.BAD_REQUEST, "not a URL path")
+        elif url.path in ("/", "/index.html"):
             self._send(HTTPStatus.OK, self.server.page, "text/html; charset=utf-8",
                        {"Content-Security-Policy": "default-src 'self'; img-src 'self' blob:; "
                                                    "style-src 'unsafe-inline'; script-src 'unsafe-inline'"})
@@ -191,12 +220,16 @@ class Handler(BaseHTTPRequestHandler):
 
     def do_POST(self) -> None:  # noqa: N802 - BaseHTTPRequestHandler's name
         state = self.server.state
-        if urlsplit(self.path).path != "/action":
+        url = _split_url(self.path)
+        if url is None or url.path != "/action":
             self._error(HTTPStatus.NOT_FOUND, f"no action at {self.path}")
             return
         length_text = self.headers.get("Content-Length") or "0"
-        length = int(length_text) if length_text.isdigit() else -1
-        if not 0 <= length <= 4096:
+        # ASCII digits only, and few: str.isdigit() takes "²", which int() refuses, and
+        # int() refuses more than 4300 digits
+        plain = length_text.isascii() and length_text.isdigit() and len(length_text) <= len(str(MAX_ACTION_BYTES))
+        length = int(length_text) if plain else -1
+        if not 0 <= length <= MAX_ACTION_BYTES:
             self.close_connection = True
             self._error(HTTPStatus.BAD_REQUEST, "an action is a small JSON body with a Content-Length")
             return
@@ -208,18 +241,17 @@ class Handler(BaseHTTPRequestHandler):
         # server does not answer, their Origin names another host, and a rebound name of
         # theirs is no Host this server answers to.
         origin = self.headers.get("Origin")
-        if not self._host_is_ours() or origin is not None and urlsplit(origin).netloc != self.headers.get("Host"):
+        origin_url = None if origin is None else _split_url(origin)
+        if not self._host_is_ours() or origin is not None and (
+                origin_url is None or origin_url.netloc != self.headers.get("Host")):
             self._error(HTTPStatus.FORBIDDEN, f"actions from pages of another site ({origin or 'no origin'}, "
                                               f"host {self.headers.get('Host')}) are refused")
             return
         if (self.headers.get("Content-Type") or "").split(";")[0].strip() != "application/json":
             self._error(HTTPStatus.UNSUPPORTED_MEDIA_TYPE, 'post JSON: {"action": "take"} or {"action": "undo"}')
             return
-        try:
-            action = json.loads(body.decode("utf-8")).get("action")
-        except (ValueError, AttributeError):
-            action = None
-        if action not in ACTION_KEYS:
+        action = parse_action(body)
+        if action is None:
             self._error(HTTPStatus.BAD_REQUEST, 'expected {"action": "take"} or {"action": "undo"}')
             return
         if state is None or state.static["mode"] != "interactive":

@@ -283,6 +283,44 @@ def test_server_routes_actions_and_refusals(monkeypatch):
         assert state_of(url)["actions"] == {"allowed": True, "reason": ""}
 
 
+@pytest.mark.parametrize(
+    "body, headers",
+    [
+        (b'{"action": ["take"]}', {}),  # not a string: was no reply (an unhashable list)
+        (b'{"action": {"take": 1}}', {}),
+        (b'{"action": ' + b"[" * 2000 + b"]" * 2000 + b"}", {}),  # 2000 deep: RecursionError, was no reply
+        (b"[" * 2000 + b"]" * 2000, {}),
+        (b'{"action": "take", "then": "undo"}', {}),  # exactly one key
+        (b'{"action": "take"}', {"Content-Length": "\u00b2"}),  # "2" superscript: isdigit(), but int() refuses it
+        (b'{"action": "take"}', {"Content-Length": "9" * 5000}),  # more digits than int() reads
+        (b'{"action": "take"}', {"Origin": "http://["}),  # urlsplit: "Invalid IPv6 URL"
+    ],
+    ids=["list", "object", "nested_2000", "nested_array", "extra_key", "superscript_length", "huge_length",
+         "bad_origin"],
+)
+def test_malformed_actions_get_a_json_400_and_the_server_serves_on(body, headers):
+    with served_state() as (live, state, _):
+        status, answer_headers, answer = request(live.url, "/action", "POST", body,
+                                                 headers={"Content-Type": "application/json", **headers})
+        assert status == (403 if "Origin" in headers else 400), answer
+        assert answer_headers["content-type"] == "application/json; charset=utf-8"
+        assert set(json.loads(answer)) == {"error"}
+        assert state.take_actions() == []  # nothing reached the capture loop
+        assert post_action(live.url, "take") == (202, {"accepted": "take"})  # and the server goes on
+        assert state.take_actions() == ["take"]
+        assert not [line for line in state.log if "failed" in line]  # no handler died on the way
+
+
+def test_a_request_target_urlsplit_refuses_gets_an_answer():
+    # the absolute form of a request target ("GET http://host/path"), with a broken host
+    with served_state() as (live, _, _):
+        headers = {"Content-Type": "application/json", "Host": urlsplit(live.url).netloc}  # http.client leaves the URL
+        for method, status in (("GET", 400), ("POST", 404)):
+            got, _, answer = request(live.url, "http://[", method, b"{}", headers=headers)
+            assert got == status and set(json.loads(answer)) == {"error"}
+        assert state_of(live.url)["actions"]["allowed"] is True
+
+
 def test_auto_mode_page_watches_only():
     with served_state(mode="auto") as (live, state, _):
         status, answer = post_action(live.url, "take")

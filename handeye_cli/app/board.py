@@ -3,13 +3,50 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
+from click.core import ParameterSource
 
 from handeye_cli.app.common import FiniteFloat, handle_errors
 from handeye_cli.core.errors import BoardFileError, UsageError
 
 POSITIVE_MM = FiniteFloat(0.0, open_min=True, unit="mm")
+
+
+#: The options of each board type (click's parameter names), and the board-file key each
+#: gives its value to as it is (None: parsed into other keys). An option of another type
+#: is refused, and a message about one of these keys names its option instead.
+TYPE_OPTIONS: dict[str, dict[str, str | None]] = {
+    "charuco": {"squares": None, "square_mm": "square_length_mm", "marker_mm": "marker_length_mm",
+                "dictionary": None, "legacy": "legacy_pattern"},
+    "chessboard": {"squares": None, "square_mm": "square_length_mm"},
+    "circles": {"grid": None, "pattern": "pattern", "spacing_mm": "spacing_mm", "diameter_mm": "diameter_mm",
+                "white_on_black": "white_on_black"},
+    "aprilgrid": {"grid": None, "tag_mm": "tagSize_mm", "tag_spacing": "tagSpacing", "border_bits": "border_bits"},
+}
+BOARD_TYPES = tuple(TYPE_OPTIONS)
+_TYPE_NAMES = {"charuco": "ChArUco", "chessboard": "chessboard", "circles": "circles", "aprilgrid": "AprilGrid"}
+
+
+def _for_types(option: str, text: str) -> str:
+    """The help of a board type's option: the types that take it, then ``text``."""
+    names = ", ".join(_TYPE_NAMES[kind] for kind, options in TYPE_OPTIONS.items() if option in options)
+    return f"{names[:1].upper()}{names[1:]}: {text}"
+
+
+def _flag(option: str) -> str:
+    return "--" + option.replace("_", "-")
+
+
+def _refuse_other_types_options(ctx: click.Context, kind: str) -> None:
+    """Refuse an option given on the command line that belongs to other board types than ``kind``."""
+    for option in dict.fromkeys(o for options in TYPE_OPTIONS.values() for o in options):
+        source = ctx.get_parameter_source(option)
+        if option in TYPE_OPTIONS[kind] or source in (None, ParameterSource.DEFAULT, ParameterSource.DEFAULT_MAP):
+            continue
+        owners = " or ".join(f"--type {t}" for t, options in TYPE_OPTIONS.items() if option in options)
+        raise UsageError(f"{_flag(option)} is an option of {owners}, not of --type {kind}: leave it out")
 
 
 def _squares(value: str) -> tuple[int, int]:
@@ -29,9 +66,9 @@ def _squares(value: str) -> tuple[int, int]:
     return x, y
 
 
-def parse_dictionary(value: str):  # type: ignore[no-untyped-def]
-    """``--dictionary``: a predefined name, ``generate:MARKERS:BITS[:SEED]`` or ``file:PATH``."""
-    from handeye_cli.core.board import DictionarySpec
+def parse_dictionary(value: str) -> str | dict[str, object]:
+    """``--dictionary`` as a board file's ``dictionary``: a predefined name,
+    ``generate:MARKERS:BITS[:SEED]`` or ``file:PATH`` (the path made absolute)."""
     from handeye_cli.vision.board import check_generated_dictionary
 
     if value.startswith("generate:"):
@@ -44,19 +81,18 @@ def parse_dictionary(value: str):  # type: ignore[no-untyped-def]
             raise UsageError(
                 f"--dictionary {value!r}: expected generate:MARKERS:BITS[:SEED] such as generate:30:5:42"
             )
+        seed = nums[2] if len(nums) == 3 else 0
         try:
-            check_generated_dictionary(nums[0], nums[1], nums[2] if len(nums) == 3 else 0, "--dictionary generate")
+            check_generated_dictionary(nums[0], nums[1], seed, "--dictionary generate")
         except BoardFileError as err:
             raise UsageError(str(err)) from err
-        return DictionarySpec(
-            generate_markers=nums[0], generate_bits=nums[1], generate_seed=nums[2] if len(nums) == 3 else 0
-        )
+        return {"generate": {"markers": nums[0], "bits": nums[1], "seed": seed}}
     if value.startswith("file:"):
         path = Path(value[5:])
         if not path.is_file():
             raise UsageError(f"--dictionary {value!r}: dictionary file {path} does not exist")
-        return DictionarySpec(file=str(path.resolve()))
-    return DictionarySpec(name=value)
+        return {"file": str(path.resolve())}
+    return value
 
 
 @click.group()
@@ -75,57 +111,77 @@ def _grid(value: str | None, kind: str) -> tuple[int, int]:
     return x, y
 
 
-def _grid_board(kind: str, grid: str | None, options: dict[str, object]):  # type: ignore[no-untyped-def]
-    """A circle grid or AprilGrid from the options, checked as a board file would be."""
+def _board_data(kind: str, values: dict[str, Any]) -> dict[str, Any]:
+    """The board-file mapping of ``kind`` that the options ``values`` (by parameter name) describe."""
+    given = {key: values[option] for option, key in TYPE_OPTIONS[kind].items()
+             if key is not None and values[option] is not None}
+    if kind == "circles":
+        cols, rows = _grid(values["grid"], kind)
+        if values["spacing_mm"] is None:
+            raise UsageError("--type circles needs --spacing-mm MM (between neighbouring centres), e.g. 25")
+        return {"type": "circles", "circles_x": cols, "circles_y": rows, **given}
+    if kind == "aprilgrid":
+        cols, rows = _grid(values["grid"], kind)
+        if values["tag_mm"] is None:
+            raise UsageError("--type aprilgrid needs --tag-mm MM (a tag's black square), e.g. 30")
+        return {"type": "aprilgrid", "target_type": "aprilgrid", "tagCols": cols, "tagRows": rows, **given}
+    square_mm = values["square_mm"]
+    if values["squares"] is None or square_mm is None:
+        raise UsageError("--squares COLUMNSxROWS and --square-mm MM are required, e.g. --squares 8x6 --square-mm 30")
+    sx, sy = _squares(values["squares"])
+    if kind == "chessboard":
+        return {"type": "chessboard", "inner_corners_x": sx - 1, "inner_corners_y": sy - 1, **given}
+    marker = values["marker_mm"] if values["marker_mm"] is not None else round(0.75 * square_mm, 1)
+    if not 0 < marker < square_mm:
+        raise UsageError(f"--marker-mm must be positive and smaller than --square-mm ({square_mm:g}), got {marker:g}")
+    return {"type": "charuco", "squares_x": sx, "squares_y": sy, **given, "marker_length_mm": marker,
+            "dictionary": parse_dictionary(values["dictionary"])}
+
+
+def _board_from_options(kind: str, values: dict[str, Any]):  # type: ignore[no-untyped-def]
+    """The board the options describe, checked as a board file is (its bounds: io/board_file.py)."""
     from handeye_cli.io.board_file import board_from_mapping
 
-    cols, rows = _grid(grid, kind)
-    data: dict[str, object]
-    if kind == "circles":
-        if options["spacing_mm"] is None:
-            raise UsageError("--type circles needs --spacing-mm MM (between neighbouring centres), e.g. 25")
-        data = {"type": "circles", "pattern": options["pattern"], "circles_x": cols, "circles_y": rows,
-                "spacing_mm": options["spacing_mm"], "white_on_black": options["white_on_black"]}
-        if options["diameter_mm"] is not None:
-            data["diameter_mm"] = options["diameter_mm"]
-    else:
-        if options["tag_mm"] is None:
-            raise UsageError("--type aprilgrid needs --tag-mm MM (a tag's black square), e.g. 30")
-        data = {"target_type": "aprilgrid", "tagCols": cols, "tagRows": rows, "tagSize": options["tag_mm"] / 1000.0,
-                "tagSpacing": options["tag_spacing"], "border_bits": options["border_bits"]}
+    data = _board_data(kind, values)
     try:
-        return board_from_mapping(data, "the --type " + kind + " options")
+        return board_from_mapping(data, f"the --type {kind} options")
     except BoardFileError as err:
-        raise UsageError(str(err)) from err
-
-
-BOARD_TYPES = ("charuco", "chessboard", "circles", "aprilgrid")
+        message = str(err)
+        for option, key in TYPE_OPTIONS[kind].items():
+            if key is not None:
+                message = message.replace(f"'{key}'", _flag(option))
+        raise UsageError(message) from err
 
 
 @board.command()
 @click.option("--type", "kind", default="charuco", show_default=True, metavar="|".join(BOARD_TYPES))
-@click.option("--squares", help="ChArUco, chessboard: squares along x and y (columns x rows), e.g. 8x6.")
-@click.option("--square-mm", type=POSITIVE_MM, help="ChArUco, chessboard: side of a square, millimetres.")
-@click.option("--grid", help="Circles, AprilGrid: circles or tags along x and y (columns x rows), e.g. 6x6.")
+@click.option("--squares", help=_for_types("squares", "squares along x and y (columns x rows), e.g. 8x6."))
+@click.option("--square-mm", type=POSITIVE_MM, help=_for_types("square_mm", "side of a square, millimetres."))
+@click.option("--grid", help=_for_types("grid", "circles or tags along x and y (columns x rows), e.g. 6x6."))
 @click.option("--pattern", type=click.Choice(["symmetric", "asymmetric"]), default="symmetric", show_default=True,
-              help="Circles: OpenCV's symmetric grid or asymmetric grid (every other row shifted).")
-@click.option("--spacing-mm", type=POSITIVE_MM, help="Circles: between neighbouring centres (asymmetric: rows).")
-@click.option("--diameter-mm", type=POSITIVE_MM, help="Circles: circle diameter (default: half the spacing).")
-@click.option("--white-on-black", is_flag=True, help="Circles: white circles on a black area.")
-@click.option("--tag-mm", type=POSITIVE_MM, help="AprilGrid: side of a tag's black square (Kalibr's tagSize).")
+              help=_for_types("pattern", "OpenCV's symmetric grid or asymmetric grid (every other row shifted)."))
+@click.option("--spacing-mm", type=POSITIVE_MM,
+              help=_for_types("spacing_mm", "between neighbouring centres (asymmetric: rows)."))
+@click.option("--diameter-mm", type=POSITIVE_MM,
+              help=_for_types("diameter_mm", "circle diameter (default: half the spacing)."))
+@click.option("--white-on-black", is_flag=True, help=_for_types("white_on_black", "white circles on a black area."))
+@click.option("--tag-mm", type=POSITIVE_MM,
+              help=_for_types("tag_mm", "side of a tag's black square (Kalibr's tagSize)."))
 @click.option("--tag-spacing", type=float, default=0.3, show_default=True,
-              help="AprilGrid: gap between tags as a fraction of the tag (Kalibr's tagSpacing).")
+              help=_for_types("tag_spacing", "gap between tags as a fraction of the tag (Kalibr's tagSpacing)."))
 @click.option("--border-bits", type=click.IntRange(1, 2), default=2, show_default=True,
-              help="AprilGrid: black border of the tags, bits (Kalibr prints 2).")
-@click.option("--marker-mm", type=POSITIVE_MM, help="ChArUco: side of a marker, millimetres (default: 0.75 x square).")
+              help=_for_types("border_bits", "black border of the tags, bits (Kalibr prints 2)."))
+@click.option("--marker-mm", type=POSITIVE_MM,
+              help=_for_types("marker_mm", "side of a marker, millimetres (default: 0.75 x square)."))
 @click.option(
     "--dictionary",
     default="DICT_5X5_100",
     show_default=True,
-    help="ChArUco: a cv2.aruco name, generate:MARKERS:BITS[:SEED] or file:PATH.",
+    help=_for_types("dictionary", "a cv2.aruco name, generate:MARKERS:BITS[:SEED] or file:PATH."),
 )
 @click.option(
-    "--legacy", is_flag=True, help="ChArUco: the pattern of OpenCV < 4.6 (differs for an even number of rows)."
+    "--legacy", is_flag=True,
+    help=_for_types("legacy", "the pattern of OpenCV < 4.6 (differs for an even number of rows)."),
 )
 @click.option(
     "-o",
@@ -139,47 +195,37 @@ BOARD_TYPES = ("charuco", "chessboard", "circles", "aprilgrid")
 @click.option("--dpi", type=int, default=300, show_default=True, help="Resolution of a PNG page (72-600).")
 @click.option("--paper", metavar="A4|A3|letter", help="Paper size (default: A4, or A3 when the board does not fit A4).")
 @click.option("--force", is_flag=True, help="Replace an existing board file or page (by default they are kept).")
+@click.pass_context
 @handle_errors
 def create(
+    ctx: click.Context,
     kind: str,
-    squares: str | None,
-    square_mm: float | None,
-    grid: str | None,
-    pattern: str,
-    spacing_mm: float | None,
-    diameter_mm: float | None,
-    white_on_black: bool,
-    tag_mm: float | None,
-    tag_spacing: float,
-    border_bits: int,
-    marker_mm: float | None,
-    dictionary: str,
-    legacy: bool,
     output: Path,
     image: Path | None,
     dpi: int,
     paper: str | None,
     force: bool,
+    **values: Any,
 ) -> None:
     """Write a board file and a printable page of the board at exact scale.
 
     The page carries a scale bar of a stated length: measure it after printing to
     check that nothing scaled the page. Print PDFs and PNGs at "actual size".
     """
-    from handeye_cli.core.board import Board, CharucoBoard, Chessboard
     from handeye_cli.io.atomic import refuse_overwriting_inputs
     from handeye_cli.io.board_page import PAPER_SIZES_MM
     from handeye_cli.pipeline.board import create_board
-    from handeye_cli.vision.board import cv_charuco_board
 
     if kind not in BOARD_TYPES:
         raise UsageError(f"--type must be one of {', '.join(BOARD_TYPES)}, got {kind!r}")
+    _refuse_other_types_options(ctx, kind)
     if paper is not None:
         names = {name.lower(): name for name in PAPER_SIZES_MM}
         if paper.lower() not in names:
             raise UsageError(f"--paper must be one of {', '.join(PAPER_SIZES_MM)}, got {paper!r}")
         paper = names[paper.lower()]
-    dictionary_file = Path(dictionary[5:]) if dictionary.startswith("file:") else None
+    dictionary = values["dictionary"]
+    dictionary_file = Path(dictionary[5:]) if kind == "charuco" and dictionary.startswith("file:") else None
     refuse_overwriting_inputs([("-o", output), ("--image", image)], [dictionary_file])
     if not force:
         for option, path in (("-o", output), ("--image", image)):
@@ -188,34 +234,7 @@ def create(
                     f"{option} {path} exists: a board file describes a printed board, so it is not replaced "
                     "silently; choose another name or pass --force"
                 )
-    board_obj: Board
-    if kind in ("circles", "aprilgrid"):
-        board_obj = _grid_board(kind, grid, {
-            "pattern": pattern, "spacing_mm": spacing_mm, "diameter_mm": diameter_mm,
-            "white_on_black": white_on_black, "tag_mm": tag_mm, "tag_spacing": tag_spacing,
-            "border_bits": border_bits,
-        })
-        created = create_board(board_obj, output, image, paper, dpi)
-        _report_created(board_obj, output, image, created)
-        return
-    if squares is None or square_mm is None:
-        raise UsageError("--squares COLUMNSxROWS and --square-mm MM are required, e.g. --squares 8x6 --square-mm 30")
-    sx, sy = _squares(squares)
-    if not 1.0 <= square_mm <= 1000.0:
-        raise UsageError(f"--square-mm must be between 1 and 1000 mm, got {square_mm:g}")
-    if kind == "chessboard":
-        board_obj = Chessboard(sx - 1, sy - 1, square_mm / 1000.0)
-    else:
-        marker = marker_mm if marker_mm is not None else round(0.75 * square_mm, 1)
-        if not 0 < marker < square_mm:
-            raise UsageError(
-                f"--marker-mm must be positive and smaller than --square-mm ({square_mm:g}), got {marker:g}"
-            )
-        board_obj = CharucoBoard(sx, sy, square_mm / 1000.0, marker / 1000.0, parse_dictionary(dictionary), legacy)
-        try:
-            cv_charuco_board(board_obj)
-        except BoardFileError as err:
-            raise UsageError(f"--dictionary: {err}") from err
+    board_obj = _board_from_options(kind, values)
     created = create_board(board_obj, output, image, paper, dpi)
     _report_created(board_obj, output, image, created)
 

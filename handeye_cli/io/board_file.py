@@ -37,8 +37,12 @@ AprilGrid, as Kalibr writes its target file (``type`` is optional then)::
     border_bits: 2          # optional (handeye's): the tags' black border, bits (Kalibr: 2)
 
 Lengths may instead be given in millimetres with the keys ``square_length_mm``,
-``marker_length_mm``, ``spacing_mm``, ``diameter_mm``. A dictionary ``file`` is
-resolved relative to the board file. See ``docs/boards.md``.
+``marker_length_mm``, ``spacing_mm``, ``diameter_mm``, ``tagSize_mm``. A dictionary
+``file`` is resolved relative to the board file. See ``docs/boards.md``.
+
+Every length is at least :data:`MIN_BOARD_LENGTH_M` and at most :data:`MAX_BOARD_LENGTH_M`,
+and the whole board at most :data:`MAX_BOARD_SIDE_M` a side, wherever the file comes from
+(``handeye board create`` builds its boards through :func:`board_from_mapping` too).
 """
 
 from __future__ import annotations
@@ -72,26 +76,66 @@ def _int(data: dict[str, Any], key: str, where: str, minimum: int) -> int:
     return value
 
 
+#: Smallest length of a board (a square, marker, circle, spacing or tag), metres. A printed
+#: millimetre is 12 dots of a 300 dpi printer, and the smallest square ``handeye board
+#: create`` ever took; smaller values (1e-300 printed a 0.0 x 0.0 mm board) are unit slips.
+MIN_BOARD_LENGTH_M = 1e-3
+#: Largest single length, metres: a larger one is a length in millimetres written as metres.
+MAX_BOARD_LENGTH_M = 1.0
+#: Largest side of a whole board, metres: more than any printed target (an A0 sheet is
+#: 1.19 m; a wall-sized banner a few metres) that a camera of a robot cell sees whole.
+MAX_BOARD_SIDE_M = 4.0
+#: The keys of each board type's pitch (its size is the pitch times its counts).
+_PITCH_KEYS = {
+    "charuco": ("square_length",),
+    "chessboard": ("square_length",),
+    "circles": ("spacing",),
+    "aprilgrid": ("tagSize", "tagSpacing"),
+}
+
+
+def _given(data: dict[str, Any], key: str) -> str:
+    """The key a length was given with: ``key`` (metres) or ``key_mm``."""
+    return key if key in data or f"{key}_mm" not in data else f"{key}_mm"
+
+
 def _length(data: dict[str, Any], key: str, where: str) -> float:
-    if key in data:
-        value, scale = data[key], 1.0
-    elif f"{key}_mm" in data:
-        value, scale = data[f"{key}_mm"], 1e-3
-    else:
+    """The length at ``key`` (metres) or ``key_mm``, in metres, within the bounds above."""
+    given = _given(data, key)
+    if given not in data:
         raise BoardFileError(f"{where}: missing key '{key}' (metres) or '{key}_mm'")
+    value, unit = data[given], "mm" if given.endswith("_mm") else "m"
     try:
         finite = not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
     except OverflowError:  # an integer too large for a float
         finite = False
     if not finite or value <= 0:
         shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:40] + "..."
-        raise BoardFileError(f"{where}: '{key}' must be a positive length, got {shown}")
-    length = float(value) * scale
-    if length > 1.0:
+        raise BoardFileError(f"{where}: '{given}' must be a positive length, got {shown}")
+    length = float(value) / 1000.0 if unit == "mm" else float(value)  # correctly rounded: 9 mm is 0.009
+    if length > MAX_BOARD_LENGTH_M:
         raise BoardFileError(
-            f"{where}: '{key}' is {length:g} m; lengths are in metres (use '{key}_mm' for millimetres)"
+            f"{where}: '{given}' is {length:g} m; lengths are in metres (use '{key}_mm' for millimetres)"
+        )
+    if length < MIN_BOARD_LENGTH_M:
+        raise BoardFileError(
+            f"{where}: '{given}' is {float(value):g} {unit}, less than the {MIN_BOARD_LENGTH_M * 1000:g} mm "
+            f"a printed board's features need: not a printable board"
+            + ("" if unit == "mm" else f" (lengths are in metres; '{key}_mm' takes millimetres)")
         )
     return length
+
+
+def _check_size(board: Board, data: dict[str, Any], where: str) -> None:
+    """Refuse a board beyond the counts of :func:`check_board_size` or larger than :data:`MAX_BOARD_SIDE_M`."""
+    check_board_size(board, where)
+    width, height = board.size_m
+    if max(width, height) > MAX_BOARD_SIDE_M:
+        keys = ", ".join(repr(_given(data, key)) for key in _PITCH_KEYS[board.type])
+        raise BoardFileError(
+            f"{where}: the board ({board.describe()}) would measure {width:g} x {height:g} m, more than "
+            f"{MAX_BOARD_SIDE_M:g} m a side: not a printable board (check {keys} and the counts)"
+        )
 
 
 def _dictionary(value: Any, where: str, base_dir: Path) -> DictionarySpec:
@@ -143,7 +187,7 @@ def _circle_grid(data: dict[str, Any], where: str) -> CircleGrid:
         diameter=_length(data, "diameter", where) if has_diameter else None,
         white_on_black=_bool(data, "white_on_black", where),
     )
-    check_board_size(board, where)
+    _check_size(board, data, where)
     if board.corner_count < 4:
         raise BoardFileError(f"{where}: a circle grid needs at least 4 circles, got {board.corner_count}")
     # symmetric: neighbours are spacing apart; asymmetric: rows are (the printed page
@@ -156,7 +200,7 @@ def _circle_grid(data: dict[str, Any], where: str) -> CircleGrid:
 
 
 def _aprilgrid(data: dict[str, Any], where: str) -> AprilGrid:
-    for key in ("tagCols", "tagRows", "tagSize", "tagSpacing"):
+    for key in ("tagCols", "tagRows", "tagSpacing"):  # tagSize or tagSize_mm: _length says which is missing
         if key not in data:
             raise BoardFileError(f"{where}: missing key '{key}' (a Kalibr aprilgrid target file)")
     spacing = data["tagSpacing"]
@@ -176,7 +220,7 @@ def _aprilgrid(data: dict[str, Any], where: str) -> AprilGrid:
         tag_spacing=float(spacing),
         border_bits=int(border),
     )
-    check_board_size(board, where)
+    _check_size(board, data, where)
     if board.tag_count < 2:
         raise BoardFileError(f"{where}: an AprilGrid needs at least 2 tags, got {board.tag_count}")
     return board
@@ -206,13 +250,16 @@ def board_from_mapping(data: dict[str, Any], where: str, base_dir: Path | None =
             dictionary=_dictionary(data.get("dictionary"), where, base_dir or Path(".")),
             legacy_pattern=bool(data.get("legacy_pattern", False)),
         )
-        check_board_size(board, where)
+        _check_size(board, data, where)
         if board.marker_length >= board.square_length:
             raise BoardFileError(
                 f"{where}: marker_length ({board.marker_length:g} m) must be smaller than "
                 f"square_length ({board.square_length:g} m)"
             )
-        cv_charuco_board(board)  # unknown dictionary names and too-small dictionaries fail here
+        try:
+            cv_charuco_board(board)  # unknown dictionary names and too-small dictionaries fail here
+        except BoardFileError as err:
+            raise BoardFileError(f"{where}: {err}") from err
         return board
     if kind == "chessboard":
         chessboard = Chessboard(
@@ -220,7 +267,7 @@ def board_from_mapping(data: dict[str, Any], where: str, base_dir: Path | None =
             inner_corners_y=_int(data, "inner_corners_y", where, 2),
             square_length=_length(data, "square_length", where),
         )
-        check_board_size(chessboard, where)
+        _check_size(chessboard, data, where)
         return chessboard
     raise BoardFileError(
         f"{where}: 'type' must be one of {', '.join(BOARD_TYPES)} (or a Kalibr 'target_type: aprilgrid'), "

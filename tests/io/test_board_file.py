@@ -167,7 +167,7 @@ def test_circle_grid_round_trip_with_every_key(tmp_path):
         ("type: circles\ncircles_x: 7\ncircles_y: 5\nspacing: 0.02\ndiameter: 0.02\n", "smaller than 'spacing'"),
         ("type: circles\ncircles_x: 7\ncircles_y: 5\nspacing: 0.02\nwhite_on_black: 3\n", "true or false"),
         ("type: circles\ncircles_x: 1\ncircles_y: 5\nspacing: 0.02\n", "'circles_x' must be a whole number >= 2"),
-        ("type: circles\ncircles_x: 2000\ncircles_y: 2\nspacing: 0.0001\n", "not a printable board"),
+        ("type: circles\ncircles_x: 2000\ncircles_y: 2\nspacing: 0.001\n", "more than 1000 squares along a side"),
         ("type: circles\ncircles_x: 200\ncircles_y: 200\nspacing: 0.001\n", "more than the 10000"),
         ("target_type: aprilgrid\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\n", "missing key 'tagSpacing'"),
         ("target_type: aprilgrid\ntagCols: 6\ntagRows: 6\ntagSize: 0.088\ntagSpacing: 26.4\n", "fraction of tagSize"),
@@ -183,3 +183,57 @@ def test_bad_grid_board_files_are_one_line(tmp_path, text, message):
         load_board(write(tmp_path, text))
     assert "\n" not in str(info.value)
     assert str(info.value).startswith(str(tmp_path))  # names the file
+
+
+@pytest.mark.parametrize(
+    "text, key, message",
+    [
+        ("type: circles\ncircles_x: 4\ncircles_y: 4\nspacing: 1.0e-303\n", "spacing",
+         "is 1e-303 m, less than the 1 mm"),
+        ("type: circles\ncircles_x: 4\ncircles_y: 4\nspacing_mm: 1.0e-300\n", "spacing_mm",
+         "is 1e-300 mm, less than the 1 mm"),
+        ("type: circles\ncircles_x: 4\ncircles_y: 4\nspacing: 0.02\ndiameter: 0.0005\n", "diameter",
+         "is 0.0005 m, less than the 1 mm"),
+        ("type: charuco\nsquares_x: 8\nsquares_y: 6\nsquare_length: 0.03\nmarker_length: 0.0001\n"
+         "dictionary: DICT_5X5_100\n", "marker_length", "is 0.0001 m, less than the 1 mm"),
+        ("type: chessboard\ninner_corners_x: 9\ninner_corners_y: 6\nsquare_length_mm: 0.5\n", "square_length_mm",
+         "is 0.5 mm, less than the 1 mm"),
+        ("target_type: aprilgrid\ntagCols: 6\ntagRows: 6\ntagSize: 0.0002\ntagSpacing: 0.3\n", "tagSize",
+         "is 0.0002 m, less than the 1 mm"),
+        ("type: chessboard\ninner_corners_x: 999\ninner_corners_y: 2\nsquare_length: 0.01\n", "square_length",
+         "would measure 10 x 0.03 m, more than 4 m a side: not a printable board"),
+        ("type: charuco\nsquares_x: 10\nsquares_y: 8\nsquare_length_mm: 500\nmarker_length_mm: 375\n"
+         "dictionary: DICT_5X5_100\n", "square_length_mm", "would measure 5 x 4 m, more than 4 m a side"),
+        ("type: circles\ncircles_x: 200\ncircles_y: 2\nspacing: 0.05\n", "spacing", "would measure 10.05 x 0.15 m"),
+        ("target_type: aprilgrid\ntagCols: 20\ntagRows: 20\ntagSize: 0.2\ntagSpacing: 0.3\n", "tagSize",
+         "would measure 5.14 x 5.14 m"),
+    ],
+    ids=["spacing_1e-303_m", "spacing_mm_1e-300", "diameter", "marker", "chess_square_mm", "tag", "chess_10m",
+         "charuco_5m", "circles_10m", "aprilgrid_5m"],
+)
+def test_board_files_no_printer_makes_are_refused_naming_file_and_key(tmp_path, text, key, message):
+    path = write(tmp_path, text)
+    with pytest.raises(BoardFileError) as info:
+        load_board(path)
+    line = str(info.value)
+    assert line.startswith(f"{path}: ") and f"'{key}'" in line and message in line and "\n" not in line
+
+
+def test_a_board_file_no_printer_makes_is_exit_1_from_any_command(tmp_path):
+    from click.testing import CliRunner
+
+    from handeye_cli.app.cli import main
+    from tests.conftest import one_line_error
+
+    board = write(tmp_path, "type: circles\ncircles_x: 4\ncircles_y: 4\nspacing: 1.0e-303\n")
+    image = tmp_path / "image.png"
+    image.write_bytes(b"\x89PNG\r\n\x1a\n")  # the board file is read before the image
+    res = CliRunner().invoke(main, ["board", "check", str(image), "--board", str(board)])
+    assert res.exit_code == 1
+    assert one_line_error(res).startswith(f"error: {board}: 'spacing' is 1e-303 m, less than the 1 mm")
+
+
+def test_aprilgrid_tag_size_in_millimetres(tmp_path):
+    board = load_board(write(tmp_path, "target_type: aprilgrid\ntagCols: 6\ntagRows: 5\ntagSize_mm: 40\n"
+                                       "tagSpacing: 0.3\n"))
+    assert board == AprilGrid(6, 5, 0.04, 0.3)

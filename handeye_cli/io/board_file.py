@@ -113,9 +113,14 @@ def _length(data: dict[str, Any], key: str, where: str) -> float:
         shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:40] + "..."
         raise BoardFileError(f"{where}: '{given}' must be a positive length, got {shown}")
     length = float(value) / 1000.0 if unit == "mm" else float(value)  # correctly rounded: 9 mm is 0.009
-    if length > MAX_BOARD_LENGTH_M:
+    if length > MAX_BOARD_LENGTH_M and unit == "m":
         raise BoardFileError(
             f"{where}: '{given}' is {length:g} m; lengths are in metres (use '{key}_mm' for millimetres)"
+        )
+    if length > MAX_BOARD_LENGTH_M:
+        raise BoardFileError(
+            f"{where}: '{given}' is {float(value):g} mm, more than the {MAX_BOARD_LENGTH_M * 1000:g} mm a length "
+            "of a printed board can be: not a printable board"
         )
     if length < MIN_BOARD_LENGTH_M:
         raise BoardFileError(

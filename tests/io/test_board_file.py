@@ -207,9 +207,11 @@ def test_bad_grid_board_files_are_one_line(tmp_path, text, message):
         ("type: circles\ncircles_x: 200\ncircles_y: 2\nspacing: 0.05\n", "spacing", "would measure 10.05 x 0.15 m"),
         ("target_type: aprilgrid\ntagCols: 20\ntagRows: 20\ntagSize: 0.2\ntagSpacing: 0.3\n", "tagSize",
          "would measure 5.14 x 5.14 m"),
+        ("type: chessboard\ninner_corners_x: 3\ninner_corners_y: 3\nsquare_length_mm: 1500\n", "square_length_mm",
+         "is 1500 mm, more than the 1000 mm a length of a printed board can be"),
     ],
     ids=["spacing_1e-303_m", "spacing_mm_1e-300", "diameter", "marker", "chess_square_mm", "tag", "chess_10m",
-         "charuco_5m", "circles_10m", "aprilgrid_5m"],
+         "charuco_5m", "circles_10m", "aprilgrid_5m", "square_1500_mm"],
 )
 def test_board_files_no_printer_makes_are_refused_naming_file_and_key(tmp_path, text, key, message):
     path = write(tmp_path, text)

@@ -29,8 +29,10 @@ Array = NDArray[np.float64]
 # --------------------------------------------------------------------------- checks
 
 
-def check_transform(a2b: ArrayLike, name: str = "transform") -> Array:
+def check_transform(a2b: ArrayLike, name: str = "transform", atol: float = 1e-6) -> Array:
     """Return ``a2b`` as a float (4, 4) array after checking it is a rigid transform.
+
+    ``atol`` is the orthonormality tolerance of the rotation block (:func:`check_rotation`).
 
     Raises
     ------
@@ -45,15 +47,21 @@ def check_transform(a2b: ArrayLike, name: str = "transform") -> Array:
         raise ValueError(f"{name} contains NaN or infinite values")
     if not np.allclose(arr[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
         raise ValueError(f"{name}: last row must be [0, 0, 0, 1], got {arr[3].tolist()}")
-    check_rotation(arr[:3, :3], name=f"{name} rotation")
+    check_rotation(arr[:3, :3], name=f"{name} rotation", atol=atol)
     return arr
 
 
 def check_rotation(rotation: ArrayLike, name: str = "rotation", atol: float = 1e-6) -> Array:
-    """Return ``rotation`` as a (3, 3) array after checking it is in SO(3)."""
+    """Return ``rotation`` as a (3, 3) array after checking it is in SO(3).
+
+    Entries beyond 1 (or NaN) are refused before ``R @ R.T`` is formed, which could overflow.
+    """
     arr = np.asarray(rotation, dtype=float)
     if arr.shape != (3, 3):
         raise ValueError(f"Expected {name} with shape (3, 3), got {arr.shape}")
+    largest = float(np.abs(arr).max())
+    if not largest <= 1.0 + atol:
+        raise ValueError(f"{name} is not a rotation matrix (an entry of magnitude {largest:.6g}, beyond 1)")
     err = np.abs(arr @ arr.T - np.eye(3)).max()
     if err > atol or np.linalg.det(arr) < 0:
         raise ValueError(

@@ -10,7 +10,13 @@ OpenCV FileStorage keys: ``camera_matrix`` (3x3), ``distortion_coefficients``
 A camera file is untrusted: it must be a regular file of at most
 :data:`MAX_CAMERA_FILE_BYTES`, a matrix whose ``rows``/``cols`` disagree with its
 ``data`` is one error naming the file, and image sizes must be whole numbers from 1 to
-:data:`MAX_IMAGE_SIDE`.
+:data:`MAX_IMAGE_SIDE`. The intrinsics must be those of a real camera
+(:func:`handeye_cli.core.camera.check_intrinsics_bounds`, with the bounds of
+:mod:`handeye_cli.core.limits`): focal lengths, principal point, distortion
+coefficients, no skew. A ROS ``distortion_model`` other than ``plumb_bob`` or
+``rational_polynomial`` (e.g. ``equidistant``, a fisheye model) is refused: its
+coefficients mean something else in OpenCV's standard model. The same checks apply to
+the intrinsics a result file holds (:func:`camera_from_mapping`).
 """
 
 from __future__ import annotations
@@ -22,15 +28,16 @@ from typing import Any
 import cv2
 import numpy as np
 
-from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.camera import ROS_DISTORTION_MODELS, CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.errors import CameraFileError
+from handeye_cli.core.limits import MAX_IMAGE_SIDE_PX, check_bounded
 from handeye_cli.io.atomic import atomic_write_text, input_file_problem
 from handeye_cli.io.yamlio import MAX_YAML_BYTES, load_yaml_mapping
 
 #: Largest camera file read, bytes (a real one is under 2 kB).
 MAX_CAMERA_FILE_BYTES = MAX_YAML_BYTES
 #: Largest image width or height a camera file may state, pixels.
-MAX_IMAGE_SIDE = 1 << 20
+MAX_IMAGE_SIDE = MAX_IMAGE_SIDE_PX
 
 
 def _intrinsics(where: str, k: Any, d: Any, width: Any, height: Any) -> CameraIntrinsics:
@@ -54,7 +61,7 @@ def _intrinsics(where: str, k: Any, d: Any, width: Any, height: Any) -> CameraIn
                 f"got {str(width)[:20]} x {str(height)[:20]}"
             )
     try:
-        return CameraIntrinsics(k_arr, d_arr, size, "file")
+        return check_intrinsics_bounds(CameraIntrinsics(k_arr, d_arr, size, "file"))
     except ValueError as err:
         raise CameraFileError(f"{where}: {err}") from err
 
@@ -131,6 +138,13 @@ def _load_ros(p: Path) -> CameraIntrinsics:
     d = data.get("distortion_coefficients", data.get("D"))
     if isinstance(d, dict):
         d = d.get("data")
+    model = data.get("distortion_model")
+    if model not in (None, "") and model not in ROS_DISTORTION_MODELS:  # left out or empty: not said
+        models = " or ".join(ROS_DISTORTION_MODELS)
+        raise CameraFileError(
+            f"{p}: distortion_model {str(model)[:40]!r} is not one handeye reads ({models}, OpenCV's model): "
+            "calibrate the camera with one of those"
+        )
     return _intrinsics(str(p), k, d, data.get("image_width"), data.get("image_height"))
 
 
@@ -186,6 +200,11 @@ def camera_from_mapping(data: Any, where: str) -> CameraIntrinsics:
     rms = data.get("calibration_rms_px")
     if rms is not None and (isinstance(rms, bool) or not isinstance(rms, (int, float))):
         raise CameraFileError(f"{where}: calibration_rms_px must be a number, got {str(rms)[:40]!r}")
+    if rms is not None:
+        try:
+            check_bounded(rms, "calibration_rms_px", 0.0, MAX_IMAGE_SIDE_PX, " px")
+        except ValueError as err:
+            raise CameraFileError(f"{where}: {err}") from err
     return CameraIntrinsics(
         cam.camera_matrix, cam.dist_coeffs, cam.image_size, str(data.get("source", "file")),
         None if rms is None else float(rms),

@@ -61,3 +61,69 @@ def test_bad_camera_files(tmp_path, text, message):
     (tmp_path / "cam.yaml").write_text(text)
     with pytest.raises(CameraFileError, match=message):
         load_camera(tmp_path / "cam.yaml")
+
+
+# ------------------------------------------------------------------ physical bounds
+
+
+def _opencv_text(k: list, d: list, size: tuple[int, int]) -> str:
+    def mat(name, values, rows, cols):
+        return (f"{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n"
+                f"   data: [ {', '.join(repr(float(v)) for v in values)} ]\n")
+    return (f"%YAML:1.0\n---\nimage_width: {size[0]}\nimage_height: {size[1]}\n"
+            + mat("camera_matrix", k, 3, 3) + mat("distortion_coefficients", d, 1, len(d)))
+
+
+def _ros_text(k: list, d: list, size: tuple[int, int], model: str = "plumb_bob") -> str:
+    return (f"image_width: {size[0]}\nimage_height: {size[1]}\ncamera_name: cam\n"
+            f"camera_matrix:\n  rows: 3\n  cols: 3\n  data: {[float(v) for v in k]}\n"
+            f"distortion_model: {model}\ndistortion_coefficients:\n  rows: 1\n  cols: {len(d)}\n"
+            f"  data: {[float(v) for v in d]}\n")
+
+
+K9 = K.ravel().tolist()
+D5 = [0.1, -0.2, 0.0, 0.0, 0.05]
+
+
+def _k(index: int, value: float) -> list:
+    k = list(K9)
+    k[index] = value
+    return k
+
+
+#: (camera_matrix, distortion_coefficients, message): each is no real camera; main read them all
+HOSTILE_CAMERAS = [
+    (_k(0, 1e308), D5, r"camera_matrix fx is 1e\+308 px, outside \[1, 1e\+06\] px"),
+    (_k(4, 5e7), D5, r"camera_matrix fy is 5e\+07 px, outside \[1, 1e\+06\] px"),
+    (_k(0, 1e-300), D5, r"camera_matrix fx is 1e-300 px, outside \[1, 1e\+06\] px"),
+    (_k(2, 1e308), D5, r"camera_matrix cx is 1e\+308 px, outside \[-1280, 2560\] px"),
+    (_k(5, -5000.0), D5, r"camera_matrix cy is -5000 px, outside \[-960, 1920\] px"),
+    (_k(1, 2.5), D5, r"camera_matrix has a skew of 2.5"),
+    (_k(8, 0.0), D5, r"camera_matrix must be \[\[fx, 0, cx\], \[0, fy, cy\], \[0, 0, 1\]\]"),
+    (_k(6, 1e308), D5, r"camera_matrix must be \[\[fx, 0, cx\], \[0, fy, cy\], \[0, 0, 1\]\]"),
+    (K9, [1e308] * 5, r"distortion_coefficients k1 is 1e\+308, beyond 1e\+06 by magnitude"),
+    (K9, [0.1, -0.2, 0.0, -1e308, 0.05], r"distortion_coefficients p2 is -1e\+308"),
+    (K9, [0.1, -0.2, 0.0, 0.0, 0.05, 0.0, 0.0, 3e6], r"distortion_coefficients k6 is 3e\+06"),
+    (K9, [0.0] * 12 + [1.6, 0.0], r"distortion_coefficients tau_x is 1.6 rad, beyond 0.785398 rad"),
+]
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("form", ["opencv", "ros"])
+@pytest.mark.parametrize("k, d, message", HOSTILE_CAMERAS)
+def test_a_camera_file_beyond_physical_bounds_is_refused_naming_file_and_key(tmp_path, form, k, d, message):
+    path = tmp_path / "cam.yaml"
+    path.write_text((_opencv_text if form == "opencv" else _ros_text)(k, d, (1280, 960)))
+    with pytest.raises(CameraFileError, match=message) as err:
+        load_camera(path)
+    assert str(err.value).startswith(f"{path}: ") and "\n" not in str(err.value)
+
+
+def test_a_ros_fisheye_camera_info_is_refused(tmp_path):
+    # equidistant's 4 coefficients would be read as (k1, k2, p1, p2) of OpenCV's standard model
+    path = tmp_path / "ros.yaml"
+    path.write_text(_ros_text(K9, [0.1, 0.01, -0.002, 0.0003], (1280, 960), model="equidistant"))
+    with pytest.raises(CameraFileError, match=r"distortion_model 'equidistant' is not one handeye reads"):
+        load_camera(path)
+    path.write_text(_ros_text(K9, D5 + [0.0, 0.0, 0.0], (1280, 960), model="rational_polynomial"))
+    assert load_camera(path).dist_coeffs.shape == (8,)

@@ -13,10 +13,18 @@ Reading, the matrix is the transform; the other keys say it again and must agree
 it (to :data:`AGREE_M` and :data:`AGREE_RAD`) when present, so that a file edited in one
 place only is refused rather than verified or exported with the number not looked at.
 A ``format_version`` other than :data:`FORMAT_VERSION` is refused (a newer handeye's file).
+
+Every number is checked against the physical limits of :mod:`handeye_cli.core.limits`
+where the file is read, so that export, verify and the API never see an absurd one:
+transforms rigid and within :data:`~handeye_cli.core.limits.MAX_TRANSLATION_M` (the
+closed-form ones too), their other keys finite and bounded before they are compared,
+the intrinsics those of a real camera (as a camera file's), the 1-sigma values and the
+residuals finite and not negative, angles at most 180 degrees, counts whole numbers.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -30,7 +38,6 @@ from handeye_cli._version import __version__
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import ResultFileError, UsageError
 from handeye_cli.core.geometry import (
-    check_transform,
     quaternion_wxyz_from_rotation,
     rotation_angle,
     rotation_from_quaternion_wxyz,
@@ -38,6 +45,13 @@ from handeye_cli.core.geometry import (
     rotation_from_rpy,
     rotvec_from_rotation,
     rpy_from_rotation,
+)
+from handeye_cli.core.limits import (
+    MAX_ROTATION_VECTOR_RAD,
+    MAX_TRANSLATION_M,
+    check_bounded,
+    check_cell_transform,
+    check_translation,
 )
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult
 from handeye_cli.io.camera_file import camera_from_mapping, camera_to_mapping
@@ -99,11 +113,10 @@ def result_to_mapping(result: CalibrationResult) -> dict[str, Any]:
         },
         "warnings": list(result.warnings),
     }
-    if result.transform_sigma is not None and result.target_sigma is not None:
-        out["uncertainty"] = {
-            "transform": sigma_block(result.transform_sigma),
-            "target": sigma_block(result.target_sigma),
-        }
+    x_sigma, target_sigma = result.transform_sigma, result.target_sigma
+    if x_sigma is not None and target_sigma is not None and np.all(np.isfinite(np.r_[x_sigma, target_sigma])):
+        # a singular covariance gives NaN: no 1-sigma is known, and none is written
+        out["uncertainty"] = {"transform": sigma_block(x_sigma), "target": sigma_block(target_sigma)}
     if result.closed_form is not None:
         out["closed_form"] = {
             "method": result.method.split("+")[0],
@@ -156,29 +169,55 @@ def transform_from_block(data: dict[str, Any], key: str, expected_name: str, whe
         raise ResultFileError(
             f"{where}: '{key}.name' is {block.get('name')!r} but a {data.get('setup')} result has {expected_name!r}"
         )
+    return _block_matrix(block, key, where)
+
+
+def _block_matrix(block: dict[str, Any], key: str, where: str) -> np.ndarray:
+    """The matrix of a transform block, checked against the cell's limits and its other keys."""
     try:
-        matrix = check_transform(np.asarray(block["matrix"], dtype=float), f"{key}.matrix")
-    except (TypeError, ValueError, OverflowError) as err:
-        raise ResultFileError(f"{where}: {err}") from err
+        matrix = check_cell_transform(block["matrix"], f"'{key}.matrix'")
+    except ValueError as err:
+        raise ResultFileError(f"{where}: {err}: fix the file, or write it again") from err
     _check_agreement(block, key, matrix, where)
     return matrix
 
 
-def _vector(block: dict[str, Any], key: str, name: str, size: int, where: str) -> np.ndarray | None:
+#: Per key of a transform block other than the matrix: its size, and the largest magnitude
+#: of its values (checked before they are converted, so that nothing overflows) with its
+#: unit; the translation is checked as a translation (``MAX_TRANSLATION_M``).
+_VECTOR_KEYS: dict[str, tuple[int, float, str]] = {
+    "translation": (3, MAX_TRANSLATION_M, " m"),
+    "quaternion_wxyz": (4, 1.0 + AGREE_RAD, ""),  # a unit quaternion
+    "rotation_vector": (3, MAX_ROTATION_VECTOR_RAD, " rad"),
+    "rpy_deg": (3, 360.0, " deg"),  # each angle within a full turn
+}
+
+
+def _vector(block: dict[str, Any], key: str, name: str, where: str) -> np.ndarray | None:
     if name not in block:
         return None
+    size, largest, unit = _VECTOR_KEYS[name]
     try:
         value = np.asarray(block[name], dtype=float)
     except (TypeError, ValueError, OverflowError):
         value = np.zeros(0)
     if value.shape != (size,) or not np.all(np.isfinite(value)):
         raise ResultFileError(f"{where}: '{key}.{name}' must be {size} finite numbers")
+    try:
+        if name == "translation":
+            check_translation(value, f"'{key}.{name}'")
+        else:
+            check_bounded(value, f"'{key}.{name}'", -largest, largest, unit)
+    except ValueError as err:
+        raise ResultFileError(
+            f"{where}: {err}: the file was edited; make it agree with the matrix (the matrix is what handeye uses)"
+        ) from err
     return value
 
 
 def _check_agreement(block: dict[str, Any], key: str, matrix: np.ndarray, where: str) -> None:
     """Refuse a block whose translation, quaternion, rotation vector or RPY contradict its matrix."""
-    translation = _vector(block, key, "translation", 3, where)
+    translation = _vector(block, key, "translation", where)
     if translation is not None:
         off = float(np.linalg.norm(translation - matrix[:3, 3]))
         if off > AGREE_M:
@@ -187,12 +226,12 @@ def _check_agreement(block: dict[str, Any], key: str, matrix: np.ndarray, where:
                 "the file was edited in one place; make them agree (the matrix is what handeye uses)"
             )
     rotations = {
-        "quaternion_wxyz": (4, rotation_from_quaternion_wxyz),
-        "rotation_vector": (3, rotation_from_rotvec),
-        "rpy_deg": (3, lambda v: rotation_from_rpy(np.deg2rad(v))),
+        "quaternion_wxyz": rotation_from_quaternion_wxyz,
+        "rotation_vector": rotation_from_rotvec,
+        "rpy_deg": lambda v: rotation_from_rpy(np.deg2rad(v)),
     }
-    for name, (size, to_matrix) in rotations.items():
-        value = _vector(block, key, name, size, where)
+    for name, to_matrix in rotations.items():
+        value = _vector(block, key, name, where)
         if value is None:
             continue
         try:
@@ -236,7 +275,91 @@ def load_result_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
     out["transform_matrix"] = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], str(p))
     out["target_matrix"] = transform_from_block(data, "target", TARGET_NAMES[setup], str(p))
     out["camera_intrinsics"] = camera_from_mapping(data.get("camera"), f"{p}: camera") if "camera" in data else None
+    _check_closed_form(data, str(p))
+    _check_figures(data, str(p))
     return out
+
+
+def _transform_and_target(data: dict[str, Any], key: str, where: str) -> list[tuple[str, Any]]:
+    """The ``transform`` and ``target`` entries present in the mapping ``data[key]`` (none without it)."""
+    value = data.get(key)
+    if value is None:
+        return []
+    if not isinstance(value, dict):
+        raise ResultFileError(f"{where}: '{key}' must be a mapping with 'transform' and 'target'")
+    return [(name, value[name]) for name in ("transform", "target") if value.get(name) is not None]
+
+
+def _check_closed_form(data: dict[str, Any], where: str) -> None:
+    """Refuse a ``closed_form`` block whose transforms are not those of a robot cell."""
+    for key, block in _transform_and_target(data, "closed_form", where):
+        if not isinstance(block, dict) or "matrix" not in block:
+            raise ResultFileError(f"{where}: missing 'closed_form.{key}.matrix'")
+        _block_matrix(block, f"closed_form.{key}", where)
+
+
+#: The figures a result file states about itself: (smallest, largest, unit) per kind.
+_PX = (0.0, math.inf, " px")
+_MM = (0.0, math.inf, " mm")
+_DEG = (0.0, 180.0, " deg")  # the angle of a rotation
+#: ``residuals`` (per_image: each image's block), ``uncertainty`` (1-sigma per axis).
+_RESIDUALS = {
+    "reprojection_rms_px": _PX,
+    "reprojection_max_px": _PX,
+    "target_scatter_translation_mm": _MM,
+    "target_scatter_rotation_deg": _DEG,
+    "singular_values": (0.0, math.inf, ""),
+}
+_PER_IMAGE = {
+    "reprojection_rms_px": _PX,
+    "reprojection_max_px": _PX,
+    "target_translation_mm": _MM,
+    "target_rotation_deg": _DEG,
+    "pnp_rms_px": _PX,
+}
+_COUNTS = ("motions_used", "motions_dropped_near_0_or_180_deg")
+#: a 1-sigma from a linearised covariance may exceed 180 degrees about an axis the data leave open
+_SIGMA = {"translation_mm": _MM, "rotation_deg": (0.0, math.inf, " deg")}  # 3 values each
+
+
+def _figures(block: Any, kinds: dict[str, tuple[float, float, str]], key: str, where: str) -> None:
+    if not isinstance(block, dict):
+        raise ResultFileError(f"{where}: '{key}' must be a mapping")
+    for name, (low, high, unit) in kinds.items():
+        value = block.get(name)
+        if value is None:
+            continue
+        try:
+            if isinstance(value, bool) or (isinstance(value, list) and any(isinstance(v, bool) for v in value)):
+                raise ValueError(f"'{key}.{name}' must be numbers, got {str(value)[:40]!r}")
+            check_bounded(value, f"'{key}.{name}'", low, high, unit)
+        except ValueError as err:
+            raise ResultFileError(f"{where}: {err}: fix the file, or solve again") from err
+
+
+def _count(value: Any, key: str, where: str) -> None:
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 0):
+        raise ResultFileError(f"{where}: '{key}' must be a whole number >= 0, got {str(value)[:40]!r}")
+
+
+def _check_figures(data: dict[str, Any], where: str) -> None:
+    """Refuse residuals and 1-sigma values that are no figures (NaN, infinite, negative, not numbers)."""
+    residuals = data.get("residuals")
+    if residuals is not None:
+        _figures(residuals, _RESIDUALS, "residuals", where)
+        for name in _COUNTS:
+            _count(residuals.get(name), f"residuals.{name}", where)
+        per_image = residuals.get("per_image")
+        if per_image is not None and not isinstance(per_image, dict):
+            raise ResultFileError(f"{where}: 'residuals.per_image' must be a mapping of image names")
+        for image, block in (per_image or {}).items():
+            _figures(block, _PER_IMAGE, f"residuals.per_image.{image}", where)
+            _count(block.get("corners"), f"residuals.per_image.{image}.corners", where)
+    for key, block in _transform_and_target(data, "uncertainty", where):
+        _figures(block, _SIGMA, f"uncertainty.{key}", where)
+        for name in _SIGMA:
+            if name in block and (not isinstance(block[name], list) or len(block[name]) != 3):
+                raise ResultFileError(f"{where}: 'uncertainty.{key}.{name}' must be 3 numbers, one per axis")
 
 
 def _frozen(a: Any) -> np.ndarray:

@@ -1,0 +1,118 @@
+"""io/result_file.py: a result file outside the physical limits of a robot cell is refused where it is read.
+
+Every number of a result file (transforms and their other forms, the intrinsics inside it,
+the 1-sigma values, the residuals) is checked by the one reader, ``load_result_mapping``,
+so that export, verify and the API alike refuse it, with one line naming the file, the key
+and the bound, before any number overflows.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import DataError
+from handeye_cli.core.geometry import transform_from_pose_rotvec
+from handeye_cli.core.model import CalibrationResult, ImageResidual
+from handeye_cli.io.result_file import load_result, load_result_mapping, result_to_mapping, write_result
+
+#: nothing in a hostile file may overflow on its way to the refusal
+pytestmark = pytest.mark.filterwarnings("error::RuntimeWarning")
+
+
+def edited(src, dst, edit):
+    data = yaml.safe_load(src.read_text())
+    edit(data)
+    dst.write_text(yaml.safe_dump(data, sort_keys=False))
+    return dst
+
+
+def move(block: dict, axis: int, value: float) -> None:
+    """Set one translation axis of a transform block in the matrix and the translation alike."""
+    block["matrix"][axis][3] = value
+    block["translation"][axis] = value
+
+
+def setter(*path, value):
+    def edit(data):
+        node = data
+        for key in path[:-1]:
+            node = node[key]
+        node[path[-1]] = value
+    return edit
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        # transforms: the matrix, agreeing with its other keys, beyond the cell
+        (lambda d: move(d["transform"], 0, 1e308), r"'transform.matrix' translation is 1e\+308 m long, beyond 20 m"),
+        (lambda d: move(d["transform"], 2, -1e6), r"'transform.matrix' translation is 1e\+06 m long, beyond 20 m"),
+        (lambda d: move(d["target"], 1, 61.96), r"'target.matrix' translation is 61\.\d+ m long, beyond 20 m"),
+        (lambda d: move(d["closed_form"]["transform"], 0, 1e308),
+         r"'closed_form.transform.matrix' translation is 1e\+308 m long"),
+        (lambda d: d["transform"]["matrix"][0].__setitem__(1, 1e300),
+         r"'transform.matrix' rotation is not a rotation matrix \(an entry of magnitude 1e\+300, beyond 1\)"),
+        # its other keys: bounded before they are compared with the matrix
+        (setter("transform", "translation", 0, value=1e308), r"'transform.translation' is 1e\+308 m long, beyond 20 m"),
+        (setter("transform", "quaternion_wxyz", 0, value=1e308),
+         r"'transform.quaternion_wxyz'\[0\] is 1e\+308, outside \[-1, 1\]"),
+        (setter("target", "rotation_vector", 2, value=-1e308),
+         r"'target.rotation_vector'\[2\] is -1e\+308 rad, outside \[-6.28319, 6.28319\] rad"),
+        # the intrinsics in it: the camera file's bounds
+        (setter("camera", "camera_matrix", 0, 0, value=1e308),
+         r"camera: camera_matrix fx is 1e\+308 px, outside \[1, 1e\+06\] px"),
+        (setter("camera", "distortion_coefficients", value=[1e308] * 5),
+         r"camera: distortion_coefficients k1 is 1e\+308, beyond 1e\+06"),
+        (setter("camera", "camera_matrix", 1, 2, value=-1e9), r"camera: camera_matrix cy is -1e\+09 px"),
+        (setter("camera", "calibration_rms_px", value=math.nan), r"camera: calibration_rms_px is nan px"),
+        # 1-sigma values and residuals: finite, not negative, angles within 180 degrees
+        (setter("uncertainty", "transform", "translation_mm", 0, value=math.nan),
+         r"'uncertainty.transform.translation_mm'\[0\] is nan mm, outside \[0, inf\] mm"),
+        (setter("uncertainty", "target", "rotation_deg", 1, value=-0.5),
+         r"'uncertainty.target.rotation_deg'\[1\] is -0.5"),
+        (setter("uncertainty", "target", "rotation_deg", value=[0.1, 0.1]),
+         r"'uncertainty.target.rotation_deg' must be 3 numbers"),
+        (setter("residuals", "reprojection_rms_px", value=-1.0), r"'residuals.reprojection_rms_px' is -1 px"),
+        (setter("residuals", "target_scatter_rotation_deg", value=400.0),
+         r"'residuals.target_scatter_rotation_deg' is 400 deg, outside \[0, 180\] deg"),
+        (setter("residuals", "per_image", "003.png", "pnp_rms_px", value=math.inf),
+         r"'residuals.per_image.003.png.pnp_rms_px' is inf px"),
+        (setter("residuals", "per_image", "003.png", "corners", value=-4),
+         r"'residuals.per_image.003.png.corners' must be a whole number >= 0, got '-4'"),
+        (setter("residuals", "motions_used", value="many"), r"'residuals.motions_used' must be a whole number >= 0"),
+        (setter("residuals", "singular_values", value=[1.0, "x"]), r"'residuals.singular_values' must be numbers"),
+    ],
+)
+def test_a_result_beyond_physical_bounds_is_refused_naming_file_key_and_bound(solved_eye_in_hand, tmp_path, edit,
+                                                                             message):
+    path = edited(solved_eye_in_hand, tmp_path / "r.yaml", edit)
+    for read in (load_result, load_result_mapping):
+        with pytest.raises(DataError, match=message) as err:
+            read(path)
+        assert str(err.value).startswith(f"{path}: ") and "\n" not in str(err.value)
+
+
+def _result(transform_sigma: np.ndarray) -> CalibrationResult:
+    camera = CameraIntrinsics(np.array([[900.0, 0, 480], [0, 900.0, 360], [0, 0, 1]]), np.zeros(5), (960, 720))
+    residual = ImageResidual(0.3, 0.5, 0.1, 0.01, 0.05, 54)
+    return CalibrationResult(
+        "eye-in-hand", transform_from_pose_rotvec([0.06, -0.04, 0.05, 0, 0, 1.6]),
+        transform_from_pose_rotvec([0.45, -0.12, 0.01, 3.1, 0, 0]), camera, ["000.png"], {}, [residual],
+        transform_sigma=transform_sigma, target_sigma=np.full(6, 1e-4),
+    )
+
+
+def test_a_singular_covariance_writes_no_uncertainty(tmp_path):
+    # refine.py gives NaN 1-sigma when its covariance cannot be inverted: the file then
+    # says nothing of the uncertainty rather than '.nan', which its reader refuses.
+    assert "uncertainty" in result_to_mapping(_result(np.full(6, 1e-4)))
+    singular = _result(np.full(6, np.nan))
+    assert "uncertainty" not in result_to_mapping(singular)
+    write_result(tmp_path / "r.yaml", singular)
+    loaded = load_result(tmp_path / "r.yaml")
+    assert "uncertainty" not in loaded.data and np.array_equal(loaded.transform, singular.transform)

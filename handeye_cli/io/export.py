@@ -1,7 +1,8 @@
 """Export a hand-eye result to the systems that use it: ROS 2, URDF, the UR pendant, JSON, YAML, OpenCV.
 
-Pure conversions (numpy and :mod:`handeye_cli.core.geometry` only): every function takes the
-result's transform and returns text. ``handeye export`` (:mod:`handeye_cli.app.export`)
+Pure conversions (numpy, :mod:`handeye_cli.core.geometry` and :mod:`~handeye_cli.core.limits`
+only): every function takes the result's transform, refuses one beyond the physical limits
+of a robot cell, and returns text. ``handeye export`` (:mod:`handeye_cli.app.export`)
 reads the result file and writes that text; docs/export.md shows every format.
 
 Direction. Every format here publishes **the pose of the child frame in the parent
@@ -51,11 +52,11 @@ from numpy.typing import ArrayLike, NDArray
 from handeye_cli._version import __version__
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import (
-    check_transform,
     quaternion_wxyz_from_rotation,
     rotvec_from_rotation,
     rpy_from_rotation,
 )
+from handeye_cli.core.limits import check_cell_transform
 from handeye_cli.core.model import TRANSFORM_NAMES
 
 Array = NDArray[np.float64]
@@ -217,10 +218,16 @@ def frame_notes(setup: str, parent: str, child: str) -> list[str]:
 
 
 def _checked(a2b: ArrayLike) -> Array:
+    """The last guard before any number is written: a rigid transform within the robot cell.
+
+    Whatever the transform came from (a result file, which its reader has checked, or a
+    caller's array), nothing is exported that :func:`handeye_cli.core.limits.check_cell_transform`
+    refuses: no ``set_tcp(p[1e+308, ...])``.
+    """
     try:
-        return check_transform(a2b, "transform")
+        return check_cell_transform(a2b, "transform")
     except ValueError as err:
-        raise UsageError(str(err)) from err
+        raise UsageError(f"{err}: nothing was exported") from err
 
 
 # ------------------------------------------------------------------ number formatting
@@ -648,7 +655,8 @@ def export_transform(
     Raises
     ------
     UsageError
-        Unknown format or setup, unusable frame names, a transform that is not rigid.
+        Unknown format or setup, unusable frame names, a transform that is not rigid or
+        lies beyond the robot cell (:data:`handeye_cli.core.limits.MAX_TRANSLATION_M`).
     """
     if fmt not in _RENDERERS:
         raise UsageError(f"unknown export format {fmt!r}: choose one of {', '.join(FORMATS)}")

@@ -692,3 +692,49 @@ def test_cli_help_lists_formats_and_default_frames():
     assert "eye-in-hand: parent tool0, child camera_optical_frame" in res.stdout
     assert "eye-to-hand: parent base, child camera_optical_frame" in res.stdout
     assert "->" not in res.stdout  # an arrow reads as a2b, the wrong way round for a parent -> child
+
+
+# ------------------------------------------------------------------ absurd results
+
+
+def _translated(src: Path, dst: Path, value_m: float) -> Path:
+    """The result file ``src`` with cam2gripper's x translation set to ``value_m`` (matrix and translation agree)."""
+    data = yaml.safe_load(src.read_text())
+    data["transform"]["matrix"][0][3] = value_m
+    data["transform"]["translation"][0] = value_m
+    dst.write_text(yaml.safe_dump(data, sort_keys=False))
+    return dst
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("value_m, shown", [(1e308, "1e+308"), (1e6, "1e+06")])
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_cli_refuses_to_export_a_result_beyond_the_cell(solved_eye_in_hand, tmp_path, fmt, value_m, shown):
+    from handeye_cli.app.cli import main
+
+    path = _translated(solved_eye_in_hand, tmp_path / "absurd.yaml", value_m)
+    out = tmp_path / "out.txt"
+    for args in (["-o", str(out)], []):
+        res = CliRunner().invoke(main, ["export", str(path), "--format", fmt, *args])
+        assert res.exit_code == 1, (fmt, res.output)
+        line = one_line_error(res)
+        assert line.startswith(f"error: {path}: 'transform.matrix' translation is {shown} m long, beyond 20 m"), line
+        assert res.stdout == "" and not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["absurd.yaml"]  # nor a temporary file
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("fmt", FORMATS)
+def test_an_absurd_transform_given_to_the_library_is_refused_by_every_format(fmt):
+    # the last guard: a transform that comes from anywhere but a result file
+    for value, message in ((1e308, "translation is 1e+308 m long"), (-2e6, "translation is 2e+06 m long"),
+                           (np.nan, "NaN or infinite")):
+        a2b = np.eye(4)
+        a2b[2, 3] = value
+        with pytest.raises(UsageError) as err:
+            export_transform(fmt, "eye-to-hand", a2b)
+        assert message in str(err.value) and "nothing was exported" in str(err.value)
+    huge_rotation = np.eye(4)
+    huge_rotation[0, 1] = 1e300  # would overflow in R @ R.T
+    with pytest.raises(UsageError, match="not a rotation matrix"):
+        export_transform(fmt, "eye-in-hand", huge_rotation)

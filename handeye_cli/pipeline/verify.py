@@ -27,6 +27,7 @@ calibration predicts images it has not seen.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -40,6 +41,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
 from handeye_cli.core.flips import has_turn_symmetry, orient_to_chain
 from handeye_cli.core.geometry import mean_transform, transform_difference
+from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
 from handeye_cli.core.model import Observations
 from handeye_cli.io.result_file import LoadedResult, load_result
 from handeye_cli.pipeline.observe import observe_session, subset_observations
@@ -67,16 +69,29 @@ ResultUnderTest = LoadedResult
 # ------------------------------------------------------------------ per image
 
 
+def usable_board_poses(obs: Observations) -> Observations:
+    """The observations without the images whose board pose fit is no pose of a real cell.
 
-
-
-
-
-
-
-
-
-
+    A board pose fitted through intrinsics the images do not agree with (a distortion
+    model that folds over, say) can come out at 1e77 m, or NaN. Such an image is left
+    out (listed in ``skipped`` with the reason), so that no figure of the others turns
+    non-finite and no mean of poses fails to converge. The bound is that of
+    :func:`handeye_cli.core.limits.check_cell_transform`.
+    """
+    reason = (
+        f"the board pose fitted through the intrinsics is not finite or beyond {MAX_TRANSLATION_M:g} m: "
+        "the intrinsics do not fit this camera"
+    )
+    bad: dict[str, str] = {}
+    for k, name in enumerate(obs.images):
+        try:
+            check_cell_transform(obs.target2cam[k], "board pose")
+            check_bounded(obs.pnp_rms_px[k], "board pose fit RMS", 0.0, math.inf, " px")
+        except ValueError:
+            bad[name] = reason
+    if not bad:
+        return obs
+    return subset_observations(obs, [k for k, name in enumerate(obs.images) if name not in bad], bad)
 
 
 # ------------------------------------------------------------ cross-validation
@@ -330,6 +345,7 @@ def verify_observations(
     """
     if obs.setup != result.setup:
         raise SessionError(f"the session is {obs.setup} but {result.path} is an {result.setup} result")
+    obs = usable_board_poses(obs)
     if not obs.images:
         raise DetectionError("no image has a board pose to check: " + "; ".join(sorted(set(obs.skipped.values()))[:3]))
     if max_rms_px is not None and not (max_rms_px > 0):
@@ -588,6 +604,7 @@ def verify_session(
         paths.images_dir, paths.robot_poses, board_obj, cam, result.setup, session_file=paths.session_file,
         pose_options=pose_options, jobs=jobs, progress=progress,
     )
+    obs = usable_board_poses(obs)
     if has_turn_symmetry(board_obj) and obs.images:
         # A chessboard's corner order may turn between images; the result is the reference
         # here, so each image is oriented against it alone (any session, one image included).

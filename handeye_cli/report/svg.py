@@ -35,7 +35,9 @@ def nice_ticks(top: float, count: int = 5) -> list[float]:
         top = 1.0
     raw = top / count
     exp = math.floor(math.log10(raw))
-    step = next(m * 10**exp for m in (1, 2, 2.5, 5, 10) if m * 10**exp >= raw)
+    # 10.0**exp, not 10**exp: an int beyond 2**63 (an error of 1e19 px) would make the
+    # ticks Python objects that numpy cannot take
+    step = next(m * 10.0**exp for m in (1, 2, 2.5, 5, 10) if m * 10.0**exp >= raw)
     n = int(math.ceil(top / step - 1e-9))
     return [round(k * step, 10) for k in range(n + 1)]
 

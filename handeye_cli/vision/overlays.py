@@ -126,12 +126,25 @@ def _draw_axes(img: Image, axes_px: Array, s: float, lw: int) -> None:
 
 
 def _draw_corners(img: Image, detected_px: Array, predicted_px: Array, magnification: float, s: float, lw: int) -> None:
-    """Circles on the detected corners, crosses on the predicted ones, magnified error vectors between."""
+    """Circles on the detected corners, crosses on the predicted ones, magnified error vectors between.
+
+    An error vector reaching beyond a few image sizes is shortened along its direction
+    (the part in the image is the same) and a cross that far off is not drawn: OpenCV
+    takes 32-bit coordinates, which a prediction of a wrong result can exceed.
+    """
+    far = 4.0 * max(img.shape[:2])
     err = predicted_px - detected_px
     for det, e, pred in zip(detected_px, err, predicted_px, strict=True):
-        end = det + magnification * e
-        cv2.line(img, _pt(det), _pt(end), ERROR_BGR, lw, cv2.LINE_AA, 4)
+        with np.errstate(over="ignore"):
+            vector = magnification * e
+        longest = float(np.abs(vector).max())
+        if math.isfinite(longest):  # else NaN or overflowed: no vector to draw
+            if longest > far:
+                vector = vector * (far / longest)
+            cv2.line(img, _pt(det), _pt(det + vector), ERROR_BGR, lw, cv2.LINE_AA, 4)
         cv2.circle(img, _pt(det), int(round(5 * s * 16)), DETECTED_BGR, lw, cv2.LINE_AA, 4)
+        if not float(np.abs(pred).max()) <= far:  # far off, or NaN
+            continue
         cv2.drawMarker(
             img,
             (int(round(pred[0])), int(round(pred[1]))),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -333,3 +334,118 @@ def test_an_image_without_the_board_is_skipped_and_reported(tmp_path, solved, ey
     assert "004.png" not in rep["reprojection"]["per_image"]
     assert rep["images"]["same_as_solve"] is False  # 004.png was in the solve and is missing here
     assert 'id="skipped"' in (tmp_path / "r.html").read_text(encoding="utf-8")
+
+
+# ------------------------------------------------------------------ hostile numbers
+
+
+def run_main(*args: object):
+    from handeye_cli.app.cli import main
+
+    return CliRunner().invoke(main, ["verify", *[str(a) for a in args]])
+
+
+def camera_file(src: Path, dst: Path, edit) -> Path:
+    """The session's camera file with ``edit(camera_matrix (3, 3), distortion (k,))`` applied, as OpenCV YAML."""
+    cam = load_camera(src)
+    k, d = cam.camera_matrix.copy(), cam.dist_coeffs.copy()
+    d = edit(k, d)
+    rows = lambda a: ", ".join(repr(float(v)) for v in np.ravel(a))  # noqa: E731
+    dst.write_text(
+        f"%YAML:1.0\n---\nimage_width: {cam.image_size[0]}\nimage_height: {cam.image_size[1]}\n"
+        f"camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ {rows(k)} ]\n"
+        f"distortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: {len(d)}\n   dt: d\n   data: [ {rows(d)} ]\n"
+    )
+    return dst
+
+
+def _set(index, value):
+    def edit(k, d):
+        k[index] = value
+        return d
+    return edit
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda k, d: np.full(5, 1e308), r"distortion_coefficients k1 is 1e\+308, beyond 1e\+06 by magnitude"),
+        (_set((0, 0), 1e308), r"camera_matrix fx is 1e\+308 px, outside \[1, 1e\+06\] px"),
+        (_set((0, 2), -1e5), r"camera_matrix cx is -100000 px, outside \[-960, 1920\] px"),
+    ],
+)
+def test_verify_refuses_a_camera_file_beyond_physical_bounds(tmp_path, solved, eye_in_hand_session, edit, message):
+    cam = camera_file(eye_in_hand_session / "camera.yaml", tmp_path / "cam.yaml", edit)
+    out = tmp_path / "rep.yaml"
+    res = run_main(solved, eye_in_hand_session, "--camera", cam, "-o", out)
+    assert res.exit_code == 1, res.output
+    line = one_error_line(res)
+    assert line.startswith(f"error: {cam}: ") and re.search(message, line), line
+    assert res.stdout == "" and not out.exists()
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_verify_with_intrinsics_the_images_cannot_fit_is_one_error(tmp_path, solved, eye_in_hand_session):
+    # within every bound, but a rational model that folds the image over: every board pose
+    # fit comes out NaN or 1e77 m away (main: "internal error: LinAlgError", after warnings)
+    cam = camera_file(eye_in_hand_session / "camera.yaml", tmp_path / "cam.yaml", lambda k, d: np.full(8, 1000.0))
+    res = run_main(solved, eye_in_hand_session, "--camera", cam)
+    assert res.exit_code == 1, res.output
+    assert one_error_line(res) == (
+        "error: no image has a board pose to check: the board pose fitted through the intrinsics is not finite "
+        "or beyond 20 m: the intrinsics do not fit this camera"
+    )
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_an_image_whose_board_pose_is_no_pose_is_reported_and_the_rest_verified(solved, eye_in_hand_session):
+    from dataclasses import replace
+
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.result_file import load_result
+    from handeye_cli.pipeline.observe import observe_session
+    from handeye_cli.pipeline.verify import verify_observations
+
+    result = load_result(solved)
+    s = eye_in_hand_session
+    obs = observe_session(s / "images", s / "robot.csv", load_board(s / "board.yaml"), result.camera,
+                          "eye-in-hand", session_file=s / "session.yaml", jobs=2)
+    target2cam = obs.target2cam.copy()
+    target2cam[3, :3, 3] = [3.7e77, 3.3e77, 0.0]  # what a folding lens model made of 003.png
+    target2cam[6, 0, 3] = np.nan
+    pnp = list(obs.pnp_rms_px)
+    pnp[8] = np.inf
+    v = verify_observations(replace(obs, target2cam=target2cam, pnp_rms_px=pnp), result)
+    assert sorted(v.skipped) == ["003.png", "006.png", "008.png"]
+    assert all("board pose fitted through the intrinsics is not finite or beyond 20 m" in r for r in v.skipped.values())
+    assert [c.name for c in v.images] == [n for n in obs.images if n not in v.skipped]
+    figures = [v.rms_px, v.max_px, v.rms_mm, v.consistency_translation_mm, v.motion_translation_mm,
+               v.target_offset_translation_mm, v.refit_target_rms_px]
+    assert np.all(np.isfinite(figures)) and v.passed
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("value_m, shown", [(1e308, "1e+308"), (-1e6, "1e+06")])
+def test_verify_refuses_a_result_beyond_the_cell(tmp_path, solved, eye_in_hand_session, value_m, shown):
+    path = edited_result(solved, tmp_path / "absurd.yaml", lambda d: shift_translation(d["target"], [value_m, 0, 0]))
+    out = tmp_path / "rep.yaml"
+    res = run_main(path, eye_in_hand_session, "-o", out, "--report", tmp_path / "r.html")
+    assert res.exit_code == 1, res.output
+    assert one_error_line(res).startswith(f"error: {path}: 'target.matrix' translation is {shown} m long, beyond 20 m")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["absurd.yaml"]
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_a_result_far_off_but_within_the_cell_fails_with_its_report_and_overlays(tmp_path, solved,
+                                                                                eye_in_hand_session):
+    # the board 9.9 m aside: the predicted corners land ~1e20 px away, beyond OpenCV's
+    # 32-bit drawing coordinates and numpy's int64 ticks (main: "internal error: error" from cv2.line)
+    path = edited_result(solved, tmp_path / "far.yaml", lambda d: shift_translation(d["target"], [0, 9.9, 0]))
+    out, html, overlays = tmp_path / "rep.yaml", tmp_path / "r.html", tmp_path / "ov"
+    res = run_main(path, eye_in_hand_session, "-o", out, "--report", html, "--overlays", overlays)
+    assert res.exit_code == 0 and res.exception is None, res.output  # no --max-rms-px: the verdict is printed
+    assert "internal error" not in res.output and "FAIL: reprojection RMS" in res.stdout
+    rep = yaml.safe_load(out.read_text())
+    assert 1e6 < rep["reprojection"]["rms_px"] < np.inf
+    assert len(list(overlays.glob("*_overlay.png"))) == 10 and 'id="plot-histogram"' in html.read_text()

@@ -35,7 +35,7 @@ from handeye_cli.core.geometry import invert_transform, transform_from_pose_rotv
 from handeye_cli.core.projection import project_camera_points
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
-from handeye_cli.vision.board import cv_charuco_board
+from handeye_cli.vision.targets.charuco import cv_charuco_board
 
 Detect = Callable[[np.ndarray], tuple[np.ndarray | None, np.ndarray | None]]
 

@@ -73,7 +73,6 @@ from handeye_cli.capture.planned import (
     plan_on_robot,
     run_planned_capture,
 )
-from handeye_cli.core.board import CharucoBoard, Chessboard
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, HandEyeError, UsageError
 from handeye_cli.core.model import CalibrationResult, ImageResidual, Observations
@@ -101,6 +100,7 @@ from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.simulate import SimulatedSession, simulate_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations, solve_session
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
+from handeye_cli.vision.targets import CharucoBoard, Chessboard
 
 __all__ = [
     "BagOptions",

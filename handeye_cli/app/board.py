@@ -56,7 +56,7 @@ def _squares(value: str) -> tuple[int, int]:
         raise UsageError(f"--squares: expected COLUMNSxROWS such as 8x6, got {value!r}") from err
     if x < 2 or y < 2:
         raise UsageError(f"--squares: a board needs at least 2x2 squares, got {value}")
-    from handeye_cli.vision.board import MAX_BOARD_CORNERS, MAX_BOARD_SQUARES_PER_SIDE
+    from handeye_cli.vision.targets.base import MAX_BOARD_CORNERS, MAX_BOARD_SQUARES_PER_SIDE
 
     if max(x, y) > MAX_BOARD_SQUARES_PER_SIDE or (x - 1) * (y - 1) > MAX_BOARD_CORNERS:
         raise UsageError(
@@ -69,7 +69,7 @@ def _squares(value: str) -> tuple[int, int]:
 def parse_dictionary(value: str) -> str | dict[str, object]:
     """``--dictionary`` as a board file's ``dictionary``: a predefined name,
     ``generate:MARKERS:BITS[:SEED]`` or ``file:PATH`` (the path made absolute)."""
-    from handeye_cli.vision.board import check_generated_dictionary
+    from handeye_cli.vision.targets.charuco import check_generated_dictionary
 
     if value.startswith("generate:"):
         parts = value.split(":")[1:]

@@ -27,8 +27,8 @@ from handeye_cli.core.errors import RobotConnectionError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.io.rig_file import Rig, load_rig
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.render import render_view
+from handeye_cli.vision.targets import board_texture
 
 #: Texture resolution of the rendered board (as ``handeye simulate``).
 PX_PER_SQUARE = 120

@@ -63,15 +63,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core import daniilidis
-from handeye_cli.core.board import Chessboard, CircleGrid, PointGrid, point_grid
+from handeye_cli.core.board import PointGrid
 from handeye_cli.core.geometry import invert_transform, mean_transform, rotation_angle
 
 if TYPE_CHECKING:  # pragma: no cover
     from handeye_cli.core.board import Board
     from handeye_cli.core.model import Observations
-
-#: The boards whose points form a :class:`PointGrid` (and may look alike after a turn).
-GridBoard = Chessboard | CircleGrid
 
 Array = NDArray[np.float64]
 
@@ -93,7 +90,7 @@ def half_turn_transform(inner_corners_x: int, inner_corners_y: int, square_lengt
     """The half turn ``F`` (4, 4) about the chessboard's centre, in the target frame.
 
     Corner id ``k`` sits at ``((col + 1) s, (row + 1) s, 0)`` with ``col = k % nx``,
-    ``row = k // nx`` (:class:`handeye_cli.core.board.Chessboard`); corner ``K - 1 - k``
+    ``row = k // nx`` (a chessboard's :class:`handeye_cli.core.board.PointGrid`); corner ``K - 1 - k``
     sits at ``F @ p_k``. ``F`` is its own inverse.
 
     Parameters
@@ -105,18 +102,14 @@ def half_turn_transform(inner_corners_x: int, inner_corners_y: int, square_lengt
     -------
     F : (4, 4) maps target-frame points to the points the board's half turn takes them to.
     """
-    f = np.eye(4)
-    f[0, 0] = f[1, 1] = -1.0
-    f[0, 3] = (inner_corners_x + 1) * square_length
-    f[1, 3] = (inner_corners_y + 1) * square_length
+    return _half_turn(*PointGrid(inner_corners_x, inner_corners_y, square_length).extent_m)
+
+
+def _half_turn(width_m: float, height_m: float) -> Array:
+    """The half turn (4, 4) about the centre of the area ``[0, width_m] x [0, height_m]``."""
+    f = np.diag([-1.0, -1.0, 1.0, 1.0])
+    f[0, 3], f[1, 3] = width_m, height_m
     return f
-
-
-def chessboard_half_turn(board: Chessboard) -> Array:
-    """:func:`half_turn_transform` of a :class:`handeye_cli.core.board.Chessboard`."""
-    return half_turn_transform(board.inner_corners_x, board.inner_corners_y, board.square_length)
-
-
 
 
 @dataclass(frozen=True)
@@ -336,8 +329,6 @@ def _check_stack(value: ArrayLike, name: str, n: int | None) -> Array:
     return arr
 
 
-
-
 def resolve_turns(hand2world: ArrayLike, target2cam: ArrayLike, generator: ArrayLike, order: int) -> FlipResolution:
     """Choose, per image, the power of the board's symmetry turn that makes the chain consistent.
 
@@ -425,17 +416,19 @@ def resolve_turns(hand2world: ArrayLike, target2cam: ArrayLike, generator: Array
     )
 
 
-def relabel_detection(detection, board: GridBoard, turn: Array):  # type: ignore[no-untyped-def]
+def relabel_detection(detection, board: Board, turn: Array):  # type: ignore[no-untyped-def]
     """The same detection with its points relabelled so that its board pose becomes ``target2cam @ turn``.
 
     ``turn`` (4, 4) maps the board's point grid onto itself (a power of
     :func:`board_symmetry`'s turn). The point seen at a pixel keeps its pixel; its id
     becomes that of ``inv(turn) @ p`` for its old position ``p``. Works on
     :class:`handeye_cli.core.model.Detection` (any dataclass with ``corner_ids``,
-    ``image_points``, ``object_points``) of a chessboard or a circle grid; the result is
-    sorted by id again.
+    ``image_points``, ``object_points``) of a board with a point grid (a chessboard, a
+    circle grid); the result is sorted by id again.
     """
-    grid = point_grid(board)
+    grid = board.point_grid()
+    if grid is None:
+        raise ValueError(f"{board.describe()} has no point grid to turn")
     all_points = board.corner_points()
     ids = np.asarray(detection.corner_ids, dtype=np.int64)
     pts = all_points[ids]
@@ -483,19 +476,16 @@ def grid_symmetry(grid: PointGrid) -> tuple[Array, int] | None:
         return quarter_turn_transform(grid.columns, grid.spacing), 4
     if grid.staggered and grid.rows % 2:
         return None
-    w, h = grid.extent_m
-    f = np.eye(4)
-    f[0, 0] = f[1, 1] = -1.0
-    f[0, 3], f[1, 3] = w, h
-    return f, 2
+    return _half_turn(*grid.extent_m), 2
 
 
 def has_turn_symmetry(board: Board) -> bool:
     """True for the boards whose point order a detector may turn between images (see :func:`board_symmetry`)."""
-    return isinstance(board, (Chessboard, CircleGrid)) and grid_symmetry(point_grid(board)) is not None
+    grid = board.point_grid()
+    return grid is not None and grid_symmetry(grid) is not None
 
 
-def board_symmetry(board: GridBoard) -> tuple[Array, int]:
+def board_symmetry(board: Board) -> tuple[Array, int]:
     """The turn of a grid board onto itself that a detector cannot tell apart, and its order.
 
     A rectangular chessboard or symmetric circle grid (nx != ny) looks the same after a
@@ -507,7 +497,8 @@ def board_symmetry(board: GridBoard) -> tuple[Array, int]:
     ValueError
         The board has no such turn (:func:`has_turn_symmetry` is False).
     """
-    found = grid_symmetry(point_grid(board)) if isinstance(board, (Chessboard, CircleGrid)) else None
+    grid = board.point_grid()
+    found = grid_symmetry(grid) if grid is not None else None
     if found is None:
         raise ValueError(f"{board.describe()} does not look the same after any turn")
     return found
@@ -524,9 +515,9 @@ def resolve_observation_flips(obs: Observations, board: Board) -> tuple[Observat
     number of rows), nothing is changed.
     """
     n = len(obs.images)
-    grid_board = board if isinstance(board, (Chessboard, CircleGrid)) and has_turn_symmetry(board) else None
-    generator, order = board_symmetry(grid_board) if grid_board is not None else (np.eye(4), 1)
-    if n < 3 or grid_board is None:
+    symmetric = has_turn_symmetry(board)
+    generator, order = board_symmetry(board) if symmetric else (np.eye(4), 1)
+    if n < 3 or not symmetric:
         empty = np.zeros(n)
         return obs, FlipResolution(
             np.zeros(n, dtype=np.int64), order, np.full((4, 4), np.nan), np.eye(4), empty, empty, empty, empty, 1.0,
@@ -538,14 +529,14 @@ def resolve_observation_flips(obs: Observations, board: Board) -> tuple[Observat
         return obs, res
     powers = _powers(generator, order)
     detections = [
-        relabel_detection(d, grid_board, powers[t]) if t else d for d, t in zip(obs.detections, res.turns)
+        relabel_detection(d, board, powers[t]) if t else d for d, t in zip(obs.detections, res.turns)
     ]
     new_t2c = target2cam @ powers[res.turns]
     return replace(obs, detections=detections, target2cam=new_t2c), res
 
 
 def orient_to_chain(
-    obs: Observations, board: GridBoard, x: Array, target2world: Array
+    obs: Observations, board: Board, x: Array, target2world: Array
 ) -> tuple[Observations, list[str]]:
     """Give each image the corner order that agrees best with a known chain.
 

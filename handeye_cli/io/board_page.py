@@ -15,7 +15,8 @@ rectangles in millimetres (:class:`PageLayout`), written three ways:
 
 Page coordinates are millimetres from the page's top-left corner, x to the right,
 y down; the board's target frame (:mod:`handeye_cli.core.board`) sits at
-``PageLayout.board_origin_mm`` with the same axis directions.
+``PageLayout.board_origin_mm`` with the same axis directions. What the board itself
+looks like is the target's (:meth:`handeye_cli.vision.targets.base.Target.black_rects_m`).
 """
 
 from __future__ import annotations
@@ -31,16 +32,9 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import AprilGrid, Board, CharucoBoard, Chessboard, CircleGrid
 from handeye_cli.core.errors import UsageError
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
-from handeye_cli.vision.board import (
-    aprilgrid_black_rects_m,
-    aprilgrid_dictionary,
-    cv_charuco_board,
-    cv_dictionary,
-    marker_black_rects,
-)
+from handeye_cli.vision.targets.base import MM_PER_INCH, Target, fmt_mm, pixel_coverage
 
 #: Paper sizes (width, height) in millimetres, portrait.
 PAPER_SIZES_MM: dict[str, tuple[float, float]] = {
@@ -52,15 +46,8 @@ PAPER_SIZES_MM: dict[str, tuple[float, float]] = {
 PAGE_MARGIN_MM = 6.0
 #: Height below the board for the scale bar and the two text lines.
 FOOTER_MM = 16.5
-#: Smallest marker cell (one bit) worth printing, in printer pixels.
-MIN_BIT_PX = 3.0
 DPI_RANGE = (72, 600)
 IMAGE_SUFFIXES = (".png", ".svg", ".pdf")
-MM_PER_INCH = 25.4
-#: A printed circle is a stack of this tall strips (metres), each as wide as the circle's
-#: area in it (so the stack has the circle's area and centroid), within CIRCLE_STRIPS.
-CIRCLE_STRIP_M = 0.15e-3
-CIRCLE_STRIPS = (16, 128)
 
 
 @dataclass(frozen=True)
@@ -102,7 +89,7 @@ class PageLayout:
 
     paper: str
     page_mm: tuple[float, float]
-    board: Board
+    board: Target
     board_origin_mm: tuple[float, float]
     rects: list[Rect]
     texts: list[TextLine]
@@ -114,100 +101,10 @@ class PageLayout:
         return self.page_mm[0] > self.page_mm[1]
 
 
+# ------------------------------------------------------------------ layout
 
 
-# ------------------------------------------------------------------ board geometry
-
-
-def board_black_rects_m(board: Board) -> list[tuple[float, float, float, float]]:
-    """Black areas of a board in its target frame: (x0, y0, x1, y1) metres, disjoint.
-
-    ChArUco: the squares without a marker, and the black cells (border and bits) of
-    each marker, placed by the board's own marker corners (``getObjPoints``) and
-    coloured by ``Dictionary.generateImageMarker``. Chessboard: squares whose row +
-    column is even (the top-left square is black, as in :func:`handeye_cli.core.board.board_texture`).
-    Circle grid: :func:`circle_grid_black_rects_m`. AprilGrid:
-    :func:`handeye_cli.vision.board.aprilgrid_black_rects_m`.
-    """
-    out: list[tuple[float, float, float, float]] = []
-    if isinstance(board, CircleGrid):
-        return circle_grid_black_rects_m(board)
-    if isinstance(board, AprilGrid):
-        return aprilgrid_black_rects_m(board)
-    if isinstance(board, Chessboard):
-        s = board.square_length
-        for r in range(board.inner_corners_y + 1):
-            for c in range(board.inner_corners_x + 1):
-                if (r + c) % 2 == 0:
-                    out.append((c * s, r * s, (c + 1) * s, (r + 1) * s))
-        return out
-    cv_board = cv_charuco_board(board)
-    dictionary = cv_dictionary(board.dictionary)
-    s = board.square_length
-    cells = dictionary.markerSize + 2
-    with_marker: set[tuple[int, int]] = set()
-    for marker_id, corners in zip(np.asarray(cv_board.getIds()).ravel(), cv_board.getObjPoints()):
-        pts = np.asarray(corners, dtype=float).reshape(4, 3)
-        x0, y0 = pts[0, 0], pts[0, 1]
-        side = pts[1, 0] - pts[0, 0]
-        with_marker.add((math.floor((y0 + 1e-9) / s), math.floor((x0 + 1e-9) / s)))
-        bits = dictionary.generateImageMarker(int(marker_id), cells, borderBits=1)
-        out += marker_black_rects(bits, x0, y0, side / cells)
-    for r in range(board.squares_y):
-        for c in range(board.squares_x):
-            if (r, c) not in with_marker:
-                out.append((c * s, r * s, (c + 1) * s, (r + 1) * s))
-    return out
-
-
-def _disk_area_below(y: float, r: float) -> float:
-    """Area of a disk of radius r below height y (from its centre; y in [-r, r])."""
-    y = min(max(y, -r), r)
-    return y * math.sqrt(max(r * r - y * y, 0.0)) + r * r * math.asin(y / r) + 0.5 * math.pi * r * r
-
-
-def circle_grid_black_rects_m(board: CircleGrid) -> list[tuple[float, float, float, float]]:
-    """Black areas of a circle grid's printed area (target frame, metres), as horizontal strips.
-
-    Each circle is a stack of strips (:data:`CIRCLE_STRIP_M` tall) whose widths give
-    each strip the circle's area within it: the stack has the circle's area and, by
-    symmetry, its centre. White on black: the printed area (``size_m``) minus those
-    strips. Circle rows do not overlap (the diameter is below the row spacing).
-    """
-    r = board.diameter_m / 2.0
-    n = int(min(max(math.ceil(board.diameter_m / CIRCLE_STRIP_M), CIRCLE_STRIPS[0]), CIRCLE_STRIPS[1]))
-    h = board.diameter_m / n
-    half_widths = [
-        (_disk_area_below(-r + (j + 1) * h, r) - _disk_area_below(-r + j * h, r)) / (2.0 * h) for j in range(n)
-    ]
-    centres = board.corner_points()
-    rows: dict[float, list[float]] = {}
-    for x, y, _ in centres:
-        rows.setdefault(round(float(y), 12), []).append(float(x))
-    width, height = board.size_m
-    out: list[tuple[float, float, float, float]] = []
-    top = 0.0
-    for yc in sorted(rows):
-        xs = sorted(rows[yc])
-        if board.white_on_black and yc - r > top:
-            out.append((0.0, top, width, yc - r))
-        for j, w in enumerate(half_widths):
-            y0, y1 = yc - r + j * h, yc - r + (j + 1) * h
-            if not board.white_on_black:
-                out.extend((x - w, y0, x + w, y1) for x in xs)
-                continue
-            left = 0.0
-            for x in xs:
-                out.append((left, y0, x - w, y1))
-                left = x + w
-            out.append((left, y0, width, y1))
-        top = yc + r
-    if board.white_on_black and top < height:
-        out.append((0.0, top, width, height))
-    return out
-
-
-def _page_for(board: Board, paper: str) -> tuple[float, float] | None:
+def _page_for(board: Target, paper: str) -> tuple[float, float] | None:
     """The page (width, height) mm, portrait or landscape, that the board fits; None if neither."""
     w_m, h_m = board.size_m
     board_mm = (w_m * 1000.0, h_m * 1000.0)
@@ -223,44 +120,15 @@ def _fits(board_mm: tuple[float, float], page: tuple[float, float]) -> bool:
     )
 
 
-def _unit_length(board: Board) -> float:
-    """The board's length that ``--square-mm`` sets: square side, circle spacing or tag size (metres)."""
-    if isinstance(board, CircleGrid):
-        return board.spacing
-    if isinstance(board, AprilGrid):
-        return board.tag_size
-    return board.square_length
-
-
-def _unit_name(board: Board) -> str:
-    if isinstance(board, CircleGrid):
-        return "circle spacing"
-    if isinstance(board, AprilGrid):
-        return "tag"
-    return "square"
-
-
-def _size_options(board: Board) -> str:
-    """The ``handeye board create`` options that set the board's size."""
-    if isinstance(board, CircleGrid):
-        return "--spacing-mm, fewer --grid circles"
-    if isinstance(board, AprilGrid):
-        return "--tag-mm, fewer --grid tags"
-    return "--square-mm, fewer --squares"
-
-
-def _squares(board: Board) -> tuple[float, float]:
-    """Width and height of the board in units of :func:`_unit_length`."""
-    if isinstance(board, Chessboard):
-        return board.inner_corners_x + 1, board.inner_corners_y + 1
-    if isinstance(board, CharucoBoard):
-        return board.squares_x, board.squares_y
+def _squares(board: Target) -> tuple[float, float]:
+    """Width and height of the board in units of its ``unit_m``."""
+    if board.squares is not None:
+        return board.squares
     w_m, h_m = board.size_m
-    unit = _unit_length(board)
-    return w_m / unit, h_m / unit
+    return w_m / board.unit_m, h_m / board.unit_m
 
 
-def largest_square_mm(board: Board, paper: str) -> float:
+def largest_square_mm(board: Target, paper: str) -> float:
     """The largest square side, circle spacing or tag size (mm, rounded down to 0.5 mm) that fits the paper."""
     w, h = PAPER_SIZES_MM[paper]
     sx, sy = _squares(board)
@@ -270,51 +138,11 @@ def largest_square_mm(board: Board, paper: str) -> float:
     return math.floor(best * 2.0) / 2.0
 
 
-def _fmt_mm(value_m: float) -> str:
-    return f"{value_m * 1000:.3f}".rstrip("0").rstrip(".")
-
-
-def board_caption(board: Board) -> str:
-    """First text line of the page: what the board is, in the units of the board file."""
-    if isinstance(board, CircleGrid):
-        colour = ", white on black" if board.white_on_black else ""
-        return (
-            f"{board.pattern} circle grid {board.circles_x}x{board.circles_y}, spacing {_fmt_mm(board.spacing)} mm, "
-            f"diameter {_fmt_mm(board.diameter_m)} mm{colour}"
-        )
-    if isinstance(board, AprilGrid):
-        return (
-            f"AprilGrid {board.tag_cols}x{board.tag_rows} tags 36h11, tag {_fmt_mm(board.tag_size)} mm, "
-            f"tagSpacing {board.tag_spacing:g}, black border {board.border_bits} bits"
-        )
-    if isinstance(board, Chessboard):
-        return (
-            f"chessboard {board.inner_corners_x + 1}x{board.inner_corners_y + 1} squares "
-            f"({board.inner_corners_x}x{board.inner_corners_y} inner corners), "
-            f"square {_fmt_mm(board.square_length)} mm"
-        )
-    dictionary = board.dictionary
-    if dictionary.name:
-        dict_text = dictionary.name
-    elif dictionary.file:
-        dict_text = f"dictionary file {Path(dictionary.file).name}"
-    else:
-        dict_text = (
-            f"generated dictionary {dictionary.generate_markers} markers {dictionary.generate_bits}x"
-            f"{dictionary.generate_bits} bits seed {dictionary.generate_seed}"
-        )
-    legacy = ", legacy pattern" if board.legacy_pattern else ""
-    return (
-        f"ChArUco {board.squares_x}x{board.squares_y} squares, square {_fmt_mm(board.square_length)} mm, "
-        f"marker {_fmt_mm(board.marker_length)} mm, {dict_text}{legacy}"
-    )
-
-
 #: Papers tried in turn when none is named.
 AUTO_PAPERS = ("A4", "A3")
 
 
-def layout_page(board: Board, paper: str | None = None) -> PageLayout:
+def layout_page(board: Target, paper: str | None = None) -> PageLayout:
     """Lay the board, a scale bar and its caption out on one page of ``paper``.
 
     The page is portrait unless only landscape fits (or the board is wider than high
@@ -339,22 +167,18 @@ def layout_page(board: Board, paper: str | None = None) -> PageLayout:
     page = _page_for(board, paper)
     if page is None:
         best = largest_square_mm(board, paper)
-        if isinstance(board, (Chessboard, CharucoBoard)):
-            sx, sy = _squares(board)
-            what = f"{sx}x{sy} squares"
-        else:
-            what = board.describe()
+        what = board.describe() if board.squares is None else "{}x{} squares".format(*board.squares)
         raise UsageError(
             f"the board ({what}, {board_mm[0]:.1f} x {board_mm[1]:.1f} mm) does not fit {paper} paper "
-            f"with {PAGE_MARGIN_MM:g} mm margins and the scale bar: the largest {_unit_name(board)} that fits is "
-            f"{best:g} mm (pass a smaller {_size_options(board)} or a larger --paper)"
+            f"with {PAGE_MARGIN_MM:g} mm margins and the scale bar: the largest {board.unit_name} that fits is "
+            f"{best:g} mm (pass a smaller {board.size_options} or a larger --paper)"
         )
     pw, ph = page
     x0 = (pw - board_mm[0]) / 2.0
     y0 = (ph - board_mm[1] - FOOTER_MM) / 2.0
     rects = [
         Rect(x0 + a * 1000.0, y0 + b * 1000.0, (c - a) * 1000.0, (d - b) * 1000.0)
-        for a, b, c, d in board_black_rects_m(board)
+        for a, b, c, d in board.black_rects_m()
     ]
     # Scale bar: 100 mm (or the longest multiple of 10 mm that fits), 1.2 mm high, ticks above it.
     left = min(x0, PAGE_MARGIN_MM + 4.0)
@@ -369,30 +193,19 @@ def layout_page(board: Board, paper: str | None = None) -> PageLayout:
         rects.append(Rect(x, bar_y - height, tick_w, height))
     texts = [
         TextLine(left + bar_len + 3.0, bar_y + 1.2, 3.0, f"{bar_len:g} mm"),
-        TextLine(left, bar_y + 5.5, 2.5, board_caption(board)),
+        TextLine(left, bar_y + 5.5, 2.5, board.caption()),
         TextLine(
             left,
             bar_y + 9.5,
             2.5,
             f"Print at actual size (100 %, no fit to page); the bar must measure {bar_len:g} mm, "
-            f"a {_unit_name(board)} {_fmt_mm(_unit_length(board))} mm.",
+            f"a {board.unit_name} {fmt_mm(board.unit_m)} mm.",
         ),
     ]
     return PageLayout(paper, (pw, ph), board, (x0, y0), rects, texts, bar_len, (left, bar_y))
 
 
 # ----------------------------------------------------------------------- PNG
-
-
-def _coverage(a: float, b: float, n: int) -> tuple[int, NDArray[np.float64]]:
-    """Coverage of pixels by the interval [a, b] (pixel units): first pixel index and weights."""
-    first = max(math.floor(a), 0)
-    last = min(math.ceil(b), n)
-    if last <= first:
-        return first, np.zeros(0)
-    edges = np.arange(first, last + 1, dtype=float)
-    cov = np.clip(np.minimum(b, edges[1:]) - np.maximum(a, edges[:-1]), 0.0, 1.0)
-    return first, cov
 
 
 def page_pixels(layout: PageLayout, dpi: int) -> tuple[int, int]:
@@ -414,8 +227,8 @@ def rasterize(layout: PageLayout, dpi: int) -> NDArray[np.uint8]:
     image = np.empty((height, width), dtype=np.uint8)
     spans = [
         (
-            _coverage(r.x_mm * px_per_mm, (r.x_mm + r.w_mm) * px_per_mm, width),
-            _coverage(r.y_mm * px_per_mm, (r.y_mm + r.h_mm) * px_per_mm, height),
+            pixel_coverage(r.x_mm * px_per_mm, (r.x_mm + r.w_mm) * px_per_mm, width),
+            pixel_coverage(r.y_mm * px_per_mm, (r.y_mm + r.h_mm) * px_per_mm, height),
         )
         for r in layout.rects
     ]
@@ -594,33 +407,6 @@ def check_dpi(dpi: int) -> None:
         raise UsageError(f"--dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
 
 
-def print_warnings(board: Board, dpi: int | None) -> list[str]:
-    """Things that make a printed board hard to detect."""
-    warnings = []
-    if isinstance(board, AprilGrid) and dpi is not None:
-        bit_mm = board.tag_size * 1000.0 / (aprilgrid_dictionary().markerSize + 2 * board.border_bits)
-        if bit_mm / MM_PER_INCH * dpi < MIN_BIT_PX:
-            warnings.append(
-                f"a tag cell is {bit_mm:.2f} mm = {bit_mm / MM_PER_INCH * dpi:.1f} px at {dpi} dpi: "
-                f"raise --dpi or --square-mm (at least {MIN_BIT_PX:g} px per cell)"
-            )
-    if isinstance(board, CharucoBoard):
-        bits = cv_dictionary(board.dictionary).markerSize + 2
-        bit_mm = board.marker_length * 1000.0 / bits
-        if dpi is not None and bit_mm / MM_PER_INCH * dpi < MIN_BIT_PX:
-            warnings.append(
-                f"a marker cell is {bit_mm:.2f} mm = {bit_mm / MM_PER_INCH * dpi:.1f} px at {dpi} dpi: "
-                f"raise --dpi or --marker-mm (at least {MIN_BIT_PX:g} px per cell)"
-            )
-        margin_mm = (board.square_length - board.marker_length) * 500.0
-        if margin_mm < 1.0:
-            warnings.append(
-                f"the white margin around each marker is only {margin_mm:.2f} mm: the squares' corners "
-                "may merge with the markers; use a smaller --marker-mm (about 0.7 x the square)"
-            )
-    return warnings
-
-
 def write_page(path: str | os.PathLike[str], layout: PageLayout, dpi: int = 300) -> None:
     """Write the page as PNG, SVG or PDF, chosen by the file suffix, atomically."""
     p = Path(path)
@@ -642,7 +428,3 @@ def write_page(path: str | os.PathLike[str], layout: PageLayout, dpi: int = 300)
         atomic_write_bytes(p, pdf_bytes(layout))
     else:
         raise UsageError(f"--image {p}: the file name must end in .png, .svg or .pdf, got {suffix or 'no suffix'!r}")
-
-
-
-

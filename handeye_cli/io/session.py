@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, CharucoBoard
+from handeye_cli.core.board import Board
 from handeye_cli.core.coverage import ViewGeometry
 from handeye_cli.core.errors import PoseFileError, SessionError, UsageError
 from handeye_cli.core.model import SETUPS
@@ -1003,9 +1003,9 @@ def _sample_meta(sample: Sample) -> dict[Any, Any]:
 
 def _copy_board(board_file: Path, board: Board, root: Path) -> None:
     """Copy the board file into the session (with its dictionary file, if it has one)."""
-    if isinstance(board, CharucoBoard) and board.dictionary.file is not None:
-        dictionary = Path(board.dictionary.file)
-        atomic_write_bytes(root / dictionary.name, dictionary.read_bytes())
+    if board.referenced_files:
+        for name in board.referenced_files:
+            atomic_write_bytes(root / Path(name).name, Path(name).read_bytes())
         mapping = _board_mapping_without_paths(board)
         atomic_write_text(root / "board.yaml",
                           f"# copied by handeye capture from {board_file}\n" + dump_yaml(mapping))

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import cv2
 
-from handeye_cli.core.board import Board, CharucoBoard
 from handeye_cli.core.errors import UsageError
 from handeye_cli.io.atomic import atomic_write_bytes
-from handeye_cli.io.board_page import IMAGE_SUFFIXES, PageLayout, check_dpi, layout_page, print_warnings, write_page
+from handeye_cli.io.board_page import IMAGE_SUFFIXES, PageLayout, check_dpi, layout_page, write_page
 from handeye_cli.vision.board_check import BoardCheck, annotate
+from handeye_cli.vision.targets import Target
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class CreatedBoard:
 
 
 def create_board(
-    board: Board,
+    board: Target,
     board_file: str | os.PathLike[str] | None,
     image_file: str | os.PathLike[str] | None,
     paper: str | None = None,
@@ -77,18 +77,14 @@ def create_board(
         write_board(board_path, _portable(board, board_path))
     png = image_path is not None and image_path.suffix.lower() == ".png"
     return CreatedBoard(
-        layout, board_path, image_path, dpi if png else None, print_warnings(board, dpi if png else None)
+        layout, board_path, image_path, dpi if png else None, board.print_warnings(dpi if png else None)
     )
 
 
-def _portable(board: Board, board_path: Path) -> Board:
-    """The board with a dictionary file named relative to the board file's folder."""
-    from dataclasses import replace
-
-    if isinstance(board, CharucoBoard) and board.dictionary.file is not None:
-        rel = os.path.relpath(Path(board.dictionary.file).resolve(), board_path.resolve().parent)
-        return replace(board, dictionary=replace(board.dictionary, file=rel))
-    return board
+def _portable(board: Target, board_path: Path) -> Target:
+    """The board with the files it names (a dictionary file) named relative to the board file's folder."""
+    folder = board_path.resolve().parent
+    return board.with_files(lambda file: os.path.relpath(Path(file).resolve(), folder))
 
 
 def write_annotated(path: str | os.PathLike[str], check: BoardCheck) -> None:
@@ -109,7 +105,7 @@ def check_board_image(
     board_file: str | os.PathLike[str] | None = None,
     camera_file: str | os.PathLike[str] | None = None,
     output: str | os.PathLike[str] | None = None,
-) -> tuple[BoardCheck, Board]:
+) -> tuple[BoardCheck, Target]:
     """Detect the board in one image; write the annotated copy to ``output`` if given.
 
     ``board_file`` None: board.yaml beside the image or in its parent folder.

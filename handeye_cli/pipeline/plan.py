@@ -39,9 +39,9 @@ from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.plan_file import DEFAULT_DWELL_S, MOVES, write_plan, write_urscript
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, ImageQuality, perturb
 from handeye_cli.pipeline.solve import MIN_POSES
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.detect import detect_images, estimate_target2cam
 from handeye_cli.vision.render import render_view
+from handeye_cli.vision.targets import board_texture
 
 Array = NDArray[np.float64]
 

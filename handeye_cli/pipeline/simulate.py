@@ -34,7 +34,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, CharucoBoard, DictionarySpec
+from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import (
@@ -51,8 +51,8 @@ from handeye_cli.io.camera_file import camera_to_mapping, write_camera
 from handeye_cli.io.poses import write_robot_csv
 from handeye_cli.io.result_file import transform_block
 from handeye_cli.io.yamlio import write_yaml
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.render import render_view
+from handeye_cli.vision.targets import CharucoBoard, DictionarySpec, board_texture
 
 Array = NDArray[np.float64]
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, feature_pitch_m
+from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError
 from handeye_cli.io.atomic import atomic_write_bytes, refuse_overwriting_inputs
@@ -57,7 +57,7 @@ def draw_image_check(
     """
     axes_px = None
     if not check.behind_camera:
-        axes_px = board_axes_px(check.predicted_target2cam, camera, AXIS_SQUARES * feature_pitch_m(board))
+        axes_px = board_axes_px(check.predicted_target2cam, camera, AXIS_SQUARES * board.feature_pitch_m)
     return draw_overlay(image, check.detected_px, check.predicted_px, magnification, overlay_title(check), axes_px)
 
 

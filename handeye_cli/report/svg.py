@@ -17,9 +17,9 @@ from html import escape
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, CharucoBoard, Chessboard, feature_pitch_m
 from handeye_cli.core.geometry import invert_transform
 from handeye_cli.pipeline.verify import Verification
+from handeye_cli.vision.targets import Target
 
 Array = NDArray[np.float64]
 
@@ -219,7 +219,7 @@ def _view_basis(azimuth_deg: float, elevation_deg: float) -> tuple[Array, Array,
 
 def svg_camera_poses(
     v: Verification,
-    board: Board,
+    board: Target,
     azimuth_deg: float = -60.0,
     elevation_deg: float = 30.0,
     svg_id: str = "plot-poses",
@@ -273,13 +273,8 @@ def svg_camera_poses(
         return " ".join(f"{x:.1f},{y:.1f}" for x, y in (scr(p) for p in points))
 
     # Board: squares as a light checker (boards of squares), then its axes.
-    if isinstance(board, CharucoBoard):
-        nx, ny = board.squares_x, board.squares_y
-    elif isinstance(board, Chessboard):
-        nx, ny = board.inner_corners_x + 1, board.inner_corners_y + 1
-    else:
-        nx = ny = 0  # circle grids and AprilGrids: the outline only
-    sq = feature_pitch_m(board)
+    nx, ny = board.squares or (0, 0)  # boards without squares (circle grids, AprilGrids): the outline only
+    sq = board.feature_pitch_m
     board_svg = [
         f'<polygon class="board" points="{poly(board_corners)}" fill="#f4f4f4" stroke="#555" stroke-width="1"/>'
     ]

@@ -1,9 +1,10 @@
 """``handeye board check``: what detection makes of one image, and an annotated copy of it.
 
 The corners are found exactly as ``handeye solve`` finds them
-(:class:`handeye_cli.vision.detect.BoardDetector`); for a ChArUco board the ArUco markers
-are counted too, since a board with corners but few markers points at a wrong
-dictionary, marker size or legacy pattern.
+(:class:`handeye_cli.vision.detect.BoardDetector`); the markers of a board that has them
+are counted too (:meth:`handeye_cli.vision.targets.base.Target.find_markers`: a ChArUco
+board with corners but few markers points at a wrong dictionary, marker size or legacy
+pattern).
 """
 
 from __future__ import annotations
@@ -16,12 +17,11 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.board import Board, CharucoBoard
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, UsageError
 from handeye_cli.core.model import Detection
-from handeye_cli.vision.board import cv_charuco_board
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, read_gray
+from handeye_cli.vision.targets.base import Target
 
 
 @dataclass
@@ -36,7 +36,7 @@ class BoardCheck:
     detection : the corners (as the solver would use them), or None.
     reason : why there is no detection.
     corners_total : inner corners the board has.
-    markers_found, markers_total : ArUco markers found / on the board (ChArUco only).
+    markers_found, markers_total : markers found / on the board (boards with markers: ChArUco).
     marker_corners : (M, 4, 2) pixel corners of the markers found; ``marker_ids`` (M,).
     target2cam : (4, 4) board pose when a camera was given and the pose could be found.
     pnp_rms_px : RMS reprojection error of that pose, pixels.
@@ -44,7 +44,7 @@ class BoardCheck:
 
     image: Path
     image_size: tuple[int, int]
-    board: Board
+    board: Target
     detection: Detection | None
     reason: str | None
     corners_total: int
@@ -93,7 +93,7 @@ def find_board_file(image: Path) -> Path | None:
     return None
 
 
-def check_image(image: str | os.PathLike[str], board: Board, camera: CameraIntrinsics | None = None) -> BoardCheck:
+def check_image(image: str | os.PathLike[str], board: Target, camera: CameraIntrinsics | None = None) -> BoardCheck:
     """Detect the board in one image file.
 
     Raises
@@ -112,17 +112,10 @@ def check_image(image: str | os.PathLike[str], board: Board, camera: CameraIntri
     size = (int(gray.shape[1]), int(gray.shape[0]))
     outcome = BoardDetector(board).detect(gray, path.name)
     check = BoardCheck(path, size, board, outcome.detection, outcome.reason, board.corner_count)
-    if isinstance(board, CharucoBoard):
-        cv_board = cv_charuco_board(board)
-        detector = cv2.aruco.ArucoDetector(cv_board.getDictionary(), cv2.aruco.DetectorParameters())
-        corners, ids, _ = detector.detectMarkers(gray)
-        valid = {int(v) for v in np.asarray(cv_board.getIds()).ravel()}
-        keep = [k for k, v in enumerate(np.asarray(ids).ravel() if ids is not None else []) if int(v) in valid]
-        check.markers_total = len(valid)
-        check.markers_found = len(keep)
-        if keep:
-            check.marker_corners = np.array([np.asarray(corners[k]).reshape(4, 2) for k in keep], dtype=float)
-            check.marker_ids = np.array([int(np.asarray(ids).ravel()[k]) for k in keep], dtype=np.int64)
+    markers = board.find_markers(gray)
+    if markers is not None:
+        check.marker_corners, check.marker_ids, check.markers_total = markers
+        check.markers_found = len(check.marker_ids)
     if camera is not None and outcome.detection is not None:
         if camera.image_size is not None and camera.image_size != size:
             raise DataError(

@@ -1,4 +1,4 @@
-"""Target detection, board pose estimation and intrinsic calibration (the OpenCV layer).
+"""Image reading, board detection in many images, board pose estimation and intrinsic calibration.
 
 Image points are in pixels with OpenCV's convention (the centre of the top-left
 pixel is (0, 0)); object points are in the target frame (see :mod:`handeye_cli.core.board`),
@@ -17,7 +17,6 @@ image is decoded.
 
 from __future__ import annotations
 
-import math
 import os
 import stat
 import struct
@@ -29,30 +28,13 @@ from typing import BinaryIO
 
 import cv2
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from handeye_cli.core.board import AprilGrid, Board, CharucoBoard, Chessboard, CircleGrid
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import ImageFileError
 from handeye_cli.core.geometry import rotation_from_rotvec, transform_from_rotation_translation
 from handeye_cli.core.model import Detection, DetectionOutcome
-from handeye_cli.vision.board import aprilgrid_dictionary, check_board_size, cv_charuco_board
-
-#: Fewest corners for a board pose; fewer leave the pose poorly determined.
-MIN_CORNERS_FOR_POSE = 6
-
-#: Data bits per side of an AprilTag 36h11 (the marker's black border comes on top).
-ARUCO_DATA_BITS_36H11 = 6
-#: Where along each tag edge its profile is sampled (fractions of the edge), and how many.
-EDGE_SAMPLE_SPAN = (0.12, 0.88)
-EDGE_SAMPLES = 16
-#: Fewest AprilGrid tags for a board pose (4 corners each).
-MIN_TAGS_FOR_POSE = 2
-#: Blob areas the circle-grid finder accepts, pixels: the smallest dot (OpenCV's default;
-#: smaller ones let letters' holes in), and the largest as a fraction of the image
-#: (OpenCV's default of 5000 px loses close views).
-MIN_CIRCLE_AREA_PX = 25.0
-MAX_CIRCLE_AREA_FRACTION = 0.05
+from handeye_cli.vision.targets.base import MIN_CORNERS_FOR_POSE, Target
 
 #: Largest image decoded, pixels. Beyond the largest machine-vision sensors (about 150
 #: megapixels are rare; calibration cameras have 1 to 25). ChArUco detection of a
@@ -60,10 +42,6 @@ MAX_CIRCLE_AREA_FRACTION = 0.05
 MAX_IMAGE_PIXELS = 100_000_000
 #: Largest image file read, bytes (100 megapixels of 8-bit RGB, uncompressed, is 300 MB).
 MAX_IMAGE_FILE_BYTES = 512 * 1024 * 1024
-#: ``findChessboardCornersSB`` needs about 250 bytes per pixel (2 megapixels: 580 MB; 12
-#: megapixels: 2.5 GB, 9.5 s): larger images are searched at this size and the corners
-#: found refined at full resolution.
-SB_MAX_PIXELS = 2_000_000
 #: The formats whose headers are read (others are not decoded).
 IMAGE_FORMATS = "PNG, JPEG, BMP, TIFF, PNM (PGM, PPM, PBM, PAM) or WebP"
 #: Why an image was not read, when nothing more precise is known.
@@ -352,255 +330,28 @@ def _decode_gray(path: Path) -> NDArray[np.uint8]:
 
 
 class BoardDetector:
-    """Detects one board in grey images; build once, call for many images."""
+    """Detects one board in grey images; build once, call for many images (one per thread).
 
-    def __init__(self, board: Board) -> None:
-        check_board_size(board)
+    The board's own finder (:meth:`handeye_cli.vision.targets.base.Target.detector`) finds
+    its points; this gives them in id order with their target-frame points.
+    """
+
+    def __init__(self, board: Target) -> None:
+        board.check_counts()
         self.board = board
         self._points = board.corner_points()
-        if isinstance(board, CharucoBoard):
-            self._cv_board = cv_charuco_board(board)
-            self._detector = cv2.aruco.CharucoDetector(self._cv_board)
-            # A second pass that looks for the markers the first one missed near where the
-            # board says they are: rosi_charuco's 2.png has 4 corners without it, 6+ with.
-            # It costs ~7% more per image, so it only runs when the first pass missed corners.
-            refine = cv2.aruco.CharucoParameters()
-            refine.tryRefineMarkers = True
-            self._refining_detector = cv2.aruco.CharucoDetector(self._cv_board, refine, cv2.aruco.DetectorParameters())
-        elif isinstance(board, AprilGrid):
-            params = cv2.aruco.DetectorParameters()
-            params.markerBorderBits = board.border_bits
-            params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-            self._tag_detector = cv2.aruco.ArucoDetector(aprilgrid_dictionary(), params)
+        self._find = board.detector()
 
     def detect(self, gray: NDArray[np.uint8], image: str) -> DetectionOutcome:
         """Find the board in a grey image; ``image`` names it in the outcome."""
         size = (int(gray.shape[1]), int(gray.shape[0]))
-        if isinstance(self.board, CharucoBoard):
-            corners, ids, marker_corners, _ = self._detector.detectBoard(gray)
-            if ids is None or len(ids) < self.board.corner_count:
-                again = self._refining_detector.detectBoard(gray)
-                if again[1] is not None and (ids is None or len(again[1]) > len(ids)):
-                    corners, ids, marker_corners, _ = again
-            n_markers = 0 if marker_corners is None else len(marker_corners)
-            if ids is None or len(ids) == 0:
-                why = "no board markers found" if n_markers == 0 else f"{n_markers} markers but no ChArUco corners"
-                return DetectionOutcome(image, None, why)
-            ids = ids.reshape(-1).astype(np.int64)
-            pts = corners.reshape(-1, 2).astype(float)
-            if len(ids) < MIN_CORNERS_FOR_POSE:
-                return DetectionOutcome(image, None, f"only {len(ids)} corners (need {MIN_CORNERS_FOR_POSE})")
-            if self._cv_board.checkCharucoCornersCollinear(ids.reshape(-1, 1).astype(np.int32)):
-                return DetectionOutcome(image, None, f"the {len(ids)} corners found lie on one line")
-        elif isinstance(self.board, CircleGrid):
-            ids, pts = self._detect_circles(gray, self.board)
-            if ids is None:
-                return DetectionOutcome(image, None, f"{self.board.pattern} circle grid not found")
-        elif isinstance(self.board, AprilGrid):
-            found = self._detect_aprilgrid(gray, self.board)
-            if isinstance(found, str):
-                return DetectionOutcome(image, None, found)
-            ids, pts = found
-        else:
-            ids, pts = self._detect_chessboard(gray, self.board)
-            if ids is None:
-                return DetectionOutcome(image, None, "chessboard not found")
+        found = self._find(gray)
+        if isinstance(found, str):
+            return DetectionOutcome(image, None, found)
+        ids, pts = found
         order = np.argsort(ids)
         ids, pts = ids[order], pts[order]
         return DetectionOutcome(image, Detection(image, size, ids, pts, self._points[ids]))
-
-    def _detect_aprilgrid(
-        self, gray: NDArray[np.uint8], board: AprilGrid
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64]] | str:
-        """Tag corners as ids ``4 t + k`` (k: bottom-left, bottom-right, top-right, top-left as printed).
-
-        OpenCV gives each marker's corners top-left, top-right, bottom-right, bottom-left
-        of the marker as printed: Kalibr's k is ``3 - opencv_index``. Ids beyond the grid
-        and repeated ids (a tag of another board in view) are left out.
-        """
-        corners, tag_ids, _ = self._tag_detector.detectMarkers(gray)
-        if tag_ids is None or len(tag_ids) == 0:
-            return "no AprilTags found"
-        tags = np.asarray(tag_ids).reshape(-1).astype(np.int64)
-        quads = np.asarray(corners, dtype=float).reshape(-1, 4, 2)
-        unique, counts = np.unique(tags, return_counts=True)
-        keep = (tags < board.tag_count) & np.isin(tags, unique[counts == 1])
-        if np.count_nonzero(keep) < MIN_TAGS_FOR_POSE:
-            return (f"only {np.count_nonzero(keep)} AprilGrid tags (need {MIN_TAGS_FOR_POSE})" if keep.any()
-                    else f"{len(tags)} AprilTags but none of this {board.tag_cols}x{board.tag_rows} grid")
-        tags, quads = tags[keep], quads[keep]
-        cells = 2 * board.border_bits + ARUCO_DATA_BITS_36H11
-        quads = _refine_quads(gray, quads, cells, board.border_bits, board.tag_spacing)
-        kalibr_k = np.array([3, 2, 1, 0])  # Kalibr corner k is OpenCV corner 3 - k
-        ids = (4 * tags[:, None] + np.arange(4)[None]).reshape(-1)
-        pts = quads[:, kalibr_k].reshape(-1, 2)
-        return ids, pts
-
-    def _circle_finder(self, gray: NDArray[np.uint8]) -> cv2.SimpleBlobDetector:
-        params = cv2.SimpleBlobDetector_Params()
-        params.minArea = MIN_CIRCLE_AREA_PX
-        params.maxArea = max(MIN_CIRCLE_AREA_PX + 1.0, MAX_CIRCLE_AREA_FRACTION * gray.size)
-        return cv2.SimpleBlobDetector_create(params)
-
-    def _detect_circles(
-        self, gray: NDArray[np.uint8], board: CircleGrid
-    ) -> tuple[NDArray[np.int64] | None, NDArray[np.float64]]:
-        """Circle centres by ``findCirclesGrid``, on the image and then on its inverse.
-
-        Dark dots are tried first unless the board is ``white_on_black``; the other
-        polarity is tried when the grid is not found. A symmetric grid's order is made
-        right-handed (a mirror image cannot be a view of the board) with its first row
-        running towards image +x where that is a matter of choice; the turns that remain
-        are resolved by :mod:`handeye_cli.core.flips`.
-        """
-        pattern = (board.circles_x, board.circles_y)
-        flags = cv2.CALIB_CB_SYMMETRIC_GRID if board.symmetric else cv2.CALIB_CB_ASYMMETRIC_GRID
-        finder = self._circle_finder(gray)
-        inverted = cv2.bitwise_not(gray)
-        tries = (inverted, gray) if board.white_on_black else (gray, inverted)
-        centres = None
-        for searched in tries:
-            for extra in (0, cv2.CALIB_CB_CLUSTERING):
-                found, centres = cv2.findCirclesGrid(searched, pattern, flags=flags | extra, blobDetector=finder)
-                if found:
-                    break
-            if found:
-                break
-        if not found or centres is None:
-            return None, np.zeros((0, 2))
-        pts = np.asarray(centres, dtype=float).reshape(board.circles_y, board.circles_x, 2)
-        if board.symmetric:
-            pts = _right_handed_grid(pts)
-        return np.arange(board.corner_count, dtype=np.int64), pts.reshape(-1, 2).copy()
-
-    @staticmethod
-    def _refine_corners(gray: NDArray[np.uint8], corners: ArrayLike, pattern: tuple[int, int]) -> NDArray[np.float32]:
-        """``cornerSubPix`` with a search window that stays inside a square."""
-        start = np.ascontiguousarray(corners, dtype=np.float32)
-        pts = start.reshape(-1, 2)
-        spacing = float(np.median(np.linalg.norm(np.diff(pts.reshape(pattern[1], pattern[0], 2), axis=1), axis=2)))
-        half = int(np.clip(0.4 * spacing, 2, 11))
-        refined = cv2.cornerSubPix(
-            gray, start, (half, half), (-1, -1), (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 100, 1e-4)
-        )
-        return np.asarray(refined, dtype=np.float32)
-
-    @staticmethod
-    def _detect_chessboard(
-        gray: NDArray[np.uint8], board: Chessboard
-    ) -> tuple[NDArray[np.int64] | None, NDArray[np.float64]]:
-        """Chessboard corners: the classic detector refined by ``cornerSubPix``, else the SB one.
-
-        On the real ViSP session the classic corners fit their board poses better than
-        ``findChessboardCornersSB``'s (PnP RMS 0.42 against 0.48 px), and OpenCV's Park
-        method on them lands 0.02 mm from the published result (0.66 mm with SB).
-        """
-        pattern = (board.inner_corners_x, board.inner_corners_y)
-        found, corners = cv2.findChessboardCorners(
-            gray, pattern, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-        )
-        if found:
-            corners = BoardDetector._refine_corners(gray, corners, pattern)
-        else:
-            flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
-            scale = 1.0
-            searched = gray
-            if gray.size > SB_MAX_PIXELS:  # SB's memory grows with the pixels: search a smaller copy
-                scale = math.sqrt(SB_MAX_PIXELS / gray.size)
-                searched = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            found, corners = cv2.findChessboardCornersSB(searched, pattern, flags=flags)
-            if not found:
-                return None, np.zeros((0, 2))
-            if scale != 1.0:  # back to full resolution (pixel centres at integers), refined there
-                corners = BoardDetector._refine_corners(gray, (np.asarray(corners) + 0.5) / scale - 0.5, pattern)
-        pts = corners.reshape(-1, 2).astype(float)
-        # OpenCV may return the corners from either end (its choice depends on per-thread
-        # state); take the order whose first row runs towards image +x, so the order only
-        # flips when the camera rolls by more than 90 degrees (handeye_cli.core.flips decides those).
-        d = pts[board.inner_corners_x - 1] - pts[0]
-        if d[0] < 0 or (d[0] == 0 and d[1] < 0):
-            pts = pts[::-1].copy()
-        return np.arange(len(pts), dtype=np.int64), pts
-
-
-def _refine_quads(
-    gray: NDArray[np.uint8], quads: NDArray[np.float64], cells: int, border_bits: int, gap_ratio: float
-) -> NDArray[np.float64]:
-    """Tag corners (T, 4, 2) moved to the intersections of the tag's four fitted edges.
-
-    A tag's outer edge (black inside, white gap outside) is sampled at
-    :data:`EDGE_SAMPLES` places along :data:`EDGE_SAMPLE_SPAN` of its length; at each the
-    edge sits at the gradient-weighted centre of the grey profile across it, and a
-    line is fitted through them (total least squares). Each corner is the crossing
-    of its two edges. ``cornerSubPix`` on these L-shaped corners is biased outwards by
-    about 0.2 px under blur (the board pose's distance with it); the edges are not.
-    A tag whose edges cannot be measured keeps its corners.
-    """
-    gray_f = gray.astype(np.float32)
-    n_tags = len(quads)
-    start = quads
-    end = np.roll(quads, -1, axis=1)  # edge e runs from corner e to corner e+1
-    side = np.linalg.norm(end - start, axis=2)  # (T, 4)
-    bit_px = side.min(axis=1) / cells
-    reach = np.clip(np.minimum(0.7 * border_bits * bit_px, 0.45 * gap_ratio * cells * bit_px), 1.0, 4.0)  # (T,)
-    direction = (end - start) / np.maximum(side, 1e-9)[..., None]
-    centre = quads.mean(axis=1)
-    normal = np.stack([-direction[..., 1], direction[..., 0]], axis=-1)
-    mid = 0.5 * (start + end)
-    outward = np.sign(np.sum((mid - centre[:, None]) * normal, axis=2, keepdims=True))
-    normal = normal * np.where(outward == 0, 1.0, outward)  # pointing out of the tag (dark to bright)
-    t = np.linspace(*EDGE_SAMPLE_SPAN, EDGE_SAMPLES)
-    steps = 33  # samples across an edge, 1/4 px apart at the longest reach
-    unit = np.linspace(-1.0, 1.0, steps)
-    offsets = unit[None, :] * reach[:, None]  # (T, P)
-    base = start[:, :, None] + t[None, None, :, None] * (end - start)[:, :, None]  # (T, 4, S, 2)
-    pts = base[:, :, :, None, :] + offsets[:, None, None, :, None] * normal[:, :, None, None, :]  # (T, 4, S, P, 2)
-    flat = pts.reshape(-1, steps, 2).astype(np.float32)
-    prof = cv2.remap(gray_f, flat[..., 0], flat[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    prof = prof.reshape(n_tags, 4, EDGE_SAMPLES, steps).astype(float)
-    grad = np.clip(np.diff(prof, axis=3), 0.0, None)
-    at = 0.5 * (offsets[:, 1:] + offsets[:, :-1])  # (T, P-1)
-    weight = grad.sum(axis=3)
-    shift = (grad * at[:, None, None, :]).sum(axis=3) / np.maximum(weight, 1e-9)  # (T, 4, S)
-    edge_pts = base + shift[..., None] * normal[:, :, None, :]
-    # line through each edge's points: centroid and principal direction
-    mean = edge_pts.mean(axis=2)
-    dev = edge_pts - mean[:, :, None]
-    cov = np.einsum("tesi,tesj->teij", dev, dev)
-    _, vecs = np.linalg.eigh(cov)
-    line_dir = vecs[..., :, 1]  # (T, 4, 2) largest eigenvector
-    # corner e is the crossing of edge e-1 (ending there) and edge e (starting there)
-    p1, d1 = np.roll(mean, 1, axis=1), np.roll(line_dir, 1, axis=1)
-    p2, d2 = mean, line_dir
-    det = d1[..., 0] * (-d2[..., 1]) - d1[..., 1] * (-d2[..., 0])
-    rhs = p2 - p1
-    s1 = (rhs[..., 0] * (-d2[..., 1]) - rhs[..., 1] * (-d2[..., 0])) / np.where(np.abs(det) < 1e-9, np.nan, det)
-    refined = p1 + s1[..., None] * d1
-    contrast = prof.max(axis=3) - prof.min(axis=3)
-    ok = (
-        np.all(np.isfinite(refined), axis=(1, 2))
-        & np.all(np.linalg.norm(refined - quads, axis=2) < 1.5 + 0.5 * reach[:, None], axis=1)
-        & np.all(contrast.min(axis=2) > 20.0, axis=1)
-    )
-    return np.where(ok[:, None, None], refined, quads)
-
-
-def _right_handed_grid(pts: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A (rows, cols, 2) grid of image points in an order that a view of the board can have.
-
-    The board's x (along a row) and y (down the columns) axes, seen from the front, turn
-    clockwise in the image (x right, y down): a grid found mirrored has its rows
-    reversed. Of the two orders a half turn apart, the one whose first row runs
-    towards image +x is taken (as for chessboards).
-    """
-    along = pts[0, -1] - pts[0, 0]
-    down = pts[-1, 0] - pts[0, 0]
-    if along[0] * down[1] - along[1] * down[0] < 0:
-        pts = pts[:, ::-1]
-        along = -along
-    if along[0] < 0 or (along[0] == 0 and along[1] < 0):
-        pts = pts[::-1, ::-1]
-    return np.ascontiguousarray(pts)
 
 
 def read_gray(path: str | os.PathLike[str]) -> NDArray[np.uint8] | None:
@@ -639,7 +390,7 @@ def _detect_file(detector: BoardDetector, path: str) -> DetectionOutcome:
 
 def detect_images(
     paths: Sequence[str | os.PathLike[str]],
-    board: Board,
+    board: Target,
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[DetectionOutcome]:

@@ -41,8 +41,8 @@ from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS
 from handeye_cli.io.session import SessionWriter, session_image_times
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.render import render_view
+from handeye_cli.vision.targets import board_texture
 from tests.capture.session_files import assert_readable_session, csv_rows, edit_session_yaml, session_files
 from tests.support.emulator_process import free_loopback_host, running_emulator
 

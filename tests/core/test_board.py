@@ -1,4 +1,4 @@
-"""Board descriptions: target-frame points of circle grids and AprilGrids, and the grid turns of core/flips."""
+"""Point grids (core/board.py) and their turns (core/flips.py): chessboards and circle grids alike."""
 
 from __future__ import annotations
 
@@ -7,14 +7,14 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from handeye_cli.core.board import AprilGrid, CharucoBoard, Chessboard, CircleGrid, DictionarySpec, point_grid
 from handeye_cli.core.flips import (
     board_symmetry,
-    chessboard_half_turn,
+    half_turn_transform,
     has_turn_symmetry,
     quarter_turn_transform,
     relabel_detection,
 )
+from handeye_cli.vision.targets import AprilGrid, CharucoBoard, Chessboard, CircleGrid, DictionarySpec
 
 
 @dataclass(frozen=True)
@@ -30,44 +30,6 @@ def as_set(points: np.ndarray) -> set[tuple[float, float]]:
 
 def apply(turn: np.ndarray, points: np.ndarray) -> np.ndarray:
     return points @ turn[:3, :3].T + turn[:3, 3]
-
-
-def test_symmetric_circle_grid_points_start_one_spacing_in_from_the_origin():
-    board = CircleGrid(7, 5, 0.03)
-    pts = board.corner_points()
-    assert pts.shape == (35, 3) and board.corner_count == 35
-    np.testing.assert_allclose(pts[0], [0.03, 0.03, 0.0])
-    np.testing.assert_allclose(pts[1] - pts[0], [0.03, 0.0, 0.0])  # along a row: x
-    np.testing.assert_allclose(pts[7] - pts[0], [0.0, 0.03, 0.0])  # next row: y
-    np.testing.assert_allclose(board.size_m, (0.24, 0.18))  # a margin of one spacing all round
-    np.testing.assert_allclose(pts[-1, :2] + 0.03, board.size_m)
-
-
-def test_asymmetric_circle_grid_follows_opencvs_sample_layout():
-    # OpenCV's calibration sample: ((2 j + i % 2) s, i s) for row i, column j; shifted by (s, s) here
-    board = CircleGrid(4, 11, 0.02, "asymmetric")
-    i, j = np.divmod(np.arange(44), 4)
-    expected = np.stack([(2 * j + i % 2 + 1) * 0.02, (i + 1) * 0.02, np.zeros(44)], axis=1)
-    np.testing.assert_allclose(board.corner_points(), expected)
-    np.testing.assert_allclose(board.size_m, (9 * 0.02, 12 * 0.02))
-
-
-def test_aprilgrid_tag_zero_is_at_the_bottom_left_with_kalibr_corner_order():
-    board = AprilGrid(6, 5, 0.04, 0.25)
-    pts = board.corner_points()
-    pitch = 0.04 * 1.25
-    assert pts.shape == (120, 3) and board.pitch == pytest.approx(pitch)
-    h = board.size_m[1]
-    assert h == pytest.approx(5 * pitch - 0.01)
-    # tag 0: bottom-left of the grid as printed (y down in the target frame)
-    np.testing.assert_allclose(pts[0:4, :2], [[0, h], [0.04, h], [0.04, h - 0.04], [0, h - 0.04]], atol=1e-12)
-    # ids run along the bottom row first, then upwards
-    np.testing.assert_allclose(pts[4 * 1 + 0, :2], [pitch, h], atol=1e-12)
-    np.testing.assert_allclose(pts[4 * 6 + 0, :2], [0, h - pitch], atol=1e-12)
-    # the last tag is at the top right; its top-right corner is the grid's outer corner
-    np.testing.assert_allclose(pts[4 * 29 + 2, :2], [board.size_m[0], 0.0], atol=1e-12)
-    # every corner is distinct
-    assert len(as_set(pts)) == 120
 
 
 @pytest.mark.parametrize(
@@ -103,9 +65,9 @@ def test_circle_grid_turns_are_the_chessboard_turns_of_the_same_grid():
     # a symmetric circle grid of nx x ny centres is the inner-corner grid of a chessboard
     circles, chess = CircleGrid(8, 5, 0.025), Chessboard(8, 5, 0.025)
     np.testing.assert_allclose(circles.corner_points(), chess.corner_points())
-    np.testing.assert_allclose(board_symmetry(circles)[0], chessboard_half_turn(chess))
+    np.testing.assert_allclose(board_symmetry(circles)[0], half_turn_transform(8, 5, 0.025))
     np.testing.assert_allclose(board_symmetry(CircleGrid(6, 6, 0.02))[0], quarter_turn_transform(6, 0.02))
-    assert point_grid(circles) == point_grid(chess)
+    assert circles.point_grid() == chess.point_grid()
 
 
 @pytest.mark.parametrize(
@@ -135,3 +97,10 @@ def test_relabel_refuses_a_turn_that_is_not_a_symmetry():
     det = FakeDetection(np.arange(35), np.zeros((35, 2)), board.corner_points())
     with pytest.raises(ValueError, match="does not map the board's point grid onto itself"):
         relabel_detection(det, board, quarter_turn_transform(7, 0.03))
+
+
+def test_relabel_refuses_a_board_without_a_point_grid():
+    board = AprilGrid(3, 2, 0.03, 0.3)
+    det = FakeDetection(np.arange(24), np.zeros((24, 2)), board.corner_points())
+    with pytest.raises(ValueError, match="has no point grid to turn"):
+        relabel_detection(det, board, np.eye(4))

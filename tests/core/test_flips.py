@@ -9,10 +9,8 @@ import numpy as np
 import pytest
 import yaml
 
-from handeye_cli.core.board import Chessboard
 from handeye_cli.core.flips import (
     board_symmetry,
-    chessboard_half_turn,
     half_turn_transform,
     quarter_turn_transform,
     relabel_detection,
@@ -27,6 +25,7 @@ from handeye_cli.pipeline.observe import gather_observations
 from handeye_cli.pipeline.simulate import default_rig, simulate_poses, simulate_session
 from handeye_cli.pipeline.solve import solve_observations
 from handeye_cli.vision.detect import estimate_target2cam
+from handeye_cli.vision.targets import Chessboard
 
 from ..conftest import shared_session
 
@@ -34,6 +33,11 @@ from ..conftest import shared_session
 pytestmark = pytest.mark.slow
 
 BOARD = Chessboard(9, 6, 0.03)
+
+
+def chessboard_half_turn(board: Chessboard) -> np.ndarray:
+    """The half turn of the board's inner-corner grid (what reversing the corner ids does)."""
+    return half_turn_transform(board.inner_corners_x, board.inner_corners_y, board.square_length)
 
 
 def plant(obs, board, flipped):

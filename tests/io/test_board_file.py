@@ -1,10 +1,10 @@
 import cv2
 import pytest
 
-from handeye_cli.core.board import AprilGrid, CharucoBoard, Chessboard, CircleGrid
 from handeye_cli.core.errors import BoardFileError
 from handeye_cli.io.board_file import load_board, write_board
-from handeye_cli.vision.board import cv_charuco_board, cv_dictionary
+from handeye_cli.vision.targets import AprilGrid, CharucoBoard, Chessboard, CircleGrid
+from handeye_cli.vision.targets.charuco import cv_charuco_board, cv_dictionary
 
 
 def write(tmp_path, text, name="board.yaml"):

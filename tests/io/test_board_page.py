@@ -12,7 +12,6 @@ import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.board import board as board_group
-from handeye_cli.core.board import CharucoBoard, Chessboard, DictionarySpec
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import load_board
@@ -20,7 +19,6 @@ from handeye_cli.io.board_page import (
     MM_PER_INCH,
     PageLayout,
     Rect,
-    board_black_rects_m,
     layout_page,
     pdf_bytes,
     png_dpi,
@@ -29,10 +27,10 @@ from handeye_cli.io.board_page import (
 )
 from handeye_cli.pipeline.board import create_board
 from handeye_cli.pipeline.simulate import default_camera
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.board_check import check_image
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam
 from handeye_cli.vision.render import render_view
+from handeye_cli.vision.targets import CharucoBoard, Chessboard, DictionarySpec, board_texture
 
 from ..conftest import one_line_error
 
@@ -57,7 +55,7 @@ def run(*args) -> CliRunner.invoke:
 def test_black_rectangles_are_opencvs_board(board, pps):
     """Rasterised at a resolution where OpenCV has no rounding to do, the page geometry is OpenCV's board."""
     w_m, h_m = board.size_m
-    rects = [Rect(a * 1e3, b * 1e3, (c - a) * 1e3, (d - b) * 1e3) for a, b, c, d in board_black_rects_m(board)]
+    rects = [Rect(a * 1e3, b * 1e3, (c - a) * 1e3, (d - b) * 1e3) for a, b, c, d in board.black_rects_m()]
     layout = PageLayout("A4", (w_m * 1e3, h_m * 1e3), board, (0.0, 0.0), rects, [], 0.0, (0.0, 0.0))
     dpi = pps / (board.square_length * 1e3) * MM_PER_INCH
     ours = rasterize(layout, dpi)

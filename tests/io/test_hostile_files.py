@@ -19,7 +19,8 @@ from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import MAX_IMAGE_ROWS, MAX_LINE_CHARS, read_pose_table, read_robot_csv
 from handeye_cli.io.recordings import read_recording, sniff_recording
 from handeye_cli.io.result_file import load_result
-from handeye_cli.vision.board import GENERATED_BITS, MAX_BOARD_CORNERS, MAX_GENERATED_MARKERS, cv_dictionary
+from handeye_cli.vision.targets.base import MAX_BOARD_CORNERS
+from handeye_cli.vision.targets.charuco import GENERATED_BITS, MAX_GENERATED_MARKERS, cv_dictionary
 
 HEADER = "image,x,y,z,rx,ry,rz\n"
 ROW = "{:03d}.png,0.4,0.1,0.3,0,3,0\n"
@@ -248,7 +249,7 @@ def test_board_files_beyond_the_limits_are_refused_at_once(tmp_path, text, messa
 
 
 def test_generated_dictionaries_are_built_once():
-    from handeye_cli.core.board import DictionarySpec
+    from handeye_cli.vision.targets import DictionarySpec
 
     spec = DictionarySpec(generate_markers=200, generate_bits=6, generate_seed=7)
     first = cv_dictionary(spec)

@@ -18,9 +18,9 @@ from handeye_cli.io.plan_file import load_plan
 from handeye_cli.pipeline.plan import PlanRequest, plan_capture, resolve_plan_setup, simulate_observations
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.detect import detect_images
 from handeye_cli.vision.render import render_view
+from handeye_cli.vision.targets import board_texture
 
 from ..core.test_plan import rig_plan, rig_plan_setup
 

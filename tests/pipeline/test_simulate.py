@@ -133,7 +133,7 @@ def test_eye_in_hand_board_lies_face_up_and_the_camera_looks_down_from_the_tool(
 
 
 def test_eye_to_hand_board_is_centred_on_the_tool_axis_for_any_board():
-    from handeye_cli.core.board import Chessboard
+    from handeye_cli.vision.targets import Chessboard
 
     for board in (default_rig("eye-to-hand").board, Chessboard(9, 6, 0.025)):
         rig = default_rig("eye-to-hand", board=board)
@@ -147,7 +147,7 @@ def test_the_eye_in_hand_rig_still_renders_the_sample_session(tmp_path):
     # for byte (a full re-render reproduces all 20 images; it takes 10 s, so it is not here).
     from handeye_cli.core.geometry import pose_rotvec_from_transform
     from handeye_cli.io.poses import format_robot_csv
-    from handeye_cli.vision.board import board_texture
+    from handeye_cli.vision.targets import board_texture
 
     seed = 2026
     rig = default_rig("eye-in-hand", camera=sim_mod.default_camera((1280, 960)))

@@ -27,8 +27,8 @@ from handeye_cli.core.geometry import invert_transform, pose_rotvec_from_transfo
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, default_camera, default_rig, simulate_poses
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.render import render_view
+from handeye_cli.vision.targets import board_texture
 from tests.support import rtde_emulator as emu
 from tests.support.emulator_process import free_loopback_host, running_emulator
 

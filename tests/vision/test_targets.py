@@ -1,31 +1,30 @@
-"""Circle grids and AprilGrids: rendered sessions solve to the truth, pages detect, a real circle grid solves."""
+"""The targets (vision/targets/): the registry, each target's points, rendered sessions that solve to the
+truth, pages that detect, a real circle grid that solves."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.cli import main
-from handeye_cli.core.board import AprilGrid, Chessboard, CircleGrid
+from handeye_cli.core.errors import BoardFileError
 from handeye_cli.core.flips import board_symmetry, relabel_detection, resolve_observation_flips
 from handeye_cli.core.geometry import transform_difference
-from handeye_cli.io.board_file import load_board
+from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.pipeline import observe
 from handeye_cli.pipeline.observe import gather_observations
 from handeye_cli.pipeline.simulate import simulate_session
 from handeye_cli.pipeline.solve import solve_observations, solve_session
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.detect import BoardDetector, calibrate_intrinsics, estimate_target2cam, read_gray
+from handeye_cli.vision.targets import TARGETS, AprilGrid, CharucoBoard, Chessboard, CircleGrid, DictionarySpec
 
-from ..conftest import shared_session
+from ..conftest import one_line_error, shared_session
 
 BOARDS = {
     "symmetric": CircleGrid(7, 5, 0.03),
@@ -33,17 +32,6 @@ BOARDS = {
     "aprilgrid": AprilGrid(6, 5, 0.04, 0.3),
     "square": CircleGrid(6, 6, 0.03),
 }
-
-
-@pytest.fixture(autouse=True)
-def grid_flips():
-    """pipeline/observe.py resolves the turns of chessboards only (isinstance Chessboard); widen it here.
-
-    Harmless once observe.py asks :func:`handeye_cli.core.flips.has_turn_symmetry` instead.
-    """
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(observe, "Chessboard", (Chessboard, CircleGrid), raising=False)
-        yield
 
 
 @pytest.fixture(scope="module")
@@ -65,6 +53,107 @@ def observations(session: Path, board):  # type: ignore[no-untyped-def]
         session / "images", read_robot_csv(session / "robot.csv"), board, load_camera(session / "camera.yaml"),
         "eye-in-hand", jobs=2,
     )
+
+
+#: One board of every registered type: a new target adds its example here (the first test checks it).
+EXAMPLES = {
+    "charuco": CharucoBoard(8, 6, 0.03, 0.022, DictionarySpec(generate_markers=30, generate_bits=5, generate_seed=4)),
+    "chessboard": Chessboard(9, 6, 0.025),
+    "circles": CircleGrid(4, 11, 0.015, "asymmetric", diameter=0.007, white_on_black=True),
+    "aprilgrid": AprilGrid(6, 5, 0.04, 0.3, border_bits=1),
+}
+
+
+def as_set(points: np.ndarray) -> set[tuple[float, float]]:
+    return {(round(float(x), 9), round(float(y), 9)) for x, y in points[:, :2]}
+
+
+def test_every_registered_type_has_an_example_of_its_class():
+    assert list(TARGETS) == ["charuco", "chessboard", "circles", "aprilgrid"]  # the order messages list them in
+    assert list(EXAMPLES) == list(TARGETS)
+    for kind, target in TARGETS.items():
+        assert target.type == kind and type(EXAMPLES[kind]) is target
+
+
+@pytest.mark.parametrize("kind", list(EXAMPLES))
+def test_every_registered_type_round_trips_board_file_to_class_to_board_file(tmp_path, kind):
+    first, second = tmp_path / "first.yaml", tmp_path / "second.yaml"
+    write_board(first, EXAMPLES[kind])
+    assert yaml.safe_load(first.read_text())["type"] == kind
+    board = load_board(first)
+    assert board == EXAMPLES[kind] and type(board) is TARGETS[kind]
+    write_board(second, board)
+    assert second.read_bytes() == first.read_bytes()
+
+
+@pytest.mark.parametrize("kind", list(EXAMPLES))
+def test_every_registered_type_states_consistent_facts(kind):
+    board = EXAMPLES[kind]
+    pts = board.corner_points()
+    assert pts.shape == (board.corner_count, 3) and len(as_set(pts)) == board.corner_count and not pts[:, 2].any()
+    # inside the printed area (to rounding: an AprilGrid's outer corners are on its edge)
+    assert np.all(pts[:, :2] >= 0) and np.all(pts[:, :2] <= np.array(board.size_m) + 1e-12)
+    texture = board.texture(20)  # px_per_unit pixels per unit_m
+    np.testing.assert_allclose(np.array(texture.shape[::-1]) / 20 * board.unit_m, board.size_m, rtol=1e-9)
+    grid = board.point_grid()
+    if grid is not None:  # the grid's formula gives the same points, in the same order
+        ids = np.arange(board.corner_count)
+        col, row = ids % grid.columns, ids // grid.columns
+        across = 2 * col + row % 2 + 1 if grid.staggered else col + 1
+        np.testing.assert_allclose(pts[:, :2], np.stack([across, row + 1], axis=1) * grid.spacing, atol=1e-15)
+        assert grid.extent_m == pytest.approx(board.size_m)
+    assert board.feature_pitch_m > 0 and board.describe() and board.caption()
+
+
+def test_an_unknown_type_names_the_known_ones_in_one_line(tmp_path):
+    path = tmp_path / "board.yaml"
+    path.write_text("type: hexagons\nsides: 6\n")
+    with pytest.raises(BoardFileError) as err:
+        load_board(path)
+    message = str(err.value)
+    assert "\n" not in message and message.startswith(f"{path}: ") and "got 'hexagons'" in message
+    assert f"one of {', '.join(TARGETS)}" in message
+    res = CliRunner().invoke(main, ["simulate", str(tmp_path / "out"), "--board", str(path)])
+    assert res.exit_code == 1
+    assert one_line_error(res) == f"error: {message}"
+
+
+def test_symmetric_circle_grid_points_start_one_spacing_in_from_the_origin():
+    board = CircleGrid(7, 5, 0.03)
+    pts = board.corner_points()
+    assert pts.shape == (35, 3) and board.corner_count == 35
+    np.testing.assert_allclose(pts[0], [0.03, 0.03, 0.0])
+    np.testing.assert_allclose(pts[1] - pts[0], [0.03, 0.0, 0.0])  # along a row: x
+    np.testing.assert_allclose(pts[7] - pts[0], [0.0, 0.03, 0.0])  # next row: y
+    np.testing.assert_allclose(board.size_m, (0.24, 0.18))  # a margin of one spacing all round
+    np.testing.assert_allclose(pts[-1, :2] + 0.03, board.size_m)
+
+
+def test_asymmetric_circle_grid_follows_opencvs_sample_layout():
+    # OpenCV's calibration sample: ((2 j + i % 2) s, i s) for row i, column j; shifted by (s, s) here
+    board = CircleGrid(4, 11, 0.02, "asymmetric")
+    i, j = np.divmod(np.arange(44), 4)
+    expected = np.stack([(2 * j + i % 2 + 1) * 0.02, (i + 1) * 0.02, np.zeros(44)], axis=1)
+    np.testing.assert_allclose(board.corner_points(), expected)
+    np.testing.assert_allclose(board.size_m, (9 * 0.02, 12 * 0.02))
+
+
+def test_aprilgrid_tag_zero_is_at_the_bottom_left_with_kalibr_corner_order():
+    board = AprilGrid(6, 5, 0.04, 0.25)
+    pts = board.corner_points()
+    pitch = 0.04 * 1.25
+    assert pts.shape == (120, 3) and board.pitch == pytest.approx(pitch)
+    h = board.size_m[1]
+    assert h == pytest.approx(5 * pitch - 0.01)
+    # tag 0: bottom-left of the grid as printed (y down in the target frame)
+    np.testing.assert_allclose(pts[0:4, :2], [[0, h], [0.04, h], [0.04, h - 0.04], [0, h - 0.04]], atol=1e-12)
+    # ids run along the bottom row first, then upwards
+    np.testing.assert_allclose(pts[4 * 1 + 0, :2], [pitch, h], atol=1e-12)
+    np.testing.assert_allclose(pts[4 * 6 + 0, :2], [0, h - pitch], atol=1e-12)
+    # the last tag is at the top right; its top-right corner is the grid's outer corner
+    np.testing.assert_allclose(pts[4 * 29 + 2, :2], [board.size_m[0], 0.0], atol=1e-12)
+    # every corner is distinct
+    assert len(as_set(pts)) == 120
 
 
 @pytest.mark.slow
@@ -120,18 +209,6 @@ def test_intrinsics_calibrate_from_both_targets(sessions, name):
     # 12 views, render noise: the focal length within 0.5 %, the centre within 3 px
     assert abs(camera.camera_matrix[0, 0] / true_k[0, 0] - 1) < 0.005
     np.testing.assert_allclose(camera.camera_matrix[:2, 2], true_k[:2, 2], atol=3.0)
-
-
-def test_white_on_black_circles_are_found_as_printed_and_inverted(tmp_path):
-    board = CircleGrid(5, 4, 0.03, white_on_black=True)
-    texture = board_texture(board, 60)
-    assert texture[0, 0] == 0 and texture[60, 60] == 255  # black area, white circle at the first centre
-    simulate_session(tmp_path / "s", n_poses=3, seed=2, image_size=(640, 480), board=board, jobs=2)
-    for path in sorted((tmp_path / "s" / "images").glob("*.png")):
-        gray = read_gray(path)
-        for image in (gray, cv2.bitwise_not(gray)):  # either polarity: the other one is tried
-            for b in (board, replace(board, white_on_black=False)):
-                assert BoardDetector(b).detect(image, path.name).detection is not None
 
 
 @pytest.mark.parametrize(

@@ -1,21 +1,22 @@
-"""Images are untrusted: sizes come from the header before decoding, the decoders' own
-messages stay off the terminal, and detection is bounded (boards, the SB fallback)."""
+"""Detection (vision/detect.py and the targets' finders): every target is found in its own
+texture; images are untrusted: sizes come from the header before decoding, the decoders'
+own messages stay off the terminal, and detection is bounded (boards, the SB fallback)."""
 
 from __future__ import annotations
 
 import struct
 import time
 import zlib
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
-from handeye_cli.core.board import Chessboard
 from handeye_cli.core.errors import BoardFileError, ImageFileError
+from handeye_cli.pipeline.simulate import simulate_session
 from handeye_cli.vision import detect
-from handeye_cli.vision.board import board_texture
 from handeye_cli.vision.detect import (
     MAX_IMAGE_PIXELS,
     UNREADABLE,
@@ -24,6 +25,44 @@ from handeye_cli.vision.detect import (
     image_header_size,
     read_gray,
 )
+from handeye_cli.vision.targets import TARGETS, Chessboard, CircleGrid, board_texture, chessboard
+
+from .test_targets import EXAMPLES
+
+
+@pytest.mark.parametrize("kind", list(TARGETS))
+def test_every_registered_target_is_found_in_its_own_texture(kind):
+    board = EXAMPLES[kind]
+    texture = board_texture(board, 40)
+    white = 0 if getattr(board, "white_on_black", False) else 255
+    image = cv2.GaussianBlur(cv2.copyMakeBorder(texture, 80, 80, 80, 80, cv2.BORDER_CONSTANT, value=white), (0, 0), 1.0)
+    detection = BoardDetector(board).detect(image, "texture.png").detection
+    assert detection is not None and detection.image == "texture.png"
+    assert detection.image_size == (image.shape[1], image.shape[0])
+    np.testing.assert_array_equal(detection.corner_ids, np.arange(board.corner_count))  # all, in id order
+    np.testing.assert_array_equal(detection.object_points, board.corner_points())
+    # pixel (u, v) covers [u, u + 1] of the texture: a point at x sits at pixel 80 + x * 40 / unit - 0.5
+    expected = 80 + board.corner_points()[:, :2] * 40 / board.unit_m - 0.5
+    assert np.abs(detection.image_points - expected).max() < 0.5
+
+
+def test_what_is_not_found_is_said_per_target():
+    blank = np.full((300, 400), 255, np.uint8)
+    reasons = {kind: BoardDetector(board).detect(blank, "blank.png").reason for kind, board in EXAMPLES.items()}
+    assert reasons == {"charuco": "no board markers found", "chessboard": "chessboard not found",
+                       "circles": "asymmetric circle grid not found", "aprilgrid": "no AprilTags found"}
+
+
+def test_white_on_black_circles_are_found_as_printed_and_inverted(tmp_path):
+    board = CircleGrid(5, 4, 0.03, white_on_black=True)
+    texture = board_texture(board, 60)
+    assert texture[0, 0] == 0 and texture[60, 60] == 255  # black area, white circle at the first centre
+    simulate_session(tmp_path / "s", n_poses=3, seed=2, image_size=(640, 480), board=board, jobs=2)
+    for path in sorted((tmp_path / "s" / "images").glob("*.png")):
+        gray = read_gray(path)
+        for image in (gray, cv2.bitwise_not(gray)):  # either polarity: the other one is tried
+            for b in (board, replace(board, white_on_black=False)):
+                assert BoardDetector(b).detect(image, path.name).detection is not None
 
 
 def png_bomb(path: Path, width: int, height: int) -> Path:
@@ -165,11 +204,12 @@ def test_the_sb_fallback_searches_large_images_at_bounded_size(monkeypatch):
         searched.append(gray.shape)
         return real_sb(gray, pattern, flags=flags)
 
-    monkeypatch.setattr(detect.cv2, "findChessboardCorners", lambda *a, **k: (False, None))
-    monkeypatch.setattr(detect.cv2, "findChessboardCornersSB", spy_sb)
-    monkeypatch.setattr(detect, "SB_MAX_PIXELS", 120_000)
-    ids, pts = BoardDetector._detect_chessboard(img, board)
-    assert ids is not None
+    monkeypatch.setattr(chessboard.cv2, "findChessboardCorners", lambda *a, **k: (False, None))
+    monkeypatch.setattr(chessboard.cv2, "findChessboardCornersSB", spy_sb)
+    monkeypatch.setattr(chessboard, "SB_MAX_PIXELS", 120_000)
+    found = board.detector()(img)
+    assert not isinstance(found, str)
+    ids, pts = found
     assert searched[0][0] * searched[0][1] <= 120_000  # searched at the bounded size ...
     order = pts if pts[0, 0] < pts[-1, 0] else pts[::-1]
     assert np.abs(order - truth).max() < 0.2  # ... and refined at full resolution

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.errors import UsageError
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
-from handeye_cli.vision.targets.base import MM_PER_INCH, Target, fmt_mm, pixel_coverage
+from handeye_cli.vision.targets.base import MM_PER_INCH, Target, fmt_mm, pixel_coverage, rasterise_spans
 
 #: Paper sizes (width, height) in millimetres, portrait.
 PAPER_SIZES_MM: dict[str, tuple[float, float]] = {
@@ -224,7 +224,6 @@ def rasterize(layout: PageLayout, dpi: int) -> NDArray[np.uint8]:
     """
     width, height = page_pixels(layout, dpi)
     px_per_mm = dpi / MM_PER_INCH
-    image = np.empty((height, width), dtype=np.uint8)
     spans = [
         (
             pixel_coverage(r.x_mm * px_per_mm, (r.x_mm + r.w_mm) * px_per_mm, width),
@@ -232,16 +231,8 @@ def rasterize(layout: PageLayout, dpi: int) -> NDArray[np.uint8]:
         )
         for r in layout.rects
     ]
-    band = 512  # rows at a time: an A3 page at 600 dpi needs no 280 MB float image
-    for top in range(0, height, band):
-        bottom = min(top + band, height)
-        black = np.zeros((bottom - top, width), dtype=np.float32)
-        for (cx0, cov_x), (cy0, cov_y) in spans:
-            r0, r1 = max(cy0, top), min(cy0 + cov_y.size, bottom)
-            if cov_x.size and r1 > r0:
-                rows = cov_y[r0 - cy0 : r1 - cy0]
-                black[r0 - top : r1 - top, cx0 : cx0 + cov_x.size] += np.outer(rows, cov_x).astype(np.float32)
-        image[top:bottom] = np.rint(255.0 * (1.0 - np.clip(black, 0.0, 1.0))).astype(np.uint8)
+    # 512 rows at a time: an A3 page at 600 dpi needs no 280 MB float image
+    image = rasterise_spans(spans, (height, width), np.float32, band=512)
     for text in layout.texts:
         _put_text(image, text, px_per_mm)
     return image

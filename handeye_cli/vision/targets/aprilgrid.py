@@ -10,7 +10,7 @@ the tag as printed (Kalibr's counter-clockwise order from the tag's origin).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -166,15 +166,8 @@ class AprilGrid(Target):
 
     def to_mapping(self) -> dict[str, Any]:
         """Kalibr's keys (and ``type``), so Kalibr reads the file too."""
-        return {
-            "type": "aprilgrid",
-            "target_type": "aprilgrid",
-            "tagCols": self.tag_cols,
-            "tagRows": self.tag_rows,
-            "tagSize": self.tag_size,
-            "tagSpacing": self.tag_spacing,
-            "border_bits": self.border_bits,
-        }
+        keys = ("tagCols", "tagRows", "tagSize", "tagSpacing", "border_bits")  # in the order of the fields
+        return {"type": self.type, "target_type": "aprilgrid", **dict(zip(keys, astuple(self), strict=True))}
 
     def caption(self) -> str:
         return (

@@ -273,16 +273,32 @@ def pixel_coverage(lo: float, hi: float, n: int) -> tuple[int, NDArray[np.float6
     return first, np.clip(np.minimum(u + 1.0, hi) - np.maximum(u, lo), 0.0, 1.0)
 
 
-def rasterise_rects(rects_m: Rects, size_m: tuple[float, float], shape: tuple[int, int]) -> NDArray[np.uint8]:
-    """White image (height, width) = ``shape`` with the disjoint black rectangles at their exact area coverage.
+def rasterise_spans(
+    spans: list[Any], shape: tuple[int, int], dtype: Any = np.float64, band: int = 0
+) -> NDArray[np.uint8]:
+    """White image (height, width) = ``shape`` with disjoint black rectangles at their exact area coverage.
 
-    The image covers ``[0, size_m[0]] x [0, size_m[1]]`` of the target frame.
+    ``spans`` holds each rectangle's :func:`pixel_coverage` along x and along y; their
+    coverage is summed in ``dtype``, ``band`` rows at a time (0: all at once).
     """
     height, width = shape
-    black = np.zeros(shape)
+    image = np.empty(shape, dtype=np.uint8)
+    for top in range(0, height, band or height):
+        bottom = min(top + (band or height), height)
+        black = np.zeros((bottom - top, width), dtype=dtype)
+        for (cx0, cov_x), (cy0, cov_y) in spans:
+            r0, r1 = max(cy0, top), min(cy0 + cov_y.size, bottom)
+            if cov_x.size and r1 > r0:
+                cover = np.outer(cov_y[r0 - cy0:r1 - cy0], cov_x).astype(dtype)
+                black[r0 - top:r1 - top, cx0:cx0 + cov_x.size] += cover
+        image[top:bottom] = np.rint(255.0 * (1.0 - np.clip(black, 0.0, 1.0))).astype(np.uint8)
+    return image
+
+
+def rasterise_rects(rects_m: Rects, size_m: tuple[float, float], shape: tuple[int, int]) -> NDArray[np.uint8]:
+    """:func:`rasterise_spans` of rectangles in metres on an image covering ``[0, size_m[0]] x [0, size_m[1]]``."""
+    height, width = shape
     sx, sy = width / size_m[0], height / size_m[1]
-    for x0, y0, x1, y1 in rects_m:
-        u0, cu = pixel_coverage(x0 * sx, x1 * sx, width)
-        v0, cv = pixel_coverage(y0 * sy, y1 * sy, height)
-        black[v0:v0 + len(cv), u0:u0 + len(cu)] += np.outer(cv, cu)
-    return np.rint(255.0 * (1.0 - np.clip(black, 0.0, 1.0))).astype(np.uint8)
+    spans = [(pixel_coverage(x0 * sx, x1 * sx, width), pixel_coverage(y0 * sy, y1 * sy, height))
+             for x0, y0, x1, y1 in rects_m]
+    return rasterise_spans(spans, shape)

@@ -9,7 +9,7 @@ corner of a margin of one spacing around the centres, as for chessboards.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -133,18 +133,9 @@ class CircleGrid(Target):
         return board
 
     def to_mapping(self) -> dict[str, Any]:
-        out: dict[str, Any] = {
-            "type": "circles",
-            "pattern": self.pattern,
-            "circles_x": self.circles_x,
-            "circles_y": self.circles_y,
-            "spacing": self.spacing,
-        }
-        if self.diameter is not None:  # else the default, half the spacing
-            out["diameter"] = self.diameter
-        if self.white_on_black:
-            out["white_on_black"] = True
-        return out
+        """``pattern`` first; ``diameter`` (default: half the spacing) and ``white_on_black`` only when set."""
+        given = {key: value for key, value in asdict(self).items() if value is not None and value is not False}
+        return {"type": self.type, "pattern": given.pop("pattern"), **given}
 
     def caption(self) -> str:
         colour = ", white on black" if self.white_on_black else ""

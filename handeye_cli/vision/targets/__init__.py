@@ -29,13 +29,8 @@ __all__ = ["TARGETS", "AprilGrid", "CharucoBoard", "Chessboard", "CircleGrid", "
 
 
 def board_texture(board: Target, px_per_square: int = 100) -> NDArray[np.uint8]:
-    """Grey image of the board's printed area (``board.size_m``), no margin, checked against the bounds first.
-
-    ``px_per_square`` pixels per square (chessboard, ChArUco), per ``spacing`` (circle
-    grid) or per ``tag_size`` (AprilGrid, whose image then has ``round(size / pixel)``
-    pixels a side and its tags drawn at exact area coverage): per the board's ``unit_m``.
-    Pixel (u, v) covers target-frame x in ``[u, u+1] * width_m / width_px`` (and y likewise).
-    The renderer and the printable page's tests use it.
-    """
+    """Grey image of the board's printed area (``size_m``, no margin), ``px_per_square`` pixels per its
+    ``unit_m`` (a square, a circle spacing, a tag), checked against the bounds first. Pixel (u, v)
+    covers target-frame x in ``[u, u+1] * width_m / width_px`` (and y likewise)."""
     board.check_counts()
     return board.texture(px_per_square)

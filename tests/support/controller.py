@@ -56,6 +56,16 @@ runs replaces it at once: the new move starts from where the arm is, at rest. Wh
 program ends (command 255, dashboard ``stop``, a runtime error, a new script) a moving
 arm decelerates at :data:`PROGRAM_STOP_DECELERATION`.
 
+Command journal
+---------------
+Every command a client writes to the command register (``input_int_register_0``, or
+24 with upper-range registers) is handed to the ``journal`` callback as it arrives,
+before the script runs it, whether a program runs or not: :func:`command_entry` says
+what an entry holds (the command's name and number, the controller time, whether the
+control script was running, the raw package and its arguments decoded: poses, joint
+angles, speeds, accelerations, decelerations). Tests assert on it what the controller
+RECEIVED (``EmulatorHandle.commands()`` in ``emulator_process``).
+
 Protective stops (safety_mode 3, runtime_state PAUSED) halt the arm where they happen:
 when the TCP position (a point; the tool's extent is not modelled) would leave the
 configured safety box (exact crossing point on a moveL, bisection on a moveJ's curved
@@ -545,13 +555,17 @@ class ControlledArm:
         Control cycle, seconds (0.002 on e-Series, 0.008 on CB3).
     log : callable
         Receives one line per event.
+    journal : callable or None
+        Receives every command written to the command register (:func:`command_entry`).
 
     All public methods take the lock; they may be called from any thread.
     """
 
     def __init__(self, config: ControlConfig, start_time_s: float, period_s: float,
-                 log: Callable[[str], None]) -> None:
+                 log: Callable[[str], None],
+                 journal: Callable[[dict[str, object]], None] | None = None) -> None:
         self.config = config
+        self.journal = journal
         self.start_time_s = start_time_s
         self.period_s = period_s
         self.log = log
@@ -586,10 +600,19 @@ class ControlledArm:
                 self._run_cycle(self.time)
 
     def write_inputs(self, values: Mapping[str, object], t: float) -> None:
-        """Input registers a client wrote at controller time ``t`` (seen from the next cycle)."""
+        """Input registers a client wrote at controller time ``t`` (seen from the next cycle).
+
+        A package that writes a command (a non-zero command register) goes to the journal.
+        """
         with self.lock:
             self.advance_to(t)
             self.inputs.update(values)
+            if self.journal is not None:
+                for offset in (0, 24):
+                    command = values.get(f"input_int_register_{offset}")
+                    if isinstance(command, int) and command != 0:
+                        self.journal(command_entry(command, values, self.inputs, offset, self.time,
+                                                   self.program is not None))
 
     def status_at(self, t: float) -> ArmStatus:
         with self.lock:
@@ -1103,3 +1126,65 @@ def _script_register_offsets(text: str) -> tuple[int, int] | None:
             value = digits[:len(digits) - len(digits.lstrip("0123456789"))]
         offsets.append(int(value) if value.isdigit() else 0)
     return offsets[0], offsets[1]
+
+
+#: The arguments of each command in its input registers, relative to the register offset:
+#: (name, first double register, count) per argument; every motion command also has
+#: speed (double 6), acceleration (double 7) and the asynchronous flag (int 1).
+_COMMAND_ARGUMENTS: dict[int, tuple[tuple[str, int, int], ...]] = {
+    CMD_MOVEJ: (("q", 0, 6), ("speed", 6, 1), ("acceleration", 7, 1)),
+    CMD_MOVEJ_IK: (("pose", 0, 6), ("speed", 6, 1), ("acceleration", 7, 1)),
+    CMD_MOVEL: (("pose", 0, 6), ("speed", 6, 1), ("acceleration", 7, 1)),
+    CMD_MOVEL_FK: (("q", 0, 6), ("speed", 6, 1), ("acceleration", 7, 1)),
+    CMD_STOPJ: (("deceleration", 0, 1),),
+    CMD_STOPL: (("deceleration", 0, 1),),
+    CMD_SET_TCP: (("pose", 0, 6),),
+    CMD_IS_POSE_WITHIN_SAFETY_LIMITS: (("pose", 0, 6),),
+    CMD_IS_JOINTS_WITHIN_SAFETY_LIMITS: (("q", 0, 6),),
+    CMD_GET_FORWARD_KINEMATICS_ARGS: (("q", 0, 6), ("tcp_offset", 6, 6)),
+    CMD_GET_INVERSE_KINEMATICS_ARGS: (("pose", 0, 6), ("qnear", 6, 6), ("max_position_error", 12, 1),
+                                      ("max_orientation_error", 13, 1)),
+    CMD_GET_INVERSE_KINEMATICS_HAS_SOLUTION_ARGS: (("pose", 0, 6), ("qnear", 6, 6),
+                                                   ("max_position_error", 12, 1),
+                                                   ("max_orientation_error", 13, 1)),
+    CMD_GET_INVERSE_KINEMATICS_DEFAULT: (("pose", 0, 6),),
+    CMD_GET_INVERSE_KINEMATICS_HAS_SOLUTION_DEFAULT: (("pose", 0, 6),),
+}
+_ASYNCHRONOUS_COMMANDS = MOTION_COMMANDS | {CMD_STOPJ, CMD_STOPL}
+
+
+def command_entry(command: int, package: Mapping[str, object], inputs: Mapping[str, object], offset: int,
+                  t: float, program_running: bool) -> dict[str, object]:
+    """One journal entry: a command as the controller received it.
+
+    Parameters
+    ----------
+    command : the value written to the command register.
+    package : the data package that wrote it (field name -> value, as received).
+    inputs : every input register after the package (what the script reads).
+    offset : the register offset of the command register (0, or 24 with upper-range registers).
+    t : controller time, seconds.
+    program_running : whether ur_rtde's control script was running (else nothing runs it).
+
+    Returns
+    -------
+    ``{"t", "number", "command" (its name, e.g. "moveJ"), "program_running", "package"}``
+    plus the arguments decoded from the registers the script reads: ``q`` / ``pose`` /
+    ``qnear`` / ``tcp_offset`` (lists of 6: radians, or metres and a rotation vector),
+    ``speed``, ``acceleration``, ``deceleration``, ``max_position_error``,
+    ``max_orientation_error`` (floats) and ``asynchronous`` (bool), as the command has them.
+    """
+    def double(index: int) -> float:
+        return float(inputs.get(f"input_double_register_{index + offset}", 0.0))  # type: ignore[arg-type]
+
+    entry: dict[str, object] = {
+        "t": t, "number": command, "command": COMMAND_NAMES.get(command, f"command {command}"),
+        "program_running": program_running,
+        "package": {name: list(value) if isinstance(value, tuple) else value for name, value in package.items()},
+    }
+    for name, first, count in _COMMAND_ARGUMENTS.get(command, ()):
+        values = [double(first + i) for i in range(count)]
+        entry[name] = values if count > 1 else values[0]
+    if command in _ASYNCHRONOUS_COMMANDS:
+        entry["asynchronous"] = inputs.get(f"input_int_register_{1 + offset}", 0) == 1
+    return entry

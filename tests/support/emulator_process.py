@@ -26,9 +26,11 @@ Control mode (the dashboard and script servers listen on the same host, so
 from __future__ import annotations
 
 import json
+import os
 import queue
 import random
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -67,6 +69,8 @@ class EmulatorHandle:
         The trajectory JSON file it replays.
     log_path : Path
         Its stderr (one line per protocol event).
+    journal_path : Path or None
+        Control mode: the journal of every command the arm received (:meth:`commands`).
     """
 
     host: str
@@ -75,6 +79,34 @@ class EmulatorHandle:
     trajectory_path: Path
     log_path: Path
     _stdout_lines: list[str] = field(default_factory=list)
+    journal_path: Path | None = None
+
+    def commands(self, name: str | None = None) -> list[dict]:
+        """Every command the controlled arm received so far, oldest first (``name``: only those).
+
+        One dict per command, as ``controller.command_entry`` describes: ``command`` (its
+        name, e.g. ``"moveJ"``), ``t`` (controller time), ``program_running``, the raw
+        ``package`` and the decoded arguments (``q``, ``pose``, ``qnear``, ``speed``,
+        ``acceleration``, ``deceleration``, ``asynchronous``, ...). A line still being
+        written is left out.
+        """
+        if self.journal_path is None:
+            raise RuntimeError("no command journal: the emulator is not in control mode")
+        try:
+            text = self.journal_path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return []
+        entries = [json.loads(line) for line in text.split("\n")[:-1]]  # the last piece has no newline yet
+        return [e for e in entries if name is None or e["command"] == name]
+
+    def freeze(self) -> None:
+        """Stop the emulator process (SIGSTOP): a controller that hangs, its sockets open."""
+        os.kill(self.process.pid, signal.SIGSTOP)
+
+    def thaw(self) -> None:
+        """Let a frozen emulator go on (SIGCONT)."""
+        if self.process.poll() is None:
+            os.kill(self.process.pid, signal.SIGCONT)
 
     def log_text(self) -> str:
         """Everything the emulator wrote to stderr so far."""
@@ -133,7 +165,9 @@ def running_emulator(trajectory: Mapping[str, object], host: str, *,
     **options
         Emulator command-line options by keyword: ``time_scale=4``,
         ``refuse_start=True``, ``die_after=1.5``, ``die_mode="hang"``, ``at_end="exit"``,
-        ``clock_origin="launch"``, ``controller_version="3.15.0.0"``, ``port=...``.
+        ``clock_origin="launch"``, ``controller_version="3.15.0.0"``, ``port=...``,
+        ``freeze_on_command=5`` (control mode). In control mode the emulator always keeps
+        a command journal (:meth:`EmulatorHandle.commands`).
 
     Yields
     ------
@@ -149,8 +183,11 @@ def running_emulator(trajectory: Mapping[str, object], host: str, *,
     trajectory_path = directory / "trajectory.json"
     log_path = directory / "emulator.log"
     trajectory_path.write_text(json.dumps(trajectory, indent=1), encoding="utf-8")
+    journal_path = directory / "commands.jsonl" if "control" in trajectory else None
     command = [sys.executable, str(EMULATOR_SCRIPT), "--host", host,
                "--trajectory", str(trajectory_path), *_option_flags(options)]
+    if journal_path is not None:
+        command += ["--journal", str(journal_path)]
     log_file = open(log_path, "w", encoding="utf-8")
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=log_file,
                                stdin=subprocess.DEVNULL, text=True)
@@ -186,10 +223,11 @@ def running_emulator(trajectory: Mapping[str, object], host: str, *,
             if line.startswith("READY "):
                 address = line.split()[1]
                 port = int(address.rsplit(":", 1)[1])
-                handle = EmulatorHandle(host, port, process, trajectory_path, log_path, seen)
+                handle = EmulatorHandle(host, port, process, trajectory_path, log_path, seen, journal_path)
         yield handle
     finally:
         if process.poll() is None:
+            os.kill(process.pid, signal.SIGCONT)  # a frozen emulator (SIGSTOP) handles SIGTERM only then
             process.terminate()
             try:
                 process.wait(timeout=5.0)

@@ -137,6 +137,13 @@ handshake and the protective stops are described in ``controller.py``. Per serve
   ``sendCustomScriptFunction``, which waits for the 2 its wrapper writes, returns).
   ``sec`` programs are logged and ignored. ``disconnect()`` of the client leaves the program running, so a
   second ``RTDEControlInterface`` takes the stop-and-re-upload path.
+* Command journal: ``--journal PATH`` appends every command the control script's
+  registers receive (moveJ, stopJ, inverse kinematics, safety checks, ..., with their
+  poses, joint angles, speeds and accelerations as received) to PATH, one JSON object a
+  line (``controller.command_entry``, plus ``index``, counting from 1).
+  ``--freeze-on-command N`` makes the process stop itself (SIGSTOP) right after the N-th
+  command is journaled: a controller that froze mid-conversation (sockets open, the
+  kernel still accepting connections, nothing answered) until SIGCONT.
 * RTDE (30004): as above; every client, the control interface's and any
   ``RTDEReceiveInterface``, sees the arm: ``actual_q``/``target_q``,
   ``actual_qd``/``target_qd``, ``actual_TCP_pose``/``target_TCP_pose`` (FK with the
@@ -167,6 +174,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import select
 import signal
 import socket
@@ -997,13 +1005,21 @@ class Emulator:
         Answer every START request with "not accepted".
     verbose : bool
         Log more protocol events.
+    journal_path : str or None
+        Control mode: append every command the arm receives to this file, one JSON
+        object a line (``controller.command_entry``).
+    freeze_on_command : int or None
+        Control mode: on the arrival of this command (1-based, counted over the
+        emulator's life), once it is in the journal, the process stops itself with
+        SIGSTOP, as a controller that froze; SIGCONT resumes it.
     """
 
     def __init__(self, host: str, port: int, trajectory: Trajectory | ControlScenario,
                  settings: ControllerSettings,
                  *, time_scale: float = 1.0, clock_origin: str = "start", at_end: str = "hold",
                  die_after_s: float | None = None, die_mode: str = "close",
-                 refuse_start: bool = False, verbose: bool = False) -> None:
+                 refuse_start: bool = False, verbose: bool = False,
+                 journal_path: str | None = None, freeze_on_command: int | None = None) -> None:
         self.host = host
         self.port = port
         self.trajectory = trajectory
@@ -1024,12 +1040,28 @@ class Emulator:
         self._input_values: dict[str, object] = {}
         self._sessions: list[_Connection] = []
         self._next_session_id = 1
+        self.journal_path = journal_path
+        self.freeze_on_command = freeze_on_command
+        self.commands_received = 0
         self.arm: ctl.ControlledArm | None = None
         if isinstance(trajectory, ControlScenario):
             self.arm = ctl.ControlledArm(trajectory.config, trajectory.start_time_s,
-                                         settings.period_s, lambda message: _log(f"[arm] {message}"))
+                                         settings.period_s, lambda message: _log(f"[arm] {message}"),
+                                         self._journal_command)
 
     # -- shared state ------------------------------------------------------------------
+
+    def _journal_command(self, entry: dict[str, object]) -> None:
+        """A command arrived (called under the arm's lock): journal it; freeze if it is the one."""
+        self.commands_received += 1
+        entry = {"index": self.commands_received, **entry}
+        if self.journal_path is not None:
+            with open(self.journal_path, "a", encoding="utf-8") as journal:
+                journal.write(json.dumps(entry) + "\n")
+        if self.freeze_on_command == self.commands_received:
+            _log(f"command {self.commands_received} ({entry['command']}) arrived: freezing (SIGSTOP)")
+            os.kill(os.getpid(), signal.SIGSTOP)
+            _log("resumed (SIGCONT)")
 
     def note_start(self, wall: float) -> None:
         """Record an accepted START request (starts the clock on the first one)."""
@@ -1760,6 +1792,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--controller-version", default=DEFAULT_CONTROLLER_VERSION,
                         help=f"major.minor.bugfix.build (default {DEFAULT_CONTROLLER_VERSION})")
     parser.add_argument("--verbose", action="store_true", help="log more protocol events")
+    parser.add_argument("--journal", metavar="PATH",
+                        help="control mode: append every command the arm receives to PATH, one JSON "
+                             "object a line")
+    parser.add_argument("--freeze-on-command", type=int, metavar="N",
+                        help="control mode: stop this process (SIGSTOP) when the N-th command arrives, "
+                             "after journaling it: a frozen controller")
     return parser
 
 
@@ -1779,10 +1817,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error(f"--port: expected 1..65535, got {args.port}")
     if args.at_end == "exit" and isinstance(trajectory, ControlScenario):
         parser.error("--at-end exit: needs stations; a commanded arm never finishes")
+    if (args.journal is not None or args.freeze_on_command is not None) and \
+            not isinstance(trajectory, ControlScenario):
+        parser.error("--journal and --freeze-on-command are for control mode (a 'control' object)")
+    if args.freeze_on_command is not None and args.freeze_on_command < 1:
+        parser.error(f"--freeze-on-command: expected a command number >= 1, got {args.freeze_on_command}")
     emulator = Emulator(
         args.host, args.port, trajectory, settings, time_scale=args.time_scale,
         clock_origin=args.clock_origin, at_end=args.at_end, die_after_s=args.die_after,
         die_mode=args.die_mode, refuse_start=args.refuse_start, verbose=args.verbose,
+        journal_path=args.journal, freeze_on_command=args.freeze_on_command,
     )
 
     def request_stop(signum: int, frame: object) -> None:

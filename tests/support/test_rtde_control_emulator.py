@@ -293,8 +293,25 @@ def test_control_interface_connects_and_computes_kinematics():
         assert wait_until(control.isProgramRunning, 2.0)
         assert control.moveJ(START_Q.tolist(), 1.0, 4.0)
         log = emulator.log_text()
+        journal = emulator.commands()
     assert "'is in remote control' -> 'true'" in log
     assert "script runtime error: get_inverse_kin(): no solution" in log
+    # the journal: every command as the controller received it, with its arguments, in order
+    assert [e["index"] for e in journal] == list(range(1, len(journal) + 1))
+    assert all(e["t"] <= f["t"] for e, f in zip(journal, journal[1:]))
+    ik = [e for e in journal if e["command"] == "getInverseKinematics(args)"]
+    assert [e["pose"] for e in ik] == [target, far]
+    assert all(e["qnear"] == qnear for e in ik) and ik[0]["max_position_error"] == 1e-10
+    checked = [e["pose"] for e in journal if e["command"] == "isPoseWithinSafetyLimits"]
+    assert checked == [target, [-0.35, -0.25, 0.02, 2.0, 2.3, 0.1], far, [0.0, 0.0, 0.3, 2.2214415, 2.2214415, 0.0]]
+    assert [e["q"] for e in journal if e["command"] == "isJointsWithinSafetyLimits"] == [q.tolist(),
+                                                                                     [7.0, 0, 0, 0, 0, 0]]
+    moves = [e for e in journal if e["command"] == "moveJ"]
+    # the moveJ while the script was stopped never left the client (ur_rtde checks first)
+    assert [e["q"] for e in moves] == [q.tolist(), START_Q.tolist()]
+    assert all(e["speed"] == 1.0 and e["acceleration"] == 4.0 and e["asynchronous"] is False
+               and e["program_running"] for e in moves)
+    assert moves[0]["package"]["input_int_register_0"] == 1  # the raw package is kept too
 
 
 @needs_ur_rtde
@@ -346,7 +363,7 @@ def test_move_j_and_move_l_follow_their_paths():
 
 @needs_ur_rtde
 def test_async_move_j_stopped_by_stop_j():
-    with controlled_arm({}, time_scale=TIME_SCALE) as (_, control, receiver):
+    with controlled_arm({}, time_scale=TIME_SCALE) as (emulator, control, receiver):
         target_q = START_Q + [1.5, 0, 0, 0, 0, 0]
         assert control.getAsyncOperationProgress() < 0
         assert control.moveJ(target_q.tolist(), 0.5, 1.0, True)  # returns at once
@@ -369,6 +386,11 @@ def test_async_move_j_stopped_by_stop_j():
         assert control.getAsyncOperationProgress() >= 0
         assert wait_until(lambda: control.getAsyncOperationProgress() < 0, 10.0)
         assert wait_until(lambda: receiver.getActualQd() == [0.0] * 6)
+        journal = emulator.commands()
+    motions = [(e["command"], e.get("q"), e.get("speed"), e.get("acceleration"), e.get("deceleration"),
+                e["asynchronous"]) for e in journal if e["command"] in ("moveJ", "stopJ")]
+    assert motions == [("moveJ", target_q.tolist(), 0.5, 1.0, None, True), ("stopJ", None, None, None, 2.0, False),
+                       ("moveJ", START_Q.tolist(), 0.5, 1.0, None, True), ("stopJ", None, None, None, 0.5, True)]
     speeds, times = stop["qd"][:, 0], stop["timestamp"]
     assert speeds[0] > 0.4 and speeds[-1] == 0.0
     decelerations = -np.diff(speeds) / np.diff(times)
@@ -482,3 +504,34 @@ def test_second_control_interface_restarts_the_running_program():
     assert log.count("program 'rtde_control' started") == 2
     assert "stop script command (255)" in log  # the second client stops the first's program...
     assert "'stop' -> 'Stopped'" in log  # ...and asks the dashboard to stop it too
+
+
+@needs_ur_rtde
+def test_freeze_on_command_stops_the_emulator_after_journaling_that_command():
+    """A controller that freezes mid-conversation: the N-th command is journaled, then nothing
+    answers (the process is stopped) until it is thawed; the client's call then completes."""
+    host = free_loopback_host()
+    with running_emulator({"control": {}}, host, freeze_on_command=2) as emulator:
+        control = rtde_control.RTDEControlInterface(host)
+        pose = control.getForwardKinematics()  # command 1
+        answers: list[bool] = []
+        thread = threading.Thread(target=lambda: answers.append(control.isPoseWithinSafetyLimits(pose)),
+                                  daemon=True)
+        thread.start()  # command 2: the emulator freezes once it has journaled it
+        assert wait_until(lambda: len(emulator.commands()) == 2, 10.0)
+        assert wait_until(lambda: _process_state(emulator.process.pid) == "T", 5.0)  # stopped
+        thread.join(0.5)
+        assert thread.is_alive() and answers == []
+        emulator.thaw()
+        thread.join(10.0)
+        control.disconnect()
+        journal = emulator.commands()
+    assert answers == [True]
+    assert [e["command"] for e in journal[:2]] == ["getForwardKinematics()", "isPoseWithinSafetyLimits"]
+    assert journal[1]["pose"] == pose
+
+
+def _process_state(pid: int) -> str:
+    """The state letter of a process (R running, S sleeping, T stopped...), from /proc."""
+    with open(f"/proc/{pid}/stat", encoding="ascii") as stat:
+        return stat.read().rsplit(")", 1)[1].split()[0]

@@ -48,6 +48,11 @@ The plan, step by step:
    It never rises: information only adds. Every two stations, and every station and the
    start, differ by at least :data:`MIN_MOTION_DEG` or :data:`MIN_MOTION_MM`, the
    defaults of ``handeye capture --auto --min-motion``, so that the capture takes each.
+5. **Order for the arm** (when a robot checks the plan: :func:`nearest_neighbour_order`,
+   :func:`plan_in_order`). The stations' joint angles near the start's give a greedy
+   nearest-neighbour order in joint space (each next station the one whose leading joint
+   moves least), which keeps the arm on its configuration and the moves short; the
+   predicted 1-sigma after 3, 4, ..., N stations is recomputed for that order.
 
 :func:`easy_handeye_stations` is the fixed pattern of easy_handeye's automatic movements,
 the baseline the plan is measured against (benchmarks/plan.py).
@@ -57,7 +62,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -112,9 +117,110 @@ MIN_CORNERS = 6
 MAX_ORDER_SEARCH = 40
 #: The names of the constraints, in the order the checks run (see :class:`PlanConstraints`).
 CONSTRAINTS = ("in_view", "distance", "tilt", "fill", "travel", "rotation", "workspace", "min_motion")
+#: Physical bounds of a TCP pose (gripper2base) read from a plan or sent to an arm: its
+#: position at most this far from the base origin, metres (the longest UR arms, the UR20
+#: and UR30, reach 1.75 m; a tool adds some tens of centimetres)...
+MAX_TCP_DISTANCE_M = 3.0
+#: ...and its rotation vector no longer than this, radians (UR poses have angles in
+#: [0, pi]; an equivalent one written with one more turn stays below 2 pi).
+MAX_ROTVEC_NORM_RAD = 2.0 * math.pi
+#: How far a station read from a plan file may exceed the plan's own travel, rotation and
+#: workspace limits (:class:`StationLimits`): a plan rounded to 4 decimals (0.1 mm,
+#: 0.006 deg) by hand still passes, a station edited by centimetres does not.
+LIMIT_TOLERANCE_MM = 1.0
+LIMIT_TOLERANCE_DEG = 0.1
 
 _BATCH = 2000
 _EDGE_SAMPLES = 8
+
+
+def pose_problem(pose_rotvec: Array) -> str | None:
+    """Why a UR pose cannot be a TCP pose of an arm (not finite, too far, over-long rotation vector), or None.
+
+    Parameters
+    ----------
+    pose_rotvec : (6,) x, y, z (metres) and a rotation vector (radians), base frame.
+    """
+    pose = np.asarray(pose_rotvec, dtype=float)
+    if pose.shape != (6,) or not np.all(np.isfinite(pose)):
+        return "is not 6 finite numbers"
+    distance = _length(pose[:3])
+    if distance > MAX_TCP_DISTANCE_M:
+        return (f"lies {distance:.3g} m from the base, more than the {MAX_TCP_DISTANCE_M:g} m any arm reaches "
+                "(positions are metres)")
+    angle = _length(pose[3:])
+    if angle > MAX_ROTVEC_NORM_RAD + 1e-9:
+        return (f"has a rotation vector of {angle:.3g} rad, more than 2 pi (a rotation vector's length is "
+                "its angle in radians)")
+    return None
+
+
+def _length(vector: Array) -> float:
+    """Euclidean length of finite numbers, without overflow (1e308 stays 1.7e308, not inf)."""
+    scale = float(np.max(np.abs(vector)))
+    return 0.0 if scale == 0.0 else scale * float(np.linalg.norm(vector / scale))
+
+
+def _travel_and_rotation(gripper2base: Array, gripper2base_start: Array) -> tuple[Array, Array]:
+    """(M,) distance (m) and rotation angle (rad) of TCP poses (M, 4, 4) from the start pose (4, 4)."""
+    g = np.asarray(gripper2base, dtype=float).reshape(-1, 4, 4)
+    travel = np.linalg.norm(g[:, :3, 3] - gripper2base_start[:3, 3], axis=1)
+    rotation = np.asarray(rotation_angle(np.swapaxes(g[:, :3, :3], 1, 2) @ gripper2base_start[:3, :3]), dtype=float)
+    return travel, rotation.reshape(len(g))
+
+
+def _outside_box(positions_m: Array, workspace_m: tuple[float, ...] | None, margin_m: float = 0.0) -> BoolArray:
+    """(M,) True where a position (M, 3) is outside the box (x_min, ..., z_max) grown by ``margin_m``."""
+    p = np.asarray(positions_m, dtype=float).reshape(-1, 3)
+    if workspace_m is None:
+        return np.zeros(len(p), dtype=bool)
+    box = np.asarray(workspace_m, dtype=float)
+    return np.any((p < box[:3] - margin_m) | (p > box[3:] + margin_m), axis=1)
+
+
+@dataclass(frozen=True)
+class StationLimits:
+    """The limits every station of a plan keeps, checkable without the camera: the constraints
+    ``travel``, ``rotation`` and ``workspace`` of :class:`PlanConstraints`.
+
+    Attributes
+    ----------
+    max_travel_m : largest distance of the TCP from its start position, metres.
+    max_rotation_rad : largest rotation of the TCP from its start orientation, radians.
+    workspace_m : ``(x_min, y_min, z_min, x_max, y_max, z_max)`` box of the base frame, metres, or None.
+    """
+
+    max_travel_m: float
+    max_rotation_rad: float
+    workspace_m: tuple[float, float, float, float, float, float] | None = None
+
+    def problems(self, gripper2base_start: Array, gripper2base: Array,
+                 tolerance_m: float = LIMIT_TOLERANCE_MM / 1000.0,
+                 tolerance_rad: float = math.radians(LIMIT_TOLERANCE_DEG)) -> list[str | None]:
+        """Per TCP pose (M, 4, 4), how it breaks the limits (beyond the tolerances), or None.
+
+        Parameters
+        ----------
+        gripper2base_start : (4, 4) the start pose the travel and rotation are measured from.
+        gripper2base : (M, 4, 4) the stations, TCP in the base frame.
+        """
+        g = np.asarray(gripper2base, dtype=float).reshape(-1, 4, 4)
+        travel, rotation = _travel_and_rotation(g, gripper2base_start)
+        outside = _outside_box(g[:, :3, 3], self.workspace_m, tolerance_m)
+        out: list[str | None] = []
+        for k in range(len(g)):
+            if travel[k] > self.max_travel_m + tolerance_m:
+                out.append(f"{travel[k] * 1000:.0f} mm from the start, beyond the plan's max_travel_mm "
+                           f"{self.max_travel_m * 1000:g}")
+            elif rotation[k] > self.max_rotation_rad + tolerance_rad:
+                out.append(f"turned {math.degrees(rotation[k]):.1f} deg from the start, beyond the plan's "
+                           f"max_rotation_deg {math.degrees(self.max_rotation_rad):g}")
+            elif outside[k]:
+                x, y, z = g[k, :3, 3]
+                out.append(f"at ({x:.3f}, {y:.3f}, {z:.3f}) m, outside the plan's workspace_m box")
+            else:
+                out.append(None)
+        return out
 
 
 @dataclass(frozen=True)
@@ -156,6 +262,11 @@ class PlanConstraints:
             box = np.asarray(self.workspace_m, dtype=float)
             if box.shape != (6,) or not np.all(box[:3] < box[3:]):
                 raise ValueError(f"Expected workspace_m as (x_min, y_min, z_min, x_max, y_max, z_max), got {box}")
+
+    @property
+    def limits(self) -> StationLimits:
+        """The travel, rotation and workspace limits (what a plan file's reader checks again)."""
+        return StationLimits(self.max_travel_m, self.max_rotation_rad, self.workspace_m)
 
 
 @dataclass(frozen=True)
@@ -263,11 +374,7 @@ class StationFigures:
         """
         c = constraints
         lo, hi = c.distance_m
-        if c.workspace_m is None:
-            outside = np.zeros(len(self.distance_m), dtype=bool)
-        else:
-            box = np.asarray(c.workspace_m, dtype=float)
-            outside = np.any((self.tcp_position_m < box[:3]) | (self.tcp_position_m > box[3:]), axis=1)
+        outside = _outside_box(self.tcp_position_m, c.workspace_m)
         return {
             "in_view": ~self.in_view,
             "distance": (self.distance_m < lo) | (self.distance_m > hi),
@@ -456,10 +563,8 @@ def station_figures(plan_setup: PlanSetup, constraints: PlanConstraints, target2
         fill[idx] = np.minimum(_polygon_area(ring) / float(w * h), 1.0)
     tilt = np.arccos(np.clip(t2c[:, 2, 2], -1.0, 1.0))
     g2b = ps.gripper2base(t2c)
-    start = ps.gripper2base_start
-    travel = np.linalg.norm(g2b[:, :3, 3] - start[:3, 3], axis=1)
-    rotation = np.asarray(rotation_angle(np.swapaxes(g2b[:, :3, :3], 1, 2) @ start[:3, :3]), dtype=float)
-    return StationFigures(distance, tilt, fill, in_view, g2b[:, :3, 3].copy(), travel, rotation.reshape(m))
+    travel, rotation = _travel_and_rotation(g2b, ps.gripper2base_start)
+    return StationFigures(distance, tilt, fill, in_view, g2b[:, :3, 3].copy(), travel, rotation)
 
 
 def default_distance_range(
@@ -782,7 +887,7 @@ def plan_stations(
             f"or {constraints.min_motion_m * 1000:g} mm, {n} are needed"
         )
     t2c = candidates.target2cam[order]
-    by_k = sigma_by_stations(ps, info[order])
+    by_k, scores = _predictions(ps, info[order], lever_m)
     return Plan(
         plan_setup=ps,
         constraints=constraints,
@@ -793,11 +898,76 @@ def plan_stations(
         figures=station_figures(ps, constraints, t2c),
         sigma=by_k[-1],
         sigma_by_stations=by_k,
-        score_by_stations=np.array([score_m(s, lever_m) for s in by_k]),
+        score_by_stations=scores,
         candidates=len(candidates),
         tried=candidates.tried,
         violated=dict(candidates.violated),
     )
+
+
+def _predictions(plan_setup: PlanSetup, information: Array, lever_m: float) -> tuple[Array, Array]:
+    """(sigma_by_stations (N - 2, 6), score_by_stations (N - 2,)) of stations' information (N, 12, 12) in order."""
+    by_k = sigma_by_stations(plan_setup, information)
+    return by_k, np.array([score_m(s, lever_m) for s in by_k])
+
+
+def plan_in_order(plan: Plan, order: NDArray[np.int64] | list[int]) -> Plan:
+    """The plan's stations in another capture order, with the predictions recomputed for it.
+
+    Parameters
+    ----------
+    plan : the plan.
+    order : (N,) a permutation of 0..N-1: the new k-th station is the old ``order[k]``.
+
+    Returns
+    -------
+    Plan : the same stations; ``sigma_by_stations`` and ``score_by_stations`` after the first
+    3, 4, ..., N stations of the new order (``sigma``, of all N, is the same set's).
+
+    Raises
+    ------
+    ValueError
+        ``order`` is not a permutation of the stations.
+    """
+    idx = np.asarray(order, dtype=np.int64)
+    n = len(plan.gripper2base)
+    if idx.shape != (n,) or sorted(idx.tolist()) != list(range(n)):
+        raise ValueError(f"Expected a permutation of the {n} stations, got {idx.tolist()}")
+    ps = plan.plan_setup
+    t2c = plan.target2cam[idx]
+    by_k, scores = _predictions(ps, station_information(ps, plan.noise, t2c), plan.lever_m)
+    return replace(plan, gripper2base=plan.gripper2base[idx], target2cam=t2c,
+                   figures=station_figures(ps, plan.constraints, t2c), sigma=by_k[-1], sigma_by_stations=by_k,
+                   score_by_stations=scores)
+
+
+def nearest_neighbour_order(start_joints_rad: Array, joints_rad: Array) -> list[int]:
+    """A capture order of stations by their joint angles: greedy nearest neighbour from the start.
+
+    Each next station is the unvisited one whose largest joint difference from the present
+    one is smallest (a moveJ lasts as long as its leading joint's move); ties go to the
+    lower index.
+
+    Parameters
+    ----------
+    start_joints_rad : (6,) the arm's joint angles at the start, radians.
+    joints_rad : (M, 6) each station's joint angles, radians.
+
+    Returns
+    -------
+    list of M indices into ``joints_rad``, in the order to visit them.
+    """
+    q = np.asarray(joints_rad, dtype=float).reshape(-1, 6)
+    present = np.asarray(start_joints_rad, dtype=float)
+    free = np.ones(len(q), dtype=bool)
+    order: list[int] = []
+    for _ in range(len(q)):
+        moves = np.where(free, np.max(np.abs(q - present), axis=1), np.inf)
+        best = int(np.argmin(moves))
+        order.append(best)
+        free[best] = False
+        present = q[best]
+    return order
 
 
 # ------------------------------------------------------------------------- a baseline

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import os
+import reprlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,12 +21,12 @@ from numpy.typing import NDArray
 
 from handeye_cli._version import __version__
 from handeye_cli.core.errors import DataError
-from handeye_cli.core.geometry import pose_rotvec_from_transform
+from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_from_pose_rotvec
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
-from handeye_cli.core.plan import Plan, score_m
+from handeye_cli.core.plan import MAX_TCP_DISTANCE_M, Plan, StationLimits, pose_problem, score_m
 from handeye_cli.io.atomic import atomic_write_text
 from handeye_cli.io.result_file import sigma_block
-from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
+from handeye_cli.io.yamlio import parse_yaml, read_text_bounded, write_yaml
 
 Array = NDArray[np.float64]
 
@@ -40,6 +41,13 @@ MOVE_SETTINGS = {"movel": (0.3, 0.1), "movej": (0.5, 0.3)}
 #: Seconds the program holds still at each station unless told (``handeye capture --auto``
 #: waits ``--settle`` seconds, 1 by default, before it takes a sample).
 DEFAULT_DWELL_S = 3.0
+#: Most stations a plan file may hold (``handeye plan`` makes at most 200); counted before
+#: the file is parsed.
+MAX_PLAN_STATIONS = 500
+#: Largest plan file read, bytes, checked first: a plan of :data:`MAX_PLAN_STATIONS`
+#: stations written by ``handeye plan`` is about 0.35 MB. Parsing the densest YAML of this
+#: size (a flow list of 260 000 numbers) takes 3-4 s on 2 loaded cores.
+MAX_PLAN_FILE_BYTES = 512 * 1024
 
 
 def _pose(a2b: Array) -> list[float]:
@@ -133,7 +141,7 @@ def write_plan(path: str | os.PathLike[str], plan: Plan, sources: dict[str, str]
 
 @dataclass(frozen=True)
 class LoadedPlan:
-    """``plan.yaml`` as read back by :func:`load_plan`.
+    """``plan.yaml`` as read back by :func:`load_plan`, every pose within physical bounds.
 
     Attributes
     ----------
@@ -141,34 +149,93 @@ class LoadedPlan:
     start_tcp_pose : (6,) the start pose (gripper2base, metres, rotation vector radians).
     tcp_poses : (N, 6) the stations' TCP poses, same units, in capture order.
     data : the whole mapping.
+    limits : the plan's own travel, rotation and workspace limits (its ``constraints``).
+    outside_limits : (N,) per station, how it breaks ``limits`` (beyond
+        :data:`handeye_cli.core.plan.LIMIT_TOLERANCE_MM` / ``LIMIT_TOLERANCE_DEG``), or None:
+        such a station is never sent to the robot.
     """
 
     setup: str
     start_tcp_pose: Array
     tcp_poses: Array
     data: dict[str, Any]
+    limits: StationLimits
+    outside_limits: tuple[str | None, ...]
+
+
+def _short(value: Any) -> str:
+    return reprlib.repr(value)
+
+
+def _is_number(value: Any) -> bool:
+    """An int or a float; not a bool (YAML's true and false), a string or None."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
 def _ur_pose(value: Any, where: str) -> Array:
+    """A UR pose of a plan file, within :func:`handeye_cli.core.plan.pose_problem`'s physical bounds."""
+    expected = f"{where} must be 6 numbers [x, y, z, rx, ry, rz] (metres, rotation vector radians)"
+    if not isinstance(value, list) or len(value) != 6 or not all(_is_number(v) for v in value):
+        raise DataError(f"{expected}, got {_short(value)}")
     try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError, OverflowError):
-        arr = np.zeros(0)
-    if arr.shape != (6,) or not np.all(np.isfinite(arr)):
-        raise DataError(f"{where} must be 6 finite numbers [x, y, z, rx, ry, rz], got {str(value)[:60]}")
-    return arr
+        pose = np.array(value, dtype=float)
+    except OverflowError:  # an integer beyond any float
+        raise DataError(f"{expected}, got {_short(value)}") from None
+    problem = pose_problem(pose)
+    if problem is not None:
+        raise DataError(f"{where} {problem}: {_short(value)}; plan again with handeye plan")
+    return pose
+
+
+def _positive(value: Any, where: str, high: float) -> float:
+    if not _is_number(value) or not (math.isfinite(value) and 0 < value <= high):
+        raise DataError(f"{where} must be a number in (0, {high:g}], got {_short(value)}")
+    return float(value)
+
+
+def _station_limits(constraints: Any, p: Path) -> StationLimits:
+    """The travel, rotation and workspace limits of a plan file's ``constraints``."""
+    if not isinstance(constraints, dict):
+        raise DataError(f"{p}: no 'constraints' mapping (max_travel_mm, max_rotation_deg, workspace_m), which the "
+                        "stations are checked against: plan again with handeye plan")
+    travel_mm = _positive(constraints.get("max_travel_mm"), f"{p}: constraints.max_travel_mm",
+                          2000.0 * MAX_TCP_DISTANCE_M)
+    rotation_deg = _positive(constraints.get("max_rotation_deg"), f"{p}: constraints.max_rotation_deg", 180.0)
+    box = constraints.get("workspace_m")
+    workspace = None
+    if box is not None:
+        if not isinstance(box, list) or len(box) != 6 or not all(_is_number(v) and math.isfinite(v) for v in box) \
+                or not all(box[i] < box[i + 3] for i in range(3)):
+            raise DataError(f"{p}: constraints.workspace_m must be null or 6 numbers [x_min, y_min, z_min, x_max, "
+                            f"y_max, z_max] (metres, each min below its max), got {_short(box)}")
+        workspace = tuple(float(v) for v in box)
+    return StationLimits(travel_mm / 1000.0, math.radians(rotation_deg), workspace)  # type: ignore[arg-type]
 
 
 def load_plan(path: str | os.PathLike[str]) -> LoadedPlan:
-    """Read ``plan.yaml`` back: the setup, the start pose and the stations' TCP poses.
+    """Read ``plan.yaml`` back: the setup, the start pose, the stations' TCP poses and the plan's limits.
+
+    Bounded before it is parsed: at most :data:`MAX_PLAN_FILE_BYTES`, and at most
+    :data:`MAX_PLAN_STATIONS` stations (``tcp_pose`` keys counted in the text, then the
+    stations parsed). Every pose must be 6 numbers (not booleans or strings) within
+    :func:`handeye_cli.core.plan.pose_problem`'s physical bounds; each station is then
+    checked against the plan's own ``constraints`` (:attr:`LoadedPlan.outside_limits`).
 
     Raises
     ------
     DataError
-        Not a plan file, another format version, or a malformed pose (naming the file and key).
+        Not a plan file, another format version, too large, a malformed or impossible pose
+        or constraint, a start outside the plan's workspace (naming the file and key).
     """
     p = Path(path)
-    data = load_yaml_mapping(p, "plan", DataError)
+    text = read_text_bounded(p, "plan", DataError, MAX_PLAN_FILE_BYTES)
+    written = text.count("tcp_pose") - 1  # the start's, and one per station
+    if written > MAX_PLAN_STATIONS:
+        raise DataError(f"{p}: about {written} stations, more than the {MAX_PLAN_STATIONS} a plan may hold: "
+                        "plan fewer stations")
+    data = parse_yaml(text, str(p), DataError)
+    if not isinstance(data, dict):
+        raise DataError(f"{p}: expected a YAML mapping of keys for a plan file, got {type(data).__name__}")
     if data.get("format") != FORMAT_NAME:
         raise DataError(f"{p}: not a handeye plan file (no 'format: {FORMAT_NAME}'); write one with handeye plan")
     version = data.get("format_version")
@@ -176,19 +243,28 @@ def load_plan(path: str | os.PathLike[str]) -> LoadedPlan:
         raise DataError(f"{p}: format_version {str(version)[:20]!r} is not the version {FORMAT_VERSION} this "
                         f"handeye {__version__} reads: plan again")
     setup = data.get("setup")
-    if setup not in TRANSFORM_NAMES:
-        raise DataError(f"{p}: 'setup' must be eye-in-hand or eye-to-hand, got {str(setup)[:40]!r}")
+    if not isinstance(setup, str) or setup not in TRANSFORM_NAMES:
+        raise DataError(f"{p}: 'setup' must be eye-in-hand or eye-to-hand, got {_short(setup)}")
     start = data.get("start")
     stations = data.get("stations")
     if not isinstance(start, dict) or not isinstance(stations, list) or not stations:
         raise DataError(f"{p}: expected a 'start' mapping and a list of 'stations'")
+    if len(stations) > MAX_PLAN_STATIONS:
+        raise DataError(f"{p}: {len(stations)} stations, more than the {MAX_PLAN_STATIONS} a plan may hold: "
+                        "plan fewer stations")
     start_pose = _ur_pose(start.get("tcp_pose"), f"{p}: start.tcp_pose")
+    limits = _station_limits(data.get("constraints"), p)
     poses = []
     for k, station in enumerate(stations):
         if not isinstance(station, dict):
             raise DataError(f"{p}: stations[{k}] must be a mapping with a tcp_pose")
         poses.append(_ur_pose(station.get("tcp_pose"), f"{p}: stations[{k}].tcp_pose"))
-    return LoadedPlan(str(setup), start_pose, np.array(poses), data)
+    start_g2b = transform_from_pose_rotvec(start_pose)
+    if limits.problems(start_g2b, start_g2b[None])[0] is not None:
+        raise DataError(f"{p}: start.tcp_pose is outside the plan's constraints.workspace_m box: plan again")
+    tcp_poses = np.array(poses)
+    outside = limits.problems(start_g2b, transform_from_pose_rotvec(tcp_poses))
+    return LoadedPlan(setup, start_pose, tcp_poses, data, limits, tuple(outside))
 
 
 # -------------------------------------------------------------------------- URScript

@@ -13,6 +13,7 @@ from handeye_cli.core.coverage import board_fill
 from handeye_cli.core.geometry import (
     invert_transform,
     rotation_angle,
+    rotation_from_rotvec,
     rotvec_from_rotation,
     transform_from_rotation_translation,
 )
@@ -191,3 +192,50 @@ def test_plan_setup_refuses_bad_input():
         cp.PlanSetup("eye-in-hand", np.eye(3), ps.cam2hand, ps.target2world, ps.board, ps.camera)
     with pytest.raises(ValueError, match="0 < min < max"):
         cp.PlanConstraints(distance_m=(0.9, 0.3))
+
+
+def test_nearest_neighbour_order_takes_the_station_whose_leading_joint_moves_least():
+    start = np.zeros(6)
+    q = np.array([[0.9, 0, 0, 0, 0, 0], [0.1, 0, 0, 0, 0, 0], [0.5, 0, 0, 0, 0, 0], [0.1, 0.3, 0, 0, 0, 0],
+                  [0.0, 0.25, 0.25, 0.25, 0.25, 0.25]])
+    # from the start: 0.1 (#1); then #3 (0.3) before #4 (0.25 on five joints, 0.1 on the base: 0.25 < 0.3),
+    # because the largest joint move sets a moveJ's time, not the sum
+    assert cp.nearest_neighbour_order(start, q) == [1, 4, 3, 2, 0]
+    assert cp.nearest_neighbour_order(start, np.zeros((0, 6))) == []
+
+
+@pytest.mark.parametrize("setup", SETUPS)
+def test_a_plan_in_another_order_has_its_prediction_recomputed_for_that_order(setup, rng):
+    ps, _, _, plan = rig_plan(setup)
+    order = rng.permutation(len(plan.gripper2base))
+    again = cp.plan_in_order(plan, order)
+    np.testing.assert_array_equal(again.gripper2base, plan.gripper2base[order])
+    np.testing.assert_array_equal(again.target2cam, plan.target2cam[order])
+    expected = cp.sigma_by_stations(ps, cp.station_information(ps, plan.noise, plan.target2cam[order]))
+    np.testing.assert_allclose(again.sigma_by_stations, expected, rtol=1e-12)
+    np.testing.assert_allclose(again.score_by_stations, [cp.score_m(s, plan.lever_m) for s in expected], rtol=1e-12)
+    np.testing.assert_allclose(again.sigma, plan.sigma, rtol=1e-9)  # the same set of stations
+    # the plan's own order puts its best three first: a random order's first three predict worse
+    assert again.score_by_stations[0] > plan.score_by_stations[0]
+    np.testing.assert_allclose(again.figures.travel_m, plan.figures.travel_m[order])
+    with pytest.raises(ValueError, match="permutation"):
+        cp.plan_in_order(plan, np.zeros(len(order), dtype=int))
+
+
+def test_station_limits_name_what_a_station_breaks():
+    start = np.eye(4)
+    limits = cp.StationLimits(0.15, np.radians(35.0), (-0.5, -0.5, -0.5, 0.5, 0.5, 0.1))
+    turned = transform_from_rotation_translation(rotation_from_rotvec([np.radians(40.0), 0, 0]), [0, 0, 0])
+    far, high, edge = np.eye(4), np.eye(4), np.eye(4)
+    far[:3, 3] = [0.2, 0, 0]
+    high[:3, 3] = [0, 0, 0.12]
+    edge[:3, 3] = [0.1505, 0, 0]  # within the 1 mm tolerance
+    problems = limits.problems(start, np.array([start, far, turned, high, edge]))
+    assert problems[0] is None and problems[4] is None
+    assert problems[1] == "200 mm from the start, beyond the plan's max_travel_mm 150"
+    assert problems[2] == "turned 40.0 deg from the start, beyond the plan's max_rotation_deg 35"
+    assert problems[3] == "at (0.000, 0.000, 0.120) m, outside the plan's workspace_m box"
+    assert cp.pose_problem(np.array([0.4, 0, 0.3, 0, 3.1, 0])) is None
+    assert "more than 2 pi" in cp.pose_problem(np.array([0.4, 0, 0.3, 0, 7.0, 0]))
+    assert "1e+308 m from the base" in cp.pose_problem(np.array([1e308, 0, 0.3, 0, 3.1, 0]))
+    assert cp.pose_problem(np.array([np.nan, 0, 0.3, 0, 3.1, 0])) == "is not 6 finite numbers"

@@ -16,11 +16,30 @@ a planned capture needs and nothing else:
 - :meth:`RobotMover.recover`: after a protective stop has been cleared, the control
   script is uploaded again (``reuploadScript``).
 
+Every value is checked right before it is handed to ``ur_rtde`` (:func:`checked_pose`,
+:func:`checked_joints`, :func:`checked_rate`): finite, a TCP pose within
+:data:`handeye_cli.core.plan.MAX_TCP_DISTANCE_M` of the base with a rotation vector
+within 2 pi, joint angles within :data:`MAX_JOINT_ANGLE_RAD`, speeds and accelerations
+within the limits below. The planned capture checks the plan where it is read
+(:func:`handeye_cli.io.plan_file.load_plan`), so a value that fails here is a bug
+upstream: :class:`UnsafeCommandError` is raised and nothing is sent.
+
+Every call that waits for the controller runs through
+:class:`handeye_cli.capture.robot.BoundedCalls` with a named timeout
+(:data:`COMMAND_TIMEOUT_S`, :data:`STOP_MARGIN_S`, :data:`CLOSE_TIMEOUT_S`): ``ur_rtde``
+itself waits up to 300 s for a command, and for ever for ``stopJ`` or ``stopScript`` while
+it tries to reconnect to a controller that froze (seen in a backtrace). Once a call was
+given up on, the connection is not used again; :meth:`RobotMover.stop` says whether the
+stop was confirmed, so that the capture never claims a stop it could not send.
+
 Facts about ``ur_rtde`` 1.6.5 relied on: ``getInverseKinematics`` without a solution
 stops the control script on a real controller (a script runtime error), so
 ``getInverseKinematicsHasSolution`` is always asked first (PolyScope >= 5.10 / 3.15);
 commands return False while the arm is in a protective stop; ``moveJ`` with
-``asynchronous=True`` returns as soon as the controller has accepted it.
+``asynchronous=True`` returns as soon as the controller has accepted it; the commands,
+``stopScript`` and ``disconnect`` release the GIL while they wait (so a thread can time
+them out); the constructor does not (see :mod:`handeye_cli.capture.robot`: the
+controller is asked over a connection of our own, with a timeout, right before it).
 """
 
 from __future__ import annotations
@@ -36,8 +55,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.capture.native_stderr import NativeStderr
-from handeye_cli.capture.robot import RobotSource, RobotState
+from handeye_cli.capture.robot import BoundedCalls, RobotSource, RobotState, query_controller_version
 from handeye_cli.core.errors import MissingExtraError, RobotConnectionError
+from handeye_cli.core.plan import pose_problem
 
 Array = NDArray[np.float64]
 
@@ -59,7 +79,54 @@ MOVE_TIMEOUT_FACTOR = 3.0
 MOVE_TIMEOUT_MARGIN_S = 10.0
 #: How long the control script may take to run after it is uploaded again (ur_rtde's own wait: 5 s).
 SCRIPT_START_TIMEOUT_S = 5.0
+#: Longest wait for a command's answer (a safety check, inverse kinematics, an asynchronous
+#: moveJ being accepted, isProgramRunning), seconds: each takes a few control cycles; a
+#: controller that froze or went away is noticed by ur_rtde after 2.5 s at the earliest.
+COMMAND_TIMEOUT_S = 3.0
+#: A synchronous stopJ returns once the arm is at rest: it may take the deceleration time
+#: from the last move's speed (speed / STOP_DECELERATION_RAD_S2) plus this, seconds.
+STOP_MARGIN_S = 2.0
+#: Longest wait for stopScript and disconnect when closing, seconds.
+CLOSE_TIMEOUT_S = 3.0
+#: :attr:`RobotMover.last_stop` of a stop the controller confirmed (the arm reported still after it).
+STOP_CONFIRMED = "confirmed"
+#: Joint angles sent to the controller stay within UR's joint range, +-360 deg.
+MAX_JOINT_ANGLE_RAD = 2.0 * math.pi
 JOINT_NAMES = ("base", "shoulder", "elbow", "wrist 1", "wrist 2", "wrist 3")
+
+
+class UnsafeCommandError(RuntimeError):
+    """A value about to be sent to the controller is outside physical bounds (nothing was sent).
+
+    Not a user error: the values come from checked plans and the controller's own answers,
+    so this is a bug upstream of :class:`RobotMover` (it shows as an internal error).
+    """
+
+
+def checked_pose(pose: Array, what: str) -> list[float]:
+    """A TCP pose (6,) about to be sent, as floats; :class:`UnsafeCommandError` beyond physical bounds."""
+    values = np.asarray(pose, dtype=float).reshape(-1)
+    problem = pose_problem(values)
+    if problem is not None:
+        raise UnsafeCommandError(f"refusing to send {what}: the TCP pose {values.tolist()} {problem}")
+    return [float(v) for v in values]
+
+
+def checked_joints(joints_rad: Array, what: str) -> list[float]:
+    """Joint angles (6,) about to be sent, as floats; :class:`UnsafeCommandError` unless finite and within +-360 deg."""
+    values = np.asarray(joints_rad, dtype=float).reshape(-1)
+    if values.shape != (6,) or not np.all(np.isfinite(values)) or np.any(np.abs(values) > MAX_JOINT_ANGLE_RAD):
+        raise UnsafeCommandError(f"refusing to send {what}: joint angles {values.tolist()} rad are not 6 finite "
+                                 f"numbers within +-{MAX_JOINT_ANGLE_RAD:g}")
+    return [float(v) for v in values]
+
+
+def checked_rate(value: float, high: float, what: str) -> float:
+    """A speed, acceleration or deceleration about to be sent; :class:`UnsafeCommandError` unless in (0, high]."""
+    v = float(value)
+    if not (math.isfinite(v) and 0.0 < v <= high):
+        raise UnsafeCommandError(f"refusing to send {what}: {v!r} is not a number in (0, {high:g}]")
+    return v
 
 
 def import_rtde_control() -> ModuleType:
@@ -67,9 +134,9 @@ def import_rtde_control() -> ModuleType:
     try:
         import rtde_control
     except ImportError as err:
-        raise MissingExtraError(
-            "moving the arm needs ur_rtde (the 'ur' extra): pip install 'handeye-cli[ur]'"
-        ) from err
+        absent = isinstance(err, ModuleNotFoundError) and err.name == "rtde_control"
+        raise MissingExtraError("ur", "moving the arm", "the ur_rtde robot client",
+                                None if absent else str(err)) from err
     return rtde_control
 
 
@@ -152,12 +219,21 @@ class RobotMover:
     ----------
     host : controller address.
     native : where ``ur_rtde``'s own messages are collected, for error messages.
+
+    Attributes
+    ----------
+    last_stop : what became of the last stop (:meth:`stop`) since the last move began:
+        None (none was sent), :data:`STOP_CONFIRMED`, or why it was not confirmed (the arm
+        may still move: check it on the pendant).
     """
 
     def __init__(self, host: str, native: NativeStderr | None = None) -> None:
         self.host = host
         self._native = native
         self._control: Any = None
+        self._calls = BoundedCalls(host)
+        self._speed_rad_s = math.radians(MAX_JOINT_SPEED_DEG_S)  # of the last move: bounds a stop's wait
+        self.last_stop: str | None = None
 
     def _reason(self, since: int) -> str | None:
         if self._native is None:
@@ -172,9 +248,11 @@ class RobotMover:
         MissingExtraError
             ``ur_rtde`` is not installed.
         RobotConnectionError
-            No dashboard server, not in remote control, the script does not start.
+            No dashboard server, not in remote control, the script does not start, the
+            controller does not answer RTDE within :data:`handeye_cli.capture.robot.CONNECT_TIMEOUT_S`.
         """
         rtde_control = import_rtde_control()
+        query_controller_version(self.host)  # the constructor would wait for ever for a controller that hangs
         mark = self._native.offset() if self._native else 0
         try:
             control = rtde_control.RTDEControlInterface(self.host)
@@ -190,11 +268,13 @@ class RobotMover:
                 f"cannot take control of the robot at {self.host} ({reason}): check that the dashboard server "
                 "(port 29999) and the script port (30003) are reachable and the arm is powered on and released"
             ) from err
-        if not control.isConnected() or not control.isProgramRunning():
+        self._control = control
+        running = self._calls("isProgramRunning",
+                              lambda: control.isConnected() and control.isProgramRunning(), COMMAND_TIMEOUT_S)
+        if not running:
             raise RobotConnectionError(
                 f"the robot at {self.host} did not start ur_rtde's control script: check the pendant for an error"
             )
-        self._control = control
 
     def _require(self) -> Any:
         if self._control is None:
@@ -202,23 +282,40 @@ class RobotMover:
         return self._control
 
     def check_station(self, tcp_pose: Array, qnear: Array, max_joint_move_deg: float) -> StationCheck:
-        """The controller's checks of one station (nothing moves); see the module docstring."""
+        """The controller's checks of one station (nothing moves); see the module docstring.
+
+        Raises
+        ------
+        RobotConnectionError
+            The controller did not answer within :data:`COMMAND_TIMEOUT_S`, or failed.
+        UnsafeCommandError
+            The pose or ``qnear`` is beyond physical bounds (nothing is sent).
+        """
         control = self._require()
-        pose = [float(v) for v in tcp_pose]
-        near = [float(v) for v in qnear]
-        if not control.isPoseWithinSafetyLimits(pose):
-            return StationCheck(np.asarray(tcp_pose, float), None, None,
-                                "outside the robot's safety limits (the controller's isPoseWithinSafetyLimits)",
-                                "outside the safety limits")
-        if not control.getInverseKinematicsHasSolution(pose, near):
-            return StationCheck(np.asarray(tcp_pose, float), None, None, "out of reach: no inverse kinematics solution",
-                                "out of reach")
-        joints = np.asarray(control.getInverseKinematics(pose, near), dtype=float)
-        if joints.shape != (6,) or not np.all(np.isfinite(joints)):
-            return StationCheck(np.asarray(tcp_pose, float), None, None, "the controller returned no joint solution",
-                                "out of reach")
-        move = joints - np.asarray(qnear, dtype=float)
-        check = StationCheck(np.asarray(tcp_pose, float), joints, move, None)
+        pose = checked_pose(tcp_pose, "a TCP pose to check")
+        near = checked_joints(qnear, "the joint angles to solve the inverse kinematics near")
+        station = np.asarray(pose, dtype=float)
+        try:
+            if not self._calls("isPoseWithinSafetyLimits", lambda: control.isPoseWithinSafetyLimits(pose),
+                               COMMAND_TIMEOUT_S):
+                return StationCheck(station, None, None,
+                                    "outside the robot's safety limits (the controller's isPoseWithinSafetyLimits)",
+                                    "outside the safety limits")
+            if not self._calls("getInverseKinematicsHasSolution",
+                               lambda: control.getInverseKinematicsHasSolution(pose, near), COMMAND_TIMEOUT_S):
+                return StationCheck(station, None, None, "out of reach: no inverse kinematics solution",
+                                    "out of reach")
+            solution = self._calls("getInverseKinematics", lambda: control.getInverseKinematics(pose, near),
+                                   COMMAND_TIMEOUT_S)
+        except RuntimeError as err:  # "... function did not succeed!": the connection went during the call
+            raise RobotConnectionError(f"the controller at {self.host} did not answer a check "
+                                       f"({' '.join(str(err).split())})") from err
+        joints = np.asarray(solution, dtype=float)
+        if joints.shape != (6,) or not np.all(np.isfinite(joints)) or np.any(np.abs(joints) > MAX_JOINT_ANGLE_RAD):
+            return StationCheck(station, None, None, "the controller returned no joint solution within the joint "
+                                "range", "out of reach")
+        move = joints - np.asarray(near, dtype=float)
+        check = StationCheck(station, joints, move, None)
         degrees, joint = check.largest_move
         if degrees > max_joint_move_deg:
             return StationCheck(
@@ -236,23 +333,37 @@ class RobotMover:
         ``watch`` is told every robot state read while the arm moves (for the live view).
 
         Ctrl-C (KeyboardInterrupt) and SIGTERM (any BaseException) stop the arm with ``stopJ``
-        and are raised again.
+        and are raised again (:attr:`last_stop` says whether the stop was confirmed).
 
         Raises
         ------
         RobotConnectionError
-            The controller refused the move for no reason it reports, or the connection was lost.
+            The controller refused the move for no reason it reports, did not answer, or the
+            connection was lost.
+        UnsafeCommandError
+            A joint angle, the speed or the acceleration is beyond bounds (nothing is sent).
         """
         control = self._require()
-        target = [float(v) for v in joints_rad]
+        target = checked_joints(joints_rad, "moveJ")
+        speed = checked_rate(speed_rad_s, math.radians(MAX_JOINT_SPEED_DEG_S), "moveJ's joint speed (rad/s)")
+        acceleration = checked_rate(acceleration_rad_s2, math.radians(MAX_JOINT_ACCELERATION_DEG_S2),
+                                    "moveJ's joint acceleration (rad/s^2)")
         state = robot.read()
         blocker = state.blocker()
         if blocker is not None:
             return MoveOutcome(False, blocker, state)
-        if not control.moveJ(target, speed_rad_s, acceleration_rad_s2, True):
+        self._speed_rad_s = speed
+        self.last_stop = None
+        try:
+            accepted = self._calls("moveJ", lambda: control.moveJ(target, speed, acceleration, True),
+                                   COMMAND_TIMEOUT_S)
+        except BaseException:
+            self.stop(robot)
+            raise
+        if not accepted:
             state = robot.read()
             return MoveOutcome(False, state.blocker() or "the controller did not accept the move", state)
-        timeout_s = (move_time_s(joint_move_rad, speed_rad_s, acceleration_rad_s2) * MOVE_TIMEOUT_FACTOR
+        timeout_s = (move_time_s(joint_move_rad, speed, acceleration) * MOVE_TIMEOUT_FACTOR
                      + MOVE_TIMEOUT_MARGIN_S)
         deadline = time.monotonic() + timeout_s
         try:
@@ -266,49 +377,86 @@ class RobotMover:
                 if (np.max(np.abs(state.joints_rad - np.asarray(target))) <= ARRIVED_RAD) and not state.moving:
                     return MoveOutcome(True, None, state)
                 if time.monotonic() > deadline:
-                    self.stop()
+                    self.stop(robot)
                     return MoveOutcome(False, f"the arm did not arrive within {timeout_s:.0f} s "
                                               "(speed slider turned down, or the program paused?)", state)
                 time.sleep(0.004)
         except BaseException:
-            self.stop()
+            self.stop(robot)
             raise
 
-    def stop(self) -> None:
-        """Stop the arm (``stopJ``); never raises (it runs while other errors are handled)."""
+    def stop(self, robot: RobotSource | None = None) -> bool:
+        """Stop the arm (``stopJ``), waiting for it at most the deceleration time plus :data:`STOP_MARGIN_S`.
+
+        ``stopJ`` returns nothing, also when it could not be sent (a controller that went
+        away), so the stop counts as confirmed only when ``robot`` then reports the arm
+        still, in a fresh data package, within :data:`STOP_MARGIN_S` (without ``robot``:
+        when ``stopJ`` returned in time).
+
+        Returns True when confirmed; else False, with the reason in :attr:`last_stop`.
+        Raises no connection error (it runs while other errors are handled); Ctrl-C and
+        SIGTERM (``Terminated``) still interrupt it (the stop then stays unconfirmed).
+        """
         control = self._control
         if control is None:
-            return
+            return True
+        self.last_stop = "interrupted before the controller confirmed it"
+        deceleration = checked_rate(STOP_DECELERATION_RAD_S2, math.radians(MAX_JOINT_ACCELERATION_DEG_S2),
+                                    "stopJ's deceleration (rad/s^2)")
+        timeout_s = self._speed_rad_s / deceleration + STOP_MARGIN_S
         try:
-            control.stopJ(STOP_DECELERATION_RAD_S2, False)
-        except Exception:  # noqa: BLE001 - stopping must not mask the error that made us stop
-            pass
+            self._calls("stopJ", lambda: control.stopJ(deceleration, False), round(timeout_s, 1))
+            if robot is not None:
+                deadline = time.monotonic() + STOP_MARGIN_S
+                returned = robot.read().controller_time  # then a package the controller sent after it
+                while True:
+                    state = robot.read()
+                    if state.controller_time > returned and not state.moving:
+                        break
+                    if time.monotonic() > deadline:
+                        raise RobotConnectionError(f"the controller at {self.host} did not report the arm still "
+                                                   f"within {STOP_MARGIN_S:g} s of the stop")
+                    time.sleep(0.004)
+        except (RobotConnectionError, RuntimeError) as err:  # not masking the error that made us stop
+            self.last_stop = " ".join(str(err).split()) or type(err).__name__
+            return False
+        self.last_stop = STOP_CONFIRMED
+        return True
 
     def recover(self) -> bool:
         """After a protective stop is cleared: upload the control script again; True when it runs."""
         control = self._require()
         try:
-            if control.isProgramRunning():
+            if self._calls("isProgramRunning", control.isProgramRunning, COMMAND_TIMEOUT_S):
                 return True
-            if not control.reuploadScript():  # returns once the script is sent, before it runs
+            # reuploadScript returns once the script is sent, before it runs
+            if not self._calls("reuploadScript", control.reuploadScript, SCRIPT_START_TIMEOUT_S + COMMAND_TIMEOUT_S):
                 return False
             deadline = time.monotonic() + SCRIPT_START_TIMEOUT_S
-            while not control.isProgramRunning():
+            while not self._calls("isProgramRunning", control.isProgramRunning, COMMAND_TIMEOUT_S):
                 if time.monotonic() > deadline:
                     return False
                 time.sleep(0.01)
             return True
-        except RuntimeError:
+        except RuntimeError:  # ur_rtde's; a controller that stopped answering raises RobotConnectionError
             return False
 
     def close(self) -> None:
-        """Stop the control script and disconnect (the arm holds where it is)."""
+        """Stop the control script and disconnect (the arm holds where it is), within :data:`CLOSE_TIMEOUT_S`.
+
+        After a call was given up on (the controller stopped answering), nothing is asked:
+        the abandoned call's thread keeps the connection.
+        """
         control, self._control = self._control, None
-        if control is None:
+        if control is None or self._calls.abandoned is not None:
             return
-        try:
+
+        def shut() -> None:
             control.stopScript()
             control.disconnect()
+
+        try:
+            self._calls("stopScript", shut, CLOSE_TIMEOUT_S)
         except Exception:  # noqa: BLE001 - closing after a lost connection
             pass
 

@@ -12,7 +12,21 @@ naming it; a controller that refuses to start streaming makes the constructor re
 after ~2.5 s with ``isConnected()`` False; a lost connection is noticed within ~0.05 s
 (closed or reset) or ~2.5 s (silent); ``disconnect()`` sleeps 0.5 s and the destructor
 calls it again, so the receiver is released by dropping its only reference (one 0.5 s
-wait). ``ur_rtde`` prints its own messages on file descriptor 2;
+wait, also when the controller froze: measured against the emulator stopped with
+SIGSTOP). The getters read what the receiving thread stored and never wait for the
+controller; a stream that stops is noticed by :meth:`RobotSource.read` after
+:data:`STALL_S`.
+
+Bounded waits. The constructors of ``RTDEReceiveInterface`` and ``RTDEControlInterface``
+hold the GIL while they wait, and wait for ever for a controller that accepts the
+connection but does not answer (measured: a thread cannot time them out, nor can a
+signal handler run). So right before each, :func:`query_controller_version` asks the
+controller over a connection of our own, with a :data:`CONNECT_TIMEOUT_S` timeout, and a
+controller that does not answer is refused there. Every other call that waits for the
+controller (the control interface's commands, ``stopScript``, ``disconnect``) releases the
+GIL and runs through :class:`BoundedCalls`: in a thread of its own, waited for at most a
+named timeout, after which the controller counts as gone and the object is never called
+again. ``ur_rtde`` prints its own messages on file descriptor 2;
 :class:`handeye_cli.capture.native_stderr.NativeStderr` keeps them off the terminal and
 hands the last one to our error messages.
 
@@ -27,10 +41,12 @@ import math
 import re
 import socket
 import struct
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import ModuleType
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -144,6 +160,78 @@ class RobotState:
         return None
 
 
+def describe_state(state: RobotState | None) -> str:
+    """One phrase of what a state says of the arm: moving or still, TCP position, joints; for messages."""
+    if state is None:
+        return "no state of the arm was read"
+    x, y, z = (float(v) * 1000.0 for v in state.tcp_pose[:3])
+    motion = f"moving at {state.linear_speed * 1000:.0f} mm/s" if state.moving else "still"
+    joints = ", ".join(f"{math.degrees(float(v)):.1f}" for v in state.joints_rad)
+    blocker = state.blocker()
+    stop = f" ({blocker.split(':')[0]})" if blocker else ""
+    return (f"{motion}{stop}, TCP at ({x:.1f}, {y:.1f}, {z:.1f}) mm, joints ({joints}) deg, controller time "
+            f"{state.controller_time:.3f} s")
+
+
+T = TypeVar("T")
+
+
+class BoundedCalls:
+    """Calls into one ``ur_rtde`` object, each in a daemon thread, waited for at most a timeout.
+
+    A call that does not return in time is abandoned: it goes on in its thread, which
+    keeps the object (its destructor never runs in the caller's thread), and every later
+    call raises at once, because ``ur_rtde``'s objects must not be used from two threads
+    at a time. A call interrupted in the caller (Ctrl-C, SIGTERM) is waited for by the
+    next one, within the next one's timeout.
+
+    Parameters
+    ----------
+    host : the controller, for messages.
+    """
+
+    def __init__(self, host: str) -> None:
+        self.host = host
+        self.abandoned: str | None = None  # the call given up on, if any
+        self._running: threading.Event | None = None
+
+    def __call__(self, what: str, call: Callable[[], T], timeout_s: float) -> T:
+        """``call()``, or RobotConnectionError when it takes longer than ``timeout_s`` seconds.
+
+        ``what`` names the call in messages ("stopJ"). Exceptions of the call are raised here.
+        """
+        if self.abandoned is not None:
+            raise RobotConnectionError(
+                f"the controller at {self.host} stopped answering ({self.abandoned} did not return): not asked "
+                f"for {what}"
+            )
+        running = self._running
+        if running is not None and not running.wait(timeout_s):  # an interrupted call still runs
+            self.abandoned = "an interrupted call"
+            raise RobotConnectionError(f"the controller at {self.host} did not answer within {timeout_s:g} s")
+        outcome: dict[str, Any] = {}
+        done = threading.Event()
+
+        def run() -> None:
+            try:
+                outcome["value"] = call()
+            except BaseException as err:  # noqa: BLE001 - handed to the caller
+                outcome["error"] = err
+            finally:
+                done.set()
+
+        self._running = done
+        threading.Thread(target=run, name=f"ur_rtde {what}", daemon=True).start()
+        if not done.wait(timeout_s):
+            self.abandoned = what
+            raise RobotConnectionError(
+                f"the controller at {self.host} did not answer {what} within {timeout_s:g} s"
+            )
+        if "error" in outcome:
+            raise outcome["error"]
+        return outcome["value"]
+
+
 def query_controller_version(host: str, timeout_s: float = CONNECT_TIMEOUT_S, port: int = RTDE_PORT) -> str | None:
     """Ask a UR controller for its version over a short RTDE connection of our own.
 
@@ -157,7 +245,10 @@ def query_controller_version(host: str, timeout_s: float = CONNECT_TIMEOUT_S, po
     Raises
     ------
     RobotConnectionError
-        The host cannot be resolved or reached, or does not answer within ``timeout_s``.
+        The host cannot be resolved or reached, or does not answer within ``timeout_s``
+        (to connect, or to each request: a controller that accepts the connection and
+        then hangs is refused here, before ``ur_rtde``'s constructors would wait for it
+        for ever).
     """
     try:
         connection = socket.create_connection((host, port), timeout=timeout_s)
@@ -188,6 +279,11 @@ def query_controller_version(host: str, timeout_s: float = CONNECT_TIMEOUT_S, po
                 return None
             connection.sendall(struct.pack(">HB", 3, 118))  # 'v': get URControl version
             reply = _read_rtde_package(connection, 118)
+        except TimeoutError as err:
+            raise RobotConnectionError(
+                f"the robot controller at {host}:{port} accepted the connection but did not answer within "
+                f"{timeout_s:g} s: check that the controller is running and not frozen"
+            ) from err
         except (OSError, struct.error):
             return None
     if reply is None or len(reply) < 16:
@@ -253,6 +349,8 @@ class RobotSource:
         self._receiver: Any = None
         self._last_timestamp: float | None = None
         self._last_change = 0.0
+        #: the last state :meth:`read` returned (what is known of the arm when the connection is lost)
+        self.last_state: RobotState | None = None
 
     def _native_reason(self, since: int = 0) -> str | None:
         """The last message ``ur_rtde`` printed after offset ``since``."""
@@ -342,10 +440,12 @@ class RobotSource:
             raise RobotConnectionError(
                 f"lost the connection to the robot at {self.host} (no data for {now - self._last_change:.1f} s)"
             )
-        return RobotState(
+        state = RobotState(
             float(stamp), now, np.asarray(pose, dtype=float), np.asarray(speed, dtype=float),
             int(robot_mode), int(safety_mode), int(bits), np.asarray(joints, dtype=float),
         )
+        self.last_state = state
+        return state
 
     def close(self) -> None:
         """Release the receiver (its destructor disconnects, which takes 0.5 s)."""

@@ -1,7 +1,12 @@
 """``handeye capture --plan plan.yaml``: the arm moved through a plan's stations, a sample at each.
 
-By default a **dry run**: nothing moves. The controller checks every station of the
-plan (:meth:`handeye_cli.capture.mover.RobotMover.check_station`: its safety limits, its
+By default a **dry run**: nothing moves. The plan was checked where it was read
+(:func:`handeye_cli.io.plan_file.load_plan`: physical bounds, and each station against
+the plan's own travel, rotation and workspace limits: a station beyond them is refused
+and never sent); the arm's TCP pose is compared with the plan's start; the controller
+checks every other station in the order the arm will move through them
+(:func:`check_chain`, the same chain ``handeye plan --check-on-robot`` checks:
+:meth:`handeye_cli.capture.mover.RobotMover.check_station`: its safety limits, its
 inverse kinematics from the previous station's joint angles, the joint moves between
 stations) and the moves are printed. With ``execute`` the arm moves through the
 stations that passed, with conservative speed and acceleration, waits at each until it
@@ -11,18 +16,21 @@ angles and the station's number) exactly as ``handeye capture --auto`` does
 is reported and passed.
 
 Safety: nothing moves without ``execute``; a plan with refused stations does not start
-unless ``skip_refused``; the caller asks before the first move (``confirm``); Ctrl-C or
-SIGTERM stop the arm (``stopJ``) and keep every sample; a protective stop pauses the
-capture with its reason until it is cleared on the pendant, then ur_rtde's control
-script is uploaded again and the station tried again. ``resume`` skips the stations the
-session already holds.
+unless ``skip_refused``; an arm that is not at the plan's start (:data:`START_TOLERANCE_MM`,
+:data:`START_TOLERANCE_DEG`; on resume: within the plan's own limits) is refused unless the
+caller asks and is told yes; the caller asks before the first move (``confirm``); Ctrl-C
+or SIGTERM stop the arm (``stopJ``) and keep every sample; every call to the controller
+has a bounded wait, and a stop the controller does not confirm is reported as such, with
+the arm's last known state; a protective stop pauses the capture with its reason until it
+is cleared on the pendant, then ur_rtde's control script is uploaded again and the
+station tried again. ``resume`` skips the stations the session already holds.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -44,6 +52,7 @@ from handeye_cli.capture.mover import (
     DEFAULT_MAX_JOINT_MOVE_DEG,
     MAX_JOINT_ACCELERATION_DEG_S2,
     MAX_JOINT_SPEED_DEG_S,
+    STOP_CONFIRMED,
     RobotMover,
     StationCheck,
     check_controller_version,
@@ -51,14 +60,15 @@ from handeye_cli.capture.mover import (
     move_time_s,
 )
 from handeye_cli.capture.native_stderr import NativeStderr
-from handeye_cli.capture.robot import RobotSource, RobotState, import_rtde_receive
+from handeye_cli.capture.robot import RobotSource, RobotState, describe_state, import_rtde_receive
 from handeye_cli.capture.view import LiveView
 from handeye_cli.core.errors import DataError, RobotConnectionError, SessionError, UsageError
-from handeye_cli.core.geometry import pose_rotvec_from_transform
+from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
+from handeye_cli.core.plan import nearest_neighbour_order
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import LoadedPlan, load_plan
 from handeye_cli.io.session import SessionWriter
-from handeye_cli.pipeline.plan import PlanOutcome, PlanRequest, plan_capture
+from handeye_cli.pipeline.plan import PlanOutcome, PlanRequest, StationChain, plan_capture
 
 Array = NDArray[np.float64]
 
@@ -66,6 +76,14 @@ Array = NDArray[np.float64]
 MAX_TRIES = 3
 #: How long to wait for the still arm to settle at a station before passing it, seconds.
 SETTLE_TIMEOUT_S = 30.0
+#: The arm's TCP must be this near the plan's start pose before the arm moves through a
+#: plan (a plan made for another start, cell or setup would send it elsewhere): in a
+#: terminal the capture asks, without one it refuses. On resume the arm stands where the
+#: last run left it: there it must be within the plan's own travel and rotation limits.
+START_TOLERANCE_MM = 5.0
+START_TOLERANCE_DEG = 2.0
+#: ``StationCheck.refused_as`` of a station beyond the plan's own limits (never sent to the controller).
+OUTSIDE_PLAN_LIMITS = "outside the plan's limits"
 
 
 @dataclass(frozen=True)
@@ -160,17 +178,77 @@ def _plan_board_file(plan: LoadedPlan, plan_file: Path) -> Path | None:
     return None
 
 
-def check_stations(mover: RobotMover, plan: LoadedPlan, start_joints_rad: Array,
-                   max_joint_move_deg: float) -> list[StationCheck]:
-    """The controller's checks of every station, chained from the start joints (nothing moves)."""
+def check_chain(mover: RobotMover, tcp_poses: Array, start_joints_rad: Array, max_joint_move_deg: float,
+                outside_limits: Sequence[str | None] | None = None) -> list[StationCheck]:
+    """The controller's checks of stations in the order the arm moves through them (nothing moves).
+
+    Each station is checked from the joint angles of the last one that passed (the start
+    joints for the first): the chain both ``handeye plan --check-on-robot`` and ``handeye
+    capture --plan`` check, so that a plan that passed is a plan the capture accepts.
+
+    Parameters
+    ----------
+    tcp_poses : (N, 6) the stations' TCP poses (gripper2base), in the order of the moves.
+    start_joints_rad : (6,) the arm's joint angles now.
+    outside_limits : (N,) per station, why it is beyond the plan's own limits, or None:
+        such a station is refused without asking the controller (it is never sent).
+    """
     checks = []
     previous = np.asarray(start_joints_rad, dtype=float)
-    for pose in plan.tcp_poses:
+    poses = np.asarray(tcp_poses, dtype=float).reshape(-1, 6)
+    for k, pose in enumerate(poses):
+        beyond = outside_limits[k] if outside_limits is not None else None
+        if beyond is not None:
+            checks.append(StationCheck(pose, None, None, beyond, OUTSIDE_PLAN_LIMITS))
+            continue
         check = mover.check_station(pose, previous, max_joint_move_deg)
         checks.append(check)
         if check.joints_rad is not None and check.refused is None:
             previous = check.joints_rad
     return checks
+
+
+def order_stations(mover: RobotMover, tcp_poses: Array, start_joints_rad: Array) -> list[int]:
+    """A capture order for the arm: greedy nearest neighbour in joint space from the start joints.
+
+    Each station's joint angles are the controller's inverse kinematics near the start
+    joints (the arm's present configuration); stations without a solution go last (the
+    chain check refuses them). See :func:`handeye_cli.core.plan.nearest_neighbour_order`.
+
+    Returns
+    -------
+    list of N indices into ``tcp_poses``.
+    """
+    poses = np.asarray(tcp_poses, dtype=float).reshape(-1, 6)
+    joints = [mover.check_station(pose, start_joints_rad, math.inf).joints_rad for pose in poses]
+    reachable = [k for k, q in enumerate(joints) if q is not None]
+    near = nearest_neighbour_order(start_joints_rad, np.array([joints[k] for k in reachable]).reshape(-1, 6))
+    return [reachable[i] for i in near] + [k for k, q in enumerate(joints) if q is None]
+
+
+def start_offset(plan: LoadedPlan, tcp_pose: Array) -> tuple[float, float]:
+    """(mm, deg) from the plan's start pose to a TCP pose (6,): translation distance and rotation angle."""
+    distance_m, angle_rad = transform_difference(transform_from_pose_rotvec(plan.start_tcp_pose),
+                                                 transform_from_pose_rotvec(tcp_pose))
+    return distance_m * 1000.0, math.degrees(angle_rad)
+
+
+def away_from_start(plan: LoadedPlan, tcp_pose: Array, resume: bool) -> str | None:
+    """Why the arm's TCP pose (6,) is too far from the plan's start to move through it, or None.
+
+    Not resumed: more than :data:`START_TOLERANCE_MM` or :data:`START_TOLERANCE_DEG`
+    from the start pose. Resumed: beyond the plan's own travel and rotation limits.
+    """
+    mm, deg = start_offset(plan, tcp_pose)
+    if resume:
+        problem = plan.limits.problems(transform_from_pose_rotvec(plan.start_tcp_pose),
+                                       transform_from_pose_rotvec(tcp_pose)[None])[0]
+        return None if problem is None else f"the arm's TCP is {problem} of the plan's stations"
+    if mm <= START_TOLERANCE_MM and deg <= START_TOLERANCE_DEG:
+        return None
+    return (f"the arm's TCP is {mm:.1f} mm and {deg:.2f} deg from the plan's start pose (more than "
+            f"{START_TOLERANCE_MM:g} mm or {START_TOLERANCE_DEG:g} deg): the plan was made from another pose, or for "
+            "another cell or setup")
 
 
 def dry_run_lines(checks: list[StationCheck], speed_rad_s: float, acceleration_rad_s2: float) -> list[str]:
@@ -236,23 +314,40 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
             start = robot.read()
             if not np.all(np.isfinite(start.joints_rad)):
                 raise RobotConnectionError(f"the controller at {settings.robot_host} reports no joint angles")
-            checks = check_stations(mover, plan, start.joints_rad, settings.max_joint_move_deg)
+            checks = check_chain(mover, plan.tcp_poses, start.joints_rad, settings.max_joint_move_deg,
+                                 plan.outside_limits)
             mode = "checking on the controller" if settings.execute else "dry run (nothing moves)"
             echo(f"handeye capture {__version__}: {settings.plan_file}, {len(checks)} stations, {plan.setup}; "
                  f"{mode} on {settings.robot_host}; joints at {settings.joint_speed_deg_s:g} deg/s, "
                  f"{settings.joint_acceleration_deg_s2:g} deg/s^2")
+            offset_mm, offset_deg = start_offset(plan, start.tcp_pose)
+            echo(f"the arm's TCP is {offset_mm:.1f} mm and {offset_deg:.2f} deg from the plan's start pose "
+                 f"(allowed: {START_TOLERANCE_MM:g} mm, {START_TOLERANCE_DEG:g} deg)")
+            away = away_from_start(plan, start.tcp_pose, settings.resume)
             for line in dry_run_lines(checks, speed, acceleration):
                 echo(line)
             if not settings.execute:
+                if away is not None:
+                    echo(f"warning: {away}; --execute would ask before moving, and refuse with --yes")
                 echo("dry run: nothing moved; add --execute to move the arm through the stations and capture")
                 return PlannedCaptureReport(checks, "dry run")
             refused = [k for k, c in enumerate(checks, start=1) if c.refused is not None]
             if refused and not settings.skip_refused:
+                beyond = sum(1 for c in checks if c.refused_as == OUTSIDE_PLAN_LIMITS)
+                by_whom = "by the controller" if not beyond else (
+                    "beyond the plan's own limits" if beyond == len(refused) else
+                    f"({beyond} beyond the plan's own limits, {len(refused) - beyond} by the controller)")
                 raise DataError(
-                    f"{len(refused)} of {len(checks)} stations refused by the controller (station "
+                    f"{len(refused)} of {len(checks)} stations refused {by_whom} (station "
                     f"{', '.join(map(str, refused))}): nothing moved; plan again within the limits "
                     "(--workspace-m, --max-travel-mm) or pass --skip-refused"
                 )
+            if away is not None:
+                if confirm is None:
+                    raise DataError(f"{away}: nothing moved; move the arm to the plan's start pose (start.tcp_pose) "
+                                    "or plan again from where it is")
+                if not confirm(f"{away}; move the arm through the plan from where it is anyway?"):
+                    return PlannedCaptureReport(checks, "declined")
             assert settings.camera_source is not None and settings.out_dir is not None  # check_settings
             out_dir = settings.out_dir
             if settings.resume:
@@ -327,9 +422,18 @@ def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[St
             _visit(k, len(checks), checks[k - 1], capturer, robot, mover, echo, speed, acceleration, report)
     except (KeyboardInterrupt, Terminated):
         report.stopped = "interrupted"
-        echo("interrupted: the arm was stopped (stopJ); every sample is kept")
+        if mover.last_stop == STOP_CONFIRMED:
+            echo("interrupted: the arm was stopped (stopJ); every sample is kept")
+        elif mover.last_stop is None:
+            echo("interrupted between moves (the arm had arrived at its station); every sample is kept")
+        else:
+            report.error = (f"interrupted, and the stop (stopJ) was not confirmed ({mover.last_stop}): check the "
+                            f"arm on the pendant; its last known state: {describe_state(robot.last_state)}")
     except RobotConnectionError as err:
-        report.stopped, report.error = "robot connection lost", str(err)
+        stop = "" if mover.last_stop in (None, STOP_CONFIRMED) else (
+            f"; the stop (stopJ) was not confirmed ({mover.last_stop}): check the arm on the pendant")
+        report.stopped = "robot connection lost"
+        report.error = f"{err}{stop}; the arm's last known state: {describe_state(robot.last_state)}"
     except CameraError as err:
         report.stopped, report.error = "camera lost", str(err)
     except OSError as err:
@@ -407,18 +511,22 @@ def _wait_until_cleared(robot: RobotSource, mover: RobotMover, echo: Callable[[s
 
 def plan_on_robot(request: PlanRequest, host: str, max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
                   ) -> PlanOutcome:
-    """``handeye plan --robot HOST --check-on-robot``: plan from the arm's pose, every chosen station checked by it.
+    """``handeye plan --robot HOST --check-on-robot``: plan from the arm's pose, the chosen stations checked by it.
 
-    The start pose is the TCP pose the controller reports; each station the plan chooses
-    is checked on the controller (:meth:`RobotMover.check_station` from the arm's present
-    joints: safety limits, inverse kinematics, no joint turning more than
-    ``max_joint_move_deg``), and refused stations are replaced by the next best
-    (:func:`handeye_cli.pipeline.plan.plan_capture` with a ``station_check``). Nothing moves.
+    The start pose is the TCP pose the controller reports. The stations the plan chooses
+    are put in an order for the arm (:func:`order_stations`: nearest neighbour in joint
+    space from the arm's present joints) and checked on the controller as the chain
+    ``handeye capture --plan`` will check and move through (:func:`check_chain`: safety
+    limits, inverse kinematics from the station before, no joint turning more than
+    ``max_joint_move_deg``); the plan takes that order, and refused stations are replaced
+    by the next best until the chain passes (:func:`handeye_cli.pipeline.plan.plan_capture`
+    with a ``station_chain``). Nothing moves.
 
     Raises
     ------
     MissingExtraError, RobotConnectionError
-        ur_rtde missing; the robot unreachable, not in remote control, moving or stopped.
+        ur_rtde missing; the robot unreachable, not in remote control, moving, stopped, or
+        not answering (every call has a bounded wait).
     UsageError, DataError
         As :func:`handeye_cli.pipeline.plan.plan_capture`.
     """
@@ -438,12 +546,13 @@ def plan_on_robot(request: PlanRequest, host: str, max_joint_move_deg: float = D
             mover.open()
             start_joints = state.joints_rad.copy()
 
-            def check(gripper2base: Array) -> str | None:
-                verdict = mover.check_station(pose_rotvec_from_transform(gripper2base), start_joints,
-                                              max_joint_move_deg)
-                return verdict.refused_as
+            def chain(gripper2base: Array) -> StationChain:
+                poses = pose_rotvec_from_transform(gripper2base)
+                order = order_stations(mover, poses, start_joints)
+                checks = check_chain(mover, poses[order], start_joints, max_joint_move_deg)
+                return StationChain(order, [c.refused_as for c in checks])
 
-            outcome = plan_capture(replace(request, start_tcp_pose=state.tcp_pose.copy(), station_check=check))
+            outcome = plan_capture(replace(request, start_tcp_pose=state.tcp_pose.copy(), station_chain=chain))
             outcome.notes.insert(0, f"start pose read from {host}: " + ",".join(f"{v:.6f}" for v in state.tcp_pose))
             return outcome
         finally:

@@ -85,9 +85,11 @@ class PlanRequest:
     out : where to write plan.yaml.
     urscript : where to write the URScript program, or None; ``move``, ``dwell_s`` its moves.
     preview_dir : where to render each station's view (``<k>.png``), or None.
-    station_check : the robot's own check of a station, ``gripper2base`` (4, 4) -> why it is
-        refused, or None when it may be used (``handeye plan --check-on-robot``: the controller's
-        safety limits, inverse kinematics and joint moves); refused stations are replaced.
+    station_chain : the robot's own check of the chosen stations as it would move through
+        them, ``gripper2base`` (N, 4, 4) -> :class:`StationChain` (``handeye plan
+        --check-on-robot``: the order of the moves, then the controller's safety limits,
+        inverse kinematics and joint moves of each from the one before, as ``handeye capture
+        --plan`` checks them); the plan takes that order, and refused stations are replaced.
     """
 
     setup: str
@@ -112,7 +114,22 @@ class PlanRequest:
     move: str = "movel"
     dwell_s: float = DEFAULT_DWELL_S
     preview_dir: Path | None = None
-    station_check: Callable[[Array], str | None] | None = None
+    station_chain: Callable[[Array], StationChain] | None = None
+
+
+@dataclass(frozen=True)
+class StationChain:
+    """A robot's verdict on a plan's stations as it would move through them.
+
+    Attributes
+    ----------
+    order : (N,) the order to move through them: indices into the stations it was given.
+    refused : (N,) per station in that order, the kind of refusal (``"a configuration
+        flip"``, ``"out of reach"``, ...), or None when it passed.
+    """
+
+    order: list[int]
+    refused: list[str | None]
 
 
 #: Rounds of plan -> check on the robot -> replace the refused stations, at the most.
@@ -286,33 +303,40 @@ def _plan_stations(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest,
 
 
 def _plan_checked(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest, candidates: core_plan.Candidates,
-                  check: Callable[[Array], str | None], notes: list[str]) -> Plan:
-    """Plan, let the robot check the chosen stations, drop the refused ones from the pool, plan again."""
-    verdicts: dict[bytes, str | None] = {}
+                  chain_check: Callable[[Array], StationChain], notes: list[str]) -> Plan:
+    """Plan; let the robot order the chosen stations and check them as the chain it would move
+    through; put them in that order (the prediction recomputed for it); drop the refused ones
+    from the pool and plan again, until a chain passes."""
     refused: dict[str, int] = {}
+    dropped: set[bytes] = set()
+    checked: set[bytes] = set()
     pool = candidates
     for _ in range(MAX_CHECK_ROUNDS):
         plan = _plan_stations(ps, constraints, r, pool)
-        fresh = [g2b for g2b in plan.gripper2base if g2b.tobytes() not in verdicts]
-        for g2b in fresh:
-            verdict = check(g2b)
-            verdicts[g2b.tobytes()] = verdict
-            if verdict is not None:
-                refused[verdict] = refused.get(verdict, 0) + 1
-        if all(verdicts[g2b.tobytes()] is None for g2b in plan.gripper2base):
+        chain = chain_check(plan.gripper2base)
+        ordered = core_plan.plan_in_order(plan, chain.order)
+        checked.update(g2b.tobytes() for g2b in ordered.gripper2base)
+        for g2b, why in zip(ordered.gripper2base, chain.refused, strict=True):
+            if why is not None:
+                dropped.add(g2b.tobytes())
+                refused[why] = refused.get(why, 0) + 1
+        if all(why is None for why in chain.refused):
             if refused:
                 reasons = "; ".join(f"{n} {why}" for why, n in sorted(refused.items(), key=lambda kv: -kv[1]))
-                notes.append(f"the robot refused {sum(refused.values())} of the {len(verdicts)} stations it checked "
+                notes.append(f"the robot refused {sum(refused.values())} of the {len(checked)} stations it checked "
                              f"({reasons}): replaced by others")
             else:
-                notes.append(f"the robot accepted every one of the {len(verdicts)} stations it checked")
-            return plan
-        keep = np.array([verdicts.get(g2b.tobytes(), None) is None for g2b in pool.gripper2base])
+                notes.append(f"the robot accepted every one of the {len(checked)} stations it checked")
+            notes.append("stations in the order the arm moves through them (nearest neighbour in joint space from "
+                         "the start), each checked from the one before, as capture --plan checks them; the predicted "
+                         "1-sigma after k stations is for that order")
+            return ordered
+        keep = np.array([g2b.tobytes() not in dropped for g2b in pool.gripper2base])
         if keep.sum() < r.stations:
             break
         pool = pool.subset(keep)
     raise UsageError(
-        f"the robot refused {sum(refused.values())} of the {len(verdicts)} stations it checked and too few are left: "
+        f"the robot refused {sum(refused.values())} of the {len(checked)} stations it checked and too few are left: "
         "relax --max-travel-mm or --max-rotation-deg, plan fewer --stations, or start from a pose nearer the middle "
         "of the arm's reach"
     )
@@ -365,10 +389,10 @@ def plan_capture(request: PlanRequest) -> PlanOutcome:
     candidates = core_plan.generate_candidates(ps, constraints, np.random.default_rng(r.seed))
     if len(candidates) < r.stations:
         raise UsageError(_too_few_message(candidates, r.stations, constraints))
-    if r.station_check is None:
+    if r.station_chain is None:
         plan = _plan_stations(ps, constraints, r, candidates)
     else:
-        plan = _plan_checked(ps, constraints, r, candidates, r.station_check, notes)
+        plan = _plan_checked(ps, constraints, r, candidates, r.station_chain, notes)
     sources = {"board_file": str(r.board_file), "camera_file": str(r.camera_file)}
     if r.image is not None:
         sources["image_file"] = str(r.image)

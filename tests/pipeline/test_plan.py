@@ -172,3 +172,37 @@ def test_bad_requests_are_refused_before_any_work(cell):
     flipped[:3, 3] = ps.gripper2base_start[:3, 3] + [0.0, 0.0, 0.5]  # the board 0.5 m above the camera
     with pytest.raises(DataError, match="behind the camera|facing away"):
         plan_capture(request_for(ps, folder, target2world_pose=pose_rotvec_from_transform(flipped)))
+
+
+def test_a_robots_chain_orders_the_plan_and_its_refused_stations_are_replaced(cell):
+    """With a station_chain (plan --check-on-robot), the plan takes the chain's order, refused stations
+    are replaced, and the predicted 1-sigma after k stations written to plan.yaml is the one of the
+    stations kept, in the order written."""
+    from handeye_cli.pipeline.plan import StationChain
+
+    ps, folder = cell
+    asked: list[np.ndarray] = []
+
+    def reversed_chain(gripper2base: np.ndarray) -> StationChain:
+        """A robot that moves through the stations last first and refuses the first of them once."""
+        asked.append(gripper2base.copy())
+        n = len(gripper2base)
+        first = "a configuration flip" if len(asked) == 1 else None
+        return StationChain(list(range(n))[::-1], [first] + [None] * (n - 1))
+
+    outcome = plan_capture(request_for(ps, folder, stations=6, station_chain=reversed_chain))
+    assert len(asked) == 2
+    refused = asked[0][-1]  # the first station of the first chain: the plan's last
+    assert not any(np.array_equal(refused, g2b) for g2b in outcome.plan.gripper2base)
+    np.testing.assert_array_equal(outcome.plan.gripper2base, asked[1][::-1])  # the second chain's order
+    assert "the robot refused 1 of the 7 stations it checked (1 a configuration flip): replaced by others" in \
+        outcome.notes
+    loaded = load_plan(folder / "plan.yaml")
+    np.testing.assert_array_equal(loaded.tcp_poses, pose_rotvec_from_transform(asked[1][::-1]))
+    data = yaml.safe_load((folder / "plan.yaml").read_text())
+    kept = outcome.plan
+    info = cp.station_information(ps, kept.noise, ps.target2cam(kept.gripper2base))
+    expected = cp.sigma_by_stations(ps, info)
+    np.testing.assert_allclose([row["translation_mm"] for row in data["sigma_by_stations"]],
+                               expected[:, :3] * 1000, rtol=1e-9)
+    np.testing.assert_allclose(data["sigma"]["translation_mm"], expected[-1, :3] * 1000, rtol=1e-9)

@@ -10,12 +10,14 @@ one a user runs: ``handeye plan --robot`` -> ``handeye capture --plan`` (dry run
 
 from __future__ import annotations
 
+import copy
 import math
 import os
 import re
 import shutil
 import signal
 import subprocess
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -34,13 +36,14 @@ from handeye_cli.core.geometry import (
     transform_from_rotation_translation,
 )
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.plan import StationLimits
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, POSE_COLUMNS
 from handeye_cli.io.result_file import transform_block
 from handeye_cli.pipeline.simulate import default_camera, default_rig
 from tests.capture.session_files import csv_rows
-from tests.capture.test_loop import capture_argv
+from tests.capture.test_loop import capture_argv, one_error_line
 from tests.conftest import one_line_error
 from tests.support import ur_kinematics
 from tests.support.emulator_process import free_loopback_host, running_emulator
@@ -137,6 +140,32 @@ def execute_argv(plan: Path, host: str, camera: str, session: Path, *extra: obje
                         "--settle", SETTLE_S, *extra)
 
 
+def poses_received(journal: list[dict]) -> list[tuple[str, np.ndarray]]:
+    """Every TCP pose the controller received: (command, pose (6,)); moveJ's joint targets through the UR5e's FK."""
+    out = []
+    for entry in journal:
+        if "pose" in entry:
+            out.append((entry["command"], np.array(entry["pose"])))
+        if entry["command"] == "moveJ":
+            out.append(("moveJ", np.array(ur_kinematics.forward_kinematics(entry["q"]))))
+    return out
+
+
+def beyond_the_plans_limits(journal: list[dict], plan: dict) -> list[str]:
+    """What the controller received that lies beyond the plan's own travel and rotation limits (from its start)."""
+    c = plan["constraints"]
+    limits = StationLimits(c["max_travel_mm"] / 1000.0, math.radians(c["max_rotation_deg"]), None)
+    start = transform_from_pose_rotvec(plan["start"]["tcp_pose"])
+    received = poses_received(journal)
+    problems = limits.problems(start, transform_from_pose_rotvec(np.array([p for _, p in received]).reshape(-1, 6)))
+    return [f"{command}: {why}" for (command, _), why in zip(received, problems) if why is not None]
+
+
+def write_plan_yaml(path: Path, data: dict) -> Path:
+    path.write_text(yaml.safe_dump(data, sort_keys=False))
+    return path
+
+
 def tcp_pose_now(host: str) -> np.ndarray:
     receiver = rtde_receive.RTDEReceiveInterface(host, 125.0, ["actual_TCP_pose", "actual_TCP_speed"])
     try:
@@ -162,10 +191,16 @@ def test_plan_dry_run_execute_solve_lands_on_the_twins_truth(twin, tmp_path):
         # execute: the arm moves through the stations, a sample at each
         res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
                   "--out", session, "--execute", "--yes", "--settle", SETTLE_S)
-        log = emulator.log_text()
+        journal = emulator.commands()
     assert res.exit_code == 0, res.output + res.stderr
     assert f"stopped: plan done; {STATIONS} samples ({STATIONS} added this run)" in res.output
-    assert "moveJ" in log or "movej" in log.lower()
+    assert "the arm's TCP is 0.0 mm and 0.00 deg from the plan's start pose" in dry.output
+    # what the controller received: one moveJ per station, at the speeds asked, every pose within the plan's limits
+    moves = [e for e in journal if e["command"] == "moveJ"]
+    assert len(moves) == STATIONS and all(e["program_running"] for e in moves)
+    assert {(e["speed"], e["acceleration"], e["asynchronous"]) for e in moves} == {(math.radians(20.0),
+                                                                                    math.radians(40.0), True)}
+    assert beyond_the_plans_limits(journal, plan) == []
     rows = csv_rows(session)
     assert len(rows) == STATIONS
     # each sample was taken at its station: the recorded TCP pose is the plan's
@@ -237,6 +272,12 @@ def test_execute_needs_a_terminal_or_yes_and_options_are_checked(twin, tmp_path)
         assert res.exit_code == 2 and message in one_line_error(res), (option, value, res.output)
     res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1")
     assert res.exit_code == 1 and "plan.yaml" in one_line_error(res)  # not a plan file: one line, exit 1
+    # a 1e6-station plan: refused on its size, before it is parsed (on main: 199 s and 4.67 GB)
+    station = "- {station: 1, tcp_pose: [0.4, 0.0, 0.3, 0.0, 3.1, 0.0]}\n"
+    (tmp_path / "huge.yaml").write_text("format: handeye-plan\nformat_version: 1\nsetup: eye-in-hand\nstations:\n"
+                                        + station * 1_000_000)
+    res = run("capture", "--plan", tmp_path / "huge.yaml", "--robot", "127.0.0.1")
+    assert res.exit_code == 1 and "the plan file is larger than 524288 bytes" in one_line_error(res)
 
 
 def test_ctrl_c_stops_the_arm_keeps_the_samples_and_resume_finishes(twin, tmp_path):
@@ -430,29 +471,235 @@ def test_a_real_controller_checks_a_plan_without_moving(tmp_path):
     np.testing.assert_allclose(tcp_pose_now(host), before, atol=1e-4)
 
 
-def test_plan_check_on_robot_replaces_the_stations_the_controller_refuses(tmp_path):
-    """plan --robot --check-on-robot: the eye-to-hand plan above had a configuration flip; checked on the
-    controller while planning, the flip is replaced and the dry run finds every station reachable."""
+def test_plan_check_on_robot_checks_the_chain_the_dry_run_checks(tmp_path):
+    """plan --robot --check-on-robot on the eye-to-hand twin, 17 stations with the default limits: on
+    main the plan checked each station from the start joints while the dry run checks each from the
+    one before, and the dry run refused 6 of the stations the plan had passed (configuration flips).
+    Now the plan orders its stations for the arm and checks that chain, which the dry run repeats
+    command for command: every station reachable, and the chain's moves shorter."""
     (tmp_path / "twin").mkdir()
     twin = Twin(tmp_path / "twin", "eye-to-hand")
     host = free_loopback_host()
     args = ["plan", "--setup", "eye-to-hand", "--robot", host, "--board", twin.folder / "board.yaml",
-            "--camera", twin.folder / "camera.yaml", *twin.rough(), "--stations", STATIONS,
-            "--max-travel-mm", 150, "--max-rotation-deg", 35]
-    with running_emulator(twin.control(), host, time_scale=TIME_SCALE):
+            "--camera", twin.folder / "camera.yaml", *twin.rough(), "--stations", 17]
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE) as emulator:
         res = run(*args, "--check-on-robot", "-o", tmp_path / "plan.yaml")
         assert res.exit_code == 0, res.output + res.stderr
         assert f"note: start pose read from {host}: " in res.output
-        replaced = re.search(r"note: the robot refused (\d+) of the (\d+) stations it checked \((.*)\): replaced",
-                             res.output)
-        assert replaced is not None and int(replaced.group(1)) >= 1, res.output
-        assert "a configuration flip" in replaced.group(3)
+        assert "note: stations in the order the arm moves through them" in res.output
+        planned = emulator.commands()
         dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
         assert dry.exit_code == 0, dry.output + dry.stderr
-        assert f"{STATIONS} stations: {STATIONS} can be reached, 0 refused" in dry.output
+        assert "17 stations: 17 can be reached, 0 refused" in dry.output
+        checked = emulator.commands()[len(planned):]
         np.testing.assert_allclose(tcp_pose_now(host), twin.start_pose, atol=1e-9)  # planning moved nothing
+    # the dry run asked the controller what the plan's last chain check asked, in the same order
+    def questions(journal: list[dict]) -> list[tuple]:
+        return [(e["command"], e["pose"], e.get("qnear")) for e in journal if "pose" in e]
+
+    asked = questions(checked)
+    assert len(asked) == 3 * 17 and asked == questions(planned)[-len(asked):]
+    assert [e["command"] for e in checked if "pose" not in e] == ["stopScript"]
+    # and the order is the chain's: each station's joint move from the one before stays small
+    moves = [float(m) for m in re.findall(r": ok, largest joint move +([0-9.]+) deg", dry.output)]
+    assert len(moves) == 17 and max(moves) < 120
     res = run(*args, "--start-pose", "0,0,0,0,0,0", "--check-on-robot", "-o", tmp_path / "x.yaml")
     assert res.exit_code == 2 and "(not both)" in one_line_error(res)
     res = run("plan", "--start-pose", "0.4,0,0.4,0,3.1,0", "--check-on-robot", "--board", twin.folder / "board.yaml",
               "--camera", twin.folder / "camera.yaml", *twin.rough(), "-o", tmp_path / "x.yaml")
     assert res.exit_code == 2 and "--check-on-robot asks the robot: give --robot HOST" in one_line_error(res)
+
+
+def test_values_beyond_physical_bounds_never_reach_the_controller(twin, tmp_path):
+    """1e308 in a station's rotation vector (on main: 2 of 3 runs hung past 40 s, ignoring SIGINT), in
+    its x, in the start pose; booleans read as metres; a setup that is a list: each is one line, exit 1,
+    before the robot is asked anything. And past the plan file, the mover itself refuses to hand such
+    a value to ur_rtde: the emulator's journal shows that the controller received nothing."""
+    from handeye_cli.capture.mover import RobotMover, UnsafeCommandError
+    from handeye_cli.capture.robot import RobotSource
+
+    host = free_loopback_host()
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE) as emulator:
+        plan = make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
+        assert emulator.commands() == []  # plan --robot only reads the start pose
+        bad = tmp_path / "bad.yaml"
+        rotated = copy.deepcopy(plan)
+        rotated["stations"][0]["tcp_pose"][3] = 1e308
+        write_plan_yaml(bad, rotated)
+        for extra in ((), ("--camera", twin.camera, "--out", tmp_path / "s", "--execute", "--yes")):
+            done = subprocess.run(capture_argv("--plan", bad, "--robot", host, *extra), capture_output=True,
+                                  text=True, timeout=60)
+            assert done.returncode == 1, done.stdout + done.stderr
+            assert "stations[0].tcp_pose has a rotation vector of 1e+308 rad" in one_error_line(done.stderr)
+        for change, message in (
+                (lambda d: d["stations"][0]["tcp_pose"].__setitem__(0, 1e308), "stations[0].tcp_pose lies 1e+308 m"),
+                (lambda d: d["start"]["tcp_pose"].__setitem__(0, 1e308), "start.tcp_pose lies 1e+308 m"),
+                (lambda d: d["stations"][1].__setitem__("tcp_pose", [True, False, True, 0, 3, 0]),
+                 "stations[1].tcp_pose must be 6 numbers"),
+                (lambda d: d.__setitem__("setup", ["eye-in-hand"]), "'setup' must be eye-in-hand or eye-to-hand")):
+            data = copy.deepcopy(plan)
+            change(data)
+            res = run("capture", "--plan", write_plan_yaml(bad, data), "--robot", host)
+            assert res.exit_code == 1 and message in one_line_error(res), (message, res.output, res.stderr)
+        assert emulator.commands() == []  # nothing reached the controller
+        assert not (tmp_path / "s").exists()
+
+        # the mover's last-line guard: nothing beyond bounds is handed to ur_rtde
+        robot, mover = RobotSource(host), RobotMover(host)
+        robot.open()
+        mover.open()
+        try:
+            q = np.array(twin.start_q)
+            good = np.array(plan["stations"][0]["tcp_pose"])
+            for pose, near in ((np.r_[good[:3], 1e308, 0, 0], q), (np.r_[1e308, good[1:]], q),
+                               (np.r_[good[:5], np.nan], q), (good, np.r_[q[:5], np.inf]), (good, q + 7.0)):
+                with pytest.raises(UnsafeCommandError, match="refusing to send"):
+                    mover.check_station(pose, near, 120.0)
+            for joints, speed, acceleration in ((q + [7.0, 0, 0, 0, 0, 0], 0.3, 0.7), (np.r_[q[:5], np.nan], 0.3, 0.7),
+                                                (q, 1e308, 0.7), (q, 0.3, float("inf")), (q, -0.3, 0.7), (q, 0.3, 0.0)):
+                with pytest.raises(UnsafeCommandError, match="refusing to send moveJ"):
+                    mover.move_joints(joints, speed, acceleration, robot, 0.1)
+            assert mover.check_station(good, q, 120.0).refused is None  # and a good one is asked
+        finally:
+            mover.close()
+            robot.close()
+        journal = emulator.commands()
+    assert [e["command"] for e in journal] == ["isPoseWithinSafetyLimits", "getInverseKinematicsHasSolution(args)",
+                                               "getInverseKinematics(args)", "stopScript"]
+    assert journal[0]["pose"] == plan["stations"][0]["tcp_pose"] and journal[1]["qnear"] == twin.start_q
+
+
+def test_a_plan_for_another_start_or_beyond_its_own_limits_is_not_moved_through(twin, tmp_path):
+    """An eye-to-hand plan run on the eye-in-hand twin (on main: --execute --yes --skip-refused sent 3
+    moveJ): refused with --yes, asked in a terminal (the prompt says how far off the arm is), nothing
+    moved. A hand-edited station 415 mm from the start of a plan with max_travel_mm 150 (on main:
+    reported ok) is refused in the dry run and never sent; --skip-refused moves through the others."""
+    from tests.capture.test_loop import Terminal
+
+    (tmp_path / "e2h").mkdir()
+    other = Twin(tmp_path / "e2h", "eye-to-hand")
+    res = run("plan", "--setup", "eye-to-hand", "--start-pose", _pose_text(other.start_g2b), "--board",
+              other.folder / "board.yaml", "--camera", other.folder / "camera.yaml", *other.rough(), "--stations", 3,
+              "--max-travel-mm", 150, "--max-rotation-deg", 35, "-o", tmp_path / "e2h.yaml")
+    assert res.exit_code == 0, res.output + res.stderr
+    away_mm = 1000 * np.linalg.norm(other.start_pose[:3] - twin.start_pose[:3])
+    assert away_mm > 500
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE) as emulator:
+        res = run("capture", "--plan", tmp_path / "e2h.yaml", "--robot", host, "--camera", twin.camera, "--out",
+                  session, "--execute", "--yes", "--skip-refused")
+        assert res.exit_code == 1
+        line = one_line_error(res)
+        assert f"the arm's TCP is {away_mm:.1f} mm and " in line
+        assert "from the plan's start pose (more than 5 mm" in line
+        assert "nothing moved" in line and not session.exists()
+        term = Terminal(execute_argv(tmp_path / "e2h.yaml", host, twin.camera, session, "--skip-refused"))
+        try:
+            term.expect(f"the arm's TCP is {away_mm:.1f} mm and ", timeout_s=30)
+            term.expect("move the arm through the plan from where it is anyway? [y/N]:")
+            term.send("n\n")
+            term.expect("declined: nothing moved")
+            assert term.process.wait(timeout=30) == 0
+        finally:
+            term.close()
+        assert emulator.commands("moveJ") == [] and not session.exists()
+        np.testing.assert_allclose(tcp_pose_now(host), twin.start_pose, atol=1e-9)
+
+        before = len(emulator.commands())  # what the other plan's checks sent: its stations, the arm's joints
+        plan = make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
+        edited = copy.deepcopy(plan)
+        edited["stations"][1]["tcp_pose"][0] += 0.415
+        far = edited["stations"][1]["tcp_pose"]
+        travel_mm = 1000 * np.linalg.norm(np.array(far[:3]) - np.array(plan["start"]["tcp_pose"][:3]))
+        write_plan_yaml(tmp_path / "edited.yaml", edited)
+        dry = run("capture", "--plan", tmp_path / "edited.yaml", "--robot", host)
+        assert dry.exit_code == 0, dry.output + dry.stderr
+        assert (f"station  2: refused: {travel_mm:.0f} mm from the start, beyond the plan's max_travel_mm 150"
+                in dry.output)
+        assert "3 stations: 2 can be reached, 1 refused" in dry.output
+        res = run("capture", "--plan", tmp_path / "edited.yaml", "--robot", host, "--camera", twin.camera,
+                  "--out", session, "--execute", "--yes")
+        assert res.exit_code == 1
+        assert "1 of 3 stations refused beyond the plan's own limits (station 2)" in one_line_error(res)
+        assert emulator.commands("moveJ") == []
+        res = run("capture", "--plan", tmp_path / "edited.yaml", "--robot", host, "--camera", twin.camera,
+                  "--out", session, "--execute", "--yes", "--skip-refused", "--settle", SETTLE_S)
+        journal = emulator.commands()[before:]
+    assert res.exit_code == 0, res.output + res.stderr
+    assert "stopped: plan done; 2 samples" in res.output
+    assert len([e for e in journal if e["command"] == "moveJ"]) == 2
+    assert all(e.get("pose") != far for e in journal)  # the edited station was never sent
+    assert beyond_the_plans_limits(journal, plan) == []  # nothing beyond the plan's own limits was
+
+
+@pytest.mark.parametrize("failure", ["freeze", "kill"])
+def test_a_controller_that_goes_away_mid_move_ends_the_capture_within_seconds(twin, tmp_path, failure):
+    """SIGTERM to the capture while the controller freezes (SIGSTOP) or dies mid-move: on main it stayed
+    in ur_rtde's stopJ and stopScript for minutes. Every call has a bounded wait: the capture ends with
+    one line that says the stop was not confirmed and gives the arm's last known state."""
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    with running_emulator(twin.control(), host, time_scale=1.0) as emulator:
+        make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
+        argv = execute_argv(tmp_path / "plan.yaml", host, twin.camera, session, "--yes", "--joint-speed-deg-s", 5)
+        process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and not emulator.commands("moveJ"):
+                time.sleep(0.05)
+            assert emulator.commands("moveJ"), "the first move within 60 s"
+            time.sleep(0.5)  # moving: 5 deg/s, the first move takes seconds
+            if failure == "freeze":
+                emulator.freeze()
+            else:
+                emulator.process.kill()
+                emulator.process.wait()
+            time.sleep(0.3)
+            process.send_signal(signal.SIGTERM)
+            out, err = process.communicate(timeout=20)  # a hang guard, not a measure of speed
+        finally:
+            if process.poll() is None:
+                process.kill()
+                process.communicate()
+            emulator.thaw()
+    assert process.returncode == 1, out + err
+    line = one_error_line(err)
+    assert "the stop (stopJ) was not confirmed" in line and "check the arm on the pendant" in line
+    assert "its last known state: moving at " in line and "TCP at (" in line and "joints (" in line
+    assert f"the session {session} keeps all 0 samples" in line
+
+
+def test_the_dry_run_and_plan_give_up_on_a_controller_that_froze(twin, tmp_path):
+    """A controller that freezes mid-conversation (the emulator stops itself after a given command):
+    the dry run, and plan --check-on-robot, end with one line within a bound instead of waiting for
+    ever (on main both hung); a controller frozen before they start is refused at once."""
+    def handeye(*args: object) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-m", "handeye_cli", *map(str, args)], capture_output=True, text=True,
+                              timeout=25)  # a hang guard, not a measure of speed
+
+    def plan_args(host: str) -> list[object]:
+        return ["plan", "--robot", host, "--board", twin.folder / "board.yaml", "--camera", twin.folder / "camera.yaml",
+                *twin.rough(), "--stations", 3, "--max-travel-mm", 150, "--max-rotation-deg", 35, "--check-on-robot",
+                "-o", tmp_path / "checked.yaml"]
+
+    host = free_loopback_host()
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE, freeze_on_command=5) as emulator:
+        make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
+        dry = handeye("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        assert len(emulator.commands()) == 5  # the second station's first check: then it froze
+        assert dry.returncode == 1, dry.stdout + dry.stderr
+        assert f"the controller at {host} did not answer getInverseKinematicsHasSolution within 3 s" in \
+            one_error_line(dry.stderr)
+        planned = handeye(*plan_args(host))  # frozen before it starts: its own probe, 3 s
+        assert planned.returncode == 1, planned.stdout + planned.stderr
+        assert "accepted the connection but did not answer within 3 s" in one_error_line(planned.stderr)
+        emulator.thaw()
+    host = free_loopback_host()
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE, freeze_on_command=7) as emulator:
+        planned = handeye(*plan_args(host))  # frozen while the plan's stations are checked
+        assert len(emulator.commands()) == 7
+        assert planned.returncode == 1, planned.stdout + planned.stderr
+        assert f"the controller at {host} did not answer" in one_error_line(planned.stderr)
+        emulator.thaw()
+    assert not (tmp_path / "checked.yaml").exists()

@@ -243,7 +243,7 @@ def away_from_start(plan: LoadedPlan, tcp_pose: Array, resume: bool) -> str | No
     if resume:
         problem = plan.limits.problems(transform_from_pose_rotvec(plan.start_tcp_pose),
                                        transform_from_pose_rotvec(tcp_pose)[None])[0]
-        return None if problem is None else f"the arm's TCP is {problem} of the plan's stations"
+        return None if problem is None else f"the arm's TCP is {problem}: not where a run of this plan leaves it"
     if mm <= START_TOLERANCE_MM and deg <= START_TOLERANCE_DEG:
         return None
     return (f"the arm's TCP is {mm:.1f} mm and {deg:.2f} deg from the plan's start pose (more than "
@@ -328,7 +328,8 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
                 echo(line)
             if not settings.execute:
                 if away is not None:
-                    echo(f"warning: {away}; --execute would ask before moving, and refuse with --yes")
+                    echo(f"warning: {away}; moving through the plan would be asked first, and refused without "
+                         "a terminal")
                 echo("dry run: nothing moved; add --execute to move the arm through the stations and capture")
                 return PlannedCaptureReport(checks, "dry run")
             refused = [k for k, c in enumerate(checks, start=1) if c.refused is not None]

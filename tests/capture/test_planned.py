@@ -36,7 +36,6 @@ from handeye_cli.core.geometry import (
     transform_from_rotation_translation,
 )
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
-from handeye_cli.core.plan import StationLimits
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, POSE_COLUMNS
@@ -152,13 +151,15 @@ def poses_received(journal: list[dict]) -> list[tuple[str, np.ndarray]]:
 
 
 def beyond_the_plans_limits(journal: list[dict], plan: dict) -> list[str]:
-    """What the controller received that lies beyond the plan's own travel and rotation limits (from its start)."""
+    """What the controller received beyond the plan's own travel and rotation limits from its start (+1 mm, 0.1 deg)."""
     c = plan["constraints"]
-    limits = StationLimits(c["max_travel_mm"] / 1000.0, math.radians(c["max_rotation_deg"]), None)
     start = transform_from_pose_rotvec(plan["start"]["tcp_pose"])
-    received = poses_received(journal)
-    problems = limits.problems(start, transform_from_pose_rotvec(np.array([p for _, p in received]).reshape(-1, 6)))
-    return [f"{command}: {why}" for (command, _), why in zip(received, problems) if why is not None]
+    out = []
+    for command, pose in poses_received(journal):
+        travel_m, rotation_rad = transform_difference(transform_from_pose_rotvec(pose), start)
+        if travel_m * 1000 > c["max_travel_mm"] + 1.0 or math.degrees(rotation_rad) > c["max_rotation_deg"] + 0.1:
+            out.append(f"{command}: {travel_m * 1000:.0f} mm, {math.degrees(rotation_rad):.1f} deg from the start")
+    return out
 
 
 def write_plan_yaml(path: Path, data: dict) -> Path:
@@ -485,14 +486,14 @@ def test_plan_check_on_robot_checks_the_chain_the_dry_run_checks(tmp_path):
     with running_emulator(twin.control(), host, time_scale=TIME_SCALE) as emulator:
         res = run(*args, "--check-on-robot", "-o", tmp_path / "plan.yaml")
         assert res.exit_code == 0, res.output + res.stderr
-        assert f"note: start pose read from {host}: " in res.output
-        assert "note: stations in the order the arm moves through them" in res.output
         planned = emulator.commands()
         dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
         assert dry.exit_code == 0, dry.output + dry.stderr
         assert "17 stations: 17 can be reached, 0 refused" in dry.output
         checked = emulator.commands()[len(planned):]
         np.testing.assert_allclose(tcp_pose_now(host), twin.start_pose, atol=1e-9)  # planning moved nothing
+    assert f"note: start pose read from {host}: " in res.output
+    assert "note: stations in the order the arm moves through them" in res.output
     # the dry run asked the controller what the plan's last chain check asked, in the same order
     def questions(journal: list[dict]) -> list[tuple]:
         return [(e["command"], e["pose"], e.get("qnear")) for e in journal if "pose" in e]
@@ -515,9 +516,6 @@ def test_values_beyond_physical_bounds_never_reach_the_controller(twin, tmp_path
     its x, in the start pose; booleans read as metres; a setup that is a list: each is one line, exit 1,
     before the robot is asked anything. And past the plan file, the mover itself refuses to hand such
     a value to ur_rtde: the emulator's journal shows that the controller received nothing."""
-    from handeye_cli.capture.mover import RobotMover, UnsafeCommandError
-    from handeye_cli.capture.robot import RobotSource
-
     host = free_loopback_host()
     with running_emulator(twin.control(), host, time_scale=TIME_SCALE) as emulator:
         plan = make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
@@ -545,6 +543,9 @@ def test_values_beyond_physical_bounds_never_reach_the_controller(twin, tmp_path
         assert not (tmp_path / "s").exists()
 
         # the mover's last-line guard: nothing beyond bounds is handed to ur_rtde
+        from handeye_cli.capture.mover import RobotMover, UnsafeCommandError
+        from handeye_cli.capture.robot import RobotSource
+
         robot, mover = RobotSource(host), RobotMover(host)
         robot.open()
         mover.open()

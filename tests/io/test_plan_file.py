@@ -13,6 +13,7 @@ from handeye_cli.core import plan as cp
 from handeye_cli.core.errors import DataError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_from_pose_rotvec
 from handeye_cli.io.plan_file import MAX_PLAN_FILE_BYTES, MAX_PLAN_STATIONS, load_plan
+from handeye_cli.io.yamlio import dump_yaml
 
 #: A start pose of the tool pointing down, 0.4 m in front of a UR base.
 START = [0.4, -0.1, 0.3, 0.0, math.pi, 0.0]
@@ -84,12 +85,13 @@ def test_booleans_and_other_non_numbers_are_not_read_as_metres(tmp_path):
             load_plan(write(tmp_path, data))
 
 
-@pytest.mark.parametrize("setup", [["eye-in-hand"], {"a": 1}, 3, None, "hand-in-eye"])
-def test_a_setup_that_is_not_one_of_the_two_is_one_error(tmp_path, setup):
-    data = plan_mapping()
-    data["setup"] = setup
-    with pytest.raises(DataError, match="'setup' must be eye-in-hand or eye-to-hand"):
-        load_plan(write(tmp_path, data))
+def test_a_setup_that_is_not_one_of_the_two_is_one_error(tmp_path):
+    """A list or a mapping (on main: internal error: TypeError) as much as another word."""
+    for setup in (["eye-in-hand"], {"a": 1}, 3, None, "hand-in-eye"):
+        data = plan_mapping()
+        data["setup"] = setup
+        with pytest.raises(DataError, match="'setup' must be eye-in-hand or eye-to-hand"):
+            load_plan(write(tmp_path, data))
 
 
 @pytest.mark.parametrize("key, value, message", [
@@ -149,12 +151,7 @@ def test_size_and_station_count_are_bounded_before_the_file_is_parsed(tmp_path):
                     "0, 3.14, 0]}\n" + alias)
     with pytest.raises(DataError, match=f"{MAX_PLAN_STATIONS + 1} stations, more than"):
         load_plan(path)
-
-
-def test_the_plan_files_handeye_plan_writes_stay_within_the_bounds(tmp_path):
-    """MAX_PLAN_STATIONS stations written the way handeye plan writes them fit MAX_PLAN_FILE_BYTES."""
-    from handeye_cli.io.yamlio import dump_yaml
-
+    # and the caps leave room: MAX_PLAN_STATIONS stations written as handeye plan writes them fit the size cap
     rng = np.random.default_rng(1)
     row = {"station": 1, "tcp_pose": rng.normal(size=6).tolist(), "target2cam_pose": rng.normal(size=6).tolist(),
            "camera_board_distance_m": 0.41234567891, "tilt_deg": 12.345678912, "board_fill": 0.23456789123,

@@ -502,6 +502,8 @@ class CaptureSessionFile:
     samples : image file name -> its entry.
     kept : the top-level keys beyond :data:`WRITER_KEYS` (``clock_offset_s``, ``notes``, ...), as written.
     highest_run : the highest run number the file names (in ``runs`` or in a sample's ``run``), 0 for none.
+    entries : image file name -> its ``samples`` entry as written (kept as it is when robot.csv
+        has no row for the image).
     """
 
     setup: str
@@ -510,6 +512,7 @@ class CaptureSessionFile:
     samples: dict[str, SampleEntry]
     kept: dict[Any, Any]
     highest_run: int
+    entries: dict[str, dict[Any, Any]] = field(default_factory=dict)
 
 
 class SessionSetupError(UsageError):
@@ -649,6 +652,7 @@ def read_capture_session_file(session_file: Path, corner_count: int) -> CaptureS
     run_numbers = [_Keys(run, session_file, f"runs[{k}]").whole("run", 1, MAX_RUN_NUMBER) or 0
                    for k, run in enumerate(runs)]
     samples: dict[str, SampleEntry] = {}
+    entries: dict[str, dict[Any, Any]] = {}
     first_at: dict[str, int] = {}
     for k, entry in enumerate(top.mappings("samples")):
         keys = _Keys(entry, session_file, f"samples[{k}]")
@@ -659,6 +663,7 @@ def read_capture_session_file(session_file: Path, corner_count: int) -> CaptureS
             raise SessionError(f"{session_file}: samples[{k}].image {image!r} is also samples[{first_at[image]}]: "
                                "remove one of the two entries, then resume again")
         first_at[image] = k
+        entries[image] = entry
         keys.time("controller_time")
         keys.time("host_time")
         keys.numbers("actual_q_rad", 6, MAX_JOINT_RAD)  # checked only: robot.csv holds the joint angles
@@ -676,7 +681,7 @@ def read_capture_session_file(session_file: Path, corner_count: int) -> CaptureS
         raise SessionError(f"{session_file}: run {highest_run} is the last run a session may hold: "
                            "capture into a new folder")
     return CaptureSessionFile(setup, meta.get("created"), runs, samples,
-                              {key: v for key, v in meta.items() if key not in WRITER_KEYS}, highest_run)
+                              {key: v for key, v in meta.items() if key not in WRITER_KEYS}, highest_run, entries)
 
 
 @dataclass(frozen=True)
@@ -734,6 +739,7 @@ class SessionWriter:
         self._created = session.created
         self._runs = list(session.runs)
         self._kept = dict(session.kept)
+        self._unmatched: list[dict[Any, Any]] = []  # session.yaml entries without a row in robot.csv
         self._run_entry: dict[str, Any] | None = None  # this writer's entry in runs, after begin_run
         self._added: list[Sample] = []  # the samples this writer committed (undos removed)
         self._next_number = first_free_number
@@ -818,9 +824,13 @@ class SessionWriter:
                                   None if entry is None else entry.station,
                                   {} if entry is None else dict(entry.extra_keys)))
         numbers = [int(m.group(1)) for p in images_dir.iterdir() if (m := _IMAGE_NUMBER.match(p.name))]
-        numbers += [int(m.group(1)) for s in samples if (m := _IMAGE_NUMBER.match(s.image))]
+        numbers += [int(m.group(1)) for name in [*(s.image for s in samples), *session.entries]
+                    if (m := _IMAGE_NUMBER.match(name))]  # never a name session.yaml already holds
         writer = cls(root, board, session, samples, max(numbers, default=-1) + 1)
         named = {s.image for s in samples}
+        # an entry whose image has no row in robot.csv (a row the user removed, a crash in an
+        # undo) is kept as it was: its times and notes are the user's
+        writer._unmatched = [entry for name, entry in session.entries.items() if name not in named]
         writer.orphans = sorted(
             p.name for p in images_dir.iterdir() if _IMAGE_NUMBER.match(p.name) and p.name not in named
         )
@@ -968,7 +978,7 @@ class SessionWriter:
             data["tools"] = last.get("tools")
         data.update(self._kept)
         data["runs"] = self._runs
-        data["samples"] = [_sample_meta(s) for s in self.samples]
+        data["samples"] = [_sample_meta(s) for s in self.samples] + self._unmatched
         atomic_write_text(
             self.root / "session.yaml",
             "# handeye capture session: read by `handeye solve` (setup) and `handeye capture --resume`\n"

@@ -167,7 +167,7 @@ def transform_from_block(data: dict[str, Any], key: str, expected_name: str, whe
         raise ResultFileError(f"{where}: missing '{key}.matrix'")
     if block.get("name") != expected_name:
         raise ResultFileError(
-            f"{where}: '{key}.name' is {block.get('name')!r} but a {data.get('setup')} result has {expected_name!r}"
+            f"{where}: '{key}.name' is {block.get('name')!r} but an {data.get('setup')} result has {expected_name!r}"
         )
     return _block_matrix(block, key, where)
 

@@ -287,7 +287,7 @@ def test_mutated_result_files_are_exported_and_verified_or_refused_in_one_line(
             res = invoke("verify", result, eye_in_hand_session, "-o", report)
             assert_no_internal_error(res, f"{what}: verify")
             assert report.exists() == (res.exit_code in (0, 1) and "error:" not in res.stderr), what
-            assert not NON_FINITE.search(res.output), f"{what}: verify printed a non-finite figure\n{res.output}"
+            assert not NON_FINITE.search(res.stdout), f"{what}: verify printed a non-finite figure\n{res.stdout}"
         assert result.read_bytes() == result_bytes, f"{what}: the result file changed"
     assert digests(eye_in_hand_session) == session_before
     assert refused >= 10  # the mutations reach the refusals

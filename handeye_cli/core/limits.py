@@ -68,6 +68,16 @@ def safe_norm(vector: ArrayLike) -> float:
     return largest * float(np.linalg.norm(v / largest)) if largest > 0.0 else 0.0
 
 
+def safe_norms(rows: ArrayLike) -> Array:
+    """Euclidean length of each row (N, k) of finite numbers, shape (N,): no overflow on the way
+    (``np.linalg.norm`` of 1e308 warns); a length beyond the largest float is inf."""
+    v = np.asarray(rows, dtype=float)
+    largest = np.abs(v).max(axis=-1) if v.size else np.zeros(v.shape[:-1])
+    scale = np.where(largest > 0.0, largest, 1.0)
+    with np.errstate(over="ignore"):
+        return np.asarray(largest * np.linalg.norm(v / scale[..., None], axis=-1), dtype=float)
+
+
 def check_translation(translation_m: ArrayLike, name: str = "translation") -> Array:
     """Return ``translation_m`` (3,) after checking it is finite and within :data:`MAX_TRANSLATION_M`.
 

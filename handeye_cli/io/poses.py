@@ -65,6 +65,7 @@ from handeye_cli.core.geometry import (
     rotation_from_quaternion_wxyz,
     rotation_from_rotvec,
 )
+from handeye_cli.core.limits import safe_norms
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.timestamps import parse_time_value
 
@@ -487,7 +488,7 @@ def _rotations(
     if fmt in ("rotation-vector", "euler"):
         angles = values * angle_scale
         if fmt == "rotation-vector":
-            size = np.linalg.norm(angles, axis=1)
+            size = safe_norms(angles)  # 1e308 in a column: no overflow
             limit_what = "rotation vector of"
         else:
             size = np.abs(angles).max(axis=1)

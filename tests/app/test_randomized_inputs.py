@@ -25,6 +25,7 @@ import os
 import random
 import re
 import shutil
+import traceback
 from pathlib import Path
 
 import numpy as np
@@ -69,7 +70,9 @@ def invoke(*args: object):
 def assert_no_internal_error(res, what: str) -> None:
     """Exit status 0, or one ``error:`` line and exit status 1 or 2; never a traceback."""
     text = res.output + res.stderr
-    assert res.exception is None or isinstance(res.exception, SystemExit), f"{what}: {res.exception!r}\n{text}"
+    if res.exception is not None and not isinstance(res.exception, SystemExit):
+        trace = "".join(traceback.format_exception(*res.exc_info))
+        raise AssertionError(f"{what}: internal error {res.exception!r}\n{text}\n{trace}")
     assert res.exit_code in (0, 1, 2), f"{what}: exit {res.exit_code}\n{text}"
     assert "Traceback" not in text and "internal error" not in text, f"{what}\n{text}"
     if res.exit_code != 0:

@@ -108,3 +108,16 @@ def test_intrinsics_at_the_bounds_pass():
     assert check_intrinsics_bounds(camera) is camera
     # without an image size, the largest image stands in for it
     assert check_intrinsics_bounds(CameraIntrinsics(np.array([[900.0, 0, 1e5], [0, 900.0, 1e5], [0, 0, 1]])))
+
+
+def test_safe_norms_of_rows_never_overflow_on_the_way():
+    import warnings
+
+    from handeye_cli.core.limits import safe_norms
+
+    rows = np.array([[1e308, 1e308, 0.0], [3.0, 4.0, 0.0], [0.0, 0.0, 0.0], [1.7e308, 1.7e308, 1.7e308]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        lengths = safe_norms(rows)
+    np.testing.assert_allclose(lengths[:3], [np.sqrt(2) * 1e308, 5.0, 0.0])
+    assert lengths[3] == np.inf

@@ -223,3 +223,15 @@ def test_bad_reader_arguments_are_usage_errors(tmp_path, kwargs, message):
     (tmp_path / "p.csv").write_text("x,y,z,rx,ry,rz\n0.4,0,0.3,0,1,0\n")
     with pytest.raises(UsageError, match=message):
         read_pose_table(tmp_path / "p.csv", **kwargs)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("cell", ["1e308", "-1.7e308"])
+def test_a_rotation_vector_beyond_any_float_length_is_refused_without_overflow(tmp_path, cell):
+    """rx = 1e308 squared overflowed in the rotation check (a RuntimeWarning, found by the randomized test)."""
+    from handeye_cli.io.poses import read_robot_csv
+
+    path = tmp_path / "robot.csv"
+    path.write_text(f"image,x,y,z,rx,ry,rz\n0.png,0.4,0,0.3,0,3.1,0\n1.png,0.4,0,0.3,{cell},3.1,0\n")
+    with pytest.raises(PoseFileError, match=r"robot.csv:3: rotation vector of .*e\+308 rad"):
+        read_robot_csv(path)

@@ -89,7 +89,7 @@ def capture(
     from handeye_cli.capture.camera import CameraError
     from handeye_cli.capture.loop import CaptureSettings, parse_min_motion, run_capture
     from handeye_cli.capture.view import parse_view_address
-    from handeye_cli.io.session import SessionSetupError
+    from handeye_cli.io.session_writer import SessionSetupError
 
     min_rotation_deg, min_translation_mm = parse_min_motion(min_motion)
     if view_allow_remote and view is None:

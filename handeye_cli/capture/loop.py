@@ -2,7 +2,7 @@
 
 :func:`run_capture` opens the camera (:mod:`handeye_cli.capture.camera`), the robot
 (:mod:`handeye_cli.capture.robot`) and the session folder
-(:class:`handeye_cli.io.session.SessionWriter`, which describes the files), then samples:
+(:class:`handeye_cli.io.session_writer.SessionWriter`, which describes the files), then samples:
 
 ``auto``
     Take a sample whenever the arm has been still for ``settle_s`` seconds of
@@ -10,7 +10,7 @@
     ``min_translation_mm`` millimetres from the last sample, until ``count`` samples.
 Interactive
     Enter captures, ``u`` undoes the last sample this run took (never one of an earlier
-    run: :meth:`~handeye_cli.io.session.SessionWriter.undo`), ``q`` finishes
+    run: :meth:`~handeye_cli.io.session_writer.SessionWriter.undo`), ``q`` finishes
     (:mod:`handeye_cli.capture.terminal`).
 
 No sample is taken while the arm moves or is in a protective or emergency stop (the
@@ -53,7 +53,7 @@ from handeye_cli.core.errors import RobotConnectionError, SessionError, UsageErr
 from handeye_cli.core.geometry import rotation_angle, transform_from_pose_rotvec
 from handeye_cli.core.model import Detection
 from handeye_cli.io.board_file import load_board
-from handeye_cli.io.session import Sample, SessionWriter
+from handeye_cli.io.session_writer import Sample, SessionWriter
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam
 
 Array = NDArray[np.float64]

@@ -67,7 +67,7 @@ from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_diff
 from handeye_cli.core.plan import nearest_neighbour_order
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import LoadedPlan, load_plan
-from handeye_cli.io.session import SessionWriter
+from handeye_cli.io.session_writer import SessionWriter
 from handeye_cli.pipeline.plan import PlanOutcome, PlanRequest, StationChain, plan_capture
 
 Array = NDArray[np.float64]

@@ -65,7 +65,7 @@ from handeye_cli.capture.view_state import (
 )
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.model import Detection
-from handeye_cli.io.session import Sample, SessionWriter
+from handeye_cli.io.session_writer import Sample, SessionWriter
 
 Image = NDArray[np.uint8]
 

@@ -38,7 +38,7 @@ from handeye_cli.core.coverage import (
 from handeye_cli.core.errors import HandEyeError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.core.model import Detection, DetectionOutcome
-from handeye_cli.io.session import Sample
+from handeye_cli.io.session_writer import Sample
 from handeye_cli.vision.detect import BoardDetector, detect_images
 from handeye_cli.vision.intrinsics import COVERAGE_GRID, coverage_grid
 from handeye_cli.vision.overlays import DETECTED_BGR, draw_detection

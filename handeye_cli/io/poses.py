@@ -1,10 +1,10 @@
 """Robot pose tables: the per-image CSV and plain pose logs of other robots.
 
-A pose table is a text file with a header row; columns are found by **name**, never by
-position, in any order, and other columns are ignored. Fields are separated by commas,
-semicolons, tabs or whitespace (sniffed from the header). Blank lines and lines starting
-with ``#`` are skipped. Every pose is ``gripper2base`` (base -> TCP), the pose of the
-tool in the robot base frame as the robot reports it.
+A pose table is a text file with a header row, read by :mod:`handeye_cli.io.tables`
+(fields separated by commas, semicolons, tabs or whitespace; blank and ``#`` lines
+skipped); columns are found by **name**, never by position, in any order, and other
+columns are ignored. Every pose is ``gripper2base`` (base -> TCP), the pose of the tool
+in the robot base frame as the robot reports it.
 
 Translation columns: ``x, y, z`` (or ``tx, ty, tz`` with a matrix), metres, or
 millimetres with ``pose_units="mm"``.
@@ -31,7 +31,7 @@ Euler angles, only with an explicit ``euler`` sequence
 Optional columns: ``image`` (the image file each row belongs to) and a time column
 (``timestamp``, ``time``, ``time_s``, ``stamp`` or ``t``: seconds, or ISO 8601 date-times
 converted to Unix seconds, UTC when no zone is given). A table with a time column and no
-image column is a pose log matched to images by time (see :mod:`handeye_cli.timesync`).
+image column is a pose log matched to images by time (see :mod:`handeye_cli.core.timesync`).
 
 Plausibility: positions beyond 20 m are refused as millimetres read as metres (a 400 m
 reach), positions all within 5 mm of the base as metres read as millimetres, rotation
@@ -40,9 +40,10 @@ refused as angles wound past a full turn).
 
 Bounds (the file is untrusted; it is read line by line, so a bad row fails at once
 and memory grows with the rows kept, 8 bytes a value): lines of at most
-:data:`MAX_LINE_CHARS` characters, at most :data:`MAX_IMAGE_ROWS` rows in a per-image
-table (one row per image) and :data:`MAX_LOG_ROWS` in a pose log with a time column,
-image names of at most :data:`MAX_NAME_CHARS` characters.
+:data:`handeye_cli.io.tables.MAX_LINE_CHARS` characters, at most
+:data:`MAX_IMAGE_ROWS` rows in a per-image table (one row per image) and
+:data:`MAX_LOG_ROWS` in a pose log with a time column, image names of at most
+:data:`MAX_NAME_CHARS` characters.
 """
 
 from __future__ import annotations
@@ -52,7 +53,7 @@ import io
 import math
 import os
 from array import array
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -65,7 +66,7 @@ from handeye_cli.core.geometry import (
     rotation_from_quaternion_wxyz,
     rotation_from_rotvec,
 )
-from handeye_cli.io.atomic import input_file_problem
+from handeye_cli.io.tables import field_value, header_index, iter_text_rows, open_table, shortened
 from handeye_cli.io.timestamps import parse_time_value
 
 POSE_COLUMNS = ("x", "y", "z", "rx", "ry", "rz")
@@ -90,8 +91,6 @@ ROTATION_FORMATS = ("rotation-vector", "quaternion", "matrix", "euler")
 MAX_REACH_M = 20.0  # beyond this a position is millimetres read as metres
 MIN_REACH_M = 0.005  # every position this close to the base: metres read as millimetres
 
-#: Longest line read, characters (a ur_rtde recording of every field has about 2000 a line).
-MAX_LINE_CHARS = 1 << 20
 #: Most rows of a per-image table: one row per image, beyond any session (100 000 images).
 MAX_IMAGE_ROWS = 100_000
 #: Most rows of a pose log or recording matched by time (67 minutes at 500 Hz, 4.4 hours
@@ -239,158 +238,6 @@ def check_position_units(
         )
 
 
-# ------------------------------------------------------------------ tokenising
-
-
-def iter_file_lines(fh: io.BufferedReader, path: Path, what: str) -> Iterator[tuple[int, str]]:
-    """(line number, text) of each line, decoded one line at a time (errors name the line).
-
-    Lines end where ``str.splitlines`` ends them; a line longer than
-    :data:`MAX_LINE_CHARS` is refused before more of it is read.
-    """
-    line_no = 0
-    first = True
-    while True:
-        raw = fh.readline(MAX_LINE_CHARS + 1)
-        if not raw:
-            return
-        if len(raw) > MAX_LINE_CHARS and not raw.endswith(b"\n"):
-            raise PoseFileError(
-                f"{path}:{line_no + 1}: a line longer than {MAX_LINE_CHARS} characters: not a {what}"
-            )
-        try:
-            text = raw.decode("utf-8-sig" if first else "utf-8")
-        except UnicodeDecodeError as err:
-            raise PoseFileError(
-                f"{path}:{line_no + 1}: the {what} is not UTF-8 text (byte {err.start + 1} of the line)"
-            ) from err
-        first = False
-        for piece in text.splitlines() or [""]:
-            line_no += 1
-            yield line_no, piece
-
-
-def iter_text_rows(path: Path, what: str, fh: io.BufferedReader) -> tuple[str | None, Iterator[tuple[int, list[str]]]]:
-    """The delimiter and the rows ``(line number, fields)`` of a delimited text file open in ``fh``.
-
-    The first row is the header. The delimiter is sniffed from the header: comma,
-    semicolon, tab, else whitespace (returned as None). Blank and ``#`` lines are
-    skipped; fields are stripped. Rows are read as they are asked for.
-
-    Raises
-    ------
-    PoseFileError
-        Empty file, a line too long, text that is not UTF-8, a field the CSV reader
-        refuses (all naming the line).
-    """
-    lines = iter_file_lines(fh, path, what)
-    header: tuple[int, str] | None = None
-    for line_no, text in lines:
-        if text.strip() and not text.lstrip().startswith("#"):
-            header = (line_no, text)
-            break
-    if header is None:
-        raise PoseFileError(f"{path}: the {what} is empty; expected a header row naming the columns")
-    delim = _sniff_delimiter(header[1])
-
-    def rows() -> Iterator[tuple[int, list[str]]]:
-        if delim is None:
-            yield header[0], header[1].split()
-            for line_no, text in lines:
-                if text.strip() and not text.lstrip().startswith("#"):
-                    yield line_no, text.split()
-            return
-
-        def csv_lines() -> Iterator[str]:
-            yield header[1] + "\n"
-            for _, text in lines:
-                yield text + "\n"
-
-        # csv handles quoted fields; line numbers stay right as long as no field spans lines
-        reader = csv.reader(csv_lines(), delimiter=delim)
-        while True:
-            try:
-                fields = next(reader)
-            except StopIteration:
-                return
-            except csv.Error as err:
-                raise PoseFileError(f"{path}:{header[0] - 1 + reader.line_num}: not a valid CSV row ({err})") from err
-            line_no = header[0] - 1 + reader.line_num
-            if fields and any(f.strip() for f in fields) and not fields[0].lstrip().startswith("#"):
-                yield line_no, [f.strip() for f in fields]
-
-    return delim, rows()
-
-
-def read_text_rows(path: Path, what: str) -> tuple[list[tuple[int, list[str]]], str | None]:
-    """All rows ``(line number, fields)`` of a delimited text file; see :func:`iter_text_rows`.
-
-    Raises
-    ------
-    PoseFileError
-        Missing, not a regular file, unreadable or empty file.
-    """
-    with _open_table(path, what) as fh:
-        delim, rows = iter_text_rows(path, what, fh)
-        return list(rows), delim
-
-
-def _open_table(path: Path, what: str) -> io.BufferedReader:
-    problem = input_file_problem(path)
-    if problem is not None:
-        raise PoseFileError(f"{what} {path} {problem}")
-    try:
-        return open(path, "rb")
-    except OSError as err:
-        raise PoseFileError(f"{path}: cannot read the {what} ({err.strerror or err})") from err
-
-
-def _sniff_delimiter(header: str) -> str | None:
-    for delim in (",", ";", "\t"):
-        if delim in header:
-            return delim
-    return None  # whitespace
-
-
-def header_index(path: Path, line_no: int, header: list[str], lower: bool = True) -> dict[str, int]:
-    """Map column name -> index (names lower-cased); refuse a name given twice."""
-    index: dict[str, int] = {}
-    for k, raw in enumerate(header):
-        name = raw.strip().strip('"').lower() if lower else raw.strip().strip('"')
-        if name in index and name:
-            raise PoseFileError(
-                f"{path}:{line_no}: column {name!r} appears twice in the header (fields {index[name] + 1} and {k + 1})"
-            )
-        index[name] = k
-    return index
-
-
-def field_value(path: Path | str, line_no: int, fields: list[str], idx: int, name: str, ncols: int) -> float:
-    """The float in column ``name`` (0-based ``idx``) of a row, with file:line:column errors."""
-    if idx >= len(fields) or fields[idx] == "":
-        raise PoseFileError(
-            f"{path}:{line_no}: column '{name}' is empty (field {idx + 1}; the row has {len(fields)} of "
-            f"{ncols} fields)"
-        )
-    text = fields[idx]
-    try:
-        value = float(text)
-    except ValueError as err:
-        raise PoseFileError(
-            f"{path}:{line_no}: column '{name}': {_shown(text)!r} is not a number (field {idx + 1})"
-        ) from err
-    if not math.isfinite(value):
-        raise PoseFileError(
-            f"{path}:{line_no}: column '{name}' is {_shown(text)} (field {idx + 1}); every value must be finite"
-        )
-    return value
-
-
-def _shown(text: str, limit: int = 40) -> str:
-    """``text`` cut to ``limit`` characters for a message ("1234567...(5000 characters)")."""
-    return text if len(text) <= limit else f"{text[:limit]}...({len(text)} characters)"
-
-
 # ------------------------------------------------------------- rotation formats
 
 
@@ -463,7 +310,7 @@ def rotations_from_euler(angles_rad: NDArray[np.float64], sequence: str) -> NDAr
 
     Lower case is extrinsic: ``"xyz"`` with angles (a, b, c) is ``Rz(c) @ Ry(b) @ Rx(a)``.
     Upper case is intrinsic: ``"XYZ"`` is ``Rx(a) @ Ry(b) @ Rz(c)``. Built from elementary
-    rotations of :func:`handeye_cli.geometry.rotation_from_rotvec`.
+    rotations of :func:`handeye_cli.core.geometry.rotation_from_rotvec`.
     """
     seq = check_euler_sequence(sequence)
     angles = np.asarray(angles_rad, dtype=float).reshape(-1, 3)
@@ -578,7 +425,7 @@ def read_pose_table(
     """
     check_units(pose_units, angle_units)
     p = Path(path)
-    with _open_table(p, what) as fh:
+    with open_table(p, what) as fh:
         _, row_iter = iter_text_rows(p, what, fh)
         header_line, header = next(row_iter)
         index = header_index(p, header_line, header)
@@ -619,7 +466,7 @@ def read_pose_table(
                     times.append(parse_time_value(fields[t_idx]))
                 except ValueError as err:
                     raise PoseFileError(
-                        f"{p}:{line_no}: column '{time_name}' (field {t_idx + 1}): {_shown(str(err), 200)}"
+                        f"{p}:{line_no}: column '{time_name}' (field {t_idx + 1}): {shortened(str(err), 200)}"
                     ) from err
             line_numbers.append(line_no)
     if not line_numbers:

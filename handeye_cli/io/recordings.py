@@ -54,7 +54,8 @@ from handeye_cli.core.errors import PoseFileError, UsageError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.core.timesync import MAX_GAP_PERIODS, PoseTrack
 from handeye_cli.io.atomic import input_file_problem
-from handeye_cli.io.poses import MAX_LINE_CHARS, MAX_LOG_ROWS, check_position_units, iter_file_lines
+from handeye_cli.io.poses import MAX_LOG_ROWS, check_position_units
+from handeye_cli.io.tables import MAX_LINE_CHARS, iter_file_lines
 
 POSE_FIELDS = ("actual_TCP_pose", "target_TCP_pose")
 RECORDING_FORMATS = ("ur-rtde", "record", "record-binary")

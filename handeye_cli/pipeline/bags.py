@@ -38,7 +38,7 @@ from handeye_cli.io.bags import (
     is_bag,
 )
 from handeye_cli.io.poses import format_pose_log
-from handeye_cli.io.session import write_bag_session_file
+from handeye_cli.io.session_writer import write_bag_session_file
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ from handeye_cli.core.errors import DataError
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import load_plan
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.io.session import WRITER_KEYS, SessionWriter
+from handeye_cli.io.session_writer import WRITER_KEYS, SessionWriter
 from tests.support.mutate import mutate_csv, mutate_tree
 
 pytestmark = pytest.mark.slow
@@ -128,7 +128,7 @@ def _kept_keys(meta: object) -> tuple[dict, dict]:
         return {}, {}
     top = {k: v for k, v in meta.items() if k not in WRITER_KEYS}
     samples = meta.get("samples") if isinstance(meta.get("samples"), list) else []
-    from handeye_cli.io.session import SAMPLE_KEYS
+    from handeye_cli.io.session_writer import SAMPLE_KEYS
 
     per_image = {s["image"]: {k: v for k, v in s.items() if k not in SAMPLE_KEYS}
                  for s in samples if isinstance(s, dict) and isinstance(s.get("image"), str)}
@@ -287,7 +287,7 @@ def test_mutated_result_files_are_exported_and_verified_or_refused_in_one_line(
             res = invoke("verify", result, eye_in_hand_session, "-o", report)
             assert_no_internal_error(res, f"{what}: verify")
             assert report.exists() == (res.exit_code in (0, 1) and "error:" not in res.stderr), what
-            assert not NON_FINITE.search(res.output), f"{what}: verify printed a non-finite figure\n{res.output}"
+            assert not NON_FINITE.search(res.stdout), f"{what}: verify printed a non-finite figure\n{res.stdout}"
         assert result.read_bytes() == result_bytes, f"{what}: the result file changed"
     assert digests(eye_in_hand_session) == session_before
     assert refused >= 10  # the mutations reach the refusals

@@ -39,7 +39,8 @@ from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_diff
 from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS
-from handeye_cli.io.session import SessionWriter, session_image_times
+from handeye_cli.io.session import session_image_times
+from handeye_cli.io.session_writer import SessionWriter
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
 from handeye_cli.vision.render import render_view
 from handeye_cli.vision.targets import board_texture

@@ -16,9 +16,10 @@ from handeye_cli.io import poses as poses_module
 from handeye_cli.io import recordings as recordings_module
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
-from handeye_cli.io.poses import MAX_IMAGE_ROWS, MAX_LINE_CHARS, read_pose_table, read_robot_csv
+from handeye_cli.io.poses import MAX_IMAGE_ROWS, read_pose_table, read_robot_csv
 from handeye_cli.io.recordings import read_recording, sniff_recording
 from handeye_cli.io.result_file import load_result
+from handeye_cli.io.tables import MAX_LINE_CHARS
 from handeye_cli.vision.targets.base import MAX_BOARD_CORNERS
 from handeye_cli.vision.targets.charuco import GENERATED_BITS, MAX_GENERATED_MARKERS, cv_dictionary
 

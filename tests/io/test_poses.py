@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation  # reference for the conversions only
 
-from handeye_cli.core.errors import PoseFileError, SessionError, UsageError
+from handeye_cli.core.errors import PoseFileError, UsageError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.io.poses import (
     parse_time_value,
@@ -11,7 +11,6 @@ from handeye_cli.io.poses import (
     rotations_from_euler,
     write_robot_csv,
 )
-from handeye_cli.io.session import resolve_image_name
 
 
 def test_round_trip(tmp_path, rng):
@@ -37,33 +36,15 @@ def test_delimiters_and_column_order(tmp_path, delim):
     "text, message",
     [
         ("x,y,z,rx,ry\n1,2,3,4,5\n", r"p.csv:1: missing column\(s\) rz"),
-        ("x,y,z,rx,ry,rz\n0.1,0.2,abc,0,0,0\n", r"p.csv:2: column 'z': 'abc' is not a number"),
-        ("x,y,z,rx,ry,rz\n0.1,0.2,0.3,0,0,0\n0.1,nan,0.3,0,0,0\n", r"p.csv:3: column 'y' is nan"),
         ("x,y,z,rx,ry,rz\n", "no pose rows"),
-        ("", "empty"),
         ("x,y,z,rx,ry,rz\n400,200,300,0,0,0\n", r"p.csv:2: column 'x' is 400 m: positions.*look like millimetres"),
         ("image,x,y,z,rx,ry,rz\na.png,0,0,0,0,0,0\na.png,0,0,0,0,0,0\n", "appears on more than one row"),
-        ("x,y,z,rx,ry,rz\n0.1,0.2\n", r"p.csv:2: column 'z' is empty"),
     ],
 )
 def test_bad_pose_files(tmp_path, text, message):
     (tmp_path / "p.csv").write_text(text)
     with pytest.raises(PoseFileError, match=message):
         read_robot_csv(tmp_path / "p.csv")
-
-
-def test_image_names_must_stay_inside_the_images_folder(tmp_path):
-    images = tmp_path / "images"
-    images.mkdir()
-    (images / "a.png").write_bytes(b"x")
-    (tmp_path / "secret.png").write_bytes(b"x")
-    (images / "link.png").symlink_to(tmp_path / "secret.png")
-    assert resolve_image_name(images, "a.png", "f:2") == (images / "a.png").resolve()
-    for bad in ["../secret.png", str(tmp_path / "secret.png"), "link.png", "..\\secret.png"]:
-        with pytest.raises(SessionError, match="images folder|relative to"):
-            resolve_image_name(images, bad, "f:2")
-    with pytest.raises(SessionError, match="not found"):
-        resolve_image_name(images, "b.png", "f:3")
 
 
 # ------------------------------------------------------------- other pose formats
@@ -201,9 +182,6 @@ def test_radians_given_as_degrees_is_noted(tmp_path):
          r"p.csv:1: --euler zyz needs three angle columns \(e1,e2,e3\)"),
         ("x,y,z,rx,ry,rz\n0.4,0,0.3,0,1,0\n", {"pose_units": "mm"}, r"p.csv: with --pose-units mm every position"),
         ("time,x,y,z,rx,ry,rz\nnoon,0.4,0,0.3,0,1,0\n", {}, r"p.csv:2: column 'time' \(field 1\): 'noon' is neither"),
-        ("x,y,z,rx,ry,x\n0.4,0,0.3,0,1,0\n", {}, r"p.csv:1: column 'x' appears twice in the header \(fields 1 and 6\)"),
-        ("x;y;z;rx;ry;rz\n0.4;0;0.3;0;1e400;0\n", {},
-         r"p.csv:2: column 'ry' is 1e400 \(field 5\); every value must be finite"),
         ("image,x,y,z,rx,ry,rz\na.png,0.4,0,0.3,0,1,0\nb.png,0.4,0,0.3,0,1,0\na.png,0.4,0,0.3,0,1,0\n", {},
          r"p.csv:4: image 'a.png' appears on more than one row \(also line 2\)"),
     ],

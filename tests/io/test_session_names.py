@@ -45,6 +45,20 @@ def test_too_many_images(tmp_path, monkeypatch):
         list_images(tmp_path)
 
 
+def test_image_names_must_stay_inside_the_images_folder(tmp_path):
+    images = tmp_path / "images"
+    images.mkdir()
+    (images / "a.png").write_bytes(b"x")
+    (tmp_path / "secret.png").write_bytes(b"x")
+    (images / "link.png").symlink_to(tmp_path / "secret.png")
+    assert resolve_image_name(images, "a.png", "f:2") == (images / "a.png").resolve()
+    for bad in ["../secret.png", str(tmp_path / "secret.png"), "link.png", "..\\secret.png"]:
+        with pytest.raises(SessionError, match="images folder|relative to"):
+            resolve_image_name(images, bad, "f:2")
+    with pytest.raises(SessionError, match="not found"):
+        resolve_image_name(images, "b.png", "f:3")
+
+
 def test_a_fifo_named_in_the_pose_file_is_not_called_missing(tmp_path):
     os.mkfifo(tmp_path / "frame.png")
     with pytest.raises(SessionError, match=r"robot.csv:2: image 'frame.png' in .* is a FIFO \(named pipe\)"):

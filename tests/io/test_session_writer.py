@@ -1,7 +1,6 @@
-"""The capture session writer (:class:`handeye_cli.io.session.SessionWriter`): atomic samples, resume.
+"""The capture session writer (:class:`handeye_cli.io.session_writer.SessionWriter`): atomic samples, resume.
 
-It lives in ``io`` (the session folder format has one owner); these tests sit beside
-the capture tests because they share their session checks.
+The session checks (``tests/capture/session_files.py``) are the capture tests' own.
 """
 
 from __future__ import annotations
@@ -16,9 +15,10 @@ import yaml
 
 from handeye_cli.core.coverage import ViewGeometry
 from handeye_cli.core.errors import SessionError, UsageError
-from handeye_cli.io import session
+from handeye_cli.io import session_writer
 from handeye_cli.io.board_file import load_board, write_board
-from handeye_cli.io.session import SessionWriter
+from handeye_cli.io.session import session_image_times
+from handeye_cli.io.session_writer import SessionWriter
 from handeye_cli.pipeline.simulate import default_rig
 from tests.capture.session_files import assert_readable_session, csv_rows, edit_session_yaml, session_files
 
@@ -90,7 +90,7 @@ def test_crash_between_image_and_row_leaves_no_row_without_image(tmp_path, board
     def crash(*args, **kwargs):
         raise OSError("disk pulled")
 
-    monkeypatch.setattr(session, "atomic_write_text", crash)
+    monkeypatch.setattr(session_writer, "atomic_write_text", crash)
     with pytest.raises(OSError, match="disk pulled"):
         writer.add(PNG, np.array([0.5, 0, 0.3, 0, 3.1, 0]), 1000.0, time.time(), 54, None)
     monkeypatch.undo()
@@ -220,10 +220,10 @@ def test_resume_keeps_every_key_it_does_not_write(tmp_path, board_file):
     for key in ("clock_offset_s", "notes", "operator", "created"):
         assert meta[key] == old[key], key
     assert meta["samples"][:3] == old["samples"]  # earlier entries whole, the note and flags included
-    assert [set(s) - set(session.SAMPLE_KEYS) for s in meta["samples"][3:]] == [set(), set()]
+    assert [set(s) - set(session_writer.SAMPLE_KEYS) for s in meta["samples"][3:]] == [set(), set()]
     assert meta["runs"][0] == old["runs"][0] and [r["run"] for r in meta["runs"]] == [1, 2, 3]
     # what solve reads of it: the clock offset
-    times = session.session_image_times(meta, ["000.png"], "session.yaml")
+    times = session_image_times(meta, ["000.png"], "session.yaml")
     assert times.clock_offset_s == 12.5 - 1.7e9
 
 
@@ -274,7 +274,7 @@ BAD_VALUES = {
     "run: nan": (_sample("run", float("nan")), r"samples\[0\].run must be a whole number .*got nan"),
     "run: 2.5": (_sample("run", 2.5), r"samples\[0\].run must be a whole number"),
     "run: -1": (_sample("run", -1), r"samples\[0\].run must be a whole number from 0"),
-    "run at the most": (_yaml_edit(lambda meta: meta["samples"][0].update(run=session.MAX_RUN_NUMBER)),
+    "run at the most": (_yaml_edit(lambda meta: meta["samples"][0].update(run=session_writer.MAX_RUN_NUMBER)),
                         r"run \d+ is the last run a session may hold"),
     "station: x": (_sample("station", "x", 2), r"samples\[2\].station must be a whole number from 1"),
     "station: 0": (_sample("station", 0), r"samples\[0\].station must be a whole number from 1"),

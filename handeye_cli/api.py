@@ -53,7 +53,7 @@ Planning (:mod:`handeye_cli.pipeline.plan`, docs/plan.md): :func:`plan_capture` 
 :func:`load_plan` (-> :class:`LoadedPlan`). Moving the arm through a plan
 (:mod:`handeye_cli.capture.planned`, the ``ur`` extra): :func:`plan_on_robot` (``plan --robot
 --check-on-robot``: every chosen station checked by the controller), :func:`run_planned_capture` with
-:class:`PlannedCaptureSettings` (what ``handeye capture --plan`` does: a dry run, or
+:class:`PlannedCaptureSettings` (what ``handeye capture-plan`` does: a dry run, or
 ``execute=True``). :func:`load_rig` reads the rig a simulated camera (``sim:RIG``) renders.
 
 Export (:mod:`handeye_cli.io.export`): :func:`export_result`, :func:`export_transform`

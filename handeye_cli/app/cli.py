@@ -18,6 +18,7 @@ import click
 from handeye_cli._version import __version__
 from handeye_cli.app.board import board
 from handeye_cli.app.capture import capture
+from handeye_cli.app.capture_plan import OLD_SPELLING_NOTE, args_of_old_spelling, capture_plan
 from handeye_cli.app.common import one_line
 from handeye_cli.app.export import export
 from handeye_cli.app.intrinsics import intrinsics
@@ -34,8 +35,17 @@ class OneLineErrors(click.Group):
     """A click group whose usage errors are one line (``error: ...``, exit 2), like ours.
 
     click prints a usage error as three lines (usage, hint, message); handeye's rule is
-    one line saying what is wrong and what to do.
+    one line saying what is wrong and what to do. The old spelling ``capture --plan`` is
+    run as ``capture-plan`` (:func:`handeye_cli.app.capture_plan.args_of_old_spelling`).
     """
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        """Parse ``args``; the old spelling ``capture --plan PLAN`` is said to be old, then run as ``capture-plan``."""
+        new_args = args_of_old_spelling(args)
+        if new_args is not None:
+            click.echo(OLD_SPELLING_NOTE, err=True)
+            args = new_args
+        return super().parse_args(ctx, args)
 
     def main(self, args: Any = None, prog_name: str | None = None, complete_var: str | None = None,
              standalone_mode: bool = True, **extra: Any) -> Any:
@@ -78,6 +88,7 @@ main.add_command(simulate)
 main.add_command(export)
 main.add_command(verify)
 main.add_command(capture)
+main.add_command(capture_plan)
 main.add_command(board)
 main.add_command(intrinsics)
 main.add_command(plan)

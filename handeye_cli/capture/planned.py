@@ -1,4 +1,4 @@
-"""``handeye capture --plan plan.yaml``: the arm moved through a plan's stations, a sample at each.
+"""``handeye capture-plan PLAN.yaml``: the arm moved through a plan's stations, a sample at each.
 
 By default a **dry run**: nothing moves. The plan was checked where it was read
 (:func:`handeye_cli.io.plan_file.load_plan`: physical bounds, and each station against
@@ -88,7 +88,7 @@ OUTSIDE_PLAN_LIMITS = "outside the plan's limits"
 
 @dataclass(frozen=True)
 class PlannedCaptureSettings:
-    """What ``handeye capture --plan`` was asked to do.
+    """What ``handeye capture-plan`` was asked to do.
 
     Attributes
     ----------
@@ -184,7 +184,7 @@ def check_chain(mover: RobotMover, tcp_poses: Array, start_joints_rad: Array, ma
 
     Each station is checked from the joint angles of the last one that passed (the start
     joints for the first): the chain both ``handeye plan --check-on-robot`` and ``handeye
-    capture --plan`` check, so that a plan that passed is a plan the capture accepts.
+    capture-plan`` check, so that a plan that passed is a plan the capture accepts.
 
     Parameters
     ----------
@@ -517,7 +517,7 @@ def plan_on_robot(request: PlanRequest, host: str, max_joint_move_deg: float = D
     The start pose is the TCP pose the controller reports. The stations the plan chooses
     are put in an order for the arm (:func:`order_stations`: nearest neighbour in joint
     space from the arm's present joints) and checked on the controller as the chain
-    ``handeye capture --plan`` will check and move through (:func:`check_chain`: safety
+    ``handeye capture-plan`` will check and move through (:func:`check_chain`: safety
     limits, inverse kinematics from the station before, no joint turning more than
     ``max_joint_move_deg``); the plan takes that order, and refused stations are replaced
     by the next best until the chain passes (:func:`handeye_cli.pipeline.plan.plan_capture`

@@ -88,8 +88,8 @@ class PlanRequest:
     station_chain : the robot's own check of the chosen stations as it would move through
         them, ``gripper2base`` (N, 4, 4) -> :class:`StationChain` (``handeye plan
         --check-on-robot``: the order of the moves, then the controller's safety limits,
-        inverse kinematics and joint moves of each from the one before, as ``handeye capture
-        --plan`` checks them); the plan takes that order, and refused stations are replaced.
+        inverse kinematics and joint moves of each from the one before, as ``handeye
+        capture-plan`` checks them); the plan takes that order, and refused stations are replaced.
     """
 
     setup: str

@@ -287,7 +287,7 @@ def test_mutated_result_files_are_exported_and_verified_or_refused_in_one_line(
             res = invoke("verify", result, eye_in_hand_session, "-o", report)
             assert_no_internal_error(res, f"{what}: verify")
             assert report.exists() == (res.exit_code in (0, 1) and "error:" not in res.stderr), what
-            assert not NON_FINITE.search(res.stdout), f"{what}: verify printed a non-finite figure\n{res.stdout}"
+            assert not NON_FINITE.search(res.output), f"{what}: verify printed a non-finite figure\n{res.output}"
         assert result.read_bytes() == result_bytes, f"{what}: the result file changed"
     assert digests(eye_in_hand_session) == session_before
     assert refused >= 10  # the mutations reach the refusals
@@ -363,12 +363,12 @@ def test_mutated_plans_send_nothing_beyond_bounds_or_the_plans_limits(tmp_path):
             except DataError:
                 loaded = None
             first = len(emulator.commands())
-            res = invoke("capture", "--plan", bad, "--robot", host)
+            res = invoke("capture-plan", bad, "--robot", host)
             assert_no_internal_error(res, f"{what}: dry run")
             assert (res.exit_code == 0) == (loaded is not None), what
             if loaded is not None and res.exit_code == 0 and re.search(r"station +\d+: refused", res.output):
                 session = tmp_path / f"session{seed}"  # refused stations: --execute moves nothing
-                res = invoke("capture", "--plan", bad, "--robot", host, "--camera", twin.camera, "--out", session,
+                res = invoke("capture-plan", bad, "--robot", host, "--camera", twin.camera, "--out", session,
                              "--execute", "--yes")
                 assert_no_internal_error(res, f"{what}: execute")
                 assert res.exit_code == 1 and not session.exists(), what

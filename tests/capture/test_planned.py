@@ -4,7 +4,7 @@ The twin: the RTDE emulator (a separate process) in control mode, which ur_rtde'
 ``RTDEControlInterface`` drives (dashboard, uploaded control script, register protocol),
 with a UR5e's kinematics and a safety box; and the simulated camera ``--camera sim:RIG``,
 which renders the rig's board from the TCP pose the emulator reports. The chain is the
-one a user runs: ``handeye plan --robot`` -> ``handeye capture --plan`` (dry run) ->
+one a user runs: ``handeye plan --robot`` -> ``handeye capture-plan`` (dry run) ->
 ``--execute`` -> ``handeye solve``, and the answer is compared with the rig's truth.
 """
 
@@ -42,7 +42,7 @@ from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, POSE_COLUMNS
 from handeye_cli.io.result_file import transform_block
 from handeye_cli.pipeline.simulate import default_camera, default_rig
 from tests.capture.session_files import csv_rows
-from tests.capture.test_loop import capture_argv, one_error_line
+from tests.capture.test_loop import one_error_line
 from tests.conftest import one_line_error
 from tests.support import ur_kinematics
 from tests.support.emulator_process import free_loopback_host, running_emulator
@@ -133,9 +133,14 @@ def make_plan(twin: Twin, host: str, out: Path, stations: int = STATIONS) -> dic
     return yaml.safe_load(out.read_text())
 
 
+def capture_plan_argv(*args: object) -> list[str]:
+    """``handeye capture-plan ...`` as a subprocess (``python -m handeye_cli capture-plan ...``)."""
+    return [sys.executable, "-m", "handeye_cli", "capture-plan", *map(str, args)]
+
+
 def execute_argv(plan: Path, host: str, camera: str, session: Path, *extra: object) -> list[str]:
-    """``handeye capture --plan ... --execute`` as a subprocess, settling SETTLE_S at each station."""
-    return capture_argv("--plan", plan, "--robot", host, "--camera", camera, "--out", session, "--execute",
+    """``handeye capture-plan ... --execute`` as a subprocess, settling SETTLE_S at each station."""
+    return capture_plan_argv(plan, "--robot", host, "--camera", camera, "--out", session, "--execute",
                         "--settle", SETTLE_S, *extra)
 
 
@@ -182,7 +187,7 @@ def test_plan_dry_run_execute_solve_lands_on_the_twins_truth(twin, tmp_path):
         plan = make_plan(twin, host, tmp_path / "plan.yaml")
         np.testing.assert_allclose(plan["start"]["tcp_pose"], twin.start_pose, atol=1e-9)
         # dry run: every station checked on the controller, nothing moves
-        dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        dry = run("capture-plan", tmp_path / "plan.yaml", "--robot", host)
         assert dry.exit_code == 0, dry.output + dry.stderr
         assert f"{STATIONS} stations: {STATIONS} can be reached, 0 refused" in dry.output
         assert dry.output.count(": ok, largest joint move") == STATIONS
@@ -190,7 +195,7 @@ def test_plan_dry_run_execute_solve_lands_on_the_twins_truth(twin, tmp_path):
         np.testing.assert_allclose(tcp_pose_now(host), twin.start_pose, atol=1e-9)
         assert not session.exists()
         # execute: the arm moves through the stations, a sample at each
-        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
+        res = run("capture-plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
                   "--out", session, "--execute", "--yes", "--settle", SETTLE_S)
         journal = emulator.commands()
     assert res.exit_code == 0, res.output + res.stderr
@@ -238,12 +243,12 @@ def test_stations_outside_the_safety_limits_are_refused(twin, tmp_path):
         plan = make_plan(twin, host, tmp_path / "plan.yaml")
         high = [k + 1 for k, s in enumerate(plan["stations"]) if s["tcp_pose"][2] > start[2] + 0.02]
         assert high, "the plan should have stations above the box"
-        dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        dry = run("capture-plan", tmp_path / "plan.yaml", "--robot", host)
         assert dry.exit_code == 0, dry.output + dry.stderr
         for k in high:
             assert f"station {k:2d}: refused: outside the robot's safety limits" in dry.output
         assert f"{len(high)} refused" in dry.output
-        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
+        res = run("capture-plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
                   "--out", tmp_path / "session", "--execute", "--yes")
         assert res.exit_code == 1
         assert f"{len(high)} of {STATIONS} stations refused by the controller" in one_line_error(res)
@@ -253,31 +258,32 @@ def test_stations_outside_the_safety_limits_are_refused(twin, tmp_path):
 
 def test_execute_needs_a_terminal_or_yes_and_options_are_checked(twin, tmp_path):
     (tmp_path / "plan.yaml").write_text("format: handeye-plan\n")
-    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--camera", "0", "--out",
+    res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--camera", "0", "--out",
               tmp_path / "s", "--execute")
     assert res.exit_code == 2 and "without a terminal to ask in, add --yes" in one_line_error(res)
-    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--execute", "--yes")
+    res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--execute", "--yes")
     assert res.exit_code == 2 and "--execute captures: give --camera SOURCE and --out" in one_line_error(res)
     res = run("capture", "--robot", "127.0.0.1", "--camera", "0", "--out", tmp_path / "s", "--execute")
-    assert res.exit_code == 2 and "--execute is for a planned capture" in one_line_error(res)
-    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--resume")
+    assert res.exit_code == 2 and "No such option '--execute'" in one_line_error(res)  # capture-plan's option
+    res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--resume")
     assert res.exit_code == 2 and "--resume continues an executed plan" in one_line_error(res)
-    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--view", "0")
+    res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--view", "0")
     assert res.exit_code == 2 and "--view shows a capture: add --execute" in one_line_error(res)
-    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--auto")
-    assert res.exit_code == 2 and "leave out --auto and --setup" in one_line_error(res)
+    for option in (["--auto"], ["--setup", "eye-in-hand"]):  # the plan says its setup and when to capture
+        res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", *option)
+        assert res.exit_code == 2 and f"No such option '{option[0]}'" in one_line_error(res)
     for option, value, message in (("--joint-speed-deg-s", "nan", "--joint-speed-deg-s"),
                                    ("--joint-speed-deg-s", "500", "--joint-speed-deg-s"),
                                    ("--max-joint-move-deg", "0", "--max-joint-move-deg")):
-        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", option, value)
+        res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", option, value)
         assert res.exit_code == 2 and message in one_line_error(res), (option, value, res.output)
-    res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1")
+    res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1")
     assert res.exit_code == 1 and "plan.yaml" in one_line_error(res)  # not a plan file: one line, exit 1
     # a 1e6-station plan: refused on its size, before it is parsed (on main: 199 s and 4.67 GB)
     station = "- {station: 1, tcp_pose: [0.4, 0.0, 0.3, 0.0, 3.1, 0.0]}\n"
     (tmp_path / "huge.yaml").write_text("format: handeye-plan\nformat_version: 1\nsetup: eye-in-hand\nstations:\n"
                                         + station * 1_000_000)
-    res = run("capture", "--plan", tmp_path / "huge.yaml", "--robot", "127.0.0.1")
+    res = run("capture-plan", tmp_path / "huge.yaml", "--robot", "127.0.0.1")
     assert res.exit_code == 1 and "the plan file is larger than 524288 bytes" in one_line_error(res)
 
 
@@ -308,7 +314,7 @@ def test_ctrl_c_stops_the_arm_keeps_the_samples_and_resume_finishes(twin, tmp_pa
         time.sleep(0.5)
         np.testing.assert_allclose(tcp_pose_now(host), stopped_at, atol=1e-9)  # the arm is at rest
         assert "stopj" in emulator.log_text().lower()
-        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", rig, "--out", session,
+        res = run("capture-plan", tmp_path / "plan.yaml", "--robot", host, "--camera", rig, "--out", session,
                   "--execute", "--yes", "--resume", "--settle", SETTLE_S)
     assert res.exit_code == 0, res.output + res.stderr
     assert "resumed: the session holds stations" in res.output
@@ -323,7 +329,7 @@ def test_a_protective_stop_pauses_with_its_reason_then_goes_on(twin, tmp_path):
     with running_emulator(twin.control(protective_stop_on_move=[2], auto_unlock_s=1.0), host,
                           time_scale=TIME_SCALE):
         make_plan(twin, host, tmp_path / "plan.yaml", stations=4)
-        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
+        res = run("capture-plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
                   "--out", session, "--execute", "--yes", "--settle", SETTLE_S)
     assert res.exit_code == 0, res.output + res.stderr
     assert "station 2/4: the arm stopped: protective stop" in res.output
@@ -376,11 +382,11 @@ def test_eye_to_hand_twin_refuses_a_flip_and_solves_with_the_rest(tmp_path):
                   "--camera", twin.folder / "camera.yaml", *twin.rough(), "--stations", STATIONS,
                   "--max-travel-mm", 150, "--max-rotation-deg", 35, "-o", tmp_path / "plan.yaml")
         assert res.exit_code == 0, res.output + res.stderr
-        dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        dry = run("capture-plan", tmp_path / "plan.yaml", "--robot", host)
         assert dry.exit_code == 0, dry.output + dry.stderr
         flips = dry.output.count("joint would turn")
         assert flips >= 1 and "more than 120, --max-joint-move-deg): a configuration flip" in dry.output
-        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
+        res = run("capture-plan", tmp_path / "plan.yaml", "--robot", host, "--camera", twin.camera,
                   "--out", session, "--execute", "--yes", "--skip-refused", "--settle", SETTLE_S)
     assert res.exit_code == 0, res.output + res.stderr
     taken = STATIONS - flips
@@ -410,7 +416,7 @@ def test_an_old_controller_is_refused_before_anything_moves(twin, tmp_path):
     host = free_loopback_host()
     with running_emulator(twin.control(), host, controller_version="5.9.4.0"):
         make_plan(twin, host, tmp_path / "plan.yaml", stations=4)
-        res = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        res = run("capture-plan", tmp_path / "plan.yaml", "--robot", host)
     assert res.exit_code == 1 and "runs PolyScope 5.9.4.0" in one_line_error(res)
 
 
@@ -466,7 +472,7 @@ def test_a_real_controller_checks_a_plan_without_moving(tmp_path):
               "--cam2gripper", _pose_text(twin.cam2hand), "--target2base", _pose_text(board_below),
               "--stations", 5, "--max-travel-mm", 100, "-o", tmp_path / "plan.yaml")
     assert res.exit_code == 0, res.output + res.stderr
-    dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+    dry = run("capture-plan", tmp_path / "plan.yaml", "--robot", host)
     assert dry.exit_code == 0, dry.output + dry.stderr
     assert "5 stations: " in dry.output and "dry run: nothing moved" in dry.output
     np.testing.assert_allclose(tcp_pose_now(host), before, atol=1e-4)
@@ -487,7 +493,7 @@ def test_plan_check_on_robot_checks_the_chain_the_dry_run_checks(tmp_path):
         res = run(*args, "--check-on-robot", "-o", tmp_path / "plan.yaml")
         assert res.exit_code == 0, res.output + res.stderr
         planned = emulator.commands()
-        dry = run("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        dry = run("capture-plan", tmp_path / "plan.yaml", "--robot", host)
         assert dry.exit_code == 0, dry.output + dry.stderr
         assert "17 stations: 17 can be reached, 0 refused" in dry.output
         checked = emulator.commands()[len(planned):]
@@ -525,7 +531,7 @@ def test_values_beyond_physical_bounds_never_reach_the_controller(twin, tmp_path
         rotated["stations"][0]["tcp_pose"][3] = 1e308
         write_plan_yaml(bad, rotated)
         for extra in ((), ("--camera", twin.camera, "--out", tmp_path / "s", "--execute", "--yes")):
-            done = subprocess.run(capture_argv("--plan", bad, "--robot", host, *extra), capture_output=True,
+            done = subprocess.run(capture_plan_argv(bad, "--robot", host, *extra), capture_output=True,
                                   text=True, timeout=60)
             assert done.returncode == 1, done.stdout + done.stderr
             assert "stations[0].tcp_pose has a rotation vector of 1e+308 rad" in one_error_line(done.stderr)
@@ -537,7 +543,7 @@ def test_values_beyond_physical_bounds_never_reach_the_controller(twin, tmp_path
                 (lambda d: d.__setitem__("setup", ["eye-in-hand"]), "'setup' must be eye-in-hand or eye-to-hand")):
             data = copy.deepcopy(plan)
             change(data)
-            res = run("capture", "--plan", write_plan_yaml(bad, data), "--robot", host)
+            res = run("capture-plan", write_plan_yaml(bad, data), "--robot", host)
             assert res.exit_code == 1 and message in one_line_error(res), (message, res.output, res.stderr)
         assert emulator.commands() == []  # nothing reached the controller
         assert not (tmp_path / "s").exists()
@@ -588,7 +594,7 @@ def test_a_plan_for_another_start_or_beyond_its_own_limits_is_not_moved_through(
     host = free_loopback_host()
     session = tmp_path / "session"
     with running_emulator(twin.control(), host, time_scale=TIME_SCALE) as emulator:
-        res = run("capture", "--plan", tmp_path / "e2h.yaml", "--robot", host, "--camera", twin.camera, "--out",
+        res = run("capture-plan", tmp_path / "e2h.yaml", "--robot", host, "--camera", twin.camera, "--out",
                   session, "--execute", "--yes", "--skip-refused")
         assert res.exit_code == 1
         line = one_line_error(res)
@@ -614,17 +620,17 @@ def test_a_plan_for_another_start_or_beyond_its_own_limits_is_not_moved_through(
         far = edited["stations"][1]["tcp_pose"]
         travel_mm = 1000 * np.linalg.norm(np.array(far[:3]) - np.array(plan["start"]["tcp_pose"][:3]))
         write_plan_yaml(tmp_path / "edited.yaml", edited)
-        dry = run("capture", "--plan", tmp_path / "edited.yaml", "--robot", host)
+        dry = run("capture-plan", tmp_path / "edited.yaml", "--robot", host)
         assert dry.exit_code == 0, dry.output + dry.stderr
         assert (f"station  2: refused: {travel_mm:.0f} mm from the start, beyond the plan's max_travel_mm 150"
                 in dry.output)
         assert "3 stations: 2 can be reached, 1 refused" in dry.output
-        res = run("capture", "--plan", tmp_path / "edited.yaml", "--robot", host, "--camera", twin.camera,
+        res = run("capture-plan", tmp_path / "edited.yaml", "--robot", host, "--camera", twin.camera,
                   "--out", session, "--execute", "--yes")
         assert res.exit_code == 1
         assert "1 of 3 stations refused beyond the plan's own limits (station 2)" in one_line_error(res)
         assert emulator.commands("moveJ") == []
-        res = run("capture", "--plan", tmp_path / "edited.yaml", "--robot", host, "--camera", twin.camera,
+        res = run("capture-plan", tmp_path / "edited.yaml", "--robot", host, "--camera", twin.camera,
                   "--out", session, "--execute", "--yes", "--skip-refused", "--settle", SETTLE_S)
         journal = emulator.commands()[before:]
     assert res.exit_code == 0, res.output + res.stderr
@@ -687,7 +693,7 @@ def test_the_dry_run_and_plan_give_up_on_a_controller_that_froze(twin, tmp_path)
     host = free_loopback_host()
     with running_emulator(twin.control(), host, time_scale=TIME_SCALE, freeze_on_command=5) as emulator:
         make_plan(twin, host, tmp_path / "plan.yaml", stations=3)
-        dry = handeye("capture", "--plan", tmp_path / "plan.yaml", "--robot", host)
+        dry = handeye("capture-plan", tmp_path / "plan.yaml", "--robot", host)
         assert len(emulator.commands()) == 5  # the second station's first check: then it froze
         assert dry.returncode == 1, dry.stdout + dry.stderr
         assert f"the controller at {host} did not answer getInverseKinematicsHasSolution within 3 s" in \

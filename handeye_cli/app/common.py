@@ -122,7 +122,6 @@ class FiniteFloat(click.ParamType):
 POSITIVE = FiniteFloat(0.0, open_min=True)
 
 
-
 #: On a non-terminal (a log, CI), a step says how far it is only once it has run this long ...
 STATUS_AFTER_S = 10.0
 #: ... and then at most this often.

@@ -1,8 +1,10 @@
-"""Robot pose sources for the commands: options, and poses matched to images.
+"""The robot pose source options of the commands (``handeye solve``, ``handeye verify``).
 
 :func:`pose_source_options` adds the options below to a click command and hands the
-command one ``pose_options`` argument (a :class:`PoseSourceOptions`);
-:func:`load_poses_for_images` turns a pose file into one pose per image.
+command one ``pose_options`` argument (a
+:class:`~handeye_cli.pipeline.poses.PoseSourceOptions`), which
+:func:`handeye_cli.pipeline.poses.load_poses_for_images` takes to give one pose per image
+(its docstring says which pose belongs to which image).
 
 Options::
 
@@ -15,17 +17,6 @@ Options::
                        (seconds or ISO 8601), e.g. 'frame_(?P<t>[0-9.]+)\\.png'
     --time-offset SECONDS|auto   t_robot = t_image + offset; auto estimates it
     --max-speed MM_S[,DEG_S]|none   images taken while the TCP moved faster are left out
-
-Which poses belong to which image:
-
-* a per-image table (an ``image`` column, or neither image nor time column: rows in
-  natural file order) is used row by row, as ``robot.csv`` always was;
-* a recording (ur_rtde, record.py text or binary) or a pose log with a time column is
-  matched by time: image times from ``--image-time-regex``, else from session.yaml
-  (``controller_time`` = the robot clock; ``host_time`` with ``clock_offset_s``), else the
-  files' modification times (unreliable); the clock offset from ``--time-offset``, else
-  from session.yaml, else 0 when the image times fall inside the recording, else an
-  error that asks for ``--time-offset SECONDS`` or ``auto``.
 """
 
 from __future__ import annotations
@@ -50,16 +41,6 @@ from handeye_cli.pipeline.poses import (
 )
 
 F = TypeVar("F", bound=Callable[..., Any])
-
-
-
-
-
-# ------------------------------------------------------------------- click options
-
-
-
-
 
 
 def _time_offset_callback(ctx: click.Context, param: click.Parameter, value: str | None) -> float | str | None:
@@ -128,22 +109,3 @@ def pose_source_options(func: F) -> F:
     for option in reversed(options):
         decorated = option(decorated)
     return decorated
-
-
-# --------------------------------------------------------------- loading and matching
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-
-

@@ -16,16 +16,18 @@ capture loop (the caller's thread)
     only stores references or drains a queue under a lock: nothing in them waits.
 preview (``handeye-view-preview``)
     While somebody watches, takes the camera's newest frame, detects the board, draws
-    the corners and axes and publishes the JPEG (at most :data:`PREVIEW_MAX_FPS`).
+    the corners and axes and publishes the JPEG (at most
+    :data:`~handeye_cli.capture.view_state.PREVIEW_MAX_FPS`).
 analysis (``handeye-view-analysis``)
     After a sample or an undo: thumbnails, board fill, the corner coverage, the spread,
-    and (at most every :data:`PREDICT_INTERVAL_S`) the solve of the samples so far
-    (:func:`handeye_cli.pipeline.solve.solve_observations`, as ``handeye solve`` would).
+    and (at most every :data:`~handeye_cli.capture.view_state.PREDICT_INTERVAL_S`) the solve
+    of the samples so far (:func:`handeye_cli.pipeline.solve.solve_observations`, as
+    ``handeye solve`` would).
 server (``handeye-view-server``, one more thread per connection)
     :class:`http.server.ThreadingHTTPServer`; reads what the others published from the
     :class:`ViewState` holder and queues page actions. A client that stalls blocks only
-    its own thread (socket timeout :data:`CLIENT_TIMEOUT_S`); one that disconnects ends
-    its thread (broken pipes are expected, not errors).
+    its own thread (socket timeout :data:`~handeye_cli.capture.view_state.CLIENT_TIMEOUT_S`);
+    one that disconnects ends its thread (broken pipes are expected, not errors).
 
 The page's take and undo reach the capture loop as the keys the terminal gives
 (``"\\n"``, ``"u"``), so they go through the same code as the keyboard. They are
@@ -38,8 +40,9 @@ limits), :mod:`~handeye_cli.capture.view_analysis` (the preview and analysis thr
 :mod:`~handeye_cli.capture.view_server` (HTTP).
 
 Routes: ``GET /`` (the page), ``GET /state.json``, ``GET /frame.jpg?after=N`` (waits up to
-:data:`FRAME_WAIT_S` for a frame newer than N), ``GET /stream.mjpg`` (MJPEG, for other
-viewers), ``GET /thumb/NAME``, ``POST /action`` with JSON ``{"action": "take" | "undo"}``.
+:data:`~handeye_cli.capture.view_state.FRAME_WAIT_S` for a frame newer than N),
+``GET /stream.mjpg`` (MJPEG, for other viewers), ``GET /thumb/NAME``, ``POST /action`` with
+JSON ``{"action": "take" | "undo"}``.
 """
 
 from __future__ import annotations

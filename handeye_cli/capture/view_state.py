@@ -286,7 +286,6 @@ def _robot_json(robot: tuple[str, RobotState] | None) -> dict[str, Any] | None:
             "controller_time": state.controller_time}
 
 
-
 def is_ip_address(host: str) -> bool:
     try:
         ipaddress.ip_address(host)

@@ -1,4 +1,12 @@
-"""core.model: split from pipeline.solve."""
+"""The data types of a calibration: detections, observations and the result (numpy only).
+
+:class:`Detection` and :class:`DetectionOutcome` are what detection made of one image;
+:class:`Observations` are the per-image robot poses, board poses and corners the solver
+takes; :class:`CalibrationResult` (with an :class:`ImageResidual` per image) is what it
+returns. The names of the answer and of the board pose for each setup
+(:data:`TRANSFORM_NAMES`, :data:`TARGET_NAMES`) and the setups themselves
+(:data:`SETUPS`) are defined here once.
+"""
 
 from __future__ import annotations
 

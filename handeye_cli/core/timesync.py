@@ -24,8 +24,9 @@ What this module does:
   :func:`handeye_cli.core.geometry.screw_parameters`).
 * :func:`match_images_to_track`: one pose per image, images taken while the arm moved
   faster than a limit (or outside the recording, or in a gap of it) left out and named.
-* :func:`parse_time_value`, :func:`image_times_from_regex`, :func:`session_image_times`:
-  image capture times from numbers or ISO 8601, file names, or a decoded session.yaml.
+
+The image times come from file names (:mod:`handeye_cli.io.timestamps`) or session.yaml
+(:func:`handeye_cli.io.session.session_image_times`).
 
 The rotation angle of a relative motion is frame-invariant, so both estimators work for
 eye-in-hand (the camera moves with the gripper) and eye-to-hand (the board does).
@@ -54,12 +55,6 @@ DEFAULT_WINDOW_S = 0.02
 #: A gap in the recording longer than this many sample periods is not interpolated across
 #: unless the pose is the same on both sides (see :func:`untrusted_gaps`).
 MAX_GAP_PERIODS = 10.0
-
-
-# ------------------------------------------------------------------- time values
-
-
-
 
 
 # --------------------------------------------------------------------------- track
@@ -257,19 +252,6 @@ def interpolate_gripper2base(
     out[:, 3, 3] = 1.0
     out[~inside] = np.nan
     return out, inside, left
-
-
-# -------------------------------------------------------------------- image times
-
-
-
-
-
-
-
-
-
-
 
 
 # ------------------------------------------------------------- offset estimation

@@ -677,7 +677,6 @@ def export_result(
     return export_transform(fmt, result.setup, np.asarray(result.transform, dtype=float), parent, child, source)
 
 
-
 def export_file(
     result_file: str | os.PathLike[str],
     fmt: str | None,

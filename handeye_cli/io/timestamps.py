@@ -1,4 +1,10 @@
-"""io.timestamps: split from core.timesync."""
+"""Capture times written as text: numbers of seconds, ISO 8601 date-times, times in file names.
+
+:func:`parse_time_value` reads one time (seconds, or an ISO 8601 date-time as Unix
+seconds); :func:`image_times_from_regex` reads the images' capture times from their file
+names (``--image-time-regex``, checked by :func:`compile_image_time_regex`). Matching the
+times to robot poses is :mod:`handeye_cli.core.timesync`.
+"""
 
 from __future__ import annotations
 

@@ -46,7 +46,7 @@ def create_board(
     board : the board to print.
     board_file : where to write the matching board file (None: do not).
     image_file : ``.png``, ``.svg`` or ``.pdf`` page (None: do not).
-    paper : ``A4``, ``A3`` or ``letter``; None: the first of :data:`AUTO_PAPERS` that fits.
+    paper : ``A4``, ``A3`` or ``letter``; None: the first of :data:`~handeye_cli.io.board_page.AUTO_PAPERS` that fits.
     dpi : resolution of a PNG page (72-600).
 
     Raises

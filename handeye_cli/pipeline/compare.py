@@ -1,4 +1,9 @@
-"""pipeline.compare: split from pipeline.solve."""
+"""``handeye solve --method all``: every closed-form hand-eye method on the same observations.
+
+:func:`compare_methods` runs the default solve, then each closed form
+(:data:`handeye_cli.vision.opencv_methods.METHODS` and ours) on the images that solve
+kept, and reports each one's reprojection RMS and target-pose scatter (:class:`MethodRow`).
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,20 @@
-"""pipeline.poses: split from app.pose_options."""
+"""Robot poses matched to images: one pose per image, from whatever pose file the user has.
+
+:func:`load_poses_for_images` reads the pose file (:mod:`handeye_cli.io.poses`,
+:mod:`handeye_cli.io.recordings`) with the pose-source options (:class:`PoseSourceOptions`)
+and decides which pose belongs to which image:
+
+* a per-image table (an ``image`` column, or neither image nor time column: rows in
+  natural file order) is used row by row, as ``robot.csv`` always was;
+* a recording (ur_rtde, record.py text or binary) or a pose log with a time column is
+  matched by time (:mod:`handeye_cli.core.timesync`): image times from the
+  ``image_time_regex``, else from session.yaml (``controller_time`` = the robot clock;
+  ``host_time`` with ``clock_offset_s``), else the files' modification times
+  (unreliable); the clock offset from ``time_offset`` (seconds, or ``"auto"``: estimated
+  from the board poses of :func:`board_poses_from_detection`), else from session.yaml,
+  else 0 when the image times fall inside the recording, else an error that asks for it.
+  Images taken while the arm moved faster than ``max_speed`` are left out and named.
+"""
 
 from __future__ import annotations
 

@@ -76,8 +76,8 @@ def capture_plan(
     """
     from handeye_cli.capture.planned import PlannedCaptureSettings, run_planned_capture
 
-    confirm = None
     address = view_address(view, view_allow_remote)
+    confirm = None
     if execute and not yes:
         if not sys.stdin.isatty():
             raise UsageError("--execute moves the arm: without a terminal to ask in, add --yes")

@@ -51,7 +51,7 @@ def test_capture_help_no_longer_lists_the_options_of_a_planned_capture():
                                                                  "p.yaml"]),
     # a plan whose name starts with a dash is still the plan
     (["capture", "--plan", "-p.yaml", "--robot", "h"], ["capture-plan", "--robot", "h", "--", "-p.yaml"]),
-    # the options capture --plan ignored stay ignored; --auto and --setup are refused as before
+    # the options capture --plan ignored stay ignored; --auto and --setup are passed on, for capture-plan to refuse
     (["capture", "--count", "3", "--plan", "p.yaml", "--min-motion=1,2", "--auto"],
      ["capture-plan", "--auto", "--", "p.yaml"]),
     (["-h", "capture", "--plan", "p.yaml"], ["-h", "capture-plan", "--", "p.yaml"]),

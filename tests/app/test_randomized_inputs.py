@@ -38,7 +38,7 @@ from handeye_cli.core.errors import DataError
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import load_plan
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.io.session import WRITER_KEYS, SessionWriter
+from handeye_cli.io.session_writer import WRITER_KEYS, SessionWriter
 from tests.support.mutate import mutate_csv, mutate_tree
 
 pytestmark = pytest.mark.slow
@@ -131,7 +131,7 @@ def _kept_keys(meta: object) -> tuple[dict, dict]:
         return {}, {}
     top = {k: v for k, v in meta.items() if k not in WRITER_KEYS}
     samples = meta.get("samples") if isinstance(meta.get("samples"), list) else []
-    from handeye_cli.io.session import SAMPLE_KEYS
+    from handeye_cli.io.session_writer import SAMPLE_KEYS
 
     per_image = {s["image"]: {k: v for k, v in s.items() if k not in SAMPLE_KEYS}
                  for s in samples if isinstance(s, dict) and isinstance(s.get("image"), str)}
@@ -366,12 +366,12 @@ def test_mutated_plans_send_nothing_beyond_bounds_or_the_plans_limits(tmp_path):
             except DataError:
                 loaded = None
             first = len(emulator.commands())
-            res = invoke("capture", "--plan", bad, "--robot", host)
+            res = invoke("capture-plan", bad, "--robot", host)
             assert_no_internal_error(res, f"{what}: dry run")
             assert (res.exit_code == 0) == (loaded is not None), what
             if loaded is not None and res.exit_code == 0 and re.search(r"station +\d+: refused", res.output):
                 session = tmp_path / f"session{seed}"  # refused stations: --execute moves nothing
-                res = invoke("capture", "--plan", bad, "--robot", host, "--camera", twin.camera, "--out", session,
+                res = invoke("capture-plan", bad, "--robot", host, "--camera", twin.camera, "--out", session,
                              "--execute", "--yes")
                 assert_no_internal_error(res, f"{what}: execute")
                 assert res.exit_code == 1 and not session.exists(), what

@@ -29,6 +29,10 @@ from handeye_cli.app.verify import verify
 
 #: Exit status after Ctrl-C (128 + SIGINT), as ``handeye capture`` and shells use.
 INTERRUPTED = 130
+#: Options of ``handeye capture-plan`` that a user may give ``handeye capture`` by mistake: the
+#: error then names the command they belong to.
+PLAN_ONLY_OPTIONS = ("--execute", "--yes", "--skip-refused", "--joint-speed-deg-s", "--joint-acceleration-deg-s2",
+                     "--max-joint-move-deg")
 
 
 class OneLineErrors(click.Group):
@@ -55,7 +59,13 @@ class OneLineErrors(click.Group):
             rv = super().main(args, prog_name, complete_var, standalone_mode=False, **extra)
         except click.UsageError as err:
             where = err.ctx.command_path if err.ctx is not None else "handeye"
-            click.echo(one_line(f"error: {err.format_message()} (see '{where} --help')"), err=True)
+            message = err.format_message()
+            if (isinstance(err, click.NoSuchOption) and err.ctx is not None and err.ctx.command.name == "capture"
+                    and err.option_name in PLAN_ONLY_OPTIONS):
+                message = (f"{err.option_name} is an option of a planned capture: handeye capture-plan PLAN.yaml "
+                           f"--robot HOST {err.option_name} ...")
+                where = "handeye capture-plan"
+            click.echo(one_line(f"error: {message} (see '{where} --help')"), err=True)
             sys.exit(2)
         except click.ClickException as err:
             err.show()

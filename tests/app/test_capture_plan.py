@@ -110,3 +110,13 @@ def test_a_dry_run_through_both_spellings_prints_the_same(tmp_path):
     assert old.stdout == new.stdout
     assert new.stderr == "" and old.stderr == OLD_SPELLING_NOTE + "\n"
     assert moves == []  # a dry run: nothing moved, through either spelling
+
+
+@pytest.mark.parametrize("option", ["--execute", "--yes", "--skip-refused"])
+def test_an_option_of_a_planned_capture_given_to_capture_names_capture_plan(tmp_path, option):
+    res = CliRunner().invoke(main, ["capture", "--robot", "127.0.0.1", "--camera", "0", "--out", str(tmp_path / "s"),
+                                    option])
+    assert res.exit_code == 2
+    line = one_line_error(res)
+    assert line.startswith(f"error: {option} is an option of a planned capture: handeye capture-plan PLAN.yaml")
+    assert not (tmp_path / "s").exists()

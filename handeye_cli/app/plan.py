@@ -85,7 +85,7 @@ POSE = "X,Y,Z,RX,RY,RZ"
               help="Read the start pose from the UR controller at HOST (RTDE) instead of --start-pose.")
 @click.option("--check-on-robot", is_flag=True,
               help="--robot: the chosen stations are put in an order for the arm and the controller checks them "
-                   "as capture --plan will, each from the one before (safety limits, inverse kinematics, flips); "
+                   "as capture-plan will, each from the one before (safety limits, inverse kinematics, flips); "
                    "refused ones are replaced. Needs remote control; nothing moves.")
 @click.option("--max-joint-move-deg", type=FiniteFloat(0.0, False, 360.0), default=120.0, show_default=True,
               help="--check-on-robot: refuse a station needing a larger turn of any joint from the one before.")

@@ -317,7 +317,7 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
             checks = check_chain(mover, plan.tcp_poses, start.joints_rad, settings.max_joint_move_deg,
                                  plan.outside_limits)
             mode = "checking on the controller" if settings.execute else "dry run (nothing moves)"
-            echo(f"handeye capture {__version__}: {settings.plan_file}, {len(checks)} stations, {plan.setup}; "
+            echo(f"handeye capture-plan {__version__}: {settings.plan_file}, {len(checks)} stations, {plan.setup}; "
                  f"{mode} on {settings.robot_host}; joints at {settings.joint_speed_deg_s:g} deg/s, "
                  f"{settings.joint_acceleration_deg_s2:g} deg/s^2")
             offset_mm, offset_deg = start_offset(plan, start.tcp_pose)

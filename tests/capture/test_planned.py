@@ -264,7 +264,7 @@ def test_execute_needs_a_terminal_or_yes_and_options_are_checked(twin, tmp_path)
     res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--execute", "--yes")
     assert res.exit_code == 2 and "--execute captures: give --camera SOURCE and --out" in one_line_error(res)
     res = run("capture", "--robot", "127.0.0.1", "--camera", "0", "--out", tmp_path / "s", "--execute")
-    assert res.exit_code == 2 and "No such option '--execute'" in one_line_error(res)  # capture-plan's option
+    assert res.exit_code == 2 and "--execute is an option of a planned capture: handeye capture-plan" in one_line_error(res)
     res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--resume")
     assert res.exit_code == 2 and "--resume continues an executed plan" in one_line_error(res)
     res = run("capture-plan", tmp_path / "plan.yaml", "--robot", "127.0.0.1", "--view", "0")

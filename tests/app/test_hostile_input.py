@@ -3,9 +3,12 @@ never ends in an internal error.
 
 Every case runs the command as a user would and checks the exit status, that stderr is
 one line with no traceback, and that the session's files are byte-identical afterwards.
-The cases about time or memory run the installed ``handeye`` in a subprocess under a
-4 GB address-space limit and a 60 s timeout, and check what it used (peak RSS from
-``wait4``); the bounds asserted are loose ceilings, the measured figures are far below.
+The cases about bounded work run the installed ``handeye`` in a subprocess under a
+4 GB address-space limit and check what it used: its peak RSS and CPU time from
+``wait4``, and that the refusal came before the expensive step (the message says which
+check refused). The bounds asserted are loose ceilings, the measured figures are far
+below. No case asserts on wall time: a 120 s hang guard kills a run that does not end,
+and that fails its test.
 """
 
 from __future__ import annotations
@@ -27,7 +30,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-import numpy as np
 import pytest
 import yaml
 from click.testing import CliRunner
@@ -45,13 +47,25 @@ HANDEYE = Path(sys.executable).with_name("handeye")
 MEMORY_LIMIT = 4_000_000_000
 
 
+#: A run still going after this many seconds is killed and its test fails (a hang guard,
+#: not a bound on how long the work takes: the slowest case ends in about a second).
+HANG_GUARD_S = 120.0
+
+
 @dataclass
 class Run:
+    """What a bounded run of ``handeye`` did.
+
+    ``cpu_s`` is the CPU time (user + system, every thread) of the whole run;
+    ``cpu_after_interrupt_s`` the part of it spent after the interrupt (None without one).
+    """
+
     code: int
     stdout: str
     stderr: str
-    seconds: float
     peak_mb: float
+    cpu_s: float
+    cpu_after_interrupt_s: float | None = None
 
     def one_error_line(self, prefix: str = "error: ") -> str:
         assert "Traceback" not in self.stderr and "internal error" not in self.stderr, self.stderr
@@ -60,34 +74,52 @@ class Run:
         return lines[0]
 
 
-def run_bounded(*args: object, timeout: float = 60.0, interrupt_after: float | None = None,
-                env: dict[str, str] | None = None) -> Run:
-    """``handeye ARGS`` in a subprocess limited to 4 GB of address space; its peak RSS from wait4."""
+def _cpu_s(pid: int) -> float:
+    """CPU time (user + system, all threads) a running process has used so far, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
+def run_bounded(*args: object, interrupt_after: float | None = None, env: dict[str, str] | None = None) -> Run:
+    """``handeye ARGS`` in a subprocess limited to 4 GB of address space; its peak RSS and CPU time from wait4.
+
+    ``interrupt_after``: send SIGINT once the run has been going this long, and measure
+    the CPU time it spends after it. A run that has not ended after :data:`HANG_GUARD_S`
+    is killed, and the test fails.
+    """
     def limit() -> None:
         resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
 
     environment = {k: v for k, v in os.environ.items() if k not in ("HANDEYE_DEBUG", "OPENCV_LOG_LEVEL")}
     environment.update(env or {})
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
-        start = time.perf_counter()
         proc = subprocess.Popen([str(HANDEYE), *map(str, args)], stdout=out, stderr=err, preexec_fn=limit,
                                 env=environment)
-        killer = threading.Timer(timeout, proc.kill)
+        hung = threading.Event()
+
+        def kill() -> None:
+            hung.set()
+            proc.kill()
+
+        killer = threading.Timer(HANG_GUARD_S, kill)
         killer.start()
+        cpu_at_interrupt = None
         if interrupt_after is not None:
             time.sleep(interrupt_after)
-            start = time.perf_counter()  # from here: how long the interrupt takes
+            cpu_at_interrupt = _cpu_s(proc.pid)
             proc.send_signal(signal.SIGINT)
         try:
             _, status, usage = os.wait4(proc.pid, 0)
         finally:
             killer.cancel()
-        seconds = time.perf_counter() - start
+        if hung.is_set():
+            pytest.fail(f"handeye {' '.join(map(str, args))} did not end within {HANG_GUARD_S:g} s (killed)")
         proc.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
         err.seek(0)
+        cpu = usage.ru_utime + usage.ru_stime
         return Run(proc.returncode, out.read().decode(errors="replace"), err.read().decode(errors="replace"),
-                   seconds, usage.ru_maxrss / 1024)
+                   usage.ru_maxrss / 1024, cpu, None if cpu_at_interrupt is None else cpu - cpu_at_interrupt)
 
 
 def digests(folder: Path) -> dict[str, str]:
@@ -140,7 +172,8 @@ def test_alias_bomb_in_a_result_file_is_refused_at_once(solved):
     assert run.code == 1
     line = run.one_error_line()
     assert line.startswith(f"error: {solved / 'bomb.yaml'}: YAML aliases (*name) expand this") and "alias bomb" in line
-    assert run.seconds < 10 and run.peak_mb < 400  # measured: 1.1 s, 75 MB (it ran for minutes before)
+    # refused from the alias count, before anything is expanded (it ran for minutes before)
+    assert run.peak_mb < 400  # measured: 75 MB
     assert digests(solved) == before
 
 
@@ -155,8 +188,9 @@ def test_generated_dictionaries_beyond_opencv_limits(session_copy, dictionary, m
         f"dictionary: {dictionary}\n")
     before = digests(session_copy)
     run = run_bounded("solve", session_copy, "-j", "2")
+    # refused by the board file's bounds, before OpenCV generates a marker (minutes for 1000000)
     assert run.code == 1 and message in run.one_error_line()
-    assert run.seconds < 10 and digests(session_copy) == before  # measured: 0.9 s
+    assert run.peak_mb < 400 and digests(session_copy) == before  # measured: 70 MB
 
 
 @pytest.mark.parametrize("corners", ["100000", "5000"])
@@ -166,7 +200,7 @@ def test_a_chessboard_beyond_any_print(session_copy, corners):
     run = run_bounded("solve", session_copy, "-j", "2")
     assert run.code == 1
     assert f"{corners}x{corners} inner corners is more than 1000 squares along a side" in run.one_error_line()
-    assert run.seconds < 10 and run.peak_mb < 400  # measured: 0.9 s, 70 MB (MemoryError / 3 GB before)
+    assert run.peak_mb < 400  # measured: 70 MB (MemoryError / 3 GB before)
 
 
 def test_a_decompression_bomb_image_is_skipped_from_its_header(session_copy, bomb_30k):
@@ -186,7 +220,7 @@ def test_board_check_refuses_the_bomb(session_copy, bomb_30k):
     assert run.code == 1
     assert run.one_error_line() == (f"error: {bomb_30k}: 30000x30000 pixels (900 megapixels), more than the 100 "
                                     "megapixels handeye decodes: not a calibration image")
-    assert run.seconds < 10 and run.peak_mb < 300  # measured: 0.7 s, 55 MB (4.3 GB before)
+    assert run.peak_mb < 300  # measured: 55 MB (4.3 GB before): refused from the PNG header
 
 
 def test_a_78_mb_robot_csv_fails_on_its_bad_row_at_once(session_copy):
@@ -196,8 +230,10 @@ def test_a_78_mb_robot_csv_fails_on_its_bad_row_at_once(session_copy):
         fh.write("x.png,0.4,0.1,0.3,0,3,0\n" * 3_250_000)  # 78 MB
     run = run_bounded("solve", session_copy, "-j", "2")
     assert run.code == 1
+    # line 12, not the 100000-row cap the 3250000 rows after it would reach: the rows after
+    # the bad one are never parsed
     assert f"{session_copy / 'robot.csv'}:12: column 'y': 'abc' is not a number" in run.one_error_line()
-    assert run.seconds < 10 and run.peak_mb < 300  # measured: 1.0 s, 75 MB (3 GB before)
+    assert run.peak_mb < 300  # measured: 75 MB (3 GB before)
 
 
 # ---------------------------------------------------------------- write failures
@@ -315,7 +351,9 @@ def test_ctrl_c_during_detection_exits_130_at_once(session_copy):
     run = run_bounded("solve", session_copy, "-j", "2", interrupt_after=2.5)
     assert run.code == 130
     assert run.one_error_line(prefix="interrupted") == "interrupted"
-    assert run.seconds < 1.0  # measured: 0.05 s (it finished every image, then exited 1, before)
+    # no image is detected after the interrupt: each takes about 1.5 s of CPU, and more
+    # than half of them are left at 2.5 s (it finished every image, then exited 1, before)
+    assert run.cpu_after_interrupt_s is not None and run.cpu_after_interrupt_s < 1.0  # measured: 0.0x s
     assert digests(session_copy) == before
 
 
@@ -456,7 +494,7 @@ def test_messages_with_line_breaks_stay_one_line(session_copy):
 def test_peak_memory_of_a_normal_solve_for_reference(session_copy):
     run = run_bounded("solve", session_copy, "-j", "2")
     assert run.code == 0 and run.stderr == ""
-    assert run.peak_mb < 400 and np.isfinite(run.seconds)
+    assert run.peak_mb < 400
 
 
 @pytest.mark.parametrize("cv2_first", [False, True])

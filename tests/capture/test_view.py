@@ -351,12 +351,14 @@ def test_stalled_and_vanished_stream_clients_block_nobody(monkeypatch):
             abort(vanished)
             time.sleep(0.5)
             assert state.streams == 1  # the stalled one, stuck writing to a full socket
-            # while the stalled client's thread is stuck writing, everybody else is served at once
-            for _ in range(10):
-                started = time.monotonic()
+            # while the stalled client's thread is stuck writing, everybody else is served: the
+            # first answers come while the stalled stream is still open (a server waiting for it
+            # would answer only once its socket timeout dropped it, with no stream left)
+            for k in range(10):
                 assert request(live.url, "/state.json", timeout_s=5)[0] == 200
                 assert request(live.url, "/frame.jpg?after=-1", timeout_s=5)[0] == 200
-                assert time.monotonic() - started < 2.5  # not waiting for the stalled client (4 s timeout)
+                if k == 0:
+                    assert state.streams == 1  # not waiting for the stalled client
                 time.sleep(0.1)
             # the stalled client is dropped after its socket timeout: no stream stays open
             deadline = time.monotonic() + 10

@@ -4,7 +4,6 @@ and in bounded memory, or a clear answer; never an internal error."""
 from __future__ import annotations
 
 import os
-import time
 import tracemalloc
 
 import numpy as np
@@ -36,14 +35,15 @@ def test_a_bad_row_early_in_a_huge_file_fails_at_once_in_little_memory(tmp_path)
         fh.write(HEADER + "".join(ROW.format(k) for k in range(20)) + "bad.png,0.4,abc,0.3,0,3,0\n")
         fh.write("x.png,0.4,0.1,0.3,0,3,0\n" * 1_000_000)  # 24 MB after the bad row
     tracemalloc.start()
-    start = time.perf_counter()
     try:
+        # line 22, not the MAX_IMAGE_ROWS cap the 1000000 rows after it would reach: the rows
+        # after the bad one are never parsed
         with pytest.raises(PoseFileError, match=r"robot.csv:22: column 'y': 'abc' is not a number"):
             read_robot_csv(path)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert time.perf_counter() - start < 1.0
+    assert 1_000_000 > MAX_IMAGE_ROWS
     assert peak < 2_000_000  # the file is read a line at a time (it read all 24 MB before)
 
 
@@ -217,6 +217,13 @@ def test_camera_file_that_is_a_folder_or_fifo(tmp_path):
 # ------------------------------------------------------------------- board files
 
 
+def _tripwire(what: str):
+    def reached(*args: object, **kwargs: object) -> None:
+        raise AssertionError(f"{what} was reached: the board file was not refused before the expensive step")
+
+    return reached
+
+
 def _charuco(dictionary: str) -> str:
     return ("type: charuco\nsquares_x: 8\nsquares_y: 6\nsquare_length: 0.03\nmarker_length: 0.022\n"
             f"dictionary: {dictionary}\n")
@@ -240,23 +247,39 @@ def _charuco(dictionary: str) -> str:
          r"'square_length' must be a positive length, got 9999.*\.\.\.$"),
     ],
 )
-def test_board_files_beyond_the_limits_are_refused_at_once(tmp_path, text, message):
+def test_board_files_beyond_the_limits_are_refused_at_once(tmp_path, monkeypatch, text, message):
+    import cv2
+
+    # The expensive steps of a board beyond the limits are OpenCV's: generating the markers
+    # of a dictionary (minutes for 1000000 of them) and building the ChArUco board (its
+    # corners and markers). Refused at once = refused before either is called.
+    monkeypatch.setattr(cv2.aruco, "extendDictionary", _tripwire("cv2.aruco.extendDictionary"))
+    monkeypatch.setattr(cv2.aruco, "CharucoBoard", _tripwire("cv2.aruco.CharucoBoard"))
     path = tmp_path / "board.yaml"
     path.write_text(text)
-    start = time.perf_counter()
     with pytest.raises(BoardFileError, match=message):
         load_board(path)
-    assert time.perf_counter() - start < 1.0
 
 
-def test_generated_dictionaries_are_built_once():
+def test_generated_dictionaries_are_built_once(monkeypatch):
+    import cv2
+
     from handeye_cli.vision.targets import DictionarySpec
+    from handeye_cli.vision.targets import charuco as charuco_module
 
+    calls = []
+    extend = cv2.aruco.extendDictionary
+
+    def counted(*args: object, **kwargs: object) -> object:
+        calls.append(args)
+        return extend(*args, **kwargs)
+
+    monkeypatch.setattr(cv2.aruco, "extendDictionary", counted)
+    charuco_module._generated.cache_clear()  # an earlier test may have built this one
     spec = DictionarySpec(generate_markers=200, generate_bits=6, generate_seed=7)
     first = cv_dictionary(spec)
-    start = time.perf_counter()
     second = cv_dictionary(spec)
-    assert time.perf_counter() - start < 0.05
+    assert len(calls) == 1  # generated once (seconds of work), the second from the cache
     assert np.array_equal(first.bytesList, second.bytesList) and first is not second
 
 
@@ -297,3 +320,4 @@ def test_the_quaternion_sign_does_not_matter(solved_eye_in_hand, tmp_path):
         del d["format_version"]  # an older or hand-written file without it reads as version 1
     path = _edited(solved_eye_in_hand, tmp_path / "r.yaml", flip)
     assert np.array_equal(load_result(path).transform, load_result(solved_eye_in_hand).transform)
+

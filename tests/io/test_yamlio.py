@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import time
 
 import pytest
 import yaml
@@ -21,14 +20,19 @@ def billion_laughs(levels: int = 9, width: int = 9, key: str = "a") -> str:
     return text
 
 
-def test_alias_bomb_is_refused_at_once_naming_the_file(tmp_path):
+def test_alias_bomb_is_refused_at_once_naming_the_file(tmp_path, monkeypatch):
+    def expanded(*args: object) -> None:
+        raise AssertionError("the document was built: the alias bomb was expanded")
+
+    # refused from the node graph, before the document is built (4.9e8 objects)
+    monkeypatch.setattr(yamlio._Loader, "construct_document", expanded)
     path = tmp_path / "handeye.yaml"
     path.write_text(billion_laughs())
-    start = time.perf_counter()
     with pytest.raises(ResultFileError) as err:
         load_yaml_mapping(path, "result", ResultFileError)
-    assert time.perf_counter() - start < 1.0  # one pass over the 90 distinct nodes
     message = str(err.value)
+    # one pass over the 28 distinct nodes; the expansion's 9**9 strings are counted, not made
+    assert "expand this 28-node document to 4.9e+08 nodes" in message
     assert message.startswith(f"{path}: YAML aliases")
     assert f"more than the {MAX_ALIAS_NODES} extra nodes allowed" in message and "\n" not in message
 

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.camera import ROS_DISTORTION_MODELS, CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.errors import DataError, MissingExtraError
 from handeye_cli.core.geometry import rotation_from_quaternion_wxyz
 from handeye_cli.core.timesync import PoseTrack, interpolate_gripper2base
@@ -76,7 +76,6 @@ MAX_METADATA_ALIAS_NODES = 1000
 MAX_STORAGE_FILES = 1000
 #: What to do about a metadata.yaml that cannot be read.
 _REINDEX = "ros2 bag reindex rebuilds metadata.yaml from the storage files"
-_DISTORTION_MODELS = ("plumb_bob", "rational_polynomial", "")
 
 
 def is_bag(path: str | os.PathLike[str]) -> bool:
@@ -399,14 +398,16 @@ class BagReader:
             if k.size != 9 or not np.any(k):
                 continue
             model = str(msg.distortion_model)
-            if model not in _DISTORTION_MODELS:
+            if model and model not in ROS_DISTORTION_MODELS:  # empty: not said
                 raise DataError(
-                    f"{self.path}: {topic} has distortion model {model!r}, not OpenCV's plumb_bob or "
-                    "rational_polynomial: give the intrinsics with --camera FILE"
+                    f"{self.path}: {topic} has distortion model {model[:40]!r}, not OpenCV's "
+                    f"{' or '.join(ROS_DISTORTION_MODELS)}: give the intrinsics with --camera FILE"
                 )
             try:
-                return CameraIntrinsics(k.reshape(3, 3), d if d.size else np.zeros(5),
-                                        (int(msg.width), int(msg.height)), f"camera_info {topic}")
+                return check_intrinsics_bounds(CameraIntrinsics(
+                    k.reshape(3, 3), d if d.size else np.zeros(5), (int(msg.width), int(msg.height)),
+                    f"camera_info {topic}",
+                ))
             except ValueError as err:
                 raise DataError(f"{self.path}: {topic}: {err}") from err
         return None

@@ -66,7 +66,7 @@ from handeye_cli.core.geometry import (
     rotation_from_quaternion_wxyz,
     rotation_from_rotvec,
 )
-from handeye_cli.core.limits import safe_norms
+from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norms
 from handeye_cli.io.tables import field_value, header_index, iter_text_rows, open_table, shortened
 from handeye_cli.io.timestamps import parse_time_value
 
@@ -89,7 +89,7 @@ POSE_UNITS = {"m": 1.0, "mm": 1e-3}
 ANGLE_UNITS = {"rad": 1.0, "deg": math.pi / 180.0}
 ROTATION_FORMATS = ("rotation-vector", "quaternion", "matrix", "euler")
 
-MAX_REACH_M = 20.0  # beyond this a position is millimetres read as metres
+MAX_REACH_M = MAX_TRANSLATION_M  # beyond this a position is millimetres read as metres
 MIN_REACH_M = 0.005  # every position this close to the base: metres read as millimetres
 
 #: Most rows of a per-image table: one row per image, beyond any session (100 000 images).

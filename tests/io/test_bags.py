@@ -11,6 +11,7 @@ interpolated at them.
 from __future__ import annotations
 
 import os
+import re
 import struct
 import subprocess
 import sys
@@ -105,8 +106,11 @@ def write_bag(
     encoding: str = "mono8",
     camera_info: bool = True,
     extra_tree: bool = True,
+    camera: dict | None = None,
 ) -> dict:
     """Write the session at ``session`` (from simulate_session) as a bag of ``kind`` at ``bag``.
+
+    ``camera``: the intrinsics its camera_info states (ground_truth.yaml's layout), else the true ones.
 
     Returns the times: ``image_s`` (N,) the image stamps, ``gripper2base`` (N, 4, 4) the
     true poses, ``tf_s`` the tf message times.
@@ -116,7 +120,7 @@ def write_bag(
     truth = yaml.safe_load((session / "ground_truth.yaml").read_text())
     names = sorted(truth["gripper2base_true"])
     poses = np.array([transform_from_pose_rotvec(truth["gripper2base_true"][n]) for n in names])
-    cam = truth["camera"]
+    cam = camera or truth["camera"]
     n = len(names)
     store = get_typestore(Stores.ROS1_NOETIC if kind == "ros1" else Stores.ROS2_HUMBLE)
     if kind == "ros1":  # the Noetic store lacks tf2_msgs; ROS 1 bags carry the definition
@@ -513,3 +517,25 @@ def test_check_bag_lists_the_files_rosbags_opens(tmp_path, small_session):
     (bag / "notes.txt").write_text("not part of the bag")
     assert check_bag(bag) == [bag / "metadata.yaml", bag / "run_mcap.mcap"]
     assert check_bag(bag / "run_mcap.mcap") == [bag / "run_mcap.mcap"]
+
+
+@pytest.mark.parametrize("entry, value, message", [
+    ((0, 0), 1e308, r"camera_matrix fx is 1e\+308 px, outside \[1, 1e\+06\] px"),
+    ((0, 2), -1e5, r"camera_matrix cx is -100000 px, outside \[-320, 640\] px"),
+    (0, 1e308, r"distortion_coefficients k1 is 1e\+308, beyond 1e\+06 by magnitude"),
+])
+def test_camera_info_beyond_physical_bounds_is_one_error_naming_bag_and_topic(tmp_path, small_session, entry, value,
+                                                                              message):
+    cam = yaml.safe_load((small_session / "ground_truth.yaml").read_text())["camera"]
+    if isinstance(entry, tuple):
+        cam["camera_matrix"][entry[0]][entry[1]] = value
+    else:
+        cam["distortion_coefficients"][entry] = value
+    bag = bag_path(tmp_path, "mcap")
+    write_bag(small_session, bag, "mcap", camera=cam)
+    # main: read as they are (1e308 px focal lengths reached the solve)
+    with BagReader(bag) as reader, pytest.raises(DataError) as err:
+        reader.camera_info("/camera/camera_info")
+    line = str(err.value)
+    assert line.startswith(f"{bag}: /camera/camera_info: ") and "\n" not in line
+    assert re.search(message, line), line

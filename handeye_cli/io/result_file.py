@@ -96,9 +96,11 @@ def result_to_mapping(result: CalibrationResult) -> dict[str, Any]:
         },
         "residuals": {
             **figures,
-            "motions_used": result.motions_used,
-            "motions_dropped_near_0_or_180_deg": result.motions_dropped,
-            "singular_values": [float(v) for v in result.singular_values],
+            "motions_used": int(result.motions_used),
+            "motions_dropped_near_0_or_180_deg": int(result.motions_dropped),
+            # unknown (NaN) when the closed form was an OpenCV method: then left out
+            **({"singular_values": [float(v) for v in result.singular_values]}
+               if np.all(np.isfinite(result.singular_values)) else {}),
             "per_image": {
                 name: {
                     "reprojection_rms_px": r.reprojection_rms_px,
@@ -146,12 +148,27 @@ def sigma_block(sigma: np.ndarray) -> dict[str, Any]:
 
 
 def write_result(path: str | os.PathLike[str], result: CalibrationResult) -> None:
-    """Write the result file atomically (temporary name, then rename)."""
+    """Write the result file atomically (temporary name, then rename).
+
+    The file is first checked as its readers check it (:func:`check_result_mapping`), so
+    that nothing is written that ``handeye verify`` or ``handeye export`` would refuse.
+
+    Raises
+    ------
+    ResultFileError
+        The result holds a value no result file may hold (a transform beyond the cell,
+        a figure that is not finite); nothing is written (an earlier file is kept).
+    """
     header = (
         "# handeye result. Frames: <src>2<dst> maps points in src into dst. Metres, radians;\n"
         "# quaternion_wxyz is (w, x, y, z). Keys: docs/conventions.md\n"
     )
-    write_yaml(path, result_to_mapping(result), header=header)
+    data = result_to_mapping(result)
+    try:
+        check_result_mapping(data, "the result")
+    except ResultFileError as err:
+        raise ResultFileError(f"{path} not written: its readers would refuse it ({err})") from err
+    write_yaml(path, data, header=header)
 
 
 def transform_from_block(data: dict[str, Any], key: str, expected_name: str, where: str) -> np.ndarray:
@@ -256,27 +273,41 @@ def load_result_mapping(path: str | os.PathLike[str]) -> dict[str, Any]:
         Not a handeye result, unknown setup, malformed transforms or camera.
     """
     p = Path(path)
-    data = load_yaml_mapping(p, "result", ResultFileError)
+    return check_result_mapping(load_yaml_mapping(p, "result", ResultFileError), str(p))
+
+
+def check_result_mapping(data: dict[str, Any], where: str) -> dict[str, Any]:
+    """Check a result file's mapping (:func:`load_result_mapping`'s checks); ``where`` names it in messages.
+
+    Returns
+    -------
+    The mapping with ``transform_matrix``, ``target_matrix`` (arrays) and ``camera_intrinsics`` added.
+
+    Raises
+    ------
+    ResultFileError
+        Not a handeye result, unknown setup, malformed or out-of-bounds transforms, camera or figures.
+    """
     if data.get("format") != FORMAT_NAME:
         raise ResultFileError(
-            f"{p}: not a handeye result file (no 'format: {FORMAT_NAME}'); write one with handeye solve"
+            f"{where}: not a handeye result file (no 'format: {FORMAT_NAME}'); write one with handeye solve"
         )
     version = data.get("format_version", FORMAT_VERSION)
     if version != FORMAT_VERSION or isinstance(version, bool):
         shown = repr(version) if len(repr(version)) <= 20 else repr(version)[:20] + "..."
         raise ResultFileError(
-            f"{p}: format_version {shown} is not the version {FORMAT_VERSION} this handeye "
+            f"{where}: format_version {shown} is not the version {FORMAT_VERSION} this handeye "
             f"{__version__} reads: read it with the handeye that wrote it, or solve again"
         )
     setup = data.get("setup")
     if setup not in TRANSFORM_NAMES:
-        raise ResultFileError(f"{p}: 'setup' must be eye-in-hand or eye-to-hand, got {setup!r}")
+        raise ResultFileError(f"{where}: 'setup' must be eye-in-hand or eye-to-hand, got {setup!r}")
     out = dict(data)
-    out["transform_matrix"] = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], str(p))
-    out["target_matrix"] = transform_from_block(data, "target", TARGET_NAMES[setup], str(p))
-    out["camera_intrinsics"] = camera_from_mapping(data.get("camera"), f"{p}: camera") if "camera" in data else None
-    _check_closed_form(data, str(p))
-    _check_figures(data, str(p))
+    out["transform_matrix"] = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], where)
+    out["target_matrix"] = transform_from_block(data, "target", TARGET_NAMES[setup], where)
+    out["camera_intrinsics"] = camera_from_mapping(data.get("camera"), f"{where}: camera") if "camera" in data else None
+    _check_closed_form(data, where)
+    _check_figures(data, where)
     return out
 
 

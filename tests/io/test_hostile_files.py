@@ -321,3 +321,43 @@ def test_the_quaternion_sign_does_not_matter(solved_eye_in_hand, tmp_path):
     path = _edited(solved_eye_in_hand, tmp_path / "r.yaml", flip)
     assert np.array_equal(load_result(path).transform, load_result(solved_eye_in_hand).transform)
 
+
+def _solved(rng_seed: int = 5, **options: object):
+    from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+
+    from ..synthetic import synthetic
+
+    return solve_observations(synthetic(np.random.default_rng(rng_seed), n=8).obs, SolveOptions(**options))
+
+
+@pytest.mark.parametrize("where, value", [("transform", 1e6), ("transform", 1e308), ("target", -25.0)])
+def test_a_result_beyond_the_cell_is_not_written(tmp_path, where, value):
+    from dataclasses import replace
+
+    from handeye_cli.io.result_file import write_result
+
+    result = _solved()
+    path = tmp_path / "handeye.yaml"
+    write_result(path, result)
+    before = path.read_bytes()
+    far = getattr(result, where).copy()
+    far[0, 3] = value
+    # main: written, and then refused by verify, export and the API ("beyond 20 m")
+    with pytest.raises(ResultFileError) as err:
+        write_result(path, replace(result, **{where: far}))
+    message = str(err.value)
+    assert message.startswith(f"{path} not written: its readers would refuse it (")
+    assert "beyond 20 m" in message and "\n" not in message
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["handeye.yaml"]
+
+
+def test_a_result_of_an_opencv_method_reads_back(tmp_path):
+    from handeye_cli.io.result_file import write_result
+
+    result = _solved(method="tsai", refine=False)  # no Daniilidis matrix: no singular values
+    assert np.isnan(result.singular_values).all()
+    write_result(tmp_path / "handeye.yaml", result)
+    # main: "'residuals.singular_values'[0] is nan, outside [0, inf]": solve wrote a file verify refused
+    loaded = load_result(tmp_path / "handeye.yaml")
+    np.testing.assert_array_equal(loaded.transform, result.transform)
+    assert "singular_values" not in loaded.data["residuals"]

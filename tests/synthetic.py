@@ -12,7 +12,7 @@ import numpy as np
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.core.model import Detection, Observations
 from handeye_cli.core.projection import project_camera_points
-from handeye_cli.pipeline.simulate import default_rig, simulate_poses
+from handeye_cli.pipeline.simulate import RigSpec, default_rig, simulate_poses
 
 
 @dataclass
@@ -24,10 +24,12 @@ class Synthetic:
 
 
 def synthetic(rng: np.random.Generator, setup: str = "eye-in-hand", n: int = 20, pixel_sigma: float | list[float] = 0.1,
-              robot_mm: float = 0.1, robot_deg: float = 0.01, bad: int = 0) -> Synthetic:
-    """``pixel_sigma``: corner noise (px per coordinate), one for all images or one per image."""
+              robot_mm: float = 0.1, robot_deg: float = 0.01, bad: int = 0, rig: RigSpec | None = None) -> Synthetic:
+    """``pixel_sigma``: corner noise (px per coordinate), one for all images or one per image;
+    ``rig``: the rig (its setup used), else the simulator's default for ``setup``."""
     sigmas = np.broadcast_to(np.asarray(pixel_sigma, dtype=float), (n,))
-    rig = replace(default_rig(setup), robot_noise_mm=robot_mm, robot_noise_deg=robot_deg)
+    rig = replace(rig or default_rig(setup), robot_noise_mm=robot_mm, robot_noise_deg=robot_deg)
+    setup = rig.setup
     sim = simulate_poses(rig, n, rng, bad_poses=bad)
     cam = rig.camera
     pts = rig.board.corner_points()

@@ -30,8 +30,46 @@ from handeye_cli.core.geometry import (
     rotation_from_rpy,
     rotvec_from_rotation,
 )
+from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norm
 
 Array = NDArray[np.float64]
+
+
+def check_pose_values(poses: Array, what: str) -> Array:
+    """Return ``poses`` (N, 4, 4) as floats after checking each is finite and within the cell.
+
+    The diagnostics multiply and decompose the poses: a NaN or a pose 1e77 m away would
+    come out as a failed SVD or a mean that does not converge. Translations may reach
+    :data:`~handeye_cli.core.limits.MAX_TRANSLATION_M`.
+
+    Raises
+    ------
+    SolveError
+        Naming ``what`` (e.g. "board pose (target2cam)") and the first image (1-based) at fault.
+    """
+    arr = np.asarray(poses, dtype=float)
+    if arr.ndim != 3 or arr.shape[1:] != (4, 4):
+        raise SolveError(f"{what}: expected (N, 4, 4) transforms, got shape {arr.shape}")
+    finite = np.all(np.isfinite(arr.reshape(len(arr), -1)), axis=1)
+    if not finite.all():
+        bad = np.flatnonzero(~finite)
+        raise SolveError(
+            f"the {what} of {len(bad)} of {len(arr)} images hold NaN or infinite values "
+            f"(the first is image {bad[0] + 1}): they are no poses; leave those images out"
+        )
+    lengths = np.array([safe_norm(t) for t in arr[:, :3, 3]])
+    if np.any(lengths > MAX_TRANSLATION_M):
+        k = int(np.argmax(lengths))
+        raise SolveError(
+            f"the {what} of image {k + 1} (of {len(arr)}) is {lengths[k]:.3g} m away, beyond {MAX_TRANSLATION_M:g} m, "
+            "the size of a robot cell: check the units and the data of that image"
+        )
+    return arr
+
+
+def check_chain_poses(hand2world: Array, target2cam: Array) -> tuple[Array, Array]:
+    """Both pose sets of a hand-eye chain through :func:`check_pose_values`: robot poses, board poses."""
+    return check_pose_values(hand2world, "robot pose"), check_pose_values(target2cam, "board pose (target2cam)")
 
 
 def screw_mismatch(a_motions: Array, b_motions: Array) -> tuple[Array, Array]:
@@ -106,6 +144,7 @@ def congruence(hand2world: Array, target2cam: Array, max_pairs: int = 600) -> Co
 
     All pairs up to ``max_pairs``; beyond that a fixed, evenly spread subset of them.
     """
+    hand2world, target2cam = check_chain_poses(hand2world, target2cam)
     pairs = spread_pairs(len(hand2world), max_pairs)
     a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam, pairs)
     return _congruence_of(a, b, pairs, len(hand2world))
@@ -142,8 +181,11 @@ def _fit_triplets(hand2world: Array, target2cam: Array, triplets: NDArray[np.int
     h = len(triplets)
     usable: NDArray[np.bool_] = np.asarray(daniilidis.usable_motion_mask(a, b).reshape(3, h).all(axis=0))
     blocks = daniilidis.motion_blocks(a, b).reshape(3, h, 6, 8).transpose(1, 0, 2, 3).reshape(h, 18, 8)
-    _, sv, vt = np.linalg.svd(blocks, full_matrices=False)
     xs = np.full((h, 4, 4), np.nan)
+    try:
+        _, sv, vt = np.linalg.svd(blocks, full_matrices=False)
+    except np.linalg.LinAlgError:  # no hypothesis from these triplets: the caller fits all images
+        return xs
     for k in range(h):
         if not usable[k] or sv[k, 5] < 1e-6 * sv[k, 0]:
             continue
@@ -199,7 +241,13 @@ def find_bad_poses(
     ----------
     hand2world : (N, 4, 4), target2cam : (N, 4, 4) as for AX = XB.
     board_corners : (4, 3) outer corners of the board in the target frame, metres.
+
+    Raises
+    ------
+    SolveError
+        A pose that is not finite or lies beyond the cell (:func:`check_chain_poses`).
     """
+    hand2world, target2cam = check_chain_poses(hand2world, target2cam)
     n = len(hand2world)
     rng = rng or np.random.default_rng(0)
     all_idx = np.arange(n)
@@ -340,7 +388,13 @@ def check_conventions(
     value any reading reaches (floored at 0.01 deg, 0.1 mm and 0.1 mm), so the scale is
     the data's own noise; a reading's score is its worst ratio. An alternative is a
     suspect when its score is ``ratio`` times better than the given reading's.
+
+    Raises
+    ------
+    SolveError
+        A pose that is not finite or lies beyond the cell (:func:`check_chain_poses`).
     """
+    gripper2base, target2cam = check_chain_poses(gripper2base, target2cam)
     other = "eye-to-hand" if setup == "eye-in-hand" else "eye-in-hand"
 
     def hand(g: Array, s: str) -> Array:
@@ -420,8 +474,10 @@ def check_motion_diversity(hand2world: Array) -> list[str]:
     ------
     SolveError
         When every relative rotation is about (nearly) the same axis: the translation
-        along that axis is then unobservable.
+        along that axis is then unobservable; a pose that is not finite or lies beyond
+        the cell (:func:`check_pose_values`).
     """
+    hand2world = check_pose_values(hand2world, "robot pose")
     a_motions, _, _ = daniilidis.motions_from_poses(hand2world, hand2world)
     angles = np.asarray(rotation_angle(a_motions[:, :3, :3]))
     usable = angles > daniilidis.MIN_MOTION_ANGLE_RAD

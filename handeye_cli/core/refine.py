@@ -428,10 +428,10 @@ def refine_chain(
     # Marginal covariance of the global parameters: the inverse of the Schur complement
     # of the undamped normal equations at the optimum.
     nm = solver.normal(st, sig_px, prior_w)
-    s_mat = nm.u - np.einsum("nij,nkj->ik", nm.w @ np.linalg.inv(nm.v), nm.w)
     dof = max(2 * len(nm.res) - ng, 1)  # pixel residuals + prior terms - all parameters
     chi2 = float(2.0 * cost / dof)
-    try:
+    try:  # singular where the data leave parameters open (an image's block too): no 1-sigma then
+        s_mat = nm.u - np.einsum("nij,nkj->ik", nm.w @ np.linalg.inv(nm.v), nm.w)
         cov = covariance_in_destination_frames(np.linalg.inv(s_mat) * max(chi2, 1.0), st.x, st.t)
         sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     except np.linalg.LinAlgError:
@@ -535,9 +535,9 @@ def _variance_components(
     chain = solver.chain
     n = chain.n
     nm = solver.normal(st, pixel_sigma, prior_w)
-    v_inv = np.linalg.inv(nm.v)
-    s_mat = nm.u - np.einsum("nij,nkj->ik", nm.w @ v_inv, nm.w)
-    try:
+    try:  # singular where the data leave parameters open (an image's block too): no estimate
+        v_inv = np.linalg.inv(nm.v)
+        s_mat = nm.u - np.einsum("nij,nkj->ik", nm.w @ v_inv, nm.w)
         s_inv = np.linalg.inv(s_mat)
     except np.linalg.LinAlgError:
         return None

@@ -38,6 +38,7 @@ import numpy as np
 
 from handeye_cli.core.errors import SolveError
 from handeye_cli.core.model import MIN_POSES, CalibrationResult, Observations
+from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.observe import subset_observations
 from handeye_cli.pipeline.predict import check_images
 
@@ -106,6 +107,9 @@ class ModelChoice:
         (``inf`` where a fold could not be solved).
     folds, images : how the comparison was made.
     seconds : what it cost.
+    warnings : what the user should know.
+    unusable : model -> why it could not be compared (a fold could not be solved, or
+        its intrinsics give an image no board pose); such a model is never chosen.
     """
 
     chosen: str
@@ -114,14 +118,17 @@ class ModelChoice:
     images: int
     seconds: float
     warnings: list[str] = field(default_factory=list)
+    unusable: dict[str, str] = field(default_factory=dict)
 
     def note(self) -> str:
         """One line for the user: what was chosen and what each model predicted."""
-        ranked = sorted(self.held_out_rms_px.items(), key=lambda kv: kv[1])
-        figures = "; ".join(f"{MODEL_TEXT[m]} {v:.3f} px" for m, v in ranked)
+        ranked = sorted(((m, v) for m, v in self.held_out_rms_px.items() if m not in self.unusable),
+                        key=lambda kv: kv[1])
+        figures = "; ".join(f"{MODEL_TEXT[m]} {format_figure(v)} px" for m, v in ranked)
+        dropped = "".join(f"; not usable: {MODEL_TEXT[m]} ({why})" for m, why in self.unusable.items())
         return (
             f"model chosen by held-out prediction ({self.folds}-fold over {self.images} images, "
-            f"{self.seconds:.1f} s): {MODEL_TEXT[self.chosen]}; held-out RMS: {figures}"
+            f"{self.seconds:.1f} s): {MODEL_TEXT[self.chosen]}; held-out RMS: {figures or 'none'}{dropped}"
         )
 
     def as_mapping(self) -> dict[str, object]:
@@ -204,17 +211,23 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
     same_as_fixed = "focal refined" not in default.camera.source
     rms: dict[str, float] = {}
     per_image: dict[str, np.ndarray] = {}
+    unusable: dict[str, str] = {}
     for model in MODELS:
         if model == "fixed" and same_as_fixed and "file" in per_image:
             rms[model], per_image[model] = rms["file"], per_image["file"]
             continue
         try:
             sq, count = held_out_errors(sub, options_for(model, base), k, solve)
-        except SolveError:
-            rms[model] = float("inf")
+        except SolveError as err:  # a fold not solved, or intrinsics that give an image no board pose
+            rms[model], unusable[model] = float("inf"), str(err)
             continue
-        rms[model] = float(np.sqrt(sq.sum() / count.sum()))
-        per_image[model] = sq / count
+        with np.errstate(over="ignore", invalid="ignore"):
+            rms[model] = float(np.sqrt(sq.sum() / count.sum()))
+            mse = sq / count
+        if not (np.isfinite(rms[model]) and np.all(np.isfinite(mse))):
+            rms[model], unusable[model] = float("inf"), "its held-out prediction overflows"
+            continue
+        per_image[model] = mse
     chosen = "file"
     if "file" in per_image:
         for model, mse in per_image.items():
@@ -225,10 +238,12 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
         chosen = min(per_image, key=lambda m: rms[m])
     warnings = []
     dist = np.asarray(obs.camera.dist_coeffs, dtype=float)
-    if not np.any(dist) and rms["lens"] * UNMODELLED_LENS_FACTOR < rms["file"]:
+    lens_better = {"lens", "file"} <= per_image.keys() and rms["lens"] * UNMODELLED_LENS_FACTOR < rms["file"]
+    if not np.any(dist) and lens_better:
         warnings.append(
             f"the camera file has no lens distortion model, and the images show one: with the distortion refined "
-            f"the solve predicts held-out images at {rms['lens']:.2f} px against {rms['file']:.2f} px with the file "
-            "as is; calibrate the camera (handeye intrinsics on a session of board images, or --refine-intrinsics)"
+            f"the solve predicts held-out images at {format_figure(rms['lens'], 2)} px against "
+            f"{format_figure(rms['file'], 2)} px with the file as is; calibrate the camera (handeye intrinsics "
+            "on a session of board images, or --refine-intrinsics)"
         )
-    return ModelChoice(chosen, rms, k, len(sub.images), time.perf_counter() - start, warnings)
+    return ModelChoice(chosen, rms, k, len(sub.images), time.perf_counter() - start, warnings, unusable)

@@ -7,6 +7,11 @@ calibrates the intrinsics when there is no camera file, estimates each board pos
 (``target2cam``) and settles chessboard corner orders. :func:`gather_observations` is its
 second half, for poses already matched to images.
 
+Board poses are checked where they enter: an image whose board pose fit (through the
+intrinsics given, or refined ones: :func:`replace_camera`) is not finite or lies beyond
+the cell (:func:`board_pose_problem`, the bounds of :mod:`handeye_cli.core.limits`) is
+left out with its reason, so that nothing downstream meets a pose of 1e77 m or NaN.
+
 Copies are left out: images whose board corners and robot pose are both identical to an
 earlier image's add no information but would shrink the stated uncertainty (15 copies of
 each image: 4 times smaller), so one of each is kept and a note says so. Image files
@@ -16,6 +21,7 @@ whose names are not UTF-8 are left out with their reason (see
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -27,9 +33,10 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import DetectionError, SessionError, UsageError
+from handeye_cli.core.errors import DetectionError, SessionError, SolveError, UsageError
 from handeye_cli.core.flips import has_turn_symmetry
 from handeye_cli.core.geometry import invert_transform, rotation_angle
+from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
 from handeye_cli.core.model import (
     TRANSFORM_NAMES,
     Detection,
@@ -165,18 +172,7 @@ def gather_observations(
             f"{image_size[0]}x{image_size[1]}: use the camera file of this resolution"
         )
     images, detections, g2b, t2c, pnp, rows = [], [], [], [], [], []
-    def board_pose(det: Detection) -> tuple[Array, float] | str:
-        try:
-            return estimate_target2cam(det, camera)
-        except ValueError as err:
-            return str(err)
-
-    # OpenCV releases the GIL in solvePnP: the board poses run in parallel too.
-    pool = ThreadPoolExecutor(max_workers=max(1, min(jobs or os.cpu_count() or 1, len(found))))
-    try:
-        board_poses = list(pool.map(board_pose, [det for det, _ in found]))
-    finally:
-        pool.shutdown(wait=False, cancel_futures=True)  # Ctrl-C: do not wait for the rest
+    board_poses = estimate_board_poses([det for det, _ in found], camera, jobs)
     for (det, k), pose in zip(found, board_poses):
         if isinstance(pose, str):
             skipped[det.image] = pose
@@ -299,13 +295,94 @@ def board_outer_corners(obs: Observations) -> Array:
 
 
 def replace_camera(obs: Observations, camera: CameraIntrinsics) -> Observations:
-    """The same observations seen through other intrinsics (board poses estimated anew)."""
-    from dataclasses import replace
+    """The same observations seen through other intrinsics (board poses estimated anew).
 
-    poses = [estimate_target2cam(d, camera) for d in obs.detections]
+    Raises
+    ------
+    SolveError
+        An image has no board pose of a real cell through ``camera`` (see
+        :func:`board_pose_problem`): these intrinsics do not fit the images.
+    """
+    poses = estimate_board_poses(obs.detections, camera)
+    for det, pose in zip(obs.detections, poses):
+        if isinstance(pose, str):
+            raise SolveError(pose if pose.startswith(f"{det.image}: ") else f"{det.image}: {pose}")
+    fitted = [p for p in poses if not isinstance(p, str)]
     return replace(
-        obs, camera=camera, target2cam=np.array([p for p, _ in poses]), pnp_rms_px=[r for _, r in poses]
+        obs, camera=camera, target2cam=np.array([p for p, _ in fitted]), pnp_rms_px=[r for _, r in fitted]
     )
+
+
+#: Why an image whose board pose fit is no pose of a real cell is left out.
+UNUSABLE_BOARD_POSE = (
+    f"the board pose fitted through the intrinsics is not finite or beyond {MAX_TRANSLATION_M:g} m: "
+    "the intrinsics do not fit this camera"
+)
+
+
+def board_pose_problem(target2cam: Array, pnp_rms_px: float) -> str | None:
+    """Why a board pose fit is no pose of a real cell (:data:`UNUSABLE_BOARD_POSE`), or None.
+
+    A board pose fitted through intrinsics the images do not agree with (a distortion
+    model that folds over, say) can come out at 1e77 m, or NaN. The bound is that of
+    :func:`handeye_cli.core.limits.check_cell_transform`; the fit's RMS must be finite.
+
+    Parameters
+    ----------
+    target2cam : (4, 4) the board pose in the camera frame, metres.
+    pnp_rms_px : RMS reprojection error of the fit, pixels.
+    """
+    try:
+        check_cell_transform(target2cam, "board pose")
+        check_bounded(pnp_rms_px, "board pose fit RMS", 0.0, math.inf, " px")
+    except ValueError:
+        return UNUSABLE_BOARD_POSE
+    return None
+
+
+def estimate_board_pose(detection: Detection, camera: CameraIntrinsics) -> tuple[Array, float] | str:
+    """The board pose ``target2cam`` (4, 4) and its fit RMS (px) of one detection, or why there is none.
+
+    :func:`handeye_cli.vision.detect.estimate_target2cam`, checked by :func:`board_pose_problem`.
+    """
+    try:
+        target2cam, rms = estimate_target2cam(detection, camera)
+    except ValueError as err:
+        return str(err)
+    return board_pose_problem(target2cam, rms) or (target2cam, rms)
+
+
+def estimate_board_poses(
+    detections: Sequence[Detection], camera: CameraIntrinsics, jobs: int | None = None
+) -> list[tuple[Array, float] | str]:
+    """:func:`estimate_board_pose` of every detection, in threads (``jobs``; None: all cores)."""
+    if not detections:
+        return []
+    # OpenCV releases the GIL in solvePnP: the board poses run in parallel.
+    pool = ThreadPoolExecutor(max_workers=max(1, min(jobs or os.cpu_count() or 1, len(detections))))
+    try:
+        return list(pool.map(lambda det: estimate_board_pose(det, camera), detections))
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)  # Ctrl-C: do not wait for the rest
+
+
+def usable_board_poses(obs: Observations) -> Observations:
+    """The observations without the images whose board pose is no pose of a real cell.
+
+    :func:`gather_observations` and :func:`replace_camera` apply the same rule
+    (:func:`board_pose_problem`) where the board poses are fitted; this is for
+    observations made otherwise. The images left out are listed in ``skipped`` with the
+    reason, so that no figure of the others turns non-finite and no mean of poses fails
+    to converge.
+    """
+    bad = {
+        name: reason
+        for k, name in enumerate(obs.images)
+        if (reason := board_pose_problem(obs.target2cam[k], obs.pnp_rms_px[k])) is not None
+    }
+    if not bad:
+        return obs
+    return subset_observations(obs, [k for k, name in enumerate(obs.images) if name not in bad], bad)
 
 
 def residuals_for(obs: Observations, x: Array, target2world: Array) -> list[ImageResidual]:

@@ -18,6 +18,7 @@ observations and :mod:`handeye_cli.pipeline.calibrate` runs the whole command.
 from __future__ import annotations
 
 import os
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 
@@ -26,14 +27,16 @@ from numpy.typing import NDArray
 
 from handeye_cli.core import daniilidis, diagnostics
 from handeye_cli.core.board import Board
-from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.camera import CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.diagnostics import check_motion_diversity
 from handeye_cli.core.errors import SolveError
 from handeye_cli.core.geometry import mean_transform, transform_difference
-from handeye_cli.core.model import MIN_POSES, CalibrationResult, Observations
+from handeye_cli.core.limits import check_cell_transform
+from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
 from handeye_cli.core.refine import RefineProblem, RefineResult, image_noise_from_pnp, refine_chain
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.pipeline import model_choice
+from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.observe import (
     board_outer_corners,
     observe_session,
@@ -149,12 +152,14 @@ class Refinement:
 
 
 def check_enough_images(obs: Observations) -> None:
-    """Refuse fewer than :data:`MIN_POSES` usable images."""
+    """Refuse fewer than :data:`MIN_POSES` usable images; the message gives the commonest reason of the others."""
     n = len(obs.images)
     if n < MIN_POSES:
+        reasons = Counter(obs.skipped.values()).most_common(1)
+        why = f" ({reasons[0][1]} of the {len(obs.skipped)} left out: {reasons[0][0]})" if reasons else ""
         raise SolveError(
             f"only {n} usable images (board found and pose estimated), at least {MIN_POSES} are needed: "
-            "capture more poses with the whole board in view"
+            f"capture more poses with the whole board in view{why}"
         )
 
 
@@ -270,8 +275,7 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         "chi2_reduced": refined.chi2_reduced,
         "converged": refined.converged,
     }
-    k = np.asarray(refined.camera_matrix, dtype=float)
-    if not (np.all(np.isfinite(k)) and k[0, 0] > 0 and k[1, 1] > 0 and np.all(np.isfinite(refined.dist_coeffs))):
+    if not _real_camera(refined.camera_matrix, refined.dist_coeffs, camera):
         # too few images for the intrinsics asked for: the refinement ran away
         return Refinement(
             x0, target0, None, None, camera, info,
@@ -308,10 +312,39 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         )
     elif opts.check_focal_length:
         focal = focal_check_step(problem, refined, camera, info)
-        if focal is not None:
+        unfit = None if focal is None else board_pose_failure(obs, focal[4])
+        if focal is not None and unfit is None:
             x, target, x_sigma, target_sigma, camera, warning = focal
             warnings.append(warning)
+        elif unfit is not None:
+            # an optional refinement: the camera file's focal length is kept
+            warnings.append(
+                f"the robot motions say the camera file's focal length is off by "
+                f"{format_figure(float(info['focal_check_percent']), 2)}%, but with fx, fy refined {unfit}: the "
+                "camera file is kept as it is; recalibrate the camera (handeye intrinsics)"
+            )
     return Refinement(x, target, x_sigma, target_sigma, camera, info, warnings)
+
+
+def board_pose_failure(obs: Observations, camera: CameraIntrinsics) -> str | None:
+    """Why an image of ``obs`` has no board pose through ``camera`` (image name and reason), or None."""
+    try:
+        replace_camera(obs, camera)
+    except SolveError as err:
+        return str(err)
+    return None
+
+
+def _real_camera(camera_matrix: Array, dist_coeffs: Array, camera: CameraIntrinsics) -> bool:
+    """Whether refined intrinsics could be a real camera's (:func:`handeye_cli.core.camera.check_intrinsics_bounds`).
+
+    A result file holding others would be refused by its own readers.
+    """
+    try:
+        check_intrinsics_bounds(replace(camera, camera_matrix=camera_matrix, dist_coeffs=dist_coeffs))
+    except ValueError:
+        return False
+    return True
 
 
 def focal_check_step(
@@ -354,6 +387,8 @@ def focal_check_step(
     if not (z > FOCAL_SIGNIFICANCE and rel > FOCAL_MIN_RELATIVE and focal.cost_end < refined.cost_end):
         return None
     focal = with_focal(50)  # they do: converge fully
+    if not _real_camera(focal.camera_matrix, camera.dist_coeffs, camera):
+        return None  # ran away: no focal length of a real camera
     f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
     pct = float(np.max(np.abs(f1 / f0 - 1.0)) * 100.0)
     warning = (
@@ -395,10 +430,40 @@ def final_checks(
     return warnings
 
 
+def check_within_cell(setup: str, x: Array, target: Array) -> None:
+    """Refuse a transform or board pose beyond the cell (:func:`~handeye_cli.core.limits.check_cell_transform`).
+
+    Such a result (a translation of 1e6 m, say) is no calibration: the result file's
+    readers, verify and every export refuse it, so it is refused here, before anything
+    is written.
+
+    Parameters
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"`` (names the transforms).
+    x, target : (4, 4) the hand-eye transform and the board pose, solved (closed form or refined).
+
+    Raises
+    ------
+    SolveError
+        Naming the transform, its length and the bound: robot poses or a board in other
+        units than metres, intrinsics of another camera, or data that do not fit one chain.
+    """
+    for name, a2b in ((TRANSFORM_NAMES[setup], x), (TARGET_NAMES[setup], target)):
+        try:
+            check_cell_transform(a2b, name)
+        except ValueError as err:
+            raise SolveError(
+                f"the solved {name} is beyond the cell's limits ({err}): check the units of the robot poses "
+                "(metres) and of the board file, the camera file, and that each robot pose belongs to its image"
+            ) from err
+
+
 def solve_observations(obs: Observations, options: SolveOptions | None = None) -> CalibrationResult:
     """Solve AX = XB on gathered observations, step by step.
 
-    1. :func:`check_enough_images`, :func:`handeye_cli.core.diagnostics.check_motion_diversity`;
+    1. :func:`check_enough_images`, every pose finite and within the cell
+       (:func:`handeye_cli.core.diagnostics.check_chain_poses`),
+       :func:`handeye_cli.core.diagnostics.check_motion_diversity`;
     2. :func:`check_convention_mistakes` (unless ``check_conventions`` is off);
     3. :func:`remove_bad_poses` (unless ``keep_all``);
     4. :func:`closed_form` (Daniilidis, or an OpenCV method);
@@ -407,6 +472,9 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     """
     opts = options or SolveOptions()
     check_enough_images(obs)
+    # observe_session checks every pose where it enters; observations made otherwise (the
+    # API) are checked here, before any solver multiplies a NaN or a pose 1e77 m away
+    diagnostics.check_chain_poses(obs.gripper2base, obs.target2cam)
     warnings = check_motion_diversity(obs.hand2world)
     notes, order_warnings = corner_order_messages(obs)
     notes[:0] = list(obs.notes)
@@ -424,13 +492,21 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         notes.append(choice.note())
         warnings += choice.warnings
     x0, target0, sol = closed_form(opts.method, obs.hand2world, obs.target2cam)
+    check_within_cell(obs.setup, x0, target0)
     refined = None
     if opts.refine or opts.refine_intrinsics not in (False, "none"):
         refined = refine_step(obs, x0, target0, opts)
         warnings += refined.warnings
     x, target = (refined.transform, refined.target) if refined else (x0, target0)
+    check_within_cell(obs.setup, x, target)
     camera = refined.camera if refined else obs.camera
-    obs_final = obs if camera is obs.camera else replace_camera(obs, camera)
+    try:
+        obs_final = obs if camera is obs.camera else replace_camera(obs, camera)
+    except SolveError as err:
+        raise SolveError(
+            f"the intrinsics refined on these images do not fit them ({err}): refine fewer intrinsics, "
+            "or add images from more viewpoints"
+        ) from err
     warnings += final_checks(obs_final, x, target, sol, opts.check_conventions)
     n = len(obs.images)
     return CalibrationResult(

@@ -27,7 +27,6 @@ calibration predicts images it has not seen.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -41,10 +40,10 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
 from handeye_cli.core.flips import has_turn_symmetry, orient_to_chain
 from handeye_cli.core.geometry import mean_transform, transform_difference
-from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
 from handeye_cli.core.model import Observations
 from handeye_cli.io.result_file import LoadedResult, load_result
-from handeye_cli.pipeline.observe import observe_session, subset_observations
+from handeye_cli.pipeline.figures import format_figure
+from handeye_cli.pipeline.observe import observe_session, subset_observations, usable_board_poses
 from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.predict import ImageCheck, check_images, motion_residuals, pooled_rms_px
 from handeye_cli.pipeline.solve import MIN_POSES, solve_observations
@@ -64,34 +63,6 @@ OUTLIER_MIN_PX = 0.5
 
 #: The result under test is a loaded result file (kept under this name for readability).
 ResultUnderTest = LoadedResult
-
-
-# ------------------------------------------------------------------ per image
-
-
-def usable_board_poses(obs: Observations) -> Observations:
-    """The observations without the images whose board pose fit is no pose of a real cell.
-
-    A board pose fitted through intrinsics the images do not agree with (a distortion
-    model that folds over, say) can come out at 1e77 m, or NaN. Such an image is left
-    out (listed in ``skipped`` with the reason), so that no figure of the others turns
-    non-finite and no mean of poses fails to converge. The bound is that of
-    :func:`handeye_cli.core.limits.check_cell_transform`.
-    """
-    reason = (
-        f"the board pose fitted through the intrinsics is not finite or beyond {MAX_TRANSLATION_M:g} m: "
-        "the intrinsics do not fit this camera"
-    )
-    bad: dict[str, str] = {}
-    for k, name in enumerate(obs.images):
-        try:
-            check_cell_transform(obs.target2cam[k], "board pose")
-            check_bounded(obs.pnp_rms_px[k], "board pose fit RMS", 0.0, math.inf, " px")
-        except ValueError:
-            bad[name] = reason
-    if not bad:
-        return obs
-    return subset_observations(obs, [k for k, name in enumerate(obs.images) if name not in bad], bad)
 
 
 # ------------------------------------------------------------ cross-validation
@@ -295,8 +266,8 @@ class Verification:
         rel = "<=" if self.passed else ">"
         worst = self.worst_images(1)[0]
         return (
-            f"{self.verdict.upper()}: reprojection RMS {self.rms_px:.3f} px {rel} {self.max_rms_px:g} px ({how}) "
-            f"over {len(self.images)} images; worst {worst.name} {worst.rms_px:.3f} px"
+            f"{self.verdict.upper()}: reprojection RMS {format_figure(self.rms_px)} px {rel} {self.max_rms_px:g} px "
+            f"({how}) over {len(self.images)} images; worst {worst.name} {format_figure(worst.rms_px)} px"
         )
 
 
@@ -443,15 +414,17 @@ def _notes(
     for c in sorted(checks, key=lambda c: -c.rms_px):
         if c.rms_px > OUTLIER_FACTOR * median and c.rms_px > OUTLIER_MIN_PX:
             notes.append(
-                f"{c.name} reprojects at {c.rms_px:.2f} px, {c.rms_px / max(median, 1e-12):.1f}x the median image "
-                f"(its own board fit: {c.pnp_rms_px:.2f} px): check its robot pose (recorded while moving?)"
+                f"{c.name} reprojects at {format_figure(c.rms_px, 2)} px, "
+                f"{format_figure(c.rms_px / max(median, 1e-12), 1)}x the median image "
+                f"(its own board fit: {format_figure(c.pnp_rms_px, 2)} px): check its robot pose "
+                "(recorded while moving?)"
             )
     board_off = len(checks) >= 3 and offset_mm > max(1.0, 3.0 * scatter_mm / np.sqrt(len(checks)))
     if board_off and rms > threshold:
         if refit_rms <= threshold and _same_images(result, checks):
             notes.append(
                 f"the result's {result.target_name} is {offset_mm:.2f} mm, {offset_deg:.3f} deg from the board pose "
-                f"its own images imply (with that pose the transform reprojects at {refit_rms:.3f} px): "
+                f"its own images imply (with that pose the transform reprojects at {format_figure(refit_rms)} px): "
                 "was the result file edited?"
             )
         elif refit_rms <= threshold:
@@ -459,12 +432,12 @@ def _notes(
             notes.append(
                 f"the board pose this session implies is {offset_mm:.2f} mm, {offset_deg:.3f} deg from the result's "
                 f"{result.target_name}, and with the board pose re-fitted to this session the transform reprojects at "
-                f"{refit_rms:.3f} px: if {what} moved since the solve, the transform itself still holds"
+                f"{format_figure(refit_rms)} px: if {what} moved since the solve, the transform itself still holds"
             )
         else:
             notes.append(
-                f"re-fitting the board pose to these images still leaves {refit_rms:.3f} px: the transform itself "
-                "is off (or the camera mount, the TCP or the intrinsics changed since the solve)"
+                f"re-fitting the board pose to these images still leaves {format_figure(refit_rms)} px: "
+                "the transform itself is off (or the camera mount, the TCP or the intrinsics changed since the solve)"
             )
     if (
         cv is not None
@@ -604,7 +577,6 @@ def verify_session(
         paths.images_dir, paths.robot_poses, board_obj, cam, result.setup, session_file=paths.session_file,
         pose_options=pose_options, jobs=jobs, progress=progress,
     )
-    obs = usable_board_poses(obs)
     if has_turn_symmetry(board_obj) and obs.images:
         # A chessboard's corner order may turn between images; the result is the reference
         # here, so each image is oriented against it alone (any session, one image included).

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -205,6 +206,59 @@ def test_camera_of_other_resolution(session_copy):
     res = run("solve", session_copy)
     assert res.exit_code == 1
     assert "camera file is for 1280x720" in one_line_error(res)
+
+
+# ------------------------------------------- intrinsics wrong but in bounds (issue 24)
+
+
+def _sample_with_distortion(tmp_path: Path, coefficients: list[float]) -> Path:
+    """calib_data with its camera file's distortion replaced: each coefficient within the bounds."""
+    from ..conftest import ROOT
+
+    session = tmp_path / "session"
+    shutil.copytree(ROOT / "calib_data", session, ignore=shutil.ignore_patterns("handeye.yaml"))
+    cam = session / "camera.yaml"
+    text = cam.read_text()
+    old = "cols: 5\n   dt: d\n   data: [ -0.11, 0.09, 0.0004, -0.0003, -0.02 ]"
+    assert old in text
+    cam.write_text(text.replace(old, f"cols: {len(coefficients)}\n   dt: d\n   data: {coefficients}"))
+    return session
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("coefficients, message", [
+    # main: "internal error: ValueError: 001.png: no board pose found" (a model choice fold)
+    ([1000.0] * 5, "the data do not fit one rigid hand-eye chain"),
+    # main: "internal error: LinAlgError: SVD did not converge" (board poses 1e77 m away)
+    ([1000.0] * 8, "only 0 usable images (board found and pose estimated), at least 3 are needed: capture more "
+                   "poses with the whole board in view (20 of the 20 left out: the board pose fitted through the "
+                   "intrinsics is not finite or beyond 20 m: the intrinsics do not fit this camera)"),
+    # main: "internal error: ValueError: 004.png: no board pose found"
+    ([-1e5, 0.0, 0.0, 0.0, 0.0], "only 2 usable images (board found and pose estimated)"),
+])
+def test_intrinsics_that_do_not_fit_the_images_are_one_error(tmp_path, coefficients, message):
+    session = _sample_with_distortion(tmp_path, coefficients)
+    res = run("solve", session)
+    assert res.exit_code == 1, res.output
+    assert message in one_line_error(res)
+    assert not (session / "handeye.yaml").exists()
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_a_solve_far_off_prints_its_figures_readably_and_names_the_unusable_models(tmp_path):
+    session = _sample_with_distortion(tmp_path, [1000.0] * 5)
+    res = run("solve", session, "--skip-checks")
+    assert res.exit_code == 0, res.output
+    # main: "internal error: ValueError: 001.png: no board pose found"; its figures were
+    # printed fixed-point ("reprojection RMS 167908207827695.969 px")
+    assert not re.search(r"\d{8,}\.\d+ (px|mm|deg)", res.stdout), res.stdout
+    assert not re.search(r"\b(inf|nan) (px|mm|deg)", res.stdout), res.stdout
+    assert re.search(r"residuals: reprojection RMS \d\.\d\de\+\d\d px", res.stdout), res.stdout
+    note = next(ln for ln in res.stdout.splitlines() if ln.startswith("note: model chosen by held-out prediction"))
+    assert "; not usable: " in note and " inf px" not in note  # a candidate whose folds failed is named, not ranked
+    data = yaml.safe_load((session / "handeye.yaml").read_text())
+    assert np.linalg.norm(data["transform"]["translation"]) < 20.0  # a result its readers take
+    assert run("verify", session / "handeye.yaml", session).exit_code == 0
 
 
 # ------------------------------------------------------- installed entry point

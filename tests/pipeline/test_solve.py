@@ -138,3 +138,63 @@ def test_the_steps_together_and_without_refinement(rng):
     assert full.images_skipped == {"x.png": "no pose"}
     dt, dr = transform_difference(full.transform, data.truth_x)
     assert dt < 1e-3 and np.rad2deg(dr) < 0.05
+
+
+# ------------------------------------------------ hostile numbers (issue 24)
+
+
+def _far_rig() -> object:
+    """A consistent rig whose camera sits 22 m from the flange, beyond any cell: the robot
+    poses (5-10 m) and board poses (0.5-0.8 m) are each within bounds, the answer is not."""
+    from handeye_cli.core.geometry import transform_from_pose_rotvec
+    from handeye_cli.pipeline.simulate import default_rig
+
+    return replace(default_rig("eye-in-hand"), cam2hand=transform_from_pose_rotvec([0, 0, 22.0, 0, 0, 0]),
+                   target2world=transform_from_pose_rotvec([0.45, -0.12, 22.0, 0, 0, 0.1]), tilt_deg=(12.0, 30.0))
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("options", [SolveOptions(), SolveOptions(refine=False, keep_all=True)])
+def test_a_solution_beyond_the_cell_is_refused(rng, options):
+    data = synthetic(rng, n=12, rig=_far_rig())
+    assert np.abs(data.obs.gripper2base[:, :3, 3]).max() < 20.0 and np.abs(data.obs.target2cam[:, :3, 3]).max() < 1.0
+    # main: solved, and the result file then written was refused by every reader of it
+    with pytest.raises(SolveError) as err:
+        solve_observations(data.obs, options)
+    message = str(err.value)
+    assert message.startswith("the solved cam2gripper is beyond the cell's limits (cam2gripper translation is 2")
+    assert "beyond 20 m" in message and "check the units of the robot poses (metres)" in message
+    assert "\n" not in message
+
+
+def _with_board_pose(obs, k, value):
+    target2cam = obs.target2cam.copy()
+    target2cam[k, :3, 3] = value
+    return replace(obs, target2cam=target2cam)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("value, shown", [(np.nan, "hold NaN or infinite values (the first is image 4)"),
+                                          (np.inf, "hold NaN or infinite values (the first is image 4)"),
+                                          (3.7e77, "of image 4 (of 10) is 6.41e+77 m away, beyond 20 m")])
+@pytest.mark.parametrize("options", [SolveOptions(), SolveOptions(check_conventions=False),
+                                     SolveOptions(check_conventions=False, keep_all=True)])
+def test_a_board_pose_that_is_no_pose_is_one_solve_error(rng, value, shown, options):
+    # Observations made by hand (the API): observe_session leaves such images out itself.
+    # main: LinAlgError (SVD did not converge) or a RuntimeWarning from the diagnostics
+    obs = _with_board_pose(synthetic(rng, n=10).obs, 3, value)
+    with pytest.raises(SolveError, match="board pose") as err:
+        solve_observations(obs, options)
+    assert shown in str(err.value)
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_intrinsics_that_give_an_image_no_board_pose_are_a_solve_error_naming_it(rng):
+    from handeye_cli.pipeline.observe import replace_camera
+
+    obs = synthetic(rng, n=6).obs
+    folding = replace(obs.camera, dist_coeffs=np.full(8, 1000.0))  # within every bound, folds the image over
+    # main: "ValueError: 000.png: no board pose found", an internal error of handeye solve
+    with pytest.raises(SolveError, match=r"^\d{3}\.png: ") as err:
+        replace_camera(obs, folding)
+    assert "\n" not in str(err.value) and not str(err.value).startswith("000.png: 000.png")

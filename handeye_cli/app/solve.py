@@ -16,6 +16,7 @@ from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import rotvec_from_rotation
 from handeye_cli.core.model import OPENCV_METHODS, SETUPS
 from handeye_cli.pipeline.bags import BagOptions
+from handeye_cli.pipeline.figures import format_figure as _f
 from handeye_cli.pipeline.poses import PoseSourceOptions
 
 
@@ -149,8 +150,8 @@ def solve(
             rv = np.rad2deg(rotvec_from_rotation(row.transform[:3, :3]))
             click.echo(
                 f"  {row.method:<20} {t[0]:9.3f} {t[1]:9.3f} {t[2]:9.3f} {rv[0]:9.4f}{rv[1]:9.4f}{rv[2]:9.4f} "
-                f"{row.reprojection_rms_px:9.3f} {row.target_scatter_translation_mm:10.3f} "
-                f"{row.target_scatter_rotation_deg:11.4f} {row.seconds * 1000:7.1f}"
+                f"{_f(row.reprojection_rms_px):>9} {_f(row.target_scatter_translation_mm):>10} "
+                f"{_f(row.target_scatter_rotation_deg, 4):>11} {row.seconds * 1000:7.1f}"
             )
         click.echo(f"  written: {result.method}")
     click.echo(f"wrote {solved.output}")
@@ -162,7 +163,7 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
     cam = result.camera
     if cam.source == "calibrated":
         lines.append(
-            f"camera: no camera file, calibrated from these images (RMS {cam.calibration_rms_px:.3f} px), "
+            f"camera: no camera file, calibrated from these images (RMS {_f(cam.calibration_rms_px)} px), "
             f"fx {cam.camera_matrix[0, 0]:.1f} fy {cam.camera_matrix[1, 1]:.1f}"
         )
     lines.append("")
@@ -170,16 +171,16 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
     if result.transform_sigma is not None:
         sig = result.transform_sigma
         lines.append(
-            f"  1-sigma: translation {sig[0] * 1000:.3f} {sig[1] * 1000:.3f} {sig[2] * 1000:.3f} mm "
+            f"  1-sigma: translation {_f(sig[0] * 1000)} {_f(sig[1] * 1000)} {_f(sig[2] * 1000)} mm "
             f"(x y z of {result.transform_name.split('2')[1]}), "
-            f"rotation {np.rad2deg(sig[3]):.4f} {np.rad2deg(sig[4]):.4f} {np.rad2deg(sig[5]):.4f} deg "
+            f"rotation {_f(np.rad2deg(sig[3]), 4)} {_f(np.rad2deg(sig[4]), 4)} {_f(np.rad2deg(sig[5]), 4)} deg "
             f"(about the {result.transform_name.split('2')[0]} axes)"
         )
     if result.closed_form is not None and result.closed_form[0] is not result.transform:
         from handeye_cli.core.geometry import transform_difference
 
         dt, dr = transform_difference(result.closed_form[0], result.transform)
-        lines.append(f"  refined from the closed form by {dt * 1000:.3f} mm, {np.rad2deg(dr):.4f} deg")
+        lines.append(f"  refined from the closed form by {_f(dt * 1000)} mm, {_f(np.rad2deg(dr), 4)} deg")
     lines += format_transform(result.target_name, result.target)
     lines.append("")
     n_used, n_skip = len(result.images_used), len(result.images_skipped)
@@ -189,9 +190,9 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
     if result.refinement:
         ref = result.refinement
         lines.append(
-            f"noise model ({ref['noise_model']}): corners {ref['pixel_sigma_px']:.3f} px, robot "
-            f"{ref['robot_sigma_mm']:.3f} mm / {ref['robot_sigma_deg']:.4f} deg per axis; "
-            f"reduced chi-square {ref['chi2_reduced']:.2f}"
+            f"noise model ({ref['noise_model']}): corners {_f(ref['pixel_sigma_px'])} px, robot "
+            f"{_f(ref['robot_sigma_mm'])} mm / {_f(ref['robot_sigma_deg'], 4)} deg per axis; "
+            f"reduced chi-square {_f(ref['chi2_reduced'], 2)}"
         )
         if "focal_check_sigmas" in ref and "focal refined" not in result.camera.source:
             origin = "the camera file" if cam.source.startswith("file") else (
@@ -200,18 +201,18 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
             )
             lines.append(
                 f"focal length: kept from {origin} (the robot motions would move fx, fy by "
-                f"{ref['focal_check_percent']:.3f}%, {ref['focal_check_sigmas']:.1f} sigma; refined beyond 3 sigma "
+                f"{_f(ref['focal_check_percent'])}%, {_f(ref['focal_check_sigmas'], 1)} sigma; refined beyond 3 sigma "
                 "and 0.05%)"
             )
     fig = result.summary_figures()
     lines.append(f"motions: {result.motions_used} used, {result.motions_dropped} left out (rotation near 0 or 180 deg)")
     lines.append(
-        f"residuals: reprojection RMS {fig['reprojection_rms_px']:.3f} px (max {fig['reprojection_max_px']:.3f} px); "
-        f"target scatter {fig['target_scatter_translation_mm']:.3f} mm, "
-        f"{fig['target_scatter_rotation_deg']:.4f} deg RMS"
+        f"residuals: reprojection RMS {_f(fig['reprojection_rms_px'])} px (max {_f(fig['reprojection_max_px'])} px); "
+        f"target scatter {_f(fig['target_scatter_translation_mm'])} mm, "
+        f"{_f(fig['target_scatter_rotation_deg'], 4)} deg RMS"
     )
     worst = sorted(zip(result.images_used, result.residuals), key=lambda p: -p[1].reprojection_rms_px)[:3]
-    lines.append("worst images: " + ", ".join(f"{n} {r.reprojection_rms_px:.2f} px" for n, r in worst))
+    lines.append("worst images: " + ", ".join(f"{n} {_f(r.reprojection_rms_px, 2)} px" for n, r in worst))
     for note in result.notes:
         lines.append(f"note: {note}")
     for w in result.warnings:

@@ -14,6 +14,7 @@ from handeye_cli.app.common import FiniteFloat, handle_errors, progress_reporter
 from handeye_cli.app.pose_options import pose_source_options
 from handeye_cli.core.errors import UsageError
 from handeye_cli.pipeline.bags import BagOptions
+from handeye_cli.pipeline.figures import format_figure as _f
 from handeye_cli.pipeline.poses import PoseSourceOptions
 
 
@@ -129,10 +130,6 @@ def verify(
         click.get_current_context().exit(1)
 
 
-def _f(value: float, digits: int = 3) -> str:
-    return f"{value:.{digits}f}" if math.isfinite(value) else "-"
-
-
 def summary_lines(sv: Any) -> list[str]:
     """The human summary printed by ``handeye verify``."""
     v = sv.verification
@@ -145,26 +142,28 @@ def summary_lines(sv: Any) -> list[str]:
         lines.append(f"  skipped {name}: {reason}")
     lines.append("intrinsics: " + ("from the result" if v.camera_source == "result" else v.camera_source))
     lines.append(
-        f"reprojection through robot pose, {res.transform_name}, {res.target_name}: RMS {v.rms_px:.3f} px, "
-        f"max {v.max_px:.3f} px ({_f(v.rms_mm)} mm on the board); the images' own board fits: {v.pnp_rms_px:.3f} px"
+        f"reprojection through robot pose, {res.transform_name}, {res.target_name}: RMS {_f(v.rms_px)} px, "
+        f"max {_f(v.max_px)} px ({_f(v.rms_mm)} mm on the board); the images' own board fits: {_f(v.pnp_rms_px)} px"
     )
-    worst = ", ".join(f"{c.name} {c.rms_px:.3f} px" for c in v.worst_images(3))
-    lines.append(f"per image: median {v.median_image_rms_px:.3f} px; worst {worst}")
+    worst = ", ".join(f"{c.name} {_f(c.rms_px)} px" for c in v.worst_images(3))
+    lines.append(f"per image: median {_f(v.median_image_rms_px)} px; worst {worst}")
     lines.append(
-        f"board pose implied by each image vs {res.target_name}: {v.consistency_translation_mm:.3f} mm, "
-        f"{v.consistency_rotation_deg:.4f} deg RMS"
+        f"board pose implied by each image vs {res.target_name}: {_f(v.consistency_translation_mm)} mm, "
+        f"{_f(v.consistency_rotation_deg, 4)} deg RMS"
     )
     if v.motions:
         lines.append(
-            f"AX = XB over {v.motions} motions: {v.motion_translation_mm:.3f} mm, {v.motion_rotation_deg:.4f} deg RMS"
+            f"AX = XB over {v.motions} motions: {_f(v.motion_translation_mm)} mm, "
+            f"{_f(v.motion_rotation_deg, 4)} deg RMS"
         )
     cv = v.cross_validation
     if cv is not None:
         kind = "leave-one-out" if cv.leave_one_out else f"{cv.folds}-fold"
         lines.append(
-            f"cross-validation ({kind}, re-solved on this session): predicted RMS {cv.rms_px:.3f} px, "
-            f"max {cv.max_px:.3f} px ({_f(cv.rms_mm)} mm on the board), in-sample {cv.in_sample_rms_px:.3f} px; "
-            f"the answer moves by {cv.spread_translation_mm:.3f} mm, {cv.spread_rotation_deg:.4f} deg RMS between folds"
+            f"cross-validation ({kind}, re-solved on this session): predicted RMS {_f(cv.rms_px)} px, "
+            f"max {_f(cv.max_px)} px ({_f(cv.rms_mm)} mm on the board), in-sample {_f(cv.in_sample_rms_px)} px; "
+            f"the answer moves by {_f(cv.spread_translation_mm)} mm, {_f(cv.spread_rotation_deg, 4)} deg RMS "
+            "between folds"
         )
     for note in v.notes:
         lines.append(f"note: {note}")

@@ -449,3 +449,21 @@ def test_a_result_far_off_but_within_the_cell_fails_with_its_report_and_overlays
     rep = yaml.safe_load(out.read_text())
     assert 1e6 < rep["reprojection"]["rms_px"] < np.inf
     assert len(list(overlays.glob("*_overlay.png"))) == 10 and 'id="plot-histogram"' in html.read_text()
+
+
+#: A figure printed fixed-point with more than 7 digits before its point ("147678610373400494080.000 px").
+_UNREADABLE = re.compile(r"\d{8,}\.\d+ (px|mm|deg)")
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_huge_figures_are_printed_with_a_power_of_ten(tmp_path, solved, eye_in_hand_session):
+    path = edited_result(solved, tmp_path / "far.yaml", lambda d: shift_translation(d["target"], [0, 9.9, 0]))
+    res = run_main(path, eye_in_hand_session, "--cv", "3")
+    assert res.exit_code == 0, res.output
+    # main: "RMS 147678610373400494080.000 px, max ..."
+    assert not _UNREADABLE.search(res.stdout), res.stdout
+    assert not re.search(r"\b(inf|nan) (px|mm|deg)", res.stdout), res.stdout
+    rms = re.search(r"FAIL: reprojection RMS (\S+) px", res.stdout)
+    assert rms and re.fullmatch(r"\d\.\d\de\+\d\d", rms.group(1)), res.stdout
+    assert re.search(r"through robot pose, cam2gripper, target2base: RMS \d\.\d\de\+\d\d px, max \d\.\d\de\+\d\d px",
+                     res.stdout), res.stdout

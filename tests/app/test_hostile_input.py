@@ -351,9 +351,9 @@ def test_ctrl_c_during_detection_exits_130_at_once(session_copy):
     run = run_bounded("solve", session_copy, "-j", "2", interrupt_after=2.5)
     assert run.code == 130
     assert run.one_error_line(prefix="interrupted") == "interrupted"
-    # no image is detected after the interrupt: each takes about 1.5 s of CPU, and more
-    # than half of them are left at 2.5 s (it finished every image, then exited 1, before)
-    assert run.cpu_after_interrupt_s is not None and run.cpu_after_interrupt_s < 1.0  # measured: 0.0x s
+    # no image is detected after the interrupt: the whole detection takes 21.6 s of CPU,
+    # 4.2 s of it before the interrupt (it finished every image, then exited 1, before)
+    assert run.cpu_after_interrupt_s is not None and run.cpu_after_interrupt_s < 1.0  # measured: 0.04 s
     assert digests(session_copy) == before
 
 

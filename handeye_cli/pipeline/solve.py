@@ -312,16 +312,18 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         )
     elif opts.check_focal_length:
         focal = focal_check_step(problem, refined, camera, info)
-        unfit = None if focal is None else board_pose_failure(obs, focal[4])
-        if focal is not None and unfit is None:
-            x, target, x_sigma, target_sigma, camera, warning = focal
-            warnings.append(warning)
-        elif unfit is not None:
-            # an optional refinement: the camera file's focal length is kept
+        if isinstance(focal, tuple):
+            unfit = board_pose_failure(obs, focal[4])
+            if unfit is None:
+                x, target, x_sigma, target_sigma, camera, warning = focal
+                warnings.append(warning)
+            else:
+                focal = f"with fx, fy refined an image has no board pose within the cell ({unfit})"
+        if isinstance(focal, str):  # an optional refinement that failed: the file's focal length is kept
             warnings.append(
                 f"the robot motions say the camera file's focal length is off by "
-                f"{format_figure(float(info['focal_check_percent']), 2)}%, but with fx, fy refined {unfit}: the "
-                "camera file is kept as it is; recalibrate the camera (handeye intrinsics)"
+                f"{format_figure(float(info['focal_check_percent']), 2)}%, but {focal}: the camera file is kept "
+                "as it is; recalibrate the camera (handeye intrinsics)"
             )
     return Refinement(x, target, x_sigma, target_sigma, camera, info, warnings)
 
@@ -349,7 +351,7 @@ def _real_camera(camera_matrix: Array, dist_coeffs: Array, camera: CameraIntrins
 
 def focal_check_step(
     problem: RefineProblem, refined: RefineResult, camera: CameraIntrinsics, info: dict[str, float | bool | str]
-) -> tuple[Array, Array, Array, Array, CameraIntrinsics, str] | None:
+) -> tuple[Array, Array, Array, Array, CameraIntrinsics, str] | str | None:
     """Do the robot motions say the camera file's focal length is off? If so, refine fx, fy.
 
     A few iterations from the optimum with fx, fy free tell how far they would move and
@@ -360,7 +362,8 @@ def focal_check_step(
     Returns
     -------
     None when the focal length is kept; else (transform, target, transform_sigma,
-    target_sigma, camera with the refined fx, fy, the warning to give).
+    target_sigma, camera with the refined fx, fy, the warning to give); or, when the
+    refinement ran away beyond a real camera's focal lengths, what it came to (str).
     """
 
     def with_focal(iterations: int) -> RefineResult:
@@ -387,9 +390,9 @@ def focal_check_step(
     if not (z > FOCAL_SIGNIFICANCE and rel > FOCAL_MIN_RELATIVE and focal.cost_end < refined.cost_end):
         return None
     focal = with_focal(50)  # they do: converge fully
-    if not _real_camera(focal.camera_matrix, camera.dist_coeffs, camera):
-        return None  # ran away: no focal length of a real camera
     f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
+    if not _real_camera(focal.camera_matrix, camera.dist_coeffs, camera):
+        return f"refined they ran away to {format_figure(f1[0], 2)}, {format_figure(f1[1], 2)} px"
     pct = float(np.max(np.abs(f1 / f0 - 1.0)) * 100.0)
     warning = (
         f"the camera file's focal length disagrees with the robot motions by {pct:.2f}% "

@@ -261,6 +261,25 @@ def test_a_solve_far_off_prints_its_figures_readably_and_names_the_unusable_mode
     assert run("verify", session / "handeye.yaml", session).exit_code == 0
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("k6, why", [
+    # main: "internal error: ValueError: camera_matrix needs positive finite focal lengths, got
+    # [[-34.36..., 0.0, 636.5], [0.0, 8.87..., 482.25], ...]" (a focal check's fx, fy), and
+    # [[1802.5..., 0.0, 636.5], [0.0, -126.7..., 482.25], ...] for the second
+    (-1e5, r"refined they ran away to -?[\d.]+, -?[\d.]+ px"),
+    (1000.0, r"with fx, fy refined an image has no board pose within the cell \(007\.png: the board pose fitted "),
+])
+def test_a_focal_check_that_fails_keeps_the_camera_file_with_a_warning(tmp_path, k6, why):
+    session = _sample_with_distortion(tmp_path, [-0.11, 0.09, 0.0004, -0.0003, -0.02, 0.0, 0.0, k6])
+    res = run("solve", session, "--skip-checks")
+    assert res.exit_code == 0, res.output
+    warning = r"warning: the robot motions say the camera file's focal length is off by [\d.]+%, but " + why
+    assert re.search(warning, res.stdout), res.stdout
+    assert "the camera file is kept as it is; recalibrate the camera (handeye intrinsics)" in res.stdout
+    data = yaml.safe_load((session / "handeye.yaml").read_text())
+    assert data["camera"]["source"] == "file" and data["camera"]["camera_matrix"][0][0] == 1408.0
+
+
 # ------------------------------------------------------- installed entry point
 
 

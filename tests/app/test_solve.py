@@ -280,6 +280,24 @@ def test_a_focal_check_that_fails_keeps_the_camera_file_with_a_warning(tmp_path,
     assert data["camera"]["source"] == "file" and data["camera"]["camera_matrix"][0][0] == 1408.0
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_robot_poses_in_reverse_order_are_one_error_or_a_readable_result(tmp_path):
+    from ..conftest import ROOT
+
+    session = tmp_path / "session"
+    shutil.copytree(ROOT / "calib_data", session, ignore=shutil.ignore_patterns("handeye.yaml"))
+    header, *rows = (session / "robot.csv").read_text().splitlines()
+    poses = [row.split(",", 1)[1] for row in rows][::-1]  # each image gets another image's pose
+    (session / "robot.csv").write_text("\n".join([header] + [f"{row.split(',', 1)[0]},{pose}"
+                                                              for row, pose in zip(rows, poses)]) + "\n")
+    # main: "internal error: LinAlgError: Singular matrix" (the refinement's per-image blocks)
+    res = run("solve", session)
+    assert res.exit_code == 1 and "do not fit one rigid hand-eye chain" in one_line_error(res)
+    res = run("solve", session, "--skip-checks")
+    assert res.exit_code == 0, res.output
+    assert run("verify", session / "handeye.yaml", session).exit_code == 0
+
+
 # ------------------------------------------------------- installed entry point
 
 

@@ -4,7 +4,6 @@ and in bounded memory, or a clear answer; never an internal error."""
 from __future__ import annotations
 
 import os
-import time
 import tracemalloc
 
 import numpy as np
@@ -36,14 +35,15 @@ def test_a_bad_row_early_in_a_huge_file_fails_at_once_in_little_memory(tmp_path)
         fh.write(HEADER + "".join(ROW.format(k) for k in range(20)) + "bad.png,0.4,abc,0.3,0,3,0\n")
         fh.write("x.png,0.4,0.1,0.3,0,3,0\n" * 1_000_000)  # 24 MB after the bad row
     tracemalloc.start()
-    start = time.perf_counter()
     try:
+        # line 22, not the MAX_IMAGE_ROWS cap the 1000000 rows after it would reach: the rows
+        # after the bad one are never parsed
         with pytest.raises(PoseFileError, match=r"robot.csv:22: column 'y': 'abc' is not a number"):
             read_robot_csv(path)
         _, peak = tracemalloc.get_traced_memory()
     finally:
         tracemalloc.stop()
-    assert time.perf_counter() - start < 1.0
+    assert 1_000_000 > MAX_IMAGE_ROWS
     assert peak < 2_000_000  # the file is read a line at a time (it read all 24 MB before)
 
 
@@ -217,6 +217,13 @@ def test_camera_file_that_is_a_folder_or_fifo(tmp_path):
 # ------------------------------------------------------------------- board files
 
 
+def _tripwire(what: str):
+    def reached(*args: object, **kwargs: object) -> None:
+        raise AssertionError(f"{what} was reached: the board file was not refused before the expensive step")
+
+    return reached
+
+
 def _charuco(dictionary: str) -> str:
     return ("type: charuco\nsquares_x: 8\nsquares_y: 6\nsquare_length: 0.03\nmarker_length: 0.022\n"
             f"dictionary: {dictionary}\n")
@@ -240,23 +247,39 @@ def _charuco(dictionary: str) -> str:
          r"'square_length' must be a positive length, got 9999.*\.\.\.$"),
     ],
 )
-def test_board_files_beyond_the_limits_are_refused_at_once(tmp_path, text, message):
+def test_board_files_beyond_the_limits_are_refused_at_once(tmp_path, monkeypatch, text, message):
+    import cv2
+
+    # The expensive steps of a board beyond the limits are OpenCV's: generating the markers
+    # of a dictionary (minutes for 1000000 of them) and building the ChArUco board (its
+    # corners and markers). Refused at once = refused before either is called.
+    monkeypatch.setattr(cv2.aruco, "extendDictionary", _tripwire("cv2.aruco.extendDictionary"))
+    monkeypatch.setattr(cv2.aruco, "CharucoBoard", _tripwire("cv2.aruco.CharucoBoard"))
     path = tmp_path / "board.yaml"
     path.write_text(text)
-    start = time.perf_counter()
     with pytest.raises(BoardFileError, match=message):
         load_board(path)
-    assert time.perf_counter() - start < 1.0
 
 
-def test_generated_dictionaries_are_built_once():
+def test_generated_dictionaries_are_built_once(monkeypatch):
+    import cv2
+
     from handeye_cli.vision.targets import DictionarySpec
+    from handeye_cli.vision.targets import charuco as charuco_module
 
+    calls = []
+    extend = cv2.aruco.extendDictionary
+
+    def counted(*args: object, **kwargs: object) -> object:
+        calls.append(args)
+        return extend(*args, **kwargs)
+
+    monkeypatch.setattr(cv2.aruco, "extendDictionary", counted)
+    charuco_module._generated.cache_clear()  # an earlier test may have built this one
     spec = DictionarySpec(generate_markers=200, generate_bits=6, generate_seed=7)
     first = cv_dictionary(spec)
-    start = time.perf_counter()
     second = cv_dictionary(spec)
-    assert time.perf_counter() - start < 0.05
+    assert len(calls) == 1  # generated once (seconds of work), the second from the cache
     assert np.array_equal(first.bytesList, second.bytesList) and first is not second
 
 
@@ -297,3 +320,44 @@ def test_the_quaternion_sign_does_not_matter(solved_eye_in_hand, tmp_path):
         del d["format_version"]  # an older or hand-written file without it reads as version 1
     path = _edited(solved_eye_in_hand, tmp_path / "r.yaml", flip)
     assert np.array_equal(load_result(path).transform, load_result(solved_eye_in_hand).transform)
+
+
+def _solved(rng_seed: int = 5, **options: object):
+    from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+
+    from ..synthetic import synthetic
+
+    return solve_observations(synthetic(np.random.default_rng(rng_seed), n=8).obs, SolveOptions(**options))
+
+
+@pytest.mark.parametrize("where, value", [("transform", 1e6), ("transform", 1e308), ("target", -25.0)])
+def test_a_result_beyond_the_cell_is_not_written(tmp_path, where, value):
+    from dataclasses import replace
+
+    from handeye_cli.io.result_file import write_result
+
+    result = _solved()
+    path = tmp_path / "handeye.yaml"
+    write_result(path, result)
+    before = path.read_bytes()
+    far = getattr(result, where).copy()
+    far[0, 3] = value
+    # main: written, and then refused by verify, export and the API ("beyond 20 m")
+    with pytest.raises(ResultFileError) as err:
+        write_result(path, replace(result, **{where: far}))
+    message = str(err.value)
+    assert message.startswith(f"{path} not written: its readers would refuse it (")
+    assert "beyond 20 m" in message and "\n" not in message
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["handeye.yaml"]
+
+
+def test_a_result_of_an_opencv_method_reads_back(tmp_path):
+    from handeye_cli.io.result_file import write_result
+
+    result = _solved(method="tsai", refine=False)  # no Daniilidis matrix: no singular values
+    assert np.isnan(result.singular_values).all()
+    write_result(tmp_path / "handeye.yaml", result)
+    # main: "'residuals.singular_values'[0] is nan, outside [0, inf]": solve wrote a file verify refused
+    loaded = load_result(tmp_path / "handeye.yaml")
+    np.testing.assert_array_equal(loaded.transform, result.transform)
+    assert "singular_values" not in loaded.data["residuals"]

@@ -13,6 +13,7 @@ from typing import Any, TypeVar
 import click
 import numpy as np
 
+from handeye_cli.app.advice import cli_words
 from handeye_cli.core.errors import HandEyeError
 from handeye_cli.core.geometry import quaternion_wxyz_from_rotation, rotvec_from_rotation, rpy_from_rotation
 
@@ -63,7 +64,7 @@ def handle_errors(func: F) -> F:
         try:
             return func(*args, **kwargs)
         except HandEyeError as err:
-            raise HandEyeClickError(str(err), err.exit_code) from err
+            raise HandEyeClickError(cli_words(str(err)), err.exit_code) from err
         except OSError as err:
             raise HandEyeClickError(os_error_message(err), 1) from err
 

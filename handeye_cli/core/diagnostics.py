@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core import daniilidis
-from handeye_cli.core.errors import SolveError
+from handeye_cli.core.errors import SolveError, option
 from handeye_cli.core.geometry import (
     invert_transform,
     mean_transform,
@@ -405,14 +405,14 @@ def check_conventions(
     alts["the setup is " + other + " or the poses are TCP -> base"] = (
         _reading(hand(gripper2base, other), target2cam, board_corners),
         f"if the camera is {'fixed in the cell' if other == 'eye-to-hand' else 'on the gripper'} rerun with "
-        f"--setup {other}; otherwise the robot poses are inverted "
+        f"{option('setup', other)}; otherwise the robot poses are inverted "
         "(give the TCP pose in the base frame, as the robot reports it)",
     )
     for scale, name, advice in (
         (
             1e-3,
             "the positions are in millimetres",
-            "the pose file's x, y, z look like millimetres: rerun with --pose-units mm",
+            "the pose file's x, y, z look like millimetres: rerun with " + option("pose_units", "mm"),
         ),
         (1e3, "the positions are in metres but were scaled down", "check the units of x, y, z (metres expected)"),
     ):
@@ -431,15 +431,15 @@ def check_conventions(
         g[:, :3, :3] = rotation_from_rpy(rv * factor)
         alts[f"rx, ry, rz are roll-pitch-yaw in {unit}"] = (
             _reading(hand(g, setup), target2cam, board_corners),
-            f"the rotation columns look like roll, pitch, yaw ({unit}): rerun with --euler xyz"
-            + (" --angle-units deg" if unit == "degrees" else ""),
+            f"the rotation columns look like roll, pitch, yaw ({unit}): rerun with {option('euler', 'xyz')}"
+            + (" " + option("angle_units", "deg") if unit == "degrees" else ""),
         )
     if pose_vectors is not None:
         g = gripper2base.copy()
         g[:, :3, :3] = rotation_from_rotvec(rv * np.pi / 180)
         alts["rx, ry, rz are a rotation vector in degrees"] = (
             _reading(hand(g, setup), target2cam, board_corners),
-            "the rotation vector looks like degrees: rerun with --angle-units deg",
+            "the rotation vector looks like degrees: rerun with " + option("angle_units", "deg"),
         )
     readings = [given] + [r for r, _ in alts.values()]
     floors = (

@@ -8,6 +8,42 @@ command was called wrongly) exits 2. Messages say what is wrong and what to do.
 
 from __future__ import annotations
 
+import re
+from typing import Any
+
+
+class Metavar(str):
+    """A placeholder an :func:`option` shows unquoted: ``option("robot", Metavar("HOST"))``."""
+
+
+def option(name: str, value: Any = True) -> str:
+    """How a library message names a setting the caller can change.
+
+    Library errors and notes speak of the data; where a setting fixes it, they name the
+    setting with this function, in the Python API's keyword form between backticks:
+    ``option("pose_units", "mm")`` is ```pose_units='mm'```, ``option("keep_all")`` is
+    ```keep_all```. The command line shows each as its flag (``--pose-units mm``,
+    ``--keep-all``; :func:`handeye_cli.app.advice.cli_words`), so neither kind of user
+    reads advice about settings they cannot pass.
+
+    Parameters
+    ----------
+    name : the keyword (``pose_units``); a name with an upper-case part is not allowed.
+    value : True for a switch or a setting named on its own, else the value to give it
+        (a :class:`Metavar` for a placeholder such as ``HOST``).
+    """
+    if not _OPTION_NAME.fullmatch(name):
+        raise ValueError(f"not an option keyword: {name!r}")
+    if value is True:
+        return f"`{name}`"
+    shown = str(value) if isinstance(value, Metavar) else repr(value)
+    return f"`{name}={shown}`"
+
+
+_OPTION_NAME = re.compile(r"[a-z][a-z0-9_]*")
+#: an :func:`option` in a message: the keyword, then ``=value`` when one was given
+OPTION_IN_TEXT = re.compile(r"`([a-z][a-z0-9_]*)(?:=([^`]*))?`")
+
 
 class HandEyeError(Exception):
     """Base class of every error handeye raises on purpose."""

@@ -29,7 +29,7 @@ from handeye_cli.core import daniilidis, diagnostics
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.diagnostics import check_motion_diversity
-from handeye_cli.core.errors import SolveError
+from handeye_cli.core.errors import SolveError, option
 from handeye_cli.core.geometry import mean_transform, transform_difference
 from handeye_cli.core.limits import check_cell_transform
 from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
@@ -195,7 +195,7 @@ def check_convention_mistakes(obs: Observations) -> None:
     )
     message = check.message()
     if message:
-        raise SolveError(message + " (or rerun with --skip-checks if you are sure)")
+        raise SolveError(message + f" (or rerun with {option('check_conventions', False)} if you are sure)")
 
 
 def remove_bad_poses(obs: Observations, seed: int = 0) -> tuple[Observations, dict[str, str], list[str]]:

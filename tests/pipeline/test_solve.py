@@ -52,7 +52,7 @@ def test_inverted_poses_are_refused_but_not_below_four_images(rng):
     obs = synthetic(rng, n=12).obs
     check_convention_mistakes(obs)  # correct data pass
     inverted = replace(obs, gripper2base=invert_transform(obs.gripper2base), pose_vectors=None)
-    with pytest.raises(SolveError, match="--skip-checks"):
+    with pytest.raises(SolveError, match="`check_conventions=False`"):
         check_convention_mistakes(inverted)
     check_convention_mistakes(subset_observations(inverted, range(3)))  # too few to judge: no check
 

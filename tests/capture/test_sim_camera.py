@@ -44,7 +44,8 @@ def test_frames_show_the_board_from_the_reported_pose():
     rig = load_rig(SAMPLE)
     detector = BoardDetector(rig.board)
     host = free_loopback_host()
-    trajectory = {"move_s": 0.5, "stations": [{"pose": poses[0].tolist(), "dwell_s": 2.0},
+    # station 0 is held 10 s: a loaded machine (load 14 on 2 cores) rendered no frame within 2 s
+    trajectory = {"move_s": 0.5, "stations": [{"pose": poses[0].tolist(), "dwell_s": 10.0},
                                               {"pose": poses[1].tolist(), "dwell_s": 60}]}
     with running_emulator(trajectory, host):
         receiver = rtde_receive.RTDEReceiveInterface(host, 125.0, ["actual_TCP_pose", "actual_TCP_speed"])
@@ -53,7 +54,7 @@ def test_frames_show_the_board_from_the_reported_pose():
         try:
             assert camera.image_size == (1280, 960) and "simulated" in camera.describe()
             seen: dict[int, int] = {}  # station -> frame number
-            deadline = time.monotonic() + 60.0  # a hang guard only: the second station is reached 2.5 s on
+            deadline = time.monotonic() + 90.0  # a hang guard only: the second station is reached 10.5 s on
             while len(seen) < 2 and time.monotonic() < deadline:
                 before = np.array(receiver.getActualTCPPose())
                 frame = camera.fresh_frame(after=time.monotonic())

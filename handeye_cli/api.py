@@ -38,8 +38,8 @@ options set), :func:`verify_session` (what ``handeye verify`` computes, -> :clas
 
 Files (:mod:`handeye_cli.io`): :func:`load_board`, :func:`load_camera`,
 :func:`read_robot_csv` (-> :class:`RobotPoses`), :func:`write_result`,
-:func:`load_result` (-> :class:`LoadedResult`), :func:`load_result_mapping` (the raw
-mapping).
+:func:`load_result` (-> the :class:`CalibrationResult` solve made), :func:`load_result_mapping`
+(the raw mapping).
 
 ROS bags (:mod:`handeye_cli.pipeline.bags`, the ``ros`` extra; docs/bags.md):
 :func:`solve_files` takes a bag as its session with ``bag_options`` (:class:`BagOptions`:
@@ -90,7 +90,7 @@ from handeye_cli.io.export import (
 )
 from handeye_cli.io.plan_file import LoadedPlan, load_plan
 from handeye_cli.io.poses import RobotPoses, read_robot_csv
-from handeye_cli.io.result_file import LoadedResult, load_result, load_result_mapping, write_result
+from handeye_cli.io.result_file import load_result, load_result_mapping, write_result
 from handeye_cli.io.rig_file import Rig, load_rig
 from handeye_cli.pipeline.bags import BagOptions, session_from_bag
 from handeye_cli.pipeline.calibrate import SolvedSession, solve_files
@@ -122,7 +122,6 @@ __all__ = [
     "load_result",
     "load_result_mapping",
     "LoadedPlan",
-    "LoadedResult",
     "load_plan",
     "load_rig",
     "Observations",

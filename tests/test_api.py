@@ -34,7 +34,7 @@ def solve_with_api(session: Path, setup: str) -> api.CalibrationResult:
     return api.solve_session(session / "images", poses, board, camera, setup=setup, jobs=1)
 
 
-def solve_with_cli(session: Path, out: Path) -> api.LoadedResult:
+def solve_with_cli(session: Path, out: Path) -> api.CalibrationResult:
     res = CliRunner().invoke(solve, [str(session), "-o", str(out)])
     assert res.exit_code == 0, res.stderr
     return api.load_result(out)
@@ -84,12 +84,7 @@ def test_write_result_and_load_result(tmp_path, eye_in_hand_session):
     assert loaded.method.startswith("daniilidis")
     assert (loaded.transform_name, loaded.target_name) == ("cam2gripper", "target2base")
     assert np.array_equal(loaded.camera.camera_matrix, result.camera.camera_matrix)
-    assert loaded.data["images"]["used"] == result.images_used
-    assert "transform_matrix" not in loaded.data
-    with pytest.raises(ValueError):
-        loaded.transform[0, 3] = 1.0  # read-only
-    with pytest.raises(TypeError):
-        loaded.data["setup"] = "eye-to-hand"  # type: ignore[index]
+    assert loaded.images_used == result.images_used
     with pytest.raises(UsageError, match="does not exist"):
         api.load_result(tmp_path / "missing.yaml")
 

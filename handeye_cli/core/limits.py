@@ -38,6 +38,15 @@ ROTATION_TOLERANCE = 1e-6
 #: The longest rotation vector (axis * angle) a file may hold, radians: one full turn.
 #: Every rotation has a vector no longer than pi; a UR controller reports at most pi.
 MAX_ROTATION_VECTOR_RAD = 2.0 * math.pi
+#: Smallest length of a board (a square, marker, circle, spacing or tag), metres. A printed
+#: millimetre is 12 dots of a 300 dpi printer, and the smallest square ``handeye board
+#: create`` ever took; smaller values (1e-300 printed a 0.0 x 0.0 mm board) are unit slips.
+MIN_BOARD_LENGTH_M = 1e-3
+#: Largest single length, metres: a larger one is a length in millimetres written as metres.
+MAX_BOARD_LENGTH_M = 1.0
+#: Largest side of a whole board, metres: more than any printed target (an A0 sheet is
+#: 1.19 m; a wall-sized banner a few metres) that a camera of a robot cell sees whole.
+MAX_BOARD_SIDE_M = 4.0
 #: The largest image width or height, pixels (a 1-gigapixel sensor is 32768 a side).
 MAX_IMAGE_SIDE_PX = 1 << 20
 #: The shortest focal length, pixels: a pinhole camera with f = 1 px sees 170 degrees

@@ -10,7 +10,9 @@ returns. The names of the answer and of the board pose for each setup
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -61,7 +63,8 @@ class ImageResidual:
 
 @dataclass
 class CalibrationResult:
-    """A solved hand-eye calibration.
+    """A solved hand-eye calibration: what a solve returns and what a result file reads back as
+    (:func:`handeye_cli.io.result_file.load_result`).
 
     Attributes
     ----------
@@ -71,7 +74,7 @@ class CalibrationResult:
         the gripper (base) frame, metres.
     target : (4, 4) the board pose, named by :attr:`target_name`: ``target2base``
         (eye-in-hand) or ``target2gripper`` (eye-to-hand).
-    camera : the intrinsics used.
+    camera : the intrinsics used (None for a result file that has none).
     images_used : image file names that entered the solve, in order.
     images_skipped : image file name -> reason it was left out.
     residuals : per image residuals (same order as ``images_used``).
@@ -91,12 +94,16 @@ class CalibrationResult:
         ``images``, ``held_out_rms_px`` per candidate), or empty when it was given.
     corner_order_reversed : chessboard images whose corner order was turned (a half turn,
         or a quarter or half turn for a square board; see :mod:`handeye_cli.core.flips`).
+    path : the result file it was read from, None when solved here.
+
+    A result read from a file holds what the file states; an older file's missing keys
+    leave the defaults (no residuals of an image: NaN figures; unknown singular values: NaN).
     """
 
     setup: str
     transform: Array
     target: Array
-    camera: CameraIntrinsics
+    camera: CameraIntrinsics | None
     images_used: list[str]
     images_skipped: dict[str, str]
     residuals: list[ImageResidual]
@@ -113,14 +120,22 @@ class CalibrationResult:
     notes: list[str] = field(default_factory=list)
     corner_order_reversed: list[str] = field(default_factory=list)
     model_choice: dict[str, object] = field(default_factory=dict)
+    path: Path | None = None
 
     @property
     def transform_name(self) -> str:
+        """``cam2gripper`` or ``cam2base``."""
         return TRANSFORM_NAMES[self.setup]
 
     @property
     def target_name(self) -> str:
+        """``target2base`` or ``target2gripper``."""
         return TARGET_NAMES[self.setup]
+
+    @property
+    def per_image_pnp_rms_px(self) -> dict[str, float]:
+        """Image name -> RMS of its own board-pose fit at solve time (a fingerprint of the images)."""
+        return {name: r.pnp_rms_px for name, r in zip(self.images_used, self.residuals) if math.isfinite(r.pnp_rms_px)}
 
     def summary_figures(self) -> dict[str, float]:
         """Overall residual figures (pixels, millimetres, degrees)."""

@@ -44,7 +44,7 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -57,7 +57,7 @@ from handeye_cli.core.geometry import (
     rpy_from_rotation,
 )
 from handeye_cli.core.limits import check_cell_transform
-from handeye_cli.core.model import TRANSFORM_NAMES
+from handeye_cli.core.model import TRANSFORM_NAMES, CalibrationResult
 
 Array = NDArray[np.float64]
 
@@ -90,16 +90,6 @@ _RESULT_FRAME = {
     "eye-in-hand": "the TCP frame configured on the robot controller",
     "eye-to-hand": "the robot controller's base frame",
 }
-
-
-class HasTransform(Protocol):
-    """Anything with a ``setup`` and a (4, 4) ``transform``: a solved or a loaded result."""
-
-    @property
-    def setup(self) -> str: ...
-
-    @property
-    def transform(self) -> Any: ...
 
 
 @dataclass(frozen=True)
@@ -667,13 +657,13 @@ def export_transform(
 
 
 def export_result(
-    result: HasTransform,
+    result: CalibrationResult,
     fmt: str,
     parent: str | None = None,
     child: str | None = None,
     source: str | None = None,
 ) -> Export:
-    """:func:`export_transform` of a result (:class:`~handeye_cli.core.model.CalibrationResult` or a loaded one)."""
+    """:func:`export_transform` of a result (solved, or read with :func:`~handeye_cli.io.result_file.load_result`)."""
     return export_transform(fmt, result.setup, np.asarray(result.transform, dtype=float), parent, child, source)
 
 

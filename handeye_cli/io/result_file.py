@@ -26,16 +26,12 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from handeye_cli._version import __version__
-from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import ResultFileError, UsageError
 from handeye_cli.core.geometry import (
     quaternion_wxyz_from_rotation,
@@ -53,7 +49,7 @@ from handeye_cli.core.limits import (
     check_cell_transform,
     check_translation,
 )
-from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, ImageResidual
 from handeye_cli.io.camera_file import camera_from_mapping, camera_to_mapping
 from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
 
@@ -393,76 +389,89 @@ def _check_figures(data: dict[str, Any], where: str) -> None:
                 raise ResultFileError(f"{where}: 'uncertainty.{key}.{name}' must be 3 numbers, one per axis")
 
 
-def _frozen(a: Any) -> np.ndarray:
-    arr = np.array(a, dtype=float)
-    arr.setflags(write=False)
-    return arr
+def _mapping(value: Any) -> dict[str, Any]:
+    return value if isinstance(value, dict) else {}
 
 
-@dataclass(frozen=True)
-class LoadedResult:
-    """A result file (``handeye.yaml``) as read back by :func:`load_result`.
+def _strings(value: Any) -> list[str]:
+    return [str(v) for v in value] if isinstance(value, list) else []
 
-    Attributes
-    ----------
-    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
-    transform : (4, 4) read-only, the answer: ``cam2gripper`` (eye-in-hand, the camera's
-        pose in the gripper/TCP frame) or ``cam2base`` (eye-to-hand, the camera's pose in
-        the robot base frame); metres.
-    target : (4, 4) read-only, the board pose: ``target2base`` (eye-in-hand) or
-        ``target2gripper`` (eye-to-hand).
-    camera : the intrinsics the solve used, or None if the file has none.
-    method : the solver that produced ``transform``.
-    path : the file it was read from.
-    data : the whole file as a mapping, read-only at the top level (residuals, images,
-        warnings, uncertainty...).
+
+def _names(value: Any) -> dict[str, str]:
+    return {str(k): str(v) for k, v in _mapping(value).items()}
+
+
+def _figure(block: dict[str, Any], key: str) -> float:
+    value = block.get(key)
+    return float(value) if isinstance(value, (int, float)) and not isinstance(value, bool) else math.nan
+
+
+def _residual(block: Any) -> ImageResidual:
+    """One image's residuals as the file states them (NaN for a figure it leaves out)."""
+    block = _mapping(block)
+    corners = block.get("corners")
+    return ImageResidual(**{key: _figure(block, key) for key in _PER_IMAGE},
+                         corners=corners if isinstance(corners, int) else 0)
+
+
+def _sigma(block: Any) -> np.ndarray:
+    """(6,) 1-sigma in metres and radians from a file's ``uncertainty`` block (mm, deg)."""
+    return np.r_[np.asarray(block["translation_mm"], dtype=float) / 1000.0,
+                 np.deg2rad(np.asarray(block["rotation_deg"], dtype=float))]
+
+
+def result_from_mapping(data: dict[str, Any], path: Path | None = None) -> CalibrationResult:
+    """The :class:`CalibrationResult` of a checked result mapping (:func:`check_result_mapping`).
+
+    Keys an older file leaves out take the defaults of a result that does not state them:
+    no residuals of an image (NaN figures), singular values unknown (NaN), no 1-sigma.
     """
+    images, residuals = _mapping(data.get("images")), _mapping(data.get("residuals"))
+    used = _strings(images.get("used"))
+    per_image = _mapping(residuals.get("per_image"))
+    closed = _mapping(data.get("closed_form"))
+    closed_form = None
+    if "transform" in closed and "target" in closed:
+        closed_form = (np.array(closed["transform"]["matrix"], dtype=float),
+                       np.array(closed["target"]["matrix"], dtype=float))
+    sigma = _mapping(data.get("uncertainty"))
+    sigmas = [_sigma(sigma[key]) if set(_SIGMA) <= set(_mapping(sigma.get(key))) else None
+              for key in ("transform", "target")]
+    singular = residuals.get("singular_values")
+    return CalibrationResult(
+        setup=str(data["setup"]),
+        transform=data["transform_matrix"],
+        target=data["target_matrix"],
+        camera=data["camera_intrinsics"],
+        images_used=used,
+        images_skipped=_names(images.get("skipped")),
+        residuals=[_residual(per_image.get(name)) for name in used],
+        method=str(data.get("method", "")),
+        motions_used=int(residuals.get("motions_used") or 0),
+        motions_dropped=int(residuals.get("motions_dropped_near_0_or_180_deg") or 0),
+        singular_values=np.full(8, math.nan) if singular is None else np.asarray(singular, dtype=float),
+        warnings=_strings(data.get("warnings")),
+        closed_form=closed_form,
+        transform_sigma=sigmas[0],
+        target_sigma=sigmas[1],
+        outliers=_names(images.get("bad_poses")),
+        refinement=_mapping(data.get("refinement")),
+        notes=_strings(data.get("notes")),
+        corner_order_reversed=_strings(images.get("corner_order_reversed")),
+        model_choice=_mapping(data.get("model_choice")),
+        path=path,
+    )
 
-    setup: str
-    transform: np.ndarray
-    target: np.ndarray
-    camera: CameraIntrinsics | None
-    method: str
-    path: Path
-    data: Mapping[str, Any]
 
-    @property
-    def transform_name(self) -> str:
-        """``cam2gripper`` or ``cam2base``."""
-        return TRANSFORM_NAMES[self.setup]
-
-    @property
-    def target_name(self) -> str:
-        """``target2base`` or ``target2gripper``."""
-        return TARGET_NAMES[self.setup]
-
-    @property
-    def images_used(self) -> list[str]:
-        """Image names that entered the solve."""
-        images = self.data.get("images")
-        used = images.get("used") if isinstance(images, dict) else None
-        return [str(n) for n in used] if isinstance(used, list) else []
-
-    @property
-    def per_image_pnp_rms_px(self) -> dict[str, float]:
-        """Image name -> RMS of its own board-pose fit at solve time (a fingerprint of the images)."""
-        residuals = self.data.get("residuals")
-        per_image = residuals.get("per_image") if isinstance(residuals, dict) else None
-        out: dict[str, float] = {}
-        for name, block in per_image.items() if isinstance(per_image, dict) else []:
-            if isinstance(block, dict) and isinstance(block.get("pnp_rms_px"), (int, float)):
-                out[str(name)] = float(block["pnp_rms_px"])
-        return out
-
-
-def load_result(path: str | os.PathLike[str]) -> LoadedResult:
+def load_result(path: str | os.PathLike[str]) -> CalibrationResult:
     """Read a result file written by ``handeye solve`` or :func:`write_result`.
 
     Returns
     -------
-    LoadedResult
-        ``transform`` and ``target`` exactly as written (the file holds every float
-        with 17 significant digits).
+    CalibrationResult
+        The result as solve made it, ``transform`` and ``target`` exactly as written (the
+        file holds every float with 17 significant digits), ``path`` the file; ``camera``
+        is None when the file has none.
 
     Raises
     ------
@@ -476,14 +485,4 @@ def load_result(path: str | os.PathLike[str]) -> LoadedResult:
         raise UsageError(f"result file {p} does not exist: give the handeye.yaml written by handeye solve")
     if p.is_dir():
         raise UsageError(f"{p} is a folder: give the result file (handeye.yaml) written by handeye solve")
-    data = load_result_mapping(p)
-    raw = {k: v for k, v in data.items() if k not in ("transform_matrix", "target_matrix", "camera_intrinsics")}
-    return LoadedResult(
-        setup=str(data["setup"]),
-        transform=_frozen(data["transform_matrix"]),
-        target=_frozen(data["target_matrix"]),
-        camera=data["camera_intrinsics"],
-        method=str(data.get("method", "")),
-        path=p,
-        data=MappingProxyType(raw),
-    )
+    return result_from_mapping(load_result_mapping(p), p)

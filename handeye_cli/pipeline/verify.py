@@ -40,8 +40,8 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
 from handeye_cli.core.flips import has_turn_symmetry, orient_to_chain
 from handeye_cli.core.geometry import mean_transform, transform_difference
-from handeye_cli.core.model import Observations
-from handeye_cli.io.result_file import LoadedResult, load_result
+from handeye_cli.core.model import CalibrationResult, Observations
+from handeye_cli.io.result_file import load_result
 from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.observe import observe_session, subset_observations, usable_board_poses
 from handeye_cli.pipeline.poses import PoseSourceOptions
@@ -56,13 +56,6 @@ DEFAULT_MAX_RMS_PX = 1.0
 OUTLIER_FACTOR = 3.0
 #: ... and this many pixels.
 OUTLIER_MIN_PX = 0.5
-
-
-# ------------------------------------------------------------------ the result
-
-
-#: The result under test is a loaded result file (kept under this name for readability).
-ResultUnderTest = LoadedResult
 
 
 # ------------------------------------------------------------ cross-validation
@@ -224,7 +217,7 @@ class Verification:
     cross_validation : present when asked for.
     """
 
-    result: ResultUnderTest
+    result: CalibrationResult
     camera: CameraIntrinsics
     camera_source: str
     images: list[ImageCheck]
@@ -271,7 +264,7 @@ class Verification:
         )
 
 
-def _same_images(result: ResultUnderTest, checks: Sequence[ImageCheck]) -> bool:
+def _same_images(result: CalibrationResult, checks: Sequence[ImageCheck]) -> bool:
     """True when every image the result was solved from is here, with the same board pose fit.
 
     The images a solve left out as bad poses may be here too. The board pose fit
@@ -291,7 +284,7 @@ def _same_images(result: ResultUnderTest, checks: Sequence[ImageCheck]) -> bool:
 
 def verify_observations(
     obs: Observations,
-    result: ResultUnderTest,
+    result: CalibrationResult,
     max_rms_px: float | None = None,
     camera_source: str = "result",
     cv_folds: int | None = None,
@@ -387,7 +380,7 @@ def verify_observations(
 
 
 def _notes(
-    result: ResultUnderTest,
+    result: CalibrationResult,
     checks: Sequence[ImageCheck],
     rms: float,
     median: float,

@@ -2,7 +2,7 @@
 
 :func:`verify_files` runs :func:`handeye_cli.pipeline.verify.verify_session` (which refuses
 an output that is one of its inputs before any work) and writes what was asked for: the
-figures as YAML (:mod:`handeye_cli.io.verify_report`), overlays (:mod:`handeye_cli.report.overlays`)
+figures as YAML (:mod:`handeye_cli.report.verify_report`), overlays (:mod:`handeye_cli.report.overlays`)
 and the HTML report (:mod:`handeye_cli.report.html`). It sits in the report layer because
 it writes the report; the command only parses options, calls it and prints.
 
@@ -19,7 +19,7 @@ from pathlib import Path
 
 from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.bags import bag_files
-from handeye_cli.io.verify_report import write_report_yaml
+from handeye_cli.report.verify_report import write_report_yaml
 from handeye_cli.pipeline.bags import BagOptions, check_bag_arguments, extracted_bag
 from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.verify import SessionVerification, verify_session

@@ -360,4 +360,4 @@ def test_a_result_of_an_opencv_method_reads_back(tmp_path):
     # main: "'residuals.singular_values'[0] is nan, outside [0, inf]": solve wrote a file verify refused
     loaded = load_result(tmp_path / "handeye.yaml")
     np.testing.assert_array_equal(loaded.transform, result.transform)
-    assert "singular_values" not in loaded.data["residuals"]
+    assert np.isnan(loaded.singular_values).all()

@@ -115,4 +115,33 @@ def test_a_singular_covariance_writes_no_uncertainty(tmp_path):
     assert "uncertainty" not in result_to_mapping(singular)
     write_result(tmp_path / "r.yaml", singular)
     loaded = load_result(tmp_path / "r.yaml")
-    assert "uncertainty" not in loaded.data and np.array_equal(loaded.transform, singular.transform)
+    assert loaded.transform_sigma is None and np.array_equal(loaded.transform, singular.transform)
+
+
+def test_load_result_reads_back_the_calibration_result_that_was_written(tmp_path, solved_eye_in_hand):
+    # one result type: the file reads back as the CalibrationResult solve made, every field
+    # the file holds restored, so that writing it again gives the same file: exactly, but
+    # for the 1-sigma rotations, which go through degrees -> radians -> degrees (1 ulp)
+    loaded = load_result(solved_eye_in_hand)
+    assert isinstance(loaded, CalibrationResult) and loaded.path == solved_eye_in_hand
+    assert loaded.residuals and len(loaded.residuals) == len(loaded.images_used)
+    assert loaded.transform_sigma is not None and loaded.closed_form is not None and loaded.refinement
+    write_result(tmp_path / "again.yaml", loaded)
+    before, again = (yaml.safe_load(p.read_text()) for p in (solved_eye_in_hand, tmp_path / "again.yaml"))
+    for key in ("transform", "target"):
+        for name in ("translation_mm", "rotation_deg"):
+            np.testing.assert_allclose(again["uncertainty"][key][name], before["uncertainty"][key][name], rtol=1e-15)
+    assert {**again, "uncertainty": None} == {**before, "uncertainty": None}
+
+
+def test_an_older_result_file_without_residuals_reads_with_the_defaults(tmp_path, solved_eye_in_hand):
+    def strip(data):
+        for key in ("uncertainty", "closed_form", "refinement", "notes", "warnings", "model_choice"):
+            data.pop(key, None)
+        data["residuals"] = {}
+
+    loaded = load_result(edited(solved_eye_in_hand, tmp_path / "old.yaml", strip))
+    assert loaded.images_used and loaded.per_image_pnp_rms_px == {}
+    assert all(math.isnan(r.pnp_rms_px) and r.corners == 0 for r in loaded.residuals)
+    assert loaded.transform_sigma is None and loaded.closed_form is None and np.isnan(loaded.singular_values).all()
+    assert (loaded.warnings, loaded.notes, loaded.refinement, loaded.model_choice) == ([], [], {}, {})

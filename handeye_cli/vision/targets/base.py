@@ -4,8 +4,9 @@ A board is untrusted (a board file): detection and the board's own arrays grow w
 corner count, so at most :data:`MAX_BOARD_CORNERS` points and
 :data:`MAX_BOARD_SQUARES_PER_SIDE` squares (circles, tags) a side are accepted, checked
 before OpenCV is called (:meth:`Target.check_counts`). A board file's lengths are
-:data:`MIN_BOARD_LENGTH_M` to :data:`MAX_BOARD_LENGTH_M`, the board at most
-:data:`MAX_BOARD_SIDE_M` a side (:func:`read_length`, :meth:`Target.check_printable`).
+:data:`~handeye_cli.core.limits.MIN_BOARD_LENGTH_M` to
+:data:`~handeye_cli.core.limits.MAX_BOARD_LENGTH_M`, the board at most
+:data:`~handeye_cli.core.limits.MAX_BOARD_SIDE_M` a side (:func:`read_length`, :meth:`Target.check_printable`).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.errors import BoardFileError
+from handeye_cli.core.limits import MAX_BOARD_LENGTH_M, MAX_BOARD_SIDE_M, MIN_BOARD_LENGTH_M
 
 #: Most inner corners of a board (a 100 x 100 chessboard; real ones have a few hundred).
 MAX_BOARD_CORNERS = 10_000
@@ -29,15 +31,6 @@ MAX_BOARD_CORNERS = 10_000
 MAX_BOARD_SQUARES_PER_SIDE = 1000
 #: Fewest corners for a board pose; fewer leave the pose poorly determined.
 MIN_CORNERS_FOR_POSE = 6
-#: Smallest length of a board (a square, marker, circle, spacing or tag), metres. A printed
-#: millimetre is 12 dots of a 300 dpi printer, and the smallest square ``handeye board
-#: create`` ever took; smaller values (1e-300 printed a 0.0 x 0.0 mm board) are unit slips.
-MIN_BOARD_LENGTH_M = 1e-3
-#: Largest single length, metres: a larger one is a length in millimetres written as metres.
-MAX_BOARD_LENGTH_M = 1.0
-#: Largest side of a whole board, metres: more than any printed target (an A0 sheet is
-#: 1.19 m; a wall-sized banner a few metres) that a camera of a robot cell sees whole.
-MAX_BOARD_SIDE_M = 4.0
 #: Smallest marker cell (one bit) worth printing, in printer pixels.
 MIN_BIT_PX = 3.0
 MM_PER_INCH = 25.4
@@ -104,7 +97,7 @@ class Target(Board):
             )
 
     def check_printable(self, data: dict[str, Any], where: str) -> None:
-        """:meth:`check_counts`, and refuse a board larger than :data:`MAX_BOARD_SIDE_M` (``data``: its board file)."""
+        """:meth:`check_counts`, and refuse a board larger than :data:`~handeye_cli.core.limits.MAX_BOARD_SIDE_M` (``data``: its board file)."""
         self.check_counts(where)
         width, height = self.size_m
         if max(width, height) > MAX_BOARD_SIDE_M:

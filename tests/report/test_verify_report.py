@@ -14,7 +14,7 @@ from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.io.result_file import write_result
-from handeye_cli.io.verify_report import FORMAT_NAME, FORMAT_VERSION, HEADER, report_mapping, write_report_yaml
+from handeye_cli.report.verify_report import FORMAT_NAME, FORMAT_VERSION, HEADER, report_mapping, write_report_yaml
 from handeye_cli.pipeline.solve import solve_session
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
 

@@ -1,154 +1,25 @@
 """The verify report (``handeye verify -o report.yaml``); every key is in docs/verify.md.
 
 This module is the one owner of the format: its name and version, its keys and the
-figure each key holds. The figures come from :mod:`handeye_cli.pipeline.verify`, a
-layer above this one, so the report is built from what the protocols below describe
-(the attributes it reads) rather than from the pipeline's classes: any object with
-those attributes will do, and ``pipeline.verify.SessionVerification`` has them.
+figure each key holds, mapped from a
+:class:`~handeye_cli.pipeline.verify.SessionVerification`.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping, Sequence
-from pathlib import Path
-from typing import Any, Protocol
-
-import numpy as np
+from typing import Any
 
 from handeye_cli._version import __version__
-from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.io.result_file import LoadedResult, transform_block
+from handeye_cli.io.result_file import transform_block
 from handeye_cli.io.yamlio import write_yaml
+from handeye_cli.pipeline.verify import SessionVerification
 
 FORMAT_NAME = "handeye-verify"
 FORMAT_VERSION = 1
 
 HEADER = "# handeye verify report. Keys: docs/verify.md. Pixels (px), millimetres (mm), degrees (deg).\n"
-
-
-# ------------------------------------------------------------------ what the report reads
-# Read-only properties so that frozen dataclasses (``pipeline.verify``) match them.
-
-
-class CheckedImage(Protocol):
-    """The figures of one image (``pipeline.verify.ImageCheck``)."""
-
-    @property
-    def name(self) -> str: ...
-    @property
-    def corners(self) -> int: ...
-    @property
-    def rms_px(self) -> float: ...
-    @property
-    def max_px(self) -> float: ...
-    @property
-    def rms_mm(self) -> float: ...
-    @property
-    def pnp_rms_px(self) -> float: ...
-    @property
-    def target_translation_mm(self) -> float: ...
-    @property
-    def target_rotation_deg(self) -> float: ...
-    @property
-    def motion_translation_mm(self) -> float: ...
-    @property
-    def motion_rotation_deg(self) -> float: ...
-
-
-class CrossValidated(Protocol):
-    """K-fold cross-validation figures (``pipeline.verify.CrossValidation``)."""
-
-    @property
-    def folds(self) -> int: ...
-    @property
-    def leave_one_out(self) -> bool: ...
-    @property
-    def fold_of(self) -> Sequence[int]: ...
-    @property
-    def predicted(self) -> Sequence[CheckedImage]: ...
-    @property
-    def rms_px(self) -> float: ...
-    @property
-    def max_px(self) -> float: ...
-    @property
-    def rms_mm(self) -> float: ...
-    @property
-    def in_sample_rms_px(self) -> float: ...
-    @property
-    def spread_translation_mm(self) -> float: ...
-    @property
-    def spread_rotation_deg(self) -> float: ...
-
-
-class VerificationFigures(Protocol):
-    """Everything measured on the session (``pipeline.verify.Verification``)."""
-
-    @property
-    def result(self) -> LoadedResult: ...
-    @property
-    def camera(self) -> CameraIntrinsics: ...
-    @property
-    def camera_source(self) -> str: ...
-    @property
-    def images(self) -> Sequence[CheckedImage]: ...
-    @property
-    def skipped(self) -> Mapping[str, str]: ...
-    @property
-    def same_images_as_solve(self) -> bool: ...
-    @property
-    def rms_px(self) -> float: ...
-    @property
-    def max_px(self) -> float: ...
-    @property
-    def median_image_rms_px(self) -> float: ...
-    @property
-    def rms_mm(self) -> float: ...
-    @property
-    def pnp_rms_px(self) -> float: ...
-    @property
-    def refit_target_rms_px(self) -> float: ...
-    @property
-    def consistency_translation_mm(self) -> float: ...
-    @property
-    def consistency_rotation_deg(self) -> float: ...
-    @property
-    def target_offset_translation_mm(self) -> float: ...
-    @property
-    def target_offset_rotation_deg(self) -> float: ...
-    @property
-    def session_target(self) -> np.ndarray: ...
-    @property
-    def motions(self) -> int: ...
-    @property
-    def motion_translation_mm(self) -> float: ...
-    @property
-    def motion_rotation_deg(self) -> float: ...
-    @property
-    def cross_validation(self) -> CrossValidated | None: ...
-    @property
-    def max_rms_px(self) -> float: ...
-    @property
-    def threshold_given(self) -> bool: ...
-    @property
-    def verdict(self) -> str: ...
-    @property
-    def verdict_line(self) -> str: ...
-    @property
-    def notes(self) -> Sequence[str]: ...
-    def worst_images(self, count: int = 3) -> Sequence[CheckedImage]: ...
-
-
-class VerifiedSession(Protocol):
-    """A verification and the session it was run on (``pipeline.verify.SessionVerification``)."""
-
-    @property
-    def verification(self) -> VerificationFigures: ...
-    @property
-    def images_dir(self) -> Path: ...
-    @property
-    def robot_poses(self) -> Path: ...
 
 
 # ------------------------------------------------------------------ the mapping
@@ -161,7 +32,7 @@ def _num(value: float | None, digits: int = 6) -> float | None:
     return round(float(value), digits)
 
 
-def report_mapping(sv: VerifiedSession) -> dict[str, Any]:
+def report_mapping(sv: SessionVerification) -> dict[str, Any]:
     """The mapping of ``report.yaml`` (keys documented in docs/verify.md)."""
     v = sv.verification
     res = v.result
@@ -248,6 +119,6 @@ def report_mapping(sv: VerifiedSession) -> dict[str, Any]:
     return out
 
 
-def write_report_yaml(path: str | os.PathLike[str], sv: VerifiedSession) -> None:
+def write_report_yaml(path: str | os.PathLike[str], sv: SessionVerification) -> None:
     """Write ``report.yaml`` atomically (temporary name, then rename)."""
     write_yaml(path, report_mapping(sv), header=HEADER)

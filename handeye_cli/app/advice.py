@@ -20,6 +20,9 @@ from handeye_cli.core.errors import OPTION_IN_TEXT
 FLAG_OF: dict[str, str] = {
     "source": "--camera",
     "check_conventions=False": "--skip-checks",
+    "fmt": "--format",
+    "image_file": "--image",
+    "board_file": "--board",
 }
 
 

@@ -8,6 +8,7 @@ from typing import Any
 import click
 from click.core import ParameterSource
 
+from handeye_cli.app.advice import cli_words
 from handeye_cli.app.common import FiniteFloat, handle_errors
 from handeye_cli.core.errors import BoardFileError, UsageError
 
@@ -255,7 +256,7 @@ def _report_created(board_obj, output: Path, image: Path | None, created) -> Non
             f"and check that the scale bar measures {layout.scale_bar_mm:g} mm"
         )
     for w in created.warnings:
-        click.echo(f"warning: {w}")
+        click.echo(f"warning: {cli_words(w)}")
 
 
 @board.command()

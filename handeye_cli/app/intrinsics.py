@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from handeye_cli.app.advice import cli_words
 from handeye_cli.app.common import handle_errors, progress_reporter
 
 
@@ -62,5 +63,5 @@ def intrinsics(session_dir: Path, output: Path | None, model: int, board: Path |
         f"{report.coverage.shape[0]} grid over the image"
     )
     for warning in report.warnings:
-        click.echo(f"warning: {warning}")
+        click.echo(f"warning: {cli_words(warning)}")
     click.echo(f"wrote {out}")

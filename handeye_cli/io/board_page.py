@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
 from handeye_cli.vision.targets.base import MM_PER_INCH, Target, fmt_mm, pixel_coverage, rasterise_spans
 
@@ -171,7 +171,7 @@ def layout_page(board: Target, paper: str | None = None) -> PageLayout:
         raise UsageError(
             f"the board ({what}, {board_mm[0]:.1f} x {board_mm[1]:.1f} mm) does not fit {paper} paper "
             f"with {PAGE_MARGIN_MM:g} mm margins and the scale bar: the largest {board.unit_name} that fits is "
-            f"{best:g} mm (pass a smaller {board.size_options} or a larger --paper)"
+            f"{best:g} mm (pass a smaller {board.size_options} or a larger {option('paper')})"
         )
     pw, ph = page
     x0 = (pw - board_mm[0]) / 2.0
@@ -395,7 +395,7 @@ def pdf_bytes(layout: PageLayout) -> bytes:
 
 def check_dpi(dpi: int) -> None:
     if not DPI_RANGE[0] <= dpi <= DPI_RANGE[1]:
-        raise UsageError(f"--dpi must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
+        raise UsageError(f"{option('dpi')} must be between {DPI_RANGE[0]} and {DPI_RANGE[1]}, got {dpi}")
 
 
 def write_page(path: str | os.PathLike[str], layout: PageLayout, dpi: int = 300) -> None:
@@ -418,4 +418,6 @@ def write_page(path: str | os.PathLike[str], layout: PageLayout, dpi: int = 300)
     elif suffix == ".pdf":
         atomic_write_bytes(p, pdf_bytes(layout))
     else:
-        raise UsageError(f"--image {p}: the file name must end in .png, .svg or .pdf, got {suffix or 'no suffix'!r}")
+        raise UsageError(
+            f"{option('image_file')} {p}: the file name must end in .png, .svg or .pdf, got {suffix or 'no suffix'!r}"
+        )

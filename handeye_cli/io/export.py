@@ -50,7 +50,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli._version import __version__
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.geometry import (
     quaternion_wxyz_from_rotation,
     rotvec_from_rotation,
@@ -80,6 +80,10 @@ UR_BASE2BASE_LINK = np.array(
 UR_TOOL02FLANGE = np.array(
     [[0.0, 0.0, 1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]]
 )
+
+#: The argument names of ``tf2_ros static_transform_publisher``, each given after ``--``:
+#: translation (m), quaternion (x, y, z, w), parent and child frame.
+_TF2_ARGUMENTS = ("x", "y", "z", "qx", "qy", "qz", "qw", "frame-id", "child-frame-id")
 
 _FRAME_NAME = re.compile(r"[A-Za-z0-9_./~][A-Za-z0-9_./~-]*")
 _BASE_LIKE = ("base", "base_link", "world", "map")
@@ -115,19 +119,19 @@ class Export:
 # ------------------------------------------------------------------- frames and checks
 
 
-def check_frame_name(name: str, option: str) -> str:
+def check_frame_name(name: str, setting: str) -> str:
     """Return ``name`` if it can be a ROS frame / URDF link name, else raise :class:`UsageError`.
 
     Letters, digits and ``_ . / ~ -`` only (not starting with ``-``), so that the name
     needs no quoting in a shell command, a Python string or an XML attribute.
     """
     if not isinstance(name, str) or not name:
-        raise UsageError(f"{option} must be a frame name such as tool0, got an empty name")
+        raise UsageError(f"{setting} must be a frame name such as tool0, got an empty name")
     if not _FRAME_NAME.fullmatch(name):
         bad = sorted({c for c in name if not re.fullmatch(r"[A-Za-z0-9_./~-]", c)})
         what = f"characters {' '.join(repr(c) for c in bad)}" if bad else "a leading '-'"
         raise UsageError(
-            f"{option} {name!r} is not a usable frame name ({what}): use letters, digits and _ . / ~ - only"
+            f"{setting} {name!r} is not a usable frame name ({what}): use letters, digits and _ . / ~ - only"
         )
     return name
 
@@ -143,10 +147,12 @@ def frames_for(setup: str, parent: str | None = None, child: str | None = None) 
     if setup not in DEFAULT_FRAMES:
         raise UsageError(f"setup must be eye-in-hand or eye-to-hand, got {setup!r}")
     default_parent, default_child = DEFAULT_FRAMES[setup]
-    p = check_frame_name(default_parent if parent is None else parent, "--parent")
-    c = check_frame_name(default_child if child is None else child, "--child")
+    p = check_frame_name(default_parent if parent is None else parent, option("parent"))
+    c = check_frame_name(default_child if child is None else child, option("child"))
     if p == c:
-        raise UsageError(f"--parent and --child are both {p!r}: the camera frame needs its own name")
+        raise UsageError(
+            f"{option('parent')} and {option('child')} are both {p!r}: the camera frame needs its own name"
+        )
     return p, c
 
 
@@ -362,9 +368,9 @@ def ros2_static_tf_arguments(child2parent: ArrayLike, parent: str, child: str) -
     """
     t, q = ros_translation_quaternion(child2parent)
     args = []
-    for flag, v in zip(("--x", "--y", "--z", "--qx", "--qy", "--qz", "--qw"), (*t, *q)):
-        args += [flag, _num(v)]
-    return args + ["--frame-id", parent, "--child-frame-id", child]
+    for name, value in zip(_TF2_ARGUMENTS, (*t, *q, parent, child), strict=True):
+        args += ["--" + name, value if isinstance(value, str) else _num(value)]
+    return args
 
 
 def ros2_static_tf_command(child2parent: ArrayLike, parent: str, child: str) -> str:
@@ -408,7 +414,7 @@ def ros2_static_tf_text(
         "ROS quaternion order (x, y, z, w). Run it with ROS 2 (Humble or newer) sourced:"
     ]
     notes = [f"NOTE: {n}" for n in frame_notes(setup, parent, child)]
-    launch = ["", "The same in a Python launch file (handeye export ... --format ros2-launch writes one):", ""]
+    launch = ["", "The same in a Python launch file (the ros2-launch export format writes one):", ""]
     launch += _launch_node(arr, parent, child)
     return (
         _comment(head + notes)
@@ -690,7 +696,7 @@ def export_file(
     from handeye_cli.io.result_file import load_result
 
     if fmt is None:
-        raise UsageError(f"--format is required: one of {', '.join(FORMATS)}")
+        raise UsageError(f"{option('fmt')} is required: one of {', '.join(FORMATS)}")
     if fmt not in FORMATS:
         raise UsageError(f"unknown format {fmt!r}: choose one of {', '.join(FORMATS)}")
     source = Path(result_file)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import cv2
 
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import Metavar, UsageError, option
 from handeye_cli.io.atomic import atomic_write_bytes
 from handeye_cli.io.board_page import IMAGE_SUFFIXES, PageLayout, check_dpi, layout_page, write_page
 from handeye_cli.vision.board_check import BoardCheck, annotate
@@ -61,7 +61,7 @@ def create_board(
     if image_path is not None:
         if image_path.suffix.lower() not in IMAGE_SUFFIXES:
             raise UsageError(
-                f"--image {image_path}: the file name must end in .png, .svg or .pdf, "
+                f"{option('image_file')} {image_path}: the file name must end in .png, .svg or .pdf, "
                 f"got {image_path.suffix or 'no suffix'!r}"
             )
         if image_path.suffix.lower() == ".png":
@@ -127,7 +127,8 @@ def check_board_image(
         found = find_board_file(path)
         if found is None:
             raise UsageError(
-                f"no --board given and no board.yaml beside {path} or in its parent folder: pass --board FILE"
+                f"no board file given and no board.yaml beside {path} or in its parent folder: pass "
+                f"{option('board_file', Metavar('FILE'))}"
             )
         board_path = found
     else:

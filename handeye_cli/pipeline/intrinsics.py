@@ -12,14 +12,14 @@ from collections.abc import Callable
 from pathlib import Path
 
 from handeye_cli.core.board import Board
-from handeye_cli.core.errors import DetectionError, SessionError, UsageError
+from handeye_cli.core.errors import DetectionError, Metavar, SessionError, UsageError, option
 from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.session import list_images
 from handeye_cli.pipeline.observe import one_image_size
 from handeye_cli.vision.detect import detect_images
-from handeye_cli.vision.intrinsics import MODELS, IntrinsicsReport, calibrate_detections
+from handeye_cli.vision.intrinsics import IntrinsicsReport, calibrate_detections, check_model
 
 
 def calibrate_session_images(
@@ -82,8 +82,7 @@ def calibrate_session(
     (the calibration report, the camera file written)
     """
     root = Path(session_dir)
-    if model not in MODELS:
-        raise UsageError(f"--model must be 5, 8 or 14 distortion coefficients, got {model}")
+    check_model(model)
     if not root.exists():
         raise UsageError(f"{root} does not exist: give a session folder (images/, board.yaml)")
     if not root.is_dir():
@@ -93,7 +92,10 @@ def calibrate_session(
         candidates = [root / "board.yaml", root.parent / "board.yaml"]
         board_file = next((c for c in candidates if c.is_file()), None)
         if board_file is None:
-            raise SessionError(f"no board.yaml in {root}: describe the target in a board file and pass --board FILE")
+            raise SessionError(
+                f"no board.yaml in {root}: describe the target in a board file and give it as "
+                f"{option('board', Metavar('FILE'))}"
+            )
     else:
         board_file = Path(board)
         if not board_file.is_file():
@@ -103,7 +105,10 @@ def calibrate_session(
         raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
     refuse_overwriting_inputs([("-o", out)], [board_file, *list_images(images_dir)])
     if out.exists() and not force:
-        raise UsageError(f"{out} exists: pass --force to replace it or -o FILE to write elsewhere")
+        raise UsageError(
+            f"{out} exists: set {option('force')} to replace it, or {option('output', Metavar('FILE'))} to write "
+            "elsewhere"
+        )
     report = calibrate_session_images(images_dir, load_board(board_file), model, jobs=jobs, progress=progress)
     write_camera(out, report.camera)
     return report, out

@@ -47,7 +47,8 @@ from handeye_cli.core.model import (
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import list_images, resolve_image_name, scan_images
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
-from handeye_cli.vision.detect import calibrate_intrinsics, detect_images, estimate_target2cam, project_points
+from handeye_cli.vision.detect import detect_images, estimate_target2cam, project_points
+from handeye_cli.vision.intrinsics import calibrate_detections
 
 Array = NDArray[np.float64]
 
@@ -163,8 +164,8 @@ def gather_observations(
     image_size = one_image_size([d for d, _ in found], images_dir)
     if camera is None:
         try:
-            camera, _ = calibrate_intrinsics([d for d, _ in found], image_size)
-        except ValueError as err:
+            camera = calibrate_detections([d for d, _ in found], image_size).camera
+        except DetectionError as err:
             raise DetectionError(f"no camera file and cannot calibrate the camera: {err}; pass --camera FILE") from err
     elif camera.image_size is not None and camera.image_size != image_size:
         raise SessionError(

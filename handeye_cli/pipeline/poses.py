@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import DataError, SessionError, UsageError
+from handeye_cli.core.errors import DataError, DetectionError, SessionError, UsageError
 from handeye_cli.core.timesync import (
     DEFAULT_WINDOW_S,
     OffsetEstimate,
@@ -369,7 +369,8 @@ def board_poses_from_detection(
     """
 
     def compute(paths: list[Path]) -> dict[str, Array]:
-        from handeye_cli.vision.detect import calibrate_intrinsics, detect_images, estimate_target2cam
+        from handeye_cli.vision.detect import detect_images, estimate_target2cam
+        from handeye_cli.vision.intrinsics import calibrate_detections
 
         outcomes = detect_images(paths, board, jobs=jobs)
         if keep is not None:
@@ -381,8 +382,8 @@ def board_poses_from_detection(
             if len(sizes) != 1:
                 return {}
             try:
-                cam, _ = calibrate_intrinsics(found, sizes.pop())
-            except ValueError:
+                cam = calibrate_detections(found, sizes.pop()).camera
+            except DetectionError:
                 return {}
         out: dict[str, Array] = {}
         for det in found:

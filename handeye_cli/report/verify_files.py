@@ -19,12 +19,12 @@ from pathlib import Path
 
 from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.bags import bag_files
-from handeye_cli.report.verify_report import write_report_yaml
 from handeye_cli.pipeline.bags import BagOptions, check_bag_arguments, extracted_bag
 from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
 from handeye_cli.report.html import write_html_report
 from handeye_cli.report.overlays import check_overlay_dir, overlay_images, write_overlays
+from handeye_cli.report.verify_report import write_report_yaml
 
 
 @dataclass(frozen=True)

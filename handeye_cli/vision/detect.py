@@ -1,4 +1,4 @@
-"""Image reading, board detection in many images, board pose estimation and intrinsic calibration.
+"""Image reading, board detection in many images and board pose estimation.
 
 Image points are in pixels with OpenCV's convention (the centre of the top-left
 pixel is (0, 0)); object points are in the target frame (see :mod:`handeye_cli.core.board`),
@@ -34,7 +34,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import ImageFileError
 from handeye_cli.core.geometry import rotation_from_rotvec, transform_from_rotation_translation
 from handeye_cli.core.model import Detection, DetectionOutcome
-from handeye_cli.vision.targets.base import MIN_CORNERS_FOR_POSE, Target
+from handeye_cli.vision.targets.base import Target
 
 #: Largest image decoded, pixels. Beyond the largest machine-vision sensors (about 150
 #: megapixels are rare; calibration cameras have 1 to 25). ChArUco detection of a
@@ -487,27 +487,3 @@ def project_points(
         camera.dist_coeffs,
     )
     return proj.reshape(-1, 2)
-
-
-def calibrate_intrinsics(
-    detections: Sequence[Detection], image_size: tuple[int, int], flags: int = 0
-) -> tuple[CameraIntrinsics, list[float]]:
-    """Intrinsic calibration (OpenCV ``calibrateCamera``) from board detections.
-
-    Returns
-    -------
-    camera : intrinsics with ``source="calibrated"`` and the overall RMS (pixels).
-    per_image_rms_px : RMS reprojection error of each detection, pixels.
-    """
-    usable = [d for d in detections if len(d.corner_ids) >= MIN_CORNERS_FOR_POSE]
-    if len(usable) < 3:
-        raise ValueError(f"only {len(usable)} images with a board: at least 3 are needed to calibrate a camera")
-    obj = [d.object_points.astype(np.float32) for d in usable]
-    img = [d.image_points.astype(np.float32) for d in usable]
-    rms, k, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, image_size, None, None, flags=flags)
-    camera = CameraIntrinsics(k, dist.ravel(), image_size, "calibrated", float(rms))
-    per_image = []
-    for o, i, r, t in zip(obj, img, rvecs, tvecs):
-        proj, _ = cv2.projectPoints(o, r, t, k, dist)
-        per_image.append(float(np.sqrt(np.mean(np.sum((proj.reshape(-1, 2) - i) ** 2, axis=1)))))
-    return camera, per_image

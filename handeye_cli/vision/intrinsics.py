@@ -1,8 +1,8 @@
-"""``handeye intrinsics``: calibrate a camera from a session's board images (OpenCV layer).
+"""Intrinsic calibration from board detections (OpenCV layer): the one ``handeye intrinsics``
+and a ``handeye solve`` without a camera file both use.
 
-The board (ChArUco or chessboard) is detected exactly as ``handeye solve`` detects
-it; OpenCV's ``calibrateCameraExtended`` fits the pinhole matrix and one of three
-lens models:
+OpenCV's ``calibrateCameraExtended`` fits the pinhole matrix and one of three lens
+models, stopping as :data:`CALIBRATION_CRITERIA` says:
 
 * ``5``: ``k1, k2, p1, p2, k3`` (OpenCV's default),
 * ``8``: the rational model, adds ``k4, k5, k6`` (wide-angle lenses),
@@ -24,10 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import DetectionError, UsageError
+from handeye_cli.core.errors import DetectionError, UsageError, option
 from handeye_cli.core.geometry import rotation_from_rotvec
 from handeye_cli.core.model import Detection
-from handeye_cli.vision.detect import MIN_CORNERS_FOR_POSE
+from handeye_cli.vision.targets.base import MIN_CORNERS_FOR_POSE
 
 #: Lens models: number of distortion coefficients -> calibrateCamera flags.
 MODELS: dict[int, int] = {
@@ -46,6 +46,13 @@ MIN_TILTED_VIEWS = 3
 #: Fewest images worth a warning-free calibration.
 MIN_IMAGES = 10
 MIN_CALIBRATION_IMAGES = 3
+#: When the fit stops: 200 iterations, or a step below 1e-12. Measured against OpenCV's
+#: default (30, machine epsilon) by held-out reprojection RMS on calib_data and the four
+#: shared sessions (calibrate on half the images, fit the board pose of each image of the
+#: other half; 11 splits, both ways): the same to 9 digits on four, where 30 iterations
+#: converge; 0.1197 px against 0.1224 px on pumpkin_small_rotations, where they stop short
+#: (docs/intrinsics.md).
+CALIBRATION_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 
 
 @dataclass
@@ -137,18 +144,30 @@ def coverage_warnings(covered: NDArray[np.bool_]) -> list[str]:
     return out
 
 
+def check_model(model: int) -> None:
+    """Refuse a lens model that is not one of :data:`MODELS` (UsageError)."""
+    if model not in MODELS:
+        raise UsageError(f"a lens model has 5, 8 or 14 distortion coefficients, not {model}: set {option('model')}")
+
+
 def calibrate_detections(detections: list[Detection], image_size: tuple[int, int], model: int = 5) -> IntrinsicsReport:
     """Calibrate intrinsics from board detections of one camera.
+
+    Parameters
+    ----------
+    detections : the board found in each image; those with fewer than
+        :data:`~handeye_cli.vision.targets.base.MIN_CORNERS_FOR_POSE` corners are skipped.
+    image_size : (width, height) pixels.
+    model : distortion coefficients, a key of :data:`MODELS`.
 
     Raises
     ------
     UsageError
         ``model`` is not 5, 8 or 14.
     DetectionError
-        Fewer than 3 detections with enough corners.
+        Fewer than 3 detections with enough corners, or OpenCV's fit failed.
     """
-    if model not in MODELS:
-        raise UsageError(f"--model must be 5, 8 or 14 distortion coefficients, got {model}")
+    check_model(model)
     usable = [d for d in detections if len(d.corner_ids) >= MIN_CORNERS_FOR_POSE]
     skipped = {
         d.image: f"only {len(d.corner_ids)} corners" for d in detections if len(d.corner_ids) < MIN_CORNERS_FOR_POSE
@@ -161,10 +180,9 @@ def calibrate_detections(detections: list[Detection], image_size: tuple[int, int
     obj = [d.object_points.astype(np.float32).reshape(-1, 1, 3) for d in usable]
     img = [d.image_points.astype(np.float32).reshape(-1, 1, 2) for d in usable]
     flags = MODELS[model]
-    criteria = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
     try:
         rms, k, dist, rvecs, _, std_in, _, per_view = cv2.calibrateCameraExtended(
-            obj, img, image_size, None, None, flags=flags, criteria=criteria
+            obj, img, image_size, None, None, flags=flags, criteria=CALIBRATION_CRITERIA
         )
     except cv2.error as err:
         raise DetectionError(
@@ -229,7 +247,8 @@ def quality_warnings(report: IntrinsicsReport) -> list[str]:
         )
     if report.model > 5 and n < 15:
         out.append(
-            f"the {report.model}-coefficient model from {n} images may fit noise: use 15 or more images, or --model 5"
+            f"the {report.model}-coefficient model from {n} images may fit noise: use 15 or more images, "
+            f"or {option('model', 5)}"
         )
     return out
 

@@ -542,10 +542,10 @@ def test_ros2_static_tf_output_is_a_valid_shell_script():
     [
         ({"fmt": "ros1"}, "unknown export format 'ros1'"),
         ({"setup": "eye-on-hand"}, "setup must be eye-in-hand or eye-to-hand"),
-        ({"parent": "tool 0"}, "--parent 'tool 0' is not a usable frame name"),
-        ({"child": '"cam"'}, "--child '\"cam\"' is not a usable frame name"),
+        ({"parent": "tool 0"}, "`parent` 'tool 0' is not a usable frame name"),
+        ({"child": '"cam"'}, "`child` '\"cam\"' is not a usable frame name"),
         ({"child": "-cam"}, "a leading '-'"),
-        ({"parent": ""}, "--parent must be a frame name"),
+        ({"parent": ""}, "`parent` must be a frame name"),
         ({"parent": "cam", "child": "cam"}, "both 'cam'"),
         ({"transform": np.diag([1.0, 1.0, -1.0, 1.0])}, "not a rotation matrix"),
         ({"transform": np.eye(3)}, "shape (4, 4)"),
@@ -670,7 +670,8 @@ def test_cli_bad_inputs(solved, tmp_path, eye_in_hand_session):
         ((good,), 2, "--format is required"),
         ((good, "-f", "json", "-o", tmp_path / "no" / "x.json"), 2, "folder"),
         ((good, "-f", "json", "-o", tmp_path), 2, "cannot write"),
-        ((good, "-f", "json", "--child", "tool0", "--parent", "tool0"), 2, "both 'tool0'"),
+        ((good, "-f", "json", "--child", "tool0", "--parent", "tool0"), 2, "--parent and --child are both 'tool0'"),
+        ((good, "-f", "json", "--parent", "tool 0"), 2, "--parent 'tool 0' is not a usable frame name"),
     ]
     for args, code, message in cases:
         res = run_export(*args)

@@ -14,9 +14,9 @@ from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.io.result_file import write_result
-from handeye_cli.report.verify_report import FORMAT_NAME, FORMAT_VERSION, HEADER, report_mapping, write_report_yaml
 from handeye_cli.pipeline.solve import solve_session
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
+from handeye_cli.report.verify_report import FORMAT_NAME, FORMAT_VERSION, HEADER, report_mapping, write_report_yaml
 
 #: verifies a rendered session with cross-validation: part of the slow suite (pytest --full)
 pytestmark = pytest.mark.slow

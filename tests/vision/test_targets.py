@@ -21,7 +21,8 @@ from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.pipeline.observe import gather_observations
 from handeye_cli.pipeline.simulate import simulate_session
 from handeye_cli.pipeline.solve import solve_observations, solve_session
-from handeye_cli.vision.detect import BoardDetector, calibrate_intrinsics, estimate_target2cam, read_gray
+from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, read_gray
+from handeye_cli.vision.intrinsics import calibrate_detections
 from handeye_cli.vision.targets import TARGETS, AprilGrid, CharucoBoard, Chessboard, CircleGrid, DictionarySpec
 
 from ..conftest import one_line_error, shared_session
@@ -204,7 +205,7 @@ def test_intrinsics_calibrate_from_both_targets(sessions, name):
     board = BOARDS[name]
     detector = BoardDetector(board)
     dets = [detector.detect(read_gray(p), p.name).detection for p in sorted((session / "images").glob("*.png"))]
-    camera, _ = calibrate_intrinsics([d for d in dets if d is not None], (960, 720))
+    camera = calibrate_detections([d for d in dets if d is not None], (960, 720)).camera
     true_k = load_camera(session / "camera.yaml").camera_matrix
     # 12 views, render noise: the focal length within 0.5 %, the centre within 3 px
     assert abs(camera.camera_matrix[0, 0] / true_k[0, 0] - 1) < 0.005

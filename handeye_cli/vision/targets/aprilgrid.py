@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import BoardFileError
+from handeye_cli.core.errors import BoardFileError, option
 from handeye_cli.vision.targets.base import (
     Finder,
     Found,
@@ -73,7 +73,7 @@ class AprilGrid(Target):
     count_noun = "tags"
     pitch_keys = ("tagSize", "tagSpacing")
     unit_name = "tag"
-    size_options = "--tag-mm, fewer --grid tags"
+    size_options = f"{option('tag_mm')}, fewer {option('grid')} tags"
 
     @property
     def pitch(self) -> float:
@@ -199,7 +199,7 @@ class AprilGrid(Target):
 
     def print_warnings(self, dpi: int | None) -> list[str]:
         bit_mm = self.tag_size * 1000.0 / (aprilgrid_dictionary().markerSize + 2 * self.border_bits)
-        return small_cell_warning("tag", bit_mm, dpi, "--square-mm")
+        return small_cell_warning("tag", bit_mm, dpi, "tag_mm")
 
     def detector(self) -> Finder:
         """OpenCV's ``ArucoDetector`` on ``DICT_APRILTAG_36h11`` with the board's border, corners

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
-from handeye_cli.core.errors import BoardFileError
+from handeye_cli.core.errors import BoardFileError, option
 from handeye_cli.core.limits import MAX_BOARD_LENGTH_M, MAX_BOARD_SIDE_M, MIN_BOARD_LENGTH_M
 
 #: Most inner corners of a board (a 100 x 100 chessboard; real ones have a few hundred).
@@ -54,7 +54,7 @@ class Target(Board):
     :attr:`grid_counts` counts: ``"squares"``, ``"inner corners"``, ...), ``pitch_keys`` (the
     board-file keys of its pitch, named when the board is too large), ``unit_name`` (the
     length that sets its scale, as its page names it: ``"square"``) and ``size_options``
-    (the ``handeye board create`` options that set its size).
+    (the board-creation settings that set its size, named with :func:`~handeye_cli.core.errors.option`).
     """
 
     count_noun: ClassVar[str]
@@ -97,7 +97,8 @@ class Target(Board):
             )
 
     def check_printable(self, data: dict[str, Any], where: str) -> None:
-        """:meth:`check_counts`, and refuse a board larger than :data:`~handeye_cli.core.limits.MAX_BOARD_SIDE_M` (``data``: its board file)."""
+        """:meth:`check_counts`, and refuse a board larger than
+        :data:`~handeye_cli.core.limits.MAX_BOARD_SIDE_M` a side (``data``: its board file)."""
         self.check_counts(where)
         width, height = self.size_m
         if max(width, height) > MAX_BOARD_SIDE_M:
@@ -226,13 +227,14 @@ def fmt_mm(value_m: float) -> str:
     return f"{value_m * 1000:.3f}".rstrip("0").rstrip(".")
 
 
-def small_cell_warning(what: str, bit_mm: float, dpi: int | None, option: str) -> list[str]:
-    """The warning that a printed marker cell of ``bit_mm`` is below :data:`MIN_BIT_PX` pixels at ``dpi``."""
+def small_cell_warning(what: str, bit_mm: float, dpi: int | None, length: str) -> list[str]:
+    """The warning that a printed marker cell of ``bit_mm`` is below :data:`MIN_BIT_PX` pixels at ``dpi``;
+    ``length`` is the keyword of the length that sets the cell (``marker_mm``)."""
     if dpi is None or bit_mm / MM_PER_INCH * dpi >= MIN_BIT_PX:
         return []
     return [
         f"a {what} cell is {bit_mm:.2f} mm = {bit_mm / MM_PER_INCH * dpi:.1f} px at {dpi} dpi: "
-        f"raise --dpi or {option} (at least {MIN_BIT_PX:g} px per cell)"
+        f"raise {option('dpi')} or {option(length)} (at least {MIN_BIT_PX:g} px per cell)"
     ]
 
 

@@ -24,7 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.board import PointGrid
-from handeye_cli.core.errors import BoardFileError
+from handeye_cli.core.errors import BoardFileError, option
 from handeye_cli.vision.targets.base import (
     MIN_CORNERS_FOR_POSE,
     Finder,
@@ -100,7 +100,7 @@ class CharucoBoard(Target):
     count_noun = "squares"
     pitch_keys = ("square_length",)
     unit_name = "square"
-    size_options = "--square-mm, fewer --squares"
+    size_options = f"{option('square_mm')}, fewer {option('squares')}"
 
     @property
     def corner_count(self) -> int:
@@ -221,12 +221,12 @@ class CharucoBoard(Target):
 
     def print_warnings(self, dpi: int | None) -> list[str]:
         bit_mm = self.marker_length * 1000.0 / (cv_dictionary(self.dictionary).markerSize + 2)
-        warnings = small_cell_warning("marker", bit_mm, dpi, "--marker-mm")
+        warnings = small_cell_warning("marker", bit_mm, dpi, "marker_mm")
         margin_mm = (self.square_length - self.marker_length) * 500.0
         if margin_mm < 1.0:
             warnings.append(
                 f"the white margin around each marker is only {margin_mm:.2f} mm: the squares' corners "
-                "may merge with the markers; use a smaller --marker-mm (about 0.7 x the square)"
+                f"may merge with the markers; use a smaller {option('marker_mm')} (about 0.7 x the square)"
             )
         return warnings
 

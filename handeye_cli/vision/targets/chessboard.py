@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core.board import PointGrid
+from handeye_cli.core.errors import option
 from handeye_cli.vision.targets.base import Finder, Found, Rects, Target, fmt_mm, read_length, read_whole
 
 #: ``findChessboardCornersSB`` needs about 250 bytes per pixel (2 megapixels: 580 MB; 12
@@ -42,7 +43,7 @@ class Chessboard(Target):
     count_noun = "inner corners"
     pitch_keys = ("square_length",)
     unit_name = "square"
-    size_options = "--square-mm, fewer --squares"
+    size_options = f"{option('square_mm')}, fewer {option('squares')}"
 
     @property
     def corner_count(self) -> int:

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.board import PointGrid
-from handeye_cli.core.errors import BoardFileError
+from handeye_cli.core.errors import BoardFileError, option
 from handeye_cli.vision.targets.base import Finder, Found, Rects, Target, fmt_mm, read_flag, read_length, read_whole
 
 CIRCLE_PATTERNS = ("symmetric", "asymmetric")
@@ -65,7 +65,7 @@ class CircleGrid(Target):
     count_noun = "circles"
     pitch_keys = ("spacing",)
     unit_name = "circle spacing"
-    size_options = "--spacing-mm, fewer --grid circles"
+    size_options = f"{option('spacing_mm')}, fewer {option('grid')} circles"
 
     @property
     def symmetric(self) -> bool:

@@ -93,7 +93,7 @@ def calibrate_session(
         board_file = next((c for c in candidates if c.is_file()), None)
         if board_file is None:
             raise SessionError(
-                f"no board.yaml in {root}: describe the target in a board file and give it as "
+                f"no board.yaml in {root}: describe the target in a board file and pass "
                 f"{option('board', Metavar('FILE'))}"
             )
     else:
@@ -106,7 +106,7 @@ def calibrate_session(
     refuse_overwriting_inputs([("-o", out)], [board_file, *list_images(images_dir)])
     if out.exists() and not force:
         raise UsageError(
-            f"{out} exists: set {option('force')} to replace it, or {option('output', Metavar('FILE'))} to write "
+            f"{out} exists: pass {option('force')} to replace it or {option('output', Metavar('FILE'))} to write "
             "elsewhere"
         )
     report = calibrate_session_images(images_dir, load_board(board_file), model, jobs=jobs, progress=progress)

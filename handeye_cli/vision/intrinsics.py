@@ -46,12 +46,12 @@ MIN_TILTED_VIEWS = 3
 #: Fewest images worth a warning-free calibration.
 MIN_IMAGES = 10
 MIN_CALIBRATION_IMAGES = 3
-#: When the fit stops: 200 iterations, or a step below 1e-12. Measured against OpenCV's
-#: default (30, machine epsilon) by held-out reprojection RMS on calib_data and the four
-#: shared sessions (calibrate on half the images, fit the board pose of each image of the
-#: other half; 11 splits, both ways): the same to 9 digits on four, where 30 iterations
-#: converge; 0.1197 px against 0.1224 px on pumpkin_small_rotations, where they stop short
-#: (docs/intrinsics.md).
+#: When the fit stops: 200 iterations, or a step below 1e-12, whatever OpenCV's default
+#: (30 iterations in OpenCV 4). Chosen by held-out reprojection RMS (calibrate on half the
+#: images, fit the board pose of each image of the other half; 11 splits, both ways) on
+#: calib_data and the four shared sessions: the same to 9 digits as OpenCV 5.1's default and
+#: OpenCV 4's on four; 0.1230 px against 0.1241 px (5.1's default) and 0.1448 px (30
+#: iterations) on pumpkin_small_rotations, whose fronto-parallel views converge slowly.
 CALIBRATION_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 
 
@@ -147,7 +147,7 @@ def coverage_warnings(covered: NDArray[np.bool_]) -> list[str]:
 def check_model(model: int) -> None:
     """Refuse a lens model that is not one of :data:`MODELS` (UsageError)."""
     if model not in MODELS:
-        raise UsageError(f"a lens model has 5, 8 or 14 distortion coefficients, not {model}: set {option('model')}")
+        raise UsageError(f"{option('model')} must be 5, 8 or 14 distortion coefficients, got {model}")
 
 
 def calibrate_detections(detections: list[Detection], image_size: tuple[int, int], model: int = 5) -> IntrinsicsReport:

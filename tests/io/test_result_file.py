@@ -1,4 +1,5 @@
-"""io/result_file.py: a result file outside the physical limits of a robot cell is refused where it is read.
+"""io/result_file.py: a result file reads back as the CalibrationResult that was written, and
+one outside the physical limits of a robot cell, or contradicting itself, is refused where it is read.
 
 Every number of a result file (transforms and their other forms, the intrinsics inside it,
 the 1-sigma values, the residuals) is checked by the one reader, ``load_result_mapping``,
@@ -9,13 +10,14 @@ and the bound, before any number overflows.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import yaml
 
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import DataError
+from handeye_cli.core.errors import DataError, ResultFileError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.core.model import CalibrationResult, ImageResidual
 from handeye_cli.io.result_file import load_result, load_result_mapping, result_to_mapping, write_result
@@ -145,3 +147,70 @@ def test_an_older_result_file_without_residuals_reads_with_the_defaults(tmp_path
     assert all(math.isnan(r.pnp_rms_px) and r.corners == 0 for r in loaded.residuals)
     assert loaded.transform_sigma is None and loaded.closed_form is None and np.isnan(loaded.singular_values).all()
     assert (loaded.warnings, loaded.notes, loaded.refinement, loaded.model_choice) == ([], [], {}, {})
+
+
+# ------------------------------------------------------------------ contradictions; odd solves
+
+
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda d: d["transform"]["translation"].__setitem__(0, d["transform"]["translation"][0] + 0.01),
+         r"'transform.translation' is 10 mm from the translation of 'transform.matrix'"),
+        (lambda d: d["target"].__setitem__("quaternion_wxyz", [1.0, 0.0, 0.0, 0.0]),
+         r"'target.quaternion_wxyz' is a rotation .* deg from that of 'target.matrix'"),
+        (lambda d: d["transform"]["rpy_deg"].__setitem__(2, d["transform"]["rpy_deg"][2] + 1.0),
+         r"'transform.rpy_deg' is a rotation 1 deg from"),
+        (lambda d: d["transform"].__setitem__("rotation_vector", [0.0, 0.0]),
+         r"'transform.rotation_vector' must be 3 finite numbers"),
+        (lambda d: d.__setitem__("format_version", 2), r"format_version 2 is not the version 1 this handeye"),
+        (lambda d: d.__setitem__("format_version", "1.0"), r"format_version '1.0' is not the version 1"),
+    ],
+)
+def test_a_result_that_contradicts_itself_is_refused(solved_eye_in_hand, tmp_path, edit, message):
+    path = edited(solved_eye_in_hand, tmp_path / "r.yaml", edit)
+    with pytest.raises(ResultFileError, match=message):
+        load_result(path)
+
+
+def test_the_quaternion_sign_does_not_matter(solved_eye_in_hand, tmp_path):
+    def flip(d):
+        d["transform"]["quaternion_wxyz"] = [-v for v in d["transform"]["quaternion_wxyz"]]
+        del d["format_version"]  # an older or hand-written file without it reads as version 1
+    path = edited(solved_eye_in_hand, tmp_path / "r.yaml", flip)
+    assert np.array_equal(load_result(path).transform, load_result(solved_eye_in_hand).transform)
+
+
+def _solved(rng_seed: int = 5, **options: object):
+    from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+
+    from ..synthetic import synthetic
+
+    return solve_observations(synthetic(np.random.default_rng(rng_seed), n=8).obs, SolveOptions(**options))
+
+
+@pytest.mark.parametrize("where, value", [("transform", 1e6), ("transform", 1e308), ("target", -25.0)])
+def test_a_result_beyond_the_cell_is_not_written(tmp_path, where, value):
+    result = _solved()
+    path = tmp_path / "handeye.yaml"
+    write_result(path, result)
+    before = path.read_bytes()
+    far = getattr(result, where).copy()
+    far[0, 3] = value
+    # main: written, and then refused by verify, export and the API ("beyond 20 m")
+    with pytest.raises(ResultFileError) as err:
+        write_result(path, replace(result, **{where: far}))
+    message = str(err.value)
+    assert message.startswith(f"{path} not written: its readers would refuse it (")
+    assert "beyond 20 m" in message and "\n" not in message
+    assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["handeye.yaml"]
+
+
+def test_a_result_of_an_opencv_method_reads_back(tmp_path):
+    result = _solved(method="tsai", refine=False)  # no Daniilidis matrix: no singular values
+    assert np.isnan(result.singular_values).all()
+    write_result(tmp_path / "handeye.yaml", result)
+    # main: "'residuals.singular_values'[0] is nan, outside [0, inf]": solve wrote a file verify refused
+    loaded = load_result(tmp_path / "handeye.yaml")
+    np.testing.assert_array_equal(loaded.transform, result.transform)
+    assert np.isnan(loaded.singular_values).all()

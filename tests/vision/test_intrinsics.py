@@ -176,3 +176,30 @@ def test_images_of_different_sizes_are_named(session_copy):
         calibrate_session_images(session_copy / "images", load_board(session_copy / "board.yaml"), jobs=1)
     assert "have different sizes: 9 are 960x720 (e.g. 000.png), 1 is 1280x960 (004.png)" in str(err.value)
     assert "move the others (such as 004.png) out of the folder" in str(err.value)
+
+
+@pytest.mark.slow
+def test_solve_without_a_camera_file_calibrates_as_handeye_intrinsics_does(tmp_path):
+    """One intrinsic calibration: a solve without camera.yaml and ``handeye intrinsics`` on the
+    same images give the same camera. Four nearly fronto-parallel views of
+    pumpkin_small_rotations leave the focal length so loosely tied that where the fit stops
+    decides it (main: fx 590.5 px in solve, OpenCV's default criteria; 634.3 px in
+    ``handeye intrinsics``, 200 iterations)."""
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.pipeline.intrinsics import calibrate_session_images
+    from handeye_cli.pipeline.observe import observe_session
+
+    source = shared_session("pumpkin_small_rotations")
+    names = ["1_Color.png", "7_Color.png", "8_Color.png", "9_Color.png"]
+    (tmp_path / "images").mkdir()
+    for name in names:
+        shutil.copy(source / "images" / name, tmp_path / "images" / name)
+    rows = (source / "robot.csv").read_text().splitlines()
+    (tmp_path / "robot.csv").write_text("\n".join([rows[0], *(r for r in rows if r.split(",")[0] in names)]) + "\n")
+    board = load_board(source / "board.yaml")
+    report = calibrate_session_images(tmp_path / "images", board, jobs=2)
+    obs = observe_session(tmp_path / "images", tmp_path / "robot.csv", board, None, "eye-in-hand", jobs=2)
+    assert obs.images == report.images == names  # the same images in the same order, so the same fit
+    np.testing.assert_array_equal(obs.camera.camera_matrix, report.camera.camera_matrix)
+    np.testing.assert_array_equal(obs.camera.dist_coeffs, report.camera.dist_coeffs)
+    assert obs.camera.calibration_rms_px == report.camera.calibration_rms_px

@@ -449,7 +449,7 @@ def result_from_mapping(data: dict[str, Any], path: Path | None = None) -> Calib
         method=str(data.get("method", "")),
         motions_used=int(residuals.get("motions_used") or 0),
         motions_dropped=int(residuals.get("motions_dropped_near_0_or_180_deg") or 0),
-        singular_values=np.full(8, math.nan) if singular is None else np.asarray(singular, dtype=float),
+        singular_values=np.full(8, math.nan) if singular is None else np.atleast_1d(np.asarray(singular, dtype=float)),
         warnings=_strings(data.get("warnings")),
         closed_form=closed_form,
         transform_sigma=sigmas[0],

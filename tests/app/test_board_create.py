@@ -7,6 +7,8 @@ and nothing is written.
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from click.testing import CliRunner
 
@@ -83,3 +85,16 @@ def test_a_board_no_printer_makes_is_refused(tmp_path, args, message):
     assert res.exit_code == 2, res.output
     assert message in one_line_error(res)
     assert not (tmp_path / "board.yaml").exists()
+
+
+@pytest.mark.parametrize("kind", list(VALID))
+def test_every_flag_a_board_message_names_is_one_its_type_takes(tmp_path, kind):
+    # the warnings and refusals name the lengths to change as flags of this board type
+    # (main: an AprilGrid's small-cell warning said --square-mm, which an AprilGrid refuses)
+    small = create(tmp_path, *VALID[kind][:-1], "2", "--image", str(tmp_path / "page.png"), "--dpi", "72")
+    large = create(tmp_path, *VALID[kind][:-1], "300", "--paper", "A4", output="large.yaml")
+    named = set(re.findall(r"--[a-z][a-z-]+", small.output + large.output + large.stderr))
+    assert large.exit_code == 2 and {"--paper"} < named
+    assert named - {"--dpi", "--paper"} <= TAKES[kind], named
+    if kind in ("charuco", "aprilgrid"):  # marker cells, whose bits the warning is about
+        assert "px per cell" in small.output

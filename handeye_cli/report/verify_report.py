@@ -22,9 +22,6 @@ FORMAT_VERSION = 1
 HEADER = "# handeye verify report. Keys: docs/verify.md. Pixels (px), millimetres (mm), degrees (deg).\n"
 
 
-# ------------------------------------------------------------------ the mapping
-
-
 def _num(value: float | None, digits: int = 6) -> float | None:
     """A float for YAML, rounded; None for NaN."""
     if value is None or not math.isfinite(value):

@@ -116,3 +116,18 @@ def test_package_top_level_exports_the_api():
     # handeye_cli/__init__.py re-exports the API: `from handeye_cli import solve_session, load_result, ...`
     missing = [name for name in api.__all__ if getattr(handeye_cli, name, None) is not getattr(api, name)]
     assert not missing, f"handeye_cli does not re-export {missing}"
+
+
+def test_a_solved_result_verifies_as_its_file_does(tmp_path, eye_in_hand_session):
+    # one result type: verify takes the CalibrationResult solve returns as it takes the one
+    # load_result reads (main: the solved one had no images fingerprint, AttributeError)
+    from handeye_cli.pipeline.verify import verify_observations
+
+    s = eye_in_hand_session
+    board, camera = api.load_board(s / "board.yaml"), api.load_camera(s / "camera.yaml")
+    obs = api.observe_session(s / "images", s / "robot.csv", board, camera, "eye-in-hand", jobs=1)
+    result = api.solve_observations(obs)
+    api.write_result(tmp_path / "r.yaml", result)
+    solved, loaded = verify_observations(obs, result), verify_observations(obs, api.load_result(tmp_path / "r.yaml"))
+    assert solved.same_images_as_solve and loaded.same_images_as_solve
+    assert solved.rms_px == loaded.rms_px and solved.verdict == loaded.verdict

@@ -34,7 +34,7 @@ def solve_with_api(session: Path, setup: str) -> api.CalibrationResult:
     return api.solve_session(session / "images", poses, board, camera, setup=setup, jobs=1)
 
 
-def solve_with_cli(session: Path, out: Path) -> api.LoadedResult:
+def solve_with_cli(session: Path, out: Path) -> api.CalibrationResult:
     res = CliRunner().invoke(solve, [str(session), "-o", str(out)])
     assert res.exit_code == 0, res.stderr
     return api.load_result(out)
@@ -84,12 +84,7 @@ def test_write_result_and_load_result(tmp_path, eye_in_hand_session):
     assert loaded.method.startswith("daniilidis")
     assert (loaded.transform_name, loaded.target_name) == ("cam2gripper", "target2base")
     assert np.array_equal(loaded.camera.camera_matrix, result.camera.camera_matrix)
-    assert loaded.data["images"]["used"] == result.images_used
-    assert "transform_matrix" not in loaded.data
-    with pytest.raises(ValueError):
-        loaded.transform[0, 3] = 1.0  # read-only
-    with pytest.raises(TypeError):
-        loaded.data["setup"] = "eye-to-hand"  # type: ignore[index]
+    assert loaded.images_used == result.images_used
     with pytest.raises(UsageError, match="does not exist"):
         api.load_result(tmp_path / "missing.yaml")
 
@@ -121,3 +116,18 @@ def test_package_top_level_exports_the_api():
     # handeye_cli/__init__.py re-exports the API: `from handeye_cli import solve_session, load_result, ...`
     missing = [name for name in api.__all__ if getattr(handeye_cli, name, None) is not getattr(api, name)]
     assert not missing, f"handeye_cli does not re-export {missing}"
+
+
+def test_a_solved_result_verifies_as_its_file_does(tmp_path, eye_in_hand_session):
+    # one result type: verify takes the CalibrationResult solve returns as it takes the one
+    # load_result reads (main: the solved one had no images fingerprint, AttributeError)
+    from handeye_cli.pipeline.verify import verify_observations
+
+    s = eye_in_hand_session
+    board, camera = api.load_board(s / "board.yaml"), api.load_camera(s / "camera.yaml")
+    obs = api.observe_session(s / "images", s / "robot.csv", board, camera, "eye-in-hand", jobs=1)
+    result = api.solve_observations(obs)
+    api.write_result(tmp_path / "r.yaml", result)
+    solved, loaded = verify_observations(obs, result), verify_observations(obs, api.load_result(tmp_path / "r.yaml"))
+    assert solved.same_images_as_solve and loaded.same_images_as_solve
+    assert solved.rms_px == loaded.rms_px and solved.verdict == loaded.verdict

@@ -13,6 +13,9 @@ a planned capture needs and nothing else:
   watched through the receive interface until the arm is there; Ctrl-C (or SIGTERM)
   stops the arm with ``stopJ`` before it is passed on; a protective stop ends the move
   with its reason.
+- :meth:`RobotMover.move_linear`: the same for an asynchronous ``moveL`` of the TCP in a
+  straight line (the touch test, :mod:`handeye_cli.capture.touch`), stopped with ``stopL``;
+  :meth:`RobotMover.tcp_offset`: the controller's active TCP (``getTCPOffset``).
 - :meth:`RobotMover.recover`: after a protective stop has been cleared, the control
   script is uploaded again (``reuploadScript``).
 
@@ -57,6 +60,7 @@ from numpy.typing import NDArray
 from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.capture.robot import BoundedCalls, RobotSource, RobotState, query_controller_version
 from handeye_cli.core.errors import MissingExtraError, RobotConnectionError
+from handeye_cli.core.geometry import transform_difference, transform_from_pose_rotvec
 from handeye_cli.core.plan import pose_problem
 
 Array = NDArray[np.float64]
@@ -90,6 +94,13 @@ STOP_MARGIN_S = 2.0
 CLOSE_TIMEOUT_S = 3.0
 #: :attr:`RobotMover.last_stop` of a stop the controller confirmed (the arm reported still after it).
 STOP_CONFIRMED = "confirmed"
+#: The largest TCP speed and acceleration of a moveL accepted (ur_rtde refuses more than 3 m/s, 150 m/s^2).
+MAX_LINEAR_SPEED_M_S = 0.25
+MAX_LINEAR_ACCELERATION_M_S2 = 1.0
+#: The deceleration of a stop after a moveL (Ctrl-C), m/s^2 (ur_rtde's stopL default 10).
+STOP_LINEAR_DECELERATION_M_S2 = 1.0
+#: The arm is at a moveL's target when its TCP is within these of it (metres, radians).
+ARRIVED_M = 1e-4
 #: Joint angles sent to the controller stay within UR's joint range, +-360 deg.
 MAX_JOINT_ANGLE_RAD = 2.0 * math.pi
 JOINT_NAMES = ("base", "shoulder", "elbow", "wrist 1", "wrist 2", "wrist 3")
@@ -233,6 +244,7 @@ class RobotMover:
         self._control: Any = None
         self._calls = BoundedCalls(host)
         self._speed_rad_s = math.radians(MAX_JOINT_SPEED_DEG_S)  # of the last move: bounds a stop's wait
+        self._linear = False  # the last move was a moveL: stopped with stopL
         self.last_stop: str | None = None
 
     def _reason(self, since: int) -> str | None:
@@ -352,7 +364,7 @@ class RobotMover:
         blocker = state.blocker()
         if blocker is not None:
             return MoveOutcome(False, blocker, state)
-        self._speed_rad_s = speed
+        self._speed_rad_s, self._linear = speed, False
         self.last_stop = None
         try:
             accepted = self._calls("moveJ", lambda: control.moveJ(target, speed, acceleration, True),
@@ -385,8 +397,81 @@ class RobotMover:
             self.stop(robot)
             raise
 
+    def tcp_offset(self) -> Array:
+        """(6,) the controller's active TCP offset: tcp2flange as x, y, z (metres) and a rotation vector.
+
+        Raises
+        ------
+        RobotConnectionError
+            The controller did not answer within :data:`COMMAND_TIMEOUT_S`, or its answer is no pose.
+        """
+        control = self._require()
+        try:
+            offset = np.asarray(self._calls("getTCPOffset", control.getTCPOffset, COMMAND_TIMEOUT_S), dtype=float)
+        except RuntimeError as err:
+            raise RobotConnectionError(f"the controller at {self.host} did not answer getTCPOffset "
+                                       f"({' '.join(str(err).split())})") from err
+        if offset.shape != (6,) or pose_problem(offset) is not None:
+            raise RobotConnectionError(f"the controller at {self.host} reported no TCP offset ({offset.tolist()})")
+        return offset
+
+    def move_linear(self, tcp_pose: Array, speed_m_s: float, acceleration_m_s2: float, robot: RobotSource,
+                    distance_m: float) -> MoveOutcome:
+        """Move the TCP in a straight line to ``tcp_pose`` (asynchronous moveL) and watch until there.
+
+        As :meth:`move_joints`, for a TCP pose (6,) gripper2base (metres, rotation vector)
+        and a speed and acceleration in m/s and m/s^2; ``distance_m`` (the TCP's travel)
+        bounds the wait. Ctrl-C and SIGTERM stop the arm with ``stopL``.
+
+        Raises
+        ------
+        RobotConnectionError
+            As :meth:`move_joints`.
+        UnsafeCommandError
+            The pose, the speed or the acceleration is beyond bounds (nothing is sent).
+        """
+        control = self._require()
+        target = checked_pose(tcp_pose, "moveL")
+        speed = checked_rate(speed_m_s, MAX_LINEAR_SPEED_M_S, "moveL's speed (m/s)")
+        acceleration = checked_rate(acceleration_m_s2, MAX_LINEAR_ACCELERATION_M_S2, "moveL's acceleration (m/s^2)")
+        state = robot.read()
+        blocker = state.blocker()
+        if blocker is not None:
+            return MoveOutcome(False, blocker, state)
+        self._speed_rad_s, self._linear = speed, True
+        self.last_stop = None
+        try:
+            accepted = self._calls("moveL", lambda: control.moveL(target, speed, acceleration, True),
+                                   COMMAND_TIMEOUT_S)
+        except BaseException:
+            self.stop(robot)
+            raise
+        if not accepted:
+            state = robot.read()
+            return MoveOutcome(False, state.blocker() or "the controller did not accept the move", state)
+        timeout_s = move_time_s(distance_m, speed, acceleration) * MOVE_TIMEOUT_FACTOR + MOVE_TIMEOUT_MARGIN_S
+        goal = transform_from_pose_rotvec(target)
+        deadline = time.monotonic() + timeout_s
+        try:
+            while True:
+                state = robot.read()
+                blocker = state.blocker()
+                if blocker is not None:
+                    return MoveOutcome(False, blocker, state)
+                off_m, off_rad = transform_difference(state.gripper2base, goal)
+                if off_m <= ARRIVED_M and off_rad <= ARRIVED_RAD and not state.moving:
+                    return MoveOutcome(True, None, state)
+                if time.monotonic() > deadline:
+                    self.stop(robot)
+                    return MoveOutcome(False, f"the arm did not arrive within {timeout_s:.0f} s "
+                                              "(speed slider turned down, or the program paused?)", state)
+                time.sleep(0.004)
+        except BaseException:
+            self.stop(robot)
+            raise
+
     def stop(self, robot: RobotSource | None = None) -> bool:
-        """Stop the arm (``stopJ``), waiting for it at most the deceleration time plus :data:`STOP_MARGIN_S`.
+        """Stop the arm (``stopJ``; ``stopL`` after a moveL), waiting for it at most the deceleration time plus :data:`STOP_MARGIN_S`.
 
         ``stopJ`` returns nothing, also when it could not be sent (a controller that went
         away), so the stop counts as confirmed only when ``robot`` then reports the arm
@@ -401,11 +486,17 @@ class RobotMover:
         if control is None:
             return True
         self.last_stop = "interrupted before the controller confirmed it"
-        deceleration = checked_rate(STOP_DECELERATION_RAD_S2, math.radians(MAX_JOINT_ACCELERATION_DEG_S2),
-                                    "stopJ's deceleration (rad/s^2)")
+        if self._linear:  # after a moveL: along its line, in m/s^2
+            name, send = "stopL", control.stopL
+            deceleration = checked_rate(STOP_LINEAR_DECELERATION_M_S2, MAX_LINEAR_ACCELERATION_M_S2,
+                                        "stopL's deceleration (m/s^2)")
+        else:
+            name, send = "stopJ", control.stopJ
+            deceleration = checked_rate(STOP_DECELERATION_RAD_S2, math.radians(MAX_JOINT_ACCELERATION_DEG_S2),
+                                        "stopJ's deceleration (rad/s^2)")
         timeout_s = self._speed_rad_s / deceleration + STOP_MARGIN_S
         try:
-            self._calls("stopJ", lambda: control.stopJ(deceleration, False), round(timeout_s, 1))
+            self._calls(name, lambda: send(deceleration, False), round(timeout_s, 1))
             if robot is not None:
                 deadline = time.monotonic() + STOP_MARGIN_S
                 returned = robot.read().controller_time  # then a package the controller sent after it

@@ -471,7 +471,9 @@ class RobotMover:
             raise
 
     def stop(self, robot: RobotSource | None = None) -> bool:
-        """Stop the arm (``stopJ``; ``stopL`` after a moveL), waiting for it at most the deceleration time plus :data:`STOP_MARGIN_S`.
+        """Stop the arm (``stopJ``; ``stopL`` after a moveL), waiting at most the deceleration time plus a margin.
+
+        The margin is :data:`STOP_MARGIN_S`.
 
         ``stopJ`` returns nothing, also when it could not be sent (a controller that went
         away), so the stop counts as confirmed only when ``robot`` then reports the arm

@@ -253,7 +253,7 @@ def path_clearance_m(tcp_from: Array, tcp_to: Array, tip2tcp: Array, point_base:
 
 def hover_poses(prediction: TouchPrediction, start_tcp2base: Array, tip2tcp: Array, axis_tcp: Array,
                 hover_m: float) -> tuple[Array, Array]:
-    """The TCP poses (K, 4, 4) that put the tip ``hover_m`` above each predicted point, and those tip positions (K, 3)."""
+    """TCP poses (K, 4, 4) putting the tip ``hover_m`` above each predicted point, and those tip positions (K, 3)."""
     normal = prediction.normal_base
     rotation = tool_orientation(start_tcp2base, axis_tcp, -normal)
     tips = np.array([p.point_base_m + hover_m * normal for p in prediction.points])

@@ -188,7 +188,8 @@ def board_points(board: Board, points_m: Sequence[Sequence[float]] | None = None
         return [f"point {k + 1}" for k in range(len(arr))], arr
     grid = board.corner_points()
     (x0, y0), (x1, y1) = grid[:, :2].min(axis=0), grid[:, :2].max(axis=0)
-    corners = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0], [(x0 + x1) / 2, (y0 + y1) / 2, 0.0]])
+    corners = np.array([[x0, y0, 0.0], [x1, y0, 0.0], [x1, y1, 0.0], [x0, y1, 0.0],
+                        [(x0 + x1) / 2, (y0 + y1) / 2, 0.0]])
     return ["corner 1", "corner 2", "corner 3", "corner 4", "centre"], corners
 
 
@@ -272,7 +273,7 @@ def robot_sigma(result: LoadedResult) -> tuple[float, float]:
 def _propagate(function, centres: Sequence[Array], covs: Sequence[Array], out: Array) -> Array:
     """First-order covariance (6, 6) of ``_difference(out, function(*perturbed centres))`` (central differences)."""
     blocks = []
-    for index, centre in enumerate(centres):
+    for index in range(len(centres)):
         jac = np.zeros((6, 6))
         for i in range(6):
             step = np.zeros(6)

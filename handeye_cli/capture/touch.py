@@ -56,7 +56,7 @@ from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.capture.planned import MAX_TRIES, check_chain
 from handeye_cli.capture.robot import RobotSource, RobotState, describe_state, import_rtde_receive
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import DataError, RobotConnectionError, UsageError
+from handeye_cli.core.errors import DataError, RobotConnectionError, UsageError, option
 from handeye_cli.core.geometry import (
     invert_transform,
     pose_rotvec_from_transform,
@@ -197,11 +197,11 @@ def check_settings(settings: TouchSettings) -> None:
             raise UsageError(f"the tip offset must be 3 finite numbers (x, y, z mm in the flange frame) within "
                              f"{MAX_TIP_OFFSET_MM:g} mm of the flange, got {list(settings.tip_mm)}")
     if not (math.isfinite(settings.hover_mm) and MIN_HOVER_MM <= settings.hover_mm <= MAX_HOVER_MM):
-        raise UsageError(f"the hover height must be a number of mm in [{MIN_HOVER_MM:g}, {MAX_HOVER_MM:g}], "
-                         f"got {settings.hover_mm}")
+        raise UsageError(f"the hover height ({option('hover_mm')}) must be a number of mm in [{MIN_HOVER_MM:g}, "
+                         f"{MAX_HOVER_MM:g}], got {settings.hover_mm}")
     if not (math.isfinite(settings.speed_mm_s) and 0.0 < settings.speed_mm_s <= MAX_SPEED_MM_S):
-        raise UsageError(f"the tip's speed must be a number of mm/s in (0, {MAX_SPEED_MM_S:g}], "
-                         f"got {settings.speed_mm_s}")
+        raise UsageError(f"the tip's speed ({option('speed_mm_s')}) must be a number of mm/s in "
+                         f"(0, {MAX_SPEED_MM_S:g}], got {settings.speed_mm_s}")
     if not 1 <= settings.frames <= MAX_FRAMES:
         raise UsageError(f"the fresh frames must be 1 to {MAX_FRAMES}, got {settings.frames}")
     if not (math.isfinite(settings.max_joint_move_deg) and settings.max_joint_move_deg > 0):

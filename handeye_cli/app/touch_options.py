@@ -21,6 +21,7 @@ import click
 
 from handeye_cli.app.capture import CAMERA_HELP
 from handeye_cli.app.capture_plan import _ask
+from handeye_cli.app.common import handle_errors
 from handeye_cli.capture.touch import DEFAULT_HOVER_MM, DEFAULT_SPEED_MM_S, TouchPrompts, TouchSettings
 from handeye_cli.core.errors import UsageError
 
@@ -62,7 +63,8 @@ def touch_options(command: Callable[..., Any] | None = None, *, board_option: bo
         def wrapper(*args: Any, **kwargs: Any) -> Any:
             board = kwargs.pop("touch_board_file", None) if board_option else kwargs.get("board")
             values = {key: kwargs.pop(key) for key in list(kwargs) if key.startswith("touch_") or key == "touch"}
-            return function(*args, touch=touch_settings(values, board), **kwargs)
+            settings = handle_errors(touch_settings)(values, board)  # one line, also outside the command's own
+            return function(*args, touch=settings, **kwargs)
 
         options = [
             click.option("--touch", "touch", is_flag=True,

@@ -68,7 +68,7 @@ from handeye_cli.core.geometry import (
 )
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.result_file import LoadedResult
-from handeye_cli.pipeline.touch import TouchPrediction, board_points, fresh_view, predict_points
+from handeye_cli.pipeline.touch import FreshView, TouchPrediction, board_points, fresh_view, predict_points
 from handeye_cli.vision.detect import BoardDetector
 
 Array = NDArray[np.float64]
@@ -179,6 +179,7 @@ class TouchReport:
     points : the points, with what was commanded and, once visited, reached and entered.
     stopped : ``done``, ``declined``, ``interrupted`` or ``robot connection lost``.
     error : the message when the robot failed or the stop was not confirmed.
+    visited : names of the points the tip hovered above, in order.
     """
 
     prediction: TouchPrediction
@@ -367,7 +368,7 @@ def _still_state(robot: RobotSource) -> RobotState:
 
 
 def _fresh_views(settings: TouchSettings, native: NativeStderr, robot: RobotSource, detector: BoardDetector,
-                 intrinsics: CameraIntrinsics, frames: int) -> list:
+                 intrinsics: CameraIntrinsics, frames: int) -> list[FreshView]:
     """``frames`` fresh views of the board, each taken with the arm still (its TCP pose read around it)."""
     camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host)
     camera.open()

@@ -243,7 +243,7 @@ class RobotMover:
         self._native = native
         self._control: Any = None
         self._calls = BoundedCalls(host)
-        self._speed_rad_s = math.radians(MAX_JOINT_SPEED_DEG_S)  # of the last move: bounds a stop's wait
+        self._speed = math.radians(MAX_JOINT_SPEED_DEG_S)  # of the last move (rad/s, m/s after a moveL): bounds a stop
         self._linear = False  # the last move was a moveL: stopped with stopL
         self.last_stop: str | None = None
 
@@ -360,23 +360,32 @@ class RobotMover:
         speed = checked_rate(speed_rad_s, math.radians(MAX_JOINT_SPEED_DEG_S), "moveJ's joint speed (rad/s)")
         acceleration = checked_rate(acceleration_rad_s2, math.radians(MAX_JOINT_ACCELERATION_DEG_S2),
                                     "moveJ's joint acceleration (rad/s^2)")
+
+        def there(state: RobotState) -> bool:
+            return bool(np.max(np.abs(state.joints_rad - np.asarray(target))) <= ARRIVED_RAD)
+
+        timeout_s = move_time_s(joint_move_rad, speed, acceleration) * MOVE_TIMEOUT_FACTOR + MOVE_TIMEOUT_MARGIN_S
+        return self._move("moveJ", lambda: control.moveJ(target, speed, acceleration, True), there, speed, False,
+                          timeout_s, robot, watch)
+
+    def _move(self, name: str, send: Callable[[], bool], there: Callable[[RobotState], bool], speed: float,
+              linear: bool, timeout_s: float, robot: RobotSource,
+              watch: Callable[[RobotState], None] | None) -> MoveOutcome:
+        """Send an asynchronous move (checked values) and watch it until ``there`` and still, stopped or blocked."""
         state = robot.read()
         blocker = state.blocker()
         if blocker is not None:
             return MoveOutcome(False, blocker, state)
-        self._speed_rad_s, self._linear = speed, False
+        self._speed, self._linear = speed, linear
         self.last_stop = None
         try:
-            accepted = self._calls("moveJ", lambda: control.moveJ(target, speed, acceleration, True),
-                                   COMMAND_TIMEOUT_S)
+            accepted = self._calls(name, send, COMMAND_TIMEOUT_S)
         except BaseException:
             self.stop(robot)
             raise
         if not accepted:
             state = robot.read()
             return MoveOutcome(False, state.blocker() or "the controller did not accept the move", state)
-        timeout_s = (move_time_s(joint_move_rad, speed, acceleration) * MOVE_TIMEOUT_FACTOR
-                     + MOVE_TIMEOUT_MARGIN_S)
         deadline = time.monotonic() + timeout_s
         try:
             while True:
@@ -386,7 +395,7 @@ class RobotMover:
                 blocker = state.blocker()
                 if blocker is not None:
                     return MoveOutcome(False, blocker, state)
-                if (np.max(np.abs(state.joints_rad - np.asarray(target))) <= ARRIVED_RAD) and not state.moving:
+                if there(state) and not state.moving:
                     return MoveOutcome(True, None, state)
                 if time.monotonic() > deadline:
                     self.stop(robot)
@@ -434,41 +443,15 @@ class RobotMover:
         target = checked_pose(tcp_pose, "moveL")
         speed = checked_rate(speed_m_s, MAX_LINEAR_SPEED_M_S, "moveL's speed (m/s)")
         acceleration = checked_rate(acceleration_m_s2, MAX_LINEAR_ACCELERATION_M_S2, "moveL's acceleration (m/s^2)")
-        state = robot.read()
-        blocker = state.blocker()
-        if blocker is not None:
-            return MoveOutcome(False, blocker, state)
-        self._speed_rad_s, self._linear = speed, True
-        self.last_stop = None
-        try:
-            accepted = self._calls("moveL", lambda: control.moveL(target, speed, acceleration, True),
-                                   COMMAND_TIMEOUT_S)
-        except BaseException:
-            self.stop(robot)
-            raise
-        if not accepted:
-            state = robot.read()
-            return MoveOutcome(False, state.blocker() or "the controller did not accept the move", state)
-        timeout_s = move_time_s(distance_m, speed, acceleration) * MOVE_TIMEOUT_FACTOR + MOVE_TIMEOUT_MARGIN_S
         goal = transform_from_pose_rotvec(target)
-        deadline = time.monotonic() + timeout_s
-        try:
-            while True:
-                state = robot.read()
-                blocker = state.blocker()
-                if blocker is not None:
-                    return MoveOutcome(False, blocker, state)
-                off_m, off_rad = transform_difference(state.gripper2base, goal)
-                if off_m <= ARRIVED_M and off_rad <= ARRIVED_RAD and not state.moving:
-                    return MoveOutcome(True, None, state)
-                if time.monotonic() > deadline:
-                    self.stop(robot)
-                    return MoveOutcome(False, f"the arm did not arrive within {timeout_s:.0f} s "
-                                              "(speed slider turned down, or the program paused?)", state)
-                time.sleep(0.004)
-        except BaseException:
-            self.stop(robot)
-            raise
+
+        def there(state: RobotState) -> bool:
+            off_m, off_rad = transform_difference(state.gripper2base, goal)
+            return off_m <= ARRIVED_M and off_rad <= ARRIVED_RAD
+
+        timeout_s = move_time_s(distance_m, speed, acceleration) * MOVE_TIMEOUT_FACTOR + MOVE_TIMEOUT_MARGIN_S
+        return self._move("moveL", lambda: control.moveL(target, speed, acceleration, True), there, speed, True,
+                          timeout_s, robot, None)
 
     def stop(self, robot: RobotSource | None = None) -> bool:
         """Stop the arm (``stopJ``; ``stopL`` after a moveL), waiting at most the deceleration time plus a margin.
@@ -496,7 +479,7 @@ class RobotMover:
             name, send = "stopJ", control.stopJ
             deceleration = checked_rate(STOP_DECELERATION_RAD_S2, math.radians(MAX_JOINT_ACCELERATION_DEG_S2),
                                         "stopJ's deceleration (rad/s^2)")
-        timeout_s = self._speed_rad_s / deceleration + STOP_MARGIN_S
+        timeout_s = self._speed / deceleration + STOP_MARGIN_S
         try:
             self._calls(name, lambda: send(deceleration, False), round(timeout_s, 1))
             if robot is not None:

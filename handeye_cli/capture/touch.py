@@ -381,7 +381,8 @@ def _fresh_views(settings: TouchSettings, native: NativeStderr, robot: RobotSour
             if transform_difference(before.gripper2base, after.gripper2base)[0] > STILL_M:
                 raise RobotConnectionError(f"the robot at {robot.host} moved while the board was looked at: the "
                                            "touch test starts from a still arm")
-            image = frame.image if frame.image.ndim == 2 else cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY)
+            image = np.asarray(frame.image if frame.image.ndim == 2 else cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY),
+                               dtype=np.uint8)
             views.append(fresh_view(image, detector, intrinsics, after.gripper2base, f"fresh frame {k + 1}"))
         return views
     finally:

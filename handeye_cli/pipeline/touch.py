@@ -13,8 +13,9 @@ the result file's ``uncertainty`` block (docs/conventions.md):
 - each fresh view :math:`k` (:func:`fresh_view`): eye-in-hand
   ``target2base = gripper2base_k @ cam2gripper @ target2cam_k``, eye-to-hand (the board now
   lies in the cell, in view of the fixed camera) ``target2base = cam2base @ target2cam_k``.
-  Its covariance comes from the board pose's own fit (the corners' noise through the
-  projection's Jacobian: :func:`target2cam_covariance`), the answer's stated 1-sigma and,
+  Its covariance comes from the board pose's own fit (the corners' noise, estimated from
+  the fit's residual and at least :data:`MIN_PIXEL_SIGMA_PX`, through the projection's
+  Jacobian: :func:`target2cam_covariance`), the answer's stated 1-sigma and,
   eye-in-hand, the robot's pose noise the refinement estimated
   (``refinement.robot_sigma_mm``, ``robot_sigma_deg``), propagated to first order.
   Views from one still viewpoint share their errors (a rendered or real board seen from
@@ -40,7 +41,7 @@ the 1-sigma of the miss the user will see (:class:`PointPrediction`).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -270,7 +271,7 @@ def robot_sigma(result: LoadedResult) -> tuple[float, float]:
     return float(mm) / 1000.0, math.radians(float(deg))
 
 
-def _propagate(function, centres: Sequence[Array], covs: Sequence[Array], out: Array) -> Array:
+def _propagate(function: Callable[..., Array], centres: Sequence[Array], covs: Sequence[Array], out: Array) -> Array:
     """First-order covariance (6, 6) of ``_difference(out, function(*perturbed centres))`` (central differences)."""
     blocks = []
     for index in range(len(centres)):
@@ -285,6 +286,14 @@ def _propagate(function, centres: Sequence[Array], covs: Sequence[Array], out: A
     return np.sum(blocks, axis=0)
 
 
+def _target2base_eye_in_hand(gripper2base: Array, cam2gripper: Array, target2cam: Array) -> Array:
+    return gripper2base @ cam2gripper @ target2cam
+
+
+def _target2base_eye_to_hand(cam2base: Array, target2cam: Array) -> Array:
+    return cam2base @ target2cam
+
+
 def fresh_estimate(result: LoadedResult, views: Sequence[FreshView]) -> PoseEstimate:
     """The board pose in the base frame from the fresh views (see the module docstring)."""
     if not views:
@@ -295,14 +304,13 @@ def fresh_estimate(result: LoadedResult, views: Sequence[FreshView]) -> PoseEsti
     cam2hand = np.asarray(result.transform, dtype=float)
     estimates, covs = [], []
     for view in views:
+        chain: Callable[..., Array]
         if result.setup == "eye-in-hand":
-            def chain(g2b: Array, c2g: Array, t2c: Array) -> Array:
-                return g2b @ c2g @ t2c
+            chain = _target2base_eye_in_hand
             centres = [view.gripper2base, cam2hand, view.target2cam]
             parts = [g_cov, x_cov, view.target2cam_cov]
         else:
-            def chain(c2b: Array, t2c: Array) -> Array:  # type: ignore[misc]
-                return c2b @ t2c
+            chain = _target2base_eye_to_hand
             centres, parts = [cam2hand, view.target2cam], [x_cov, view.target2cam_cov]
         target2base = chain(*centres)
         estimates.append(target2base)

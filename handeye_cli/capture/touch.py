@@ -4,7 +4,9 @@
 ``camera_source``, as ``handeye capture`` takes it), predicts the board points in the
 robot base frame with their 1-sigma (:mod:`handeye_cli.pipeline.touch`) and then moves
 the tool tip to hover ``hover_mm`` above each point along the board's normal, on the
-printed side, and back to where the arm started.
+printed side, and back to where the arm started. Eye-in-hand, the board lies where it lay
+for the calibration (the solve's board pose joins the fresh views); eye-to-hand, the board
+is taken off the flange and laid in the cell in view of the fixed camera.
 
 The tip is the controller's active TCP, or a tip offset (x, y, z in the flange frame;
 the TCP offset the controller reports, ``getTCPOffset``, relates the two). The tool's

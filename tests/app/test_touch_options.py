@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import click
@@ -49,3 +50,16 @@ def test_options_that_do_not_go_together_are_one_line_exit_2():
     assert res.exit_code == 2 and "give --robot HOST and --source SOURCE" in one_line_error(res)
     res = run("--touch", "--robot", "h", "--source", "0", "--tip", "1,2")
     assert res.exit_code == 2 and "'1,2' is not X,Y,Z" in res.output
+
+
+def test_the_miss_is_asked_until_it_is_a_number_of_mm(monkeypatch, capsys):
+    from handeye_cli.app.touch_options import terminal_prompts
+
+    prompts = terminal_prompts(TouchSettings(robot_host="h", camera_source="0", board_file=Path("b.yaml"), yes=True))
+    for typed, expected in (("1.25\n", 1.25), ("\n", None), ("", None), ("abc\n-2\n0.5\n", 0.5),
+                            ("nan\ninf\n-1\n", None)):
+        monkeypatch.setattr("sys.stdin", io.StringIO(typed))
+        assert prompts.ask_miss("the miss you see, mm") == expected, typed
+    assert "'abc' is not a miss in mm (a number >= 0)" in capsys.readouterr().out
+    monkeypatch.setattr("sys.stdin", io.StringIO(""))
+    prompts.wait("press Enter")  # the end of the input goes on

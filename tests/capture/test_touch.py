@@ -205,13 +205,11 @@ def test_a_point_outside_the_safety_limits_is_refused_in_the_dry_run(cell):
     start = twin.start_pose
     # a safety box that ends 20 mm short of the corners with the largest x (corners 2 and 3)
     box = {"min": [start[0] - 1, start[1] - 1, 0.0], "max": [float(truth[:, 0].max()) - 0.02, start[1] + 1, 1.0]}
-    with pytest.raises(DataError, match=r"2 of 6 moves refused by the controller \(corner 2, corner 3\): nothing "
-                                        "moved"):
-        touch(twin, result, control={"safety_box": box})
     host = free_loopback_host()
     with running_emulator(twin.control(safety_box=box), host, time_scale=TIME_SCALE) as emulator:
         lines: list[str] = []
-        with pytest.raises(DataError):
+        with pytest.raises(DataError, match=r"2 of 6 moves refused by the controller \(corner 2, corner 3\): "
+                                            "nothing moved"):
             run_touch_test(load_result(result), settings(twin, host), TouchPrompts(None, print, lambda q: None),
                            echo=lines.append)
         journal = emulator.commands()

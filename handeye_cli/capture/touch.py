@@ -68,9 +68,16 @@ from handeye_cli.core.geometry import (
     transform_from_pose_rotvec,
     transform_from_rotation_translation,
 )
+from handeye_cli.core.model import CalibrationResult
 from handeye_cli.io.board_file import load_board
-from handeye_cli.io.result_file import LoadedResult
-from handeye_cli.pipeline.touch import FreshView, TouchPrediction, board_points, fresh_view, predict_points
+from handeye_cli.pipeline.touch import (
+    FreshView,
+    TouchPrediction,
+    board_points,
+    fresh_view,
+    predict_points,
+    result_name,
+)
 from handeye_cli.vision.detect import BoardDetector
 
 Array = NDArray[np.float64]
@@ -264,7 +271,7 @@ def hover_poses(prediction: TouchPrediction, start_tcp2base: Array, tip2tcp: Arr
     return poses, tips
 
 
-def run_touch_test(result: LoadedResult, settings: TouchSettings, prompts: TouchPrompts,
+def run_touch_test(result: CalibrationResult, settings: TouchSettings, prompts: TouchPrompts,
                    camera: CameraIntrinsics | None = None, echo: Callable[[str], None] = print) -> TouchReport:
     """Predict board points through ``result`` and drive the tool tip to hover above each.
 
@@ -290,7 +297,7 @@ def run_touch_test(result: LoadedResult, settings: TouchSettings, prompts: Touch
     check_settings(settings)
     intrinsics = camera or result.camera
     if intrinsics is None:
-        raise UsageError(f"{result.path} holds no camera intrinsics: give the camera file")
+        raise UsageError(f"{result_name(result)} holds no camera intrinsics: give the camera file")
     board = load_board(settings.board_file)
     points_m = None if settings.points_mm is None else np.asarray(settings.points_mm, dtype=float) / 1000.0
     names, points_target = board_points(board, points_m)
@@ -313,8 +320,8 @@ def run_touch_test(result: LoadedResult, settings: TouchSettings, prompts: Touch
                 tip_name = "the tip at ({:g}, {:g}, {:g}) mm in the flange frame".format(*settings.tip_mm)
             views = _fresh_views(settings, native, robot, BoardDetector(board), intrinsics, settings.frames)
             prediction = predict_points(result, views, names, points_target, float(np.linalg.norm(tip2tcp[:3, 3])))
-            echo(f"handeye touch test {__version__}: {result.path} ({result.setup}), {len(names)} points, the tip "
-                 f"{settings.hover_mm:g} mm above each at {settings.speed_mm_s:g} mm/s; tip: {tip_name}")
+            echo(f"handeye touch test {__version__}: {result_name(result)} ({result.setup}), {len(names)} points, "
+                 f"the tip {settings.hover_mm:g} mm above each at {settings.speed_mm_s:g} mm/s; tip: {tip_name}")
             for note in prediction.notes:
                 echo(f"note: {note}")
             if prediction.fresh_vs_solve_mm is not None:

@@ -57,7 +57,7 @@ from handeye_cli.core.geometry import (
     skew,
     transform_from_rotation_translation,
 )
-from handeye_cli.io.result_file import LoadedResult
+from handeye_cli.core.model import CalibrationResult
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, project_points
 
 Array = NDArray[np.float64]
@@ -248,23 +248,23 @@ def fresh_view(gray: NDArray[np.uint8], detector: BoardDetector, camera: CameraI
     return FreshView(np.asarray(gripper2base, dtype=float), target2cam, cov, k, rms)
 
 
-def _result_sigma(result: LoadedResult, key: str) -> Array:
+def _result_sigma(result: CalibrationResult, key: str) -> Array:
     """(6,) the result's stated 1-sigma of ``transform`` or ``target`` in metres and radians."""
-    block = result.data.get("uncertainty")
-    part = block.get(key) if isinstance(block, dict) else None
-    if not isinstance(part, dict):
-        raise DataError(f"{result.path} states no 1-sigma (no uncertainty block: the solve was not refined, or its "
-                        "covariance was singular): the touch test needs it to say how near the tip should come")
-    return np.r_[np.asarray(part["translation_mm"], dtype=float) / 1000.0,
-                 np.radians(np.asarray(part["rotation_deg"], dtype=float))]
+    sigma = result.transform_sigma if key == "transform" else result.target_sigma
+    if sigma is None:
+        raise DataError(f"{result_name(result)} states no 1-sigma (no uncertainty block: the solve was not refined, "
+                        "or its covariance was singular): the touch test needs it to say how near the tip should come")
+    return np.asarray(sigma, dtype=float)
 
 
-def robot_sigma(result: LoadedResult) -> tuple[float, float]:
+def result_name(result: CalibrationResult) -> str:
+    """The result's file name, or "the result" for one solved in this process."""
+    return str(result.path) if result.path is not None else "the result"
+
+
+def robot_sigma(result: CalibrationResult) -> tuple[float, float]:
     """(metres, radians) the robot's pose noise per axis the refinement estimated; (0, 0) when not stated."""
-    refinement = result.data.get("refinement")
-    if not isinstance(refinement, dict):
-        return 0.0, 0.0
-    mm, deg = refinement.get("robot_sigma_mm"), refinement.get("robot_sigma_deg")
+    mm, deg = result.refinement.get("robot_sigma_mm"), result.refinement.get("robot_sigma_deg")
     if not isinstance(mm, (int, float)) or not isinstance(deg, (int, float)) or not (
             math.isfinite(mm) and math.isfinite(deg)):
         return 0.0, 0.0
@@ -294,7 +294,7 @@ def _target2base_eye_to_hand(cam2base: Array, target2cam: Array) -> Array:
     return cam2base @ target2cam
 
 
-def fresh_estimate(result: LoadedResult, views: Sequence[FreshView]) -> PoseEstimate:
+def fresh_estimate(result: CalibrationResult, views: Sequence[FreshView]) -> PoseEstimate:
     """The board pose in the base frame from the fresh views (see the module docstring)."""
     if not views:
         raise DetectionError("no fresh frame of the board: the camera must see it before anything moves")
@@ -332,7 +332,7 @@ def combine_estimates(a: PoseEstimate, b: PoseEstimate) -> tuple[PoseEstimate, f
     return PoseEstimate(_perturbed(a.target2base, cov @ info_b @ d), cov), chi2
 
 
-def predict_points(result: LoadedResult, views: Sequence[FreshView], names: Sequence[str], points_target_m: Array,
+def predict_points(result: CalibrationResult, views: Sequence[FreshView], names: Sequence[str], points_target_m: Array,
                    tip_lever_m: float = 0.0) -> TouchPrediction:
     """Board points in the base frame with the 1-sigma of the miss (see the module docstring).
 

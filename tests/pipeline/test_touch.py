@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from types import MappingProxyType
 
 import numpy as np
 import pytest
 
 from handeye_cli.core.errors import DataError, DetectionError, UsageError
 from handeye_cli.core.geometry import invert_transform, transform_from_pose_rotvec, transform_from_rotation_translation
-from handeye_cli.io.result_file import LoadedResult
+from handeye_cli.core.model import CalibrationResult
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, default_board, default_camera, default_rig
 from handeye_cli.pipeline.touch import board_points, fresh_view, predict_points
 from handeye_cli.vision.detect import BoardDetector
@@ -21,14 +20,12 @@ IMAGE_SIZE = (960, 720)
 
 
 def result_for(setup: str, cam2hand: np.ndarray, target: np.ndarray, sigma_mm: float = 0.02,
-               sigma_deg: float = 0.002, uncertainty: bool = True) -> LoadedResult:
-    """A result as read back, stating ``sigma_mm`` / ``sigma_deg`` per axis (answer and board pose)."""
-    data: dict = {"refinement": {"robot_sigma_mm": 0.0, "robot_sigma_deg": 0.0}}
-    if uncertainty:
-        block = {"translation_mm": [sigma_mm] * 3, "rotation_deg": [sigma_deg] * 3}
-        data["uncertainty"] = {"transform": block, "target": block}
-    return LoadedResult(setup, cam2hand, target, default_camera(IMAGE_SIZE), "daniilidis", Path("handeye.yaml"),
-                        MappingProxyType(data))
+               sigma_deg: float = 0.002, uncertainty: bool = True) -> CalibrationResult:
+    """A result stating ``sigma_mm`` / ``sigma_deg`` per axis (answer and board pose)."""
+    sigma = np.r_[[sigma_mm * 1e-3] * 3, np.radians([sigma_deg] * 3)] if uncertainty else None
+    return CalibrationResult(setup, cam2hand, target, default_camera(IMAGE_SIZE), [], {}, [],
+                             transform_sigma=sigma, target_sigma=sigma,
+                             refinement={"robot_sigma_mm": 0.0, "robot_sigma_deg": 0.0}, path=Path("handeye.yaml"))
 
 
 def render(target2cam: np.ndarray, seed: int) -> np.ndarray:

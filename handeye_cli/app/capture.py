@@ -18,8 +18,14 @@ from handeye_cli.core.model import SETUPS
 robot_option = click.option("--robot", "robot_host", required=True, metavar="HOST",
                             help="UR controller address (RTDE, port 30004).")
 CAMERA_HELP = ("Device index (0), video file (played at its frame rate, looping), URL, GStreamer pipeline, "
-                "or sim:RIG (a simulated camera: a rig file or a handeye simulate session).")
+               "basler[:SERIAL], realsense[:SERIAL or :RECORDING.db3], genicam:PRODUCER.cti[:SERIAL] "
+               "(handeye cameras lists them), or sim:RIG (a simulated camera: a rig file or a handeye "
+               "simulate session).")
 OUT_HELP = "Session folder to write (new, or existing with --resume)."
+camera_option_option = click.option(
+    "--camera-option", "camera_options", multiple=True, metavar="KEY=VALUE",
+    help="A setting of a basler, realsense or genicam camera (repeatable): ExposureTime=5000, Gain=3, "
+         "width=1280 ... (docs/capture.md), checked against what the device reports.")
 settle_option = click.option("--settle", "settle_s", type=click.FloatRange(min=0), default=1.0, show_default=True,
                              help="Seconds (controller time) the arm must be still before a sample.")
 resume_option = click.option("--resume", is_flag=True, help="Append to an existing session.")
@@ -34,6 +40,7 @@ view_allow_remote_option = click.option(
 @click.command()
 @robot_option
 @click.option("--camera", "camera_source", required=True, metavar="SOURCE", help=CAMERA_HELP)
+@camera_option_option
 @click.option("--out", "out_dir", required=True, metavar="SESSION_DIR", type=click.Path(path_type=Path),
               help=OUT_HELP)
 @click.option("--board", type=click.Path(path_type=Path),
@@ -52,6 +59,7 @@ view_allow_remote_option = click.option(
 def capture(
     robot_host: str, camera_source: str, out_dir: Path, board: Path | None, setup: str | None, count: int,
     auto: bool, settle_s: float, min_motion: str, resume: bool, view: str | None, view_allow_remote: bool,
+    camera_options: tuple[str, ...] = (),
 ) -> None:
     """Record a calibration session (images/, robot.csv, board.yaml, session.yaml) from a UR arm and a camera.
 
@@ -73,7 +81,7 @@ def capture(
         robot_host=robot_host, camera_source=camera_source, out_dir=out_dir, board_file=board, setup=setup,
         count=count, auto=auto, settle_s=settle_s, min_rotation_deg=min_rotation_deg,
         min_translation_mm=min_translation_mm, resume=resume, view=view_address(view, view_allow_remote),
-        view_allow_remote=view_allow_remote,
+        view_allow_remote=view_allow_remote, camera_options=camera_options,
     )
     try:
         report = run_capture(settings, echo=lambda line: click.echo(line))

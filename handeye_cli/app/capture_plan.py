@@ -14,6 +14,7 @@ import click
 from handeye_cli.app.capture import (
     CAMERA_HELP,
     OUT_HELP,
+    camera_option_option,
     resume_option,
     robot_option,
     samples_held,
@@ -44,6 +45,7 @@ _IGNORED_BY_THE_OLD_SPELLING = ("--count", "--min-motion")
 @click.argument("plan_file", metavar="PLAN.yaml", type=click.Path(path_type=Path))
 @robot_option
 @click.option("--camera", "camera_source", metavar="SOURCE", help=f"{CAMERA_HELP} Needed with --execute.")
+@camera_option_option
 @click.option("--out", "out_dir", metavar="SESSION_DIR", type=click.Path(path_type=Path),
               help=f"{OUT_HELP} Needed with --execute.")
 @click.option("--board", type=click.Path(path_type=Path),
@@ -66,6 +68,7 @@ def capture_plan(
     plan_file: Path, robot_host: str, camera_source: str | None, out_dir: Path | None, board: Path | None,
     execute: bool, yes: bool, skip_refused: bool, resume: bool, settle_s: float, joint_speed_deg_s: float,
     joint_acceleration_deg_s2: float, max_joint_move_deg: float, view: str | None, view_allow_remote: bool,
+    camera_options: tuple[str, ...] = (),
 ) -> None:
     """Move a UR arm through the stations of a plan (handeye plan), a sample at each.
 
@@ -87,7 +90,7 @@ def capture_plan(
         execute=execute, resume=resume, joint_speed_deg_s=joint_speed_deg_s,
         joint_acceleration_deg_s2=joint_acceleration_deg_s2, settle_s=settle_s,
         max_joint_move_deg=max_joint_move_deg, skip_refused=skip_refused, view=address,
-        view_allow_remote=view_allow_remote,
+        view_allow_remote=view_allow_remote, camera_options=camera_options,
     )
     report = run_planned_capture(settings, echo=lambda line: click.echo(line), confirm=confirm)
     if report.stopped == "dry run":

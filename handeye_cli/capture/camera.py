@@ -9,6 +9,8 @@ against the wall clock, like a live camera, and loops at its end, so a short vid
 stand in for a camera. ``sim:RIG`` is a simulated camera (:mod:`handeye_cli.capture.sim_camera`):
 it renders the rig's board as seen from the robot's current TCP pose, read over its own
 RTDE connection, for digital-twin runs against a controller emulator or URSim.
+``basler:SERIAL``, ``realsense:SERIAL`` and ``genicam:PRODUCER.cti`` are device cameras behind
+their SDKs (:mod:`handeye_cli.capture.cameras`), read by the same thread.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import math
 import re
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,6 +28,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from handeye_cli.capture import cameras
 from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.core.errors import DataError, UsageError
 
@@ -73,6 +77,9 @@ def parse_camera_source(source: str) -> tuple[str, str | int]:
         raise UsageError("--camera is empty: give a device index (0), a video file, a URL or a GStreamer pipeline")
     if text.isdigit():
         return "device", int(text)
+    backend = cameras.backend_of(text)
+    if backend is not None:
+        return backend.name, text
     if text.startswith("sim:"):
         rig = Path(text[4:]).expanduser()
         if not text[4:].strip() or not rig.exists():
@@ -103,9 +110,15 @@ class CameraSource:
     at the end of the file.
     """
 
-    def __init__(self, source: str, native: NativeStderr | None = None, robot_host: str | None = None) -> None:
+    def __init__(self, source: str, native: NativeStderr | None = None, robot_host: str | None = None,
+                 options: Sequence[str] = ()) -> None:
         self.source = source
         self.kind, self._target = parse_camera_source(source)
+        self._options = tuple(options)  # KEY=VALUE settings of a device camera
+        if self._options and self.kind not in cameras.BACKENDS:
+            raise UsageError(f"camera {source}: options are settings of a device camera "
+                             f"({', '.join(b.syntax for b in cameras.BACKENDS.values())})")
+        self._device: cameras.DeviceCamera | None = None
         self._native = native
         self._robot_host = robot_host  # the pose a simulated camera renders from
         self._demand = threading.Event()  # a simulated camera renders when a frame is wanted
@@ -143,6 +156,8 @@ class CameraSource:
             if self._robot_host is None:
                 raise UsageError(f"camera source {self.source}: a simulated camera needs the robot (--robot HOST)")
             self._capture = SimulatedCamera.open(Path(str(self._target)), self._robot_host)
+        elif self.kind in cameras.BACKENDS:
+            self._capture = self._device = cameras.open_device_camera(self.source, self._options)
         else:
             self._capture = self._open_capture()
             if not self._capture.isOpened():
@@ -155,7 +170,7 @@ class CameraSource:
             self.fps = float(fps) if math.isfinite(fps) and 0.1 <= fps <= 1000.0 else 30.0
             count = capture.get(cv2.CAP_PROP_FRAME_COUNT)
             self.frame_count = int(count) if math.isfinite(count) and count > 0 else None
-        elif self.kind != "sim":
+        elif self.kind != "sim" and self._device is None:
             capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)
         self._thread = threading.Thread(target=self._run, name="handeye-camera", daemon=True)
         self._thread.start()
@@ -317,6 +332,8 @@ class CameraSource:
             return f"camera {self.source} ({size}, video file played at {self.fps:g} fps, looping)"
         if self.kind == "sim":
             return f"camera {self.source} ({size}, simulated: the rig's board seen from the robot's TCP pose)"
+        if self._device is not None:
+            return f"camera {self.source} ({size}, {self._device.label})"
         return f"camera {self.source} ({size}, {self.kind})"
 
     def metadata(self) -> dict[str, Any]:
@@ -326,4 +343,10 @@ class CameraSource:
         if self.kind == "file":
             data["fps"] = self.fps
             data["frames"] = self.frame_count
+        if self._device is not None:
+            data.update(self._device.info)
         return data
+
+    def session_notes(self, session_root: Path) -> list[str]:
+        """A device camera's intrinsics written into the session as camera.yaml; the lines saying so."""
+        return cameras.session_notes(self._device, session_root) if self._device is not None else []

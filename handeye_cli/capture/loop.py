@@ -71,6 +71,7 @@ class CaptureSettings:
     ----------
     robot_host : controller address.
     camera_source : ``--camera`` as given.
+    camera_options : ``KEY=VALUE`` settings of a device camera (:mod:`handeye_cli.capture.cameras`).
     out_dir : the session folder.
     board_file : the board file; None to use ``board.yaml`` (of the session when resuming).
     setup : ``eye-in-hand`` / ``eye-to-hand``; None for the default (or the session's).
@@ -97,6 +98,7 @@ class CaptureSettings:
     resume: bool = False
     view: tuple[str, int] | None = None
     view_allow_remote: bool = False
+    camera_options: tuple[str, ...] = ()
 
 
 @dataclass
@@ -405,7 +407,8 @@ def run_capture(settings: CaptureSettings, echo: Callable[[str], None] = print,
     if settings.view is not None:  # listens now (a taken port fails here); serves once the session is open
         live_view = LiveView.bind(settings.view, settings.view_allow_remote, interactive=not settings.auto)
     with NativeStderr() as native, terminate_as_interrupt():
-        camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host)
+        camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host,
+                              options=settings.camera_options)
         robot = RobotSource(settings.robot_host, native)
         writer: SessionWriter | None = None
         try:
@@ -447,6 +450,8 @@ def _capture_with(settings: CaptureSettings, robot: RobotSource, camera: CameraS
     state = "resumed with " + _plural(len(writer.samples), "sample") if settings.resume else "new"
     echo(f"handeye capture {__version__}: {robot.describe()}, {camera.describe()}")
     echo(f"session {writer.root} ({state}), {writer.setup}, board {writer.board.describe()}")
+    for note in camera.session_notes(writer.root):
+        echo(note)
     for orphan in writer.orphans:
         echo(f"note: images/{orphan} has no row in robot.csv (left by an interrupted capture): ignored")
     if live_view is not None:

@@ -104,6 +104,7 @@ class PlannedCaptureSettings:
     skip_refused : move through the stations that passed when others were refused.
     view : (host, port) to serve the live view on while executing (port 0: a free one); None for none.
     view_allow_remote : the live view may be watched from any host (it never takes samples here).
+    camera_options : ``KEY=VALUE`` settings of a device camera (:mod:`handeye_cli.capture.cameras`).
     """
 
     robot_host: str
@@ -120,6 +121,7 @@ class PlannedCaptureSettings:
     skip_refused: bool = False
     view: tuple[str, int] | None = None
     view_allow_remote: bool = False
+    camera_options: tuple[str, ...] = ()
 
 
 @dataclass
@@ -367,7 +369,8 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
             if confirm is not None and not confirm(prompt):  # before any file is written or the camera opened
                 return PlannedCaptureReport(checks, "declined", out_dir if writer is not None else None,
                                             len(writer.samples) if writer is not None else 0)
-            camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host)
+            camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host,
+                                  options=settings.camera_options)
             camera.open()
             if writer is None:
                 board_path = board_file
@@ -413,6 +416,8 @@ def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[St
         "joint_acceleration_deg_s2": settings.joint_acceleration_deg_s2, "count": capture_settings.count,
     })
     echo(f"session {writer.root}, {writer.setup}, board {writer.board.describe()}; {camera.describe()}")
+    for note in camera.session_notes(writer.root):
+        echo(note)
     if live_view is not None:
         live_view.start(camera, writer, capture_settings.count, echo)
         echo = live_view.echo  # every line from here on shows on the page too

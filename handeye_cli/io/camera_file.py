@@ -211,14 +211,16 @@ def camera_from_mapping(data: Any, where: str) -> CameraIntrinsics:
     )
 
 
-def write_camera(path: str | os.PathLike[str], camera: CameraIntrinsics) -> None:
-    """Write intrinsics as an OpenCV FileStorage YAML file, atomically."""
+def write_camera(path: str | os.PathLike[str], camera: CameraIntrinsics, comment: str | None = None) -> None:
+    """Write intrinsics as an OpenCV FileStorage YAML file, atomically; ``comment`` (one line) heads it as ``# ...``."""
     def mat(name: str, arr: np.ndarray) -> str:
         rows, cols = arr.shape
         data = ", ".join(repr(float(v)) for v in arr.ravel())
         return f"{name}: !!opencv-matrix\n   rows: {rows}\n   cols: {cols}\n   dt: d\n   data: [ {data} ]\n"
 
     text = "%YAML:1.0\n---\n"
+    if comment is not None:
+        text += "# " + " ".join(comment.split()) + "\n"
     if camera.image_size is not None:
         text += f"image_width: {camera.image_size[0]}\nimage_height: {camera.image_size[1]}\n"
     text += mat("camera_matrix", camera.camera_matrix)

@@ -17,6 +17,7 @@ import click
 
 from handeye_cli._version import __version__
 from handeye_cli.app.board import board
+from handeye_cli.app.cameras import cameras
 from handeye_cli.app.capture import capture
 from handeye_cli.app.capture_plan import OLD_SPELLING_NOTE, args_of_old_spelling, capture_plan
 from handeye_cli.app.common import one_line
@@ -102,6 +103,7 @@ main.add_command(capture_plan)
 main.add_command(board)
 main.add_command(intrinsics)
 main.add_command(plan)
+main.add_command(cameras)
 
 
 def _prepare_process() -> None:

@@ -208,14 +208,30 @@ def open_device_camera(source: str, options: Sequence[str] = ()) -> DeviceCamera
     return opened
 
 
-def list_all_cameras() -> list[tuple[Backend, list[CameraInfo] | MissingExtraError]]:
-    """Every backend with the cameras it sees, or the error saying its extra is missing."""
-    out: list[tuple[Backend, list[CameraInfo] | MissingExtraError]] = []
+@dataclass(frozen=True)
+class BackendListing:
+    """What one backend sees: its cameras, or why it cannot look (its extra is missing).
+
+    Attributes
+    ----------
+    backend : the backend.
+    cameras : the cameras it sees (empty when it cannot look).
+    missing : the missing-extra message, or None when the SDK is installed.
+    """
+
+    backend: Backend
+    cameras: tuple[CameraInfo, ...] = ()
+    missing: str | None = None
+
+
+def list_all_cameras() -> list[BackendListing]:
+    """Every backend with the cameras it sees, or the message saying which extra installs it."""
+    out = []
     for backend in BACKENDS.values():
         try:
-            out.append((backend, backend.load().list_cameras()))
+            out.append(BackendListing(backend, tuple(backend.load().list_cameras())))
         except MissingExtraError as err:
-            out.append((backend, err))
+            out.append(BackendListing(backend, missing=str(err)))
     return out
 
 
@@ -259,3 +275,50 @@ def _same_intrinsics(a: CameraIntrinsics, b: CameraIntrinsics) -> bool:
 def feature_error(source: str, key: str, problem: str) -> UsageError:
     """A camera option the device refuses, as one line."""
     return UsageError(f"camera {source}: cannot set {key}: {problem}")
+
+
+#: the kinds of GenICam feature :func:`feature_value` converts a text value to
+FEATURE_KINDS = ("enumeration", "integer", "float", "boolean", "string")
+_TRUE, _FALSE = ("true", "1", "on"), ("false", "0", "off")
+
+
+def feature_value(source: str, key: str, text: str, kind: str, low: float = 0.0, high: float = 0.0,
+                  unit: str = "", entries: Sequence[str] = ()) -> Any:
+    """The value a GenICam feature of ``kind`` is set to from the option text, checked as the device reports.
+
+    Parameters
+    ----------
+    source, key : the camera and the feature (for the message).
+    text : the option's value as typed.
+    kind : one of :data:`FEATURE_KINDS` (anything else cannot be set).
+    low, high, unit : an integer or float feature's range, as the device reports it.
+    entries : an enumeration's entries.
+
+    Raises
+    ------
+    UsageError
+        The text is not a value of that kind, or is outside the range or the entries.
+    """
+    if kind == "enumeration":
+        if text not in entries:
+            raise feature_error(source, key, f"{text!r} is not one of {', '.join(entries)}")
+        return text
+    if kind in ("integer", "float"):
+        try:
+            number = float(text)
+        except ValueError:
+            raise feature_error(source, key, f"{text!r} is not a number") from None
+        whole = kind == "integer"
+        if not np.isfinite(number) or (whole and number != int(number)):
+            raise feature_error(source, key, f"{text!r} is not a {'whole ' if whole else ''}number")
+        if not low <= number <= high:
+            shown_unit = f" {unit}" if unit else ""
+            raise feature_error(source, key, f"{text} is outside the camera's range {low:g} to {high:g}{shown_unit}")
+        return int(number) if whole else number
+    if kind == "boolean":
+        if text.lower() not in _TRUE + _FALSE:
+            raise feature_error(source, key, f"{text!r} is not true or false")
+        return text.lower() in _TRUE
+    if kind == "string":
+        return text
+    raise feature_error(source, key, "only number, choice, switch and text features can be set")

@@ -31,6 +31,7 @@ from handeye_cli.capture.cameras import (
     DeviceCamera,
     DeviceCameraError,
     feature_error,
+    feature_value,
     import_sdk,
 )
 
@@ -146,41 +147,20 @@ def set_feature(nodes: Any, source: str, key: str, value: str, genicam: Any) -> 
                                          "as pylon Viewer shows them: ExposureTime, Gain, Width...)")
     if not node.IsWritable():
         raise feature_error(source, key, "the camera does not let it be changed now")
-    kind = type(node).__name__
+    kind = PYLON_KINDS.get(type(node).__name__, "")
+    numeric = kind in ("integer", "float")
     try:
-        if kind == "EnumParameter":
-            entries = list(node.GetSymbolics())
-            if value not in entries:
-                raise feature_error(source, key, f"{value!r} is not one of {', '.join(entries)}")
-            node.SetValue(value)
-        elif kind in ("IntegerParameter", "FloatParameter"):
-            number = _number(source, key, value, integer=kind == "IntegerParameter")
-            low, high = node.GetMin(), node.GetMax()
-            if not low <= number <= high:
-                unit = f" {node.GetUnit()}" if node.GetUnit() else ""
-                raise feature_error(source, key, f"{value} is outside the camera's range {low:g} to {high:g}{unit}")
-            node.SetValue(number)
-        elif kind == "BooleanParameter":
-            if value.lower() not in ("true", "false", "1", "0", "on", "off"):
-                raise feature_error(source, key, f"{value!r} is not true or false")
-            node.SetValue(value.lower() in ("true", "1", "on"))
-        elif kind == "StringParameter":
-            node.SetValue(value)
-        else:
-            raise feature_error(source, key, "only number, choice, switch and text features can be set")
+        node.SetValue(feature_value(
+            source, key, value, kind, low=node.GetMin() if numeric else 0.0, high=node.GetMax() if numeric else 0.0,
+            unit=node.GetUnit() if numeric else "", entries=node.GetSymbolics() if kind == "enumeration" else ()))
         return node.GetValue()
     except genicam.GenericException as err:
         raise feature_error(source, key, f"the camera refused {value!r} ({_reason(err)})") from err
 
 
-def _number(source: str, key: str, value: str, integer: bool) -> float:
-    try:
-        number = float(value)
-    except ValueError:
-        raise feature_error(source, key, f"{value!r} is not a number") from None
-    if not np.isfinite(number) or (integer and number != int(number)):
-        raise feature_error(source, key, f"{value!r} is not a {'whole ' if integer else ''}number")
-    return int(number) if integer else number
+#: pypylon's parameter classes -> the kinds of feature :func:`~handeye_cli.capture.cameras.feature_value` sets
+PYLON_KINDS = {"EnumParameter": "enumeration", "IntegerParameter": "integer", "FloatParameter": "float",
+               "BooleanParameter": "boolean", "StringParameter": "string"}
 
 
 class BaslerCamera(DeviceCamera):

@@ -43,6 +43,7 @@ from handeye_cli.capture.cameras import (
     import_sdk,
 )
 from handeye_cli.core.camera import CameraIntrinsics, check_intrinsics_bounds
+from handeye_cli.core.errors import MissingExtraError, UsageError
 
 BACKEND = BACKENDS["realsense"]
 RECORDING_SUFFIXES = (".db3", ".bag")
@@ -54,7 +55,14 @@ CONVERSIONS = {"rgb8": cv2.COLOR_RGB2BGR, "bgr8": None, "rgba8": cv2.COLOR_RGBA2
 
 
 def _rs() -> Any:
-    return import_sdk(BACKEND, "pyrealsense2")
+    """pyrealsense2 (MissingExtraError without the realsense extra; UsageError without the system's libusb)."""
+    try:
+        return import_sdk(BACKEND, "pyrealsense2")
+    except MissingExtraError as err:
+        if "libusb" not in str(err):
+            raise
+        raise UsageError("camera realsense needs the system's libusb-1.0, which pyrealsense2 cannot load: "
+                         "install it (Debian, Ubuntu: apt-get install libusb-1.0-0)") from err
 
 
 def _is_recording(target: str) -> bool:

@@ -6,7 +6,9 @@ import csv
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
 import yaml
+from click.testing import CliRunner
 
 from handeye_cli.io.poses import read_robot_csv
 
@@ -40,3 +42,15 @@ def edit_session_yaml(session: Path, edit: Callable[[dict], object]) -> None:
     meta = yaml.safe_load(path.read_text())
     edit(meta)
     path.write_text(yaml.safe_dump(meta, sort_keys=False))
+
+
+def solve_error_mm_deg(session: Path, truth: np.ndarray) -> tuple[float, float, str]:
+    """``handeye solve SESSION`` (one thread): its transform's distance from ``truth`` (mm, deg), its output."""
+    from handeye_cli.app.cli import main
+    from handeye_cli.core.geometry import transform_difference
+
+    solved = CliRunner().invoke(main, ["solve", str(session), "--jobs", "1"])
+    assert solved.exit_code == 0, solved.output + solved.stderr
+    result = yaml.safe_load((session / "handeye.yaml").read_text())
+    metres, radians = transform_difference(np.array(result["transform"]["matrix"]), truth)
+    return metres * 1000.0, float(np.degrees(radians)), solved.output

@@ -16,7 +16,6 @@ Enumeration is filtered to the emulation's device class while ``PYLON_CAMEMU`` i
 
 from __future__ import annotations
 
-import math
 import os
 import shutil
 import subprocess
@@ -41,7 +40,8 @@ from handeye_cli.io.rig_file import load_rig
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M
 from handeye_cli.vision.render import render_view
 from handeye_cli.vision.targets import board_texture
-from tests.capture.session_files import csv_rows
+from tests.capture.session_files import csv_rows, solve_error_mm_deg
+from tests.conftest import one_line_error
 from tests.support.emulator_process import free_loopback_host, running_emulator
 
 pylon = pytest.importorskip("pypylon.pylon", reason="pypylon (the basler extra) is not installed")
@@ -83,12 +83,6 @@ def write_frame(folder: Path, image: np.ndarray, spare: Path) -> None:
 
 def run(*args: object):
     return CliRunner().invoke(main, [str(a) for a in args])
-
-
-def one_error(result) -> str:
-    lines = [ln for ln in (result.stderr or result.output).splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.output + result.stderr
-    return lines[0]
 
 
 # --------------------------------------------------------------------------------------
@@ -198,9 +192,10 @@ def test_capture_plan_with_an_emulated_basler_camera_then_solve_lands_on_the_tru
         feeder.start()
         try:
             options = [a for o in image_file_options(folder) for a in ("--camera-option", o)]
-            # --settle 1.2 controller s (0.3 s of wall time): the feeder has rendered the still pose by then
+            # --settle 4 controller s (1 s of wall time): the feeder has swapped the still view in by then
+            # (within ~10 ms on an idle machine; a station was missed once in 4 runs with 0.3 s at a load of 14)
             res = run("capture-plan", tmp_path / "plan.yaml", "--robot", host, "--camera", f"basler:{EMULATED}",
-                      *options, "--out", session, "--execute", "--yes", "--settle", 1.2)
+                      *options, "--out", session, "--execute", "--yes", "--settle", 4.0)
         finally:
             feeder.stop.set()
             feeder.join(5.0)
@@ -227,11 +222,8 @@ def test_capture_plan_with_an_emulated_basler_camera_then_solve_lands_on_the_tru
     assert len(images) == STATIONS and cv2.imread(str(images[0]), cv2.IMREAD_UNCHANGED).shape == (720, 960)
     # solve with the twin's intrinsics: the twin's truth within the 0.3 mm / 0.03 deg
     shutil.copy(twin.folder / "camera.yaml", session / "camera.yaml")
-    solved = run("solve", session, "--jobs", "1")
-    assert solved.exit_code == 0, solved.output + solved.stderr
-    result = yaml.safe_load((session / "handeye.yaml").read_text())
-    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), twin.cam2hand)
-    assert dt * 1000 < 0.3 and math.degrees(dr) < 0.03, (dt * 1000, math.degrees(dr))
+    mm, deg, _ = solve_error_mm_deg(session, twin.cam2hand)
+    assert mm < 0.3 and deg < 0.03, (mm, deg)
 
 
 # --------------------------------------------------------------------------------------
@@ -267,7 +259,7 @@ def capture_args(tmp_path: Path, camera: str, *options: str) -> list[str]:
 def test_bad_basler_cameras_and_options_are_one_line(tmp_path, camera, options, code, expected):
     res = run(*capture_args(tmp_path, camera, *options))
     assert res.exit_code == code, res.output + res.stderr
-    assert one_error(res).startswith(expected), one_error(res)
+    assert one_line_error(res).startswith(expected), one_line_error(res)
     assert not (tmp_path / "session").exists()
 
 

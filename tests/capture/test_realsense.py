@@ -13,7 +13,6 @@ camera.yaml, and solve with it lands on the render's truth.
 from __future__ import annotations
 
 import gc
-import math
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -25,13 +24,14 @@ from click.testing import CliRunner
 
 from handeye_cli.app.cli import main
 from handeye_cli.capture.camera import CameraSource
-from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference
+from handeye_cli.core.geometry import pose_rotvec_from_transform
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
 from handeye_cli.vision.render import render_view
 from handeye_cli.vision.targets import board_texture
-from tests.capture.session_files import csv_rows
+from tests.capture.session_files import csv_rows, solve_error_mm_deg
+from tests.conftest import one_line_error
 from tests.support.emulator_process import free_loopback_host, running_emulator
 
 rs = pytest.importorskip("pyrealsense2", reason="pyrealsense2 (the realsense extra) is not installed")
@@ -125,12 +125,6 @@ def run(*args: object):
     return CliRunner().invoke(main, [str(a) for a in args])
 
 
-def one_error(result) -> str:
-    lines = [ln for ln in (result.stderr or result.output).splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("error: "), result.output + result.stderr
-    return lines[0]
-
-
 def test_a_recording_plays_as_a_camera_at_its_recorded_frame_rate(recording):
     camera = CameraSource(f"realsense:{recording.path}")
     camera.open()
@@ -177,12 +171,9 @@ def test_auto_capture_from_a_realsense_recording_writes_its_intrinsics_and_solve
     meta = yaml.safe_load((session / "session.yaml").read_text())["runs"][0]["camera"]
     assert meta["backend"] == "realsense" and meta["recording"] == str(recording.path)
     # solve reads camera.yaml like any camera file, and lands on the render's truth
-    solved = run("solve", session, "--jobs", "1")
-    assert solved.exit_code == 0, solved.output + solved.stderr
-    assert "focal length: kept from the camera file" in solved.output  # the focal check, as for any camera file
-    result = yaml.safe_load((session / "handeye.yaml").read_text())
-    dt, dr = transform_difference(np.array(result["transform"]["matrix"]), recording.cam2gripper)
-    assert dt * 1000 < 0.3 and math.degrees(dr) < 0.03, (dt * 1000, math.degrees(dr))
+    mm, deg, output = solve_error_mm_deg(session, recording.cam2gripper)
+    assert "focal length: kept from the camera file" in output  # the focal check, as for any camera file
+    assert mm < 0.3 and deg < 0.03, (mm, deg)
 
 
 @needs_ur_rtde
@@ -200,5 +191,5 @@ def test_bad_realsense_sources_are_one_line(tmp_path, recording, camera, options
     res = run("capture", "--robot", "127.0.0.1", "--camera", camera.format(**fill), *flags, "--out",
               tmp_path / "session", "--board", tmp_path / "board.yaml", "--auto")
     assert res.exit_code == code, res.output + res.stderr
-    assert one_error(res).startswith(expected.format(**fill)), one_error(res)
+    assert one_line_error(res).startswith(expected.format(**fill)), one_line_error(res)
     assert not (tmp_path / "session").exists()

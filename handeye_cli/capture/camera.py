@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.capture import cameras
 from handeye_cli.capture.native_stderr import NativeStderr
-from handeye_cli.core.errors import DataError, UsageError
+from handeye_cli.core.errors import DataError, HandEyeError, UsageError
 
 #: Frames to wait for after the arm is known still (the first may have been exposed before).
 FRESH_FRAMES = 2
@@ -65,7 +65,9 @@ def parse_camera_source(source: str) -> tuple[str, str | int]:
     Returns
     -------
     (kind, target) with kind ``"device"`` (target an int index), ``"file"`` (an
-    absolute path), ``"url"``, ``"gstreamer"`` or ``"sim"`` (the rig file or folder).
+    absolute path), ``"url"``, ``"gstreamer"``, ``"sim"`` (the rig file or folder), or
+    a camera backend's name (``"basler"``, ``"realsense"``, ``"genicam"``: target the
+    source as given, :mod:`handeye_cli.capture.cameras` opens it).
 
     Raises
     ------
@@ -221,6 +223,8 @@ class CameraSource:
                 self._run_sim()
             else:
                 self._run_live()
+        except HandEyeError as err:  # a device camera's own words (the end of a recording...)
+            self._fail(str(err))
         except Exception as err:  # noqa: BLE001 - reported to the capture loop, never lost
             self._fail(f"{type(err).__name__}: {err}")
 

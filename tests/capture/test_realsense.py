@@ -23,7 +23,7 @@ import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.cli import main
-from handeye_cli.capture.camera import CameraSource
+from handeye_cli.capture.camera import CameraError, CameraSource
 from handeye_cli.core.geometry import pose_rotvec_from_transform
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import load_camera
@@ -62,8 +62,15 @@ class Recording:
     frames: int
 
 
-def record(path: Path, images: list[np.ndarray], camera, fps: int = FPS) -> object:
-    """Write ``images`` (grey) as a RealSense colour recording with ``camera``'s intrinsics; the rs.intrinsics."""
+def record(path: Path, images: list[np.ndarray], camera, fps: int = FPS, spacing_s: float = 0.005) -> object:
+    """Write ``images`` (grey) as a RealSense colour recording with ``camera``'s intrinsics; the rs.intrinsics.
+
+    The frames' timestamps are ``fps`` apart; they are pushed ``spacing_s`` apart in wall
+    time, which the recorder stores too: librealsense starts a playback in real time (by
+    those wall times) until the backend turns that off a moment later, and a recording
+    written faster than that would lose its first frames to it (as one from the
+    RealSense Viewer, recorded at the camera's pace, does not).
+    """
     height, width = images[0].shape[:2]
     device = rs.software_device()
     device.register_info(rs.camera_info.name, "Intel RealSense D435 (software device)")
@@ -91,6 +98,7 @@ def record(path: Path, images: list[np.ndarray], camera, fps: int = FPS) -> obje
         frame.timestamp, frame.domain, frame.frame_number = n * 1000.0 / fps, rs.timestamp_domain.system_time, n
         frame.profile = profile
         sensor.on_video_frame(frame)
+        time.sleep(spacing_s)
     sensor.stop()
     sensor.close()
     recorder.pause()
@@ -144,6 +152,22 @@ def test_a_recording_plays_as_a_camera_at_its_recorded_frame_rate(recording):
     assert elapsed >= 0.45, (elapsed, start)
 
 
+def test_the_end_of_a_recording_stops_the_camera_with_its_reason(tmp_path):
+    path = tmp_path / "short.db3"
+    record(path, [np.full((48, 64), 40 * k, np.uint8) for k in range(4)], default_camera((64, 48)), spacing_s=0.02)
+    camera = CameraSource(f"realsense:{path}")
+    camera.open()
+    levels = []
+    try:
+        with pytest.raises(CameraError) as stopped:
+            for _ in range(10):
+                levels.append(int(camera.fresh_frame(after=time.monotonic(), frames=1).image[0, 0, 0]))
+    finally:
+        camera.close()
+    assert str(stopped.value) == "the recording short.db3 ended after 4 frames"
+    assert levels[-3:] == [40, 80, 120]  # in order, none repeated (the first may be read before the loop asks)
+
+
 @needs_ur_rtde
 @pytest.mark.slow
 def test_auto_capture_from_a_realsense_recording_writes_its_intrinsics_and_solves_to_the_truth(tmp_path, recording):
@@ -174,6 +198,54 @@ def test_auto_capture_from_a_realsense_recording_writes_its_intrinsics_and_solve
     mm, deg, output = solve_error_mm_deg(session, recording.cam2gripper)
     assert "focal length: kept from the camera file" in output  # the focal check, as for any camera file
     assert mm < 0.3 and deg < 0.03, (mm, deg)
+
+
+@needs_ur_rtde
+@pytest.mark.slow
+def test_the_live_view_shows_the_realsense_frames_while_capturing(tmp_path, recording):
+    """--view with a device camera: the page's preview is the recording's frames, with the board's corners."""
+    import json
+    import re
+    import subprocess
+    import sys
+    import urllib.request
+
+    host = free_loopback_host()
+    session = tmp_path / "session"
+    argv = [sys.executable, "-m", "handeye_cli", "capture", "--robot", host, "--camera", f"realsense:{recording.path}",
+            "--out", str(session), "--board", str(recording.board_file), "--auto", "--count", "3", "--settle",
+            str(SETTLE_S), "--view", "127.0.0.1:0"]
+    with running_emulator(recording.trajectory, host, time_scale=TIME_SCALE):
+        process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                   stdin=subprocess.DEVNULL)
+        try:
+            url = None
+            assert process.stdout is not None
+            for line in process.stdout:
+                found = re.search(r"live view: (http://127\.0\.0\.1:\d+/)", line)
+                if found:
+                    url = found.group(1)
+                    break
+            assert url is not None, "no live view line"
+            previews, states = [], []
+            while process.poll() is None and len(previews) < 3:
+                try:
+                    with urllib.request.urlopen(url + "frame.jpg?after=-1", timeout=5) as reply:
+                        if reply.status == 200:
+                            previews.append(reply.read())
+                    with urllib.request.urlopen(url + "state.json", timeout=5) as reply:
+                        states.append(json.loads(reply.read()))
+                except OSError:  # the capture closed the page at its end
+                    break
+                time.sleep(0.2)
+            out, err = process.communicate(timeout=120)
+        finally:
+            if process.poll() is None:
+                process.kill()
+    assert process.returncode == 0, out + err
+    assert "stopped: count reached; 3 samples (3 added this run)" in out
+    assert previews and all(p.startswith(b"\xff\xd8") for p in previews), "no JPEG preview of the camera"
+    assert any(s["robot"] and s["robot"]["category"] == "ready" for s in states)
 
 
 @needs_ur_rtde

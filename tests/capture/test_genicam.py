@@ -102,3 +102,26 @@ def test_the_cameras_command_lists_the_producers_cameras(monkeypatch):
     assert lines[start + 1:start + 4] == [
         f"  genicam:{VIKY}:{serial}  Machine Vision Games Ltd. Viky, serial {serial}; producer viky.cti"
         for serial in "012"]
+
+
+def test_a_camera_held_by_an_open_capture_is_refused_in_one_line():
+    """The producer lends its cameras to one holder: while a capture holds Viky's camera 1, opening it again says so.
+
+    (Viky is an in-process producer: another process gets cameras of its own, so the
+    other-process case of a real GigE or USB3 camera is not reproduced here.)
+    """
+    from handeye_cli.capture.cameras import DeviceCameraError
+
+    holder = CameraSource(f"genicam:{VIKY}:1")
+    holder.open()
+    try:
+        second = CameraSource(f"genicam:{VIKY}:1")
+        with pytest.raises(DeviceCameraError) as refused:
+            second.open()
+        assert str(refused.value) == ("no camera with serial 1 on the GenTL producer viky.cti (cameras: none): check "
+                                      "the cable and the serial, and that no other program holds the camera")
+    finally:
+        holder.close()
+    again = CameraSource(f"genicam:{VIKY}:1")  # released: it opens again
+    again.open()
+    again.close()

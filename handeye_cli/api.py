@@ -49,7 +49,9 @@ Simulation (:mod:`handeye_cli.pipeline.simulate`): :func:`simulate_session` rend
 folder of a virtual rig with its ``ground_truth.yaml``.
 
 Planning (:mod:`handeye_cli.pipeline.plan`, docs/plan.md): :func:`plan_capture` (what
-``handeye plan`` does: a :class:`PlanRequest` in, ``plan.yaml`` out, -> :class:`PlanOutcome`),
+``handeye plan`` does: a :class:`PlanRequest` in, ``plan.yaml`` out, -> :class:`PlanOutcome`;
+the request's parts are :class:`PlanInputs`, :class:`PlanConstraints`, :class:`PlanNoise`,
+:class:`PlanSearch` and :class:`PlanOutputs`, in metres and radians),
 :func:`load_plan` (-> :class:`LoadedPlan`). Moving the arm through a plan
 (:mod:`handeye_cli.capture.planned`, the ``ur`` extra): :func:`plan_on_robot` (``plan --robot
 --check-on-robot``: every chosen station checked by the controller), :func:`run_planned_capture` with
@@ -76,6 +78,7 @@ from handeye_cli.capture.planned import (
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, HandEyeError, UsageError
 from handeye_cli.core.model import CalibrationResult, ImageResidual, Observations
+from handeye_cli.core.plan import PlanConstraints, PlanNoise
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.export import (
@@ -95,7 +98,8 @@ from handeye_cli.io.rig_file import Rig, load_rig
 from handeye_cli.pipeline.bags import BagOptions, session_from_bag
 from handeye_cli.pipeline.calibrate import SolvedSession, solve_files
 from handeye_cli.pipeline.observe import gather_observations, observe_session
-from handeye_cli.pipeline.plan import PlanOutcome, PlanRequest, plan_capture
+from handeye_cli.pipeline.plan import PlanOutcome, plan_capture
+from handeye_cli.pipeline.plan_request import PlanInputs, PlanOutputs, PlanRequest, PlanSearch
 from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.simulate import SimulatedSession, simulate_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations, solve_session
@@ -127,8 +131,13 @@ __all__ = [
     "load_rig",
     "Observations",
     "observe_session",
+    "PlanConstraints",
+    "PlanInputs",
+    "PlanNoise",
     "PlanOutcome",
+    "PlanOutputs",
     "PlanRequest",
+    "PlanSearch",
     "PlannedCaptureReport",
     "PlannedCaptureSettings",
     "plan_capture",

@@ -20,6 +20,18 @@ from handeye_cli.core.errors import OPTION_IN_TEXT
 FLAG_OF: dict[str, str] = {
     "source": "--camera",
     "check_conventions=False": "--skip-checks",
+    # handeye plan: the request's SI keywords, the command line's mm and degrees
+    "start_tcp_pose": "--start-pose",
+    "board_file": "--board",
+    "camera_file": "--camera",
+    "max_tilt_rad": "--max-tilt-deg",
+    "max_travel_m": "--max-travel-mm",
+    "max_rotation_rad": "--max-rotation-deg",
+    "robot_sigma_m": "--robot-sigma-mm",
+    "robot_sigma_rad": "--robot-sigma-deg",
+    "move": "--urscript-move",
+    "dwell_s": "--dwell",
+    "preview_dir": "--preview",
 }
 
 

@@ -4,17 +4,22 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import click
 import numpy as np
 
-from handeye_cli.app.common import POSITIVE, FiniteFloat, handle_errors
+from handeye_cli.app.advice import cli_words
+from handeye_cli.app.common import FiniteFloat, handle_errors
+from handeye_cli.app.option_groups import option_group
 from handeye_cli.core import plan as core_plan
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import pose_rotvec_from_transform
-from handeye_cli.core.model import SETUPS, TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.model import SETUPS, TRANSFORM_NAMES
+from handeye_cli.core.plan import DEFAULT_DWELL_S, MOVES, PlanConstraints, PlanNoise
+from handeye_cli.pipeline.plan_request import PlanInputs, PlanOutputs, PlanSearch
 
 _BRACKETS = re.compile(r"^\s*p?\s*\[(.*)\]\s*$", re.DOTALL)
 
@@ -46,103 +51,134 @@ def _pose(ctx: click.Context, param: click.Parameter, value: str | None) -> np.n
 
 
 def _range(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, float] | None:
-    if value is None:
-        return None
-    lo, hi = parse_numbers(value, 2, "MIN,MAX in metres")
-    if not 0 < lo < hi:
-        raise click.BadParameter(f"expected MIN,MAX with 0 < MIN < MAX metres, got {value!r}")
-    return lo, hi
+    return None if value is None else parse_numbers(value, 2, "MIN,MAX in metres")  # type: ignore[return-value]
 
 
 def _box(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[float, ...] | None:
     if value is None:
         return None
-    box = parse_numbers(value, 6, "6 numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX (base frame, metres)")
-    if not all(box[i] < box[i + 3] for i in range(3)):
-        raise click.BadParameter(f"expected each MIN below its MAX, got {value!r}")
-    return box
-
-
-def _for_setup(setup: str, answer: dict[str, Any], board: dict[str, Any]) -> tuple[Any, Any]:
-    """The rough answer and the board pose given for ``setup``; the other setup's options are refused."""
-    for kind, given in (("answer", answer), ("board pose", board)):
-        names = TRANSFORM_NAMES if kind == "answer" else TARGET_NAMES
-        mine = names[setup]
-        for other_setup, other in names.items():
-            if other_setup != setup and given[other] is not None:
-                raise UsageError(f"{setup}: the {kind} is {mine}: give --{mine} (--{other} is for {other_setup})")
-    return answer[TRANSFORM_NAMES[setup]], board[TARGET_NAMES[setup]]
+    return parse_numbers(value, 6, "6 numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX (base frame, metres)")
 
 
 POSE = "X,Y,Z,RX,RY,RZ"
+NUMBER = FiniteFloat()
+
+
+@dataclass(frozen=True)
+class StartOptions:
+    """Where the plan starts: a TCP pose given, or read from the robot (which may check the plan)."""
+
+    pose: np.ndarray | None
+    robot_host: str | None
+    check_on_robot: bool
+    max_joint_move_deg: float
+
+    def __post_init__(self) -> None:
+        if (self.pose is None) == (self.robot_host is None):
+            raise UsageError("give the TCP's start pose: --start-pose X,Y,Z,RX,RY,RZ or --robot HOST (not both)")
+        if self.check_on_robot and self.robot_host is None:
+            raise UsageError("--check-on-robot asks the robot: give --robot HOST")
+
+
+start_options = option_group("start", [
+    click.option("--start-pose", "pose", metavar=POSE, callback=_pose,
+                 help="The TCP pose now (gripper2base, as the UR reports it): metres, rotation vector in radians."),
+    click.option("--robot", "robot_host", metavar="HOST",
+                 help="Read the start pose from the UR controller at HOST (RTDE) instead of --start-pose."),
+    click.option("--check-on-robot", is_flag=True,
+                 help="--robot: the chosen stations are put in an order for the arm and the controller checks them "
+                      "as capture-plan will, each from the one before (safety limits, inverse kinematics, flips); "
+                      "refused ones are replaced. Needs remote control; nothing moves."),
+    click.option("--max-joint-move-deg", type=FiniteFloat(0.0, False, 360.0), default=120.0, show_default=True,
+                 help="--check-on-robot: refuse a station needing a larger turn of any joint from the one before."),
+], StartOptions)
+
+input_options = option_group("inputs", [
+    click.option("--setup", type=click.Choice(SETUPS), default="eye-in-hand", show_default=True),
+    click.option("--board", "board_file", required=True, type=click.Path(path_type=Path), help="Board file."),
+    click.option("--camera", "camera_file", required=True, type=click.Path(path_type=Path),
+                 help="Camera file (with the image size)."),
+    click.option("--cam2gripper", metavar=POSE, callback=_pose,
+                 help="eye-in-hand: the rough answer (camera on the TCP)."),
+    click.option("--cam2base", metavar=POSE, callback=_pose,
+                 help="eye-to-hand: the rough answer (camera in the base)."),
+    click.option("--target2base", metavar=POSE, callback=_pose, help="eye-in-hand: the board pose in the base frame."),
+    click.option("--target2gripper", metavar=POSE, callback=_pose, help="eye-to-hand: the board pose on the TCP."),
+    click.option("--image", type=click.Path(path_type=Path),
+                 help="An image taken at the start pose: with the rough answer it gives the board pose, or the other "
+                      "way."),
+], PlanInputs)
+
+
+def _constraints_in_si(max_travel_mm: float, max_rotation_deg: float, workspace_m: tuple[float, ...] | None,
+                       max_tilt_deg: float, distance_m: tuple[float, float] | None, min_fill: float) -> PlanConstraints:
+    return PlanConstraints(distance_m=distance_m, max_tilt_rad=math.radians(max_tilt_deg), min_fill=min_fill,
+                           max_travel_m=max_travel_mm / 1000.0, max_rotation_rad=math.radians(max_rotation_deg),
+                           workspace_m=workspace_m)  # type: ignore[arg-type]
+
+
+constraint_options = option_group("constraints", [
+    click.option("--max-travel-mm", type=NUMBER, default=core_plan.DEFAULT_MAX_TRAVEL_M * 1000, show_default=True,
+                 help="Largest distance of the TCP from its start position."),
+    click.option("--max-rotation-deg", type=NUMBER, default=core_plan.DEFAULT_MAX_ROTATION_DEG, show_default=True,
+                 help="Largest rotation of the TCP from its start orientation."),
+    click.option("--workspace-m", metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX", callback=_box,
+                 help="A box in the base frame the TCP stays in (default: none)."),
+    click.option("--max-tilt-deg", type=NUMBER, default=core_plan.DEFAULT_MAX_TILT_DEG, show_default=True,
+                 help=f"Largest angle between the optical axis and the board normal (at most "
+                      f"{core_plan.MAX_TILT_DEG:g})."),
+    click.option("--distance-m", metavar="MIN,MAX", callback=_range,
+                 help="Camera-board distance (default: from the field of view and the board size)."),
+    click.option("--min-fill", type=NUMBER, default=core_plan.DEFAULT_MIN_FILL, show_default=True,
+                 help="Smallest fraction of the image the board's corners span."),
+], _constraints_in_si)
+
+
+def _noise_in_si(pixel_sigma: float, robot_sigma_mm: float, robot_sigma_deg: float) -> PlanNoise:
+    return PlanNoise(pixel_sigma, robot_sigma_mm / 1000.0, math.radians(robot_sigma_deg))
+
+
+noise_options = option_group("noise", [
+    click.option("--pixel-sigma", type=NUMBER, default=core_plan.DEFAULT_PIXEL_SIGMA, show_default=True,
+                 help="Corner noise assumed, pixels per coordinate."),
+    click.option("--robot-sigma-mm", type=NUMBER, default=core_plan.DEFAULT_ROBOT_SIGMA_MM, show_default=True,
+                 help="Robot position noise assumed, per axis."),
+    click.option("--robot-sigma-deg", type=NUMBER, default=core_plan.DEFAULT_ROBOT_SIGMA_DEG, show_default=True,
+                 help="Robot rotation noise assumed, per axis."),
+], _noise_in_si)
+
+search_options = option_group("search", [
+    click.option("--stations", type=int, default=core_plan.DEFAULT_STATIONS, show_default=True,
+                 help="Stations to plan."),
+    click.option("--lever-m", type=NUMBER, help="Lever arm of the score (default: the camera-board distance at the "
+                                                "start)."),
+    click.option("--seed", type=int, default=0, show_default=True, help="Seed of the candidate draw."),
+], PlanSearch)
+
+output_options = option_group("outputs", [
+    click.option("-o", "--out", type=click.Path(path_type=Path), default=Path("plan.yaml"), show_default=True,
+                 help="Plan file to write."),
+    click.option("--preview", "preview_dir", type=click.Path(path_type=Path),
+                 help="Render what the camera sees at each station into DIR/<k>.png."),
+    click.option("--urscript", type=click.Path(path_type=Path),
+                 help="Also write the stations as a URScript program (for the pendant)."),
+    click.option("--urscript-move", "move", type=click.Choice(MOVES), default="movel", show_default=True,
+                 help="How the program moves: straight lines of the TCP, or in joint space."),
+    click.option("--dwell", "dwell_s", type=NUMBER, default=DEFAULT_DWELL_S, show_default=True,
+                 help="Seconds the program holds still at each station (more than capture's --settle)."),
+], PlanOutputs)
 
 
 @click.command()
-@click.option("--setup", type=click.Choice(SETUPS), default="eye-in-hand", show_default=True)
-@click.option("--start-pose", metavar=POSE, callback=_pose,
-              help="The TCP pose now (gripper2base, as the UR reports it): metres, rotation vector in radians.")
-@click.option("--robot", "robot_host", metavar="HOST",
-              help="Read the start pose from the UR controller at HOST (RTDE) instead of --start-pose.")
-@click.option("--check-on-robot", is_flag=True,
-              help="--robot: the chosen stations are put in an order for the arm and the controller checks them "
-                   "as capture-plan will, each from the one before (safety limits, inverse kinematics, flips); "
-                   "refused ones are replaced. Needs remote control; nothing moves.")
-@click.option("--max-joint-move-deg", type=FiniteFloat(0.0, False, 360.0), default=120.0, show_default=True,
-              help="--check-on-robot: refuse a station needing a larger turn of any joint from the one before.")
-@click.option("--board", "board_file", required=True, type=click.Path(path_type=Path), help="Board file.")
-@click.option("--camera", "camera_file", required=True, type=click.Path(path_type=Path),
-              help="Camera file (with the image size).")
-@click.option("--cam2gripper", metavar=POSE, callback=_pose, help="eye-in-hand: the rough answer (camera on the TCP).")
-@click.option("--cam2base", metavar=POSE, callback=_pose, help="eye-to-hand: the rough answer (camera in the base).")
-@click.option("--target2base", metavar=POSE, callback=_pose, help="eye-in-hand: the board pose in the base frame.")
-@click.option("--target2gripper", metavar=POSE, callback=_pose, help="eye-to-hand: the board pose on the TCP.")
-@click.option("--image", type=click.Path(path_type=Path),
-              help="An image taken at the start pose: with the rough answer it gives the board pose, or the other way.")
-@click.option("--stations", type=int, default=core_plan.DEFAULT_STATIONS, show_default=True,
-              help="Stations to plan.")
-@click.option("-o", "--out", type=click.Path(path_type=Path), default=Path("plan.yaml"), show_default=True,
-              help="Plan file to write.")
-@click.option("--max-travel-mm", type=POSITIVE, default=core_plan.DEFAULT_MAX_TRAVEL_M * 1000, show_default=True,
-              help="Largest distance of the TCP from its start position.")
-@click.option("--max-rotation-deg", type=FiniteFloat(0.0, True, 180.0), default=core_plan.DEFAULT_MAX_ROTATION_DEG,
-              show_default=True, help="Largest rotation of the TCP from its start orientation.")
-@click.option("--workspace-m", metavar="XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX", callback=_box,
-              help="A box in the base frame the TCP stays in (default: none).")
-@click.option("--max-tilt-deg", type=FiniteFloat(0.0, True, 85.0), default=core_plan.DEFAULT_MAX_TILT_DEG,
-              show_default=True, help="Largest angle between the optical axis and the board normal.")
-@click.option("--distance-m", metavar="MIN,MAX", callback=_range,
-              help="Camera-board distance (default: from the field of view and the board size).")
-@click.option("--min-fill", type=FiniteFloat(0.0, False, 1.0), default=core_plan.DEFAULT_MIN_FILL,
-              show_default=True, help="Smallest fraction of the image the board's corners span.")
-@click.option("--pixel-sigma", type=POSITIVE, default=core_plan.DEFAULT_PIXEL_SIGMA, show_default=True,
-              help="Corner noise assumed, pixels per coordinate.")
-@click.option("--robot-sigma-mm", type=POSITIVE, default=core_plan.DEFAULT_ROBOT_SIGMA_MM, show_default=True,
-              help="Robot position noise assumed, per axis.")
-@click.option("--robot-sigma-deg", type=POSITIVE, default=core_plan.DEFAULT_ROBOT_SIGMA_DEG, show_default=True,
-              help="Robot rotation noise assumed, per axis.")
-@click.option("--lever-m", type=POSITIVE,
-              help="Lever arm of the score (default: the camera-board distance at the start).")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True, help="Seed of the candidate draw.")
-@click.option("--preview", "preview_dir", type=click.Path(path_type=Path),
-              help="Render what the camera sees at each station into DIR/<k>.png.")
-@click.option("--urscript", type=click.Path(path_type=Path),
-              help="Also write the stations as a URScript program (for the pendant).")
-@click.option("--urscript-move", "move", type=click.Choice(("movel", "movej")), default="movel", show_default=True,
-              help="How the program moves: straight lines of the TCP, or in joint space.")
-@click.option("--dwell", "dwell_s", type=POSITIVE, default=3.0, show_default=True,
-              help="Seconds the program holds still at each station (more than capture's --settle).")
+@start_options
+@input_options
+@search_options
+@output_options
+@constraint_options
+@noise_options
 @handle_errors
-def plan(
-    setup: str, start_pose: np.ndarray | None, robot_host: str | None, check_on_robot: bool,
-    max_joint_move_deg: float, board_file: Path, camera_file: Path,
-    cam2gripper: np.ndarray | None,
-    cam2base: np.ndarray | None, target2base: np.ndarray | None, target2gripper: np.ndarray | None,
-    image: Path | None, stations: int, out: Path, max_travel_mm: float, max_rotation_deg: float,
-    workspace_m: tuple[float, float, float, float, float, float] | None, max_tilt_deg: float,
-    distance_m: tuple[float, float] | None, min_fill: float, pixel_sigma: float, robot_sigma_mm: float,
-    robot_sigma_deg: float, lever_m: float | None, seed: int, preview_dir: Path | None, urscript: Path | None,
-    move: str, dwell_s: float,
-) -> None:
+def plan(start: StartOptions, inputs: PlanInputs, search: PlanSearch, outputs: PlanOutputs,
+         constraints: PlanConstraints, noise: PlanNoise) -> None:
     """Plan the robot stations of a calibration for the lowest predicted error, before moving.
 
     From the TCP's start pose (--start-pose, or read from the robot with --robot) and two
@@ -157,38 +193,26 @@ def plan(
     eye-in-hand: the camera on the TCP, the board fixed in the cell.
     eye-to-hand: the board on the TCP, the camera fixed in the cell.
     """
-    from handeye_cli.core.plan import PlanNoise
-    from handeye_cli.pipeline.plan import PlanRequest, plan_capture
+    from handeye_cli.pipeline.plan import plan_capture
+    from handeye_cli.pipeline.plan_request import PlanRequest
 
-    if (start_pose is None) == (robot_host is None):
-        raise UsageError("give the TCP's start pose: --start-pose X,Y,Z,RX,RY,RZ or --robot HOST (not both)")
-    if check_on_robot and robot_host is None:
-        raise UsageError("--check-on-robot asks the robot: give --robot HOST")
-    if robot_host is not None and not check_on_robot:
+    pose = start.pose
+    if start.robot_host is not None and not start.check_on_robot:
         from handeye_cli.capture.robot import read_tcp_pose
 
-        start_pose = read_tcp_pose(robot_host)
-        click.echo(f"start pose read from {robot_host}: " + ",".join(f"{v:.6f}" for v in start_pose))
-    x_pose, t_pose = _for_setup(setup, {"cam2gripper": cam2gripper, "cam2base": cam2base},
-                                {"target2base": target2base, "target2gripper": target2gripper})
-    request = PlanRequest(
-        setup=setup, start_tcp_pose=np.zeros(6) if start_pose is None else start_pose,  # --check-on-robot: read there
-        board_file=board_file, camera_file=camera_file, stations=stations,
-        cam2hand_pose=x_pose, target2world_pose=t_pose, image=image, distance_m=distance_m,
-        max_tilt_deg=max_tilt_deg, min_fill=min_fill, max_travel_mm=max_travel_mm, max_rotation_deg=max_rotation_deg,
-        workspace_m=workspace_m,
-        noise=PlanNoise(pixel_sigma, robot_sigma_mm / 1000.0, math.radians(robot_sigma_deg)),
-        lever_m=lever_m, seed=seed, out=out, urscript=urscript, move=move, dwell_s=dwell_s, preview_dir=preview_dir,
-    )
-    if check_on_robot:
+        pose = read_tcp_pose(start.robot_host)
+        click.echo(f"start pose read from {start.robot_host}: " + ",".join(f"{v:.6f}" for v in pose))
+    # --check-on-robot: the start pose is read from the robot
+    request = PlanRequest(pose, inputs, constraints, noise, search, outputs)
+    if start.check_on_robot:
         from handeye_cli.capture.planned import plan_on_robot
 
-        assert robot_host is not None
-        outcome = plan_on_robot(request, robot_host, max_joint_move_deg)  # the start pose is read from the robot
+        assert start.robot_host is not None
+        outcome = plan_on_robot(request, start.robot_host, start.max_joint_move_deg)
     else:
         outcome = plan_capture(request)
     for line in summary_lines(outcome):
-        click.echo(line)
+        click.echo(cli_words(line))
 
 
 def summary_lines(outcome: Any) -> list[str]:

@@ -68,7 +68,8 @@ from handeye_cli.core.plan import nearest_neighbour_order
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import LoadedPlan, load_plan
 from handeye_cli.io.session_writer import SessionWriter
-from handeye_cli.pipeline.plan import PlanOutcome, PlanRequest, StationChain, plan_capture
+from handeye_cli.pipeline.plan import PlanOutcome, plan_capture
+from handeye_cli.pipeline.plan_request import PlanRequest, StationChain
 
 Array = NDArray[np.float64]
 

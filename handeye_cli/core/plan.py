@@ -69,6 +69,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.geometry import (
     check_transform,
     invert_transform,
@@ -130,8 +131,27 @@ MAX_ROTVEC_NORM_RAD = 2.0 * math.pi
 LIMIT_TOLERANCE_MM = 1.0
 LIMIT_TOLERANCE_DEG = 0.1
 
+#: Largest tilt of a plan's stations against the board normal, degrees: beyond it the
+#: corners are too foreshortened to find.
+MAX_TILT_DEG = 85.0
+
+#: How the URScript program moves: linear in tool space (movel, metres) or in joint space
+#: (movej to a pose, radians of the joints).
+MOVES = ("movel", "movej")
+#: Seconds the program holds still at each station unless told (``handeye capture --auto``
+#: waits ``--settle`` seconds, 1 by default, before it takes a sample).
+DEFAULT_DWELL_S = 3.0
+
 _BATCH = 2000
 _EDGE_SAMPLES = 8
+
+
+def _check_limit(value: float, most: float, what: str, keyword: str, unit: str) -> None:
+    """Refuse a largest ``what`` (in SI) that is not in (0, ``most``], shown in ``unit`` (mm or deg)."""
+    if not (math.isfinite(value) and 0 < value <= most):
+        shown = (lambda v: v * 1000.0) if unit == "mm" else math.degrees
+        raise UsageError(f"the largest {what} must be more than 0 and at most {shown(most):g} {unit}, got "
+                         f"{shown(value):g} {unit}: check {option(keyword)}")
 
 
 def pose_problem(pose_rotvec: Array) -> str | None:
@@ -230,8 +250,10 @@ class PlanConstraints:
     Attributes
     ----------
     distance_m : (min, max) distance from the camera's optical centre to the board centre,
-        metres (``distance``); :func:`default_distance_range` gives one from the camera and board.
-    max_tilt_rad : largest angle between the optical axis and the board normal (``tilt``).
+        metres (``distance``), or None until :func:`default_distance_range` gives one from the
+        camera and board (``handeye_cli.pipeline.plan.plan_capture`` does).
+    max_tilt_rad : largest angle between the optical axis and the board normal (``tilt``),
+        at most :data:`MAX_TILT_DEG`.
     min_fill : smallest fraction of the image the board's corners span (``fill``).
     max_travel_m : largest distance of the TCP from its start position (``travel``).
     max_rotation_rad : largest rotation of the TCP from its start orientation (``rotation``).
@@ -243,7 +265,7 @@ class PlanConstraints:
         translation away from every other and from the start (``min_motion``).
     """
 
-    distance_m: tuple[float, float]
+    distance_m: tuple[float, float] | None = None
     max_tilt_rad: float = math.radians(DEFAULT_MAX_TILT_DEG)
     min_fill: float = DEFAULT_MIN_FILL
     max_travel_m: float = DEFAULT_MAX_TRAVEL_M
@@ -255,13 +277,32 @@ class PlanConstraints:
     min_motion_m: float = MIN_MOTION_MM / 1000.0
 
     def __post_init__(self) -> None:
-        lo, hi = self.distance_m
-        if not 0 < lo < hi:
-            raise ValueError(f"Expected distance_m as (min, max) with 0 < min < max, got {self.distance_m}")
+        """Refuse limits no station can meet (:class:`UsageError`, naming the keyword)."""
+        if self.distance_m is not None:
+            lo, hi = (float(v) for v in self.distance_m)
+            if not (math.isfinite(hi) and 0 < lo < hi):
+                raise UsageError(f"the camera-board distance must be (min, max) with 0 < min < max metres, got "
+                                 f"{lo:g}, {hi:g}: check {option('distance_m')}")
+        _check_limit(self.max_tilt_rad, math.radians(MAX_TILT_DEG), "tilt against the board normal",
+                     "max_tilt_rad", "deg")
+        if not (math.isfinite(self.min_fill) and 0 <= self.min_fill <= 1):
+            raise UsageError(f"the board's fill of the image must be from 0 to 1, got {self.min_fill:g}: check "
+                             f"{option('min_fill')}")
+        _check_limit(self.max_travel_m, 2 * MAX_TCP_DISTANCE_M, "the travel from the start", "max_travel_m", "mm")
+        _check_limit(self.max_rotation_rad, math.pi, "the rotation from the start", "max_rotation_rad", "deg")
         if self.workspace_m is not None:
             box = np.asarray(self.workspace_m, dtype=float)
-            if box.shape != (6,) or not np.all(box[:3] < box[3:]):
-                raise ValueError(f"Expected workspace_m as (x_min, y_min, z_min, x_max, y_max, z_max), got {box}")
+            if box.shape != (6,) or not np.all(np.isfinite(box)) or not np.all(box[:3] < box[3:]):
+                raise UsageError("the workspace box must be x_min, y_min, z_min, x_max, y_max, z_max (base frame, "
+                                 f"metres) with each min below its max, got {', '.join(f'{v:g}' for v in box.ravel())}"
+                                 f": check {option('workspace_m')}")
+
+    @property
+    def distance_range(self) -> tuple[float, float]:
+        """``distance_m``, which must be set by now (:func:`default_distance_range` gives one)."""
+        if self.distance_m is None:
+            raise ValueError("no camera-board distance range: give distance_m (default_distance_range gives one)")
+        return float(self.distance_m[0]), float(self.distance_m[1])
 
     @property
     def limits(self) -> StationLimits:
@@ -282,6 +323,14 @@ class PlanNoise:
     pixel_sigma: float = DEFAULT_PIXEL_SIGMA
     robot_sigma_m: float = DEFAULT_ROBOT_SIGMA_MM / 1000.0
     robot_sigma_rad: float = math.radians(DEFAULT_ROBOT_SIGMA_DEG)
+
+    def __post_init__(self) -> None:
+        """Refuse a noise that is not a positive number (:class:`UsageError`, naming the keyword)."""
+        for name in ("pixel_sigma", "robot_sigma_m", "robot_sigma_rad"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise UsageError(f"the noise the prediction assumes must be positive, got {name} {value:g}: check "
+                                 f"{option(name)}")
 
 
 @dataclass(frozen=True)
@@ -373,7 +422,7 @@ class StationFigures:
         :func:`too_close`).
         """
         c = constraints
-        lo, hi = c.distance_m
+        lo, hi = c.distance_range
         outside = _outside_box(self.tcp_position_m, c.workspace_m)
         return {
             "in_view": ~self.in_view,
@@ -619,7 +668,7 @@ def sample_target2cam(
     cam2target0 = invert_transform(ps.target2cam_start)
     r0 = cam2target0[:3, :3]
     z0 = r0[:, 2]
-    dist = rng.uniform(c.distance_m[0], c.distance_m[1], count)
+    dist = rng.uniform(*c.distance_range, count)
     cos_t = rng.uniform(math.cos(min(c.max_tilt_rad, math.pi / 2)), 1.0, count)
     sin_t = np.sqrt(1.0 - cos_t**2)
     azimuth = rng.uniform(0.0, 2.0 * math.pi, count)

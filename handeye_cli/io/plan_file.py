@@ -23,7 +23,7 @@ from handeye_cli._version import __version__
 from handeye_cli.core.errors import DataError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_from_pose_rotvec
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
-from handeye_cli.core.plan import MAX_TCP_DISTANCE_M, Plan, StationLimits, pose_problem, score_m
+from handeye_cli.core.plan import DEFAULT_DWELL_S, MAX_TCP_DISTANCE_M, MOVES, Plan, StationLimits, pose_problem, score_m
 from handeye_cli.io.atomic import atomic_write_text
 from handeye_cli.io.result_file import sigma_block
 from handeye_cli.io.yamlio import parse_yaml, read_text_bounded, write_yaml
@@ -32,15 +32,9 @@ Array = NDArray[np.float64]
 
 FORMAT_NAME = "handeye-plan"
 FORMAT_VERSION = 1
-#: How the URScript program moves: linear in tool space (movel, metres) or in joint space
-#: (movej to a pose, radians of the joints).
-MOVES = ("movel", "movej")
 #: Conservative motion settings of the URScript program: (acceleration, speed) per move type,
 #: m/s^2 and m/s for movel (UR's defaults: 1.2, 0.25), rad/s^2 and rad/s for movej (1.4, 1.05).
 MOVE_SETTINGS = {"movel": (0.3, 0.1), "movej": (0.5, 0.3)}
-#: Seconds the program holds still at each station unless told (``handeye capture --auto``
-#: waits ``--settle`` seconds, 1 by default, before it takes a sample).
-DEFAULT_DWELL_S = 3.0
 #: Most stations a plan file may hold (``handeye plan`` makes at most 200); counted before
 #: the file is parsed.
 MAX_PLAN_STATIONS = 500
@@ -111,7 +105,7 @@ def plan_to_mapping(plan: Plan, sources: dict[str, str] | None = None) -> dict[s
             "definition": "sqrt(mean(translation_mm^2) + (1000 * lever_m)^2 * mean(rotation_rad^2)), mm",
         },
         "constraints": {
-            "camera_board_distance_m": [float(v) for v in c.distance_m],
+            "camera_board_distance_m": list(c.distance_range),
             "max_tilt_deg": math.degrees(c.max_tilt_rad),
             "min_board_fill": c.min_fill,
             "max_travel_mm": c.max_travel_m * 1000.0,

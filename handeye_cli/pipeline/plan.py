@@ -18,7 +18,7 @@ import math
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -28,108 +28,36 @@ from numpy.typing import NDArray
 from handeye_cli.core import plan as core_plan
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import DataError, DetectionError, UsageError
+from handeye_cli.core.errors import DataError, DetectionError, UsageError, option
 from handeye_cli.core.geometry import invert_transform, transform_from_pose_rotvec
-from handeye_cli.core.model import SETUPS, Detection, Observations
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, Detection, Observations
 from handeye_cli.core.plan import Plan, PlanConstraints, PlanNoise, PlanSetup
 from handeye_cli.core.projection import project_camera_points
 from handeye_cli.io.atomic import atomic_write_bytes, refuse_overwriting_inputs
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
-from handeye_cli.io.plan_file import DEFAULT_DWELL_S, MOVES, write_plan, write_urscript
+from handeye_cli.io.plan_file import write_plan, write_urscript
+from handeye_cli.pipeline.plan_request import PlanRequest, StationChain
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, ImageQuality, perturb
-from handeye_cli.pipeline.solve import MIN_POSES
 from handeye_cli.vision.detect import detect_images, estimate_target2cam
 from handeye_cli.vision.render import render_view
 from handeye_cli.vision.targets import board_texture
 
 Array = NDArray[np.float64]
 
-#: Most stations a plan makes.
-MAX_STATIONS = 200
-#: The options that give the rough answer and the board pose, per setup.
-TRANSFORM_OPTIONS = {"eye-in-hand": "--cam2gripper", "eye-to-hand": "--cam2base"}
-TARGET_OPTIONS = {"eye-in-hand": "--target2base", "eye-to-hand": "--target2gripper"}
-#: What to relax when a constraint leaves too few stations: the option and its value now.
+#: What to relax when a constraint leaves too few stations: what it is, and the keywords
+#: of :class:`~handeye_cli.core.plan.PlanConstraints` that set it.
 _RELAX = {
-    "in_view": ("the board wholly in view", "--distance-m (further away) or --max-tilt-deg"),
-    "distance": ("the camera-board distance", "--distance-m"),
-    "tilt": ("the tilt against the board normal", "--max-tilt-deg"),
-    "fill": ("the board's fill of the image", "--min-fill"),
-    "travel": ("the travel from the start", "--max-travel-mm"),
-    "rotation": ("the rotation from the start", "--max-rotation-deg"),
-    "workspace": ("the workspace box", "--workspace-m"),
-    "min_motion": ("the minimum motion from the start", "--max-travel-mm or --max-rotation-deg"),
+    "in_view": ("the board wholly in view", f"{option('distance_m')} (further away) or {option('max_tilt_rad')}"),
+    "distance": ("the camera-board distance", option("distance_m")),
+    "tilt": ("the tilt against the board normal", option("max_tilt_rad")),
+    "fill": ("the board's fill of the image", option("min_fill")),
+    "travel": ("the travel from the start", option("max_travel_m")),
+    "rotation": ("the rotation from the start", option("max_rotation_rad")),
+    "workspace": ("the workspace box", option("workspace_m")),
+    "min_motion": ("the minimum motion from the start", f"{option('max_travel_m')} or {option('max_rotation_rad')}"),
 }
-
-
-@dataclass(frozen=True)
-class PlanRequest:
-    """What ``handeye plan`` was asked.
-
-    Attributes
-    ----------
-    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
-    start_tcp_pose : (6,) the TCP pose at the start (gripper2base: metres, rotation vector radians).
-    board_file, camera_file : the board and the camera (the camera file must give the image size).
-    stations : how many stations to plan.
-    cam2hand_pose : (6,) the rough answer (``cam2gripper`` or ``cam2base``), or None.
-    target2world_pose : (6,) the board pose (``target2base`` or ``target2gripper``), or None.
-    image : an image taken at the start pose, or None. Exactly two of the three are given.
-    distance_m : (min, max) camera-board distance, or None for one from the camera and board.
-    max_tilt_deg, min_fill, max_travel_mm, max_rotation_deg, workspace_m : the other constraints
-        (see :class:`handeye_cli.core.plan.PlanConstraints`).
-    noise : the noise the prediction assumes.
-    lever_m : the score's lever arm, or None for the camera-board distance at the start.
-    seed : seed of the candidate draw (the same seed, the same plan).
-    out : where to write plan.yaml.
-    urscript : where to write the URScript program, or None; ``move``, ``dwell_s`` its moves.
-    preview_dir : where to render each station's view (``<k>.png``), or None.
-    station_chain : the robot's own check of the chosen stations as it would move through
-        them, ``gripper2base`` (N, 4, 4) -> :class:`StationChain` (``handeye plan
-        --check-on-robot``: the order of the moves, then the controller's safety limits,
-        inverse kinematics and joint moves of each from the one before, as ``handeye
-        capture-plan`` checks them); the plan takes that order, and refused stations are replaced.
-    """
-
-    setup: str
-    start_tcp_pose: Array
-    board_file: Path
-    camera_file: Path
-    stations: int = core_plan.DEFAULT_STATIONS
-    cam2hand_pose: Array | None = None
-    target2world_pose: Array | None = None
-    image: Path | None = None
-    distance_m: tuple[float, float] | None = None
-    max_tilt_deg: float = core_plan.DEFAULT_MAX_TILT_DEG
-    min_fill: float = core_plan.DEFAULT_MIN_FILL
-    max_travel_mm: float = core_plan.DEFAULT_MAX_TRAVEL_M * 1000.0
-    max_rotation_deg: float = core_plan.DEFAULT_MAX_ROTATION_DEG
-    workspace_m: tuple[float, float, float, float, float, float] | None = None
-    noise: PlanNoise = field(default_factory=PlanNoise)
-    lever_m: float | None = None
-    seed: int = 0
-    out: Path = Path("plan.yaml")
-    urscript: Path | None = None
-    move: str = "movel"
-    dwell_s: float = DEFAULT_DWELL_S
-    preview_dir: Path | None = None
-    station_chain: Callable[[Array], StationChain] | None = None
-
-
-@dataclass(frozen=True)
-class StationChain:
-    """A robot's verdict on a plan's stations as it would move through them.
-
-    Attributes
-    ----------
-    order : (N,) the order to move through them: indices into the stations it was given.
-    refused : (N,) per station in that order, the kind of refusal (``"a configuration
-        flip"``, ``"out of reach"``, ...), or None when it passed.
-    """
-
-    order: list[int]
-    refused: list[str | None]
+_FEWER = f"relax {option('max_travel_m')} or {option('max_rotation_rad')}, or plan fewer {option('stations')}"
 
 
 #: Rounds of plan -> check on the robot -> replace the refused stations, at the most.
@@ -143,36 +71,6 @@ class PlanOutcome:
     plan: Plan
     written: list[Path]
     notes: list[str]
-
-
-def check_request(request: PlanRequest) -> None:
-    """Refuse a request that cannot be planned, naming the option (:class:`UsageError`, exit 2)."""
-    r = request
-    if r.setup not in SETUPS:
-        raise UsageError(f"--setup must be eye-in-hand or eye-to-hand, got {r.setup!r}")
-    if not MIN_POSES <= r.stations <= MAX_STATIONS:
-        raise UsageError(f"--stations must be from {MIN_POSES} to {MAX_STATIONS}, got {r.stations}")
-    if r.distance_m is not None and not 0 < r.distance_m[0] < r.distance_m[1]:
-        raise UsageError(f"--distance-m must be MIN,MAX with 0 < MIN < MAX metres, got {r.distance_m}")
-    if r.workspace_m is not None:
-        box = np.asarray(r.workspace_m, dtype=float)
-        if not np.all(box[:3] < box[3:]):
-            raise UsageError(f"--workspace-m must be XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX with each MIN < MAX, got "
-                             f"{','.join(f'{v:g}' for v in box)}")
-        start = np.asarray(r.start_tcp_pose, dtype=float)[:3]
-        if np.any(start < box[:3]) or np.any(start > box[3:]):
-            raise UsageError("the start pose's position is outside --workspace-m: check the box (base frame, metres)")
-    given = [r.cam2hand_pose is not None, r.target2world_pose is not None, r.image is not None]
-    if sum(given) != 2:
-        x_opt, t_opt = TRANSFORM_OPTIONS[r.setup], TARGET_OPTIONS[r.setup]
-        raise UsageError(
-            f"{r.setup}: give two of {x_opt} (the rough answer), {t_opt} (the board pose) and --image (taken at "
-            f"the start pose): the third follows from them ({sum(given)} given)"
-        )
-    if r.move not in MOVES:
-        raise UsageError(f"--urscript-move must be one of {', '.join(MOVES)}, got {r.move!r}")
-    if r.lever_m is not None and not r.lever_m > 0:
-        raise UsageError(f"--lever-m must be a positive number of metres, got {r.lever_m}")
 
 
 def board_pose_from_image(image: Path, board: Board, camera: CameraIntrinsics) -> Array:
@@ -210,31 +108,29 @@ def resolve_plan_setup(request: PlanRequest, board: Board, camera: CameraIntrins
     DataError
         The board would be behind the camera, or facing away from it, at the start pose.
     """
-    r = request
-    gripper2base = transform_from_pose_rotvec(np.asarray(r.start_tcp_pose, dtype=float))
-    hand2world = gripper2base if r.setup == "eye-in-hand" else invert_transform(gripper2base)
-    x = None if r.cam2hand_pose is None else transform_from_pose_rotvec(np.asarray(r.cam2hand_pose, dtype=float))
-    t = None if r.target2world_pose is None else transform_from_pose_rotvec(
-        np.asarray(r.target2world_pose, dtype=float))
-    x_opt, t_opt = TRANSFORM_OPTIONS[r.setup], TARGET_OPTIONS[r.setup]
-    if sum(v is not None for v in (x, t, r.image)) != 2:
-        raise UsageError(f"{r.setup}: give two of {x_opt}, {t_opt} and --image")
-    if r.image is not None:
-        target2cam = board_pose_from_image(r.image, board, camera)
+    inputs = request.inputs
+    if request.start_tcp_pose is None:
+        raise UsageError(f"give the TCP's start pose: {option('start_tcp_pose')}")
+    gripper2base = transform_from_pose_rotvec(request.start_tcp_pose)
+    hand2world = gripper2base if inputs.setup == "eye-in-hand" else invert_transform(gripper2base)
+    x = None if inputs.cam2hand_pose is None else transform_from_pose_rotvec(inputs.cam2hand_pose)
+    t = None if inputs.target2world_pose is None else transform_from_pose_rotvec(inputs.target2world_pose)
+    if inputs.image is not None:
+        target2cam = board_pose_from_image(inputs.image, board, camera)
         if x is not None:
             t = hand2world @ x @ target2cam
         elif t is not None:
             x = invert_transform(hand2world) @ t @ invert_transform(target2cam)
-    if x is None or t is None:  # pragma: no cover - two of three, checked above
-        raise UsageError(f"{r.setup}: give two of {x_opt}, {t_opt} and --image")
-    ps = PlanSetup(r.setup, gripper2base, x, t, board, camera)
+    assert x is not None and t is not None  # two of the three: PlanInputs checks it
+    ps = PlanSetup(inputs.setup, gripper2base, x, t, board, camera)
     start = ps.target2cam_start
     centre = start[:3, :3] @ ps.board_centre + start[:3, 3]
     if centre[2] <= 0 or start[:3, 2] @ centre <= 0:
         where = "behind the camera" if centre[2] <= 0 else "facing away from the camera"
         raise DataError(
             f"at the start pose the board would be {where} ({centre[2] * 1000:.0f} mm along the optical axis): check "
-            f"--start-pose, {x_opt} and {t_opt} (directions and units: docs/conventions.md)"
+            f"{option('start_tcp_pose')}, {option(TRANSFORM_NAMES[inputs.setup])} and "
+            f"{option(TARGET_NAMES[inputs.setup])} (directions and units: docs/conventions.md)"
         )
     return ps
 
@@ -242,7 +138,7 @@ def resolve_plan_setup(request: PlanRequest, board: Board, camera: CameraIntrins
 def _too_few_message(candidates: core_plan.Candidates, wanted: int, constraints: PlanConstraints) -> str:
     name = candidates.most_limiting()
     what, option = _RELAX[name]
-    lo, hi = constraints.distance_m
+    lo, hi = constraints.distance_range
     now = {
         "distance": f"{lo:.2f}-{hi:.2f} m",
         "tilt": f"{math.degrees(constraints.max_tilt_rad):g} deg",
@@ -268,11 +164,11 @@ def render_preview(plan: Plan, folder: Path, quality: ImageQuality | None = None
     ps = plan.plan_setup
     quality = quality or ImageQuality()
     if os.path.lexists(folder) and not folder.is_dir():
-        raise UsageError(f"--preview {folder} is a file, not a folder")
+        raise UsageError(f"the preview folder {folder} is a file, not a folder: check {option('preview_dir')}")
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise UsageError(f"cannot create --preview folder {folder}: {err.strerror or err}") from err
+        raise UsageError(f"cannot create the preview folder {folder}: {err.strerror or err}") from err
     texture = board_texture(ps.board, px_per_square=120)
     size = ps.image_size
 
@@ -297,9 +193,9 @@ def render_preview(plan: Plan, folder: Path, quality: ImageQuality | None = None
 def _plan_stations(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest,
                    candidates: core_plan.Candidates) -> Plan:
     try:
-        return core_plan.plan_stations(ps, constraints, r.noise, candidates, r.stations, r.lever_m)
+        return core_plan.plan_stations(ps, constraints, r.noise, candidates, r.search.stations, r.search.lever_m)
     except ValueError as err:
-        raise UsageError(f"{err}: relax --max-travel-mm or --max-rotation-deg, or plan fewer --stations") from err
+        raise UsageError(f"{err}: {_FEWER}") from err
 
 
 def _plan_checked(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest, candidates: core_plan.Candidates,
@@ -332,13 +228,12 @@ def _plan_checked(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest, c
                          "1-sigma after k stations is for that order")
             return ordered
         keep = np.array([g2b.tobytes() not in dropped for g2b in pool.gripper2base])
-        if keep.sum() < r.stations:
+        if keep.sum() < r.search.stations:
             break
         pool = pool.subset(keep)
     raise UsageError(
         f"the robot refused {sum(refused.values())} of the {len(checked)} stations it checked and too few are left: "
-        "relax --max-travel-mm or --max-rotation-deg, plan fewer --stations, or start from a pose nearer the middle "
-        "of the arm's reach"
+        f"{_FEWER}, or start from a pose nearer the middle of the arm's reach"
     )
 
 
@@ -354,55 +249,46 @@ def plan_capture(request: PlanRequest) -> PlanOutcome:
         Unreadable board or camera file, a camera file without the image size, an image
         without the board, a start pose at which the board cannot be seen.
     """
-    r = request
-    check_request(r)
-    refuse_overwriting_inputs([("--out", r.out), ("--urscript", r.urscript)], [r.board_file, r.camera_file, r.image])
-    board = load_board(r.board_file)
-    camera = load_camera(r.camera_file)
+    r, inputs, outputs = request, request.inputs, request.outputs
+    refuse_overwriting_inputs([(option("out"), outputs.out), (option("urscript"), outputs.urscript)],
+                              [inputs.board_file, inputs.camera_file, inputs.image])
+    board = load_board(inputs.board_file)
+    camera = load_camera(inputs.camera_file)
     if camera.image_size is None:
-        raise DataError(f"{r.camera_file} does not give the image size: add image_width and image_height")
+        raise DataError(f"{inputs.camera_file} does not give the image size: add image_width and image_height")
     ps = resolve_plan_setup(r, board, camera)
-    border = PRINT_MARGIN_M
     notes: list[str] = []
-    if r.distance_m is None:
+    constraints = replace(r.constraints, border_m=PRINT_MARGIN_M)
+    if constraints.distance_m is None:
         try:
-            distance = core_plan.default_distance_range(board, camera, r.min_fill, core_plan.DEFAULT_MARGIN_PX, border)
+            distance = core_plan.default_distance_range(board, camera, constraints.min_fill,
+                                                        constraints.margin_px, PRINT_MARGIN_M)
         except ValueError as err:
-            raise UsageError(f"{err}: lower --min-fill or give --distance-m") from err
+            raise UsageError(f"{err}: lower {option('min_fill')} or give {option('distance_m')}") from err
         notes.append(f"camera-board distance {distance[0]:.2f}-{distance[1]:.2f} m: from the board's size and the "
-                     f"field of view (the board just fits; it fills {r.min_fill:.0%})")
-    else:
-        distance = (float(r.distance_m[0]), float(r.distance_m[1]))
-    constraints = PlanConstraints(
-        distance_m=distance,
-        max_tilt_rad=math.radians(r.max_tilt_deg),
-        min_fill=r.min_fill,
-        max_travel_m=r.max_travel_mm / 1000.0,
-        max_rotation_rad=math.radians(r.max_rotation_deg),
-        workspace_m=r.workspace_m,
-        border_m=border,
-    )
+                     f"field of view (the board just fits; it fills {constraints.min_fill:.0%})")
+        constraints = replace(constraints, distance_m=distance)
     start_view = core_plan.station_figures(ps, constraints, ps.target2cam_start[None])
     if not start_view.in_view[0]:
         notes.append("the board is not wholly in view at the start pose (as the plan assumes it): check the "
                      "start pose and the board pose")
-    candidates = core_plan.generate_candidates(ps, constraints, np.random.default_rng(r.seed))
-    if len(candidates) < r.stations:
-        raise UsageError(_too_few_message(candidates, r.stations, constraints))
+    candidates = core_plan.generate_candidates(ps, constraints, np.random.default_rng(r.search.seed))
+    if len(candidates) < r.search.stations:
+        raise UsageError(_too_few_message(candidates, r.search.stations, constraints))
     if r.station_chain is None:
         plan = _plan_stations(ps, constraints, r, candidates)
     else:
         plan = _plan_checked(ps, constraints, r, candidates, r.station_chain, notes)
-    sources = {"board_file": str(r.board_file), "camera_file": str(r.camera_file)}
-    if r.image is not None:
-        sources["image_file"] = str(r.image)
-    written = [r.out]
-    write_plan(r.out, plan, sources)
-    if r.urscript is not None:
-        write_urscript(r.urscript, plan, r.move, r.dwell_s, source=str(r.out))
-        written.append(r.urscript)
-    if r.preview_dir is not None:
-        written += render_preview(plan, r.preview_dir)
+    sources = {"board_file": str(inputs.board_file), "camera_file": str(inputs.camera_file)}
+    if inputs.image is not None:
+        sources["image_file"] = str(inputs.image)
+    written = [outputs.out]
+    write_plan(outputs.out, plan, sources)
+    if outputs.urscript is not None:
+        write_urscript(outputs.urscript, plan, outputs.move, outputs.dwell_s, source=str(outputs.out))
+        written.append(outputs.urscript)
+    if outputs.preview_dir is not None:
+        written += render_preview(plan, outputs.preview_dir)
     return PlanOutcome(plan, written, notes)
 
 

@@ -10,6 +10,7 @@ import pytest
 
 from handeye_cli.core import plan as cp
 from handeye_cli.core.coverage import board_fill
+from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import (
     invert_transform,
     rotation_angle,
@@ -190,7 +191,7 @@ def test_plan_setup_refuses_bad_input():
         cp.PlanSetup("eye-on-hand", ps.gripper2base_start, ps.cam2hand, ps.target2world, ps.board, ps.camera)
     with pytest.raises(ValueError, match="shape"):
         cp.PlanSetup("eye-in-hand", np.eye(3), ps.cam2hand, ps.target2world, ps.board, ps.camera)
-    with pytest.raises(ValueError, match="0 < min < max"):
+    with pytest.raises(UsageError, match="0 < min < max"):
         cp.PlanConstraints(distance_m=(0.9, 0.3))
 
 

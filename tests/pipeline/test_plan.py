@@ -4,6 +4,7 @@ fixed pattern, and plan_capture writes plan.yaml, URScript and previews that sho
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -15,7 +16,8 @@ from handeye_cli.core.geometry import pose_rotvec_from_transform, rotvec_from_ro
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.plan_file import load_plan
-from handeye_cli.pipeline.plan import PlanRequest, plan_capture, resolve_plan_setup, simulate_observations
+from handeye_cli.pipeline.plan import plan_capture, resolve_plan_setup, simulate_observations
+from handeye_cli.pipeline.plan_request import PlanInputs, PlanOutputs, PlanRequest, PlanSearch
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
 from handeye_cli.vision.detect import detect_images
@@ -90,21 +92,22 @@ def cell(tmp_path):
     return ps, tmp_path
 
 
-def request_for(ps: cp.PlanSetup, folder, **kw) -> PlanRequest:
-    args = {
-        "setup": ps.setup, "start_tcp_pose": pose_rotvec_from_transform(ps.gripper2base_start),
-        "board_file": folder / "board.yaml", "camera_file": folder / "camera.yaml",
-        "cam2hand_pose": pose_rotvec_from_transform(ps.cam2hand),
-        "target2world_pose": pose_rotvec_from_transform(ps.target2world), "out": folder / "plan.yaml",
-    }
-    return PlanRequest(**{**args, **kw})
+def request_for(ps: cp.PlanSetup, folder, start=None, constraints=None, search=None, outputs=None, **inputs
+                ) -> PlanRequest:
+    """The eye-in-hand rig's request; ``inputs`` replace those of :class:`PlanInputs`."""
+    given = {"setup": ps.setup, "board_file": folder / "board.yaml", "camera_file": folder / "camera.yaml",
+             "cam2gripper": pose_rotvec_from_transform(ps.cam2hand),
+             "target2base": pose_rotvec_from_transform(ps.target2world), **inputs}
+    return PlanRequest(pose_rotvec_from_transform(ps.gripper2base_start) if start is None else start,
+                       PlanInputs(**given), constraints or cp.PlanConstraints(), search=search or PlanSearch(),
+                       outputs=outputs or PlanOutputs(out=folder / "plan.yaml"))
 
 
 @pytest.mark.slow
 def test_plan_capture_writes_the_plan_the_urscript_and_previews_that_show_the_board(cell):
     ps, folder = cell
-    outcome = plan_capture(request_for(ps, folder, stations=6, urscript=folder / "plan.script",
-                                       preview_dir=folder / "preview"))
+    outcome = plan_capture(request_for(ps, folder, search=PlanSearch(stations=6), outputs=PlanOutputs(
+        folder / "plan.yaml", urscript=folder / "plan.script", preview_dir=folder / "preview")))
     data = yaml.safe_load((folder / "plan.yaml").read_text())
     assert data["format"] == "handeye-plan" and data["setup"] == "eye-in-hand"
     assert len(data["stations"]) == 6
@@ -143,7 +146,7 @@ def test_an_image_at_the_start_gives_the_missing_pose(cell, known):
     import cv2
 
     cv2.imwrite(str(folder / "start.png"), img)
-    drop = {"target2world_pose": None} if known == "answer" else {"cam2hand_pose": None}
+    drop = {"target2base": None} if known == "answer" else {"cam2gripper": None}
     got = resolve_plan_setup(request_for(ps, folder, image=folder / "start.png", **drop), ps.board, ps.camera)
     missing, truth = (got.target2world, ps.target2world) if known == "answer" else (got.cam2hand, ps.cam2hand)
     dt, dr = transform_difference(missing, truth)
@@ -153,32 +156,32 @@ def test_an_image_at_the_start_gives_the_missing_pose(cell, known):
 
 def test_a_constraint_nothing_meets_says_which_to_relax(cell):
     ps, folder = cell
-    with pytest.raises(UsageError, match=r"travel from the start \(1 mm\).*relax --max-travel-mm"):
-        plan_capture(request_for(ps, folder, max_travel_mm=1.0))
+    with pytest.raises(UsageError, match=r"travel from the start \(1 mm\).*relax `max_travel_m`"):
+        plan_capture(request_for(ps, folder, constraints=cp.PlanConstraints(max_travel_m=1e-3)))
     assert not (folder / "plan.yaml").exists()
 
 
 def test_bad_requests_are_refused_before_any_work(cell):
     ps, folder = cell
-    with pytest.raises(UsageError, match="two of --cam2gripper"):
-        plan_capture(request_for(ps, folder, target2world_pose=None))
-    with pytest.raises(UsageError, match="--stations must be from 3"):
-        plan_capture(request_for(ps, folder, stations=2))
-    with pytest.raises(UsageError, match="outside --workspace-m"):
-        plan_capture(request_for(ps, folder, workspace_m=(5.0, 5.0, 5.0, 6.0, 6.0, 6.0)))
-    with pytest.raises(UsageError, match="--out"):
-        plan_capture(request_for(ps, folder, out=folder / "board.yaml"))
+    with pytest.raises(UsageError, match="two of `cam2gripper`"):
+        request_for(ps, folder, target2base=None)
+    with pytest.raises(UsageError, match="`stations` must be from 3"):
+        PlanSearch(stations=2)
+    with pytest.raises(UsageError, match="outside `workspace_m`"):
+        request_for(ps, folder, constraints=cp.PlanConstraints(workspace_m=(5.0, 5.0, 5.0, 6.0, 6.0, 6.0)))
+    with pytest.raises(UsageError, match="`out`"):
+        plan_capture(request_for(ps, folder, outputs=PlanOutputs(out=folder / "board.yaml")))
     flipped = ps.target2world.copy()
     flipped[:3, 3] = ps.gripper2base_start[:3, 3] + [0.0, 0.0, 0.5]  # the board 0.5 m above the camera
     with pytest.raises(DataError, match="behind the camera|facing away"):
-        plan_capture(request_for(ps, folder, target2world_pose=pose_rotvec_from_transform(flipped)))
+        plan_capture(request_for(ps, folder, target2base=pose_rotvec_from_transform(flipped)))
 
 
 def test_a_robots_chain_orders_the_plan_and_its_refused_stations_are_replaced(cell):
     """With a station_chain (plan --check-on-robot), the plan takes the chain's order, refused stations
     are replaced, and the predicted 1-sigma after k stations written to plan.yaml is the one of the
     stations kept, in the order written."""
-    from handeye_cli.pipeline.plan import StationChain
+    from handeye_cli.pipeline.plan_request import StationChain
 
     ps, folder = cell
     asked: list[np.ndarray] = []
@@ -190,7 +193,8 @@ def test_a_robots_chain_orders_the_plan_and_its_refused_stations_are_replaced(ce
         first = "a configuration flip" if len(asked) == 1 else None
         return StationChain(list(range(n))[::-1], [first] + [None] * (n - 1))
 
-    outcome = plan_capture(request_for(ps, folder, stations=6, station_chain=reversed_chain))
+    outcome = plan_capture(replace(request_for(ps, folder, search=PlanSearch(stations=6)),
+                                   station_chain=reversed_chain))
     assert len(asked) == 2
     refused = asked[0][-1]  # the first station of the first chain: the plan's last
     assert not any(np.array_equal(refused, g2b) for g2b in outcome.plan.gripper2base)

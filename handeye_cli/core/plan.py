@@ -288,8 +288,8 @@ class PlanConstraints:
         if not (math.isfinite(self.min_fill) and 0 <= self.min_fill <= 1):
             raise UsageError(f"the board's fill of the image must be from 0 to 1, got {self.min_fill:g}: check "
                              f"{option('min_fill')}")
-        _check_limit(self.max_travel_m, 2 * MAX_TCP_DISTANCE_M, "the travel from the start", "max_travel_m", "mm")
-        _check_limit(self.max_rotation_rad, math.pi, "the rotation from the start", "max_rotation_rad", "deg")
+        _check_limit(self.max_travel_m, 2 * MAX_TCP_DISTANCE_M, "travel from the start", "max_travel_m", "mm")
+        _check_limit(self.max_rotation_rad, math.pi, "rotation from the start", "max_rotation_rad", "deg")
         if self.workspace_m is not None:
             box = np.asarray(self.workspace_m, dtype=float)
             if box.shape != (6,) or not np.all(np.isfinite(box)) or not np.all(box[:3] < box[3:]):

@@ -157,3 +157,18 @@ def test_the_start_pose_is_read_from_the_robot(cell, tmp_path):
         res = run("plan", *flat, "--robot", host, "-o", tmp_path / "moving.yaml")
     assert res.exit_code == 1 and "is moving: plan from a still, enabled arm" in one_line_error(res)
     assert not (tmp_path / "moving.yaml").exists()
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"--max-travel-mm": "7000"}, "the largest travel from the start must be more than 0 and at most 6000 mm, got "
+                                  "7000 mm: check --max-travel-mm"),
+    ({"--robot-sigma-mm": "0"}, "check --robot-sigma-mm"),
+    ({"--urscript-move": "movej", "--dwell": "-1"}, "--dwell must be a positive number of seconds"),
+])
+def test_a_limit_is_checked_once_and_named_by_its_flag(cell, tmp_path, change, message):
+    """Limits are checked where the request's part is made (in SI units) and the command line names the flag."""
+    _, args = cell
+    res = run("plan", *args, *[x for kv in change.items() for x in kv], "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == 2, res.output
+    assert message in one_line_error(res)
+    assert not (tmp_path / "plan.yaml").exists()

@@ -240,3 +240,23 @@ def test_station_limits_name_what_a_station_breaks():
     assert "more than 2 pi" in cp.pose_problem(np.array([0.4, 0, 0.3, 0, 7.0, 0]))
     assert "1e+308 m from the base" in cp.pose_problem(np.array([1e308, 0, 0.3, 0, 3.1, 0]))
     assert cp.pose_problem(np.array([np.nan, 0, 0.3, 0, 3.1, 0])) == "is not 6 finite numbers"
+
+
+@pytest.mark.parametrize("limits, keyword", [
+    ({"max_tilt_rad": math.radians(95)}, "`max_tilt_rad`"),
+    ({"max_tilt_rad": float("nan")}, "`max_tilt_rad`"),
+    ({"max_travel_m": 0.0}, "`max_travel_m`"),
+    ({"max_travel_m": 7.0}, "`max_travel_m`"),  # beyond what a plan file's reader accepts (6000 mm)
+    ({"max_rotation_rad": 4.0}, "`max_rotation_rad`"),
+    ({"min_fill": 1.5}, "`min_fill`"),
+    ({"workspace_m": (0.0, 0.0, 0.0, 1.0, 1.0, float("inf"))}, "`workspace_m`"),
+])
+def test_plan_constraints_refuse_limits_no_station_can_meet_naming_the_keyword(limits, keyword):
+    with pytest.raises(UsageError, match=keyword):
+        cp.PlanConstraints(distance_m=(0.3, 0.9), **limits)
+
+
+@pytest.mark.parametrize("noise", [{"pixel_sigma": 0.0}, {"robot_sigma_m": -1e-4}, {"robot_sigma_rad": float("inf")}])
+def test_plan_noise_must_be_positive(noise):
+    with pytest.raises(UsageError, match=f"`{next(iter(noise))}`"):
+        cp.PlanNoise(**noise)

@@ -32,6 +32,12 @@ FLAG_OF: dict[str, str] = {
     "move": "--urscript-move",
     "dwell_s": "--dwell",
     "preview_dir": "--preview",
+    # handeye capture and capture-plan
+    "camera_source": "--camera",
+    "robot_host": "--robot",
+    "out_dir": "--out",
+    "settle_s": "--settle",
+    "min_rotation_deg": "--min-motion",
 }
 
 

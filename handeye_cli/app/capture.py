@@ -7,52 +7,81 @@ The options both capture commands take (this one and ``handeye capture-plan``,
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
-from handeye_cli.app.common import handle_errors
+from handeye_cli.app.advice import cli_words
+from handeye_cli.app.common import FiniteFloat, handle_errors
+from handeye_cli.app.option_groups import option_group
 from handeye_cli.core.errors import HandEyeError, RobotConnectionError, SessionError, UsageError
 from handeye_cli.core.model import SETUPS
 
-robot_option = click.option("--robot", "robot_host", required=True, metavar="HOST",
-                            help="UR controller address (RTDE, port 30004).")
+if TYPE_CHECKING:
+    from handeye_cli.capture.loop import CaptureIO
+
+F = TypeVar("F", bound=Callable[..., Any])
+
 CAMERA_HELP = ("Device index (0), video file (played at its frame rate, looping), URL, GStreamer pipeline, "
-                "or sim:RIG (a simulated camera: a rig file or a handeye simulate session).")
+               "or sim:RIG (a simulated camera: a rig file or a handeye simulate session).")
 OUT_HELP = "Session folder to write (new, or existing with --resume)."
-settle_option = click.option("--settle", "settle_s", type=click.FloatRange(min=0), default=1.0, show_default=True,
-                             help="Seconds (controller time) the arm must be still before a sample.")
-resume_option = click.option("--resume", is_flag=True, help="Append to an existing session.")
-view_option = click.option("--view", "view", metavar="[HOST:]PORT",
-                           help="Serve a live view (camera, samples, coverage, predicted accuracy) at "
-                                "http://HOST:PORT/; host 127.0.0.1 unless given, port 0 picks a free one.")
-view_allow_remote_option = click.option(
-    "--view-allow-remote", is_flag=True,
-    help="--view: take and undo samples from any host (default: only from 127.0.0.1; others may watch).")
+
+
+def _capture_io(robot_host: str, camera_source: str | None, out_dir: Path | None, board_file: Path | None,
+                resume: bool, settle_s: float, view: str | None, view_allow_remote: bool) -> CaptureIO:
+    from handeye_cli.capture.loop import CaptureIO
+
+    return CaptureIO(robot_host, camera_source, out_dir, board_file, resume, settle_s,
+                     view_address(view, view_allow_remote), view_allow_remote)
+
+
+def capture_io_options(needed: str, board_help: str) -> Callable[[F], F]:
+    """The options of the robot, the camera, the session folder, the board and the live view, as
+    one ``io`` (:class:`~handeye_cli.capture.loop.CaptureIO`); ``needed`` says when the camera
+    and the folder are needed ("" for always)."""
+    return option_group("io", [
+        click.option("--robot", "robot_host", required=True, metavar="HOST",
+                     help="UR controller address (RTDE, port 30004)."),
+        click.option("--camera", "camera_source", required=not needed, metavar="SOURCE",
+                     help=f"{CAMERA_HELP}{needed}"),
+        click.option("--out", "out_dir", required=not needed, metavar="SESSION_DIR",
+                     type=click.Path(path_type=Path), help=f"{OUT_HELP}{needed}"),
+        click.option("--board", "board_file", type=click.Path(path_type=Path), help=board_help),
+        click.option("--resume", is_flag=True, help="Append to an existing session."),
+        click.option("--settle", "settle_s", type=FiniteFloat(), default=1.0, show_default=True,
+                     help="Seconds (controller time) the arm must be still before a sample."),
+        click.option("--view", "view", metavar="[HOST:]PORT",
+                     help="Serve a live view (camera, samples, coverage, predicted accuracy) at "
+                          "http://HOST:PORT/; host 127.0.0.1 unless given, port 0 picks a free one."),
+        click.option("--view-allow-remote", is_flag=True,
+                     help="--view: take and undo samples from any host (default: only from 127.0.0.1; others may "
+                          "watch)."),
+    ], _capture_io)
+
+
+def _min_motion(ctx: click.Context, param: click.Parameter, value: str) -> tuple[float, float]:
+    """``DEG,MM`` -> (degrees, millimetres); CaptureSettings checks them."""
+    parts = [p.strip() for p in value.split(",")]
+    try:
+        if len(parts) != 2:
+            raise ValueError
+        return float(parts[0]), float(parts[1])
+    except ValueError:
+        raise click.BadParameter(f"expected DEG,MM such as 5,25, got {value!r}") from None
 
 
 @click.command()
-@robot_option
-@click.option("--camera", "camera_source", required=True, metavar="SOURCE", help=CAMERA_HELP)
-@click.option("--out", "out_dir", required=True, metavar="SESSION_DIR", type=click.Path(path_type=Path),
-              help=OUT_HELP)
-@click.option("--board", type=click.Path(path_type=Path),
-              help="Board file (default: ./board.yaml; with --resume the session's).")
+@capture_io_options("", "Board file (default: ./board.yaml; with --resume the session's).")
 @click.option("--setup", type=click.Choice(SETUPS), help="Default eye-in-hand; with --resume the session's.")
-@click.option("--count", type=click.IntRange(min=1), default=15, show_default=True,
+@click.option("--count", type=int, default=15, show_default=True,
               help="Stop when the session holds this many samples (resumed ones count).")
 @click.option("--auto", is_flag=True, help="Capture whenever the arm is still after moving, instead of on Enter.")
-@settle_option
-@click.option("--min-motion", "min_motion", default="5,25", show_default=True, metavar="DEG,MM",
+@click.option("--min-motion", "min_motion", default="5,25", show_default=True, metavar="DEG,MM", callback=_min_motion,
               help="--auto: rotation (deg) or translation (mm) since the last sample before the next.")
-@resume_option
-@view_option
-@view_allow_remote_option
 @handle_errors
-def capture(
-    robot_host: str, camera_source: str, out_dir: Path, board: Path | None, setup: str | None, count: int,
-    auto: bool, settle_s: float, min_motion: str, resume: bool, view: str | None, view_allow_remote: bool,
-) -> None:
+def capture(io: CaptureIO, setup: str | None, count: int, auto: bool, min_motion: tuple[float, float]) -> None:
     """Record a calibration session (images/, robot.csv, board.yaml, session.yaml) from a UR arm and a camera.
 
     Interactive (default, in a terminal): Enter captures, u undoes the last sample, q
@@ -65,18 +94,12 @@ def capture(
     To move the arm through the stations of handeye plan, a sample at each, use
     handeye capture-plan PLAN.yaml (docs/plan.md).
     """
-    from handeye_cli.capture.loop import CaptureSettings, parse_min_motion, run_capture
+    from handeye_cli.capture.loop import CaptureSettings, run_capture
     from handeye_cli.io.session_writer import SessionSetupError
 
-    min_rotation_deg, min_translation_mm = parse_min_motion(min_motion)
-    settings = CaptureSettings(
-        robot_host=robot_host, camera_source=camera_source, out_dir=out_dir, board_file=board, setup=setup,
-        count=count, auto=auto, settle_s=settle_s, min_rotation_deg=min_rotation_deg,
-        min_translation_mm=min_translation_mm, resume=resume, view=view_address(view, view_allow_remote),
-        view_allow_remote=view_allow_remote,
-    )
+    settings = CaptureSettings(io, setup, count, auto, *min_motion)
     try:
-        report = run_capture(settings, echo=lambda line: click.echo(line))
+        report = run_capture(settings, echo=lambda line: click.echo(cli_words(line)))
     except SessionSetupError as err:
         raise UsageError(
             f"--setup {err.asked_setup} contradicts {err.session_file}, which records an {err.session_setup} "

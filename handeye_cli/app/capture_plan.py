@@ -8,22 +8,14 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
-from handeye_cli.app.capture import (
-    CAMERA_HELP,
-    OUT_HELP,
-    resume_option,
-    robot_option,
-    samples_held,
-    settle_option,
-    stop_error,
-    view_address,
-    view_allow_remote_option,
-    view_option,
-)
+from handeye_cli.app.advice import cli_words
+from handeye_cli.app.capture import capture_io_options, samples_held, stop_error
 from handeye_cli.app.common import FiniteFloat, handle_errors
+from handeye_cli.app.option_groups import option_group
 from handeye_cli.capture.mover import (
     DEFAULT_JOINT_ACCELERATION_DEG_S2,
     DEFAULT_JOINT_SPEED_DEG_S,
@@ -33,6 +25,10 @@ from handeye_cli.capture.mover import (
 )
 from handeye_cli.core.errors import UsageError
 
+if TYPE_CHECKING:
+    from handeye_cli.capture.loop import CaptureIO
+    from handeye_cli.capture.planned import JointMotion
+
 #: What the old spelling ``handeye capture --plan`` prints on stderr before it runs ``capture-plan``.
 OLD_SPELLING_NOTE = ("note: handeye capture --plan is now handeye capture-plan PLAN.yaml; the old spelling goes in "
                      "a later version")
@@ -40,33 +36,34 @@ OLD_SPELLING_NOTE = ("note: handeye capture --plan is now handeye capture-plan P
 _IGNORED_BY_THE_OLD_SPELLING = ("--count", "--min-motion")
 
 
+def _motion(joint_speed_deg_s: float, joint_acceleration_deg_s2: float, max_joint_move_deg: float) -> JointMotion:
+    from handeye_cli.capture.planned import JointMotion
+
+    return JointMotion(joint_speed_deg_s, joint_acceleration_deg_s2, max_joint_move_deg)
+
+
+motion_options = option_group("motion", [
+    click.option("--joint-speed-deg-s", type=FiniteFloat(), default=DEFAULT_JOINT_SPEED_DEG_S, show_default=True,
+                 help=f"Joint speed of every move (at most {MAX_JOINT_SPEED_DEG_S:g})."),
+    click.option("--joint-acceleration-deg-s2", type=FiniteFloat(), default=DEFAULT_JOINT_ACCELERATION_DEG_S2,
+                 show_default=True, help=f"Joint acceleration of every move (at most "
+                                         f"{MAX_JOINT_ACCELERATION_DEG_S2:g})."),
+    click.option("--max-joint-move-deg", type=FiniteFloat(), default=DEFAULT_MAX_JOINT_MOVE_DEG, show_default=True,
+                 help="Refuse a station needing a larger turn of any joint (a flip)."),
+], _motion)
+
+
 @click.command("capture-plan")
 @click.argument("plan_file", metavar="PLAN.yaml", type=click.Path(path_type=Path))
-@robot_option
-@click.option("--camera", "camera_source", metavar="SOURCE", help=f"{CAMERA_HELP} Needed with --execute.")
-@click.option("--out", "out_dir", metavar="SESSION_DIR", type=click.Path(path_type=Path),
-              help=f"{OUT_HELP} Needed with --execute.")
-@click.option("--board", type=click.Path(path_type=Path),
-              help="Board file (default: the plan's board_file, else ./board.yaml; with --resume the session's).")
+@capture_io_options(" Needed with --execute.",
+                    "Board file (default: the plan's board_file, else ./board.yaml; with --resume the session's).")
 @click.option("--execute", is_flag=True, help="Move the arm (asks first, in a terminal) and capture.")
 @click.option("--yes", is_flag=True, help="--execute: do not ask before the first move.")
 @click.option("--skip-refused", is_flag=True, help="--execute: pass the stations the controller refuses.")
-@resume_option
-@settle_option
-@click.option("--joint-speed-deg-s", type=FiniteFloat(0.0, False, MAX_JOINT_SPEED_DEG_S),
-              default=DEFAULT_JOINT_SPEED_DEG_S, show_default=True, help="Joint speed of every move.")
-@click.option("--joint-acceleration-deg-s2", type=FiniteFloat(0.0, False, MAX_JOINT_ACCELERATION_DEG_S2),
-              default=DEFAULT_JOINT_ACCELERATION_DEG_S2, show_default=True, help="Joint acceleration of every move.")
-@click.option("--max-joint-move-deg", type=FiniteFloat(0.0, False, 360.0), default=DEFAULT_MAX_JOINT_MOVE_DEG,
-              show_default=True, help="Refuse a station needing a larger turn of any joint (a flip).")
-@view_option
-@view_allow_remote_option
+@motion_options
 @handle_errors
-def capture_plan(
-    plan_file: Path, robot_host: str, camera_source: str | None, out_dir: Path | None, board: Path | None,
-    execute: bool, yes: bool, skip_refused: bool, resume: bool, settle_s: float, joint_speed_deg_s: float,
-    joint_acceleration_deg_s2: float, max_joint_move_deg: float, view: str | None, view_allow_remote: bool,
-) -> None:
+def capture_plan(plan_file: Path, io: CaptureIO, execute: bool, yes: bool, skip_refused: bool,
+                 motion: JointMotion) -> None:
     """Move a UR arm through the stations of a plan (handeye plan), a sample at each.
 
     By default a dry run: the controller checks every station (safety limits, inverse
@@ -76,20 +73,13 @@ def capture_plan(
     """
     from handeye_cli.capture.planned import PlannedCaptureSettings, run_planned_capture
 
-    address = view_address(view, view_allow_remote)
+    settings = PlannedCaptureSettings(plan_file, io, motion, execute, skip_refused)
     confirm = None
     if execute and not yes:
         if not sys.stdin.isatty():
             raise UsageError("--execute moves the arm: without a terminal to ask in, add --yes")
         confirm = _ask
-    settings = PlannedCaptureSettings(
-        robot_host=robot_host, plan_file=plan_file, camera_source=camera_source, out_dir=out_dir, board_file=board,
-        execute=execute, resume=resume, joint_speed_deg_s=joint_speed_deg_s,
-        joint_acceleration_deg_s2=joint_acceleration_deg_s2, settle_s=settle_s,
-        max_joint_move_deg=max_joint_move_deg, skip_refused=skip_refused, view=address,
-        view_allow_remote=view_allow_remote,
-    )
-    report = run_planned_capture(settings, echo=lambda line: click.echo(line), confirm=confirm)
+    report = run_planned_capture(settings, echo=lambda line: click.echo(cli_words(line)), confirm=confirm)
     if report.stopped == "dry run":
         return
     if report.stopped == "declined":

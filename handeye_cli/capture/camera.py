@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.capture.native_stderr import NativeStderr
-from handeye_cli.core.errors import DataError, UsageError
+from handeye_cli.core.errors import DataError, Metavar, UsageError, option
 
 #: Frames to wait for after the arm is known still (the first may have been exposed before).
 FRESH_FRAMES = 2
@@ -70,7 +70,8 @@ def parse_camera_source(source: str) -> tuple[str, str | int]:
     """
     text = source.strip()
     if not text:
-        raise UsageError("--camera is empty: give a device index (0), a video file, a URL or a GStreamer pipeline")
+        raise UsageError(f"{option('camera_source')} is empty: give a device index (0), a video file, a URL or a "
+                         "GStreamer pipeline")
     if text.isdigit():
         return "device", int(text)
     if text.startswith("sim:"):
@@ -141,7 +142,8 @@ class CameraSource:
             from handeye_cli.capture.sim_camera import SimulatedCamera
 
             if self._robot_host is None:
-                raise UsageError(f"camera source {self.source}: a simulated camera needs the robot (--robot HOST)")
+                raise UsageError(f"camera source {self.source}: a simulated camera needs the robot "
+                                 f"({option('robot_host', Metavar('HOST'))})")
             self._capture = SimulatedCamera.open(Path(str(self._target)), self._robot_host)
         else:
             self._capture = self._open_capture()

@@ -49,7 +49,7 @@ from handeye_cli.capture.robot import RobotSource, RobotState, import_rtde_recei
 from handeye_cli.capture.terminal import TerminalKeys, sample_status_line
 from handeye_cli.capture.view import CaptureHooks, LiveView
 from handeye_cli.core.coverage import ViewGeometry, hint_camera, pose_spread, view_from_target2cam
-from handeye_cli.core.errors import RobotConnectionError, SessionError, UsageError
+from handeye_cli.core.errors import Metavar, RobotConnectionError, SessionError, UsageError, option
 from handeye_cli.core.geometry import rotation_angle, transform_from_pose_rotvec
 from handeye_cli.core.model import Detection
 from handeye_cli.io.board_file import load_board
@@ -64,39 +64,68 @@ SETTLE_DRIFT_RAD = math.radians(0.05)
 
 
 @dataclass(frozen=True)
-class CaptureSettings:
-    """What ``handeye capture`` was asked to do.
+class CaptureIO:
+    """What a capture (``handeye capture`` or ``capture-plan``) talks to and writes.
 
     Attributes
     ----------
     robot_host : controller address.
-    camera_source : ``--camera`` as given.
-    out_dir : the session folder.
+    camera_source : the camera as given (:func:`handeye_cli.capture.camera.parse_camera_source`);
+        None only for a planned dry run.
+    out_dir : the session folder; None only for a planned dry run.
     board_file : the board file; None to use ``board.yaml`` (of the session when resuming).
-    setup : ``eye-in-hand`` / ``eye-to-hand``; None for the default (or the session's).
-    count : stop when the session holds this many samples (resumed ones included).
-    auto : capture automatically instead of on Enter.
-    settle_s : controller seconds the arm must be still before a sample.
-    min_rotation_deg, min_translation_mm : in auto mode, the motion since the last
-        sample needed before the next (either suffices).
     resume : append to an existing session.
+    settle_s : controller seconds the arm must be still before a sample (>= 0).
     view : (host, port) to serve the live view on (port 0: a free one); None for none.
     view_allow_remote : the live view takes and undoes samples for any host, not only 127.0.0.1.
     """
 
     robot_host: str
-    camera_source: str
-    out_dir: Path
+    camera_source: str | None = None
+    out_dir: Path | None = None
     board_file: Path | None = None
+    resume: bool = False
+    settle_s: float = 1.0
+    view: tuple[str, int] | None = None
+    view_allow_remote: bool = False
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.settle_s) and self.settle_s >= 0):
+            raise UsageError(f"{option('settle_s')} must be a number of seconds >= 0, got {self.settle_s:g}")
+
+
+@dataclass(frozen=True)
+class CaptureSettings:
+    """What ``handeye capture`` was asked to do.
+
+    Attributes
+    ----------
+    io : the robot, camera, session folder (both needed) and live view.
+    setup : ``eye-in-hand`` / ``eye-to-hand``; None for the default (or the session's).
+    count : stop when the session holds this many samples (resumed ones included).
+    auto : capture automatically instead of on Enter.
+    min_rotation_deg, min_translation_mm : in auto mode, the motion since the last
+        sample needed before the next (either suffices), each >= 0.
+    """
+
+    io: CaptureIO
     setup: str | None = None
     count: int = 15
     auto: bool = False
-    settle_s: float = 1.0
     min_rotation_deg: float = 5.0
     min_translation_mm: float = 25.0
-    resume: bool = False
-    view: tuple[str, int] | None = None
-    view_allow_remote: bool = False
+
+    def __post_init__(self) -> None:
+        if self.io.camera_source is None or self.io.out_dir is None:
+            raise UsageError(f"a capture needs a camera and a session folder: give "
+                             f"{option('camera_source', Metavar('SOURCE'))} and "
+                             f"{option('out_dir', Metavar('SESSION_DIR'))}")
+        if self.count < 1:
+            raise UsageError(f"{option('count')} must be at least 1, got {self.count}")
+        motion = (self.min_rotation_deg, self.min_translation_mm)
+        if not all(math.isfinite(v) and v >= 0 for v in motion):
+            raise UsageError(f"the minimum motion must be two numbers >= 0 (degrees, millimetres), got "
+                             f"{motion[0]:g}, {motion[1]:g}: check {option('min_rotation_deg')}")
 
 
 @dataclass
@@ -171,7 +200,7 @@ class Capturer:
             if self.still_since is None or self.still_pose is None or _drifted(self.still_pose, state.tcp_pose):
                 self.still_since = state.controller_time
                 self.still_pose = state.tcp_pose
-            settled = state.controller_time - self.still_since >= self.settings.settle_s
+            settled = state.controller_time - self.still_since >= self.settings.io.settle_s
             category = "ready" if settled else "settling"
         if category != self.category and category != "settling":
             if category.startswith("blocked:"):
@@ -255,9 +284,9 @@ class Capturer:
                 elif not announced_close:
                     degrees, mm = self.motion_since_last(state) or (0.0, 0.0)
                     self.echo(
-                        f"still, but only {degrees:.1f} deg and {mm:.1f} mm from the last sample "
-                        f"(--min-motion {self.settings.min_rotation_deg:g},{self.settings.min_translation_mm:g}): "
-                        "move further"
+                        f"still, but only {degrees:.1f} deg and {mm:.1f} mm from the last sample (the minimum "
+                        f"motion is {self.settings.min_rotation_deg:g} deg or {self.settings.min_translation_mm:g} "
+                        "mm): move further"
                     )
                     announced_close = True
                     self.armed = False
@@ -281,7 +310,7 @@ class Capturer:
                 elif category == "ready":
                     self.attempt(state)
                     pending = None
-                elif time.monotonic() - pending > self.settings.settle_s + 10.0:
+                elif time.monotonic() - pending > self.settings.io.settle_s + 10.0:
                     self.echo("no capture: the arm did not settle; press Enter again when it is still")
                     pending = None
             for key in keys.read(0.01) + self.live_view.keys():  # the live view's take/undo arrive as keys
@@ -345,14 +374,15 @@ def tool_versions() -> dict[str, str]:
 
 def resolve_board_file(settings: CaptureSettings) -> Path:
     """The board file to use for a new session."""
-    if settings.board_file is not None:
-        if not settings.board_file.is_file():
-            raise UsageError(f"board file {settings.board_file} does not exist")
-        return settings.board_file
+    if settings.io.board_file is not None:
+        if not settings.io.board_file.is_file():
+            raise UsageError(f"board file {settings.io.board_file} does not exist")
+        return settings.io.board_file
     default = Path("board.yaml")
     if default.is_file():
         return default
-    raise UsageError("no --board given and no board.yaml in the current folder: pass --board FILE")
+    raise UsageError(f"no board file given and no board.yaml in the current folder: pass "
+                     f"{option('board_file', Metavar('FILE'))}")
 
 
 def run_capture(settings: CaptureSettings, echo: Callable[[str], None] = print,
@@ -378,42 +408,39 @@ def run_capture(settings: CaptureSettings, echo: Callable[[str], None] = print,
         be listened on, an unreachable robot, a camera that cannot be opened.
     """
     import_rtde_receive()  # first: without the ur extra no option or file is worth checking
-    if settings.count < 1:
-        raise UsageError(f"--count must be at least 1, got {settings.count}")
-    if settings.settle_s < 0 or not math.isfinite(settings.settle_s):
-        raise UsageError(f"--settle must be a number of seconds >= 0, got {settings.settle_s}")
-    root = settings.out_dir
+    root, source = settings.io.out_dir, settings.io.camera_source
+    assert root is not None and source is not None  # CaptureSettings checks them
     board_file: Path | None = None
-    if settings.resume:
-        resumed = SessionWriter.resume(root, settings.setup, settings.board_file)
+    if settings.io.resume:
+        resumed = SessionWriter.resume(root, settings.setup, settings.io.board_file)
         resumed.close()  # reopened below, after the hardware is up
         if len(resumed.samples) >= settings.count:
             raise UsageError(
-                f"{root} already holds {len(resumed.samples)} samples (--count {settings.count}): "
-                "raise --count to add more"
+                f"{root} already holds {len(resumed.samples)} samples ({option('count', settings.count)}): "
+                f"raise {option('count')} to add more"
             )
     else:
         SessionWriter.check_new(root)
         board_file = resolve_board_file(settings)
         board = load_board(board_file)
-    parse_camera_source(settings.camera_source)
+    parse_camera_source(source)
     if keys is None and not settings.auto:
         keys = TerminalKeys()
     if keys is not None and not settings.auto:
         keys.check_terminal()  # before anything is opened or written
     live_view = None
-    if settings.view is not None:  # listens now (a taken port fails here); serves once the session is open
-        live_view = LiveView.bind(settings.view, settings.view_allow_remote, interactive=not settings.auto)
+    if settings.io.view is not None:  # listens now (a taken port fails here); serves once the session is open
+        live_view = LiveView.bind(settings.io.view, settings.io.view_allow_remote, interactive=not settings.auto)
     with NativeStderr() as native, terminate_as_interrupt():
-        camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host)
-        robot = RobotSource(settings.robot_host, native)
+        camera = CameraSource(source, native, robot_host=settings.io.robot_host)
+        robot = RobotSource(settings.io.robot_host, native)
         writer: SessionWriter | None = None
         try:
             camera.open()
             robot.open()
             try:
-                if settings.resume:
-                    writer = SessionWriter.resume(root, settings.setup, settings.board_file)
+                if settings.io.resume:
+                    writer = SessionWriter.resume(root, settings.setup, settings.io.board_file)
                 else:
                     assert board_file is not None  # set above for a new session
                     writer = SessionWriter.create(root, settings.setup or "eye-in-hand", board, board_file)
@@ -440,11 +467,11 @@ def _capture_with(settings: CaptureSettings, robot: RobotSource, camera: CameraS
         "controller_version": robot.controller_version,
         "camera": camera.metadata(),
         "tools": tool_versions(),
-        "settle_s": settings.settle_s,
+        "settle_s": settings.io.settle_s,
         "min_motion": {"rotation_deg": settings.min_rotation_deg, "translation_mm": settings.min_translation_mm},
         "count": settings.count,
     })
-    state = "resumed with " + _plural(len(writer.samples), "sample") if settings.resume else "new"
+    state = "resumed with " + _plural(len(writer.samples), "sample") if settings.io.resume else "new"
     echo(f"handeye capture {__version__}: {robot.describe()}, {camera.describe()}")
     echo(f"session {writer.root} ({state}), {writer.setup}, board {writer.board.describe()}")
     for orphan in writer.orphans:
@@ -454,7 +481,7 @@ def _capture_with(settings: CaptureSettings, robot: RobotSource, camera: CameraS
         echo = live_view.echo  # every line from here on shows on the page too
         echo(live_view.describe())
     if settings.auto:
-        echo(f"auto: a sample whenever the arm has been still for {settings.settle_s:g} s after moving "
+        echo(f"auto: a sample whenever the arm has been still for {settings.io.settle_s:g} s after moving "
              f"{settings.min_rotation_deg:g} deg or {settings.min_translation_mm:g} mm; "
              f"{settings.count} samples wanted")
     else:
@@ -486,24 +513,3 @@ def _capture_with(settings: CaptureSettings, robot: RobotSource, camera: CameraS
 
 def _plural(n: int, word: str) -> str:
     return f"{n} {word}{'' if n == 1 else 's'}"
-
-
-def parse_min_motion(text: str) -> tuple[float, float]:
-    """``"DEG,MM"`` -> (degrees, millimetres), both finite and >= 0.
-
-    Raises
-    ------
-    UsageError
-        Not two numbers separated by a comma.
-    """
-    parts = [p.strip() for p in text.split(",")]
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        degrees, mm = float(parts[0]), float(parts[1])
-    except ValueError:
-        raise UsageError(f"--min-motion expects DEG,MM such as 5,25, got {text!r}") from None
-    if not (math.isfinite(degrees) and math.isfinite(mm)) or degrees < 0 or mm < 0:
-        raise UsageError(f"--min-motion expects two numbers >= 0 (DEG,MM), got {text!r}")
-    return degrees, mm
-

@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.capture.robot import BoundedCalls, RobotSource, RobotState, query_controller_version
-from handeye_cli.core.errors import MissingExtraError, RobotConnectionError
+from handeye_cli.core.errors import MissingExtraError, RobotConnectionError, option
 from handeye_cli.core.plan import pose_problem
 
 Array = NDArray[np.float64]
@@ -72,6 +72,10 @@ STOP_DECELERATION_RAD_S2 = 2.0
 #: A station whose joint solution needs a larger move of any joint than this is refused by
 #: default: a configuration flip (wrist or elbow) that would swing the arm and its cables.
 DEFAULT_MAX_JOINT_MOVE_DEG = 120.0
+#: The largest such move a caller may allow: a whole turn.
+MAX_JOINT_MOVE_DEG = 360.0
+#: Without remote control or the inverse-kinematics check: the plan's program on the pendant.
+URSCRIPT_INSTEAD = f"({option('urscript')} of handeye plan) with an automatic capture ({option('auto')})"
 #: The arm is at a station when every joint is within this of its target, radians.
 ARRIVED_RAD = math.radians(0.05)
 #: A move may take this much longer than the trapezoid predicts (speed scaling on the pendant).
@@ -161,8 +165,8 @@ def check_controller_version(version: str | None, host: str) -> None:
     if (major >= 5 and (major, minor) < (5, 10)) or (major == 3 and minor < 15) or major < 3:
         raise RobotConnectionError(
             f"the controller at {host} runs PolyScope {version}: a planned capture needs 5.10 or later (e-Series) "
-            "or 3.15 or later (CB3) for the controller's inverse-kinematics check; update PolyScope, or use "
-            "handeye plan --urscript and capture --auto"
+            "or 3.15 or later (CB3) for the controller's inverse-kinematics check; update PolyScope, or run the "
+            f"plan's URScript program {URSCRIPT_INSTEAD}"
         )
 
 
@@ -261,7 +265,7 @@ class RobotMover:
             if "remote control" in text:
                 raise RobotConnectionError(
                     f"the robot at {self.host} is not in remote control: switch it to remote control on the "
-                    "pendant (or use handeye plan --urscript and capture --auto in local mode)"
+                    f"pendant (or, in local mode, run the plan's URScript program {URSCRIPT_INSTEAD})"
                 ) from err
             reason = self._reason(mark) or text
             raise RobotConnectionError(
@@ -321,7 +325,7 @@ class RobotMover:
             return StationCheck(
                 check.tcp_pose, joints, move,
                 f"the {joint} joint would turn {degrees:.0f} deg (more than {max_joint_move_deg:g}, "
-                "--max-joint-move-deg): a configuration flip", "a configuration flip",
+                f"{option('max_joint_move_deg')}): a configuration flip", "a configuration flip",
             )
         return check
 

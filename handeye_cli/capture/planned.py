@@ -40,6 +40,7 @@ from numpy.typing import NDArray
 from handeye_cli._version import __version__
 from handeye_cli.capture.camera import CameraError, CameraSource, parse_camera_source
 from handeye_cli.capture.loop import (
+    CaptureIO,
     Capturer,
     CaptureSettings,
     Terminated,
@@ -51,6 +52,7 @@ from handeye_cli.capture.mover import (
     DEFAULT_JOINT_SPEED_DEG_S,
     DEFAULT_MAX_JOINT_MOVE_DEG,
     MAX_JOINT_ACCELERATION_DEG_S2,
+    MAX_JOINT_MOVE_DEG,
     MAX_JOINT_SPEED_DEG_S,
     STOP_CONFIRMED,
     RobotMover,
@@ -62,7 +64,7 @@ from handeye_cli.capture.mover import (
 from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.capture.robot import RobotSource, RobotState, describe_state, import_rtde_receive
 from handeye_cli.capture.view import LiveView
-from handeye_cli.core.errors import DataError, RobotConnectionError, SessionError, UsageError
+from handeye_cli.core.errors import DataError, Metavar, RobotConnectionError, SessionError, UsageError, option
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.core.plan import nearest_neighbour_order
 from handeye_cli.io.board_file import load_board
@@ -88,39 +90,69 @@ OUTSIDE_PLAN_LIMITS = "outside the plan's limits"
 
 
 @dataclass(frozen=True)
+class JointMotion:
+    """How a planned capture moves the arm.
+
+    Attributes
+    ----------
+    joint_speed_deg_s, joint_acceleration_deg_s2 : of every moveJ, in (0, :data:`MAX_JOINT_SPEED_DEG_S`]
+        and (0, :data:`MAX_JOINT_ACCELERATION_DEG_S2`].
+    max_joint_move_deg : refuse stations needing a larger move of any joint (a flip), in
+        (0, :data:`MAX_JOINT_MOVE_DEG`].
+    """
+
+    joint_speed_deg_s: float = DEFAULT_JOINT_SPEED_DEG_S
+    joint_acceleration_deg_s2: float = DEFAULT_JOINT_ACCELERATION_DEG_S2
+    max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
+
+    def __post_init__(self) -> None:
+        for name, high in (("joint_speed_deg_s", MAX_JOINT_SPEED_DEG_S),
+                           ("joint_acceleration_deg_s2", MAX_JOINT_ACCELERATION_DEG_S2),
+                           ("max_joint_move_deg", MAX_JOINT_MOVE_DEG)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0 < value <= high):
+                raise UsageError(f"{option(name)} must be a number in (0, {high:g}], got {value:g}")
+
+
+@dataclass(frozen=True)
 class PlannedCaptureSettings:
     """What ``handeye capture-plan`` was asked to do.
 
     Attributes
     ----------
-    robot_host : controller address.
     plan_file : the plan (``handeye plan``).
-    camera_source, out_dir : the camera and the session folder (needed with ``execute``).
-    board_file : the board file; None for the plan's, else ./board.yaml (the session's on resume).
+    io : the robot, the camera and session folder (needed with ``execute``), the board file
+        (None for the plan's, else ./board.yaml; the session's on resume), ``resume`` (skip
+        the stations the session holds), ``settle_s``, and the live view (only while
+        executing; it never takes samples here).
+    motion : the joint speed, acceleration and largest joint move.
     execute : move the arm; False is a dry run.
-    resume : append to the session, skipping the stations it holds.
-    joint_speed_deg_s, joint_acceleration_deg_s2 : of every moveJ.
-    settle_s : controller seconds the arm must be still before a sample.
-    max_joint_move_deg : refuse stations needing a larger move of any joint.
     skip_refused : move through the stations that passed when others were refused.
-    view : (host, port) to serve the live view on while executing (port 0: a free one); None for none.
-    view_allow_remote : the live view may be watched from any host (it never takes samples here).
+
+    Raises
+    ------
+    UsageError
+        ``execute`` without a camera or session folder, a camera source that cannot be,
+        ``resume`` or a live view without ``execute``.
     """
 
-    robot_host: str
     plan_file: Path
-    camera_source: str | None = None
-    out_dir: Path | None = None
-    board_file: Path | None = None
+    io: CaptureIO
+    motion: JointMotion = field(default_factory=JointMotion)
     execute: bool = False
-    resume: bool = False
-    joint_speed_deg_s: float = DEFAULT_JOINT_SPEED_DEG_S
-    joint_acceleration_deg_s2: float = DEFAULT_JOINT_ACCELERATION_DEG_S2
-    settle_s: float = 1.0
-    max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
     skip_refused: bool = False
-    view: tuple[str, int] | None = None
-    view_allow_remote: bool = False
+
+    def __post_init__(self) -> None:
+        io = self.io
+        if self.execute:
+            if io.camera_source is None or io.out_dir is None:
+                raise UsageError(f"{option('execute')} captures: give {option('camera_source', Metavar('SOURCE'))} "
+                                 f"and {option('out_dir', Metavar('SESSION_DIR'))}")
+            parse_camera_source(io.camera_source)
+        elif io.resume:
+            raise UsageError(f"{option('resume')} continues an executed plan: add {option('execute')}")
+        elif io.view is not None:
+            raise UsageError(f"{option('view')} shows a capture: add {option('execute')} (a dry run shows nothing)")
 
 
 @dataclass
@@ -145,27 +177,6 @@ class PlannedCaptureReport:
     samples_added: int = 0
     missed: list[int] = field(default_factory=list)
     error: str | None = None
-
-
-def check_settings(settings: PlannedCaptureSettings) -> None:
-    """Refuse bad options before anything is opened (:class:`UsageError`, exit status 2)."""
-    for name, value, high in (("--joint-speed-deg-s", settings.joint_speed_deg_s, MAX_JOINT_SPEED_DEG_S),
-                              ("--joint-acceleration-deg-s2", settings.joint_acceleration_deg_s2,
-                               MAX_JOINT_ACCELERATION_DEG_S2)):
-        if not (math.isfinite(value) and 0 < value <= high):
-            raise UsageError(f"{name} must be a number in (0, {high:g}], got {value}")
-    if not (math.isfinite(settings.settle_s) and settings.settle_s >= 0):
-        raise UsageError(f"--settle must be a number of seconds >= 0, got {settings.settle_s}")
-    if not (math.isfinite(settings.max_joint_move_deg) and settings.max_joint_move_deg > 0):
-        raise UsageError(f"--max-joint-move-deg must be a number > 0, got {settings.max_joint_move_deg}")
-    if settings.execute:
-        if settings.camera_source is None or settings.out_dir is None:
-            raise UsageError("--execute captures: give --camera SOURCE and --out SESSION_DIR")
-        parse_camera_source(settings.camera_source)
-    elif settings.resume:
-        raise UsageError("--resume continues an executed plan: add --execute")
-    elif settings.view is not None:
-        raise UsageError("--view shows a capture: add --execute (a dry run shows nothing)")
 
 
 def _plan_board_file(plan: LoadedPlan, plan_file: Path) -> Path | None:
@@ -289,49 +300,49 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
     """
     import_rtde_receive()
     import_rtde_control()
-    check_settings(settings)
     plan = load_plan(settings.plan_file)
-    speed = math.radians(settings.joint_speed_deg_s)
-    acceleration = math.radians(settings.joint_acceleration_deg_s2)
-    board_file = settings.board_file or _plan_board_file(plan, settings.plan_file)
-    if settings.execute and not settings.resume:
-        assert settings.out_dir is not None  # check_settings
-        SessionWriter.check_new(settings.out_dir)
+    speed = math.radians(settings.motion.joint_speed_deg_s)
+    acceleration = math.radians(settings.motion.joint_acceleration_deg_s2)
+    board_file = settings.io.board_file or _plan_board_file(plan, settings.plan_file)
+    if settings.execute and not settings.io.resume:
+        assert settings.io.out_dir is not None  # PlannedCaptureSettings checks it
+        SessionWriter.check_new(settings.io.out_dir)
         board_file = board_file or Path("board.yaml")
         if not board_file.is_file():
-            raise UsageError(f"board file {board_file} does not exist: pass --board FILE")
+            raise UsageError(f"board file {board_file} does not exist: pass {option('board_file', Metavar('FILE'))}")
     live_view = None
-    if settings.view is not None:  # listens now (a taken port fails here, before anything moves)
-        live_view = LiveView.bind(settings.view, settings.view_allow_remote, interactive=False)
+    if settings.io.view is not None:  # listens now (a taken port fails here, before anything moves)
+        live_view = LiveView.bind(settings.io.view, settings.io.view_allow_remote, interactive=False)
     with NativeStderr() as native, terminate_as_interrupt():
-        robot = RobotSource(settings.robot_host, native)
-        mover = RobotMover(settings.robot_host, native)
+        robot = RobotSource(settings.io.robot_host, native)
+        mover = RobotMover(settings.io.robot_host, native)
         camera: CameraSource | None = None
         writer: SessionWriter | None = None
         try:
             robot.open()
-            check_controller_version(robot.controller_version, settings.robot_host)
+            check_controller_version(robot.controller_version, settings.io.robot_host)
             mover.open()
             start = robot.read()
             if not np.all(np.isfinite(start.joints_rad)):
-                raise RobotConnectionError(f"the controller at {settings.robot_host} reports no joint angles")
-            checks = check_chain(mover, plan.tcp_poses, start.joints_rad, settings.max_joint_move_deg,
+                raise RobotConnectionError(f"the controller at {settings.io.robot_host} reports no joint angles")
+            checks = check_chain(mover, plan.tcp_poses, start.joints_rad, settings.motion.max_joint_move_deg,
                                  plan.outside_limits)
             mode = "checking on the controller" if settings.execute else "dry run (nothing moves)"
             echo(f"handeye capture-plan {__version__}: {settings.plan_file}, {len(checks)} stations, {plan.setup}; "
-                 f"{mode} on {settings.robot_host}; joints at {settings.joint_speed_deg_s:g} deg/s, "
-                 f"{settings.joint_acceleration_deg_s2:g} deg/s^2")
+                 f"{mode} on {settings.io.robot_host}; joints at {settings.motion.joint_speed_deg_s:g} deg/s, "
+                 f"{settings.motion.joint_acceleration_deg_s2:g} deg/s^2")
             offset_mm, offset_deg = start_offset(plan, start.tcp_pose)
             echo(f"the arm's TCP is {offset_mm:.1f} mm and {offset_deg:.2f} deg from the plan's start pose "
                  f"(allowed: {START_TOLERANCE_MM:g} mm, {START_TOLERANCE_DEG:g} deg)")
-            away = away_from_start(plan, start.tcp_pose, settings.resume)
+            away = away_from_start(plan, start.tcp_pose, settings.io.resume)
             for line in dry_run_lines(checks, speed, acceleration):
                 echo(line)
             if not settings.execute:
                 if away is not None:
                     echo(f"warning: {away}; moving through the plan would be asked first, and refused without "
                          "a terminal")
-                echo("dry run: nothing moved; add --execute to move the arm through the stations and capture")
+                echo(f"dry run: nothing moved; add {option('execute')} to move the arm through the stations and "
+                     "capture")
                 return PlannedCaptureReport(checks, "dry run")
             refused = [k for k, c in enumerate(checks, start=1) if c.refused is not None]
             if refused and not settings.skip_refused:
@@ -342,7 +353,7 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
                 raise DataError(
                     f"{len(refused)} of {len(checks)} stations refused {by_whom} (station "
                     f"{', '.join(map(str, refused))}): nothing moved; plan again within the limits "
-                    "(--workspace-m, --max-travel-mm) or pass --skip-refused"
+                    f"({option('workspace_m')}, {option('max_travel_m')}) or pass {option('skip_refused')}"
                 )
             if away is not None:
                 if confirm is None:
@@ -350,10 +361,11 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
                                     "or plan again from where it is")
                 if not confirm(f"{away}; move the arm through the plan from where it is anyway?"):
                     return PlannedCaptureReport(checks, "declined")
-            assert settings.camera_source is not None and settings.out_dir is not None  # check_settings
-            out_dir = settings.out_dir
-            if settings.resume:
-                writer = _open_session(out_dir, lambda: SessionWriter.resume(out_dir, plan.setup, settings.board_file))
+            out_dir = settings.io.out_dir
+            assert settings.io.camera_source is not None and out_dir is not None  # PlannedCaptureSettings checks
+            if settings.io.resume:
+                writer = _open_session(out_dir, lambda: SessionWriter.resume(out_dir, plan.setup,
+                                                                             settings.io.board_file))
             done = {s.station for s in writer.samples if s.station is not None} if writer is not None else set()
             todo = [k for k, c in enumerate(checks, start=1) if c.refused is None and k not in done]
             if done:
@@ -364,11 +376,11 @@ def run_planned_capture(settings: PlannedCaptureSettings, echo: Callable[[str], 
             first = checks[todo[0] - 1]
             degrees, joint = first.largest_move
             prompt = (f"move the arm to station {todo[0]} ({degrees:.0f} deg at the {joint} joint, "
-                      f"{settings.joint_speed_deg_s:g} deg/s) and on through {len(todo)} stations?")
+                      f"{settings.motion.joint_speed_deg_s:g} deg/s) and on through {len(todo)} stations?")
             if confirm is not None and not confirm(prompt):  # before any file is written or the camera opened
                 return PlannedCaptureReport(checks, "declined", out_dir if writer is not None else None,
                                             len(writer.samples) if writer is not None else 0)
-            camera = CameraSource(settings.camera_source, native, robot_host=settings.robot_host)
+            camera = CameraSource(settings.io.camera_source, native, robot_host=settings.io.robot_host)
             camera.open()
             if writer is None:
                 board_path = board_file
@@ -402,16 +414,14 @@ def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[St
              robot: RobotSource, mover: RobotMover, camera: CameraSource, writer: SessionWriter,
              echo: Callable[[str], None], speed: float, acceleration: float,
              live_view: LiveView | None = None) -> PlannedCaptureReport:
-    capture_settings = CaptureSettings(
-        robot_host=settings.robot_host, camera_source=str(settings.camera_source), out_dir=writer.root,
-        setup=plan.setup, count=len(writer.samples) + len(todo), auto=True, settle_s=settings.settle_s,
-    )
+    capture_settings = CaptureSettings(replace(settings.io, out_dir=writer.root), setup=plan.setup,
+                                       count=len(writer.samples) + len(todo), auto=True)
     report = PlannedCaptureReport(checks, "plan done", writer.root)
     writer.begin_run({
         "mode": "planned", "plan": str(settings.plan_file), "robot_host": robot.host,
         "controller_version": robot.controller_version, "camera": camera.metadata(), "tools": tool_versions(),
-        "settle_s": settings.settle_s, "joint_speed_deg_s": settings.joint_speed_deg_s,
-        "joint_acceleration_deg_s2": settings.joint_acceleration_deg_s2, "count": capture_settings.count,
+        "settle_s": settings.io.settle_s, "joint_speed_deg_s": settings.motion.joint_speed_deg_s,
+        "joint_acceleration_deg_s2": settings.motion.joint_acceleration_deg_s2, "count": capture_settings.count,
     })
     echo(f"session {writer.root}, {writer.setup}, board {writer.board.describe()}; {camera.describe()}")
     if live_view is not None:

@@ -17,7 +17,7 @@ import time
 from typing import Any
 
 from handeye_cli.core.coverage import PoseSpread, format_spread, next_pose_hint
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
 
 
 class TerminalKeys:
@@ -42,7 +42,8 @@ class TerminalKeys:
         except (AttributeError, ValueError, io.UnsupportedOperation):
             fd = -1
         if fd < 0 or not os.isatty(fd):
-            raise UsageError("interactive capture needs a terminal (Enter, u, q): run it in a terminal or pass --auto")
+            raise UsageError("interactive capture needs a terminal (Enter, u, q): run it in a terminal or pass "
+                             f"{option('auto')}")
         return fd
 
     def __enter__(self) -> TerminalKeys:

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.capture.robot import RobotState
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
 
 Image = NDArray[np.uint8]
 
@@ -71,18 +71,18 @@ def parse_view_address(text: str) -> tuple[str, int]:
     value = text.strip()
     match = re.fullmatch(r"(?:\[(?P<v6>[0-9A-Fa-f:.]+)\]:|(?P<host>[^:\[\]]+):)?(?P<port>[^:]+)", value)
     if match is None:
-        raise UsageError(f"--view expects [HOST:]PORT such as 8080 or 127.0.0.1:8080, got {text!r}")
+        raise UsageError(f"{option('view')} expects [HOST:]PORT such as 8080 or 127.0.0.1:8080, got {text!r}")
     port_text = match["port"]
     if not port_text.isdigit():
-        raise UsageError(f"--view expects [HOST:]PORT with a port number such as 8080, got {text!r}")
+        raise UsageError(f"{option('view')} expects [HOST:]PORT with a port number such as 8080, got {text!r}")
     port = int(port_text)
     if port > 65535:
-        raise UsageError(f"--view port must be 0-65535 (0: a free port), got {port}")
+        raise UsageError(f"{option('view')} port must be 0-65535 (0: a free port), got {port}")
     if match["v6"] is not None:
         try:
             return str(ipaddress.IPv6Address(match["v6"])), port
         except ValueError:
-            raise UsageError(f"--view host {match['v6']!r} is no IPv6 address") from None
+            raise UsageError(f"{option('view')} host {match['v6']!r} is no IPv6 address") from None
     host = match["host"]
     if host is None:
         return DEFAULT_HOST, port
@@ -93,7 +93,7 @@ def parse_view_address(text: str) -> tuple[str, int]:
     if re.fullmatch(r"\d+(\.\d+)*", host) or not re.fullmatch(
             r"(?=.{1,253}$)[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}[A-Za-z0-9])?(?:\.[A-Za-z0-9](?:[A-Za-z0-9-]{0,61}"
             r"[A-Za-z0-9])?)*", host):
-        raise UsageError(f"--view host {host!r} is no IP address or host name: give e.g. 127.0.0.1:8080")
+        raise UsageError(f"{option('view')} host {host!r} is no IP address or host name: give e.g. 127.0.0.1:8080")
     return host, port
 
 

@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import PoseFileError, UsageError
+from handeye_cli.core.errors import PoseFileError, UsageError, option
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.core.timesync import MAX_GAP_PERIODS, PoseTrack
 from handeye_cli.io.atomic import input_file_problem
@@ -199,7 +199,7 @@ def _columns(path: Path, line_no: int, header: list[str], pose_field: str) -> tu
     if missing:
         present = [f for f in POSE_FIELDS if all(f"{f}_{i}".lower() in lower for i in range(6))]
         hint = (
-            f"the file has {', '.join(present)}: pass --pose-field {present[0]}"
+            f"the file has {', '.join(present)}: pass {option('pose_field', present[0])}"
             if present
             else "record actual_TCP_pose (ur_rtde: RTDEReceiveInterface(host, 125, ['timestamp', 'actual_TCP_pose', "
             "'actual_TCP_speed']))"
@@ -240,7 +240,7 @@ def read_recording(
         Unknown ``pose_field`` or ``format``.
     """
     if pose_field not in POSE_FIELDS:
-        raise UsageError(f"--pose-field must be one of {', '.join(POSE_FIELDS)}, got {pose_field!r}")
+        raise UsageError(f"{option('pose_field')} must be one of {', '.join(POSE_FIELDS)}, got {pose_field!r}")
     if format not in ("auto", "record", *RECORDING_FORMATS):
         raise UsageError(f"recording format must be auto, ur-rtde, record or record-binary, got {format!r}")
     p = Path(path)

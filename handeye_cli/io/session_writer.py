@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.coverage import ViewGeometry
-from handeye_cli.core.errors import PoseFileError, SessionError, UsageError
+from handeye_cli.core.errors import PoseFileError, SessionError, UsageError, option
 from handeye_cli.core.model import SETUPS
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
 from handeye_cli.io.poses import (
@@ -436,7 +436,8 @@ class SessionWriter:
             raise UsageError(f"{root} exists and is not a folder: choose a new session folder")
         if root.is_dir() and any(root.iterdir()):
             raise UsageError(
-                f"{root} exists and is not empty: pass --resume to add samples to that session, or choose a new folder"
+                f"{root} exists and is not empty: pass {option('resume')} to add samples to that session, or choose "
+                "a new folder"
             )
 
     @classmethod
@@ -476,7 +477,7 @@ class SessionWriter:
         from handeye_cli.io.board_file import load_board  # loads OpenCV: not when this module is imported
 
         if not root.is_dir():
-            raise UsageError(f"--resume: {root} does not exist: nothing to resume (leave out --resume to start it)")
+            raise UsageError(f"{root} does not exist: nothing to resume (leave out {option('resume')} to start it)")
         session_file = root / "session.yaml"
         if not session_file.is_file():
             raise SessionError(f"{root} has no session.yaml: it is not a handeye capture session, cannot resume it")
@@ -491,8 +492,8 @@ class SessionWriter:
             given = load_board(board_file)
             if _board_mapping_without_paths(given) != _board_mapping_without_paths(board):
                 raise UsageError(
-                    f"--board {board_file} differs from the session's board.yaml ({board.describe()}): "
-                    "leave out --board to use the session's board, or capture into a new folder"
+                    f"the board file {board_file} differs from the session's board.yaml ({board.describe()}): "
+                    f"leave out {option('board_file')} to use the session's board, or capture into a new folder"
                 )
         images_dir = root / "images"
         if not images_dir.is_dir():

@@ -32,7 +32,7 @@ from click.testing import CliRunner
 
 from handeye_cli.app.capture import capture
 from handeye_cli.app.cli import main
-from handeye_cli.capture.loop import parse_min_motion
+from handeye_cli.capture.loop import CaptureIO, CaptureSettings
 from handeye_cli.capture.robot import ROBOT_VARIABLES
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
@@ -653,7 +653,7 @@ def test_unknown_camera_is_one_line(tmp_path, scene, camera, code, text):
 def test_bad_options_are_one_line_exit_2(tmp_path, scene):
     common = ["--robot", "127.0.0.1", "--camera", scene.still_video, "--board", scene.board_file]
     cases = [
-        (["--out", tmp_path / "a", "--auto", "--min-motion", "5"], "--min-motion expects DEG,MM such as 5,25"),
+        (["--out", tmp_path / "a", "--auto", "--min-motion", "5"], "expected DEG,MM such as 5,25"),
         (["--out", tmp_path / "b", "--auto", "--resume"], "nothing to resume"),
         (["--out", tmp_path / "c"], "interactive capture needs a terminal"),  # CliRunner's stdin is no tty
         (["--out", tmp_path / "d", "--auto", "--board", tmp_path / "none.yaml"], "board file"),
@@ -667,9 +667,14 @@ def test_bad_options_are_one_line_exit_2(tmp_path, scene):
 
 
 
-def test_parse_min_motion():
-    assert parse_min_motion("5,25") == (5.0, 25.0)
-    assert parse_min_motion(" 2.5 , 0 ") == (2.5, 0.0)
-    for bad in ("5", "a,b", "5,-1", "nan,3", "1,2,3"):
-        with pytest.raises(UsageError, match="--min-motion"):
-            parse_min_motion(bad)
+def test_capture_settings_refuse_what_no_capture_can_do(tmp_path):
+    """Checked once, where the settings are made, naming the keyword (the command line shows the flag)."""
+    io = CaptureIO("127.0.0.1", "0", tmp_path / "session")
+    for bad, keyword in (({"min_rotation_deg": -1.0}, "min_rotation_deg"), ({"min_translation_mm": float("nan")},
+                         "min_rotation_deg"), ({"count": 0}, "count")):
+        with pytest.raises(UsageError, match=f"`{keyword}`"):
+            CaptureSettings(io, **bad)
+    with pytest.raises(UsageError, match="`settle_s`"):
+        CaptureIO("127.0.0.1", "0", tmp_path / "session", settle_s=-0.5)
+    with pytest.raises(UsageError, match="`camera_source=SOURCE`"):
+        CaptureSettings(CaptureIO("127.0.0.1", None, tmp_path / "session"))

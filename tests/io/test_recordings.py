@@ -328,7 +328,7 @@ def _row(t: float, x: float = 0.4) -> str:
          r"rec.csv:3: column 'actual_TCP_pose_2' \(field 4\) is nan"),
         ([UR_HEADER, _row(1.0), _row(1.008), _row(0.5)], r"rec.csv:4: timestamp goes back from 1.008000 s \(line 3\)"),
         ([UR_HEADER.replace("actual_TCP_pose", "target_TCP_pose"), _row(1.0), _row(1.008)],
-         r"rec.csv:1: no column\(s\) actual_TCP_pose_0.*pass --pose-field target_TCP_pose"),
+         r"rec.csv:1: no column\(s\) actual_TCP_pose_0.*pass `pose_field='target_TCP_pose'`"),
         ([UR_HEADER + ",robot_mode", _row(1.0) + ",7"], r"rec.csv:1: column 'robot_mode' appears twice"),
         ([UR_HEADER, _row(1.0, 400.0), _row(1.008, 400.0)],
          r"rec.csv:2: column 'actual_TCP_pose_0' is 400 m: positions up to 400 m.*look like millimetres"),
@@ -395,5 +395,5 @@ def test_not_a_recording_and_bad_pose_field(tmp_path):
     assert sniff_recording(path) is None
     with pytest.raises(PoseFileError, match=r"poses.csv:1: not an RTDE recording"):
         read_recording(path)
-    with pytest.raises(UsageError, match="--pose-field must be one of"):
+    with pytest.raises(UsageError, match="`pose_field` must be one of"):
         read_recording(path, pose_field="tcp_pose")

@@ -43,7 +43,7 @@ from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.pipeline.observe import gather_observations, replace_camera
-from handeye_cli.pipeline.simulate import REAL_LIKE, ImageQuality, simulate_session
+from handeye_cli.pipeline.simulate import REAL_LIKE, ImageQuality, SimulateOptions, simulate_session
 from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
 from handeye_cli.vision.opencv_methods import METHODS
 
@@ -57,7 +57,8 @@ def session(cache: Path, setup: str, seed: int, poses: int, size: tuple[int, int
     suffix = "" if images == "default" else f"-{images}"
     out = cache / f"{setup}-{poses}-{size[0]}x{size[1]}-{seed}{suffix}"
     if not (out / "ground_truth.yaml").is_file():
-        simulate_session(out, setup=setup, n_poses=poses, seed=1000 + seed, image_size=size, quality=QUALITY[images])
+        simulate_session(out, SimulateOptions(setup=setup, n_poses=poses, seed=1000 + seed, image_size=size,
+                                              quality=QUALITY[images]))
     return out
 
 

@@ -34,7 +34,7 @@ from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.pipeline.observe import gather_observations
-from handeye_cli.pipeline.simulate import simulate_session
+from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
 
 
@@ -49,7 +49,8 @@ def main() -> None:
     for seed in range(args.seeds):
         path = cache / f"{args.setup}-30-960x720-{seed}"
         if not (path / "ground_truth.yaml").is_file():
-            simulate_session(path, setup=args.setup, n_poses=30, seed=1000 + seed, image_size=(960, 720))
+            simulate_session(path, SimulateOptions(setup=args.setup, n_poses=30, seed=1000 + seed, image_size=(960,
+                                                   720)))
         truth = np.array(yaml.safe_load((path / "ground_truth.yaml").read_text())["transform"]["matrix"])
         obs = gather_observations(path / "images", read_robot_csv(path / "robot.csv"), load_board(path / "board.yaml"),
                                   load_camera(path / "camera.yaml"), args.setup)

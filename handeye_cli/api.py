@@ -46,7 +46,8 @@ ROS bags (:mod:`handeye_cli.pipeline.bags`, the ``ros`` extra; docs/bags.md):
 topics and tf frames); :func:`session_from_bag` writes a bag out as a session folder.
 
 Simulation (:mod:`handeye_cli.pipeline.simulate`): :func:`simulate_session` renders a session
-folder of a virtual rig with its ``ground_truth.yaml``.
+folder of a virtual rig with its ``ground_truth.yaml``, as :class:`SimulateOptions` (with its
+:class:`ImageQuality`) say.
 
 Planning (:mod:`handeye_cli.pipeline.plan`, docs/plan.md): :func:`plan_capture` (what
 ``handeye plan`` does: a :class:`PlanRequest` in, ``plan.yaml`` out, -> :class:`PlanOutcome`;
@@ -101,7 +102,7 @@ from handeye_cli.pipeline.observe import gather_observations, observe_session
 from handeye_cli.pipeline.plan import PlanOutcome, plan_capture
 from handeye_cli.pipeline.plan_request import PlanInputs, PlanOutputs, PlanRequest, PlanSearch
 from handeye_cli.pipeline.poses import PoseSourceOptions
-from handeye_cli.pipeline.simulate import SimulatedSession, simulate_session
+from handeye_cli.pipeline.simulate import ImageQuality, SimulatedSession, SimulateOptions, simulate_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations, solve_session
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
 from handeye_cli.vision.targets import CharucoBoard, Chessboard
@@ -120,6 +121,7 @@ __all__ = [
     "FORMATS",
     "gather_observations",
     "HandEyeError",
+    "ImageQuality",
     "ImageResidual",
     "load_board",
     "load_camera",
@@ -152,6 +154,7 @@ __all__ = [
     "SessionVerification",
     "simulate_session",
     "SimulatedSession",
+    "SimulateOptions",
     "solve_files",
     "solve_observations",
     "solve_session",

@@ -38,13 +38,14 @@ def make_session(tmp_factory: pytest.TempPathFactory, setup: str = "eye-in-hand"
                  seed: int = 1, image_size: tuple[int, int] = (960, 720), bad_poses: int = 0,
                  robot_noise_mm: float = 0.1, robot_noise_deg: float = 0.01) -> Path:
     """A rendered session (cached per test run); copy it before changing anything in it."""
-    from handeye_cli.pipeline.simulate import simulate_session
+    from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 
     key = (setup, n_poses, seed, image_size, bad_poses, robot_noise_mm, robot_noise_deg)
     if key not in _SESSIONS:
         out = tmp_factory.mktemp(f"session-{setup}-{seed}")
-        simulate_session(out, setup=setup, n_poses=n_poses, seed=seed, image_size=image_size,
-                         bad_poses=bad_poses, robot_noise_mm=robot_noise_mm, robot_noise_deg=robot_noise_deg)
+        simulate_session(out, SimulateOptions(setup=setup, n_poses=n_poses, seed=seed, image_size=image_size,
+                                              bad_poses=bad_poses, robot_noise_mm=robot_noise_mm,
+                                              robot_noise_deg=robot_noise_deg))
         _SESSIONS[key] = out
     return _SESSIONS[key]
 

@@ -23,7 +23,8 @@ pytestmark = pytest.mark.slow
 def api_session(tmp_path_factory) -> tuple[Path, api.SimulatedSession]:
     """An eye-to-hand session rendered through the API itself."""
     out = tmp_path_factory.mktemp("api-session")
-    sim = api.simulate_session(out, setup="eye-to-hand", n_poses=10, seed=21, image_size=(960, 720), jobs=1)
+    sim = api.simulate_session(out, api.SimulateOptions(setup="eye-to-hand", n_poses=10, seed=21, image_size=(960,
+                                                        720)), jobs=1)
     return out, sim
 
 

@@ -38,6 +38,8 @@ FLAG_OF: dict[str, str] = {
     "out_dir": "--out",
     "settle_s": "--settle",
     "min_rotation_deg": "--min-motion",
+    # handeye simulate
+    "n_poses": "--poses",
 }
 
 

@@ -1,7 +1,7 @@
 """Click option groups: a decorator that adds a group of options and hands the command one object.
 
 :func:`option_group` is how a command's options travel in named groups (frozen dataclasses
-such as :class:`handeye_cli.pipeline.plan.PlanInputs`), so that a command has one
+such as :class:`handeye_cli.pipeline.plan_request.PlanInputs`), so that a command has one
 parameter per group and the group's values are checked once, where the object is made.
 """
 

@@ -2,76 +2,56 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import click
 
-from handeye_cli.app.common import handle_errors
-from handeye_cli.core.errors import UsageError
+from handeye_cli.app.common import FiniteFloat, handle_errors
+from handeye_cli.app.option_groups import option_group
 from handeye_cli.core.model import SETUPS
 
-
-class _FiniteFloat(click.FloatRange):
-    """A :class:`click.FloatRange` that also refuses ``nan`` and ``inf`` (which click lets through)."""
-
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
-        rv = super().convert(value, param, ctx)
-        if not math.isfinite(rv):
-            self.fail(f"{value!r} is not a finite number", param, ctx)
-        return rv
+if TYPE_CHECKING:
+    from handeye_cli.pipeline.simulate import SimulateOptions
 
 
 def _image_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple[int, int]:
-    from handeye_cli.pipeline.simulate import check_image_size
-
     try:
         w, h = (int(v) for v in value.lower().split("x"))
     except ValueError as err:
         raise click.BadParameter(f"expected WIDTHxHEIGHT such as 1280x960, got {value!r}") from err
-    try:
-        return check_image_size((w, h))
-    except UsageError as err:
-        raise click.BadParameter(str(err)) from err
+    return w, h
+
+
+def _options(setup: str, n_poses: int, seed: int, image_size: tuple[int, int], robot_noise_mm: float,
+             robot_noise_deg: float, bad_poses: int, blur_px: float, sensor_noise: float) -> SimulateOptions:
+    from handeye_cli.pipeline.simulate import ImageQuality, SimulateOptions
+
+    return SimulateOptions(setup, n_poses, seed, image_size, robot_noise_mm, robot_noise_deg, bad_poses,
+                           ImageQuality(blur_px, sensor_noise))
+
+
+simulate_options = option_group("options", [
+    click.option("--setup", type=click.Choice(SETUPS), default="eye-in-hand", show_default=True),
+    click.option("--poses", "n_poses", type=int, default=20, show_default=True, help="Number of images."),
+    click.option("--seed", type=int, default=0, show_default=True),
+    click.option("--image-size", default="1280x960", show_default=True, callback=_image_size,
+                 help="WIDTHxHEIGHT in pixels."),
+    click.option("--robot-noise-mm", type=FiniteFloat(), default=0.1, show_default=True, help="1-sigma per axis."),
+    click.option("--robot-noise-deg", type=FiniteFloat(), default=0.01, show_default=True, help="1-sigma per axis."),
+    click.option("--bad-poses", type=int, default=0, show_default=True,
+                 help="Robot poses to make grossly wrong (4-8 mm, 1.5-3 deg)."),
+    click.option("--blur-px", type=FiniteFloat(), default=0.6, show_default=True,
+                 help="Optical blur, 1-sigma of the point spread in pixels."),
+    click.option("--sensor-noise", type=FiniteFloat(), default=2.0, show_default=True,
+                 help="Sensor noise, 1-sigma in grey levels of 255 (8 with --blur-px 1 is about as noisy as good real "
+                      "images)."),
+], _options)
 
 
 @click.command()
 @click.argument("out_dir", type=click.Path(path_type=Path))
-@click.option("--setup", type=click.Choice(SETUPS), default="eye-in-hand", show_default=True)
-@click.option("--poses", "n_poses", type=click.IntRange(min=3), default=20, show_default=True, help="Number of images.")
-@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True)
-@click.option(
-    "--image-size", default="1280x960", show_default=True, callback=_image_size,
-    help="WIDTHxHEIGHT in pixels.",
-)
-@click.option(
-    "--robot-noise-mm", type=_FiniteFloat(min=0), default=0.1, show_default=True, help="1-sigma per axis."
-)
-@click.option(
-    "--robot-noise-deg", type=_FiniteFloat(min=0), default=0.01, show_default=True, help="1-sigma per axis."
-)
-@click.option(
-    "--bad-poses",
-    type=click.IntRange(min=0),
-    default=0,
-    show_default=True,
-    help="Robot poses to make grossly wrong (4-8 mm, 1.5-3 deg).",
-)
-@click.option(
-    "--blur-px",
-    type=_FiniteFloat(min=0),
-    default=0.6,
-    show_default=True,
-    help="Optical blur, 1-sigma of the point spread in pixels.",
-)
-@click.option(
-    "--sensor-noise",
-    type=_FiniteFloat(min=0),
-    default=2.0,
-    show_default=True,
-    help="Sensor noise, 1-sigma in grey levels of 255 (8 with --blur-px 1 is about as noisy as good real images).",
-)
+@simulate_options
 @click.option(
     "--board", type=click.Path(path_type=Path), help="Board file (default: ChArUco 10x7, 30 mm, DICT_5X5_100)."
 )
@@ -79,20 +59,7 @@ def _image_size(ctx: click.Context, param: click.Parameter, value: str) -> tuple
     "--jobs", "-j", type=click.IntRange(min=0), default=0, show_default=True, help="Render threads; 0 = all cores."
 )
 @handle_errors
-def simulate(
-    out_dir: Path,
-    setup: str,
-    n_poses: int,
-    seed: int,
-    image_size: tuple[int, int],
-    robot_noise_mm: float,
-    robot_noise_deg: float,
-    bad_poses: int,
-    blur_px: float,
-    sensor_noise: float,
-    board: Path | None,
-    jobs: int,
-) -> None:
+def simulate(out_dir: Path, options: SimulateOptions, board: Path | None, jobs: int) -> None:
     """Render a photo-like calibration session of a virtual rig, with its ground truth.
 
     Writes OUT_DIR/images/, robot.csv, board.yaml, camera.yaml, session.yaml and
@@ -105,22 +72,10 @@ def simulate(
                  axis; the camera on a stand in front of the tool.
     """
     from handeye_cli.io.board_file import load_board
-    from handeye_cli.pipeline.simulate import ImageQuality, simulate_session
+    from handeye_cli.pipeline.simulate import simulate_session
 
-    board_obj = load_board(board) if board else None
-    sim = simulate_session(
-        out_dir,
-        setup=setup,
-        n_poses=n_poses,
-        seed=seed,
-        image_size=image_size,
-        robot_noise_mm=robot_noise_mm,
-        robot_noise_deg=robot_noise_deg,
-        bad_poses=bad_poses,
-        board=board_obj,
-        jobs=jobs or None,
-        quality=ImageQuality(blur_px=blur_px, sensor_noise=sensor_noise),
-    )
-    click.echo(f"wrote {n_poses} images ({image_size[0]}x{image_size[1]}, {setup}) and ground_truth.yaml to {out_dir}")
+    sim = simulate_session(out_dir, options, load_board(board) if board else None, jobs or None)
+    w, h = options.image_size
+    click.echo(f"wrote {options.n_poses} images ({w}x{h}, {options.setup}) and ground_truth.yaml to {out_dir}")
     if sim.bad_poses:
         click.echo(f"planted {len(sim.bad_poses)} bad robot poses (listed in ground_truth.yaml)")

@@ -36,7 +36,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.geometry import (
     invert_transform,
     pose_rotvec_from_transform,
@@ -44,7 +44,7 @@ from handeye_cli.core.geometry import (
     transform_from_pose_rotvec,
     transform_from_rotation_translation,
 )
-from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.model import SETUPS, TARGET_NAMES, TRANSFORM_NAMES
 from handeye_cli.io.atomic import atomic_write_bytes
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import camera_to_mapping, write_camera
@@ -75,6 +75,18 @@ MAX_BLUR_PX = 50.0
 MAX_SENSOR_NOISE = 255.0
 
 
+def _check_float(keyword: str, value: float, high: float | None = None, unit: str = "") -> None:
+    """Refuse a ``value`` that is not finite, >= 0 and at most ``high`` (:class:`UsageError` naming ``keyword``)."""
+    what = "a finite number >= 0" if high is None else f"a finite number from 0 to {high:g}{unit}"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
+            or not math.isfinite(value) or value < 0 or (high is not None and value > high):
+        raise UsageError(f"{option(keyword)} must be {what}, got {value!r}")
+
+
+def _is_int(value: object) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, np.integer))
+
+
 @dataclass(frozen=True)
 class ImageQuality:
     """How clean the rendered images are: optical blur and sensor noise.
@@ -90,6 +102,10 @@ class ImageQuality:
 
     blur_px: float = 0.6
     sensor_noise: float = 2.0
+
+    def __post_init__(self) -> None:
+        _check_float("blur_px", self.blur_px, MAX_BLUR_PX, " px")
+        _check_float("sensor_noise", self.sensor_noise, MAX_SENSOR_NOISE, " grey levels")
 
 
 #: Images about as noisy as the cleanest real sessions (see :class:`ImageQuality`).
@@ -364,49 +380,47 @@ def check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
     return w, h
 
 
-def _check_float(option: str, value: float, high: float | None = None, unit: str = "") -> float:
-    """``value`` as a float if it is finite, >= 0 and at most ``high``, else :class:`UsageError` naming ``option``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as err:
-        raise UsageError(f"{option} must be a number, got {value!r}") from err
-    what = "a finite number >= 0" if high is None else f"a finite number from 0 to {high:g}{unit}"
-    if not math.isfinite(v) or v < 0 or (high is not None and v > high):
-        raise UsageError(f"{option} must be {what}, got {value!r}")
-    return v
+@dataclass(frozen=True)
+class SimulateOptions:
+    """What :func:`simulate_session` draws and renders, each checked when the options are made.
 
-
-def check_simulate_arguments(
-    n_poses: int,
-    seed: int,
-    image_size: tuple[int, int],
-    robot_noise_mm: float,
-    robot_noise_deg: float,
-    bad_poses: int,
-    quality: ImageQuality,
-) -> tuple[int, int]:
-    """Check :func:`simulate_session`'s arguments; return the image size as ``(width, height)``.
+    Attributes
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"`` (see :func:`default_rig`).
+    n_poses : images to render, at least 3.
+    seed : seed of every random draw (the same seed, the same session), >= 0.
+    image_size : (width, height) pixels, within :func:`check_image_size`'s limits.
+    robot_noise_mm, robot_noise_deg : 1-sigma of the reported robot poses per axis, >= 0.
+    bad_poses : robot poses made grossly wrong (4-8 mm, 1.5-3 deg), fewer than ``n_poses``.
+    quality : the images' blur and sensor noise.
 
     Raises
     ------
     UsageError
-        An argument out of range, named by its ``handeye simulate`` option: fewer than 3
-        poses, a negative seed, an image size outside :func:`check_image_size`, a noise or
-        blur that is not finite, negative, or above :data:`MAX_BLUR_PX` /
-        :data:`MAX_SENSOR_NOISE`, a bad-pose count not below the pose count.
+        An option out of range, named by its keyword.
     """
-    if isinstance(n_poses, bool) or not isinstance(n_poses, (int, np.integer)) or n_poses < 3:
-        raise UsageError(f"--poses must be at least 3, got {n_poses}")
-    if isinstance(bad_poses, bool) or not isinstance(bad_poses, (int, np.integer)) or not 0 <= bad_poses < n_poses:
-        raise UsageError(f"--bad-poses must be between 0 and {n_poses - 1}, got {bad_poses}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise UsageError(f"--seed must be an integer >= 0, got {seed!r}")
-    size = check_image_size(image_size)
-    _check_float("--robot-noise-mm", robot_noise_mm)
-    _check_float("--robot-noise-deg", robot_noise_deg)
-    _check_float("--blur-px", quality.blur_px, MAX_BLUR_PX, " px")
-    _check_float("--sensor-noise", quality.sensor_noise, MAX_SENSOR_NOISE, " grey levels")
-    return size
+
+    setup: str = "eye-in-hand"
+    n_poses: int = 20
+    seed: int = 0
+    image_size: tuple[int, int] = (1280, 960)
+    robot_noise_mm: float = 0.1
+    robot_noise_deg: float = 0.01
+    bad_poses: int = 0
+    quality: ImageQuality = field(default_factory=ImageQuality)
+
+    def __post_init__(self) -> None:
+        if self.setup not in SETUPS:
+            raise UsageError(f"{option('setup')} must be eye-in-hand or eye-to-hand, got {self.setup!r}")
+        if not _is_int(self.n_poses) or self.n_poses < 3:
+            raise UsageError(f"{option('n_poses')} must be at least 3, got {self.n_poses}")
+        if not _is_int(self.bad_poses) or not 0 <= self.bad_poses < self.n_poses:
+            raise UsageError(f"{option('bad_poses')} must be between 0 and {self.n_poses - 1}, got {self.bad_poses}")
+        if not _is_int(self.seed) or self.seed < 0:
+            raise UsageError(f"{option('seed')} must be an integer >= 0, got {self.seed!r}")
+        object.__setattr__(self, "image_size", check_image_size(self.image_size))
+        _check_float("robot_noise_mm", self.robot_noise_mm)
+        _check_float("robot_noise_deg", self.robot_noise_deg)
 
 
 def _check_out_dir(out: Path) -> None:
@@ -493,37 +507,32 @@ def _staged_folder(out_dir: Path) -> Iterator[Path]:
 
 def simulate_session(
     out_dir: str | os.PathLike[str],
-    setup: str = "eye-in-hand",
-    n_poses: int = 20,
-    seed: int = 0,
-    image_size: tuple[int, int] = (1280, 960),
-    robot_noise_mm: float = 0.1,
-    robot_noise_deg: float = 0.01,
-    bad_poses: int = 0,
+    options: SimulateOptions = SimulateOptions(),
     board: Board | None = None,
     jobs: int | None = None,
-    quality: ImageQuality = ImageQuality(),
 ) -> SimulatedSession:
-    """Simulate a session of ``n_poses`` images into ``out_dir``; return what was drawn.
+    """Simulate a session of ``options.n_poses`` images into ``out_dir``; return what was drawn.
 
-    ``out_dir`` must be a new folder or an empty one. Every argument is checked
-    (:func:`check_simulate_arguments`) before anything is written; the session is
+    ``out_dir`` must be a new folder or an empty one. The options are checked when they
+    are made (:class:`SimulateOptions`), before anything is written; the session is
     rendered into a temporary folder that becomes ``out_dir`` at the end, so a run that
     fails (an error, Ctrl-C) leaves ``out_dir`` as it was and no folder it made behind.
+    ``board`` is the target (default: :func:`default_board`), ``jobs`` the render threads
+    (None: all cores).
 
     Raises
     ------
     UsageError
-        A bad argument; ``out_dir`` is a file or a folder that is not empty; the board
-        cannot be placed in view; ``out_dir`` cannot be written.
+        ``out_dir`` is a file or a folder that is not empty; the board cannot be placed
+        in view; ``out_dir`` cannot be written.
     """
-    size = check_simulate_arguments(n_poses, seed, image_size, robot_noise_mm, robot_noise_deg, bad_poses, quality)
+    o = options
     out = Path(out_dir)
     _check_out_dir(out)
-    rig = default_rig(setup, board=board, camera=default_camera(size))
-    rig = replace(rig, robot_noise_mm=float(robot_noise_mm), robot_noise_deg=float(robot_noise_deg))
-    rng = np.random.default_rng(seed)
-    sim = simulate_poses(rig, n_poses, rng, bad_poses=bad_poses)
+    rig = default_rig(o.setup, board=board, camera=default_camera(o.image_size))
+    rig = replace(rig, robot_noise_mm=float(o.robot_noise_mm), robot_noise_deg=float(o.robot_noise_deg))
+    rng = np.random.default_rng(o.seed)
+    sim = simulate_poses(rig, o.n_poses, rng, bad_poses=o.bad_poses)
     with _staged_folder(out) as staging:
-        write_session(staging, sim, seed, jobs=jobs, quality=quality)
+        write_session(staging, sim, o.seed, jobs=jobs, quality=o.quality)
     return sim

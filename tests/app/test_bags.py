@@ -36,10 +36,11 @@ def run(*args: object) -> CliRunner.invoke:
 
 
 def _session(tmp_path_factory, setup: str):
-    from handeye_cli.pipeline.simulate import simulate_session
+    from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 
     out = tmp_path_factory.mktemp(f"bag_{setup}") / "session"
-    simulate_session(out, setup, n_poses=12, image_size=(640, 480), robot_noise_mm=0, robot_noise_deg=0, seed=3)
+    simulate_session(out, SimulateOptions(setup=setup, n_poses=12, image_size=(640, 480), robot_noise_mm=0,
+                                          robot_noise_deg=0, seed=3))
     return out
 
 

@@ -658,8 +658,8 @@ def test_bad_options_are_one_line_exit_2(tmp_path, scene):
         (["--out", tmp_path / "c"], "interactive capture needs a terminal"),  # CliRunner's stdin is no tty
         (["--out", tmp_path / "d", "--auto", "--board", tmp_path / "none.yaml"], "board file"),
     ]
-    for extra, text in cases:
-        result = run_capture_cli(*common, *extra)
+    for extra, text in cases:  # through main, which makes click's own usage errors one line too
+        result = CliRunner().invoke(main, ["capture", *map(str, common + extra)])
         assert result.exit_code == 2, (extra, result.stderr)
         assert text in one_error_line(result.stderr)
     assert not any(tmp_path.iterdir())

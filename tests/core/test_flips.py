@@ -22,7 +22,7 @@ from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.pipeline.observe import gather_observations
-from handeye_cli.pipeline.simulate import default_rig, simulate_poses, simulate_session
+from handeye_cli.pipeline.simulate import SimulateOptions, default_rig, simulate_poses, simulate_session
 from handeye_cli.pipeline.solve import solve_observations
 from handeye_cli.vision.detect import estimate_target2cam
 from handeye_cli.vision.targets import Chessboard
@@ -60,7 +60,7 @@ def same_partition(found, planted):
 @pytest.fixture(scope="module")
 def chess_session(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("chess-session")
-    simulate_session(out, setup="eye-in-hand", n_poses=8, seed=11, image_size=(800, 600), board=BOARD)
+    simulate_session(out, SimulateOptions(setup="eye-in-hand", n_poses=8, seed=11, image_size=(800, 600)), board=BOARD)
     return out
 
 
@@ -270,7 +270,7 @@ def test_quarter_turn_of_a_square_board_maps_the_grid_onto_itself():
 @pytest.fixture(scope="module")
 def square_session(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("square-session")
-    simulate_session(out, setup="eye-in-hand", n_poses=10, seed=4, image_size=(800, 600), board=SQUARE)
+    simulate_session(out, SimulateOptions(setup="eye-in-hand", n_poses=10, seed=4, image_size=(800, 600)), board=SQUARE)
     return out
 
 

@@ -243,10 +243,11 @@ def bag_path(tmp_path: Path, kind: str) -> Path:
 
 @pytest.fixture(scope="module")
 def small_session(tmp_path_factory):
-    from handeye_cli.pipeline.simulate import simulate_session
+    from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 
     out = tmp_path_factory.mktemp("bag_session") / "session"
-    simulate_session(out, "eye-in-hand", n_poses=4, image_size=(320, 240), robot_noise_mm=0, robot_noise_deg=0)
+    simulate_session(out, SimulateOptions(setup="eye-in-hand", n_poses=4, image_size=(320, 240), robot_noise_mm=0,
+                                          robot_noise_deg=0))
     return out
 
 

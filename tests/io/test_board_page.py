@@ -272,7 +272,7 @@ def test_custom_and_file_dictionaries(tmp_path):
 
 def test_custom_dictionary_round_trips_through_create_simulate_and_solve(tmp_path):
     from handeye_cli.io.poses import read_robot_csv
-    from handeye_cli.pipeline.simulate import simulate_session
+    from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
     from handeye_cli.pipeline.solve import solve_session
 
     res = run(
@@ -291,7 +291,7 @@ def test_custom_dictionary_round_trips_through_create_simulate_and_solve(tmp_pat
     assert res.exit_code == 0, res.output + res.stderr
     board = load_board(tmp_path / "board.yaml")
     session = tmp_path / "session"
-    simulate_session(session, n_poses=8, seed=21, image_size=(800, 600), board=board, jobs=2)
+    simulate_session(session, SimulateOptions(n_poses=8, seed=21, image_size=(800, 600)), board=board, jobs=2)
     assert load_board(session / "board.yaml") == board
     from handeye_cli.io.camera_file import load_camera
 

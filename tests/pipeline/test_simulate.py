@@ -30,6 +30,7 @@ from handeye_cli.pipeline.simulate import (
     MAX_SENSOR_NOISE,
     PRINT_MARGIN_M,
     ImageQuality,
+    SimulateOptions,
     check_image_size,
     default_rig,
     simulate_poses,
@@ -169,23 +170,30 @@ def test_the_eye_in_hand_rig_still_renders_the_sample_session(tmp_path):
     ({"image_size": (MAX_IMAGE_SIDE_PX + 1, 100)}, f"at most {MAX_IMAGE_SIDE_PX} px a side"),
     ({"image_size": (8000, 8000)}, f"{MAX_IMAGE_MEGAPIXELS} megapixels"),
     ({"image_size": (63, 480)}, "too small"),
-    ({"robot_noise_mm": float("nan")}, "--robot-noise-mm must be a finite number >= 0"),
-    ({"robot_noise_deg": float("inf")}, "--robot-noise-deg must be a finite number >= 0"),
-    ({"robot_noise_mm": -0.1}, "--robot-noise-mm"),
-    ({"quality": ImageQuality(blur_px=float("nan"))}, "--blur-px must be a finite number from 0 to"),
-    ({"quality": ImageQuality(blur_px=MAX_BLUR_PX + 1)}, "--blur-px"),
-    ({"quality": ImageQuality(sensor_noise=float("inf"))}, "--sensor-noise"),
-    ({"quality": ImageQuality(sensor_noise=MAX_SENSOR_NOISE + 1)}, "255 grey levels"),
-    ({"seed": -1}, "--seed must be an integer >= 0"),
-    ({"n_poses": 2}, "--poses must be at least 3"),
-    ({"bad_poses": 20}, "--bad-poses must be between 0 and 19"),
+    ({"robot_noise_mm": float("nan")}, "`robot_noise_mm` must be a finite number >= 0"),
+    ({"robot_noise_deg": float("inf")}, "`robot_noise_deg` must be a finite number >= 0"),
+    ({"robot_noise_mm": -0.1}, "`robot_noise_mm`"),
+    ({"seed": -1}, "`seed` must be an integer >= 0"),
+    ({"n_poses": 2}, "`n_poses` must be at least 3"),
+    ({"bad_poses": 20}, "`bad_poses` must be between 0 and 19"),
+    ({"setup": "eye-on-hand"}, "`setup` must be eye-in-hand or eye-to-hand"),
 ])
-def test_bad_arguments_are_usage_errors_before_anything_is_written(tmp_path, kwargs, message):
-    out = tmp_path / "new" / "session"
-    with pytest.raises(UsageError, match=None) as err:
-        simulate_session(out, **kwargs)
+def test_bad_options_are_usage_errors_naming_the_keyword(kwargs, message):
+    with pytest.raises(UsageError) as err:
+        SimulateOptions(**kwargs)
     assert message in str(err.value)
-    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"blur_px": float("nan")}, "`blur_px` must be a finite number from 0 to"),
+    ({"blur_px": MAX_BLUR_PX + 1}, "`blur_px`"),
+    ({"sensor_noise": float("inf")}, "`sensor_noise`"),
+    ({"sensor_noise": MAX_SENSOR_NOISE + 1}, "255 grey levels"),
+])
+def test_bad_image_quality_is_a_usage_error_naming_the_keyword(kwargs, message):
+    with pytest.raises(UsageError) as err:
+        ImageQuality(**kwargs)
+    assert message in str(err.value)
 
 
 def test_check_image_size_accepts_the_limits():
@@ -199,7 +207,7 @@ def test_out_dir_that_is_a_file_or_under_a_file(tmp_path):
     afile.write_text("mine")
     for out, message in ((afile, "is a file, not a folder"), (afile / "sub", "is a file, not a folder")):
         with pytest.raises(UsageError, match=message):
-            simulate_session(out, n_poses=3, image_size=(320, 240))
+            simulate_session(out, SimulateOptions(n_poses=3, image_size=(320, 240)))
     assert afile.read_text() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
 
@@ -226,13 +234,13 @@ def test_a_failed_run_leaves_nothing_behind(tmp_path, monkeypatch, existing):
     before = sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*"))
     monkeypatch.setattr(sim_mod, "_render_to_file", failing_render(after=2))
     with pytest.raises(UsageError, match="cannot write .*No space left on device"):
-        simulate_session(out, n_poses=5, image_size=(320, 240), jobs=1)
+        simulate_session(out, SimulateOptions(n_poses=5, image_size=(320, 240)), jobs=1)
     assert sorted(str(p.relative_to(tmp_path)) for p in tmp_path.rglob("*")) == before
     if existing:
         assert out.stat().st_mode & 0o777 == 0o750
     # the rerun is not refused and writes the whole session
     monkeypatch.undo()
-    simulate_session(out, n_poses=5, image_size=(320, 240), jobs=1)
+    simulate_session(out, SimulateOptions(n_poses=5, image_size=(320, 240)), jobs=1)
     assert sorted(p.name for p in (out / "images").iterdir()) == [f"{k:03d}.png" for k in range(5)]
     assert not list(tmp_path.rglob("*.tmp"))
 
@@ -243,5 +251,5 @@ def test_an_interrupted_run_leaves_nothing_behind(tmp_path, monkeypatch):
 
     monkeypatch.setattr(sim_mod, "_render_to_file", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        simulate_session(tmp_path / "s", n_poses=3, image_size=(320, 240), jobs=2)
+        simulate_session(tmp_path / "s", SimulateOptions(n_poses=3, image_size=(320, 240)), jobs=2)
     assert list(tmp_path.iterdir()) == []

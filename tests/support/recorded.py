@@ -20,7 +20,7 @@ import pytest
 from handeye_cli.core.geometry import pose_rotvec_from_transform
 from handeye_cli.io.session import list_images
 from handeye_cli.io.yamlio import write_yaml
-from handeye_cli.pipeline.simulate import simulate_session
+from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 from tests.support.emulator_process import free_loopback_host, running_emulator
 
 try:
@@ -74,7 +74,7 @@ def make_recorded_session(tmp_path_factory) -> RecordedSession:
     if rtde_receive is None:
         pytest.skip("ur_rtde is not installed")
     root = tmp_path_factory.mktemp("recorded")
-    sim = simulate_session(root, n_poses=N_IMAGES, seed=11, image_size=(640, 480))
+    sim = simulate_session(root, SimulateOptions(n_poses=N_IMAGES, seed=11, image_size=(640, 480)))
     rng = np.random.default_rng(5)
     station_poses = pose_rotvec_from_transform(sim.gripper2base_reported)
     # an approach station before the first image and a retreat after the last, no images there

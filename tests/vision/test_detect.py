@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from handeye_cli.core.errors import BoardFileError, ImageFileError
-from handeye_cli.pipeline.simulate import simulate_session
+from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 from handeye_cli.vision import detect
 from handeye_cli.vision.detect import (
     MAX_IMAGE_PIXELS,
@@ -57,7 +57,7 @@ def test_white_on_black_circles_are_found_as_printed_and_inverted(tmp_path):
     board = CircleGrid(5, 4, 0.03, white_on_black=True)
     texture = board_texture(board, 60)
     assert texture[0, 0] == 0 and texture[60, 60] == 255  # black area, white circle at the first centre
-    simulate_session(tmp_path / "s", n_poses=3, seed=2, image_size=(640, 480), board=board, jobs=2)
+    simulate_session(tmp_path / "s", SimulateOptions(n_poses=3, seed=2, image_size=(640, 480)), board=board, jobs=2)
     for path in sorted((tmp_path / "s" / "images").glob("*.png")):
         gray = read_gray(path)
         for image in (gray, cv2.bitwise_not(gray)):  # either polarity: the other one is tried

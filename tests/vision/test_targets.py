@@ -19,7 +19,7 @@ from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.pipeline.observe import gather_observations
-from handeye_cli.pipeline.simulate import simulate_session
+from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 from handeye_cli.pipeline.solve import solve_observations, solve_session
 from handeye_cli.vision.detect import BoardDetector, calibrate_intrinsics, estimate_target2cam, read_gray
 from handeye_cli.vision.targets import TARGETS, AprilGrid, CharucoBoard, Chessboard, CircleGrid, DictionarySpec
@@ -39,7 +39,8 @@ def sessions(tmp_path_factory) -> dict[str, Path]:
     out = {}
     for name, board in BOARDS.items():
         folder = tmp_path_factory.mktemp(name) / "session"
-        simulate_session(folder, setup="eye-in-hand", n_poses=12, seed=1, image_size=(960, 720), board=board, jobs=2)
+        simulate_session(folder, SimulateOptions(setup="eye-in-hand", n_poses=12, seed=1, image_size=(960, 720)),
+                                                 board=board, jobs=2)
         out[name] = folder
     return out
 

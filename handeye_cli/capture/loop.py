@@ -53,7 +53,7 @@ from handeye_cli.core.errors import Metavar, RobotConnectionError, SessionError,
 from handeye_cli.core.geometry import rotation_angle, transform_from_pose_rotvec
 from handeye_cli.core.model import Detection
 from handeye_cli.io.board_file import load_board
-from handeye_cli.io.session_writer import Sample, SessionWriter
+from handeye_cli.io.session_writer import RobotReading, Sample, SessionWriter
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam
 
 Array = NDArray[np.float64]
@@ -251,8 +251,8 @@ class Capturer:
         motion = self.motion_since_last(after)
         if not self.settings.auto and motion is not None and not self.far_enough(after):
             note = f" (only {motion[0]:.1f} deg, {motion[1]:.1f} mm from the last sample: it adds little)"
-        sample = self.writer.add(png.tobytes(), after.tcp_pose, after.controller_time, frame.host_time, corners, view,
-                                 after.joints_rad, station)
+        reading = RobotReading(after.tcp_pose, after.controller_time, after.joints_rad)
+        sample = self.writer.add(png.tobytes(), reading, frame.host_time, corners, view, station)
         self.live_view.sample_added(self.writer.samples, image, outcome.detection)
         self.echo(self.status_line(sample) + note)
         return sample

@@ -123,6 +123,22 @@ SAMPLE_KEYS = ("image", "controller_time", "host_time", "run", "actual_q_rad", "
 _RESUME_AGAIN = "correct or remove it, then resume again"
 
 
+@dataclass(frozen=True)
+class RobotReading:
+    """What the controller reported for a sample.
+
+    Attributes
+    ----------
+    tcp_pose : (6,) gripper2base as x, y, z (metres) and rotation vector (radians).
+    controller_time : RTDE timestamp of the pose, seconds since the controller started.
+    joints_rad : (6,) joint angles (``actual_q``, radians) of the same data package, or None.
+    """
+
+    tcp_pose: Array
+    controller_time: float | None
+    joints_rad: Array | None = None
+
+
 @dataclass
 class Sample:
     """One committed sample.
@@ -565,21 +581,17 @@ class SessionWriter:
                 return name
             self._next_number += 1
 
-    def add(self, png: bytes, tcp_pose: Array, controller_time: float | None, host_time: float | None,
-            corners: int, view: ViewGeometry | None, joints_rad: Array | None = None,
-            station: int | None = None) -> Sample:
+    def add(self, png: bytes, robot: RobotReading, host_time: float | None, corners: int,
+            view: ViewGeometry | None, station: int | None = None) -> Sample:
         """Commit one sample: the image, then its row in robot.csv, then session.yaml.
 
         Parameters
         ----------
         png : the image, PNG-encoded.
-        tcp_pose : (6,) gripper2base as x, y, z (metres) and rotation vector (radians), as
-            the controller reported it.
-        controller_time : RTDE timestamp of the pose, seconds since the controller started.
+        robot : the controller's pose, time and joints of the sample.
         host_time : host Unix time when the image was read, seconds.
         corners : board corners found in the image.
         view : how the board was seen (for hints), when known.
-        joints_rad : (6,) joint angles (``actual_q``, radians) of the same data package, if known.
         station : the plan's station number (from 1) in a planned capture.
         """
         name = self.next_image_name()
@@ -588,10 +600,11 @@ class SessionWriter:
             raise SessionError(f"{path} exists: never overwritten")
         atomic_write_bytes(path, png)
         self._next_number += 1
-        joints = None if joints_rad is None else np.asarray(joints_rad, dtype=float).copy()
+        joints = None if robot.joints_rad is None else np.asarray(robot.joints_rad, dtype=float).copy()
         if view is not None and not _view_within_bounds(view):
             view = None  # a hint only: left out rather than written beyond what resume reads back
-        sample = Sample(name, np.asarray(tcp_pose, dtype=float).copy(), controller_time, host_time, self.run,
+        pose = np.asarray(robot.tcp_pose, dtype=float).copy()
+        sample = Sample(name, pose, robot.controller_time, host_time, self.run,
                         corners, view, joints, station)
         self.samples.append(sample)
         try:

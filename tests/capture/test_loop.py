@@ -40,7 +40,7 @@ from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS
 from handeye_cli.io.session import session_image_times
-from handeye_cli.io.session_writer import SessionWriter
+from handeye_cli.io.session_writer import RobotReading, SessionWriter
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
 from handeye_cli.vision.render import render_view
 from handeye_cli.vision.targets import board_texture
@@ -564,7 +564,7 @@ def _session_of_three(out: Path, scene: Scene, setup: str = "eye-in-hand") -> No
     writer.begin_run({"robot_host": "earlier"})
     for k in range(3):
         ok, png = cv2.imencode(".png", np.full((8, 8), 40 * k, np.uint8))
-        writer.add(png.tobytes(), scene.good_poses[k], 1000.0 + k, 1.7e9 + k, board.corner_count, None)
+        writer.add(png.tobytes(), RobotReading(scene.good_poses[k], 1000.0 + k), 1.7e9 + k, board.corner_count, None)
     writer.end_run("finished")
     writer.close()
 

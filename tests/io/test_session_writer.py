@@ -18,7 +18,7 @@ from handeye_cli.core.errors import SessionError, UsageError
 from handeye_cli.io import session_writer
 from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.session import session_image_times
-from handeye_cli.io.session_writer import SessionWriter
+from handeye_cli.io.session_writer import RobotReading, SessionWriter
 from handeye_cli.pipeline.simulate import default_rig
 from tests.capture.session_files import assert_readable_session, csv_rows, edit_session_yaml, session_files
 
@@ -42,8 +42,9 @@ def test_robot_csv_holds_the_numbers_exactly(tmp_path, board_file):
     assert (out / "robot.csv").read_text() == header
     writer.begin_run({"robot_host": "test"})
     joints = np.array([0.0, -np.pi / 2, 1 / 3, -1.5, -1e-12, 6.0])
-    writer.add(PNG, np.array([0.1, -0.0, 1 / 3, 0.0, 3.1, 1e-12]), 1000.0 + 1 / 3, None, 54, None, joints, 4)
-    writer.add(PNG, np.array([0.2, 0.0, 0.3, 0.0, 3.1, 0.0]), 1001.0, None, 54, None)  # joints unknown
+    writer.add(PNG, RobotReading(np.array([0.1, -0.0, 1 / 3, 0.0, 3.1, 1e-12]), 1000.0 + 1 / 3, joints), None, 54, None,
+               4)
+    writer.add(PNG, RobotReading(np.array([0.2, 0.0, 0.3, 0.0, 3.1, 0.0]), 1001.0), None, 54, None)  # joints unknown
     writer.close()
     assert (out / "robot.csv").read_text() == (
         header
@@ -64,14 +65,14 @@ def test_sessions_without_joint_columns_resume_and_gain_them(tmp_path, board_fil
     out = tmp_path / "session"
     writer = SessionWriter.create(out, "eye-in-hand", load_board(board_file), board_file)
     writer.begin_run({"robot_host": "test"})
-    writer.add(PNG, np.array([0.1, 0.0, 0.3, 0.0, 3.1, 0.0]), 1000.0, None, 54, None)
+    writer.add(PNG, RobotReading(np.array([0.1, 0.0, 0.3, 0.0, 3.1, 0.0]), 1000.0), None, 54, None)
     writer.close()
     rows = (out / "robot.csv").read_text().splitlines()
     old = [rows[0].replace("," + JOINTS_HEADER, ""), rows[1][:-6]]  # as sessions without joints were written
     (out / "robot.csv").write_text("\n".join(old) + "\n")
     resumed = SessionWriter.resume(out, None, None)
     resumed.begin_run({"robot_host": "test"})
-    resumed.add(PNG, np.array([0.2, 0.0, 0.3, 0.0, 3.1, 0.0]), 1001.0, None, 54, None, np.arange(6.0))
+    resumed.add(PNG, RobotReading(np.array([0.2, 0.0, 0.3, 0.0, 3.1, 0.0]), 1001.0, np.arange(6.0)), None, 54, None)
     resumed.close()
     rows = (out / "robot.csv").read_text().splitlines()
     assert rows[0].endswith(JOINTS_HEADER) and rows[1].endswith(",,,,,,")
@@ -85,14 +86,14 @@ def test_crash_between_image_and_row_leaves_no_row_without_image(tmp_path, board
     out = tmp_path / "session"
     writer = SessionWriter.create(out, "eye-in-hand", load_board(board_file), board_file)
     writer.begin_run({"robot_host": "test"})
-    writer.add(PNG, np.array([0.4, 0, 0.3, 0, 3.1, 0]), 1000.0, time.time(), 54, None)
+    writer.add(PNG, RobotReading(np.array([0.4, 0, 0.3, 0, 3.1, 0]), 1000.0), time.time(), 54, None)
 
     def crash(*args, **kwargs):
         raise OSError("disk pulled")
 
     monkeypatch.setattr(session_writer, "atomic_write_text", crash)
     with pytest.raises(OSError, match="disk pulled"):
-        writer.add(PNG, np.array([0.5, 0, 0.3, 0, 3.1, 0]), 1000.0, time.time(), 54, None)
+        writer.add(PNG, RobotReading(np.array([0.5, 0, 0.3, 0, 3.1, 0]), 1000.0), time.time(), 54, None)
     monkeypatch.undo()
     writer.close()
     # the image of the failed sample exists, its row does not; every row has its image
@@ -129,8 +130,8 @@ def _capture(out, board_file, n: int = 5) -> None:
     writer = SessionWriter.create(out, "eye-in-hand", load_board(board_file), board_file)
     writer.begin_run({"robot_host": "first"})
     for k in range(n):
-        writer.add(_png(k), _pose(k), 1000.0 + k, 1.7e9 + k, 54, ViewGeometry(10.0 + k, -5.0, 30.0, 0.5),
-                   np.full(6, 0.1 * k))
+        writer.add(_png(k), RobotReading(_pose(k), 1000.0 + k, np.full(6, 0.1 * k)), 1.7e9 + k, 54,
+                   ViewGeometry(10.0 + k, -5.0, 30.0, 0.5))
     writer.end_run("finished")
     writer.close()
 
@@ -156,7 +157,7 @@ def test_a_resumed_run_never_undoes_an_earlier_runs_sample(tmp_path, board_file,
     assert writer.run == 2  # above the run 1 the samples name, though runs no longer says so
     writer.begin_run({"robot_host": "second"})
     assert writer.undo() is None and writer.samples_this_run() == 0
-    added = writer.add(_png(9), _pose(9), 2000.0, 1.8e9, 54, None)
+    added = writer.add(_png(9), RobotReading(_pose(9), 2000.0), 1.8e9, 54, None)
     assert (added.image, added.run, writer.samples_this_run()) == ("005.png", 2, 1)
     assert writer.undo() is added  # its own sample, and then nothing more
     assert writer.undo() is None and writer.samples_this_run() == 0
@@ -211,9 +212,9 @@ def test_resume_keeps_every_key_it_does_not_write(tmp_path, board_file):
     for _ in range(2):  # a rewrite of a rewrite keeps them too
         writer = SessionWriter.resume(out, None, None)
         writer.begin_run({"robot_host": "again"})
-        writer.add(_png(7), _pose(7), 2000.0, 1.8e9, 54, None)
+        writer.add(_png(7), RobotReading(_pose(7), 2000.0), 1.8e9, 54, None)
         writer.undo()
-        writer.add(_png(8), _pose(8), 2001.0, 1.8e9 + 1, 54, None)
+        writer.add(_png(8), RobotReading(_pose(8), 2001.0), 1.8e9 + 1, 54, None)
         writer.end_run("finished")
         writer.close()
     meta = yaml.safe_load((out / "session.yaml").read_text())
@@ -359,7 +360,7 @@ def test_a_view_beyond_what_resume_reads_is_not_written(tmp_path, board_file, vi
     out = tmp_path / "session"
     writer = SessionWriter.create(out, "eye-in-hand", load_board(board_file), board_file)
     writer.begin_run({"robot_host": "test"})
-    writer.add(_png(0), _pose(0), 1000.0, 1.7e9, 54, view)  # a hint from a degenerate board pose
+    writer.add(_png(0), RobotReading(_pose(0), 1000.0), 1.7e9, 54, view)  # a hint from a degenerate board pose
     writer.close()
     entry = yaml.safe_load((out / "session.yaml").read_text())["samples"][0]
     assert "view_deg" not in entry and "distance" not in entry

@@ -27,7 +27,7 @@ from handeye_cli.core.errors import RobotConnectionError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.io.rig_file import Rig, load_rig
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M
-from handeye_cli.vision.render import render_view
+from handeye_cli.vision.render import RenderStyle, render_view
 from handeye_cli.vision.targets import board_texture
 
 #: Texture resolution of the rendered board (as ``handeye simulate``).
@@ -77,11 +77,10 @@ class SimulatedCamera:
         gripper2base = transform_from_pose_rotvec(np.asarray(receiver.getActualTCPPose(), dtype=float))
         camera = self.rig.camera
         assert camera.image_size is not None  # load_rig refuses a camera without one
-        return render_view(
-            self._texture, self.rig.board.size_m, self.rig.target2cam(gripper2base), camera.camera_matrix,
-            camera.dist_coeffs, camera.image_size, np.random.default_rng(number), margin_m=PRINT_MARGIN_M,
-            blur_sigma_px=self.rig.blur_px, noise_sigma=self.rig.sensor_noise,
-        )
+        style = RenderStyle(margin_m=PRINT_MARGIN_M, blur_sigma_px=self.rig.blur_px,
+                            noise_sigma=self.rig.sensor_noise)
+        return render_view(self._texture, self.rig.board.size_m, self.rig.target2cam(gripper2base), camera,
+                           np.random.default_rng(number), style)
 
     def release(self) -> None:
         """Drop the RTDE receiver (its destructor disconnects)."""

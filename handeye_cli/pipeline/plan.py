@@ -170,14 +170,11 @@ def render_preview(plan: Plan, folder: Path, quality: ImageQuality | None = None
     except OSError as err:
         raise UsageError(f"cannot create the preview folder {folder}: {err.strerror or err}") from err
     texture = board_texture(ps.board, px_per_square=120)
-    size = ps.image_size
+    camera = replace(ps.camera, image_size=ps.image_size)
 
     def one(k: int) -> Path:
-        img = render_view(
-            texture, ps.board.size_m, plan.target2cam[k], ps.camera.camera_matrix, ps.camera.dist_coeffs, size,
-            np.random.default_rng(k), margin_m=PRINT_MARGIN_M, blur_sigma_px=quality.blur_px,
-            noise_sigma=quality.sensor_noise,
-        )
+        img = render_view(texture, ps.board.size_m, plan.target2cam[k], camera, np.random.default_rng(k),
+                          quality.style)
         ok, buf = cv2.imencode(".png", img)
         if not ok:  # pragma: no cover
             raise DataError(f"cannot encode the preview of station {k + 1}")

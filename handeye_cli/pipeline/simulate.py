@@ -51,7 +51,7 @@ from handeye_cli.io.camera_file import camera_to_mapping, write_camera
 from handeye_cli.io.poses import write_robot_csv
 from handeye_cli.io.result_file import transform_block
 from handeye_cli.io.yamlio import write_yaml
-from handeye_cli.vision.render import render_view
+from handeye_cli.vision.render import RenderStyle, render_view
 from handeye_cli.vision.targets import CharucoBoard, DictionarySpec, board_texture
 
 Array = NDArray[np.float64]
@@ -106,6 +106,12 @@ class ImageQuality:
     def __post_init__(self) -> None:
         _check_float("blur_px", self.blur_px, MAX_BLUR_PX, " px")
         _check_float("sensor_noise", self.sensor_noise, MAX_SENSOR_NOISE, " grey levels")
+
+    @property
+    def style(self) -> RenderStyle:
+        """How :func:`~handeye_cli.vision.render.render_view` renders the board printed with a
+        :data:`PRINT_MARGIN_M` border, with this blur and noise."""
+        return RenderStyle(margin_m=PRINT_MARGIN_M, blur_sigma_px=self.blur_px, noise_sigma=self.sensor_noise)
 
 
 #: Images about as noisy as the cleanest real sessions (see :class:`ImageQuality`).
@@ -286,11 +292,8 @@ def _render_to_file(
     texture: np.ndarray, extent: tuple[float, float], camera: CameraIntrinsics, target2cam: Array, seed: int, path: str,
     quality: ImageQuality,
 ) -> None:
-    img = render_view(
-        texture, extent, target2cam, camera.camera_matrix, camera.dist_coeffs,
-        camera.image_size or (1280, 960), np.random.default_rng(seed), margin_m=PRINT_MARGIN_M,
-        blur_sigma_px=quality.blur_px, noise_sigma=quality.sensor_noise,
-    )
+    img = render_view(texture, extent, target2cam, replace(camera, image_size=camera.image_size or (1280, 960)),
+                      np.random.default_rng(seed), quality.style)
     ok, buf = cv2.imencode(".png", img)
     if not ok:  # pragma: no cover
         raise RuntimeError(f"cannot encode {path}")

@@ -57,13 +57,14 @@ import hashlib
 import math
 import threading
 from collections import OrderedDict
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from handeye_cli.core.camera import DISTORTION_LENGTHS, distortion_lengths_text
+from handeye_cli.core.camera import DISTORTION_LENGTHS, CameraIntrinsics, distortion_lengths_text
 from handeye_cli.core.geometry import check_transform
 from handeye_cli.core.projection import distort, distort_with_jacobian, full_distortion, radial_factor
 
@@ -97,43 +98,32 @@ _LOD_BIAS = 0.5
 # ------------------------------------------------------------------ validation
 
 
-def _check_camera_matrix(camera_matrix: ArrayLike) -> F64:
-    k = np.asarray(camera_matrix, dtype=float)
-    if k.shape != (3, 3):
-        raise ValueError(f"Expected camera_matrix with shape (3, 3), got {k.shape}")
-    if not np.all(np.isfinite(k)):
-        raise ValueError("camera_matrix contains NaN or infinite values")
-    if k[0, 0] <= 0 or k[1, 1] <= 0:
-        raise ValueError(
-            f"camera_matrix focal lengths must be positive, got fx={k[0, 0]}, fy={k[1, 1]}"
-        )
-    if k[0, 1] != 0.0:
-        raise ValueError(
-            f"camera_matrix skew K[0, 1] must be 0 (cv2.projectPoints ignores it), got {k[0, 1]}"
-        )
-    if not np.array_equal(k[1:, :], [[0.0, k[1, 1], k[1, 2]], [0.0, 0.0, 1.0]]) or k[1, 0] != 0.0:
-        raise ValueError(
-            "camera_matrix must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]], "
-            f"got {k.tolist()}"
-        )
-    return k
+def _check_camera(camera: CameraIntrinsics) -> tuple[F64, F64, tuple[int, int]]:
+    """The camera matrix, the distortion padded to 14 and the image size of a camera to render with.
+
+    :class:`~handeye_cli.core.camera.CameraIntrinsics` has checked the shapes, finiteness
+    and focal lengths; rendering also needs the image size and no skew.
+    """
+    if not isinstance(camera, CameraIntrinsics):
+        raise TypeError(f"camera must be a CameraIntrinsics, got {type(camera).__name__}")
+    k = camera.camera_matrix
+    if not np.array_equal(k[1:, :], [[0.0, k[1, 1], k[1, 2]], [0.0, 0.0, 1.0]]) or k[0, 1] != 0.0:
+        raise ValueError(f"camera_matrix must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (no skew), got {k.tolist()}")
+    size = np.asarray(camera.image_size if camera.image_size is not None else ())
+    if size.shape != (2,) or not np.issubdtype(size.dtype, np.integer) or np.any(size < 1):
+        raise ValueError(f"the camera's image_size must be two positive integers (width, height), got "
+                         f"{camera.image_size!r}")
+    return k, full_distortion(camera.dist_coeffs), (int(size[0]), int(size[1]))
 
 
 def _check_dist_coeffs(dist_coeffs: ArrayLike | None) -> F64:
     """Return the distortion coefficients padded with zeros to length 14."""
-    if dist_coeffs is None:
-        d = np.zeros(0)
-    else:
-        d = np.asarray(dist_coeffs, dtype=float)
+    d = np.zeros(0) if dist_coeffs is None else np.asarray(dist_coeffs, dtype=float)
     if d.ndim > 2 or (d.ndim == 2 and 1 not in d.shape):
-        raise ValueError(
-            f"Expected dist_coeffs with shape (n,), (1, n) or (n, 1), got {d.shape}"
-        )
+        raise ValueError(f"Expected dist_coeffs with shape (n,), (1, n) or (n, 1), got {d.shape}")
     d = d.ravel()
     if d.size not in DISTORTION_LENGTHS:
-        raise ValueError(
-            f"Expected dist_coeffs with {distortion_lengths_text()} elements, got {d.size}"
-        )
+        raise ValueError(f"Expected dist_coeffs with {distortion_lengths_text()} elements, got {d.size}")
     if not np.all(np.isfinite(d)):
         raise ValueError("dist_coeffs contains NaN or infinite values")
     return full_distortion(d)
@@ -147,15 +137,6 @@ def _check_pair(value: Any, name: str, positive: bool) -> tuple[float, float]:
         kind = "positive finite" if positive else "finite"
         raise ValueError(f"{name} must be {kind}, got {arr.tolist()}")
     return float(arr[0]), float(arr[1])
-
-
-def _check_image_size(image_size: Any) -> tuple[int, int]:
-    arr = np.asarray(image_size)
-    if arr.shape != (2,):
-        raise ValueError(f"Expected image_size (width, height) with shape (2,), got {arr.shape}")
-    if not np.issubdtype(arr.dtype, np.integer) or np.any(arr < 1):
-        raise ValueError(f"image_size must be two positive integers (width, height), got {arr.tolist()}")
-    return int(arr[0]), int(arr[1])
 
 
 def _check_supersample(supersample: Any) -> int:
@@ -426,19 +407,12 @@ def _camera_rays(k: F64, d: F64, image_size: tuple[int, int], supersample: int) 
     return rays
 
 
-def undistorted_ray_map(
-    camera_matrix: ArrayLike,
-    dist_coeffs: ArrayLike | None,
-    image_size: tuple[int, int],
-    supersample: int = 1,
-) -> tuple[F32, F32, NDArray[np.bool_]]:
+def undistorted_ray_map(camera: CameraIntrinsics, supersample: int = 1) -> tuple[F32, F32, NDArray[np.bool_]]:
     """Undistorted normalised ray of every (supersampled) pixel, as used by :func:`render_view`.
 
     Parameters
     ----------
-    camera_matrix : (3, 3) K, no skew.
-    dist_coeffs : OpenCV distortion coefficients, length 0, 4, 5, 8, 12 or 14 (``DISTORTION_LENGTHS``).
-    image_size : (width, height) in pixels.
+    camera : the camera matrix (no skew), distortion and image size (width, height), pixels.
     supersample : samples per pixel along each axis; sample ``(i, j)`` (column, row)
         sits at image coordinate ``((i + 1/2) / s - 1/2, (j + 1/2) / s - 1/2)``.
 
@@ -450,9 +424,7 @@ def undistorted_ray_map(
     valid : (height * s, width * s) bool
         False where the lens model has no ray for that sample.
     """
-    k = _check_camera_matrix(camera_matrix)
-    d = _check_dist_coeffs(dist_coeffs)
-    size = _check_image_size(image_size)
+    k, d, size = _check_camera(camera)
     rays = _camera_rays(k, d, size, _check_supersample(supersample))
     valid = np.ones(rays.fine_shape, bool) if rays.fine_valid is None else rays.fine_valid.copy()
     return rays.fine_x.copy(), rays.fine_y.copy(), valid
@@ -593,23 +565,55 @@ def _lighting(rng: np.random.Generator, width: int, height: int) -> tuple[F32, f
 # ---------------------------------------------------------------------- render
 
 
+@dataclass(frozen=True)
+class RenderStyle:
+    """How :func:`render_view` makes an image beyond the geometry; checked when made.
+
+    Attributes
+    ----------
+    texture_origin_m : (x0, y0) target-frame position of the texture's top-left corner (not
+        pixel centre), metres.
+    supersample : samples per pixel along each axis for anti-aliasing (box filter), >= 1.
+    blur_sigma_px : standard deviation of the Gaussian optical blur, pixels (0: none).
+    noise_sigma : standard deviation of the additive Gaussian sensor noise, grey levels.
+    lighting : random smooth uneven illumination (exposure, gradient, vignetting, a soft
+        spot) and a non-zero ink reflectance; if False, texture grey levels are reproduced
+        as they are (0 stays 0, 255 stays 255 before noise).
+    background : random clutter where the target is not; if False, a uniform ``background_grey``.
+    margin_m : width of a white border around the texture (the printed sheet), metres.
+    background_grey : grey level (0-255) of the plain background when ``background`` is False.
+
+    Raises
+    ------
+    ValueError
+        A value of the wrong shape or range.
+    """
+
+    texture_origin_m: tuple[float, float] = (0.0, 0.0)
+    supersample: int = 2
+    blur_sigma_px: float = 0.6
+    noise_sigma: float = 2.0
+    lighting: bool = True
+    background: bool = True
+    margin_m: float = 0.0
+    background_grey: float = 128.0
+
+    def __post_init__(self) -> None:
+        _check_pair(self.texture_origin_m, "texture_origin_m", positive=False)
+        _check_supersample(self.supersample)
+        for name in ("blur_sigma_px", "noise_sigma", "margin_m", "background_grey"):
+            _check_nonnegative(getattr(self, name), name)
+        if self.background_grey > 255:
+            raise ValueError(f"background_grey must be a grey level in [0, 255], got {self.background_grey!r}")
+
+
 def render_view(
     texture: np.ndarray,
     texture_extent_m: tuple[float, float],
     target2cam: np.ndarray,
-    camera_matrix: np.ndarray,
-    dist_coeffs: np.ndarray,
-    image_size: tuple[int, int],
+    camera: CameraIntrinsics,
     rng: np.random.Generator,
-    *,
-    texture_origin_m: tuple[float, float] = (0.0, 0.0),
-    supersample: int = 2,
-    blur_sigma_px: float = 0.6,
-    noise_sigma: float = 2.0,
-    lighting: bool = True,
-    background: bool = True,
-    margin_m: float = 0.0,
-    background_grey: float = 128.0,
+    style: RenderStyle = RenderStyle(),
 ) -> NDArray[np.uint8]:
     """Render a grey camera image of a planar target.
 
@@ -623,32 +627,13 @@ def render_view(
     target2cam : (4, 4)
         Pose of the target in the camera frame (maps target points into the camera
         frame), metres.
-    camera_matrix : (3, 3)
-        ``[[fx, 0, cx], [0, fy, cy], [0, 0, 1]]``, pixels.
-    dist_coeffs : (0,), (4,), (5,), (8,), (12,) or (14,)
-        OpenCV distortion coefficients (also (1, n) or (n, 1)).
-    image_size : (width, height)
-        Output size in pixels.
+    camera : CameraIntrinsics
+        The camera matrix (no skew), the OpenCV distortion and the image size (width,
+        height) of the output, pixels.
     rng : numpy.random.Generator
         Source of the background, lighting and noise (same seed, same image).
-    texture_origin_m : (x0, y0)
-        Target-frame position of the texture's top-left corner (not pixel centre), metres.
-    supersample : int
-        Samples per pixel along each axis for anti-aliasing (box filter over the pixel).
-    blur_sigma_px : float
-        Standard deviation of the Gaussian optical blur, pixels (0: none).
-    noise_sigma : float
-        Standard deviation of the additive Gaussian sensor noise, grey levels.
-    lighting : bool
-        Random smooth uneven illumination (exposure, gradient, vignetting, a soft
-        spot) and a non-zero ink reflectance. If False, texture grey levels are
-        reproduced as they are (0 stays 0, 255 stays 255 before noise).
-    background : bool
-        Random clutter where the target is not; if False, a uniform ``background_grey``.
-    margin_m : float
-        Width of a white border around the texture (the printed sheet), metres.
-    background_grey : float
-        Grey level (0-255) of the plain background used when ``background`` is False.
+    style : RenderStyle
+        Supersampling, blur, noise, lighting, background and the printed margin.
 
     Returns
     -------
@@ -666,29 +651,24 @@ def render_view(
             f"and dtype {tex.dtype}"
         )
     width_m, height_m = _check_pair(texture_extent_m, "texture_extent_m", positive=True)
-    origin_x, origin_y = _check_pair(texture_origin_m, "texture_origin_m", positive=False)
     pose = check_transform(target2cam, "target2cam")
-    k = _check_camera_matrix(camera_matrix)
-    d = _check_dist_coeffs(dist_coeffs)
-    width, height = _check_image_size(image_size)
+    k, d, (width, height) = _check_camera(camera)
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    s = _check_supersample(supersample)
-    blur = _check_nonnegative(blur_sigma_px, "blur_sigma_px")
-    noise = _check_nonnegative(noise_sigma, "noise_sigma")
-    margin = _check_nonnegative(margin_m, "margin_m")
-    bg_grey = _check_nonnegative(background_grey, "background_grey")
-    if bg_grey > 255:
-        raise ValueError(f"background_grey must be a grey level in [0, 255], got {background_grey!r}")
+    if not isinstance(style, RenderStyle):
+        raise TypeError(f"style must be a RenderStyle, got {type(style).__name__}")
+    origin_x, origin_y = (float(v) for v in style.texture_origin_m)
+    s = int(style.supersample)
+    blur, noise, margin = float(style.blur_sigma_px), float(style.noise_sigma), float(style.margin_m)
 
     rays = _camera_rays(k, d, (width, height), s)
     levels = _texture_pyramid(np.ascontiguousarray(tex))
 
     # Scene reflectance in [0, 1] at output resolution.
-    if background:
+    if style.background:
         scene = _background(rng, width, height)
     else:
-        scene = np.full((height, width), bg_grey / 255.0, np.float32)
+        scene = np.full((height, width), float(style.background_grey) / 255.0, np.float32)
     target = _sample_target(
         rays, levels, pose, (width_m, height_m), (origin_x, origin_y), margin
     )
@@ -702,7 +682,7 @@ def render_view(
             lit = cv2.resize(lit, (width, height), interpolation=cv2.INTER_AREA)
         scene *= lit
 
-    if lighting:
+    if style.lighting:
         gain, ink = _lighting(rng, width, height)
         image = gain * (np.float32(ink) + np.float32(1.0 - ink) * scene) * np.float32(255.0)
     else:

@@ -34,6 +34,7 @@ from handeye_cli.app.capture import capture
 from handeye_cli.app.cli import main
 from handeye_cli.capture.loop import CaptureIO, CaptureSettings
 from handeye_cli.capture.robot import ROBOT_VARIABLES
+from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import load_board, write_board
@@ -106,8 +107,9 @@ def scene(tmp_path_factory) -> Scene:
     poses = pose_rotvec_from_transform(sim.gripper2base_true)
     texture = board_texture(rig.board, px_per_square=120)
     views = [
-        render_view(texture, rig.board.size_m, t2c, rig.camera.camera_matrix, rig.camera.dist_coeffs,
-                    IMAGE_SIZE, np.random.default_rng(100 + k))
+        render_view(texture, rig.board.size_m, t2c,
+                    CameraIntrinsics(rig.camera.camera_matrix, rig.camera.dist_coeffs, IMAGE_SIZE),
+                    np.random.default_rng(100 + k))
         for k, t2c in enumerate(sim.target2cam)
     ]
     grey = np.full(IMAGE_SIZE[::-1], 128, np.uint8)

@@ -12,6 +12,7 @@ import yaml
 from click.testing import CliRunner
 
 from handeye_cli.app.board import board as board_group
+from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import load_board
@@ -29,7 +30,7 @@ from handeye_cli.pipeline.board import create_board
 from handeye_cli.pipeline.simulate import default_camera
 from handeye_cli.vision.board_check import check_image
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam
-from handeye_cli.vision.render import render_view
+from handeye_cli.vision.render import RenderStyle, render_view
 from handeye_cli.vision.targets import CharucoBoard, Chessboard, DictionarySpec, board_texture
 
 from ..conftest import one_line_error
@@ -108,16 +109,9 @@ def test_printed_page_seen_by_a_camera_gives_the_true_board_pose(tmp_path):
     origin_m = tuple(-v / 1e3 for v in created.layout.board_origin_mm)  # page corner in the target frame
     camera = default_camera((960, 720))
     target2cam = transform_from_pose_rotvec([-0.11, -0.07, 0.52, 0.35, -0.25, 0.1])
-    image = render_view(
-        page,
-        extent_m,
-        target2cam,
-        camera.camera_matrix,
-        camera.dist_coeffs,
-        (960, 720),
-        np.random.default_rng(2),
-        texture_origin_m=origin_m,
-    )
+    image = render_view(page, extent_m, target2cam,
+                        CameraIntrinsics(camera.camera_matrix, camera.dist_coeffs, (960, 720)),
+                        np.random.default_rng(2), RenderStyle(texture_origin_m=origin_m))
     outcome = BoardDetector(BOARD).detect(image, "view.png")
     assert outcome.detection is not None and len(outcome.detection.corner_ids) == 35
     pose, rms = estimate_target2cam(outcome.detection, camera)

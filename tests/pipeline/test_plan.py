@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from handeye_cli.core import plan as cp
+from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, UsageError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, rotvec_from_rotation, transform_difference
 from handeye_cli.io.board_file import write_board
@@ -21,7 +22,7 @@ from handeye_cli.pipeline.plan_request import PlanInputs, PlanOutputs, PlanReque
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
 from handeye_cli.vision.detect import detect_images
-from handeye_cli.vision.render import render_view
+from handeye_cli.vision.render import RenderStyle, render_view
 from handeye_cli.vision.targets import board_texture
 
 from ..core.test_plan import rig_plan, rig_plan_setup
@@ -141,8 +142,8 @@ def test_plan_capture_writes_the_plan_the_urscript_and_previews_that_show_the_bo
 def test_an_image_at_the_start_gives_the_missing_pose(cell, known):
     ps, folder = cell
     img = render_view(board_texture(ps.board, px_per_square=120), ps.board.size_m, ps.target2cam_start,
-                      ps.camera.camera_matrix, ps.camera.dist_coeffs, ps.image_size, np.random.default_rng(1),
-                      margin_m=PRINT_MARGIN_M)
+                      CameraIntrinsics(ps.camera.camera_matrix, ps.camera.dist_coeffs, ps.image_size),
+                      np.random.default_rng(1), RenderStyle(margin_m=PRINT_MARGIN_M))
     import cv2
 
     cv2.imwrite(str(folder / "start.png"), img)

@@ -23,11 +23,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.geometry import invert_transform, pose_rotvec_from_transform, transform_from_pose_rotvec
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, default_camera, default_rig, simulate_poses
-from handeye_cli.vision.render import render_view
+from handeye_cli.vision.render import RenderStyle, render_view
 from handeye_cli.vision.targets import board_texture
 from tests.support import rtde_emulator as emu
 from tests.support.emulator_process import free_loopback_host, running_emulator
@@ -99,8 +100,9 @@ def make_video_session(
         else:
             g2b = transform_from_pose_rotvec(model.tcp2base_at(tau))
         target2cam = invert_transform(g2b @ rig.cam2hand) @ rig.target2world
-        img = render_view(texture, extent, target2cam, rig.camera.camera_matrix, rig.camera.dist_coeffs,
-                          image_size, np.random.default_rng(seed * 100_000 + k), margin_m=PRINT_MARGIN_M)
+        img = render_view(texture, extent, target2cam,
+                          CameraIntrinsics(rig.camera.camera_matrix, rig.camera.dist_coeffs, image_size),
+                          np.random.default_rng(seed * 100_000 + k), RenderStyle(margin_m=PRINT_MARGIN_M))
         host_s = START_S + tau - CLOCK_OFFSET_S
         cv2.imwrite(str(images / f"frame_{host_s:.4f}.png"), img)
 

@@ -18,8 +18,9 @@ import cv2
 import numpy as np
 import pytest
 
+from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.geometry import rotation_from_rpy, transform_difference
-from handeye_cli.vision.render import charuco_texture, distort_normalised, render_view, undistorted_ray_map
+from handeye_cli.vision.render import RenderStyle, charuco_texture, distort_normalised, render_view, undistorted_ray_map
 
 #: renders and detects many full-size views: part of the slow suite (pytest --full)
 pytestmark = pytest.mark.slow
@@ -89,7 +90,7 @@ def test_distort_normalised_matches_project_points(n_coeffs):
 def test_ray_map_inverts_project_points(dist):
     size = (320, 240)
     k = np.array([[250.0, 0.0, 160.2], [0.0, 255.0, 119.7], [0.0, 0.0, 1.0]])
-    x, y, valid = undistorted_ray_map(k, dist, size, supersample=2)
+    x, y, valid = undistorted_ray_map(CameraIntrinsics(k, dist, size), supersample=2)
     assert x.shape == y.shape == valid.shape == (480, 640)
     assert valid.all()
     rows, cols = np.mgrid[0:480:3, 0:640:3]
@@ -105,7 +106,7 @@ def test_ray_map_rejects_pixels_beyond_the_fold():
     # k1 = -0.3 alone: r_d = r (1 - 0.3 r^2) peaks at r_d = 0.7027; no ray exists beyond.
     dist = np.array([-0.3, 0.0, 0.0, 0.0])
     k = np.array([[200.0, 0.0, 160.0], [0.0, 200.0, 120.0], [0.0, 0.0, 1.0]])
-    x, y, valid = undistorted_ray_map(k, dist, (320, 240))
+    x, y, valid = undistorted_ray_map(CameraIntrinsics(k, dist, (320, 240)))
     cols, rows = np.meshgrid(np.arange(320), np.arange(240))
     r_d = np.hypot((cols - 160.0) / 200.0, (rows - 120.0) / 200.0)
     r_fold = (1 / np.sqrt(0.9)) * (1 - 0.3 / 0.9)
@@ -117,10 +118,8 @@ def test_ray_map_rejects_pixels_beyond_the_fold():
     assert np.abs(proj.reshape(-1, 2) - np.c_[cols[valid], rows[valid]]).max() < 2e-3
     # those pixels receive no light (pixels straddling the fold are partly lit)
     beyond = r_d > r_fold + 0.75 / 200.0
-    image = render_view(
-        np.full((4, 4), 255, np.uint8), (1.0, 1.0), np.eye(4), k, dist, (320, 240),
-        np.random.default_rng(0), blur_sigma_px=0.0, **CLEAN,
-    )
+    image = render_view(np.full((4, 4), 255, np.uint8), (1.0, 1.0), np.eye(4), CameraIntrinsics(k, dist, (320, 240)),
+                        np.random.default_rng(0), RenderStyle(blur_sigma_px=0.0, **CLEAN))
     assert (image[beyond] == 0).all() and beyond.sum() > 10000
     assert (image[r_d < 0.9 * r_fold] > 0).all()
 
@@ -155,10 +154,8 @@ def test_integer_aligned_view_reproduces_texture():
         (50 - 200.75) * z / f - origin[1] - 0.0005,
         z,
     ]
-    image = render_view(
-        texture, (0.060, 0.040), target2cam, k, np.zeros(0), (400, 300), rng,
-        texture_origin_m=origin, supersample=1, blur_sigma_px=0.0, **CLEAN,
-    )
+    image = render_view(texture, (0.060, 0.040), target2cam, CameraIntrinsics(k, np.zeros(0), (400, 300)), rng,
+                        RenderStyle(texture_origin_m=origin, supersample=1, blur_sigma_px=0.0, **CLEAN))
     patch = image[50:90, 100:160].astype(int)
     assert np.abs(patch - texture.astype(int)).max() <= 1
     assert (image[50:90, 99] == 128).all() and (image[50:90, 160] == 128).all()
@@ -235,10 +232,8 @@ def test_edge_positions_match_projection(supersample):
         target2cam = np.eye(4)
         target2cam[:3, :3] = rotation_from_rpy(np.radians(rpy))
         target2cam[:3, 3] = [rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01), distance]
-        image = render_view(
-            texture, (8 * sq, 6 * sq), target2cam, k, np.zeros(0), (640, 480), rng,
-            texture_origin_m=origin, supersample=supersample, **CLEAN,
-        )
+        image = render_view(texture, (8 * sq, 6 * sq), target2cam, CameraIntrinsics(k, np.zeros(0), (640, 480)), rng,
+                            RenderStyle(texture_origin_m=origin, supersample=supersample, **CLEAN))
         errors.append(_edge_errors(image.astype(float) / 255.0, k, target2cam, origin, sq))
     errors = np.concatenate(errors)
     print(f"edges s={supersample}: n={len(errors)} mean={errors.mean():+.4f} max={np.abs(errors).max():.4f} px")
@@ -253,8 +248,8 @@ def test_texel_aspect_does_not_change_the_image(board, board_texture):
     texture, extent = board_texture
     stretched = np.repeat(texture, 2, axis=1)  # twice the texels per metre along x
     target2cam = _pose(extent, (20, -25, 10), 0.7)
-    a = render_view(texture, extent, target2cam, K, DIST_MILD, IMAGE_SIZE, np.random.default_rng(3))
-    b = render_view(stretched, extent, target2cam, K, DIST_MILD, IMAGE_SIZE, np.random.default_rng(3))
+    a = render_view(texture, extent, target2cam, CameraIntrinsics(K, DIST_MILD, IMAGE_SIZE), np.random.default_rng(3))
+    b = render_view(stretched, extent, target2cam, CameraIntrinsics(K, DIST_MILD, IMAGE_SIZE), np.random.default_rng(3))
     # Same scene; only the texture filtering differs (isotropic pyramid levels are
     # chosen by the finer axis, so the stretched texture is a little blurrier in y).
     diff = np.abs(a.astype(int) - b.astype(int))
@@ -270,13 +265,10 @@ def test_margin_is_white_paper():
     target2cam = np.eye(4)
     target2cam[:3, 3] = [-0.0205, -0.0155, 0.5]  # 1 px per mm, texture edges at x.5 px
     kwargs = dict(supersample=2, blur_sigma_px=0.0, **CLEAN)
-    with_margin = render_view(
-        texture, (0.04, 0.03), target2cam, k, None, (400, 300), np.random.default_rng(0),
-        margin_m=0.005, **kwargs,
-    )
-    without = render_view(
-        texture, (0.04, 0.03), target2cam, k, None, (400, 300), np.random.default_rng(0), **kwargs
-    )
+    with_margin = render_view(texture, (0.04, 0.03), target2cam, CameraIntrinsics(k, np.zeros(0), (400, 300)),
+                              np.random.default_rng(0), RenderStyle(margin_m=0.005, **kwargs))
+    without = render_view(texture, (0.04, 0.03), target2cam, CameraIntrinsics(k, np.zeros(0), (400, 300)),
+                          np.random.default_rng(0), RenderStyle(**kwargs))
     # texture spans columns 180..219, rows 135..164; the margin 5 px around it
     assert (with_margin[140:160, 200] == 0).all() and (without[140:160, 200] == 0).all()
     # (the pixel next to the texture blends paper and the last texel: bilinear texture)
@@ -296,7 +288,8 @@ def _check_charuco_accuracy(board, board_texture, dist, views):
         # random sub-pixel offsets so cornerSubPix's phase error averages out
         shift = np.add(shift, rng.uniform(-0.003, 0.003, 2))
         target2cam = _pose(extent, rpy, distance, shift)
-        image = render_view(texture, extent, target2cam, K, dist, IMAGE_SIZE, rng, noise_sigma=2.0, blur_sigma_px=0.6)
+        image = render_view(texture, extent, target2cam, CameraIntrinsics(K, dist, IMAGE_SIZE), rng,
+                            RenderStyle(noise_sigma=2.0, blur_sigma_px=0.6))
         e, _, _ = _detection_errors(board, image, target2cam, dist)
         assert len(e) >= 15, f"only {len(e)} corners detected at {rpy}, {distance} m"
         errors.append(e)
@@ -363,7 +356,7 @@ def test_solve_pnp_recovers_pose(board, board_texture, dist):
     rng = np.random.default_rng(7)
     for rpy, distance in [((20, -30, 5), 0.6), ((0, 45, 0), 0.8), ((-35, 10, 60), 1.2)]:
         target2cam = _pose(extent, rpy, distance, (0.05, -0.03))
-        image = render_view(texture, extent, target2cam, K, dist, IMAGE_SIZE, rng)
+        image = render_view(texture, extent, target2cam, CameraIntrinsics(K, dist, IMAGE_SIZE), rng)
         errors, obj, img = _detection_errors(board, image, target2cam, dist)
         assert len(errors) >= 25
         ok, rvec, tvec = cv2.solvePnP(obj, img, K, dist, flags=cv2.SOLVEPNP_ITERATIVE)
@@ -388,7 +381,7 @@ def test_board_behind_camera_or_seen_from_back_is_not_rendered(board, board_text
     behind_facing = _pose(extent, (0, 180, 0), -0.6)  # behind, face towards the camera
     absent = _pose(extent, (0, 0, 0), 0.6, (50.0, 0.0))  # far outside the view
     images = {
-        name: render_view(texture, extent, pose, K, DIST_MILD, IMAGE_SIZE, np.random.default_rng(9))
+        name: render_view(texture, extent, pose, CameraIntrinsics(K, DIST_MILD, IMAGE_SIZE), np.random.default_rng(9))
         for name, pose in [
             ("seen", seen), ("back", back), ("behind", behind), ("behind_facing", behind_facing),
             ("absent", absent),
@@ -415,11 +408,13 @@ def test_plane_reaching_behind_the_camera_shows_only_its_front_part():
     target2cam = roll @ floor2cam
     texture = _chessboard(40, 40, 4, 4)
     k = np.array([[300.0, 0.0, 160.0], [0.0, 300.0, 120.0], [0.0, 0.0, 1.0]])
-    args = (texture, (20.0, 20.0), target2cam, k, DIST_MILD, (320, 240))
-    image = render_view(*args, np.random.default_rng(4), blur_sigma_px=0.0)
+    camera = CameraIntrinsics(k, DIST_MILD, (320, 240))
+    image = render_view(texture, (20.0, 20.0), target2cam, camera, np.random.default_rng(4),
+                        RenderStyle(blur_sigma_px=0.0))
     flipped = target2cam @ np.diag([1.0, -1.0, -1.0, 1.0])  # printed face up: not drawn
-    empty = render_view(*args[:2], flipped, *args[3:], np.random.default_rng(4), blur_sigma_px=0.0)
-    x, y, _valid = undistorted_ray_map(k, DIST_MILD, (320, 240))
+    empty = render_view(texture, (20.0, 20.0), flipped, camera, np.random.default_rng(4),
+                        RenderStyle(blur_sigma_px=0.0))
+    x, y, _valid = undistorted_ray_map(camera)
     hinv = np.linalg.inv(target2cam[:3][:, [0, 1, 3]])
     w = hinv[2, 0] * x + hinv[2, 1] * y + hinv[2, 2]  # > 0: the ray meets the plane ahead
     changed = image != empty
@@ -437,16 +432,14 @@ def test_output_shape_dtype_and_determinism(board_texture):
     target2cam = _pose(extent, (10, 20, 0), 0.7)
     size = (641, 479)
     k = np.array([[600.0, 0.0, 320.0], [0.0, 600.0, 239.0], [0.0, 0.0, 1.0]])
-    a = render_view(texture, extent, target2cam, k, DIST_MILD, size, np.random.default_rng(1))
-    b = render_view(texture, extent, target2cam, k, DIST_MILD, size, np.random.default_rng(1))
-    c = render_view(texture, extent, target2cam, k, DIST_MILD, size, np.random.default_rng(2))
+    a = render_view(texture, extent, target2cam, CameraIntrinsics(k, DIST_MILD, size), np.random.default_rng(1))
+    b = render_view(texture, extent, target2cam, CameraIntrinsics(k, DIST_MILD, size), np.random.default_rng(1))
+    c = render_view(texture, extent, target2cam, CameraIntrinsics(k, DIST_MILD, size), np.random.default_rng(2))
     assert a.shape == (479, 641) and a.dtype == np.uint8
     np.testing.assert_array_equal(a, b)
     assert np.abs(a.astype(int) - c.astype(int)).mean() > 1.0
-    plain = render_view(
-        texture, extent, target2cam, k, DIST_MILD, size, np.random.default_rng(1),
-        noise_sigma=0.0, lighting=False, background=False, blur_sigma_px=0.0,
-    )
+    plain = render_view(texture, extent, target2cam, CameraIntrinsics(k, DIST_MILD, size), np.random.default_rng(1),
+                        RenderStyle(noise_sigma=0.0, lighting=False, background=False, blur_sigma_px=0.0))
     assert plain[0, 0] == 128 and plain.min() == 0 and plain.max() == 255
 
 
@@ -459,7 +452,8 @@ def test_concurrent_renders_match_sequential(board_texture):
     poses = [_pose(extent, (10 * i, -5 * i, 20 * i), 0.6 + 0.1 * i) for i in range(4)]
 
     def render(i):
-        return render_view(texture, extent, poses[i], k, DIST_BARREL, (640, 480), np.random.default_rng(i))
+        return render_view(texture, extent, poses[i], CameraIntrinsics(k, DIST_BARREL, (640, 480)),
+                           np.random.default_rng(i))
 
     with ThreadPoolExecutor(4) as pool:
         threaded = list(pool.map(render, range(4)))
@@ -477,9 +471,9 @@ def test_concurrent_renders_match_sequential(board_texture):
         ({"target2cam": np.eye(4)[:3]}, r"Expected target2cam with shape \(4, 4\), got \(3, 4\)"),
         ({"camera_matrix": np.eye(3)[:2]}, r"Expected camera_matrix with shape \(3, 3\), got \(2, 3\)"),
         ({"camera_matrix": np.array([[500.0, 1.0, 50], [0, 500, 50], [0, 0, 1]])}, r"skew"),
-        ({"dist_coeffs": np.zeros(6)}, r"Expected dist_coeffs with 0, 4, 5, 8, 12 or 14 elements, got 6"),
-        ({"dist_coeffs": np.zeros((2, 5))}, r"Expected dist_coeffs with shape .*got \(2, 5\)"),
-        ({"image_size": (100, 100, 3)}, r"Expected image_size .*shape \(2,\), got \(3,\)"),
+        ({"dist_coeffs": np.zeros(6)}, r"Expected distortion_coefficients of length 4, 5, 8, 12 or 14, got 6"),
+        ({"dist_coeffs": np.zeros((2, 5))}, r"Expected distortion_coefficients of length .*got 10"),
+        ({"image_size": (100, 100, 3)}, r"image_size must be two positive integers .*got \(100, 100, 3\)"),
         ({"image_size": (100, 0)}, r"image_size must be two positive integers"),
         ({"texture_origin_m": (0.0,)}, r"Expected texture_origin_m with shape \(2,\), got \(1,\)"),
         ({"supersample": 0}, r"supersample must be an integer >= 1, got 0"),
@@ -497,10 +491,13 @@ def test_invalid_inputs_raise_value_error(change, message):
         "rng": np.random.default_rng(0),
     }
     kwargs.update(change)
+    style = {name: kwargs.pop(name) for name in ("texture_origin_m", "supersample", "noise_sigma") if name in kwargs}
     with pytest.raises(ValueError, match=message):
-        render_view(**kwargs)
+        camera = CameraIntrinsics(kwargs.pop("camera_matrix"), kwargs.pop("dist_coeffs"), kwargs.pop("image_size"))
+        render_view(**kwargs, camera=camera, style=RenderStyle(**style))
 
 
 def test_rng_must_be_a_generator():
     with pytest.raises(TypeError, match="numpy.random.Generator"):
-        render_view(np.zeros((4, 4), np.uint8), (0.1, 0.1), np.eye(4), np.eye(3), None, (8, 8), 0)
+        render_view(np.zeros((4, 4), np.uint8), (0.1, 0.1), np.eye(4), CameraIntrinsics(np.eye(3), np.zeros(0), (8, 8)),
+                    0)

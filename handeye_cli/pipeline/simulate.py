@@ -13,8 +13,8 @@ the table and the camera looks down at it from the tool; eye-to-hand, the board 
 plate on the flange facing away from it (out along the tool axis), and the camera stands
 in front of the tool, outside the arm's reach, never behind the flange.
 
-:func:`simulate_session` checks every argument before it writes anything, and writes the
-session into a temporary folder that becomes ``out_dir`` only at the end: a run that fails
+Every option is checked when its :class:`SimulateOptions` is made, before anything is
+written; :func:`simulate_session` writes the session into a temporary folder that becomes ``out_dir`` only at the end: a run that fails
 leaves nothing behind that it created.
 """
 

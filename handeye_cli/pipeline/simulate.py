@@ -14,8 +14,8 @@ plate on the flange facing away from it (out along the tool axis), and the camer
 in front of the tool, outside the arm's reach, never behind the flange.
 
 Every option is checked when its :class:`SimulateOptions` is made, before anything is
-written; :func:`simulate_session` writes the session into a temporary folder that becomes ``out_dir`` only at the end: a run that fails
-leaves nothing behind that it created.
+written; :func:`simulate_session` writes the session into a temporary folder that becomes
+``out_dir`` only at the end: a run that fails leaves nothing behind that it created.
 """
 
 from __future__ import annotations

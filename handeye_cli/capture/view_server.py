@@ -60,9 +60,6 @@ def _split_url(text: str) -> SplitResult | None:
 # The HTTP server
 # --------------------------------------------------------------------------------------
 
-#: Why the page cannot take or undo samples of an automatic capture.
-AUTOMATIC = "the capture is automatic: it takes the samples itself"
-
 
 class ViewServer(ThreadingHTTPServer):
     daemon_threads = True  # a connection's thread never holds up the exit
@@ -122,11 +119,11 @@ class Handler(BaseHTTPRequestHandler):
     def _actions_reason(self) -> str:
         state = self.server.state
         if state is not None and state.static["mode"] != "interactive":
-            return AUTOMATIC
+            return "the capture runs --auto: it takes the samples itself"
         if self._client_may_act():
             return ""
         return ("take/undo only from this machine (127.0.0.1); this page is read-only from "
-                f"{self.client_address[0]}: the capture was not started to take them from other hosts")
+                f"{self.client_address[0]}: start the capture with --view-allow-remote to allow it")
 
     def _send(self, status: HTTPStatus, body: bytes, content_type: str, headers: dict[str, str] | None = None) -> None:
         self.send_response(status)
@@ -258,7 +255,7 @@ class Handler(BaseHTTPRequestHandler):
             self._error(HTTPStatus.BAD_REQUEST, 'expected {"action": "take"} or {"action": "undo"}')
             return
         if state is None or state.static["mode"] != "interactive":
-            self._error(HTTPStatus.CONFLICT, AUTOMATIC)
+            self._error(HTTPStatus.CONFLICT, "the capture runs --auto: it takes the samples itself")
             return
         if not state.queue_action(action):
             self._error(HTTPStatus.TOO_MANY_REQUESTS if not state.closed else HTTPStatus.SERVICE_UNAVAILABLE,

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.coverage import ViewGeometry
-from handeye_cli.core.errors import PoseFileError, SessionError, UsageError
+from handeye_cli.core.errors import PoseFileError, SessionError, UsageError, option
 from handeye_cli.core.model import SETUPS
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
 from handeye_cli.io.poses import (
@@ -121,6 +121,22 @@ SAMPLE_KEYS = ("image", "controller_time", "host_time", "run", "actual_q_rad", "
                "distance")
 
 _RESUME_AGAIN = "correct or remove it, then resume again"
+
+
+@dataclass(frozen=True)
+class RobotReading:
+    """What the controller reported for a sample.
+
+    Attributes
+    ----------
+    tcp_pose : (6,) gripper2base as x, y, z (metres) and rotation vector (radians).
+    controller_time : RTDE timestamp of the pose, seconds since the controller started.
+    joints_rad : (6,) joint angles (``actual_q``, radians) of the same data package, or None.
+    """
+
+    tcp_pose: Array
+    controller_time: float | None
+    joints_rad: Array | None = None
 
 
 @dataclass
@@ -436,7 +452,8 @@ class SessionWriter:
             raise UsageError(f"{root} exists and is not a folder: choose a new session folder")
         if root.is_dir() and any(root.iterdir()):
             raise UsageError(
-                f"{root} exists and is not empty: pass --resume to add samples to that session, or choose a new folder"
+                f"{root} exists and is not empty: pass {option('resume')} to add samples to that session, or choose "
+                "a new folder"
             )
 
     @classmethod
@@ -476,7 +493,7 @@ class SessionWriter:
         from handeye_cli.io.board_file import load_board  # loads OpenCV: not when this module is imported
 
         if not root.is_dir():
-            raise UsageError(f"--resume: {root} does not exist: nothing to resume (leave out --resume to start it)")
+            raise UsageError(f"{root} does not exist: nothing to resume (leave out {option('resume')} to start it)")
         session_file = root / "session.yaml"
         if not session_file.is_file():
             raise SessionError(f"{root} has no session.yaml: it is not a handeye capture session, cannot resume it")
@@ -491,8 +508,8 @@ class SessionWriter:
             given = load_board(board_file)
             if _board_mapping_without_paths(given) != _board_mapping_without_paths(board):
                 raise UsageError(
-                    f"--board {board_file} differs from the session's board.yaml ({board.describe()}): "
-                    "leave out --board to use the session's board, or capture into a new folder"
+                    f"the board file {board_file} differs from the session's board.yaml ({board.describe()}): "
+                    f"leave out {option('board_file')} to use the session's board, or capture into a new folder"
                 )
         images_dir = root / "images"
         if not images_dir.is_dir():
@@ -564,21 +581,17 @@ class SessionWriter:
                 return name
             self._next_number += 1
 
-    def add(self, png: bytes, tcp_pose: Array, controller_time: float | None, host_time: float | None,
-            corners: int, view: ViewGeometry | None, joints_rad: Array | None = None,
-            station: int | None = None) -> Sample:
+    def add(self, png: bytes, robot: RobotReading, host_time: float | None, corners: int,
+            view: ViewGeometry | None, station: int | None = None) -> Sample:
         """Commit one sample: the image, then its row in robot.csv, then session.yaml.
 
         Parameters
         ----------
         png : the image, PNG-encoded.
-        tcp_pose : (6,) gripper2base as x, y, z (metres) and rotation vector (radians), as
-            the controller reported it.
-        controller_time : RTDE timestamp of the pose, seconds since the controller started.
+        robot : the controller's pose, time and joints of the sample.
         host_time : host Unix time when the image was read, seconds.
         corners : board corners found in the image.
         view : how the board was seen (for hints), when known.
-        joints_rad : (6,) joint angles (``actual_q``, radians) of the same data package, if known.
         station : the plan's station number (from 1) in a planned capture.
         """
         name = self.next_image_name()
@@ -587,10 +600,11 @@ class SessionWriter:
             raise SessionError(f"{path} exists: never overwritten")
         atomic_write_bytes(path, png)
         self._next_number += 1
-        joints = None if joints_rad is None else np.asarray(joints_rad, dtype=float).copy()
+        joints = None if robot.joints_rad is None else np.asarray(robot.joints_rad, dtype=float).copy()
         if view is not None and not _view_within_bounds(view):
             view = None  # a hint only: left out rather than written beyond what resume reads back
-        sample = Sample(name, np.asarray(tcp_pose, dtype=float).copy(), controller_time, host_time, self.run,
+        pose = np.asarray(robot.tcp_pose, dtype=float).copy()
+        sample = Sample(name, pose, robot.controller_time, host_time, self.run,
                         corners, view, joints, station)
         self.samples.append(sample)
         try:

@@ -32,15 +32,16 @@ from click.testing import CliRunner
 
 from handeye_cli.app.capture import capture
 from handeye_cli.app.cli import main
-from handeye_cli.capture.loop import parse_min_motion
+from handeye_cli.capture.loop import CaptureIO, CaptureSettings
 from handeye_cli.capture.robot import ROBOT_VARIABLES
+from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS
 from handeye_cli.io.session import session_image_times
-from handeye_cli.io.session_writer import SessionWriter
+from handeye_cli.io.session_writer import RobotReading, SessionWriter
 from handeye_cli.pipeline.simulate import default_camera, default_rig, simulate_poses
 from handeye_cli.vision.render import render_view
 from handeye_cli.vision.targets import board_texture
@@ -106,8 +107,9 @@ def scene(tmp_path_factory) -> Scene:
     poses = pose_rotvec_from_transform(sim.gripper2base_true)
     texture = board_texture(rig.board, px_per_square=120)
     views = [
-        render_view(texture, rig.board.size_m, t2c, rig.camera.camera_matrix, rig.camera.dist_coeffs,
-                    IMAGE_SIZE, np.random.default_rng(100 + k))
+        render_view(texture, rig.board.size_m, t2c,
+                    CameraIntrinsics(rig.camera.camera_matrix, rig.camera.dist_coeffs, IMAGE_SIZE),
+                    np.random.default_rng(100 + k))
         for k, t2c in enumerate(sim.target2cam)
     ]
     grey = np.full(IMAGE_SIZE[::-1], 128, np.uint8)
@@ -564,7 +566,7 @@ def _session_of_three(out: Path, scene: Scene, setup: str = "eye-in-hand") -> No
     writer.begin_run({"robot_host": "earlier"})
     for k in range(3):
         ok, png = cv2.imencode(".png", np.full((8, 8), 40 * k, np.uint8))
-        writer.add(png.tobytes(), scene.good_poses[k], 1000.0 + k, 1.7e9 + k, board.corner_count, None)
+        writer.add(png.tobytes(), RobotReading(scene.good_poses[k], 1000.0 + k), 1.7e9 + k, board.corner_count, None)
     writer.end_run("finished")
     writer.close()
 
@@ -653,13 +655,13 @@ def test_unknown_camera_is_one_line(tmp_path, scene, camera, code, text):
 def test_bad_options_are_one_line_exit_2(tmp_path, scene):
     common = ["--robot", "127.0.0.1", "--camera", scene.still_video, "--board", scene.board_file]
     cases = [
-        (["--out", tmp_path / "a", "--auto", "--min-motion", "5"], "--min-motion expects DEG,MM such as 5,25"),
+        (["--out", tmp_path / "a", "--auto", "--min-motion", "5"], "expected DEG,MM such as 5,25"),
         (["--out", tmp_path / "b", "--auto", "--resume"], "nothing to resume"),
         (["--out", tmp_path / "c"], "interactive capture needs a terminal"),  # CliRunner's stdin is no tty
         (["--out", tmp_path / "d", "--auto", "--board", tmp_path / "none.yaml"], "board file"),
     ]
-    for extra, text in cases:
-        result = run_capture_cli(*common, *extra)
+    for extra, text in cases:  # through main, which makes click's own usage errors one line too
+        result = CliRunner().invoke(main, ["capture", *map(str, common + extra)])
         assert result.exit_code == 2, (extra, result.stderr)
         assert text in one_error_line(result.stderr)
     assert not any(tmp_path.iterdir())
@@ -667,9 +669,14 @@ def test_bad_options_are_one_line_exit_2(tmp_path, scene):
 
 
 
-def test_parse_min_motion():
-    assert parse_min_motion("5,25") == (5.0, 25.0)
-    assert parse_min_motion(" 2.5 , 0 ") == (2.5, 0.0)
-    for bad in ("5", "a,b", "5,-1", "nan,3", "1,2,3"):
-        with pytest.raises(UsageError, match="--min-motion"):
-            parse_min_motion(bad)
+def test_capture_settings_refuse_what_no_capture_can_do(tmp_path):
+    """Checked once, where the settings are made, naming the keyword (the command line shows the flag)."""
+    io = CaptureIO("127.0.0.1", "0", tmp_path / "session")
+    for bad, keyword in (({"min_rotation_deg": -1.0}, "min_rotation_deg"), ({"min_translation_mm": float("nan")},
+                         "min_rotation_deg"), ({"count": 0}, "count")):
+        with pytest.raises(UsageError, match=f"`{keyword}`"):
+            CaptureSettings(io, **bad)
+    with pytest.raises(UsageError, match="`settle_s`"):
+        CaptureIO("127.0.0.1", "0", tmp_path / "session", settle_s=-0.5)
+    with pytest.raises(UsageError, match="`camera_source=SOURCE`"):
+        CaptureSettings(CaptureIO("127.0.0.1", None, tmp_path / "session"))

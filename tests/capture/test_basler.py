@@ -38,7 +38,7 @@ from handeye_cli.core.geometry import transform_difference, transform_from_pose_
 from handeye_cli.io.poses import POSE_COLUMNS
 from handeye_cli.io.rig_file import load_rig
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M
-from handeye_cli.vision.render import render_view
+from handeye_cli.vision.render import RenderStyle, render_view
 from handeye_cli.vision.targets import board_texture
 from tests.capture.session_files import csv_rows, solve_error_mm_deg
 from tests.conftest import one_line_error
@@ -147,8 +147,8 @@ class TwinFeeder(threading.Thread):
         camera = self.rig.camera
         assert camera.image_size is not None
         return render_view(self.texture, self.rig.board.size_m,
-                           self.rig.target2cam(transform_from_pose_rotvec(np.asarray(pose))), camera.camera_matrix,
-                           camera.dist_coeffs, camera.image_size, np.random.default_rng(seed), margin_m=PRINT_MARGIN_M)
+                           self.rig.target2cam(transform_from_pose_rotvec(np.asarray(pose))), camera,
+                           np.random.default_rng(seed), RenderStyle(margin_m=PRINT_MARGIN_M))
 
     def view_at(self, pose: list[float]) -> np.ndarray:
         for station_pose, view in self.views:

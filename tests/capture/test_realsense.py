@@ -117,8 +117,8 @@ def recording(tmp_path_factory) -> Recording:
     grey = np.full(IMAGE_SIZE[::-1], 128, np.uint8)
     images: list[np.ndarray] = []
     for k, target2cam in enumerate(sim.target2cam):
-        view = render_view(texture, rig.board.size_m, target2cam, rig.camera.camera_matrix, rig.camera.dist_coeffs,
-                           IMAGE_SIZE, np.random.default_rng(200 + k))
+        view = render_view(texture, rig.board.size_m, target2cam, replace(rig.camera, image_size=IMAGE_SIZE),
+                           np.random.default_rng(200 + k))
         if k > 0:
             images += [grey] * round(MOVE_S / TIME_SCALE * FPS)
         images += [view] * round((DWELL_S / TIME_SCALE + (4.0 if k == STATIONS - 1 else 0.0)) * FPS)

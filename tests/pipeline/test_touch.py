@@ -13,7 +13,7 @@ from handeye_cli.core.model import CalibrationResult
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, default_board, default_camera, default_rig
 from handeye_cli.pipeline.touch import board_points, fresh_view, predict_points
 from handeye_cli.vision.detect import BoardDetector
-from handeye_cli.vision.render import render_view
+from handeye_cli.vision.render import RenderStyle, render_view
 from handeye_cli.vision.targets import board_texture
 
 IMAGE_SIZE = (960, 720)
@@ -30,8 +30,8 @@ def result_for(setup: str, cam2hand: np.ndarray, target: np.ndarray, sigma_mm: f
 
 def render(target2cam: np.ndarray, seed: int) -> np.ndarray:
     board, camera = default_board(), default_camera(IMAGE_SIZE)
-    return render_view(board_texture(board, 120), board.size_m, target2cam, camera.camera_matrix, camera.dist_coeffs,
-                       IMAGE_SIZE, np.random.default_rng(seed), margin_m=PRINT_MARGIN_M)
+    return render_view(board_texture(board, 120), board.size_m, target2cam, camera, np.random.default_rng(seed),
+                       RenderStyle(margin_m=PRINT_MARGIN_M))
 
 
 def facing(distance_m: float, tilt_rad: float = 0.2) -> np.ndarray:

@@ -19,6 +19,7 @@ from handeye_cli.core.errors import OPTION_IN_TEXT
 #: ``keyword=value`` entry is the whole flag, value included
 FLAG_OF: dict[str, str] = {
     "source": "--camera",
+    "output": "-o",
     "check_conventions=False": "--skip-checks",
 }
 

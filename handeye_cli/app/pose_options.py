@@ -105,7 +105,12 @@ def pose_source_options(func: F) -> F:
                      help="Leave out images taken while the TCP moved faster (default 5,1 = 5 mm/s, 1 deg/s; "
                           "none = keep all)."),
     ]
-    decorated: Any = wrapper
+    return add_options(wrapper, options)
+
+
+def add_options(func: F, options: list[Callable[[Any], Any]]) -> F:
+    """``func`` with click ``options`` (arguments too), listed in this order in ``--help``."""
+    decorated: Any = func
     for option in reversed(options):
         decorated = option(decorated)
-    return decorated
+    return decorated  # type: ignore[no-any-return]

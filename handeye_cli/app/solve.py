@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -9,27 +10,20 @@ import click
 import numpy as np
 
 from handeye_cli._version import __version__
-from handeye_cli.app.bag_options import bag_source_options
-from handeye_cli.app.common import FiniteFloat, format_transform, handle_errors, progress_reporter
-from handeye_cli.app.pose_options import pose_source_options
-from handeye_cli.core.errors import UsageError
+from handeye_cli.app.common import format_transform, handle_errors, progress_reporter
+from handeye_cli.app.session_options import session_options
+from handeye_cli.app.solve_options import solve_options
 from handeye_cli.core.geometry import rotvec_from_rotation
-from handeye_cli.core.model import OPENCV_METHODS, SETUPS
-from handeye_cli.pipeline.bags import BagOptions
+from handeye_cli.core.model import OPENCV_METHODS
 from handeye_cli.pipeline.figures import format_figure as _f
-from handeye_cli.pipeline.poses import PoseSourceOptions
+from handeye_cli.pipeline.session_input import SessionInput
+from handeye_cli.pipeline.solve import SolveOptions
 
 
 @click.command()
-@click.argument("first", metavar="SESSION_DIR | IMAGES_DIR | BAG", type=click.Path(path_type=Path))
-@click.argument("robot_poses", metavar="[ROBOT_POSES]", required=False, type=click.Path(path_type=Path))
-@click.option("--board", type=click.Path(path_type=Path), help="Board file (default: board.yaml in the session).")
-@click.option(
-    "--camera",
-    type=click.Path(path_type=Path),
-    help="Camera intrinsics file (default: camera.yaml, else calibrate from the images).",
+@session_options(
+    verify=False, camera_help="Camera intrinsics file (default: camera.yaml, else calibrate from the images)."
 )
-@click.option("--setup", type=click.Choice(SETUPS), help="Default: what session.yaml says, else eye-in-hand.")
 @click.option(
     "-o", "--output", type=click.Path(path_type=Path), help="Result file (default: handeye.yaml in the session folder)."
 )
@@ -44,56 +38,9 @@ from handeye_cli.pipeline.poses import PoseSourceOptions
     help="Closed-form solver: ours (daniilidis) or OpenCV's, for comparison; "
     "'all' prints a table and writes the default.",
 )
-@click.option("--keep-all", is_flag=True, help="Keep every image: no search for bad poses.")
-@click.option("--no-refine", is_flag=True, help="Write the closed-form result without refining it.")
-@click.option(
-    "--refine-intrinsics",
-    type=click.Choice(("focal", "pinhole", "all")),
-    is_flag=False,
-    flag_value="all",
-    default=None,
-    help="Also refine the intrinsics: focal (fx, fy), pinhole (fx, fy, cx, cy) or all "
-    "(with the distortion; the default when no value is given).",
-)
-@click.option(
-    "--fixed-intrinsics",
-    is_flag=True,
-    help="Never change the camera file's intrinsics (by default fx, fy are refined when the robot "
-    "motions say they are off by more than 3 sigma and 0.05%, with a warning).",
-)
-@click.option(
-    "--robot-sigma-mm",
-    type=FiniteFloat(1e-6, unit="mm"),
-    help="Robot position error, 1-sigma per axis, for the refinement (default: estimated from the data).",
-)
-@click.option(
-    "--robot-sigma-deg",
-    type=FiniteFloat(1e-7, unit="deg"),
-    help="Robot orientation error, 1-sigma per axis (default: estimated from the data).",
-)
-@click.option("--skip-checks", is_flag=True, help="Do not refuse data that fit a convention mistake far better.")
-@pose_source_options
-@bag_source_options
+@solve_options
 @handle_errors
-def solve(
-    first: Path,
-    robot_poses: Path | None,
-    board: Path | None,
-    camera: Path | None,
-    setup: str | None,
-    output: Path | None,
-    jobs: int,
-    method: str,
-    keep_all: bool,
-    no_refine: bool,
-    refine_intrinsics: str | None,
-    fixed_intrinsics: bool,
-    robot_sigma_mm: float | None,
-    robot_sigma_deg: float | None,
-    skip_checks: bool,
-    pose_options: PoseSourceOptions,
-    bag_options: BagOptions,
-) -> None:
+def solve(session: SessionInput, output: Path | None, jobs: int, method: str, options: SolveOptions) -> None:
     """Solve AX = XB from board images and robot poses; write the transform as YAML.
 
     Give a session folder (images/, robot.csv, board.yaml, optional camera.yaml and
@@ -104,36 +51,10 @@ def solve(
     rotation vector in radians.
     """
     from handeye_cli.pipeline.calibrate import solve_files
-    from handeye_cli.pipeline.solve import SolveOptions
 
-    if refine_intrinsics is not None and fixed_intrinsics:
-        raise UsageError(
-            f"--refine-intrinsics {refine_intrinsics} and --fixed-intrinsics contradict each other: "
-            "give one of them"
-        )
-    options = SolveOptions(
-        method="daniilidis" if method == "all" else method,
-        keep_all=keep_all,
-        refine=not no_refine,
-        refine_intrinsics=refine_intrinsics or False,
-        robot_sigma_mm=robot_sigma_mm,
-        robot_sigma_deg=robot_sigma_deg,
-        check_conventions=not skip_checks,
-        check_focal_length=not fixed_intrinsics,
-    )
     solved = solve_files(
-        first,
-        robot_poses,
-        board=board,
-        camera=camera,
-        setup=setup,
-        output=output,
-        options=options,
-        pose_options=pose_options,
-        compare_all=method == "all",
-        jobs=jobs or None,
-        progress=progress_reporter("detecting"),
-        bag_options=bag_options,
+        session, output, replace(options, method="daniilidis" if method == "all" else method),
+        compare_all=method == "all", jobs=jobs or None, progress=progress_reporter("detecting"),
     )
     result = solved.result
     for line in summary_lines(result, solved.board.describe()):

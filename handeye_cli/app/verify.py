@@ -2,65 +2,21 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Any
 
 import click
 
 from handeye_cli._version import __version__
-from handeye_cli.app.bag_options import bag_source_options
 from handeye_cli.app.common import FiniteFloat, handle_errors, progress_reporter
-from handeye_cli.app.pose_options import pose_source_options
-from handeye_cli.core.errors import UsageError
-from handeye_cli.pipeline.bags import BagOptions
+from handeye_cli.app.session_options import session_options
 from handeye_cli.pipeline.figures import format_figure as _f
-from handeye_cli.pipeline.poses import PoseSourceOptions
-
-
-def parse_folds(value: str | None) -> int | str | None:
-    """``--cv K``: an integer >= 2, or ``loo`` for leave-one-out.
-
-    Raises
-    ------
-    UsageError
-        Anything else (exit status 2, one line).
-    """
-    if value is None:
-        return None
-    text = value.strip().lower()
-    if text in ("loo", "leave-one-out"):
-        return "loo"
-    try:
-        folds = int(text)
-    except ValueError:
-        raise UsageError(
-            f"--cv {value!r} is not a number of folds: give an integer >= 2, or loo for leave-one-out"
-        ) from None
-    if folds < 2:
-        raise UsageError(f"--cv {folds}: cross-validation needs 2 folds or more, or loo for leave-one-out")
-    return folds
-
-
-def _check_output_file(path: Path | None, option: str) -> None:
-    if path is None:
-        return
-    if path.is_dir():
-        raise UsageError(f"{option} {path} is a folder: give a file name")
-    if not path.parent.is_dir():
-        raise UsageError(f"cannot write {path}: folder {path.parent} does not exist")
+from handeye_cli.pipeline.session_input import SessionInput
 
 
 @click.command()
 @click.argument("result_file", metavar="RESULT.yaml", type=click.Path(path_type=Path))
-@click.argument("first", metavar="[SESSION_DIR | IMAGES_DIR | BAG", required=False, type=click.Path(path_type=Path))
-@click.argument("robot_poses", metavar="ROBOT_POSES]", required=False, type=click.Path(path_type=Path))
-@click.option("--board", type=click.Path(path_type=Path), help="Board file (default: board.yaml in the session).")
-@click.option(
-    "--camera",
-    type=click.Path(path_type=Path),
-    help="Camera intrinsics file (default: the intrinsics stored in the result).",
-)
+@session_options(verify=True, camera_help="Camera intrinsics file (default: the intrinsics stored in the result).")
 @click.option(
     "--max-rms-px",
     type=FiniteFloat(unit="px"),
@@ -83,22 +39,15 @@ def _check_output_file(path: Path | None, option: str) -> None:
     metavar="K|loo",
     help="K-fold cross-validation on this session (solve without each fold, predict it); loo = leave-one-out.",
 )
-@pose_source_options
-@bag_source_options
 @handle_errors
 def verify(
     result_file: Path,
-    first: Path | None,
-    robot_poses: Path | None,
-    board: Path | None,
-    camera: Path | None,
+    session: SessionInput,
     max_rms_px: float | None,
     output: Path | None,
     overlays: Path | None,
     report: Path | None,
     cv_folds: str | None,
-    pose_options: PoseSourceOptions,
-    bag_options: BagOptions,
 ) -> None:
     """Check a hand-eye result on a session: reprojection, consistency, AX = XB.
 
@@ -109,18 +58,12 @@ def verify(
     matched to the images exactly as by handeye solve (same pose options). Exit status 1 when
     --max-rms-px is given and the overall RMS exceeds it.
     """
-    from handeye_cli.report.verify_files import verify_files
+    from handeye_cli.pipeline.verify import VerifyChecks
+    from handeye_cli.report.verify_files import VerifyOutputs, verify_files
 
-    folds = parse_folds(cv_folds)
-    if max_rms_px is not None and not (max_rms_px > 0 and math.isfinite(max_rms_px)):
-        raise UsageError(f"--max-rms-px must be a positive number of pixels, got {max_rms_px}")
-    _check_output_file(output, "-o")
-    _check_output_file(report, "--report")
     done = verify_files(
-        result_file, first, robot_poses, board=board, camera=camera, max_rms_px=max_rms_px, cv_folds=folds,
-        pose_options=pose_options, output=output, overlays=overlays, report=report,
+        result_file, session, VerifyChecks(max_rms_px, cv_folds), VerifyOutputs(output, overlays, report),
         progress=progress_reporter("detecting"),
-        bag_options=bag_options,
     )
     for line in summary_lines(done.verification):
         click.echo(line)

@@ -45,7 +45,7 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 
 @dataclass(frozen=True)
 class SessionPaths:
-    """Files of one calibration session (None where absent)."""
+    """Files of one calibration session (None where absent); ``output`` is the default result file."""
 
     images_dir: Path
     robot_poses: Path
@@ -129,7 +129,6 @@ def resolve_session(
     robot_poses: str | os.PathLike[str] | None = None,
     board: str | os.PathLike[str] | None = None,
     camera: str | os.PathLike[str] | None = None,
-    output: str | os.PathLike[str] | None = None,
 ) -> SessionPaths:
     """Find a session's files from ``SESSION_DIR`` or from ``IMAGES_DIR ROBOT_POSES``.
 
@@ -195,12 +194,7 @@ def resolve_session(
     else:
         camera_file = find("camera.yaml")
     session_file = find("session.yaml")
-    out = Path(output) if output is not None else root / "handeye.yaml"
-    if output is not None and out.is_dir():
-        raise UsageError(f"-o {out} is a folder: give a file name for the result")
-    if not out.parent.is_dir():
-        raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
-    return SessionPaths(images_dir, poses, board_file, camera_file, session_file, out)
+    return SessionPaths(images_dir, poses, board_file, camera_file, session_file, root / "handeye.yaml")
 
 
 def read_session_setup(session_file: Path | None) -> str | None:

@@ -27,6 +27,7 @@ calibration predicts images it has not seen.
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -37,15 +38,24 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import DetectionError, ResultFileError, SessionError, SolveError, UsageError
+from handeye_cli.core.errors import (
+    DetectionError,
+    Metavar,
+    ResultFileError,
+    SessionError,
+    SolveError,
+    UsageError,
+    option,
+)
 from handeye_cli.core.flips import has_turn_symmetry, orient_to_chain
 from handeye_cli.core.geometry import mean_transform, transform_difference
 from handeye_cli.core.model import Observations
 from handeye_cli.io.result_file import LoadedResult, load_result
+from handeye_cli.io.session import read_session_setup
 from handeye_cli.pipeline.figures import format_figure
-from handeye_cli.pipeline.observe import observe_session, subset_observations, usable_board_poses
-from handeye_cli.pipeline.poses import PoseSourceOptions
+from handeye_cli.pipeline.observe import subset_observations, usable_board_poses
 from handeye_cli.pipeline.predict import ImageCheck, check_images, motion_residuals, pooled_rms_px
+from handeye_cli.pipeline.session_input import OpenedSession, SessionInput, open_session
 from handeye_cli.pipeline.solve import MIN_POSES, solve_observations
 
 Array = NDArray[np.float64]
@@ -56,6 +66,52 @@ DEFAULT_MAX_RMS_PX = 1.0
 OUTLIER_FACTOR = 3.0
 #: ... and this many pixels.
 OUTLIER_MIN_PX = 0.5
+
+
+@dataclass(frozen=True)
+class VerifyChecks:
+    """What ``handeye verify`` judges and measures besides the figures.
+
+    Attributes
+    ----------
+    max_rms_px : verdict threshold, pixels (None: :data:`DEFAULT_MAX_RMS_PX`).
+    cv_folds : K-fold cross-validation, an int >= 2 or ``"loo"`` (None: none).
+
+    Raises
+    ------
+    UsageError
+        A threshold that is not a positive number of pixels, or folds that are neither.
+    """
+
+    max_rms_px: float | None = None
+    cv_folds: int | str | None = None
+
+    def __post_init__(self) -> None:
+        px = self.max_rms_px
+        if px is not None and not (px > 0 and math.isfinite(px)):
+            raise UsageError(f"{option('max_rms_px')} must be a positive number of pixels, got {px}")
+        folds = self.cv_folds
+        if isinstance(folds, str):
+            text = folds.strip().lower()
+            if text in ("loo", "leave-one-out"):
+                folds = "loo"
+            else:
+                try:
+                    folds = int(text)
+                except ValueError:
+                    raise UsageError(
+                        f"{option('cv_folds', folds)} is not a number of folds: "
+                        "give an integer >= 2, or loo for leave-one-out"
+                    ) from None
+        if isinstance(folds, int) and folds < 2:
+            raise UsageError(
+                f"{option('cv_folds', folds)}: cross-validation needs 2 folds or more, or loo for leave-one-out"
+            )
+        object.__setattr__(self, "cv_folds", folds)
+
+    def folds_for(self, n_images: int) -> int | None:
+        """K for ``n_images`` images (leave-one-out: ``n_images``), or None."""
+        return n_images if self.cv_folds == "loo" else self.cv_folds  # type: ignore[return-value]
 
 
 # ------------------------------------------------------------------ the result
@@ -292,9 +348,8 @@ def _same_images(result: ResultUnderTest, checks: Sequence[ImageCheck]) -> bool:
 def verify_observations(
     obs: Observations,
     result: ResultUnderTest,
-    max_rms_px: float | None = None,
+    check: VerifyChecks | None = None,
     camera_source: str = "result",
-    cv_folds: int | None = None,
 ) -> Verification:
     """Check a result against a session's observations.
 
@@ -303,9 +358,9 @@ def verify_observations(
     obs : the session's detections, robot poses and board poses (with the intrinsics to
         use in ``obs.camera``), from :func:`handeye_cli.pipeline.observe.gather_observations`.
     result : the result to check; its setup must be ``obs.setup``.
-    max_rms_px : threshold of the verdict (None: :data:`DEFAULT_MAX_RMS_PX`).
+    check : the verdict threshold and the cross-validation folds on these observations
+        (None: the default threshold, no cross-validation).
     camera_source : where ``obs.camera`` came from, for the report.
-    cv_folds : K for cross-validation on these observations, None for none.
 
     Raises
     ------
@@ -314,13 +369,13 @@ def verify_observations(
     DetectionError
         No image could be checked.
     """
+    check = check or VerifyChecks()
+    max_rms_px, cv_folds = check.max_rms_px, check.folds_for(len(obs.images))
     if obs.setup != result.setup:
         raise SessionError(f"the session is {obs.setup} but {result.path} is an {result.setup} result")
     obs = usable_board_poses(obs)
     if not obs.images:
         raise DetectionError("no image has a board pose to check: " + "; ".join(sorted(set(obs.skipped.values()))[:3]))
-    if max_rms_px is not None and not (max_rms_px > 0):
-        raise UsageError(f"--max-rms-px must be positive, got {max_rms_px}")
     x, target = result.transform, result.target
     checks = check_images(obs, x, target)
     hand2world = obs.hand2world
@@ -501,65 +556,64 @@ class SessionVerification:
 
 def verify_session(
     result_path: str | os.PathLike[str],
-    first: str | os.PathLike[str] | None = None,
-    robot_poses: str | os.PathLike[str] | None = None,
-    board: str | os.PathLike[str] | None = None,
-    camera: str | os.PathLike[str] | None = None,
+    session: SessionInput | str | os.PathLike[str] | None = None,
     max_rms_px: float | None = None,
     cv_folds: int | str | None = None,
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
-    outputs: Sequence[tuple[str, str | os.PathLike[str] | None]] = (),
-    pose_options: PoseSourceOptions | None = None,
 ) -> SessionVerification:
-    """Verify a result file on a session folder (or an images folder and a pose file).
+    """Verify a result file on a session (a folder, images and a pose file, or a bag).
 
     Parameters
     ----------
     result_path : the result file (``handeye.yaml``).
-    first : session folder, or images folder when ``robot_poses`` is given; None: the
-        result file's folder (where ``handeye solve`` writes it).
-    robot_poses : the robot pose file, with ``first`` an images folder.
-    board, camera : board and camera files; by default ``board.yaml`` of the session and
-        the intrinsics stored in the result (else the session's ``camera.yaml``).
-    max_rms_px : verdict threshold, pixels.
+    session : the session (a path: a session folder or a bag, read with the defaults); its
+        ``source`` None: the result file's folder (where ``handeye solve`` writes it). Robot
+        poses are read and matched to the images as for ``handeye solve``. By default the
+        intrinsics stored in the result are used (else the session's ``camera.yaml``).
+    max_rms_px : verdict threshold, pixels (positive).
     cv_folds : K-fold cross-validation (an int >= 2, or ``"loo"``), None for none.
     jobs : detection threads (None: all cores).
-    outputs : (option, path) of every file the caller will write afterwards; a run whose
-        output is one of its inputs, or two outputs on one path, is refused before any work.
-    pose_options : how to read the robot pose file and match it to the images, as for
-        ``handeye solve`` (any pose source: per-image CSV, pose log, ur_rtde recording,
-        record.py output; time offsets, still-frame selection).
 
     Returns
     -------
     SessionVerification
+        For a bag, its images and robot poses are named by the bag; the image files
+        (``image_paths``) are gone once this returns (:func:`verify_opened` keeps them).
 
     Raises
     ------
     UsageError, ResultFileError, SessionError, DetectionError, SolveError
         See the messages: each says what is wrong and what to do.
     """
-    from handeye_cli.io.atomic import refuse_overwriting_inputs
-    from handeye_cli.io.board_file import load_board
-    from handeye_cli.io.camera_file import load_camera
-    from handeye_cli.io.session import list_images, read_session_setup, resolve_session
-
+    check = VerifyChecks(max_rms_px, cv_folds)
     result = load_result(result_path)
-    session_root = Path(first) if first is not None else result.path.parent
-    paths = resolve_session(session_root, robot_poses, board, camera)
-    refuse_overwriting_inputs(outputs, [result.path, *paths.input_files()])
+    with open_session(SessionInput.of(session), (), result.path.parent) as opened:
+        return verify_opened(result, opened, check, jobs, progress)
+
+
+def verify_opened(
+    result: LoadedResult,
+    opened: OpenedSession,
+    check: VerifyChecks,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> SessionVerification:
+    """:func:`verify_session` on a result already loaded and a session already opened."""
+    from handeye_cli.io.camera_file import load_camera
+    from handeye_cli.io.session import list_images
+
+    paths = opened.paths
     session_setup = read_session_setup(paths.session_file)
     if session_setup is not None and session_setup != result.setup:
         raise SessionError(
             f"{result.path} is an {result.setup} result ({result.transform_name}) but {paths.session_file} says "
             f"{session_setup}: verify with a result solved for this rig"
         )
-    if paths.board_file is None:  # pragma: no cover - resolve_session guarantees a board file
-        raise SessionError("no board file: pass --board FILE")
-    board_obj = load_board(paths.board_file)
+    board_obj = opened.board
+    camera = opened.input.camera
     if camera is not None:
-        cam = load_camera(Path(camera))
+        cam = load_camera(camera)
         camera_source = str(camera)
     elif result.camera is not None:
         cam = result.camera
@@ -569,14 +623,12 @@ def verify_session(
         camera_source = str(paths.camera_file)
     else:
         raise ResultFileError(
-            f"{result.path} has no camera intrinsics and the session no camera.yaml: pass --camera FILE"
+            f"{result.path} has no camera intrinsics and the session no camera.yaml: "
+            f"pass {option('camera', Metavar('FILE'))}"
         )
     images = list_images(paths.images_dir)
     _check_image_size(cam, camera_source, images)
-    obs = observe_session(
-        paths.images_dir, paths.robot_poses, board_obj, cam, result.setup, session_file=paths.session_file,
-        pose_options=pose_options, jobs=jobs, progress=progress,
-    )
+    obs = opened.observe(cam, result.setup, jobs, progress)
     if has_turn_symmetry(board_obj) and obs.images:
         # A chessboard's corner order may turn between images; the result is the reference
         # here, so each image is oriented against it alone (any session, one image included).
@@ -588,9 +640,8 @@ def verify_session(
                 f"({', '.join(turned[:5])}{', ...' if len(turned) > 5 else ''}) to agree with {result.path.name}"
             )
         obs = replace(obs, notes=tuple(notes), corner_order_reversed=tuple(turned))
-    folds = None
-    if cv_folds is not None:
-        folds = len(obs.images) if str(cv_folds).lower() == "loo" else int(cv_folds)
-    verification = verify_observations(obs, result, max_rms_px, camera_source, folds)
+    verification = verify_observations(obs, result, check, camera_source)
     image_paths = {p.name: p for p in images}
-    return SessionVerification(verification, obs, board_obj, paths.images_dir, paths.robot_poses, image_paths)
+    return SessionVerification(
+        verification, obs, board_obj, opened.shown_images, opened.shown_poses, image_paths
+    )

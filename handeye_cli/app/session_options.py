@@ -1,0 +1,85 @@
+"""The session input of ``handeye solve`` and ``handeye verify``: one click decorator.
+
+:func:`session_options` adds the arguments and options below to a command and hands it
+one ``session`` argument, a :class:`~handeye_cli.pipeline.session_input.SessionInput`::
+
+    SESSION_DIR | IMAGES_DIR ROBOT_POSES | BAG    where the data are
+    --board FILE  --camera FILE  [--setup]         board, intrinsics, setup (solve)
+    the pose options of :func:`handeye_cli.app.pose_options.pose_source_options`
+    --image-topic TOPIC        ROS bag: sensor_msgs/Image or CompressedImage (default: the only one)
+    --camera-info-topic TOPIC  ROS bag: sensor_msgs/CameraInfo (default: beside the image topic)
+    --base-frame FRAME --tool-frame FRAME   ROS bag: gripper2base from the /tf + /tf_static chain
+    --pose-topic TOPIC         ROS bag: gripper2base from geometry_msgs/PoseStamped instead
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from handeye_cli.app.pose_options import add_options, pose_source_options
+from handeye_cli.core.model import SETUPS
+from handeye_cli.pipeline.bags import BagOptions
+from handeye_cli.pipeline.poses import PoseSourceOptions
+from handeye_cli.pipeline.session_input import SessionInput
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+_BAG_OPTIONS = [
+    click.option("--image-topic", metavar="TOPIC",
+                 help="ROS bag: the sensor_msgs/Image or CompressedImage topic (default: the bag's only one)."),
+    click.option("--camera-info-topic", metavar="TOPIC",
+                 help="ROS bag: the sensor_msgs/CameraInfo topic for the intrinsics when no --camera is given "
+                      "(default: camera_info beside the image topic)."),
+    click.option("--base-frame", metavar="FRAME",
+                 help="ROS bag: the robot base frame of the /tf chain (e.g. base_link)."),
+    click.option("--tool-frame", metavar="FRAME",
+                 help="ROS bag: the tool frame of the /tf chain, the TCP (e.g. tool0)."),
+    click.option("--pose-topic", metavar="TOPIC",
+                 help="ROS bag: robot poses (TCP in the base frame) from a geometry_msgs/PoseStamped topic "
+                      "instead of /tf."),
+]
+_BAG_NAMES = ("image_topic", "camera_info_topic", "base_frame", "tool_frame", "pose_topic")
+
+
+def session_options(*, verify: bool, camera_help: str) -> Callable[[F], F]:
+    """Click decorator: add the session arguments and options; pass ``session=SessionInput(...)``.
+
+    Parameters
+    ----------
+    verify : ``handeye verify``'s form: the session is optional (the result's folder) and
+        there is no ``--setup`` (the result's); else ``handeye solve``'s.
+    camera_help : the help of ``--camera`` (what is used without it).
+
+    Put it right below ``@click.command()`` (and any argument before the session).
+    """
+
+    def decorate(func: F) -> F:
+        @functools.wraps(func)
+        def wrapper(*args: Any, pose_options: PoseSourceOptions, **kwargs: Any) -> Any:
+            values = {name: kwargs.pop(name) for name in ("first", "robot_poses", "board", "camera")}
+            session = SessionInput(
+                values["first"], values["robot_poses"], values["board"], values["camera"], kwargs.pop("setup", None),
+                pose_options, BagOptions(**{name: kwargs.pop(name) for name in _BAG_NAMES}),
+            )
+            return func(*args, session=session, **kwargs)
+
+        first = "[SESSION_DIR | IMAGES_DIR | BAG" if verify else "SESSION_DIR | IMAGES_DIR | BAG"
+        options = [
+            click.argument("first", metavar=first, required=not verify, type=click.Path(path_type=Path)),
+            click.argument("robot_poses", metavar="ROBOT_POSES]" if verify else "[ROBOT_POSES]", required=False,
+                           type=click.Path(path_type=Path)),
+            click.option("--board", type=click.Path(path_type=Path),
+                         help="Board file (default: board.yaml in the session)."),
+            click.option("--camera", type=click.Path(path_type=Path), help=camera_help),
+        ]
+        if not verify:
+            options.append(click.option("--setup", type=click.Choice(SETUPS),
+                                        help="Default: what session.yaml says, else eye-in-hand."))
+        return add_options(pose_source_options(add_options(wrapper, _BAG_OPTIONS)), options)
+
+    return decorate

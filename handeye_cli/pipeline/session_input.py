@@ -1,0 +1,211 @@
+"""One session input: what ``handeye solve``, ``handeye verify``, the API and the report read.
+
+A :class:`SessionInput` says where a session's data are (a session folder, an images folder
+and a robot pose file, or a ROS bag) and how to read them (board, camera, setup, pose and bag
+options). :func:`open_session` is the one function that opens it: it extracts a bag into a
+temporary folder (:func:`handeye_cli.pipeline.bags.extracted_bag`), finds the files
+(:func:`handeye_cli.io.session.resolve_session`) and reads the board;
+:meth:`OpenedSession.observe` then turns images and robot poses into observations
+(:func:`handeye_cli.pipeline.observe.observe_session`) with the bag's notes.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+from pathlib import Path
+
+from handeye_cli.core.board import Board
+from handeye_cli.core.camera import CameraIntrinsics
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.model import SETUPS, Observations
+from handeye_cli.io.atomic import refuse_overwriting_inputs
+from handeye_cli.io.bags import bag_files
+from handeye_cli.io.board_file import load_board
+from handeye_cli.io.session import SessionPaths, read_session_setup, resolve_session
+from handeye_cli.pipeline.bags import BagOptions, BagSession, check_bag_arguments, default_bag_output, extracted_bag
+from handeye_cli.pipeline.observe import observe_session
+from handeye_cli.pipeline.poses import PoseSourceOptions
+
+PathLike = str | os.PathLike[str]
+#: (the setting that names an output, its path or None when not given), per output file
+Outputs = Sequence[tuple[str, PathLike | None]]
+
+
+def _path(value: PathLike | None) -> Path | None:
+    return None if value is None else Path(value)
+
+
+@dataclass(frozen=True)
+class SessionInput:
+    """Where a session's data are and how to read them.
+
+    Attributes
+    ----------
+    source : a session folder (images/, robot.csv, board.yaml, optional camera.yaml and
+        session.yaml), an images folder when ``robot_poses`` is given, or a ROS bag
+        (``.bag``, ``.db3``, ``.mcap``, a ROS 2 bag folder; read as ``bags`` says). None:
+        the caller's default (``handeye verify``: the result file's folder).
+    robot_poses : the robot pose file (any format :mod:`handeye_cli.pipeline.poses` reads).
+    board, camera : board and camera files (default: board.yaml / camera.yaml of the
+        session, or beside the pose file or the bag).
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"`` (None: session.yaml's, else eye-in-hand).
+    poses : how to read the pose file and match it to the images.
+    bags : the topics and frames of a bag.
+    """
+
+    source: Path | None = None
+    robot_poses: Path | None = None
+    board: Path | None = None
+    camera: Path | None = None
+    setup: str | None = None
+    poses: PoseSourceOptions = field(default_factory=PoseSourceOptions)
+    bags: BagOptions = field(default_factory=BagOptions)
+
+    def __post_init__(self) -> None:
+        for name in ("source", "robot_poses", "board", "camera"):
+            object.__setattr__(self, name, _path(getattr(self, name)))
+        if self.setup is not None and self.setup not in SETUPS:
+            raise UsageError(f"setup must be eye-in-hand or eye-to-hand, got {self.setup!r}")
+
+    @classmethod
+    def of(cls, session: SessionInput | PathLike | None) -> SessionInput:
+        """``session`` as a :class:`SessionInput`: a path is a session folder (or bag) read with the defaults."""
+        return session if isinstance(session, SessionInput) else cls(_path(session))
+
+
+@dataclass(frozen=True)
+class OpenedSession:
+    """A :class:`SessionInput` opened by :func:`open_session`.
+
+    Attributes
+    ----------
+    input : what was asked for.
+    paths : the session's files (for a bag: those of its temporary session folder).
+    bag : what the bag was extracted into, or None for a session on disk.
+    """
+
+    input: SessionInput
+    paths: SessionPaths
+    bag: BagSession | None = None
+
+    @cached_property
+    def board(self) -> Board:
+        """The target, read from the board file when first asked for."""
+        assert self.paths.board_file is not None  # resolve_session finds one or raises
+        return load_board(self.paths.board_file)
+
+    @property
+    def setup(self) -> str | None:
+        """The setup asked for, else the one session.yaml records, else None."""
+        return self.input.setup or read_session_setup(self.paths.session_file)
+
+    @property
+    def default_output(self) -> Path:
+        """Where ``handeye solve`` writes by default: handeye.yaml in the session, ``<bag>.handeye.yaml``."""
+        return default_bag_output(self.bag.bag) if self.bag is not None else self.paths.output
+
+    @property
+    def shown_images(self) -> Path:
+        """The images folder as the user named it (the bag for a bag)."""
+        return self.bag.bag if self.bag is not None else self.paths.images_dir
+
+    @property
+    def shown_poses(self) -> Path:
+        """The robot pose file as the user named it (the bag for a bag)."""
+        return self.bag.bag if self.bag is not None else self.paths.robot_poses
+
+    def refuse_overwriting(self, outputs: Outputs, also_read: Iterable[PathLike] = ()) -> None:
+        """Refuse outputs that are inputs of this session (or ``also_read``) or each other.
+
+        Raises
+        ------
+        UsageError
+            An output is one of the inputs, or two outputs are one file.
+        """
+        refuse_overwriting_inputs(outputs, [*also_read, *self.paths.input_files()])
+
+    def observe(
+        self,
+        camera: CameraIntrinsics | None,
+        setup: str,
+        jobs: int | None = None,
+        progress: Callable[[int, int], None] | None = None,
+    ) -> Observations:
+        """Images and robot poses -> observations (:func:`handeye_cli.pipeline.observe.observe_session`).
+
+        Parameters
+        ----------
+        camera : the intrinsics (None: calibrated from the images).
+        setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
+        jobs : detection threads (None: all cores).
+
+        For a bag, the notes name the bag rather than its temporary folder, after the
+        bag's own notes (topics and frames read).
+        """
+        paths = self.paths
+        obs = observe_session(
+            paths.images_dir, paths.robot_poses, self.board, camera, setup, session_file=paths.session_file,
+            pose_options=self.input.poses, jobs=jobs, progress=progress,
+        )
+        if self.bag is None:
+            return obs
+        return replace(obs, notes=(*self.bag.notes, *map(self.bag.name_the_bag, obs.notes)))
+
+
+@contextmanager
+def open_session(
+    session: SessionInput, outputs: Outputs = (), default_source: PathLike | None = None
+) -> Iterator[OpenedSession]:
+    """Open a session input: extract a bag, find the files, read the board.
+
+    Parameters
+    ----------
+    session : what to read.
+    outputs : the files the caller will write: refused before the bag is read when one is
+        a file of the bag.
+    default_source : the session when ``session.source`` is None.
+
+    Yields
+    ------
+    OpenedSession
+        A bag's temporary folder is removed when the block ends; errors raised in it name
+        the bag, not the folder.
+
+    Raises
+    ------
+    UsageError, SessionError, DataError
+        A file or folder named does not exist, the session lacks a file, the board file or
+        the bag cannot be read, bag options without a bag (see the messages).
+    """
+    if check_bag_arguments(session.source, session.robot_poses, session.bags):
+        assert session.source is not None  # check_bag_arguments is True for a bag only
+        refuse_overwriting_inputs(outputs, bag_files(session.source))
+        with extracted_bag(session.source, session.bags, board=session.board, setup=session.setup) as bag:
+            yield OpenedSession(session, resolve_session(bag.root, None, bag.board_file, session.camera), bag)
+        return
+    source = session.source if session.source is not None else default_source
+    if source is None:
+        raise UsageError("no session given: give a session folder, an images folder and a pose file, or a bag")
+    yield OpenedSession(session, resolve_session(source, session.robot_poses, session.board, session.camera))
+
+
+def check_output_files(outputs: Outputs) -> None:
+    """Refuse an output that is a folder, or in a folder that does not exist.
+
+    Raises
+    ------
+    UsageError
+        The first such output (the message names its setting and its path).
+    """
+    for name, given in outputs:
+        path = _path(given)
+        if path is None:
+            continue
+        if path.is_dir():
+            raise UsageError(f"{name} {path} is a folder: give a file name")
+        if not path.parent.is_dir():
+            raise UsageError(f"cannot write {path}: folder {path.parent} does not exist")

@@ -20,6 +20,7 @@ from handeye_cli.core.errors import OPTION_IN_TEXT
 FLAG_OF: dict[str, str] = {
     "source": "--camera",
     "output": "-o",
+    "cv_folds": "--cv",
     "check_conventions=False": "--skip-checks",
 }
 

@@ -10,6 +10,7 @@ import click
 import numpy as np
 
 from handeye_cli._version import __version__
+from handeye_cli.app.advice import cli_words
 from handeye_cli.app.common import format_transform, handle_errors, progress_reporter
 from handeye_cli.app.session_options import session_options
 from handeye_cli.app.solve_options import solve_options
@@ -107,7 +108,7 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
     n_used, n_skip = len(result.images_used), len(result.images_skipped)
     lines.append(f"images: {n_used} used, {n_skip} skipped")
     for name, reason in result.images_skipped.items():
-        lines.append(f"  skipped {name}: {reason}")
+        lines.append(f"  skipped {name}: {cli_words(reason)}")
     if result.refinement:
         ref = result.refinement
         lines.append(
@@ -135,7 +136,7 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
     worst = sorted(zip(result.images_used, result.residuals), key=lambda p: -p[1].reprojection_rms_px)[:3]
     lines.append("worst images: " + ", ".join(f"{n} {_f(r.reprojection_rms_px, 2)} px" for n, r in worst))
     for note in result.notes:
-        lines.append(f"note: {note}")
+        lines.append(f"note: {cli_words(note)}")
     for w in result.warnings:
-        lines.append(f"warning: {w}")
+        lines.append(f"warning: {cli_words(w)}")
     return lines

@@ -8,6 +8,7 @@ from typing import Any
 import click
 
 from handeye_cli._version import __version__
+from handeye_cli.app.advice import cli_words
 from handeye_cli.app.common import FiniteFloat, handle_errors, progress_reporter
 from handeye_cli.app.session_options import session_options
 from handeye_cli.pipeline.figures import format_figure as _f
@@ -82,7 +83,7 @@ def summary_lines(sv: Any) -> list[str]:
         f"({len(v.images)} images checked, {len(v.skipped)} skipped)"
     ]
     for name, reason in v.skipped.items():
-        lines.append(f"  skipped {name}: {reason}")
+        lines.append(f"  skipped {name}: {cli_words(reason)}")
     lines.append("intrinsics: " + ("from the result" if v.camera_source == "result" else v.camera_source))
     lines.append(
         f"reprojection through robot pose, {res.transform_name}, {res.target_name}: RMS {_f(v.rms_px)} px, "
@@ -109,6 +110,6 @@ def summary_lines(sv: Any) -> list[str]:
             "between folds"
         )
     for note in v.notes:
-        lines.append(f"note: {note}")
-    lines.append(v.verdict_line)
+        lines.append(f"note: {cli_words(note)}")
+    lines.append(cli_words(v.verdict_line))
     return lines

@@ -217,25 +217,32 @@ class OutlierSearch:
     capped: bool
 
 
+#: Random triplet hypotheses of :func:`find_bad_poses` beyond 8 images.
+N_HYPOTHESES = 80
+#: An image is an outlier beyond this many times the inliers' median error ...
+CUT = 4.0
+#: ... and beyond this error (mm), so that noise-free data keep every image.
+FLOOR_MM = 1e-4
+#: The largest fraction of the images :func:`find_bad_poses` drops.
+MAX_FRACTION = 0.25
+
+
 def find_bad_poses(
     hand2world: Array,
     target2cam: Array,
     board_corners: Array,
     rng: np.random.Generator | None = None,
-    n_hypotheses: int = 80,
-    cut: float = 4.0,
-    max_fraction: float = 0.25,
-    floor_mm: float = 1e-4,
 ) -> OutlierSearch:
     """Robustly find images whose robot pose or board pose disagrees with the rest.
 
     Hypotheses X are solved from triplets of images (all of them up to 8 images, else
-    ``n_hypotheses`` random ones: with a quarter of the images bad, 80 draws all miss a
+    :data:`N_HYPOTHESES` random ones: with a quarter of the images bad, 80 draws all miss a
     clean triplet with probability 0.58**80 < 1e-18); the one with the least
     median per-image error wins (LMedS). The inliers are then refit and the error
     recomputed until the set is stable. An image is an outlier when its error exceeds
-    ``cut`` times the median error of the inliers: the threshold is the data's own
-    noise level, not a constant. At most ``max_fraction`` of the images are dropped.
+    :data:`CUT` times the median error of the inliers (at least :data:`FLOOR_MM`): the
+    threshold is the data's own noise level, not a constant. At most :data:`MAX_FRACTION`
+    of the images are dropped.
 
     Parameters
     ----------
@@ -259,7 +266,7 @@ def find_bad_poses(
     if n <= 8:
         triplets = np.array([(i, j, k) for i in range(n) for j in range(i + 1, n) for k in range(j + 1, n)])
     else:
-        triplets = np.array([np.sort(rng.choice(n, 3, replace=False)) for _ in range(n_hypotheses)])
+        triplets = np.array([np.sort(rng.choice(n, 3, replace=False)) for _ in range(N_HYPOTHESES)])
     best_fit = None
     xs = _fit_triplets(hand2world, target2cam, triplets)
     ok = np.all(np.isfinite(xs), axis=(1, 2))
@@ -280,7 +287,7 @@ def find_bad_poses(
     inliers = np.ones(n, dtype=bool)
     err = board_corner_error_mm(hand2world @ best_fit[0] @ target2cam, best_fit[1], board_corners)
     for _ in range(5):
-        threshold = max(cut * float(np.median(err[inliers] if inliers.any() else err)), floor_mm)
+        threshold = max(CUT * float(np.median(err[inliers] if inliers.any() else err)), FLOOR_MM)
         new_inliers = err <= threshold
         if new_inliers.sum() < 3:
             break
@@ -292,9 +299,9 @@ def find_bad_poses(
             inliers = new_inliers
             break
         inliers = new_inliers
-    threshold = max(cut * float(np.median(err[inliers])), floor_mm)
+    threshold = max(CUT * float(np.median(err[inliers])), FLOOR_MM)
     inliers = err <= threshold
-    if (~inliers).sum() > max_fraction * n:
+    if (~inliers).sum() > MAX_FRACTION * n:
         return OutlierSearch(np.ones(n, dtype=bool), err, threshold, True)
     return OutlierSearch(inliers, err, threshold, False)
 

@@ -41,7 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from handeye_cli.core.errors import DataError, UsageError
+from handeye_cli.core.errors import DataError, Metavar, UsageError, option
 from handeye_cli.core.geometry import rotation_angle, rotation_from_rotvec, rotvec_from_rotation
 
 Array = NDArray[np.float64]
@@ -355,7 +355,7 @@ def estimate_offset_video(
     if len(t0) < 10:
         raise DataError(
             f"only {len(t0)} pairs of consecutive images with a board pose: a video-rate offset estimate "
-            "needs at least 10 (give --time-offset SECONDS)"
+            f"needs at least 10 (give {option('time_offset', Metavar('SECONDS'))})"
         )
     ts = track.times_s
     span_img = t1.max() - t0.min()
@@ -399,7 +399,7 @@ def estimate_offset_video(
     if not np.isfinite(cost).any():
         raise DataError(
             f"the images span {span_img:.1f} s but no clock offset puts them inside the robot recording "
-            f"({ts[0]:.3f}..{ts[-1]:.3f} s): give --time-offset SECONDS"
+            f"({ts[0]:.3f}..{ts[-1]:.3f} s): give {option('time_offset', Metavar('SECONDS'))}"
         )
     best = int(np.argmin(cost))
 
@@ -545,7 +545,7 @@ def estimate_offset_stop_and_go(
     if len(a) == 0:
         raise DataError(
             f"the robot recording has no still period (TCP within {limit.describe()} for {2 * window_s:g} s): "
-            "is it a recording of the session? Give --time-offset SECONDS"
+            f"is it a recording of the session? Give {option('time_offset', Metavar('SECONDS'))}"
         )
     # offset intervals [a_k - t_i, b_k - t_i] for every image i and still period k
     ends = np.unique(np.concatenate([(a[None, :] - times[:, None]).ravel(), (b[None, :] - times[:, None]).ravel()]))
@@ -559,7 +559,7 @@ def estimate_offset_stop_and_go(
     if best_count < 3:
         raise DataError(
             f"no clock offset puts more than {best_count} of the {n} images in a still period of the recording: "
-            "give --time-offset SECONDS"
+            f"give {option('time_offset', Metavar('SECONDS'))}"
         )
     cam_rel = np.einsum("iab,jcb->ijac", t2c[:, :3, :3], t2c[:, :3, :3])  # R_i R_j^T for all pairs
     cam_angle = np.asarray(rotation_angle(cam_rel.reshape(-1, 3, 3))).reshape(n, n)

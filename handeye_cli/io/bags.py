@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.camera import ROS_DISTORTION_MODELS, CameraIntrinsics, check_intrinsics_bounds
-from handeye_cli.core.errors import DataError, MissingExtraError
+from handeye_cli.core.errors import DataError, Metavar, MissingExtraError, option
 from handeye_cli.core.geometry import rotation_from_quaternion_wxyz
 from handeye_cli.core.timesync import PoseTrack, interpolate_gripper2base
 from handeye_cli.io.atomic import input_file_problem
@@ -323,7 +323,7 @@ class BagReader:
 
     def check_image_topic(self, topic: str) -> None:
         """Refuse a topic that is not an image topic of the bag (the message lists those that are)."""
-        self._check_topic(topic, IMAGE_TYPES, "--image-topic", "image")
+        self._check_topic(topic, IMAGE_TYPES, option("image_topic"), "image")
 
     def images(self, topic: str) -> Iterator[BagImage]:
         """The images of ``topic`` in bag order.
@@ -391,7 +391,7 @@ class BagReader:
             No such topic (the message lists the camera_info topics), or a distortion
             model that is not OpenCV's (``equidistant``: give --camera).
         """
-        self._check_topic(topic, (CAMERA_INFO_TYPE,), "--camera-info-topic", "camera_info")
+        self._check_topic(topic, (CAMERA_INFO_TYPE,), option("camera_info_topic"), "camera_info")
         for _, _, msg in self._messages([topic]):
             k = np.asarray(getattr(msg, "k", getattr(msg, "K", None)), dtype=float)
             d = np.asarray(getattr(msg, "d", getattr(msg, "D", [])), dtype=float)
@@ -401,7 +401,8 @@ class BagReader:
             if model and model not in ROS_DISTORTION_MODELS:  # empty: not said
                 raise DataError(
                     f"{self.path}: {topic} has distortion model {model[:40]!r}, not OpenCV's "
-                    f"{' or '.join(ROS_DISTORTION_MODELS)}: give the intrinsics with --camera FILE"
+                    f"{' or '.join(ROS_DISTORTION_MODELS)}: give the intrinsics with "
+                    f"{option('camera', Metavar('FILE'))}"
                 )
             try:
                 return check_intrinsics_bounds(CameraIntrinsics(
@@ -465,7 +466,7 @@ class BagReader:
         base_frame, tool_frame = _frame(base_frame), _frame(tool_frame)
         frames = tree.frames()
         if not frames:
-            raise DataError(f"{self.path} has no /tf or /tf_static transforms: give --pose-topic")
+            raise DataError(f"{self.path} has no /tf or /tf_static transforms: give {option('pose_topic')}")
         parent_of: dict[str, str] = {}
         for parent, child in (*tree.moving, *tree.static):
             parent_of.setdefault(child, parent)
@@ -515,7 +516,7 @@ class BagReader:
             No such topic (the message lists the PoseStamped topics), fewer than 2 samples,
             or a pose that is not finite.
         """
-        self._check_topic(topic, (POSE_TYPE,), "--pose-topic", "PoseStamped")
+        self._check_topic(topic, (POSE_TYPE,), option("pose_topic"), "PoseStamped")
         times, poses = [], []
         for _, timestamp_ns, msg in self._messages([topic]):
             try:

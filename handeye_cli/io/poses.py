@@ -60,7 +60,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import PoseFileError, UsageError
+from handeye_cli.core.errors import PoseFileError, UsageError, option
 from handeye_cli.core.geometry import (
     quaternion_wxyz_from_rotation,
     rotation_from_quaternion_wxyz,
@@ -226,7 +226,7 @@ def check_position_units(
         if pose_units == "m" and reach * 1e-3 <= MAX_REACH_M:
             raise PoseFileError(
                 f"{where}{at} positions up to {reach:.4g} m (a {reach:.4g} m reach) must be metres "
-                "(these look like millimetres; pass --pose-units mm)"
+                f"(these look like millimetres; pass {option('pose_units', 'mm')})"
             )
         raise PoseFileError(
             f"{where}{at} positions up to {reach:.4g} m are beyond any robot's reach even as millimetres "
@@ -234,8 +234,9 @@ def check_position_units(
         )
     if pose_units == "mm" and 0.0 < reach < MIN_REACH_M:
         raise PoseFileError(
-            f"{where}: with --pose-units mm every position is within {reach * 1000:.3g} mm of the robot base: "
-            "these look like metres read as millimetres; drop --pose-units mm"
+            f"{where}: with {option('pose_units', 'mm')} every position is within {reach * 1000:.3g} mm of the "
+            "robot base: "
+            f"these look like metres read as millimetres; drop {option('pose_units', 'mm')}"
         )
 
 
@@ -265,7 +266,7 @@ def _choose_rotation(
         if not candidates:
             need = "rx,ry,rz or roll,pitch,yaw or a,b,c or e1,e2,e3" if tait_bryan else "e1,e2,e3"
             raise PoseFileError(
-                f"{path}:{line_no}: --euler {seq} needs three angle columns ({need}); the header has "
+                f"{path}:{line_no}: {option('euler', seq)} needs three angle columns ({need}); the header has "
                 f"{', '.join(sorted(have)) or 'none'}"
             )
         if len(candidates) > 1:
@@ -289,7 +290,7 @@ def _choose_rotation(
         raise PoseFileError(
             f"{path}:{line_no}: missing column(s) {', '.join(missing)}; expected a header with "
             f"x,y,z (metres) and rx,ry,rz (rotation vector, radians), optionally image; or a quaternion "
-            f"qw,qx,qy,qz; or a matrix r11..r33 with tx,ty,tz; or m00..m23; or Euler angles with --euler"
+            f"qw,qx,qy,qz; or a matrix r11..r33 with tx,ty,tz; or m00..m23; or Euler angles with {option('euler')}"
         )
     fmt, trans, rot = found[0]
     if len(found) > 1:
@@ -350,7 +351,9 @@ def _rotations(
             if angle_units == "deg":
                 raise PoseFileError(f"{where} (read as degrees): beyond a full turn; check the angle columns")
             if wild.size:
-                raise PoseFileError(f"{where}: angles beyond 2 pi look like degrees; pass --angle-units deg")
+                raise PoseFileError(
+                    f"{where}: angles beyond 2 pi look like degrees; pass {option('angle_units', 'deg')}"
+                )
             raise PoseFileError(
                 f"{where}: more than a full turn (2 pi = 6.283 rad), the same rotation as "
                 f"{size[k] - 2 * math.pi:.4g} rad: write angles within 2 pi (as robots report them)"

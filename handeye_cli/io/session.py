@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import SessionError, UsageError
+from handeye_cli.core.errors import Metavar, SessionError, UsageError, option
 from handeye_cli.core.model import SETUPS
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.poses import MAX_IMAGE_ROWS
@@ -187,7 +187,8 @@ def resolve_session(
         board_file = find("board.yaml")
         if board_file is None:
             raise SessionError(
-                f"no board.yaml in {root}: describe the target in a board file and pass --board FILE"
+                f"no board.yaml in {root}: describe the target in a board file and pass "
+                f"{option('board', Metavar('FILE'))}"
             )
     if camera is not None:
         camera_file: Path | None = given(Path(camera), "camera file")

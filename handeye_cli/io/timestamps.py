@@ -16,7 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
 
 Array = NDArray[np.float64]
 
@@ -95,10 +95,12 @@ def image_times_from_regex(names: Sequence[str], pattern: str) -> tuple[Array, l
         try:
             times[k] = parse_time_value(m.group("t"))
         except ValueError as err:
-            raise UsageError(f"image {name}: --image-time-regex matched t={m.group('t')!r}, but {err}") from err
+            raise UsageError(
+                f"image {name}: {option('image_time_regex')} matched t={m.group('t')!r}, but {err}"
+            ) from err
     if len(unmatched) == len(names):
         raise UsageError(
-            f"--image-time-regex {pattern!r} matches none of the {len(names)} image names "
+            f"{option('image_time_regex')} {pattern!r} matches none of the {len(names)} image names "
             f"(e.g. {names[0] if names else '-'}): fix the expression"
         )
     return times, unmatched
@@ -115,9 +117,10 @@ def compile_image_time_regex(pattern: str) -> re.Pattern[str]:
     try:
         regex = re.compile(pattern)
     except re.error as err:
-        raise UsageError(f"--image-time-regex {pattern!r} is not a valid regular expression ({err})") from err
+        raise UsageError(f"{option('image_time_regex')} {pattern!r} is not a valid regular expression ({err})") from err
     if "t" not in regex.groupindex:
         raise UsageError(
-            f"--image-time-regex {pattern!r} has no named group t: write it as e.g. 'frame_(?P<t>[0-9.]+)\\.png'"
+            f"{option('image_time_regex')} {pattern!r} has no named group t: "
+            "write it as e.g. 'frame_(?P<t>[0-9.]+)\\.png'"
         )
     return regex

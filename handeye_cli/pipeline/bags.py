@@ -27,7 +27,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
-from handeye_cli.core.errors import HandEyeError, SessionError, UsageError
+from handeye_cli.core.errors import HandEyeError, Metavar, SessionError, UsageError, option
 from handeye_cli.core.timesync import PoseTrack
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text, input_file_problem
 from handeye_cli.io.bags import (
@@ -61,8 +61,8 @@ class BagOptions:
     pose_topic: str | None = None
 
     def given(self) -> list[str]:
-        """The options set, as ``--image-topic`` etc."""
-        return ["--" + f.name.replace("_", "-") for f in fields(self) if getattr(self, f.name) is not None]
+        """The options set, each as :func:`~handeye_cli.core.errors.option` names it."""
+        return [option(f.name) for f in fields(self) if getattr(self, f.name) is not None]
 
 
 @dataclass(frozen=True)
@@ -114,7 +114,9 @@ def find_bag_board(bag: str | os.PathLike[str], board: str | os.PathLike[str] | 
     for folder in ([p] if p.is_dir() else []) + [p.parent]:
         if input_file_problem(folder / "board.yaml") is None:
             return folder / "board.yaml"
-    raise SessionError(f"no board.yaml beside {p}: describe the target in a board file and pass --board FILE")
+    raise SessionError(
+        f"no board.yaml beside {p}: describe the target in a board file and pass {option('board', Metavar('FILE'))}"
+    )
 
 
 def default_bag_output(bag: str | os.PathLike[str]) -> Path:
@@ -131,7 +133,7 @@ def _image_topic(reader: BagReader, options: BagOptions) -> str:
     if len(topics) == 1:
         return topics[0]
     listed = ", ".join(topics) if topics else "none"
-    raise UsageError(f"{reader.path}: give --image-topic; the image topics in the bag are: {listed}")
+    raise UsageError(f"{reader.path}: give {option('image_topic')}; the image topics in the bag are: {listed}")
 
 
 def _camera_info_topic(reader: BagReader, options: BagOptions, image_topic: str) -> str | None:
@@ -147,14 +149,18 @@ def _camera_info_topic(reader: BagReader, options: BagOptions, image_topic: str)
 def _pose_track(reader: BagReader, options: BagOptions) -> tuple[PoseTrack, str]:
     if options.pose_topic is not None:
         if options.base_frame is not None or options.tool_frame is not None:
-            raise UsageError("--pose-topic and --base-frame/--tool-frame are two robot pose sources: give one")
+            raise UsageError(
+                f"{option('pose_topic')} and {option('base_frame')}/{option('tool_frame')} are two robot pose "
+                "sources: give one"
+            )
         return reader.pose_track(options.pose_topic), f"{options.pose_topic} (PoseStamped)"
     if options.base_frame is None or options.tool_frame is None:
         frames = reader.tf_tree().frames()
         pose_topics = reader.topics_of(("geometry_msgs/msg/PoseStamped",))
         raise UsageError(
-            f"{reader.path}: give --base-frame and --tool-frame (the frames in /tf and /tf_static: "
-            f"{', '.join(frames) or 'none'}) or --pose-topic (PoseStamped topics: {', '.join(pose_topics) or 'none'})"
+            f"{reader.path}: give {option('base_frame')} and {option('tool_frame')} (the frames in /tf and "
+            f"/tf_static: {', '.join(frames) or 'none'}) or {option('pose_topic')} "
+            f"(PoseStamped topics: {', '.join(pose_topics) or 'none'})"
         )
     track, chain = reader.tf_track(options.base_frame, options.tool_frame)
     return track, f"tf {' -> '.join(chain)}"
@@ -307,7 +313,8 @@ def check_bag_arguments(
         return False
     if robot_poses is not None:
         raise UsageError(
-            f"{first} is a ROS bag: its robot poses come from /tf (--base-frame, --tool-frame) or --pose-topic; "
+            f"{first} is a ROS bag: its robot poses come from /tf ({option('base_frame')}, {option('tool_frame')}) "
+            f"or {option('pose_topic')}; "
             f"give no ROBOT_POSES ({robot_poses})"
         )
     return True

@@ -33,7 +33,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import DetectionError, SessionError, SolveError, UsageError
+from handeye_cli.core.errors import DetectionError, Metavar, SessionError, SolveError, UsageError, option
 from handeye_cli.core.flips import has_turn_symmetry
 from handeye_cli.core.geometry import invert_transform, rotation_angle
 from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
@@ -165,7 +165,9 @@ def gather_observations(
         try:
             camera, _ = calibrate_intrinsics([d for d, _ in found], image_size)
         except ValueError as err:
-            raise DetectionError(f"no camera file and cannot calibrate the camera: {err}; pass --camera FILE") from err
+            raise DetectionError(
+                f"no camera file and cannot calibrate the camera: {err}; pass {option('camera', Metavar('FILE'))}"
+            ) from err
     elif camera.image_size is not None and camera.image_size != image_size:
         raise SessionError(
             f"the camera file is for {camera.image_size[0]}x{camera.image_size[1]} images but the images are "

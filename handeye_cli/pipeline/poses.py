@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import DataError, SessionError, UsageError
+from handeye_cli.core.errors import DataError, Metavar, SessionError, UsageError, option
 from handeye_cli.core.timesync import (
     DEFAULT_WINDOW_S,
     OffsetEstimate,
@@ -169,14 +169,15 @@ def load_poses_for_images(
     notes: list[str] = []
     fmt = opts.pose_format
     if fmt not in POSE_FORMATS:
-        raise UsageError(f"--pose-format must be one of {', '.join(POSE_FORMATS)}, got {fmt!r}")
+        raise UsageError(f"{option('pose_format')} must be one of {', '.join(POSE_FORMATS)}, got {fmt!r}")
     if fmt == "auto":
         fmt = "recording" if sniff_recording(pose_path) else "csv"
     recording: PoseRecording
     if fmt in ("ur-rtde", "record", "recording"):
         if opts.euler is not None or opts.pose_units != "m" or opts.angle_units != "rad":
             raise UsageError(
-                "--euler, --pose-units and --angle-units apply to plain CSV pose files; RTDE recordings are "
+                f"{option('euler')}, {option('pose_units')} and {option('angle_units')} apply to plain CSV pose "
+                "files; RTDE recordings are "
                 "always metres and rotation vectors"
             )
         recording = read_recording(
@@ -191,7 +192,7 @@ def load_poses_for_images(
         notes += recording.notes
     else:
         if opts.pose_field is not None:
-            raise UsageError("--pose-field applies to RTDE recordings; this pose file is a plain CSV")
+            raise UsageError(f"{option('pose_field')} applies to RTDE recordings; this pose file is a plain CSV")
         table = read_pose_table(pose_path, euler=opts.euler, pose_units=opts.pose_units, angle_units=opts.angle_units)
         notes += table.notes
         if table.image_names is not None or table.times_s is None:
@@ -261,8 +262,8 @@ def _image_times(
     times = np.array([p.stat().st_mtime for p in images], dtype=float)
     if len(times) > 1 and np.ptp(times) == 0:
         raise DataError(
-            f"no capture times: no --image-time-regex, no times in session.yaml, and every image in "
-            f"{images[0].parent} has the same modification time: give --image-time-regex"
+            f"no capture times: no {option('image_time_regex')}, no times in session.yaml, and every image in "
+            f"{images[0].parent} has the same modification time: give {option('image_time_regex')}"
         )
     notes.append(
         "image times from file modification times: UNRELIABLE (copying or syncing files changes them); "
@@ -274,8 +275,8 @@ def _image_times(
 def _board_poses(board_poses_fn: BoardPoses | None, images: list[Path]) -> Mapping[str, Array]:
     if board_poses_fn is None:
         raise UsageError(
-            "--time-offset auto needs the board poses found in the images, and none were given: "
-            "give --time-offset SECONDS"
+            f"{option('time_offset', 'auto')} needs the board poses found in the images, and none were given: "
+            f"give {option('time_offset', Metavar('SECONDS'))}"
         )
     if callable(board_poses_fn):
         return board_poses_fn(images)
@@ -320,8 +321,9 @@ def _by_time(
         if finite.size and not np.any((finite >= t0) & (finite <= t1)):
             raise DataError(
                 f"the image times ({finite.min():.3f}..{finite.max():.3f} s, from {described}) lie outside the "
-                f"robot recording ({t0:.3f}..{t1:.3f} s): the clocks differ; give --time-offset SECONDS "
-                "(t_robot = t_image + SECONDS) or --time-offset auto"
+                f"robot recording ({t0:.3f}..{t1:.3f} s): the clocks differ; give "
+                f"{option('time_offset', Metavar('SECONDS'))} "
+                f"(t_robot = t_image + SECONDS) or {option('time_offset', 'auto')}"
             )
     match = match_images_to_track(track, names, times, offset, opts.max_speed, opts.window_s)
     skipped = dict(match.skipped)
@@ -335,8 +337,8 @@ def _by_time(
         reasons = Counter(r.split(" (")[0].split(":")[0] for r in skipped.values()).most_common(2)
         advice = (
             f"the arm never moved slower than {opts.max_speed.describe()} at an image: for a video of a moving "
-            "arm raise --max-speed (e.g. 50) or give --max-speed none"
-            if moving and len(moving) * 2 >= len(skipped) else "check the image times and --time-offset"
+            f"arm raise {option('max_speed')} (e.g. 50) or give {option('max_speed', Metavar('none'))}"
+            if moving and len(moving) * 2 >= len(skipped) else f"check the image times and {option('time_offset')}"
         )
         raise DataError(
             f"no image got a robot pose from {recording.source}: "

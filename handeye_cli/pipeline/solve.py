@@ -428,7 +428,7 @@ def final_checks(
                 f"the data do not fit one rigid hand-eye chain (the board poses implied by the images disagree by "
                 f"{median_mm:.0f} mm in the median): check the setup, the robot pose format (the TCP pose in the "
                 "base frame, metres, rotation vector in radians) and that each pose belongs to its image (or rerun "
-                "with --skip-checks)"
+                f"with {option('check_conventions', False)})"
             )
     return warnings
 

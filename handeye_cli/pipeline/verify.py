@@ -167,15 +167,19 @@ def check_folds(n_images: int, folds: int) -> None:
         left once the largest fold is taken out.
     """
     if folds < 2:
-        raise UsageError(f"--cv needs at least 2 folds, got {folds}: use --cv 5, or --cv loo for leave-one-out")
+        raise UsageError(
+            f"{option('cv_folds')} needs at least 2 folds, got {folds}: use {option('cv_folds', 5)}, "
+            f"or {option('cv_folds', 'loo')} for leave-one-out"
+        )
     if folds > n_images:
         raise UsageError(
-            f"--cv {folds} but only {n_images} usable images: use --cv {n_images} (leave-one-out) or fewer folds"
+            f"{option('cv_folds', folds)} but only {n_images} usable images: use {option('cv_folds', n_images)} "
+            "(leave-one-out) or fewer folds"
         )
     largest = -(-n_images // folds)
     if n_images - largest < MIN_POSES:
         raise UsageError(
-            f"--cv {folds} on {n_images} images leaves {n_images - largest} images to solve from, "
+            f"{option('cv_folds', folds)} on {n_images} images leaves {n_images - largest} images to solve from, "
             f"at least {MIN_POSES} are needed: use more images or more folds"
         )
 
@@ -527,7 +531,8 @@ def _check_image_size(camera: CameraIntrinsics, camera_source: str, images: Sequ
             )
             raise SessionError(
                 f"{where} for {camera.image_size[0]}x{camera.image_size[1]} images but {path.name} is "
-                f"{size[0]}x{size[1]}: verify with a result of this camera at this resolution, or pass --camera FILE"
+                f"{size[0]}x{size[1]}: verify with a result of this camera at this resolution, "
+                f"or pass {option('camera', Metavar('FILE'))}"
             )
         return
 

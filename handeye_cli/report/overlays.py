@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
 from handeye_cli.io.atomic import atomic_write_bytes, refuse_overwriting_inputs
 from handeye_cli.pipeline.predict import ImageCheck
 from handeye_cli.pipeline.verify import SessionVerification
@@ -89,10 +89,11 @@ def check_overlay_dir(out_dir: Path, images_dir: Path) -> None:
         folder does not exist.
     """
     if out_dir.exists() and not out_dir.is_dir():
-        raise UsageError(f"--overlays {out_dir} is a file: give a folder for the overlay images")
+        raise UsageError(f"{option('overlays')} {out_dir} is a file: give a folder for the overlay images")
     if out_dir.exists() and out_dir.resolve() == images_dir.resolve():
         raise UsageError(
-            f"--overlays {out_dir} is the images folder: give another folder, e.g. {out_dir.parent / 'overlays'}"
+            f"{option('overlays')} {out_dir} is the images folder: give another folder, "
+            f"e.g. {out_dir.parent / 'overlays'}"
         )
     if not out_dir.exists() and not out_dir.parent.is_dir():
         raise UsageError(f"cannot create {out_dir}: folder {out_dir.parent} does not exist")
@@ -123,7 +124,7 @@ def write_overlays(
     out.mkdir(exist_ok=True)
     imgs = overlays if overlays is not None else overlay_images(sv)
     refuse_overwriting_inputs(
-        [("--overlays", out / overlay_file_name(name)) for name in imgs],
+        [(option("overlays"), out / overlay_file_name(name)) for name in imgs],
         [sv.robot_poses, *sv.image_paths.values()],
     )
     written = []

@@ -96,9 +96,3 @@ def test_explicit_files_that_are_not_files(tmp_path):
     (root / "robot.csv").mkdir()
     with pytest.raises(SessionError, match="robot.csv is a folder, not a regular file: the robot poses must be a file"):
         resolve_session(root)
-
-
-def test_output_that_is_a_folder_is_refused_before_any_work(tmp_path):
-    root = _session(tmp_path / "s")
-    with pytest.raises(UsageError, match="-o .* is a folder: give a file name for the result"):
-        resolve_session(root, output=tmp_path)

@@ -13,6 +13,7 @@ import pytest
 from handeye_cli.core.errors import SessionError, UsageError
 from handeye_cli.pipeline.calibrate import solve_files
 from handeye_cli.pipeline.poses import PoseSourceOptions
+from handeye_cli.pipeline.session_input import SessionInput
 
 #: solves rendered sessions with copied and hostile images: part of the slow suite (pytest --full)
 pytestmark = pytest.mark.slow
@@ -84,7 +85,7 @@ def test_different_image_sizes_name_the_images(session_copy, tmp_path):
 )
 def test_an_invalid_time_regex_is_refused_even_when_not_needed(session_copy, tmp_path, regex, message):
     with pytest.raises(UsageError) as err:
-        solve_files(session_copy, output=tmp_path / "r.yaml", pose_options=PoseSourceOptions(image_time_regex=regex))
+        solve_files(SessionInput(session_copy, poses=PoseSourceOptions(image_time_regex=regex)), tmp_path / "r.yaml")
     assert message in str(err.value) and err.value.exit_code == 2
 
 

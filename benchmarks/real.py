@@ -26,6 +26,7 @@ from handeye_cli.core.errors import HandEyeError
 from handeye_cli.core.model import OPENCV_METHODS
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
+from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline import model_choice
 from handeye_cli.pipeline.observe import observe_session, subset_observations
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
@@ -52,8 +53,8 @@ def main() -> None:
             print(f"{session.name}: skipped ({err})")
             continue
         start = time.perf_counter()
-        obs = observe_session(session / "images", session / "robot.csv", board, load_camera(session / "camera.yaml"),
-                              setup, jobs=2)
+        obs = observe_session(SessionPaths(session / "images", session / "robot.csv"), board,
+                              load_camera(session / "camera.yaml"), setup, jobs=2)
         default = solve_observations(obs)
         used = subset_observations(obs, [obs.images.index(n) for n in default.images_used])
         base = SolveOptions(keep_all=True, check_conventions=False)

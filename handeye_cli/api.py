@@ -26,15 +26,18 @@ Use a result file::
 
 Contents
 --------
-Pipeline (:mod:`handeye_cli.pipeline`): :func:`solve_files` (what ``handeye solve`` does:
-a session folder, or images and a pose file, in; the result file out; -> :class:`SolvedSession`),
-:func:`solve_session` (images + poses -> result; the poses a :class:`RobotPoses` or any pose
-file, matched as :class:`PoseSourceOptions` say), :func:`observe_session` and
-:func:`solve_observations` (the two halves, to inspect or filter observations in between;
-:func:`gather_observations` is the first half for poses already matched),
-:class:`SolveOptions` (method, bad-pose search, refinement: what ``handeye solve``'s
-options set), :func:`verify_session` (what ``handeye verify`` computes, -> :class:`SessionVerification`),
-:class:`CalibrationResult`, :class:`Observations`, :class:`ImageResidual`.
+Pipeline (:mod:`handeye_cli.pipeline`): :class:`SessionInput` (where a session's data are:
+a session folder, images and a pose file, or a ROS bag; board, camera, setup, pose and bag
+options) and :func:`open_session` (-> :class:`OpenedSession`, whose ``observe`` gives the
+observations); :func:`solve_files` (what ``handeye solve`` does: a session input in, the
+result file out; -> :class:`SolvedSession`), :func:`solve_session` (images + poses ->
+result; the poses a :class:`RobotPoses` or a pose file read with the default options),
+:func:`observe_session` and :func:`solve_observations` (the two halves, to inspect or filter
+observations in between; :func:`gather_observations` is the first half for poses already
+matched), :class:`SolveOptions` (method, bad-pose search, refinement: what ``handeye solve``'s
+options set), :func:`verify_session` (what ``handeye verify`` computes on a session input,
+-> :class:`SessionVerification`), :class:`CalibrationResult`, :class:`Observations`,
+:class:`ImageResidual`.
 
 Files (:mod:`handeye_cli.io`): :func:`load_board`, :func:`load_camera`,
 :func:`read_robot_csv` (-> :class:`RobotPoses`), :func:`write_result`,
@@ -42,7 +45,7 @@ Files (:mod:`handeye_cli.io`): :func:`load_board`, :func:`load_camera`,
 mapping).
 
 ROS bags (:mod:`handeye_cli.pipeline.bags`, the ``ros`` extra; docs/bags.md):
-:func:`solve_files` takes a bag as its session with ``bag_options`` (:class:`BagOptions`:
+:class:`SessionInput` takes a bag as its ``source``, read as ``bags`` says (:class:`BagOptions`:
 topics and tf frames); :func:`session_from_bag` writes a bag out as a session folder.
 
 Simulation (:mod:`handeye_cli.pipeline.simulate`): :func:`simulate_session` renders a session
@@ -97,6 +100,7 @@ from handeye_cli.pipeline.calibrate import SolvedSession, solve_files
 from handeye_cli.pipeline.observe import gather_observations, observe_session
 from handeye_cli.pipeline.plan import PlanOutcome, PlanRequest, plan_capture
 from handeye_cli.pipeline.poses import PoseSourceOptions
+from handeye_cli.pipeline.session_input import OpenedSession, SessionInput, open_session
 from handeye_cli.pipeline.simulate import SimulatedSession, simulate_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations, solve_session
 from handeye_cli.pipeline.verify import SessionVerification, verify_session
@@ -127,6 +131,8 @@ __all__ = [
     "load_rig",
     "Observations",
     "observe_session",
+    "OpenedSession",
+    "open_session",
     "PlanOutcome",
     "PlanRequest",
     "PlannedCaptureReport",
@@ -140,6 +146,7 @@ __all__ = [
     "run_planned_capture",
     "ros_translation_quaternion",
     "session_from_bag",
+    "SessionInput",
     "SessionVerification",
     "simulate_session",
     "SimulatedSession",

@@ -25,7 +25,6 @@ from handeye_cli.app.pose_options import add_options, pose_source_options
 from handeye_cli.core.model import SETUPS
 from handeye_cli.pipeline.bags import BagOptions
 from handeye_cli.pipeline.poses import PoseSourceOptions
-from handeye_cli.pipeline.session_input import SessionInput
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -61,6 +60,8 @@ def session_options(*, verify: bool, camera_help: str) -> Callable[[F], F]:
     def decorate(func: F) -> F:
         @functools.wraps(func)
         def wrapper(*args: Any, pose_options: PoseSourceOptions, **kwargs: Any) -> Any:
+            from handeye_cli.pipeline.session_input import SessionInput  # not at import: it loads OpenCV
+
             values = {name: kwargs.pop(name) for name in ("first", "robot_poses", "board", "camera")}
             session = SessionInput(
                 values["first"], values["robot_poses"], values["board"], values["camera"], kwargs.pop("setup", None),

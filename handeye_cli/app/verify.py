@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -12,7 +12,9 @@ from handeye_cli.app.advice import cli_words
 from handeye_cli.app.common import FiniteFloat, handle_errors, progress_reporter
 from handeye_cli.app.session_options import session_options
 from handeye_cli.pipeline.figures import format_figure as _f
-from handeye_cli.pipeline.session_input import SessionInput
+
+if TYPE_CHECKING:
+    from handeye_cli.pipeline.session_input import SessionInput
 
 
 @click.command()

@@ -49,10 +49,10 @@ class SessionPaths:
 
     images_dir: Path
     robot_poses: Path
-    board_file: Path | None
-    camera_file: Path | None
-    session_file: Path | None
-    output: Path
+    board_file: Path | None = None
+    camera_file: Path | None = None
+    session_file: Path | None = None
+    output: Path | None = None
 
     def input_files(self) -> list[Path]:
         """Every file a run on this session reads: pose file, board, camera, session.yaml, images."""

@@ -45,7 +45,7 @@ from handeye_cli.core.model import (
     Observations,
 )
 from handeye_cli.io.poses import RobotPoses
-from handeye_cli.io.session import list_images, resolve_image_name, scan_images
+from handeye_cli.io.session import SessionPaths, list_images, resolve_image_name, scan_images
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
 from handeye_cli.vision.detect import calibrate_intrinsics, detect_images, estimate_target2cam, project_points
 
@@ -53,28 +53,25 @@ Array = NDArray[np.float64]
 
 
 def observe_session(
-    images_dir: str | os.PathLike[str],
-    poses: RobotPoses | str | os.PathLike[str],
+    paths: SessionPaths,
     board: Board,
     camera: CameraIntrinsics | None,
     setup: str,
-    *,
-    session_file: str | os.PathLike[str] | None = None,
     pose_options: PoseSourceOptions | None = None,
     jobs: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Observations:
-    """A session's images and robot poses -> :class:`Observations`.
+    """A session's images and robot pose file -> :class:`Observations`.
 
     Parameters
     ----------
-    images_dir : folder of board images.
-    poses : a pose file (per-image CSV, pose log with a time column, ur_rtde recording,
-        record.py output), or :class:`RobotPoses` already read (matched by their
-        ``image`` names, else in natural file order).
+    paths : the images folder, the pose file (per-image CSV, pose log with a time column,
+        ur_rtde recording, record.py output) and session.yaml (capture times, clock
+        offset) for pose files matched by time: :func:`handeye_cli.io.session.resolve_session`,
+        or ``SessionPaths(images_dir, pose_file)``. Poses already read:
+        :func:`gather_observations`.
     board, camera : the target, and the intrinsics (None: calibrated from the images).
     setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
-    session_file : session.yaml (capture times, clock offset) for pose files matched by time.
     pose_options : how to read the pose file and match it (None: the defaults).
     jobs : detection threads (None: all cores).
 
@@ -84,14 +81,12 @@ def observe_session(
         Images without a robot pose are in ``skipped`` with the reason, and what the pose
         matching did is in ``notes``.
     """
-    if isinstance(poses, RobotPoses):
-        return gather_observations(Path(images_dir), poses, board, camera, setup, jobs=jobs, progress=progress)
-    folder = Path(images_dir)
+    folder = Path(paths.images_dir)
     if not folder.is_dir():
         raise UsageError(f"images folder {folder} does not exist")
-    detected: dict[str, DetectionOutcome] = {}  # filled when --time-offset auto detects the board first
+    detected: dict[str, DetectionOutcome] = {}  # filled when the clock offset estimate detects the board first
     matched, notes, pose_skipped = load_poses_for_images(
-        scan_images(folder)[0], Path(poses), None if session_file is None else Path(session_file), pose_options,
+        scan_images(folder)[0], Path(paths.robot_poses), paths.session_file, pose_options,
         board_poses_fn=board_poses_from_detection(board, camera, jobs=jobs, keep=detected),
     )
     obs = gather_observations(folder, matched, board, camera, setup, jobs=jobs, progress=progress, detected=detected)

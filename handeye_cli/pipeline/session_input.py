@@ -106,7 +106,10 @@ class OpenedSession:
     @property
     def default_output(self) -> Path:
         """Where ``handeye solve`` writes by default: handeye.yaml in the session, ``<bag>.handeye.yaml``."""
-        return default_bag_output(self.bag.bag) if self.bag is not None else self.paths.output
+        if self.bag is not None:
+            return default_bag_output(self.bag.bag)
+        assert self.paths.output is not None  # resolve_session names it
+        return self.paths.output
 
     @property
     def shown_images(self) -> Path:
@@ -146,11 +149,7 @@ class OpenedSession:
         For a bag, the notes name the bag rather than its temporary folder, after the
         bag's own notes (topics and frames read).
         """
-        paths = self.paths
-        obs = observe_session(
-            paths.images_dir, paths.robot_poses, self.board, camera, setup, session_file=paths.session_file,
-            pose_options=self.input.poses, jobs=jobs, progress=progress,
-        )
+        obs = observe_session(self.paths, self.board, camera, setup, self.input.poses, jobs, progress)
         if self.bag is None:
             return obs
         return replace(obs, notes=(*self.bag.notes, *map(self.bag.name_the_bag, obs.notes)))

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import os
 from collections import Counter
-from collections.abc import Callable
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,16 +35,17 @@ from handeye_cli.core.limits import check_cell_transform
 from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
 from handeye_cli.core.refine import RefineProblem, RefineResult, image_noise_from_pnp, refine_chain
 from handeye_cli.io.poses import RobotPoses
+from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline import model_choice
 from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.observe import (
     board_outer_corners,
+    gather_observations,
     observe_session,
     replace_camera,
     residuals_for,
     subset_observations,
 )
-from handeye_cli.pipeline.poses import PoseSourceOptions
 
 Array = NDArray[np.float64]
 
@@ -542,11 +543,8 @@ def solve_session(
     board: Board,
     camera: CameraIntrinsics | None = None,
     setup: str = "eye-in-hand",
-    jobs: int | None = None,
-    progress: Callable[[int, int], None] | None = None,
     options: SolveOptions | None = None,
-    pose_options: PoseSourceOptions | None = None,
-    session_file: str | os.PathLike[str] | None = None,
+    jobs: int | None = None,
 ) -> CalibrationResult:
     """Calibrate from a folder of board images and the robot poses taken with them.
 
@@ -556,29 +554,22 @@ def solve_session(
     poses : robot poses (``gripper2base``: the TCP pose in the base frame) as a
         :class:`RobotPoses` (from :func:`handeye_cli.io.poses.read_robot_csv`), or the path
         of any pose file ``handeye solve`` reads (per-image CSV, pose log with times,
-        ur_rtde recording, record.py output), matched to the images as ``pose_options`` say.
+        ur_rtde recording, record.py output), matched to the images with the default pose
+        options (other options, session.yaml capture times: a
+        :class:`~handeye_cli.pipeline.session_input.SessionInput` and
+        :meth:`~handeye_cli.pipeline.session_input.OpenedSession.observe`).
     board : the target.
     camera : intrinsics; None calibrates them from the same images.
     setup : ``"eye-in-hand"`` (answer ``cam2gripper``) or ``"eye-to-hand"`` (answer ``cam2base``).
-    jobs : detection threads (None: all cores).
     options : how to solve (method, bad-pose search, refinement); see :class:`SolveOptions`.
-    pose_options : how to read a pose file and match it to images (``--pose-format``,
-        ``--time-offset``, ...); see :class:`handeye_cli.pipeline.poses.PoseSourceOptions`.
-    session_file : session.yaml with capture times, for pose files matched by time.
+    jobs : detection threads (None: all cores).
 
     Returns
     -------
     CalibrationResult
     """
-    obs = observe_session(
-        images_dir,
-        poses,
-        board,
-        camera,
-        setup,
-        session_file=session_file,
-        pose_options=pose_options,
-        jobs=jobs,
-        progress=progress,
-    )
+    if isinstance(poses, RobotPoses):
+        obs = gather_observations(Path(images_dir), poses, board, camera, setup, jobs=jobs)
+    else:
+        obs = observe_session(SessionPaths(Path(images_dir), Path(poses)), board, camera, setup, jobs=jobs)
     return solve_observations(obs, options)

@@ -299,10 +299,10 @@ def test_missing_image_topic_lists_the_image_topics(tmp_path, small_session):
     bag = bag_path(tmp_path, "sqlite3")
     write_bag(small_session, bag, "sqlite3")
     with BagReader(bag) as reader:
-        with pytest.raises(DataError, match="no topic /cam/image: give --image-topic with one of the image topics in "
+        with pytest.raises(DataError, match="no topic /cam/image: give `image_topic` with one of the image topics in "
                                             "the bag: /camera/image_raw, /depth/image_raw"):
             list(reader.images("/cam/image"))
-    with pytest.raises(UsageError, match="give --image-topic; the image topics in the bag are: /camera/image_raw, "
+    with pytest.raises(UsageError, match="give `image_topic`; the image topics in the bag are: /camera/image_raw, "
                                          "/depth/image_raw"):
         session_from_bag(bag, BagOptions(base_frame="base_link", tool_frame="tool0"), tmp_path / "s")
 
@@ -350,8 +350,8 @@ def test_session_from_bag_writes_a_session_folder(tmp_path, small_session):
 def test_no_frames_given_lists_the_frames(tmp_path, small_session):
     bag = bag_path(tmp_path, "ros1")
     write_bag(small_session, bag, "ros1")
-    with pytest.raises(UsageError, match=r"give --base-frame and --tool-frame \(the frames in /tf and /tf_static: "
-                                         r"base_link, forearm, lidar, odom, shoulder, tool0, world\) or --pose-topic "
+    with pytest.raises(UsageError, match=r"give `base_frame` and `tool_frame` \(the frames in /tf and /tf_static: "
+                                         r"base_link, forearm, lidar, odom, shoulder, tool0, world\) or `pose_topic` "
                                          r"\(PoseStamped topics: /tcp_pose\)"):
         session_from_bag(bag, BagOptions(image_topic="/camera/image_raw"), tmp_path / "s")
 

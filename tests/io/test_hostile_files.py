@@ -103,11 +103,11 @@ def test_a_fifo_is_refused_without_blocking(tmp_path):
         ("1e308,0.1,0.3,0,3,0", r"column 'x' is 1e\+308 m: positions up to 1e\+308 m are beyond any robot's reach "
                                 r"even as millimetres \(the limit is 20 m\): check the pose columns"),
         ("2500,0.1,0.3,0,3,0",
-         r"column 'x' is 2500 m: positions up to 2500 m \(a 2500 m reach\).*pass --pose-units mm"),
+         r"column 'x' is 2500 m: positions up to 2500 m \(a 2500 m reach\).*pass `pose_units='mm'`"),
         # 2 pi + 0.717: a rotation wound once more, not degrees
         ("0.4,0.1,0.3,0,7.0,0", r"rotation vector of 7 rad in columns rx,ry,rz: more than a full turn .*the same "
                                 r"rotation as 0\.7168 rad"),
-        ("0.4,0.1,0.3,0,90,0", r"rotation vector of 90 rad.*look like degrees; pass --angle-units deg"),
+        ("0.4,0.1,0.3,0,90,0", r"rotation vector of 90 rad.*look like degrees; pass `angle_units='deg'`"),
     ],
 )
 def test_hints_fit_the_numbers(tmp_path, row, message):
@@ -117,9 +117,9 @@ def test_hints_fit_the_numbers(tmp_path, row, message):
         read_pose_table(path)
     assert len(str(err.value)) < 300
     if "1e+308" in row or "1e308" in row:
-        assert "--pose-units mm" not in str(err.value)
+        assert "`pose_units='mm'`" not in str(err.value)
     if "7.0" in row:
-        assert "--angle-units deg" not in str(err.value)
+        assert "`angle_units='deg'`" not in str(err.value)
 
 
 def test_huge_values_in_messages_are_cut(tmp_path):

@@ -120,7 +120,7 @@ def test_stop_and_go_offset_recovered_from_file_name_times(recorded, tmp_path):
     camera = load_camera(recorded.root / "camera.yaml")
     options = PoseSourceOptions(image_time_regex=r"frame_(?P<t>[0-9.]+)\.png", time_offset="auto")
     # without an offset the file-name times do not fall in the recording: a clear error
-    with pytest.raises(DataError, match="lie outside the robot recording.*--time-offset"):
+    with pytest.raises(DataError, match="lie outside the robot recording.*`time_offset"):
         load_poses_for_images(files, recorded.recording, None,
                               PoseSourceOptions(image_time_regex=options.image_time_regex))
     with pytest.raises(UsageError, match="needs the board poses"):

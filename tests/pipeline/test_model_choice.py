@@ -9,6 +9,7 @@ import pytest
 
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
+from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline import model_choice
 from handeye_cli.pipeline.observe import observe_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
@@ -17,7 +18,7 @@ from ..conftest import ROOT, shared_session
 
 
 def _observe(session, setup="eye-in-hand"):
-    return observe_session(session / "images", session / "robot.csv", load_board(session / "board.yaml"),
+    return observe_session(SessionPaths(session / "images", session / "robot.csv"), load_board(session / "board.yaml"),
                            load_camera(session / "camera.yaml"), setup, jobs=2)
 
 

@@ -60,7 +60,7 @@ def test_per_image_table_is_aligned_to_the_images(tmp_path):
 def test_options_that_do_not_apply_are_usage_errors(tmp_path):
     files = _images(tmp_path / "img", ["a.png"])
     write_robot_csv(tmp_path / "robot.csv", ["a.png"], np.array([[0.4, 0, 0.3, 0, 3, 0]]))
-    with pytest.raises(UsageError, match="--pose-field applies to RTDE recordings"):
+    with pytest.raises(UsageError, match="`pose_field` applies to RTDE recordings"):
         load_poses_for_images(files, tmp_path / "robot.csv", None, PoseSourceOptions(pose_field="target_TCP_pose"))
     rec = tmp_path / "rec.csv"
     rec.write_text("timestamp," + ",".join(f"actual_TCP_pose_{i}" for i in range(6)) + "\n1.0,0.4,0,0.3,0,3,0\n"
@@ -129,7 +129,7 @@ def test_no_image_gets_a_pose_is_an_error(tmp_path):
     t = np.arange(0.0, 2.0, 0.01)
     log = _log(tmp_path / "log.csv", t, 0.4 + 0.1 * t)  # always moving
     files = _images(tmp_path / "img", ["shot_0.5.png", "shot_1.5.png"])
-    with pytest.raises(DataError, match="no image got a robot pose .* 2 taken while the arm moved.*raise --max-speed"):
+    with pytest.raises(DataError, match="no image got a robot pose .* 2 taken while the arm moved.*raise `max_speed`"):
         load_poses_for_images(files, log, None, PoseSourceOptions(image_time_regex=r"shot_(?P<t>[0-9.]+)\.png"))
     # the advice is right: with the limit raised above the arm's 100 mm/s both images get a pose
     result, _, skipped = load_poses_for_images(

@@ -404,13 +404,14 @@ def test_an_image_whose_board_pose_is_no_pose_is_reported_and_the_rest_verified(
 
     from handeye_cli.io.board_file import load_board
     from handeye_cli.io.result_file import load_result
+    from handeye_cli.io.session import SessionPaths
     from handeye_cli.pipeline.observe import observe_session
     from handeye_cli.pipeline.verify import verify_observations
 
     result = load_result(solved)
     s = eye_in_hand_session
-    obs = observe_session(s / "images", s / "robot.csv", load_board(s / "board.yaml"), result.camera,
-                          "eye-in-hand", session_file=s / "session.yaml", jobs=2)
+    obs = observe_session(SessionPaths(s / "images", s / "robot.csv", session_file=s / "session.yaml"),
+                          load_board(s / "board.yaml"), result.camera, "eye-in-hand", jobs=2)
     target2cam = obs.target2cam.copy()
     target2cam[3, :3, 3] = [3.7e77, 3.3e77, 0.0]  # what a folding lens model made of 003.png
     target2cam[6, 0, 3] = np.nan

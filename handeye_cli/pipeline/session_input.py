@@ -112,14 +112,9 @@ class OpenedSession:
         return self.paths.output
 
     @property
-    def shown_images(self) -> Path:
-        """The images folder as the user named it (the bag for a bag)."""
-        return self.bag.bag if self.bag is not None else self.paths.images_dir
-
-    @property
-    def shown_poses(self) -> Path:
-        """The robot pose file as the user named it (the bag for a bag)."""
-        return self.bag.bag if self.bag is not None else self.paths.robot_poses
+    def shown(self) -> tuple[Path, Path]:
+        """The images folder and the robot pose file as the user named them (for a bag: the bag, twice)."""
+        return (self.bag.bag, self.bag.bag) if self.bag is not None else (self.paths.images_dir, self.paths.robot_poses)
 
     def refuse_overwriting(self, outputs: Outputs, also_read: Iterable[PathLike] = ()) -> None:
         """Refuse outputs that are inputs of this session (or ``also_read``) or each other.

@@ -647,6 +647,4 @@ def verify_opened(
         obs = replace(obs, notes=tuple(notes), corner_order_reversed=tuple(turned))
     verification = verify_observations(obs, result, check, camera_source)
     image_paths = {p.name: p for p in images}
-    return SessionVerification(
-        verification, obs, board_obj, opened.shown_images, opened.shown_poses, image_paths
-    )
+    return SessionVerification(verification, obs, board_obj, *opened.shown, image_paths)

@@ -101,6 +101,8 @@ def test_solve_bag_with_pose_topic_and_camera_file_then_verify(tmp_path, in_hand
     assert res.exit_code == 0, res.output + res.stderr
     assert f"on {bag} (12 images checked, 0 skipped)" in res.output
     assert "PASS" in res.output and report.is_file()
+    # the report names the bag, not the temporary folder it was extracted into
+    assert yaml.safe_load(report.read_text())["session"] == {"images": str(bag), "robot_poses": str(bag)}
 
 
 @pytest.mark.slow

@@ -51,8 +51,7 @@ def test_solve_and_verify_read_images_and_a_pose_file_from_one_input(eye_in_hand
     session = SessionInput(images, poses, board=eye_in_hand_session / "board.yaml",
                            camera=eye_in_hand_session / "camera.yaml", setup="eye-in-hand")
     with open_session(session) as opened:
-        assert (opened.shown_images, opened.shown_poses, opened.default_output) == (
-            images, poses, tmp_path / "handeye.yaml")
+        assert (*opened.shown, opened.default_output) == (images, poses, tmp_path / "handeye.yaml")
     solved = solve_files(session, jobs=2)
     assert solved.output == tmp_path / "handeye.yaml" and solved.output.is_file()
     sv = verify_session(solved.output, session, max_rms_px=1.0, jobs=2)

@@ -12,10 +12,10 @@
       session.yaml     the bag, topics and frames; each image's ``controller_time`` (= its
                        stamp: images and tf share the bag's clock)
 
-:func:`extracted_bag` does this in a temporary folder; ``solve_files`` and
-``verify_files`` run on it unchanged, so robot poses are matched to the images by time
-exactly as for recordings: interpolated at each image's time, images taken while the arm
-moved left out (``--max-speed``), ``--time-offset`` applied.
+:func:`extracted_bag` does this in a temporary folder, which
+:func:`handeye_cli.pipeline.session_input.open_session` opens as any session: robot poses
+are matched to the images by time exactly as for recordings (interpolated at each image's
+time, images taken while the arm moved left out, the clock offset applied).
 """
 
 from __future__ import annotations

@@ -87,9 +87,6 @@ class VerifyChecks:
     cv_folds: int | str | None = None
 
     def __post_init__(self) -> None:
-        px = self.max_rms_px
-        if px is not None and not (px > 0 and math.isfinite(px)):
-            raise UsageError(f"{option('max_rms_px')} must be a positive number of pixels, got {px}")
         folds = self.cv_folds
         if isinstance(folds, str):
             text = folds.strip().lower()
@@ -108,6 +105,9 @@ class VerifyChecks:
                 f"{option('cv_folds', folds)}: cross-validation needs 2 folds or more, or loo for leave-one-out"
             )
         object.__setattr__(self, "cv_folds", folds)
+        px = self.max_rms_px
+        if px is not None and not (px > 0 and math.isfinite(px)):
+            raise UsageError(f"{option('max_rms_px')} must be a positive number of pixels, got {px}")
 
     def folds_for(self, n_images: int) -> int | None:
         """K for ``n_images`` images (leave-one-out: ``n_images``), or None."""

@@ -242,7 +242,7 @@ def test_a_78_mb_robot_csv_fails_on_its_bad_row_at_once(session_copy):
 def test_solve_output_that_is_a_folder(session_copy):
     before = digests(session_copy)
     res = invoke("solve", session_copy, "-o", session_copy / "images")
-    assert res.exit_code == 2 and "is a folder: give a file name for the result" in one_line_error(res)
+    assert res.exit_code == 2 and f"-o {session_copy / 'images'} is a folder: give a file name" in one_line_error(res)
     assert digests(session_copy) == before
 
 

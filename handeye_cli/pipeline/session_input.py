@@ -175,15 +175,14 @@ def open_session(
         A file or folder named does not exist, the session lacks a file, the board file or
         the bag cannot be read, bag options without a bag (see the messages).
     """
-    if check_bag_arguments(session.source, session.robot_poses, session.bags):
-        assert session.source is not None  # check_bag_arguments is True for a bag only
-        refuse_overwriting_inputs(outputs, bag_files(session.source))
-        with extracted_bag(session.source, session.bags, board=session.board, setup=session.setup) as bag:
-            yield OpenedSession(session, resolve_session(bag.root, None, bag.board_file, session.camera), bag)
-        return
-    source = session.source if session.source is not None else default_source
+    source = session.source if session.source is not None else _path(default_source)
     if source is None:
         raise UsageError("no session given: give a session folder, an images folder and a pose file, or a bag")
+    if check_bag_arguments(source, session.robot_poses, session.bags):
+        refuse_overwriting_inputs(outputs, bag_files(source))
+        with extracted_bag(source, session.bags, board=session.board, setup=session.setup) as bag:
+            yield OpenedSession(session, resolve_session(bag.root, None, bag.board_file, session.camera), bag)
+        return
     yield OpenedSession(session, resolve_session(source, session.robot_poses, session.board, session.camera))
 
 

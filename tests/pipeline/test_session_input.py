@@ -7,6 +7,7 @@ import shutil
 import pytest
 
 from handeye_cli.core.errors import UsageError
+from handeye_cli.pipeline.bags import BagOptions
 from handeye_cli.pipeline.calibrate import solve_files
 from handeye_cli.pipeline.poses import PoseSourceOptions
 from handeye_cli.pipeline.session_input import SessionInput, open_session
@@ -58,3 +59,10 @@ def test_solve_and_verify_read_images_and_a_pose_file_from_one_input(eye_in_hand
     assert sv.images_dir == images and sv.robot_poses == poses
     assert sv.verification.passed and sv.verification.camera_source == str(eye_in_hand_session / "camera.yaml")
     assert {c.name for c in sv.verification.images} >= set(solved.result.images_used)
+
+
+@pytest.mark.slow
+def test_bag_options_without_a_session_name_the_result_folder(solved_eye_in_hand):
+    """No session given: the result's folder is the session, and bag options are refused naming it."""
+    with pytest.raises(UsageError, match=f"apply to ROS bags .*; {solved_eye_in_hand.parent} is not one"):
+        verify_session(solved_eye_in_hand, SessionInput(bags=BagOptions(image_topic="/camera/image_raw")))

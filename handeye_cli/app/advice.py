@@ -19,6 +19,8 @@ from handeye_cli.core.errors import OPTION_IN_TEXT
 #: ``keyword=value`` entry is the whole flag, value included
 FLAG_OF: dict[str, str] = {
     "source": "--camera",
+    "output": "-o",
+    "cv_folds": "--cv",
     "check_conventions=False": "--skip-checks",
     "fmt": "--format",
     "image_file": "--image",

@@ -37,7 +37,7 @@ def _flags_of_the_cli() -> set[str]:
 
     def walk(command: click.Command) -> None:
         for param in command.params:
-            flags.update(o for o in (*param.opts, *param.secondary_opts) if o.startswith("--"))
+            flags.update(o for o in (*param.opts, *param.secondary_opts) if o.startswith("-"))
         for sub in getattr(command, "commands", {}).values():
             walk(sub)
 

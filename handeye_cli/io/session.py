@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import SessionError, UsageError
+from handeye_cli.core.errors import Metavar, SessionError, UsageError, option
 from handeye_cli.core.model import SETUPS
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.poses import MAX_IMAGE_ROWS
@@ -45,14 +45,14 @@ IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".pgm", ".pp
 
 @dataclass(frozen=True)
 class SessionPaths:
-    """Files of one calibration session (None where absent)."""
+    """Files of one calibration session (None where absent); ``output`` is the default result file."""
 
     images_dir: Path
     robot_poses: Path
-    board_file: Path | None
-    camera_file: Path | None
-    session_file: Path | None
-    output: Path
+    board_file: Path | None = None
+    camera_file: Path | None = None
+    session_file: Path | None = None
+    output: Path | None = None
 
     def input_files(self) -> list[Path]:
         """Every file a run on this session reads: pose file, board, camera, session.yaml, images."""
@@ -129,7 +129,6 @@ def resolve_session(
     robot_poses: str | os.PathLike[str] | None = None,
     board: str | os.PathLike[str] | None = None,
     camera: str | os.PathLike[str] | None = None,
-    output: str | os.PathLike[str] | None = None,
 ) -> SessionPaths:
     """Find a session's files from ``SESSION_DIR`` or from ``IMAGES_DIR ROBOT_POSES``.
 
@@ -188,19 +187,15 @@ def resolve_session(
         board_file = find("board.yaml")
         if board_file is None:
             raise SessionError(
-                f"no board.yaml in {root}: describe the target in a board file and pass --board FILE"
+                f"no board.yaml in {root}: describe the target in a board file and pass "
+                f"{option('board', Metavar('FILE'))}"
             )
     if camera is not None:
         camera_file: Path | None = given(Path(camera), "camera file")
     else:
         camera_file = find("camera.yaml")
     session_file = find("session.yaml")
-    out = Path(output) if output is not None else root / "handeye.yaml"
-    if output is not None and out.is_dir():
-        raise UsageError(f"-o {out} is a folder: give a file name for the result")
-    if not out.parent.is_dir():
-        raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
-    return SessionPaths(images_dir, poses, board_file, camera_file, session_file, out)
+    return SessionPaths(images_dir, poses, board_file, camera_file, session_file, root / "handeye.yaml")
 
 
 def read_session_setup(session_file: Path | None) -> str | None:

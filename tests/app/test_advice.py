@@ -17,7 +17,7 @@ PACKAGE = Path(__file__).resolve().parents[2] / "handeye_cli"
 FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]+")
 #: string literals below app/ that still name a flag (the restructure of issue 25 takes
 #: this to 0; a change may lower it, never raise it)
-FLAG_LITERALS_LEFT = 74
+FLAG_LITERALS_LEFT = 23
 
 
 def test_an_option_reads_as_a_keyword_for_the_api_and_as_a_flag_on_the_command_line():

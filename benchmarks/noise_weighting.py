@@ -29,7 +29,7 @@ import numpy as np
 import yaml
 
 from handeye_cli.core.geometry import transform_difference
-from handeye_cli.core.refine import RefineProblem, refine_chain
+from handeye_cli.core.refine import RefineProblem, RefineSettings, refine_chain
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
@@ -63,7 +63,7 @@ def main() -> None:
                                 [d.image_points for d in obs.detections], obs.camera.camera_matrix,
                                 obs.camera.dist_coeffs)
         for sigma_px in (0.005, 0.01, 0.02, 0.04, 0.1):
-            r = refine_chain(problem, x0, t0, sigma_px, 1e-4, np.deg2rad(0.01), estimate_noise=False)
+            r = refine_chain(problem, x0, t0, RefineSettings(sigma_px, 1e-4, np.deg2rad(0.01), estimate_noise=False))
             rows.setdefault(f"corners {sigma_px} px, robot true", []).append(transform_difference(r.x, truth)[0])
     print(f"{args.setup}, {args.seeds} seeds: translation error against the truth, mm")
     for name, errs in rows.items():

@@ -15,8 +15,22 @@ the prior terms. Treating robot poses as exact (no delta) makes the answer worse
 than the closed form whenever robot noise dominates; with the prior it is the
 maximum-likelihood estimate of the model.
 
-Uncertainty: the covariance of (X, T, ...) is the inverse of J^T J at the optimum,
-scaled by the reduced chi-square when that exceeds 1 (the noise was under-stated).
+Uncertainty: the covariance of (X, T, ...) is the inverse of the Schur complement S of the
+normal equations at the optimum (the robot corrections eliminated), scaled by a variance
+factor ``max(1, chi2_reduced, k2_images)``. The reduced chi-square covers noise levels that
+were under-stated; ``k2_images`` covers errors the model's white noise does not describe
+(a robot error that is not isotropic or not Gaussian, corner errors correlated within an
+image): it compares S^-1 with the cluster-robust ("sandwich") covariance that treats each
+image as one independent cluster, ``S^-1 (N/(N-1) sum_i s_i s_i^T) S^-1`` with ``s_i``
+image i's reduced score (its gradient of the cost, its correction eliminated), over X's
+six parameters: ``k2_images = tr(C_X^-1 C_X,sandwich) / 6``. On data that fit the model
+k2_images is about 1 (or less: the sandwich is biased low on few images) and the factor
+stays at the chi-square's; only a data set whose images scatter more than the model says
+inflates it. The covariance is also split into the part from the robot's pose error
+(the priors on the corrections) and the part from the image corners:
+``S^-1 = S^-1 (sum_i W_i V_i^-1 P V_i^-1 W_i^T) S^-1 + the rest`` (the inverse of the
+full normal matrix ``N = N_pixels + P`` is ``N^-1 N_pixels N^-1 + N^-1 P N^-1``),
+see :mod:`handeye_cli.core.budget`.
 """
 
 from __future__ import annotations
@@ -59,6 +73,37 @@ class RefineProblem:
 
 
 @dataclass(frozen=True)
+class RefineSettings:
+    """How :func:`refine_chain` refines: its starting noise levels and its options.
+
+    Attributes
+    ----------
+    pixel_sigma : per-coordinate corner noise, pixels (the starting value when
+        ``estimate_noise``).
+    robot_sigma_m, robot_sigma_rad : per-axis prior sigma of the robot pose error in the
+        TCP frame, metres and radians (starting values when ``estimate_noise``).
+    refine_intrinsics : False/"none", "focal" (fx, fy), "pinhole" (fx, fy, cx, cy) or
+        True/"all" (those and the distortion, at least k1, k2, p1, p2, k3).
+    huber_sigmas : corner residuals beyond this many sigmas are down-weighted.
+    max_iterations : Levenberg-Marquardt iterations of the final solve.
+    estimate_noise : re-estimate the three noise levels from the data (variance
+        component estimation) before the final solve.
+    noise_rounds : at most this many rounds of that estimation.
+    compare_start : also compute ``RefineResult.cost_start`` (else NaN).
+    """
+
+    pixel_sigma: float
+    robot_sigma_m: float
+    robot_sigma_rad: float
+    refine_intrinsics: bool | str = False
+    huber_sigmas: float = 3.0
+    max_iterations: int = 50
+    estimate_noise: bool = True
+    noise_rounds: int = 4
+    compare_start: bool = True
+
+
+@dataclass(frozen=True)
 class RefineResult:
     """Output of :func:`refine_chain`.
 
@@ -82,6 +127,14 @@ class RefineResult:
         (estimated from the data unless fixed).
     intrinsics_sigma : 1-sigma of the refined intrinsics (pixels, in the order fx, fy,
         cx, cy, distortion, of those refined), or None.
+    x_covariance : (6, 6) the covariance of X whose diagonal ``x_sigma`` is the square root
+        of (frames as ``x_sigma``), or None where the data leave X open.
+    x_covariance_robot, x_covariance_corners : (6, 6) its parts from the robot's pose error
+        and from the image corners (they add up to ``x_covariance``), or None.
+    variance_factor : the factor the model's covariance was scaled by,
+        ``max(1, chi2_reduced, images_variance_factor)`` (module docstring).
+    images_variance_factor : ``k2_images``: the images' own scatter over the model's, from
+        the cluster-robust covariance with the images as clusters (NaN without a covariance).
     """
 
     x: Array
@@ -101,6 +154,11 @@ class RefineResult:
     robot_sigma_m: float = float("nan")
     robot_sigma_rad: float = float("nan")
     intrinsics_sigma: Array | None = None
+    x_covariance: Array | None = None
+    x_covariance_robot: Array | None = None
+    x_covariance_corners: Array | None = None
+    variance_factor: float = float("nan")
+    images_variance_factor: float = float("nan")
 
 
 #: What ``refine_intrinsics`` may free: nothing, fx and fy, fx fy cx cy, or all with the distortion.
@@ -265,6 +323,7 @@ class _Normal:
     bl: Array
     res: Array
     huber_w: Array
+    bg_images: Array  # (N, G) each image's share of bg
 
 
 class _Solver:
@@ -302,9 +361,9 @@ class _Solver:
         ng = wjg2.shape[1]
         cross, v = blocks[:, :ng], blocks[:, ng:].copy()
         v[:, np.arange(6), np.arange(6)] += prior_w
-        bg = -(wjg2.T @ r2)
+        bg_images = -np.add.reduceat(wjg2 * r2[:, None], rows, axis=0)
         bl = -np.add.reduceat(wjl2 * r2[:, None], rows, axis=0) - st.deltas * prior_w
-        return _Normal(u, v, cross, bg, bl, res, hw)
+        return _Normal(u, v, cross, bg_images.sum(axis=0), bl, res, hw, bg_images)
 
     def step(self, nm: _Normal, lam: float, freeze_global: bool) -> tuple[Array, Array]:
         v_d = nm.v + lam * (nm.v * np.eye(6))
@@ -357,48 +416,34 @@ class _Solver:
         return st, cost, converged
 
 
-def refine_chain(
-    problem: RefineProblem,
-    x0: Array,
-    target0: Array,
-    pixel_sigma: float,
-    robot_sigma_m: float,
-    robot_sigma_rad: float,
-    refine_intrinsics: bool | str = False,
-    huber_sigmas: float = 3.0,
-    max_iterations: int = 50,
-    estimate_noise: bool = True,
-    noise_rounds: int = 4,
-    compare_start: bool = True,
-) -> RefineResult:
+def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: RefineSettings) -> RefineResult:
     """Refine X, the target pose, the robot pose corrections (and intrinsics) jointly.
 
     Levenberg-Marquardt on the normal equations, whose block-arrow structure (a few
     global parameters, a 6x6 block per image) is solved by eliminating the per-image
     blocks (Schur complement), as in bundle adjustment; the Huber loss by reweighting.
 
-    Noise levels: with ``estimate_noise`` the three variance components (corner noise,
-    robot translation noise, robot rotation noise) are re-estimated from the data after
-    each round (Foerstner's variance component estimation: a group's weighted squared
-    residuals over its redundancy), starting from the given values; otherwise they are
-    used as given.
+    Noise levels: with ``settings.estimate_noise`` the three variance components (corner
+    noise, robot translation noise, robot rotation noise) are re-estimated from the data
+    after each round (Foerstner's variance component estimation: a group's weighted
+    squared residuals over its redundancy), starting from the given values; otherwise
+    they are used as given. The covariance: see the module docstring.
 
     Parameters
     ----------
     problem : observations.
     x0, target0 : (4, 4) starting hand-eye transform and ``target2world`` (closed form).
-    pixel_sigma : per-coordinate corner noise, pixels (starting value).
-    robot_sigma_m, robot_sigma_rad : per-axis prior sigma of the robot pose error (starting values).
-    refine_intrinsics : False/"none", "focal" (fx, fy), "pinhole" (fx, fy, cx, cy) or
-        True/"all" (those and the distortion, at least k1, k2, p1, p2, k3).
-    huber_sigmas : corner residuals beyond this many sigmas are down-weighted.
-    compare_start : also compute ``cost_start`` (else NaN).
+    settings : the starting noise levels and the options (:class:`RefineSettings`).
 
     Returns
     -------
     RefineResult ; ``cost_start`` is the cost of the closed form (X, T as given, robot
     corrections optimised) under the final noise model, comparable with ``cost_end``.
     """
+    refine_intrinsics, huber_sigmas = settings.refine_intrinsics, settings.huber_sigmas
+    max_iterations, noise_rounds = settings.max_iterations, settings.noise_rounds
+    pixel_sigma, robot_sigma_m, robot_sigma_rad = settings.pixel_sigma, settings.robot_sigma_m, settings.robot_sigma_rad
+    estimate_noise, compare_start = settings.estimate_noise, settings.compare_start
     chain = _Chain(problem, refine_intrinsics)
     solver = _Solver(chain, huber_sigmas)
     n, ng = chain.n, chain.n_global
@@ -430,12 +475,17 @@ def refine_chain(
     nm = solver.normal(st, sig_px, prior_w)
     dof = max(2 * len(nm.res) - ng, 1)  # pixel residuals + prior terms - all parameters
     chi2 = float(2.0 * cost / dof)
-    try:  # singular where the data leave parameters open (an image's block too): no 1-sigma then
-        s_mat = nm.u - np.einsum("nij,nkj->ik", nm.w @ np.linalg.inv(nm.v), nm.w)
-        cov = covariance_in_destination_frames(np.linalg.inv(s_mat) * max(chi2, 1.0), st.x, st.t)
-        sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-    except np.linalg.LinAlgError:
+    stated = _stated_covariance(nm, prior_w, chi2)
+    if stated is None:  # singular where the data leave parameters open (an image's block too): no 1-sigma then
         sig = np.full(ng, np.nan)
+        parts: list[Array | None] = [None, None, None]
+        factor = k2_images = float("nan")
+    else:
+        cov_all, cov_robot, factor, k2_images = stated
+        cov = covariance_in_destination_frames(cov_all, st.x, st.t)
+        sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        robot6 = covariance_in_destination_frames(cov_robot, st.x, st.t)[:6, :6]
+        parts = [cov[:6, :6], robot6, cov[:6, :6] - robot6]
     k, d = chain.camera(st.intr)
     return RefineResult(
         x=st.x,
@@ -455,7 +505,43 @@ def refine_chain(
         robot_sigma_m=sig_t,
         robot_sigma_rad=sig_r,
         intrinsics_sigma=sig[12:] if chain.refine_intrinsics else None,
+        x_covariance=parts[0],
+        x_covariance_robot=parts[1],
+        x_covariance_corners=parts[2],
+        variance_factor=factor,
+        images_variance_factor=k2_images,
     )
+
+
+def _stated_covariance(nm: _Normal, prior_w: Array, chi2: float) -> tuple[Array, Array, float, float] | None:
+    """The stated covariance of the global parameters, its robot part and its variance factors.
+
+    See the module docstring: ``S^-1`` scaled by ``max(1, chi2, k2_images)``, k2_images
+    from the cluster-robust covariance with the images as clusters (CR1: N/(N-1)).
+
+    Returns
+    -------
+    (G, G) covariance, (G, G) its part from the robot priors (both as right
+    perturbations), the variance factor applied, k2_images; None when S or an image's
+    block is singular.
+    """
+    try:
+        v_inv = np.linalg.inv(nm.v)
+        wv = nm.w @ v_inv  # (N, G, 6)
+        s_inv = np.linalg.inv(nm.u - np.einsum("nij,nkj->ik", wv, nm.w))
+    except np.linalg.LinAlgError:
+        return None
+    n = len(nm.v)
+    scores = nm.bg_images - np.einsum("nij,nj->ni", wv, nm.bl)  # (N, G) reduced scores s_i
+    meat = scores.T @ scores * (n / max(n - 1, 1))
+    sandwich = s_inv @ meat @ s_inv
+    try:
+        k2_images = float(np.trace(np.linalg.solve(s_inv[:6, :6], sandwich[:6, :6])) / 6.0)
+    except np.linalg.LinAlgError:
+        k2_images = float("nan")
+    factor = max(1.0, chi2, k2_images if np.isfinite(k2_images) else 1.0)
+    robot_info = np.einsum("nij,j,nkj->ik", wv, prior_w, wv)  # sum_i W_i V_i^-1 P V_i^-1 W_i^T
+    return s_inv * factor, s_inv @ robot_info @ s_inv * factor, factor, k2_images
 
 
 def covariance_in_destination_frames(cov: Array, x: Array, target: Array) -> Array:

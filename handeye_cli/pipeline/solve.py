@@ -33,7 +33,7 @@ from handeye_cli.core.errors import SolveError, option
 from handeye_cli.core.geometry import mean_transform, transform_difference
 from handeye_cli.core.limits import check_cell_transform
 from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
-from handeye_cli.core.refine import RefineProblem, RefineResult, image_noise_from_pnp, refine_chain
+from handeye_cli.core.refine import RefineProblem, RefineResult, RefineSettings, image_noise_from_pnp, refine_chain
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.pipeline import model_choice
 from handeye_cli.pipeline.figures import format_figure
@@ -255,16 +255,13 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         image_noise_scale=image_scale,
     )
     fixed = opts.robot_sigma_mm is not None or opts.robot_sigma_deg is not None
-    refined = refine_chain(
-        problem,
-        x0,
-        target0,
+    refined = refine_chain(problem, x0, target0, RefineSettings(
         pixel_sigma,
         (opts.robot_sigma_mm if opts.robot_sigma_mm is not None else DEFAULT_ROBOT_SIGMA_MM) * 1e-3,
         np.deg2rad(opts.robot_sigma_deg if opts.robot_sigma_deg is not None else DEFAULT_ROBOT_SIGMA_DEG),
         refine_intrinsics=opts.refine_intrinsics,
         estimate_noise=not fixed,
-    )
+    ))
     info: dict[str, float | bool | str] = {
         "noise_model": "given" if fixed else "estimated from the data",
         "pixel_sigma_px": refined.pixel_sigma,
@@ -367,10 +364,7 @@ def focal_check_step(
     """
 
     def with_focal(iterations: int) -> RefineResult:
-        return refine_chain(
-            problem,
-            refined.x,
-            refined.target,
+        return refine_chain(problem, refined.x, refined.target, RefineSettings(
             refined.pixel_sigma,
             refined.robot_sigma_m,
             refined.robot_sigma_rad,
@@ -378,7 +372,7 @@ def focal_check_step(
             estimate_noise=False,
             max_iterations=iterations,
             compare_start=False,
-        )
+        ))
 
     focal = with_focal(4)
     f0 = np.array([camera.camera_matrix[0, 0], camera.camera_matrix[1, 1]])

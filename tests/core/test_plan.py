@@ -18,7 +18,7 @@ from handeye_cli.core.geometry import (
     transform_from_rotation_translation,
 )
 from handeye_cli.core.projection import project_camera_points
-from handeye_cli.core.refine import RefineProblem, refine_chain
+from handeye_cli.core.refine import RefineProblem, RefineSettings, refine_chain
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, board_in_view, default_rig
 
 SETUPS = ("eye-in-hand", "eye-to-hand")
@@ -113,8 +113,8 @@ def test_the_prediction_is_the_covariance_the_refinement_states(setup, rng):
           for t in t2c]
     problem = RefineProblem(setup, ps.gripper2base(t2c), [pts] * len(idx), uv, ps.camera.camera_matrix,
                             ps.camera.dist_coeffs)
-    res = refine_chain(problem, ps.cam2hand, ps.target2world, noise.pixel_sigma, noise.robot_sigma_m,
-                       noise.robot_sigma_rad, estimate_noise=False, compare_start=False)
+    res = refine_chain(problem, ps.cam2hand, ps.target2world, RefineSettings(
+        noise.pixel_sigma, noise.robot_sigma_m, noise.robot_sigma_rad, estimate_noise=False, compare_start=False))
     predicted = cp.predicted_sigma(ps, cp.station_information(ps, noise, t2c).sum(axis=0))
     np.testing.assert_allclose(predicted, res.x_sigma, rtol=1e-6)
 

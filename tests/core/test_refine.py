@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from handeye_cli.core.geometry import transform_difference
-from handeye_cli.core.refine import RefineProblem, refine_chain
+from handeye_cli.core.refine import RefineProblem, RefineSettings, refine_chain
 from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
 
 from ..synthetic import perturbed, synthetic
@@ -21,7 +21,7 @@ def test_exact_recovery_from_a_perturbed_start_on_noise_free_data(rng, setup):
     syn = synthetic(rng, setup, n=8, pixel_sigma=0.0, robot_mm=0.0, robot_deg=0.0)
     x0 = perturbed(syn.truth_x, rng, 2.0, 0.5)
     t0 = perturbed(syn.truth_target, rng, 2.0, 0.5)
-    res = refine_chain(problem_of(syn.obs), x0, t0, 0.1, 1e-4, 1e-4, estimate_noise=False)
+    res = refine_chain(problem_of(syn.obs), x0, t0, RefineSettings(0.1, 1e-4, 1e-4, estimate_noise=False))
     dt, dr = transform_difference(res.x, syn.truth_x)
     assert dt < 1e-9 and dr < 1e-9
     assert np.abs(res.robot_corrections).max() < 1e-9
@@ -37,7 +37,8 @@ def test_refines_intrinsics_from_a_wrong_start(rng):
     wrong = RefineProblem(
         prob.setup, prob.gripper2base, prob.object_points, prob.image_points, k_wrong, prob.dist_coeffs
     )
-    res = refine_chain(wrong, syn.truth_x, syn.truth_target, 0.05, 5e-5, np.deg2rad(0.005), refine_intrinsics=True)
+    res = refine_chain(wrong, syn.truth_x, syn.truth_target,
+                       RefineSettings(0.05, 5e-5, np.deg2rad(0.005), refine_intrinsics=True))
     # fx started 1% (13 px) off; the chain and 12 views pin it to a small fraction of that
     assert abs(res.camera_matrix[0, 0] - k_true[0, 0]) / k_true[0, 0] < 0.001
     assert abs(res.camera_matrix[1, 1] - k_true[1, 1]) / k_true[1, 1] < 0.001
@@ -47,7 +48,7 @@ def test_noise_levels_are_estimated_from_the_data(rng):
     syn = synthetic(rng, "eye-in-hand", n=30, pixel_sigma=0.2, robot_mm=0.2, robot_deg=0.02)
     x0, t0, _ = closed_form("daniilidis", syn.obs.hand2world, syn.obs.target2cam)
     # start the estimate far from the truth on purpose
-    res = refine_chain(problem_of(syn.obs), x0, t0, 1.0, 1e-3, np.deg2rad(0.2))
+    res = refine_chain(problem_of(syn.obs), x0, t0, RefineSettings(1.0, 1e-3, np.deg2rad(0.2)))
     assert res.pixel_sigma == pytest.approx(0.2, rel=0.15)
     # 30 poses: the robot variance components are known to about +-25 % (1-sigma ~ 1/sqrt(2*redundancy))
     assert res.robot_sigma_m == pytest.approx(0.2e-3, rel=0.35)
@@ -127,7 +128,7 @@ def test_noisier_images_weigh_less_and_that_helps():
                 prob.dist_coeffs,
                 image_noise_scale=scales,
             )
-            res = refine_chain(p, x0, t0, 0.1, 3e-5, np.deg2rad(0.003))
+            res = refine_chain(p, x0, t0, RefineSettings(0.1, 3e-5, np.deg2rad(0.003)))
             out.append(transform_difference(res.x, syn.truth_x)[0])
     assert np.median(weighted) < 0.9 * np.median(flat), (np.median(weighted), np.median(flat))
 
@@ -147,7 +148,7 @@ def test_image_noise_scale_rejects_bad_shapes():
         image_noise_scale=np.ones(3),
     )
     with pytest.raises(ValueError, match="one positive number per image"):
-        refine_chain(bad, syn.truth_x, syn.truth_target, 0.1, 1e-4, 1e-4)
+        refine_chain(bad, syn.truth_x, syn.truth_target, RefineSettings(0.1, 1e-4, 1e-4))
     # a zero residual (a perfect fit) falls back to equal weights instead of dividing by zero
     level, scale = image_noise_from_pnp([0.0, 0.0, 0.0], [20, 20, 20])
     assert level == 0.02 and np.all(scale == 1.0)

@@ -156,3 +156,47 @@ def test_image_noise_scale_rejects_bad_shapes():
     level, scale = image_noise_from_pnp([0.1, 0.2, 0.4], [53, 53, 53])
     own = np.array([0.1, 0.2, 0.4]) * np.sqrt(53 / 100)
     np.testing.assert_allclose(level * scale, own)
+
+
+def _truth_factor(setup, given, seeds=12):
+    """sqrt(mean M^2 / 6) of X's error against the truth over seeded sessions (corners 0.1 px,
+    robot 0.3 mm / 0.03 deg per axis), refined with the noise levels ``given`` (px, m, deg)
+    fixed: under the stated covariance and under S^-1 scaled by the chi-square alone."""
+    from handeye_cli.core.geometry import rotvec_from_rotation
+
+    stated, chi2_only, k2 = [], [], []
+    for seed in range(seeds):
+        syn = synthetic(np.random.default_rng(400 + seed), setup, n=16, pixel_sigma=0.1, robot_mm=0.3, robot_deg=0.03)
+        x0, t0, _ = closed_form("daniilidis", syn.obs.hand2world, syn.obs.target2cam)
+        res = refine_chain(problem_of(syn.obs), x0, t0,
+                           RefineSettings(given[0], given[1], np.deg2rad(given[2]), estimate_noise=False))
+        d = np.r_[res.x[:3, 3] - syn.truth_x[:3, 3], rotvec_from_rotation(syn.truth_x[:3, :3].T @ res.x[:3, :3])]
+        np.testing.assert_allclose(np.sqrt(np.diag(res.x_covariance)), res.x_sigma, rtol=1e-12)
+        stated.append(d @ np.linalg.solve(res.x_covariance, d))
+        chi2_only.append(d @ np.linalg.solve(res.x_covariance / res.variance_factor * max(1.0, res.chi2_reduced), d))
+        k2.append(res.images_variance_factor)
+    return np.sqrt(np.mean(stated) / 6), np.sqrt(np.mean(chi2_only) / 6), float(np.median(k2))
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_the_stated_sigma_covers_a_robot_noise_the_given_levels_understate(setup):
+    # Robot noise given 3x too small and corner noise 3x too large: the chi-square (about
+    # 0.3) is blind to it, the images' scatter is not. Over 12 seeds the factor
+    # sqrt(mean M^2 / 6) of the error against the truth has a spread of about +-0.1
+    # (sqrt(2 / 72) / 2 relative), so honest means within [0.7, 1.4]; the chi-square alone
+    # measured 1.76 (eye-in-hand) and 2.35 (eye-to-hand).
+    stated, chi2_only, k2 = _truth_factor(setup, (0.3, 0.1e-3, 0.01))
+    assert chi2_only > 1.5, chi2_only
+    assert 0.7 < stated < 1.4, stated
+    assert k2 > 2.0, k2
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_the_stated_sigma_is_not_inflated_when_the_noise_levels_are_right(setup):
+    # The true noise levels given: the model fits, the images' scatter is no larger than it
+    # says (the cluster-robust estimate is biased low on 16 images: median about 0.87), and
+    # the stated covariance is the chi-square's (measured 0.91 and 1.06 against the truth).
+    stated, chi2_only, k2 = _truth_factor(setup, (0.1, 0.3e-3, 0.03))
+    assert 0.7 < stated < 1.4, stated
+    assert stated == pytest.approx(chi2_only, rel=0.03)
+    assert k2 < 1.2, k2

@@ -126,7 +126,8 @@ class RefineResult:
     pixel_sigma, robot_sigma_m, robot_sigma_rad : the noise levels of the final model
         (estimated from the data unless fixed).
     intrinsics_sigma : 1-sigma of the refined intrinsics (pixels, in the order fx, fy,
-        cx, cy, distortion, of those refined), or None.
+        cx, cy, distortion, of those refined), or None; scaled by ``max(1, chi2_reduced)``
+        only (not ``variance_factor``: it is the yardstick of the solve's focal check).
     x_covariance : (6, 6) the covariance of X whose diagonal ``x_sigma`` is the square root
         of (frames as ``x_sigma``), or None where the data leave X open.
     x_covariance_robot, x_covariance_corners : (6, 6) its parts from the robot's pose error
@@ -484,6 +485,8 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
         cov_all, cov_robot, factor, k2_images = stated
         cov = covariance_in_destination_frames(cov_all, st.x, st.t)
         sig = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        # the intrinsics keep the chi-square's scaling: their 1-sigma is the focal check's yardstick
+        sig[12:] *= np.sqrt(max(chi2, 1.0) / factor)
         robot6 = covariance_in_destination_frames(cov_robot, st.x, st.t)[:6, :6]
         parts = [cov[:6, :6], robot6, cov[:6, :6] - robot6]
     k, d = chain.camera(st.intr)
@@ -533,6 +536,7 @@ def _stated_covariance(nm: _Normal, prior_w: Array, chi2: float) -> tuple[Array,
         return None
     n = len(nm.v)
     scores = nm.bg_images - np.einsum("nij,nj->ni", wv, nm.bl)  # (N, G) reduced scores s_i
+    scores = scores - scores.mean(axis=0)  # they sum to 0 at the optimum; not after a few iterations
     meat = scores.T @ scores * (n / max(n - 1, 1))
     sandwich = s_inv @ meat @ s_inv
     try:

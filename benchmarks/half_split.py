@@ -48,7 +48,7 @@ from handeye_cli.io.camera_file import load_camera
 from handeye_cli.pipeline.model_choice import MODELS
 from handeye_cli.pipeline.observe import observe_session, subset_observations
 from handeye_cli.pipeline.simulate import default_rig, simulate_poses
-from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+from handeye_cli.pipeline.solve import solve_observations
 from handeye_cli.vision.detect import estimate_target2cam
 
 

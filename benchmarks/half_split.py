@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from handeye_cli.core.budget import ErrorBudget, error_budget, mean_board_point_cam
 from handeye_cli.core.errors import HandEyeError
 from handeye_cli.core.geometry import rotvec_from_rotation
 from handeye_cli.core.model import CalibrationResult, Detection, Observations
@@ -63,6 +64,7 @@ class Solved:
     model: str
     variance_factor: float
     images_factor: float
+    budget: ErrorBudget
 
 
 def setup_of(session: Path) -> str:
@@ -95,8 +97,11 @@ def covariance(obs: Observations, result: CalibrationResult) -> Solved | None:
         return None
     before = rr.x_covariance / rr.variance_factor * max(1.0, rr.chi2_reduced)
     match = float(np.max(np.abs(rr.x_sigma / result.transform_sigma - 1.0)))
+    assert rr.x_covariance_robot is not None and rr.x_covariance_corners is not None
+    point = mean_board_point_cam(used.target2cam, [d.object_points for d in used.detections])
+    budget = error_budget(rr.x, rr.x_covariance_robot, rr.x_covariance_corners, point)
     return Solved(result.transform, before, rr.x_covariance, match, chosen, rr.variance_factor,
-                  rr.images_variance_factor)
+                  rr.images_variance_factor, budget)
 
 
 def solve(obs: Observations, idx: list[int]) -> Solved | str:
@@ -136,6 +141,11 @@ def random_halves(n: int, count: int, rng: np.random.Generator) -> list[tuple[li
 
 def factor(m2: list[float]) -> float:
     return math.sqrt(float(np.mean(m2)) / 6.0) if m2 else float("nan")
+
+
+def median(values: list[float]) -> float:
+    finite = [v for v in values if np.isfinite(v)]
+    return float(np.median(finite)) if finite else float("nan")
 
 
 def fmt(v: float, p: int = 2) -> str:
@@ -191,8 +201,8 @@ def print_real(rows: list[dict[str, object]]) -> None:
         r_b.append(fb)
         r_a.append(fa)
         print(f"{head}| {nr} | {fmt(fb)} | {fmt(fa)} {tail}")
-    print(f"| **median over sessions** | | | | {fmt(float(np.nanmedian(eo_b)))} | {fmt(float(np.nanmedian(eo_a)))} | "
-          f"| | {fmt(float(np.nanmedian(r_b)))} | {fmt(float(np.nanmedian(r_a)))} | |")
+    print(f"| **median over sessions** | | | | {fmt(median(eo_b))} | {fmt(median(eo_a))} | "
+          f"| | {fmt(median(r_b))} | {fmt(median(r_a))} | |")
     for r in rows:
         full = r.get("full")
         if isinstance(full, Solved):
@@ -200,6 +210,10 @@ def print_real(rows: list[dict[str, object]]) -> None:
             print(f"{r['session']}: all images ({full.model}): 1-sigma before {np.round(sb, 2).tolist()} mm, "
                   f"after {np.round(sa, 2).tolist()} mm (variance factor {full.variance_factor:.2f}, "
                   f"k2_images {full.images_factor:.2f})")
+            b = full.budget
+            print(f"  error budget at the board's mean distance ({np.linalg.norm(b.point_cam_m):.2f} m): "
+                  f"{b.point_total_m * 1e3:.2f} mm (robot {b.point_total_robot_m * 1e3:.2f} mm, corners "
+                  f"{b.point_total_corners_m * 1e3:.2f} mm). {b.advice}")
         for f in r["failures"]:  # type: ignore[attr-defined]
             print(f"{r['session']}: a half failed: {f}")
 

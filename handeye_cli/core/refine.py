@@ -18,10 +18,11 @@ maximum-likelihood estimate of the model.
 Uncertainty: the covariance of (X, T, ...) is the inverse of the Schur complement S of the
 normal equations at the optimum (the robot corrections eliminated), scaled by a variance
 factor ``max(1, chi2_reduced, k2_images)``. The reduced chi-square covers noise levels that
-were under-stated; ``k2_images`` covers errors the model's white noise does not describe
-(a robot error that is not isotropic or not Gaussian, corner errors correlated within an
-image): it compares S^-1 with the cluster-robust ("sandwich") covariance that treats each
-image as one independent cluster, ``S^-1 (N/(N-1) sum_i s_i s_i^T) S^-1`` with ``s_i``
+were under-stated. It pools the corners and the robot priors, so a robot error larger
+than its level can hide behind corners better than theirs (levels given, not estimated);
+``k2_images`` does not pool them: it compares S^-1 with the cluster-robust ("sandwich")
+covariance that treats each image as one independent cluster (whatever the errors within
+an image), ``S^-1 (N/(N-1) sum_i s_i s_i^T) S^-1`` with ``s_i``
 image i's reduced score (its gradient of the cost, its correction eliminated), over X's
 six parameters: ``k2_images = tr(C_X^-1 C_X,sandwich) / 6``. On data that fit the model
 k2_images is about 1 (or less: the sandwich is biased low on few images) and the factor
@@ -128,8 +129,8 @@ class RefineResult:
     intrinsics_sigma : 1-sigma of the refined intrinsics (pixels, in the order fx, fy,
         cx, cy, distortion, of those refined), or None; scaled by ``max(1, chi2_reduced)``
         only (not ``variance_factor``: it is the yardstick of the solve's focal check).
-    x_covariance : (6, 6) the covariance of X whose diagonal ``x_sigma`` is the square root
-        of (frames as ``x_sigma``), or None where the data leave X open.
+    x_covariance : (6, 6) the covariance of X (frames as ``x_sigma``, which is the square
+        root of its diagonal), or None where the data leave X open.
     x_covariance_robot, x_covariance_corners : (6, 6) its parts from the robot's pose error
         and from the image corners (they add up to ``x_covariance``), or None.
     variance_factor : the factor the model's covariance was scaled by,

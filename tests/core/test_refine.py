@@ -200,3 +200,23 @@ def test_the_stated_sigma_is_not_inflated_when_the_noise_levels_are_right(setup)
     assert 0.7 < stated < 1.4, stated
     assert stated == pytest.approx(chi2_only, rel=0.03)
     assert k2 < 1.2, k2
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_the_solve_states_a_sigma_that_covers_a_robot_level_given_too_small(setup):
+    # The user gives the robot's noise as 0.1 mm / 0.01 deg; it is 0.3 mm / 0.03 deg. The
+    # result's transform_sigma must still cover the error against the truth: RMS of
+    # error / sigma over 12 seeds and 6 axes within [0.7, 1.5] (72 values: +-10 %, the axes
+    # correlated). main stated 1/2.3 of the error (RMS z 2.32 and 2.23); now 1.17 and 1.13.
+    from handeye_cli.core.geometry import rotvec_from_rotation
+
+    z = []
+    for seed in range(12):
+        syn = synthetic(np.random.default_rng(500 + seed), setup, n=16, pixel_sigma=0.1, robot_mm=0.3, robot_deg=0.03)
+        res = solve_observations(syn.obs, SolveOptions(keep_all=True, check_conventions=False, choose_model=False,
+                                                       robot_sigma_mm=0.1, robot_sigma_deg=0.01))
+        x = res.transform
+        d = np.r_[x[:3, 3] - syn.truth_x[:3, 3], rotvec_from_rotation(syn.truth_x[:3, :3].T @ x[:3, :3])]
+        z.append(d / res.transform_sigma)
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.7 < rms < 1.5, rms

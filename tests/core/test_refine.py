@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from handeye_cli.core.geometry import transform_difference
-from handeye_cli.core.refine import RefineProblem, refine_chain
+from handeye_cli.core.refine import RefineProblem, RefineSettings, refine_chain
 from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
 
 from ..synthetic import perturbed, synthetic
@@ -21,7 +21,7 @@ def test_exact_recovery_from_a_perturbed_start_on_noise_free_data(rng, setup):
     syn = synthetic(rng, setup, n=8, pixel_sigma=0.0, robot_mm=0.0, robot_deg=0.0)
     x0 = perturbed(syn.truth_x, rng, 2.0, 0.5)
     t0 = perturbed(syn.truth_target, rng, 2.0, 0.5)
-    res = refine_chain(problem_of(syn.obs), x0, t0, 0.1, 1e-4, 1e-4, estimate_noise=False)
+    res = refine_chain(problem_of(syn.obs), x0, t0, RefineSettings(0.1, 1e-4, 1e-4, estimate_noise=False))
     dt, dr = transform_difference(res.x, syn.truth_x)
     assert dt < 1e-9 and dr < 1e-9
     assert np.abs(res.robot_corrections).max() < 1e-9
@@ -37,7 +37,8 @@ def test_refines_intrinsics_from_a_wrong_start(rng):
     wrong = RefineProblem(
         prob.setup, prob.gripper2base, prob.object_points, prob.image_points, k_wrong, prob.dist_coeffs
     )
-    res = refine_chain(wrong, syn.truth_x, syn.truth_target, 0.05, 5e-5, np.deg2rad(0.005), refine_intrinsics=True)
+    res = refine_chain(wrong, syn.truth_x, syn.truth_target,
+                       RefineSettings(0.05, 5e-5, np.deg2rad(0.005), refine_intrinsics=True))
     # fx started 1% (13 px) off; the chain and 12 views pin it to a small fraction of that
     assert abs(res.camera_matrix[0, 0] - k_true[0, 0]) / k_true[0, 0] < 0.001
     assert abs(res.camera_matrix[1, 1] - k_true[1, 1]) / k_true[1, 1] < 0.001
@@ -47,7 +48,7 @@ def test_noise_levels_are_estimated_from_the_data(rng):
     syn = synthetic(rng, "eye-in-hand", n=30, pixel_sigma=0.2, robot_mm=0.2, robot_deg=0.02)
     x0, t0, _ = closed_form("daniilidis", syn.obs.hand2world, syn.obs.target2cam)
     # start the estimate far from the truth on purpose
-    res = refine_chain(problem_of(syn.obs), x0, t0, 1.0, 1e-3, np.deg2rad(0.2))
+    res = refine_chain(problem_of(syn.obs), x0, t0, RefineSettings(1.0, 1e-3, np.deg2rad(0.2)))
     assert res.pixel_sigma == pytest.approx(0.2, rel=0.15)
     # 30 poses: the robot variance components are known to about +-25 % (1-sigma ~ 1/sqrt(2*redundancy))
     assert res.robot_sigma_m == pytest.approx(0.2e-3, rel=0.35)
@@ -127,7 +128,7 @@ def test_noisier_images_weigh_less_and_that_helps():
                 prob.dist_coeffs,
                 image_noise_scale=scales,
             )
-            res = refine_chain(p, x0, t0, 0.1, 3e-5, np.deg2rad(0.003))
+            res = refine_chain(p, x0, t0, RefineSettings(0.1, 3e-5, np.deg2rad(0.003)))
             out.append(transform_difference(res.x, syn.truth_x)[0])
     assert np.median(weighted) < 0.9 * np.median(flat), (np.median(weighted), np.median(flat))
 
@@ -147,7 +148,7 @@ def test_image_noise_scale_rejects_bad_shapes():
         image_noise_scale=np.ones(3),
     )
     with pytest.raises(ValueError, match="one positive number per image"):
-        refine_chain(bad, syn.truth_x, syn.truth_target, 0.1, 1e-4, 1e-4)
+        refine_chain(bad, syn.truth_x, syn.truth_target, RefineSettings(0.1, 1e-4, 1e-4))
     # a zero residual (a perfect fit) falls back to equal weights instead of dividing by zero
     level, scale = image_noise_from_pnp([0.0, 0.0, 0.0], [20, 20, 20])
     assert level == 0.02 and np.all(scale == 1.0)
@@ -155,3 +156,67 @@ def test_image_noise_scale_rejects_bad_shapes():
     level, scale = image_noise_from_pnp([0.1, 0.2, 0.4], [53, 53, 53])
     own = np.array([0.1, 0.2, 0.4]) * np.sqrt(53 / 100)
     np.testing.assert_allclose(level * scale, own)
+
+
+def _truth_factor(setup, given, seeds=12):
+    """sqrt(mean M^2 / 6) of X's error against the truth over seeded sessions (corners 0.1 px,
+    robot 0.3 mm / 0.03 deg per axis), refined with the noise levels ``given`` (px, m, deg)
+    fixed: under the stated covariance and under S^-1 scaled by the chi-square alone."""
+    from handeye_cli.core.geometry import rotvec_from_rotation
+
+    stated, chi2_only, k2 = [], [], []
+    for seed in range(seeds):
+        syn = synthetic(np.random.default_rng(400 + seed), setup, n=16, pixel_sigma=0.1, robot_mm=0.3, robot_deg=0.03)
+        x0, t0, _ = closed_form("daniilidis", syn.obs.hand2world, syn.obs.target2cam)
+        res = refine_chain(problem_of(syn.obs), x0, t0,
+                           RefineSettings(given[0], given[1], np.deg2rad(given[2]), estimate_noise=False))
+        d = np.r_[res.x[:3, 3] - syn.truth_x[:3, 3], rotvec_from_rotation(syn.truth_x[:3, :3].T @ res.x[:3, :3])]
+        np.testing.assert_allclose(np.sqrt(np.diag(res.x_covariance)), res.x_sigma, rtol=1e-12)
+        stated.append(d @ np.linalg.solve(res.x_covariance, d))
+        chi2_only.append(d @ np.linalg.solve(res.x_covariance / res.variance_factor * max(1.0, res.chi2_reduced), d))
+        k2.append(res.images_variance_factor)
+    return np.sqrt(np.mean(stated) / 6), np.sqrt(np.mean(chi2_only) / 6), float(np.median(k2))
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_the_stated_sigma_covers_a_robot_noise_the_given_levels_understate(setup):
+    # Robot noise given 3x too small and corner noise 3x too large: the chi-square (about
+    # 0.3) is blind to it, the images' scatter is not. Over 12 seeds the factor
+    # sqrt(mean M^2 / 6) of the error against the truth has a spread of about +-0.1
+    # (sqrt(2 / 72) / 2 relative), so honest means within [0.7, 1.4]; the chi-square alone
+    # measured 1.76 (eye-in-hand) and 2.35 (eye-to-hand).
+    stated, chi2_only, k2 = _truth_factor(setup, (0.3, 0.1e-3, 0.01))
+    assert chi2_only > 1.5, chi2_only
+    assert 0.7 < stated < 1.4, stated
+    assert k2 > 2.0, k2
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_the_stated_sigma_is_not_inflated_when_the_noise_levels_are_right(setup):
+    # The true noise levels given: the model fits, the images' scatter is no larger than it
+    # says (the cluster-robust estimate is biased low on 16 images: median about 0.87), and
+    # the stated covariance is the chi-square's (measured 0.91 and 1.06 against the truth).
+    stated, chi2_only, k2 = _truth_factor(setup, (0.1, 0.3e-3, 0.03))
+    assert 0.7 < stated < 1.4, stated
+    assert stated == pytest.approx(chi2_only, rel=0.03)
+    assert k2 < 1.2, k2
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_the_solve_states_a_sigma_that_covers_a_robot_level_given_too_small(setup):
+    # The user gives the robot's noise as 0.1 mm / 0.01 deg; it is 0.3 mm / 0.03 deg. The
+    # result's transform_sigma must still cover the error against the truth: RMS of
+    # error / sigma over 12 seeds and 6 axes within [0.7, 1.5] (72 values: +-10 %, the axes
+    # correlated). main stated 1/2.3 of the error (RMS z 2.32 and 2.23); now 1.17 and 1.13.
+    from handeye_cli.core.geometry import rotvec_from_rotation
+
+    z = []
+    for seed in range(12):
+        syn = synthetic(np.random.default_rng(500 + seed), setup, n=16, pixel_sigma=0.1, robot_mm=0.3, robot_deg=0.03)
+        res = solve_observations(syn.obs, SolveOptions(keep_all=True, check_conventions=False, choose_model=False,
+                                                       robot_sigma_mm=0.1, robot_sigma_deg=0.01))
+        x = res.transform
+        d = np.r_[x[:3, 3] - syn.truth_x[:3, 3], rotvec_from_rotation(syn.truth_x[:3, :3].T @ x[:3, :3])]
+        z.append(d / res.transform_sigma)
+    rms = float(np.sqrt(np.mean(np.square(z))))
+    assert 0.7 < rms < 1.5, rms

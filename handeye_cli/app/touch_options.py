@@ -22,7 +22,7 @@ import click
 from handeye_cli.app.capture import CAMERA_HELP
 from handeye_cli.app.capture_plan import _ask
 from handeye_cli.app.common import handle_errors
-from handeye_cli.capture.touch import DEFAULT_HOVER_MM, DEFAULT_SPEED_MM_S, TouchPrompts, TouchSettings
+from handeye_cli.capture.touch_settings import DEFAULT_HOVER_MM, DEFAULT_SPEED_MM_S, TouchPrompts, TouchSettings
 from handeye_cli.core.errors import UsageError
 
 #: How often a miss that is not a number of mm is asked again before it counts as not measured.

@@ -1,7 +1,9 @@
-"""``handeye verify``: check a result on a session: reprojection, consistency, cross-validation, report."""
+"""``handeye verify``: check a result on a session (reprojection, consistency, cross-validation, report), a
+touch test at the robot, and the deploy verdict."""
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -10,11 +12,60 @@ import click
 from handeye_cli._version import __version__
 from handeye_cli.app.advice import cli_words
 from handeye_cli.app.common import FiniteFloat, handle_errors, progress_reporter
+from handeye_cli.app.option_groups import option_group
 from handeye_cli.app.session_options import session_options
+from handeye_cli.app.touch_options import touch_options
+from handeye_cli.core.errors import UsageError
 from handeye_cli.pipeline.figures import format_figure as _f
 
 if TYPE_CHECKING:
+    from handeye_cli.capture.touch import TouchReport
+    from handeye_cli.capture.touch_settings import TouchPrompts, TouchSettings
+    from handeye_cli.pipeline.gate import GateLimits, GateVerdict
     from handeye_cli.pipeline.session_input import SessionInput
+    from handeye_cli.report.verify_files import VerifiedFiles, VerifyOutputs
+
+
+def _outputs(output: Path | None, overlays: Path | None, report: Path | None) -> VerifyOutputs:
+    from handeye_cli.report.verify_files import VerifyOutputs
+
+    return VerifyOutputs(output, overlays, report)
+
+
+output_options = option_group("outputs", [
+    click.option("-o", "--output", type=click.Path(path_type=Path),
+                 help="Write the figures as YAML (keys: docs/verify.md)."),
+    click.option("--overlays", type=click.Path(path_type=Path),
+                 help="Folder for each image with detected and predicted corners, error vectors and board axes."),
+    click.option("--report", type=click.Path(path_type=Path),
+                 help="Write a self-contained HTML report with plots and overlays."),
+], _outputs)
+
+
+def _gate(gate: bool, max_sigma_mm: float | None, max_miss_mm: float | None) -> GateLimits | None:
+    from handeye_cli.pipeline.gate import DEFAULT_MAX_MISS_MM, DEFAULT_MAX_SIGMA_MM, GateLimits
+
+    if not gate:
+        given = [flag for flag, value in (("--max-sigma-mm", max_sigma_mm), ("--max-miss-mm", max_miss_mm))
+                 if value is not None]
+        if given:
+            raise UsageError(f"{' and '.join(given)} {'is a limit' if len(given) == 1 else 'are limits'} of the "
+                             "deploy verdict: add --gate")
+        return None
+    return GateLimits(max_sigma_mm=DEFAULT_MAX_SIGMA_MM if max_sigma_mm is None else max_sigma_mm,
+                      max_miss_mm=DEFAULT_MAX_MISS_MM if max_miss_mm is None else max_miss_mm)
+
+
+gate_options = option_group("gate", [
+    click.option("--gate", is_flag=True,
+                 help="Print one line, DEPLOY or DO NOT DEPLOY with its reasons; exit status 1 unless DEPLOY "
+                      "(docs/verify.md). Limits: --max-rms-px (default 1) on a session captured after the solve, "
+                      "--max-sigma-mm, --max-miss-mm."),
+    click.option("--max-sigma-mm", type=FiniteFloat(0.0, True, unit="mm"),
+                 help="--gate: the largest 1-sigma of a point at the working distance (default 2)."),
+    click.option("--max-miss-mm", type=FiniteFloat(0.0, True, unit="mm"),
+                 help="--gate: the largest touch-test miss measured (default 2)."),
+], _gate)
 
 
 @click.command()
@@ -25,34 +76,26 @@ if TYPE_CHECKING:
     type=FiniteFloat(unit="px"),
     help="Exit status 1 when the overall reprojection RMS exceeds this (pixels).",
 )
-@click.option(
-    "-o", "--output", type=click.Path(path_type=Path), help="Write the figures as YAML (keys: docs/verify.md)."
-)
-@click.option(
-    "--overlays",
-    type=click.Path(path_type=Path),
-    help="Folder for each image with detected and predicted corners, error vectors and board axes.",
-)
-@click.option(
-    "--report", type=click.Path(path_type=Path), help="Write a self-contained HTML report with plots and overlays."
-)
+@output_options
 @click.option(
     "--cv",
     "cv_folds",
     metavar="K|loo",
     help="K-fold cross-validation on this session (solve without each fold, predict it); loo = leave-one-out.",
 )
+@touch_options
+@gate_options
 @handle_errors
 def verify(
     result_file: Path,
     session: SessionInput,
     max_rms_px: float | None,
-    output: Path | None,
-    overlays: Path | None,
-    report: Path | None,
+    outputs: VerifyOutputs,
     cv_folds: str | None,
+    touch: TouchSettings | None,
+    gate: GateLimits | None,
 ) -> None:
-    """Check a hand-eye result on a session: reprojection, consistency, AX = XB.
+    """Check a hand-eye result on a session: reprojection, consistency, AX = XB; a touch test; a deploy verdict.
 
     For each image the board corners are projected through the robot pose, the
     result's transform and board pose and the intrinsics, and compared with the
@@ -60,20 +103,80 @@ def verify(
     without a session, the result file's folder is used. Robot poses are read and
     matched to the images exactly as by handeye solve (same pose options). Exit status 1 when
     --max-rms-px is given and the overall RMS exceeds it.
+
+    With --touch (and no session), the arm hovers the tool tip above board points the
+    result predicts (docs/verify.md). With --gate, one line DEPLOY or DO NOT DEPLOY.
     """
     from handeye_cli.pipeline.verify import VerifyChecks
-    from handeye_cli.report.verify_files import VerifyOutputs, verify_files
+    from handeye_cli.report.verify_files import verify_files
 
-    done = verify_files(
-        result_file, session, VerifyChecks(max_rms_px, cv_folds), VerifyOutputs(output, overlays, report),
-        progress=progress_reporter("detecting"),
-    )
-    for line in summary_lines(done.verification):
-        click.echo(line)
-    for line in done.written:
-        click.echo(line)
-    if max_rms_px is not None and not done.verification.verification.passed:
+    prompts = None
+    if touch is not None:
+        from handeye_cli.app.touch_options import terminal_prompts
+
+        prompts = terminal_prompts(touch)  # before anything is read or moved
+    done = None
+    if session.source is not None or touch is None:
+        done = verify_files(
+            result_file, session, VerifyChecks(max_rms_px, cv_folds), outputs,
+            progress=progress_reporter("detecting"),
+        )
+        for line in summary_lines(done.verification):
+            click.echo(line)
+        for line in done.written:
+            click.echo(line)
+    touched = None
+    if touch is not None and prompts is not None:
+        touched = _touch_test(result_file, session, touch, prompts)
+    if gate is not None:
+        verdict = _verdict(result_file, done, touched, gate, max_rms_px)
+        click.echo(cli_words(verdict.line()))
+        if not verdict.deploy:
+            click.get_current_context().exit(1)
+    elif max_rms_px is not None and done is not None and not done.verification.verification.passed:
         click.get_current_context().exit(1)
+
+
+def _touch_test(result_file: Path, session: SessionInput, touch: TouchSettings, prompts: TouchPrompts) -> TouchReport:
+    """Run the touch test (its board: --board, else board.yaml beside the result) and print its lines."""
+    from handeye_cli.capture.touch import run_touch_test, touch_lines
+    from handeye_cli.io.result_file import load_result
+
+    result = load_result(result_file)
+    board = session.board if session.board is not None else result_file.parent / "board.yaml"
+    report = run_touch_test(result, replace(touch, board_file=Path(board)), prompts,
+                            echo=lambda line: click.echo(cli_words(line)))
+    for line in touch_lines(report):
+        click.echo(line)
+    return report
+
+
+def _verdict(result_file: Path, done: VerifiedFiles | None, touched: TouchReport | None, limits: GateLimits,
+             max_rms_px: float | None) -> GateVerdict:
+    """The deploy verdict from what verify and the touch test found."""
+    from handeye_cli.core.budget import mean_board_point_cam
+    from handeye_cli.io.result_file import load_result
+    from handeye_cli.pipeline.gate import gate_verdict
+    from handeye_cli.pipeline.touch import board_moved
+
+    if max_rms_px is not None:
+        limits = replace(limits, max_rms_px=max_rms_px)
+    misses = None
+    touched_sigma = None
+    moved = None
+    if touched is not None:
+        misses = [p.miss_mm for p in touched.points if p.miss_mm is not None]
+        visited = [p.sigma_mm for p in touched.points if p.name in touched.visited]
+        touched_sigma = max(visited) if visited else None
+        moved = board_moved(touched.prediction)
+    if done is None:
+        return gate_verdict(load_result(result_file), limits, None, False, None, misses, touched_sigma, moved)
+    v = done.verification.verification
+    obs = done.verification.observations
+    point = None
+    if len(obs.target2cam):
+        point = mean_board_point_cam(obs.target2cam, [d.object_points for d in obs.detections])
+    return gate_verdict(v.result, limits, v.rms_px, v.same_images_as_solve, point, misses, None, moved)
 
 
 def summary_lines(sv: Any) -> list[str]:

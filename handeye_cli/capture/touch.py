@@ -37,7 +37,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -47,7 +46,6 @@ from handeye_cli._version import __version__
 from handeye_cli.capture.camera import CameraSource, parse_camera_source
 from handeye_cli.capture.loop import Terminated, terminate_as_interrupt
 from handeye_cli.capture.mover import (
-    DEFAULT_MAX_JOINT_MOVE_DEG,
     STOP_CONFIRMED,
     RobotMover,
     StationCheck,
@@ -57,6 +55,10 @@ from handeye_cli.capture.mover import (
 from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.capture.planned import MAX_TRIES, check_chain
 from handeye_cli.capture.robot import RobotSource, RobotState, describe_state, import_rtde_receive
+from handeye_cli.capture.touch_settings import (
+    TouchPrompts,
+    TouchSettings,
+)
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, RobotConnectionError, UsageError, option
 from handeye_cli.core.geometry import (
@@ -82,18 +84,14 @@ from handeye_cli.vision.detect import BoardDetector
 
 Array = NDArray[np.float64]
 
-DEFAULT_HOVER_MM = 10.0
 #: Hover heights accepted, mm: nearer than this a miss of the prediction could touch the board.
 MIN_HOVER_MM, MAX_HOVER_MM = 2.0, 200.0
-DEFAULT_SPEED_MM_S = 50.0
 #: The fastest moveL the touch test makes, mm/s: a tool near a board, watched by a person.
 MAX_SPEED_MM_S = 250.0
 #: Acceleration of every moveL, m/s^2.
 ACCELERATION_M_S2 = 0.25
 #: A tip offset farther than this from the flange is refused, mm (no pointed tool is longer).
 MAX_TIP_OFFSET_MM = 500.0
-#: Fresh frames of the board taken before the motion (with the arm still).
-DEFAULT_FRAMES = 5
 MAX_FRAMES = 100
 #: The arm counts as still across a fresh frame when its TCP moved less than this, metres.
 STILL_M = 1e-5
@@ -101,52 +99,6 @@ STILL_M = 1e-5
 PATH_SAMPLES = 200
 #: A miss beyond this many of its 1-sigma is not chance (the report's verdict).
 MISS_SIGMAS = 3.0
-
-
-@dataclass(frozen=True)
-class TouchSettings:
-    """What the touch test was asked to do.
-
-    Attributes
-    ----------
-    robot_host : controller address.
-    camera_source : the camera, as ``handeye capture`` takes it (``sim:RIG`` the simulated one).
-    board_file : the board file.
-    points_mm : board points to touch, (x, y, z) mm in the board frame; None for its outer corners and centre.
-    hover_mm : height of the tip above each point, along the board's normal, mm.
-    tip_mm : the tool tip, (x, y, z) mm in the flange frame; None for the controller's active TCP.
-    speed_mm_s : speed of every moveL.
-    yes : the first move is not asked for (no terminal needed).
-    measure : ask the miss seen at each point, mm.
-    frames : fresh frames of the board taken before the motion.
-    max_joint_move_deg : refuse a hover pose needing a larger turn of any joint (a flip).
-    """
-
-    robot_host: str
-    camera_source: str
-    board_file: Path
-    points_mm: tuple[tuple[float, float, float], ...] | None = None
-    hover_mm: float = DEFAULT_HOVER_MM
-    tip_mm: tuple[float, float, float] | None = None
-    speed_mm_s: float = DEFAULT_SPEED_MM_S
-    yes: bool = False
-    measure: bool = False
-    frames: int = DEFAULT_FRAMES
-    max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
-
-
-@dataclass(frozen=True)
-class TouchPrompts:
-    """How the touch test asks its user.
-
-    confirm : asked before the first move (the question); False moves nothing. None: not asked.
-    wait : at each point, returns when the user is done looking (Enter).
-    ask_miss : with ``measure``, the miss the user saw at a point in mm, or None (not measured).
-    """
-
-    confirm: Callable[[str], bool] | None
-    wait: Callable[[str], None]
-    ask_miss: Callable[[str], float | None]
 
 
 @dataclass(frozen=True)

@@ -156,6 +156,19 @@ class TouchPrediction:
     notes: list[str]
 
 
+def board_moved(prediction: TouchPrediction) -> str | None:
+    """Where the fresh views put the board against the solve's board pose, when they disagree beyond chance.
+
+    None eye-to-hand (no solve's board pose to compare with) or when they agree
+    (chi-square at most :data:`AGREE_CHI2`).
+    """
+    chi2, mm, deg = prediction.fresh_vs_solve_chi2, prediction.fresh_vs_solve_mm, prediction.fresh_vs_solve_deg
+    if chi2 is None or mm is None or deg is None or chi2 <= AGREE_CHI2:
+        return None
+    return (f"the fresh views put the board {mm:.1f} mm and {deg:.2f} deg from the result's board pose (chi-square "
+            f"{chi2:.0f} on 6 degrees of freedom, more than {AGREE_CHI2:g}): the result is off, or the board moved")
+
+
 def _perturbed(a2b: Array, d: Array) -> Array:
     """``a2b`` with ``d[:3]`` added to its translation and the rotation ``d[3:]`` applied on the right."""
     return transform_from_rotation_translation(a2b[:3, :3] @ rotation_from_rotvec(d[3:]), a2b[:3, 3] + d[:3])

@@ -20,7 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from click.testing import CliRunner
 
+from handeye_cli.app.cli import main
 from handeye_cli.capture.touch import TouchPrompts, TouchReport, TouchSettings, run_touch_test, touch_lines
 from handeye_cli.core.errors import DataError, DetectionError, UsageError
 from handeye_cli.core.geometry import (
@@ -285,3 +287,42 @@ def test_ctrl_c_stops_the_arm_and_a_protective_stop_pauses(cell):
     assert "paused: clear the stop on the pendant; the touch test goes on by itself (Ctrl-C ends it)" in lines
     assert [e["command"] for e in motions(journal)] == ["moveL"] * 7  # corner 2's move sent again
     assert max(measurer.misses_mm) < 0.5
+
+
+def verify_touch(twin: Twin, result: Path, *args: object, stdin: str = "") -> tuple[object, list[dict]]:
+    """``handeye verify RESULT --touch ...`` against the emulator: the click result and the commands it received."""
+    host = free_loopback_host()
+    with running_emulator(twin.control(), host, time_scale=TIME_SCALE) as emulator:
+        res = CliRunner().invoke(main, ["verify", str(result), "--touch", "--robot", host, "--source", twin.camera,
+                                        "--board", str(twin.folder / "board.yaml"), "--hover-mm", str(HOVER_MM),
+                                        *[str(a) for a in args]], input=stdin)
+        journal = emulator.commands()
+    return res, journal
+
+
+def test_verify_touch_and_gate_on_the_twin(cell, tmp_path):
+    """handeye verify --touch moves the arm (the commands the emulator received), --gate judges the misses entered."""
+    twin, result = cell
+    small = "\n0.1\n" * 5  # Enter at each point, then the miss seen there
+    res, journal = verify_touch(twin, result, "--yes", "--measure", "--gate", "--max-miss-mm", "0.5", stdin=small)
+    assert res.exit_code == 0, res.output + res.stderr
+    assert [e["command"] for e in motions(journal)] == ["moveL"] * 6  # 5 points and back
+    assert "corner 1: predicted (" in res.output and "miss 0.10 mm" in res.output
+    verdict = res.output.strip().splitlines()[-1]
+    assert verdict.startswith("DEPLOY: no session checked; 1-sigma ")
+    assert "touch misses <= 0.10 mm (5 points)" in verdict
+    # misses over the limit: DO NOT DEPLOY, exit 1
+    res, _ = verify_touch(twin, result, "--yes", "--measure", "--gate", "--max-miss-mm", "0.5",
+                          stdin="\n0.1\n" * 4 + "\n3\n")
+    assert res.exit_code == 1, res.output + res.stderr
+    assert res.output.strip().splitlines()[-1] == ("DO NOT DEPLOY: touch miss 3.00 mm is over 0.5 mm (1 of 5 points)")
+    # a result 5 mm off (the answer only): the fresh views put the board elsewhere; caught without a measured miss
+    res, journal = verify_touch(twin, off_by_5_mm(result, tmp_path / "answer.yaml", None), "--yes", "--gate",
+                                stdin="\n" * 5)
+    assert res.exit_code == 1, res.output + res.stderr
+    verdict = res.output.strip().splitlines()[-1]
+    assert verdict.startswith("DO NOT DEPLOY: the fresh views put the board 5.0 mm"), verdict
+    # no terminal and no --yes: refused before anything is sent
+    res, journal = verify_touch(twin, result)
+    assert res.exit_code == 2 and "without a terminal to ask in, add --yes" in res.stderr
+    assert motions(journal) == [] and "isPoseWithinSafetyLimits" not in [e["command"] for e in journal]

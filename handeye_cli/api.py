@@ -99,9 +99,10 @@ from handeye_cli.io.plan_file import LoadedPlan, load_plan
 from handeye_cli.io.poses import RobotPoses, read_robot_csv
 from handeye_cli.io.result_file import load_result, load_result_mapping, write_result
 from handeye_cli.io.rig_file import Rig, load_rig
+from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline.bags import BagOptions, session_from_bag
 from handeye_cli.pipeline.calibrate import SolvedSession, solve_files
-from handeye_cli.pipeline.observe import gather_observations, observe_session
+from handeye_cli.pipeline.observe import DetectionPass, gather_observations, observe_session
 from handeye_cli.pipeline.plan import PlanOutcome, plan_capture
 from handeye_cli.pipeline.plan_request import PlanInputs, PlanOutputs, PlanRequest, PlanSearch
 from handeye_cli.pipeline.poses import PoseSourceOptions
@@ -123,6 +124,7 @@ __all__ = [
     "export_result",
     "export_transform",
     "FORMATS",
+    "DetectionPass",
     "gather_observations",
     "HandEyeError",
     "ImageQuality",
@@ -157,6 +159,7 @@ __all__ = [
     "ros_translation_quaternion",
     "session_from_bag",
     "SessionInput",
+    "SessionPaths",
     "SessionVerification",
     "simulate_session",
     "SimulatedSession",

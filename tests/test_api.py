@@ -65,7 +65,7 @@ def test_gather_then_solve_is_solve_session(eye_in_hand_session):
     s = eye_in_hand_session
     board, camera = api.load_board(s / "board.yaml"), api.load_camera(s / "camera.yaml")
     poses = api.read_robot_csv(s / "robot.csv")
-    obs = api.gather_observations(s / "images", poses, board, camera, "eye-in-hand", jobs=1)
+    obs = api.gather_observations(s / "images", poses, board, camera, "eye-in-hand", api.DetectionPass(jobs=1))
     assert isinstance(obs, api.Observations) and len(obs.images) == 10
     assert obs.gripper2base.shape == (10, 4, 4) and obs.target2cam.shape == (10, 4, 4)
     split = api.solve_observations(obs)
@@ -126,7 +126,7 @@ def test_a_solved_result_verifies_as_its_file_does(tmp_path, eye_in_hand_session
 
     s = eye_in_hand_session
     board, camera = api.load_board(s / "board.yaml"), api.load_camera(s / "camera.yaml")
-    obs = api.observe_session(s / "images", s / "robot.csv", board, camera, "eye-in-hand", jobs=1)
+    obs = api.observe_session(api.SessionPaths(s / "images", s / "robot.csv"), board, camera, "eye-in-hand", jobs=1)
     result = api.solve_observations(obs)
     api.write_result(tmp_path / "r.yaml", result)
     solved, loaded = verify_observations(obs, result), verify_observations(obs, api.load_result(tmp_path / "r.yaml"))

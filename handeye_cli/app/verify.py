@@ -156,27 +156,25 @@ def _verdict(result_file: Path, done: VerifiedFiles | None, touched: TouchReport
     """The deploy verdict from what verify and the touch test found."""
     from handeye_cli.core.budget import mean_board_point_cam
     from handeye_cli.io.result_file import load_result
-    from handeye_cli.pipeline.gate import gate_verdict
+    from handeye_cli.pipeline.gate import TouchEvidence, gate_verdict
     from handeye_cli.pipeline.touch import board_moved
 
     if max_rms_px is not None:
         limits = replace(limits, max_rms_px=max_rms_px)
-    misses = None
-    touched_sigma = None
-    moved = None
+    evidence = None
     if touched is not None:
-        misses = [p.miss_mm for p in touched.points if p.miss_mm is not None]
         visited = [p.sigma_mm for p in touched.points if p.name in touched.visited]
-        touched_sigma = max(visited) if visited else None
-        moved = board_moved(touched.prediction)
+        evidence = TouchEvidence([p.miss_mm for p in touched.points if p.miss_mm is not None],
+                                 max(visited) if visited else None, board_moved(touched.prediction))
     if done is None:
-        return gate_verdict(load_result(result_file), limits, None, False, None, misses, touched_sigma, moved)
+        return gate_verdict(load_result(result_file), limits, None, False, None, evidence)
     v = done.verification.verification
     obs = done.verification.observations
     point = None
     if len(obs.target2cam):
         point = mean_board_point_cam(obs.target2cam, [d.object_points for d in obs.detections])
-    return gate_verdict(v.result, limits, v.rms_px, v.same_images_as_solve, point, misses, None, moved)
+    return gate_verdict(v.result, limits, v.rms_px, v.same_images_as_solve, point,
+                        None if evidence is None else replace(evidence, touched_sigma_mm=None))
 
 
 def summary_lines(sv: Any) -> list[str]:

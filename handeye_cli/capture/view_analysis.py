@@ -206,7 +206,7 @@ class Analysis:
         """Solve the samples so far as ``handeye solve`` would; the refinement's 1-sigma."""
         from handeye_cli.io.camera_file import load_camera
         from handeye_cli.io.poses import RobotPoses
-        from handeye_cli.pipeline.observe import gather_observations
+        from handeye_cli.pipeline.observe import DetectionPass, gather_observations
         from handeye_cli.pipeline.solve import MIN_POSES, solve_observations
 
         n = len(samples)
@@ -222,8 +222,8 @@ class Analysis:
                                list(range(2, n + 2)), tcp)
             known = {s.image: DetectionOutcome(s.image, v.detection, v.reason)
                      for s in samples if (v := self._views.get(s.image)) is not None}
-            obs = gather_observations(self.root / "images", poses, self.board, camera, self.setup, jobs=1,
-                                      detected=known)
+            obs = gather_observations(self.root / "images", poses, self.board, camera, self.setup,
+                                      DetectionPass(jobs=1, detected=known))
             result = solve_observations(obs)
         except HandEyeError as err:
             return {"status": "not yet", "samples": n, "message": str(err)}

@@ -82,6 +82,23 @@ class GateVerdict:
         return "DO NOT DEPLOY: " + "; ".join(self.reasons)
 
 
+@dataclass(frozen=True)
+class TouchEvidence:
+    """What a touch test found, for the verdict.
+
+    Attributes
+    ----------
+    misses_mm : the misses the user measured (empty: none measured).
+    touched_sigma_mm : the largest predicted 1-sigma of the points visited (None: none).
+    board_disagreement : the fresh views put the board elsewhere than the result's board
+        pose (how far, in words); None when they agree or it was not checked.
+    """
+
+    misses_mm: Sequence[float] = ()
+    touched_sigma_mm: float | None = None
+    board_disagreement: str | None = None
+
+
 def sigma_at_point_mm(result: CalibrationResult, point_cam_m: Array) -> float | None:
     """The 1-sigma (mm, RMS length over three axes) of ``point_cam_m`` located through the result.
 
@@ -103,9 +120,7 @@ def gate_verdict(
     held_out_rms_px: float | None,
     same_images_as_solve: bool,
     point_cam_m: Array | None,
-    misses_mm: Sequence[float] | None,
-    touched_sigma_mm: float | None = None,
-    board_disagreement: str | None = None,
+    touch: TouchEvidence | None,
 ) -> GateVerdict:
     """The deploy verdict of a result (module docstring).
 
@@ -117,12 +132,12 @@ def gate_verdict(
     same_images_as_solve : the session is the solve's own images (no held-out evidence).
     point_cam_m : (3,) the working point in the camera frame, metres (None: no session and
         no point given: the 1-sigma check is not run).
-    misses_mm : the touch test's measured misses (None: no touch test; empty: none measured).
-    touched_sigma_mm : without a working point, the largest predicted 1-sigma of the points
-        a touch test visited (its fresh views put the board at the working distance).
-    board_disagreement : the touch test's fresh views put the board elsewhere than the
-        solve's board pose (how far, in words); None when they agree or it was not checked.
+    touch : what a touch test found (None: no touch test). Without a working point, the
+        1-sigma check uses its touched points' (its fresh views put the board at the
+        working distance).
     """
+    misses_mm = None if touch is None else list(touch.misses_mm)
+    touched_sigma_mm = None if touch is None else touch.touched_sigma_mm
     reasons: list[str] = []
     checked: list[str] = []
     held_out = False
@@ -161,8 +176,8 @@ def gate_verdict(
         else:
             held_out = True
             checked.append(f"touch misses <= {worst:.2f} mm ({len(misses_mm)} points) <= {limits.max_miss_mm:g} mm")
-    if board_disagreement is not None:
-        reasons.append(board_disagreement)
+    if touch is not None and touch.board_disagreement is not None:
+        reasons.append(touch.board_disagreement)
     if not reasons and not held_out:
         reasons.append("no held-out evidence: verify on a session captured after the solve, or measure a touch test")
     return GateVerdict(not reasons, reasons, checked)

@@ -25,7 +25,7 @@ import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -90,7 +90,7 @@ def observe_session(
         scan_images(folder)[0], Path(paths.robot_poses), paths.session_file, pose_options,
         board_poses_fn=board_poses_from_detection(board, camera, jobs=jobs, keep=detected),
     )
-    obs = gather_observations(folder, matched, board, camera, setup, jobs=jobs, progress=progress, detected=detected)
+    obs = gather_observations(folder, matched, board, camera, setup, DetectionPass(jobs, progress, detected))
     return replace(obs, skipped={**pose_skipped, **obs.skipped}, notes=(*notes, *obs.notes))
 
 
@@ -119,27 +119,42 @@ def match_images_to_poses(images_dir: Path, poses: RobotPoses) -> list[tuple[Pat
     return [(f, k) for k, f in enumerate(files)]
 
 
+@dataclass(frozen=True)
+class DetectionPass:
+    """How :func:`gather_observations` detects the board.
+
+    Attributes
+    ----------
+    jobs : detection threads (None: all cores).
+    progress : called with (done, total) as images are detected.
+    detected : outcomes already known by image file name (from an earlier pass over the
+        same files with the same board); only the other images are detected.
+    """
+
+    jobs: int | None = None
+    progress: Callable[[int, int], None] | None = None
+    detected: Mapping[str, DetectionOutcome] | None = None
+
+
 def gather_observations(
     images_dir: Path,
     poses: RobotPoses,
     board: Board,
     camera: CameraIntrinsics | None,
     setup: str,
-    jobs: int | None = None,
-    progress: Callable[[int, int], None] | None = None,
-    detected: Mapping[str, DetectionOutcome] | None = None,
+    detection: DetectionPass = DetectionPass(),
 ) -> Observations:
     """Detect the board in every image, calibrate intrinsics if needed, estimate board poses.
 
-    ``detected``: outcomes already known by image file name (from an earlier pass over
-    the same files with the same board); only the other images are detected.
+    ``detection``: threads, progress and detections already known (:class:`DetectionPass`).
     """
     if setup not in TRANSFORM_NAMES:
         raise UsageError(f"setup must be eye-in-hand or eye-to-hand, got {setup!r}")
     pairs = match_images_to_poses(images_dir, poses)
-    known = detected or {}
+    known = detection.detected or {}
     todo = [p for p, _ in pairs if p.name not in known]
-    fresh = dict(zip((p.name for p in todo), detect_images(todo, board, jobs=jobs, progress=progress)))
+    fresh = dict(zip((p.name for p in todo),
+                     detect_images(todo, board, jobs=detection.jobs, progress=detection.progress)))
     outcomes = [known[p.name] if p.name in known else fresh[p.name] for p, _ in pairs]
     skipped: dict[str, str] = {}
     found: list[tuple[Detection, int]] = []
@@ -170,7 +185,7 @@ def gather_observations(
             f"{image_size[0]}x{image_size[1]}: use the camera file of this resolution"
         )
     images, detections, g2b, t2c, pnp, rows = [], [], [], [], [], []
-    board_poses = estimate_board_poses([det for det, _ in found], camera, jobs)
+    board_poses = estimate_board_poses([det for det, _ in found], camera, detection.jobs)
     for (det, k), pose in zip(found, board_poses):
         if isinstance(pose, str):
             skipped[det.image] = pose

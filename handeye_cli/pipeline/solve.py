@@ -39,6 +39,7 @@ from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline import model_choice
 from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.observe import (
+    DetectionPass,
     board_outer_corners,
     gather_observations,
     observe_session,
@@ -563,7 +564,7 @@ def solve_session(
     CalibrationResult
     """
     if isinstance(poses, RobotPoses):
-        obs = gather_observations(Path(images_dir), poses, board, camera, setup, jobs=jobs)
+        obs = gather_observations(Path(images_dir), poses, board, camera, setup, DetectionPass(jobs=jobs))
     else:
         obs = observe_session(SessionPaths(Path(images_dir), Path(poses)), board, camera, setup, jobs=jobs)
     return solve_observations(obs, options)

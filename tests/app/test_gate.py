@@ -13,7 +13,7 @@ from handeye_cli.app.cli import main
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.model import CalibrationResult
 from handeye_cli.io.result_file import load_result, transform_block
-from handeye_cli.pipeline.gate import GateLimits, gate_verdict, sigma_at_point_mm
+from handeye_cli.pipeline.gate import GateLimits, TouchEvidence, gate_verdict, sigma_at_point_mm
 
 pytestmark = pytest.mark.slow
 
@@ -98,9 +98,11 @@ def test_sigma_at_a_point_grows_with_the_distance_and_needs_a_stated_sigma(sessi
     bare = CalibrationResult(result.setup, result.transform, result.target, result.camera, [], {}, [])
     assert sigma_at_point_mm(bare, np.zeros(3)) is None
     verdict = gate_verdict(bare, GateLimits(), 0.2, False, np.array([0.0, 0.0, 0.5]), None)
+    assert not gate_verdict(result, GateLimits(), 0.2, False, None, TouchEvidence([0.5, 2.5])).deploy
+    assert gate_verdict(result, GateLimits(), 0.2, False, None, TouchEvidence([0.5, 1.5])).deploy
     assert not verdict.deploy and verdict.reasons == [
         "the result states no 1-sigma (solved without refinement, or its covariance was singular): its accuracy "
         "at the working distance is unknown"]
     # no held-out evidence at all is no deploy either
-    verdict = gate_verdict(result, GateLimits(), None, False, None, [])
+    verdict = gate_verdict(result, GateLimits(), None, False, None, TouchEvidence())
     assert not verdict.deploy and verdict.reasons[0].startswith("no held-out evidence")

@@ -147,7 +147,7 @@ def test_detections_from_the_offset_pass_are_reused(eye_in_hand_session):
     from handeye_cli.io.camera_file import load_camera
     from handeye_cli.io.poses import read_robot_csv
     from handeye_cli.io.session import list_images
-    from handeye_cli.pipeline.observe import gather_observations
+    from handeye_cli.pipeline.observe import DetectionPass, gather_observations
 
     s = eye_in_hand_session
     board, camera = load_board(s / "board.yaml"), load_camera(s / "camera.yaml")
@@ -155,12 +155,14 @@ def test_detections_from_the_offset_pass_are_reused(eye_in_hand_session):
     found = board_poses_from_detection(board, camera, jobs=1, keep=kept)(list_images(s / "images"))
     assert sorted(kept) == sorted(p.name for p in list_images(s / "images")) and len(found) == len(kept)
     poses = read_robot_csv(s / "robot.csv")
-    fresh = gather_observations(s / "images", poses, board, camera, "eye-in-hand", jobs=1)
-    reused = gather_observations(s / "images", poses, board, camera, "eye-in-hand", jobs=1, detected=kept)
+    fresh = gather_observations(s / "images", poses, board, camera, "eye-in-hand", DetectionPass(jobs=1))
+    reused = gather_observations(s / "images", poses, board, camera, "eye-in-hand",
+                                 DetectionPass(jobs=1, detected=kept))
     assert reused.images == fresh.images
     np.testing.assert_allclose(reused.target2cam, fresh.target2cam, atol=1e-12)
     # what is passed in is what is used: an outcome planted for one image decides that image
     first = fresh.images[0]
     planted = {**kept, first: DetectionOutcome(first, None, "planted outcome")}
-    obs = gather_observations(s / "images", poses, board, camera, "eye-in-hand", jobs=1, detected=planted)
+    obs = gather_observations(s / "images", poses, board, camera, "eye-in-hand",
+                              DetectionPass(jobs=1, detected=planted))
     assert first not in obs.images and obs.skipped[first] == "planted outcome"

@@ -18,7 +18,7 @@ from handeye_cli.core.geometry import transform_difference
 from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.pipeline.observe import gather_observations
+from handeye_cli.pipeline.observe import DetectionPass, gather_observations
 from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 from handeye_cli.pipeline.solve import solve_observations, solve_session
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, read_gray
@@ -53,7 +53,7 @@ def truth_of(session: Path) -> np.ndarray:
 def observations(session: Path, board):  # type: ignore[no-untyped-def]
     return gather_observations(
         session / "images", read_robot_csv(session / "robot.csv"), board, load_camera(session / "camera.yaml"),
-        "eye-in-hand", jobs=2,
+        "eye-in-hand", DetectionPass(jobs=2),
     )
 
 

@@ -282,8 +282,18 @@ FEATURE_KINDS = ("enumeration", "integer", "float", "boolean", "string")
 _TRUE, _FALSE = ("true", "1", "on"), ("false", "0", "off")
 
 
-def feature_value(source: str, key: str, text: str, kind: str, low: float = 0.0, high: float = 0.0,
-                  unit: str = "", entries: Sequence[str] = ()) -> Any:
+@dataclass(frozen=True)
+class FeatureLimits:
+    """What a device reports a feature may be set to: an integer or float feature's range
+    (``low``, ``high``, ``unit``), an enumeration's ``entries``."""
+
+    low: float = 0.0
+    high: float = 0.0
+    unit: str = ""
+    entries: Sequence[str] = ()
+
+
+def feature_value(source: str, key: str, text: str, kind: str, limits: FeatureLimits = FeatureLimits()) -> Any:
     """The value a GenICam feature of ``kind`` is set to from the option text, checked as the device reports.
 
     Parameters
@@ -291,14 +301,14 @@ def feature_value(source: str, key: str, text: str, kind: str, low: float = 0.0,
     source, key : the camera and the feature (for the message).
     text : the option's value as typed.
     kind : one of :data:`FEATURE_KINDS` (anything else cannot be set).
-    low, high, unit : an integer or float feature's range, as the device reports it.
-    entries : an enumeration's entries.
+    limits : the feature's range or entries, as the device reports them.
 
     Raises
     ------
     UsageError
         The text is not a value of that kind, or is outside the range or the entries.
     """
+    low, high, unit, entries = limits.low, limits.high, limits.unit, limits.entries
     if kind == "enumeration":
         if text not in entries:
             raise feature_error(source, key, f"{text!r} is not one of {', '.join(entries)}")

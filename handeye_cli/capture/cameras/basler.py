@@ -30,6 +30,7 @@ from handeye_cli.capture.cameras import (
     CameraInfo,
     DeviceCamera,
     DeviceCameraError,
+    FeatureLimits,
     feature_error,
     feature_value,
     import_sdk,
@@ -150,9 +151,9 @@ def set_feature(nodes: Any, source: str, key: str, value: str, genicam: Any) -> 
     kind = PYLON_KINDS.get(type(node).__name__, "")
     numeric = kind in ("integer", "float")
     try:
-        node.SetValue(feature_value(
-            source, key, value, kind, low=node.GetMin() if numeric else 0.0, high=node.GetMax() if numeric else 0.0,
-            unit=node.GetUnit() if numeric else "", entries=node.GetSymbolics() if kind == "enumeration" else ()))
+        node.SetValue(feature_value(source, key, value, kind, FeatureLimits(
+            low=node.GetMin() if numeric else 0.0, high=node.GetMax() if numeric else 0.0,
+            unit=node.GetUnit() if numeric else "", entries=node.GetSymbolics() if kind == "enumeration" else ())))
         return node.GetValue()
     except genicam.GenericException as err:
         raise feature_error(source, key, f"the camera refused {value!r} ({_reason(err)})") from err

@@ -33,6 +33,7 @@ from handeye_cli.capture.cameras import (
     CameraInfo,
     DeviceCamera,
     DeviceCameraError,
+    FeatureLimits,
     feature_error,
     feature_value,
     import_sdk,
@@ -195,9 +196,9 @@ def set_feature(nodes: Any, source: str, key: str, value: str) -> Any:
     kind = GENAPI_KINDS.get(type(node).__name__, "")
     numeric = kind in ("integer", "float")
     try:
-        node.value = feature_value(
-            source, key, value, kind, low=node.min if numeric else 0.0, high=node.max if numeric else 0.0,
-            unit=str(node.unit) if numeric else "", entries=list(node.symbolics) if kind == "enumeration" else ())
+        node.value = feature_value(source, key, value, kind, FeatureLimits(
+            low=node.min if numeric else 0.0, high=node.max if numeric else 0.0,
+            unit=str(node.unit) if numeric else "", entries=list(node.symbolics) if kind == "enumeration" else ()))
         return node.value
     except UsageError:
         raise

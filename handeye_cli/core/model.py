@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+from handeye_cli.core.budget import ErrorBudget
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.geometry import (
     invert_transform,
@@ -94,6 +95,10 @@ class CalibrationResult:
         ``images``, ``held_out_rms_px`` per candidate), or empty when it was given.
     corner_order_reversed : chessboard images whose corner order was turned (a half turn,
         or a quarter or half turn for a square board; see :mod:`handeye_cli.core.flips`).
+    budget : the error budget (:func:`handeye_cli.core.budget.error_budget`): X's 1-sigma
+        split into the robot's and the corners' parts, and the 1-sigma of the working
+        point located through X, per axis of X's destination frame (gripper or base); None
+        when the answer states no 1-sigma (or an older file has none).
     path : the result file it was read from, None when solved here.
 
     A result read from a file holds what the file states; an older file's missing keys
@@ -120,6 +125,7 @@ class CalibrationResult:
     notes: list[str] = field(default_factory=list)
     corner_order_reversed: list[str] = field(default_factory=list)
     model_choice: dict[str, object] = field(default_factory=dict)
+    budget: ErrorBudget | None = None
     path: Path | None = None
 
     @property

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from handeye_cli._version import __version__
+from handeye_cli.core.budget import ErrorBudget
 from handeye_cli.core.errors import ResultFileError, UsageError
 from handeye_cli.core.geometry import (
     quaternion_wxyz_from_rotation,
@@ -131,7 +132,41 @@ def result_to_mapping(result: CalibrationResult) -> dict[str, Any]:
         out["refinement"] = dict(result.refinement)
     if result.model_choice:
         out["model_choice"] = dict(result.model_choice)
+    if result.budget is not None:
+        out["error_budget"] = budget_block(result.budget, result.transform_name.split("2")[1])
     return out
+
+
+#: The ``error_budget`` keys that hold 3 figures in mm (the point's 1-sigma per axis, each part's).
+_BUDGET_POINT = {
+    "point_sigma_mm": "point_sigma_m",
+    "point_sigma_robot_mm": "point_sigma_robot_m",
+    "point_sigma_corners_mm": "point_sigma_corners_m",
+}
+#: ... the RMS lengths of the point's error, mm.
+_BUDGET_TOTALS = {
+    "point_total_mm": "point_total_m",
+    "point_total_robot_mm": "point_total_robot_m",
+    "point_total_corners_mm": "point_total_corners_m",
+}
+
+
+def budget_block(budget: ErrorBudget, point_frame: str) -> dict[str, Any]:
+    """The ``error_budget`` block: X's 1-sigma per part, the working point and its 1-sigma (mm, deg).
+
+    ``point_frame`` names the frame the point's 1-sigma is given per axis of (X's
+    destination frame: ``gripper`` or ``base``).
+    """
+    return {
+        "transform_robot": sigma_block(budget.x_sigma_robot),
+        "transform_corners": sigma_block(budget.x_sigma_corners),
+        "point_cam_mm": [float(v) * 1000.0 for v in budget.point_cam_m],
+        "point_frame": point_frame,
+        **{key: [float(v) * 1000.0 for v in getattr(budget, name)] for key, name in _BUDGET_POINT.items()},
+        **{key: float(getattr(budget, name)) * 1000.0 for key, name in _BUDGET_TOTALS.items()},
+        "limiting": budget.limiting,
+        "advice": budget.advice,
+    }
 
 
 def sigma_block(sigma: np.ndarray) -> dict[str, Any]:
@@ -383,10 +418,48 @@ def _check_figures(data: dict[str, Any], where: str) -> None:
             _figures(block, _PER_IMAGE, f"residuals.per_image.{image}", where)
             _count(block.get("corners"), f"residuals.per_image.{image}.corners", where)
     for key, block in _transform_and_target(data, "uncertainty", where):
-        _figures(block, _SIGMA, f"uncertainty.{key}", where)
-        for name in _SIGMA:
-            if name in block and (not isinstance(block[name], list) or len(block[name]) != 3):
-                raise ResultFileError(f"{where}: 'uncertainty.{key}.{name}' must be 3 numbers, one per axis")
+        _sigma_figures(block, f"uncertainty.{key}", where)
+    if "error_budget" in data:
+        _check_budget(data["error_budget"], where)
+
+
+def _sigma_figures(block: Any, key: str, where: str) -> None:
+    """Refuse a 1-sigma block (``translation_mm``, ``rotation_deg``) that is not 3 figures each."""
+    _figures(block, _SIGMA, key, where)
+    for name in _SIGMA:
+        if name in block and (not isinstance(block[name], list) or len(block[name]) != 3):
+            raise ResultFileError(f"{where}: '{key}.{name}' must be 3 numbers, one per axis")
+
+
+#: ``error_budget``: the point's 1-sigma per axis (3 values each) and its RMS lengths, mm.
+_BUDGET_FIGURES = {**{key: _MM for key in _BUDGET_POINT}, **{key: _MM for key in _BUDGET_TOTALS}}
+
+
+def _check_budget(block: Any, where: str) -> None:
+    """Refuse an ``error_budget`` block with a key missing or a figure that is none."""
+    if not isinstance(block, dict):
+        raise ResultFileError(f"{where}: 'error_budget' must be a mapping")
+    needed = ["transform_robot", "transform_corners", "point_cam_mm", *_BUDGET_FIGURES, "limiting", "advice"]
+    missing = [key for key in needed if key not in block]
+    if missing:
+        raise ResultFileError(f"{where}: 'error_budget' has no '{missing[0]}': fix the file, or solve again")
+    for key in ("transform_robot", "transform_corners"):
+        _sigma_figures(block[key], f"error_budget.{key}", where)
+        if not set(_SIGMA) <= set(block[key]):
+            raise ResultFileError(f"{where}: 'error_budget.{key}' needs translation_mm and rotation_deg")
+    _figures(block, _BUDGET_FIGURES, "error_budget", where)
+    for key in ("point_cam_mm", *_BUDGET_POINT):
+        value = block[key]
+        if not isinstance(value, list) or len(value) != 3:
+            raise ResultFileError(f"{where}: 'error_budget.{key}' must be 3 numbers, one per axis")
+    try:
+        check_translation(np.asarray(block["point_cam_mm"], dtype=float) / 1000.0, "'error_budget.point_cam_mm'")
+    except (TypeError, ValueError) as err:
+        raise ResultFileError(f"{where}: {err}: fix the file, or solve again") from err
+    if block["limiting"] not in ("robot", "corners"):
+        raise ResultFileError(
+            f"{where}: 'error_budget.limiting' must be robot or corners, got {str(block['limiting'])[:40]!r}"
+        )
 
 
 def _mapping(value: Any) -> dict[str, Any]:
@@ -420,11 +493,27 @@ def _sigma(block: Any) -> np.ndarray:
                  np.deg2rad(np.asarray(block["rotation_deg"], dtype=float))]
 
 
+def _budget(block: Any) -> ErrorBudget | None:
+    """The :class:`ErrorBudget` of a checked ``error_budget`` block (mm, deg), or None without one."""
+    if not isinstance(block, dict):
+        return None
+    return ErrorBudget(
+        x_sigma_robot=_sigma(block["transform_robot"]),
+        x_sigma_corners=_sigma(block["transform_corners"]),
+        point_cam_m=np.asarray(block["point_cam_mm"], dtype=float) / 1000.0,
+        **{name: np.asarray(block[key], dtype=float) / 1000.0 for key, name in _BUDGET_POINT.items()},
+        **{name: float(block[key]) / 1000.0 for key, name in _BUDGET_TOTALS.items()},
+        limiting=str(block["limiting"]),
+        advice=str(block["advice"]),
+    )
+
+
 def result_from_mapping(data: dict[str, Any], path: Path | None = None) -> CalibrationResult:
     """The :class:`CalibrationResult` of a checked result mapping (:func:`check_result_mapping`).
 
     Keys an older file leaves out take the defaults of a result that does not state them:
-    no residuals of an image (NaN figures), singular values unknown (NaN), no 1-sigma.
+    no residuals of an image (NaN figures), singular values unknown (NaN), no 1-sigma, no
+    error budget.
     """
     images, residuals = _mapping(data.get("images")), _mapping(data.get("residuals"))
     used = _strings(images.get("used"))
@@ -459,6 +548,7 @@ def result_from_mapping(data: dict[str, Any], path: Path | None = None) -> Calib
         notes=_strings(data.get("notes")),
         corner_order_reversed=_strings(images.get("corner_order_reversed")),
         model_choice=_mapping(data.get("model_choice")),
+        budget=_budget(data.get("error_budget")),
         path=path,
     )
 

@@ -27,11 +27,12 @@ from numpy.typing import NDArray
 
 from handeye_cli.core import daniilidis, diagnostics
 from handeye_cli.core.board import Board
+from handeye_cli.core.budget import ErrorBudget, error_budget, mean_board_point_cam
 from handeye_cli.core.camera import CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.diagnostics import check_motion_diversity
-from handeye_cli.core.errors import SolveError, option
+from handeye_cli.core.errors import SolveError, UsageError, option
 from handeye_cli.core.geometry import mean_transform, transform_difference
-from handeye_cli.core.limits import check_cell_transform
+from handeye_cli.core.limits import check_cell_transform, check_translation
 from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
 from handeye_cli.core.refine import RefineProblem, RefineResult, RefineSettings, image_noise_from_pnp, refine_chain
 from handeye_cli.io.poses import RobotPoses
@@ -94,6 +95,10 @@ class SolveOptions:
         (:mod:`handeye_cli.pipeline.model_choice`): the camera file as is, fx and fy,
         the pinhole, the lens model refined, or the closed form unrefined. The focal
         check then does not run (the choice includes refining fx, fy).
+    working_point_cam_m : (3,) the point of the error budget
+        (:class:`~handeye_cli.core.model.CalibrationResult` ``budget``), camera frame,
+        metres, in front of the camera (z > 0); None: the board's mean position over the
+        session's images (the working distance).
     """
 
     method: str = "daniilidis"
@@ -106,6 +111,7 @@ class SolveOptions:
     check_focal_length: bool = True
     seed: int = 0
     choose_model: bool = True
+    working_point_cam_m: tuple[float, float, float] | None = None
 
 
 def closed_form(
@@ -141,6 +147,9 @@ class Refinement:
     camera : the intrinsics in the end (refined where asked or where the focal check fired).
     info : the figures written under ``refinement:`` in the result file.
     warnings : what the user should know.
+    x_covariance_parts : (6, 6) each, X's covariance from the robot's pose error and from
+        the image corners (frames as ``transform_sigma``; they add up to its square), or
+        None when no 1-sigma is stated.
     """
 
     transform: Array
@@ -150,6 +159,7 @@ class Refinement:
     camera: CameraIntrinsics
     info: dict[str, float | bool | str]
     warnings: list[str]
+    x_covariance_parts: tuple[Array, Array] | None = None
 
 
 def check_enough_images(obs: Observations) -> None:
@@ -292,6 +302,7 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         )
     warnings: list[str] = []
     x, target, x_sigma, target_sigma = refined.x, refined.target, refined.x_sigma, refined.target_sigma
+    parts = covariance_parts(refined)
     moved_m, _ = transform_difference(x0, x)
     sigma_m = float(np.linalg.norm(x_sigma[:3]))
     if moved_m > max(8.0 * sigma_m, 1e-3):
@@ -311,9 +322,12 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
     elif opts.check_focal_length:
         focal = focal_check_step(problem, refined, camera, info)
         if isinstance(focal, tuple):
-            unfit = board_pose_failure(obs, focal[4])
+            focal_result, focal_camera, warning = focal
+            unfit = board_pose_failure(obs, focal_camera)
             if unfit is None:
-                x, target, x_sigma, target_sigma, camera, warning = focal
+                x, target, camera = focal_result.x, focal_result.target, focal_camera
+                x_sigma, target_sigma = focal_result.x_sigma, focal_result.target_sigma
+                parts = covariance_parts(focal_result)
                 warnings.append(warning)
             else:
                 focal = f"with fx, fy refined an image has no board pose within the cell ({unfit})"
@@ -323,7 +337,14 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
                 f"{format_figure(float(info['focal_check_percent']), 2)}%, but {focal}: the camera file is kept "
                 "as it is; recalibrate the camera (handeye intrinsics)"
             )
-    return Refinement(x, target, x_sigma, target_sigma, camera, info, warnings)
+    return Refinement(x, target, x_sigma, target_sigma, camera, info, warnings, parts)
+
+
+def covariance_parts(refined: RefineResult) -> tuple[Array, Array] | None:
+    """(robot, corners) parts of X's covariance from a refinement, or None when it states none."""
+    if refined.x_covariance_robot is None or refined.x_covariance_corners is None:
+        return None
+    return refined.x_covariance_robot, refined.x_covariance_corners
 
 
 def board_pose_failure(obs: Observations, camera: CameraIntrinsics) -> str | None:
@@ -349,7 +370,7 @@ def _real_camera(camera_matrix: Array, dist_coeffs: Array, camera: CameraIntrins
 
 def focal_check_step(
     problem: RefineProblem, refined: RefineResult, camera: CameraIntrinsics, info: dict[str, float | bool | str]
-) -> tuple[Array, Array, Array, Array, CameraIntrinsics, str] | str | None:
+) -> tuple[RefineResult, CameraIntrinsics, str] | str | None:
     """Do the robot motions say the camera file's focal length is off? If so, refine fx, fy.
 
     A few iterations from the optimum with fx, fy free tell how far they would move and
@@ -359,8 +380,8 @@ def focal_check_step(
 
     Returns
     -------
-    None when the focal length is kept; else (transform, target, transform_sigma,
-    target_sigma, camera with the refined fx, fy, the warning to give); or, when the
+    None when the focal length is kept; else (the refinement with fx, fy free, the camera
+    with the refined fx, fy, the warning to give); or, when the
     refinement ran away beyond a real camera's focal lengths, what it came to (str).
     """
 
@@ -395,7 +416,7 @@ def focal_check_step(
         f"{f0[1]:.2f}); recalibrate the camera (handeye intrinsics) or pass --fixed-intrinsics"
     )
     camera = replace(camera, camera_matrix=focal.camera_matrix, source=camera.source + "+focal refined")
-    return focal.x, focal.target, focal.x_sigma, focal.target_sigma, camera, warning
+    return focal, camera, warning
 
 
 def final_checks(
@@ -456,6 +477,54 @@ def check_within_cell(setup: str, x: Array, target: Array) -> None:
             ) from err
 
 
+def check_working_point(point_cam_m: Array | tuple[float, float, float]) -> Array:
+    """(3,) the error budget's working point, checked: three finite numbers in front of the camera.
+
+    Parameters
+    ----------
+    point_cam_m : (3,) the point in the camera frame, metres.
+
+    Raises
+    ------
+    UsageError
+        Not three finite numbers, or not in front of the camera (z <= 0), or beyond the
+        cell (:func:`~handeye_cli.core.limits.check_translation`).
+    """
+    point = np.asarray(point_cam_m, dtype=float).reshape(-1)
+    shown = ", ".join(f"{v * 1000:g}" for v in point)
+    if point.shape != (3,) or not np.all(np.isfinite(point)):
+        raise UsageError(f"the working point ({shown}) mm is not three finite numbers: give X,Y,Z in mm in the "
+                         "camera frame")
+    if point[2] <= 0.0:
+        raise UsageError(f"the working point ({shown}) mm is not in front of the camera (its z must be > 0 in the "
+                         "camera frame, which looks along +z)")
+    try:
+        check_translation(point, "the working point")
+    except ValueError as err:
+        raise UsageError(f"{err}: give a point the camera can see, in mm in the camera frame") from err
+    return point
+
+
+def budget_step(obs: Observations, x: Array, refined: Refinement | None, opts: SolveOptions) -> ErrorBudget | None:
+    """The error budget of the answer (:func:`handeye_cli.core.budget.error_budget`), or None.
+
+    At ``opts.working_point_cam_m``, else at the board's mean position in the camera frame
+    over ``obs`` (:func:`~handeye_cli.core.budget.mean_board_point_cam`); the point's
+    1-sigma per axis of X's destination frame (gripper or base). None when the answer
+    states no 1-sigma (not refined, the closed form kept, a singular covariance).
+    """
+    if refined is None or refined.x_covariance_parts is None or refined.transform_sigma is None:
+        return None
+    cov_robot, cov_corners = refined.x_covariance_parts
+    if not np.all(np.isfinite(cov_robot)) or not np.all(np.isfinite(cov_corners)):
+        return None
+    if opts.working_point_cam_m is not None:
+        point = check_working_point(opts.working_point_cam_m)
+    else:
+        point = mean_board_point_cam(obs.target2cam, [d.object_points for d in obs.detections])
+    return error_budget(x, cov_robot, cov_corners, point)
+
+
 def solve_observations(obs: Observations, options: SolveOptions | None = None) -> CalibrationResult:
     """Solve AX = XB on gathered observations, step by step.
 
@@ -466,9 +535,12 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     3. :func:`remove_bad_poses` (unless ``keep_all``);
     4. :func:`closed_form` (Daniilidis, or an OpenCV method);
     5. :func:`refine_step` with the focal check (unless ``refine`` is off and the intrinsics are fixed);
-    6. :func:`final_checks`.
+    6. :func:`final_checks`;
+    7. :func:`budget_step`: the error budget, when the answer states a 1-sigma.
     """
     opts = options or SolveOptions()
+    if opts.working_point_cam_m is not None:
+        check_working_point(opts.working_point_cam_m)
     check_enough_images(obs)
     # observe_session checks every pose where it enters; observations made otherwise (the
     # API) are checked here, before any solver multiplies a NaN or a pose 1e77 m away
@@ -528,6 +600,7 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         refinement=refined.info if refined else {},
         corner_order_reversed=list(obs.corner_order_reversed),
         model_choice=choice.as_mapping() if choice else {},
+        budget=budget_step(obs_final, x, refined, opts),
     )
 
 

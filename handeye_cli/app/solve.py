@@ -102,9 +102,16 @@ def solve_options(func: F) -> F:
     help="Closed-form solver: ours (daniilidis) or OpenCV's, for comparison; "
     "'all' prints a table and writes the default.",
 )
+@click.option(
+    "--at", "at_mm", metavar="X,Y,Z",
+    help="The error budget's working point, in mm in the camera frame (default: the board's mean position "
+    "over the images).",
+)
 @solve_options
 @handle_errors
-def solve(session: SessionInput, output: Path | None, jobs: int, method: str, options: SolveOptions) -> None:
+def solve(
+    session: SessionInput, output: Path | None, jobs: int, method: str, at_mm: str | None, options: SolveOptions
+) -> None:
     """Solve AX = XB from board images and robot poses; write the transform as YAML.
 
     Give a session folder (images/, robot.csv, board.yaml, optional camera.yaml and
@@ -116,12 +123,14 @@ def solve(session: SessionInput, output: Path | None, jobs: int, method: str, op
     """
     from handeye_cli.pipeline.calibrate import solve_files
 
+    point = working_point_m(at_mm)
     solved = solve_files(
-        session, output, replace(options, method="daniilidis" if method == "all" else method),
+        session, output,
+        replace(options, method="daniilidis" if method == "all" else method, working_point_cam_m=point),
         compare_all=method == "all", jobs=jobs or None, progress=progress_reporter("detecting"),
     )
     result = solved.result
-    for line in summary_lines(result, solved.board.describe()):
+    for line in summary_lines(result, solved.board.describe(), point_given=point is not None):
         click.echo(line)
     if solved.methods:
         click.echo("")
@@ -142,8 +151,51 @@ def solve(session: SessionInput, output: Path | None, jobs: int, method: str, op
     click.echo(f"wrote {solved.output}")
 
 
-def summary_lines(result: Any, board_text: str) -> list[str]:
-    """The human summary printed by ``handeye solve``."""
+def working_point_m(at_mm: str | None) -> tuple[float, float, float] | None:
+    """``--at X,Y,Z`` (mm, camera frame) in metres, checked (in front of the camera); None without it.
+
+    Raises
+    ------
+    UsageError
+        Not three finite numbers, or not in front of the camera.
+    """
+    if at_mm is None:
+        return None
+    from handeye_cli.pipeline.solve import check_working_point
+
+    try:
+        values_mm = [float(v) for v in at_mm.split(",")]
+    except ValueError:
+        values_mm = []
+    if len(values_mm) != 3:
+        raise UsageError(f"--at {at_mm!r} is not X,Y,Z: three numbers in mm in the camera frame, separated by commas")
+    try:
+        point = check_working_point(np.array(values_mm) / 1000.0)
+    except UsageError as err:
+        raise UsageError(f"--at {at_mm}: {err}") from err
+    return float(point[0]), float(point[1]), float(point[2])
+
+
+def budget_lines(result: Any, point_given: bool = False) -> list[str]:
+    """The error budget's two lines (figures, then the advice), or none when the result has no budget."""
+    budget = result.budget
+    if budget is None:
+        return []
+    p_mm = budget.point_cam_m * 1000.0
+    where = "the point given" if point_given else "the board's mean position"
+    frame = result.transform_name.split("2")[1]
+    sig = budget.point_sigma_m * 1000.0
+    return [
+        f"error budget at {where} ({_f(p_mm[0], 1)}, {_f(p_mm[1], 1)}, {_f(p_mm[2], 1)} mm in the camera frame): "
+        f"1-sigma {_f(budget.point_total_m * 1000)} mm (x y z of {frame}: {_f(sig[0])} {_f(sig[1])} {_f(sig[2])} mm); "
+        f"from the robot {_f(budget.point_total_robot_m * 1000)} mm, "
+        f"from the corners {_f(budget.point_total_corners_m * 1000)} mm",
+        f"  {cli_words(budget.advice)}",
+    ]
+
+
+def summary_lines(result: Any, board_text: str, point_given: bool = False) -> list[str]:
+    """The human summary printed by ``handeye solve`` (``point_given``: the budget's point was given)."""
     lines = [f"handeye {__version__}: {result.setup}, method {result.method}, board {board_text}"]
     cam = result.camera
     if cam.source == "calibrated":
@@ -166,6 +218,7 @@ def summary_lines(result: Any, board_text: str) -> list[str]:
 
         dt, dr = transform_difference(result.closed_form[0], result.transform)
         lines.append(f"  refined from the closed form by {_f(dt * 1000)} mm, {_f(np.rad2deg(dr), 4)} deg")
+    lines += budget_lines(result, point_given)
     lines += format_transform(result.target_name, result.target)
     lines.append("")
     n_used, n_skip = len(result.images_used), len(result.images_skipped)

@@ -8,10 +8,11 @@ The page is ``template.html`` beside this module (a :class:`string.Template`) fi
 * ``$error_plots``, ``$pose_plots``: the inline SVG plots of :mod:`handeye_cli.report.svg`;
 * ``$image_table_head``, ``$image_table_rows``: the per-image table;
 * ``$notes``, ``$skipped``: present only when there are some;
+* ``$budget``: the result's error budget (:func:`_budget`), present only when it has one;
 * ``$figures``: the overlays, embedded as base64 JPEG.
 
-Placeholders that stand for whole lines (``$notes``, ``$skipped``, ``$image_table_rows``,
-``$figures``) sit at the end of the line before them and every line they add starts with
+Placeholders that stand for whole lines (``$notes``, ``$budget``, ``$skipped``,
+``$image_table_rows``, ``$figures``) sit at the end of the line before them and every line they add starts with
 a newline (:func:`_lines`), so an empty one adds nothing. The page needs no network to
 open: no scripts, no stylesheets, no images from elsewhere. Every string that comes from
 the user's files (paths, image names, the result's method, skip reasons, notes) is
@@ -139,6 +140,39 @@ def _notes(v: Verification) -> str:
     return _lines(['<ul class="notes" id="notes">' + "".join(f"<li>{escape(n)}</li>" for n in v.notes) + "</ul>"])
 
 
+def _sigma_text(sigma: NDArray[np.float64]) -> str:
+    """A (6,) 1-sigma of X (m, rad) as translation mm and rotation deg per axis."""
+    t_mm, r_deg = sigma[:3] * 1000.0, np.rad2deg(sigma[3:6])
+    return (f"translation {', '.join(_f(v) for v in t_mm)} mm, "
+            f"rotation {', '.join(_f(v, 4) for v in r_deg)} deg")
+
+
+def _budget(v: Verification) -> str:
+    """The result's error budget: the working point's 1-sigma, its two parts, X's parts, the advice."""
+    res = v.result
+    budget = res.budget
+    if budget is None:
+        return ""
+    frame = res.transform_name.split("2")[1]
+    p_mm, sig_mm = budget.point_cam_m * 1000.0, budget.point_sigma_m * 1000.0
+    rows = [
+        ("working point", f"{', '.join(_f(x, 1) for x in p_mm)} mm in the camera frame"),
+        ("its 1-sigma", f"<b>{_f(budget.point_total_m * 1000.0)} mm</b> (x, y, z of {escape(frame)}: "
+                        f"{', '.join(_f(x) for x in sig_mm)} mm)"),
+        ("from the robot's pose error", f"{_f(budget.point_total_robot_m * 1000.0)} mm; {res.transform_name} "
+                                        f"{_sigma_text(budget.x_sigma_robot)}"),
+        ("from the image corners", f"{_f(budget.point_total_corners_m * 1000.0)} mm; {res.transform_name} "
+                                   f"{_sigma_text(budget.x_sigma_corners)}"),
+    ]
+    table = "".join(f"<tr><td>{k}</td><td>{val}</td></tr>" for k, val in rows)
+    return _lines([
+        '<h2>Error budget</h2><p class="muted">The calibration\'s share of the error of a point located through '
+        "the result (the robot's own error when it moves there adds to it), from the solve.</p>",
+        f'<table class="summary" id="budget">{table}</table>',
+        f'<p id="budget-advice">{escape(budget.advice)}</p>',
+    ])
+
+
 def _pose_plots(sv: SessionVerification) -> str:
     """The camera poses seen obliquely, then from in front of the board."""
     v, board = sv.verification, sv.board
@@ -224,6 +258,7 @@ def render_html(sv: SessionVerification, overlays: dict[str, Image] | None = Non
         verdict_line=escape(v.verdict_line),
         summary_rows="".join(f"<tr><td>{k}</td><td>{val}</td></tr>" for k, val in _summary_rows(sv)),
         notes=_notes(v),
+        budget=_budget(v),
         error_plots=svg_error_bars(v) + svg_error_histogram(v),
         pose_plots=_pose_plots(sv),
         image_table_head=_image_table_head(v.cross_validation),

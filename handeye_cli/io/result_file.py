@@ -432,7 +432,7 @@ def _sigma_figures(block: Any, key: str, where: str) -> None:
 
 
 #: ``error_budget``: the point's 1-sigma per axis (3 values each) and its RMS lengths, mm.
-_BUDGET_FIGURES = {**{key: _MM for key in _BUDGET_POINT}, **{key: _MM for key in _BUDGET_TOTALS}}
+_BUDGET_FIGURES = dict.fromkeys([*_BUDGET_POINT, *_BUDGET_TOTALS], _MM)
 
 
 def _check_budget(block: Any, where: str) -> None:

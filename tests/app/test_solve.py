@@ -348,3 +348,86 @@ def test_entry_point_verify_and_export_after_solve(tmp_path, eye_in_hand_session
     assert "static_transform_publisher" in proc.stdout and "--child-frame-id" in proc.stdout
     proc = subprocess.run([exe, "verify", str(tmp_path / "missing.yaml")], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2 and proc.stderr.startswith("error: ") and "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------ the error budget (issue 26)
+
+
+def _independent_budget(obs, x0, target0, robot_mm, robot_deg):
+    """The budget of the refinement with the robot noise fixed, from core alone (not the pipeline)."""
+    from handeye_cli.core.budget import error_budget, mean_board_point_cam
+    from handeye_cli.core.refine import RefineProblem, RefineSettings, image_noise_from_pnp, refine_chain
+
+    pixel_sigma, scale = image_noise_from_pnp(obs.pnp_rms_px, [len(d.corner_ids) for d in obs.detections])
+    problem = RefineProblem(obs.setup, obs.gripper2base, [d.object_points for d in obs.detections],
+                            [d.image_points for d in obs.detections], obs.camera.camera_matrix,
+                            obs.camera.dist_coeffs, image_noise_scale=scale)
+    res = refine_chain(problem, x0, target0,
+                       RefineSettings(pixel_sigma, robot_mm * 1e-3, np.deg2rad(robot_deg), estimate_noise=False))
+    point = mean_board_point_cam(obs.target2cam, [d.object_points for d in obs.detections])
+    return error_budget(res.x, res.x_covariance_robot, res.x_covariance_corners, point)
+
+
+@pytest.mark.parametrize(("pixel_sigma", "robot_mm", "robot_deg", "limiting", "words"), [
+    (0.02, 0.5, 0.05, "robot", "The robot's pose error limits the result"),  # a sloppy robot, sharp corners
+    (1.0, 0.005, 0.0005, "corners", "The image corners limit the result"),  # a near-perfect robot, noisy corners
+])
+def test_the_printed_budget_is_error_budget_of_the_refinement_and_names_the_limiting_part(
+        pixel_sigma, robot_mm, robot_deg, limiting, words):
+    from handeye_cli.app.solve import summary_lines
+    from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+
+    from ..synthetic import synthetic
+
+    syn = synthetic(np.random.default_rng(11), "eye-in-hand", n=12, pixel_sigma=pixel_sigma, robot_mm=robot_mm,
+                    robot_deg=robot_deg)
+    result = solve_observations(syn.obs, SolveOptions(robot_sigma_mm=robot_mm, robot_sigma_deg=robot_deg,
+                                                      keep_all=True, check_focal_length=False, choose_model=False))
+    expected = _independent_budget(syn.obs, *result.closed_form, robot_mm, robot_deg)
+    budget = result.budget
+    assert budget is not None and budget.limiting == expected.limiting == limiting
+    assert budget.point_total_m == pytest.approx(expected.point_total_m, rel=1e-9)
+    np.testing.assert_allclose(budget.point_sigma_m, expected.point_sigma_m, rtol=1e-9)
+    # the parts are those of the stated 1-sigma: their squares add up to it
+    np.testing.assert_allclose(budget.x_sigma_robot**2 + budget.x_sigma_corners**2, result.transform_sigma**2,
+                               rtol=1e-9)
+    lines = summary_lines(result, "board")
+    [line] = [ln for ln in lines if ln.startswith("error budget at the board's mean position")]
+    p = expected.point_cam_m * 1000
+    assert f"({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f} mm in the camera frame)" in line
+    assert f"1-sigma {expected.point_total_m * 1000:.3f} mm" in line
+    assert f"from the robot {expected.point_total_robot_m * 1000:.3f} mm" in line
+    assert f"from the corners {expected.point_total_corners_m * 1000:.3f} mm" in line
+    advice = lines[lines.index(line) + 1]
+    assert advice.strip() == expected.advice and advice.strip().startswith(words)
+
+
+def test_solve_at_a_working_point_prints_and_writes_its_budget(tmp_path, eye_in_hand_session):
+    default, at = tmp_path / "default.yaml", tmp_path / "at.yaml"
+    res = run("solve", eye_in_hand_session, "-o", default)
+    assert res.exit_code == 0, res.output + res.stderr
+    res_at = run("solve", eye_in_hand_session, "-o", at, "--at", "10,-20,1500")
+    assert res_at.exit_code == 0, res_at.output + res_at.stderr
+    block, block_at = (yaml.safe_load(p.read_text())["error_budget"] for p in (default, at))
+    np.testing.assert_allclose(block_at["point_cam_mm"], [10.0, -20.0, 1500.0], rtol=1e-12)
+    assert block["point_cam_mm"][2] < 1000.0  # the board's mean position: the rendered rig's 0.3-0.7 m
+    # the rotation's share grows with the distance
+    assert block_at["point_total_mm"] > block["point_total_mm"]
+    [line] = [ln for ln in res_at.output.splitlines() if ln.startswith("error budget at the point given")]
+    assert "(10.0, -20.0, 1500.0 mm in the camera frame)" in line
+    assert f"1-sigma {block_at['point_total_mm']:.3f} mm" in line
+    assert block_at["advice"] in res_at.output
+
+
+@pytest.mark.parametrize(("at", "message"), [
+    ("0,0,nan", "--at 0,0,nan: the working point (0, 0, nan) mm is not three finite numbers"),
+    ("10,0,-500", "--at 10,0,-500: the working point (10, 0, -500) mm is not in front of the camera"),
+    ("0,0,0", "is not in front of the camera"),
+    ("1,2", "--at '1,2' is not X,Y,Z: three numbers in mm"),
+    ("a,b,c", "--at 'a,b,c' is not X,Y,Z"),
+])
+def test_a_working_point_that_is_none_is_one_usage_error(tmp_path, eye_in_hand_session, at, message):
+    res = run("solve", eye_in_hand_session, "-o", tmp_path / "r.yaml", "--at", at)
+    assert res.exit_code == 2
+    assert message in one_line_error(res)
+    assert not (tmp_path / "r.yaml").exists()

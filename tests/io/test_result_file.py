@@ -123,17 +123,77 @@ def test_a_singular_covariance_writes_no_uncertainty(tmp_path):
 def test_load_result_reads_back_the_calibration_result_that_was_written(tmp_path, solved_eye_in_hand):
     # one result type: the file reads back as the CalibrationResult solve made, every field
     # the file holds restored, so that writing it again gives the same file: exactly, but
-    # for the 1-sigma rotations, which go through degrees -> radians -> degrees (1 ulp)
+    # for the 1-sigma values and the error budget's figures, which go through mm -> m -> mm
+    # and degrees -> radians -> degrees (1 ulp)
     loaded = load_result(solved_eye_in_hand)
     assert isinstance(loaded, CalibrationResult) and loaded.path == solved_eye_in_hand
     assert loaded.residuals and len(loaded.residuals) == len(loaded.images_used)
     assert loaded.transform_sigma is not None and loaded.closed_form is not None and loaded.refinement
+    assert loaded.budget is not None
     write_result(tmp_path / "again.yaml", loaded)
     before, again = (yaml.safe_load(p.read_text()) for p in (solved_eye_in_hand, tmp_path / "again.yaml"))
     for key in ("transform", "target"):
         for name in ("translation_mm", "rotation_deg"):
             np.testing.assert_allclose(again["uncertainty"][key][name], before["uncertainty"][key][name], rtol=1e-15)
-    assert {**again, "uncertainty": None} == {**before, "uncertainty": None}
+    assert_figures_close(again["error_budget"], before["error_budget"])
+    assert {**again, "uncertainty": None, "error_budget": None} == {**before, "uncertainty": None,
+                                                                    "error_budget": None}
+
+
+def assert_figures_close(a, b, rtol=1e-15):
+    """Two mappings equal key by key: strings exactly, numbers to ``rtol``."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys()
+        for key in a:
+            assert_figures_close(a[key], b[key], rtol)
+    elif isinstance(a, str):
+        assert a == b
+    else:
+        np.testing.assert_allclose(a, b, rtol=rtol)
+
+
+def test_the_error_budget_reads_back_and_an_older_file_has_none(tmp_path, solved_eye_in_hand):
+    from handeye_cli.core.budget import ErrorBudget
+
+    data = yaml.safe_load(solved_eye_in_hand.read_text())
+    block = data["error_budget"]
+    assert block["point_frame"] == "gripper" and block["limiting"] in ("robot", "corners")
+    budget = load_result(solved_eye_in_hand).budget
+    assert isinstance(budget, ErrorBudget)
+    np.testing.assert_allclose(budget.point_cam_m * 1000, block["point_cam_mm"], rtol=1e-15)
+    np.testing.assert_allclose(budget.point_sigma_m * 1000, block["point_sigma_mm"], rtol=1e-15)
+    np.testing.assert_allclose(budget.point_sigma_robot_m * 1000, block["point_sigma_robot_mm"], rtol=1e-15)
+    np.testing.assert_allclose(budget.point_sigma_corners_m * 1000, block["point_sigma_corners_mm"], rtol=1e-15)
+    assert budget.point_total_m * 1000 == pytest.approx(block["point_total_mm"], rel=1e-15)
+    assert budget.point_total_robot_m * 1000 == pytest.approx(block["point_total_robot_mm"], rel=1e-15)
+    assert budget.point_total_corners_m * 1000 == pytest.approx(block["point_total_corners_mm"], rel=1e-15)
+    np.testing.assert_allclose(budget.x_sigma_robot[:3] * 1000, block["transform_robot"]["translation_mm"],
+                               rtol=1e-15)
+    np.testing.assert_allclose(np.rad2deg(budget.x_sigma_corners[3:]), block["transform_corners"]["rotation_deg"],
+                               rtol=1e-15)
+    assert (budget.limiting, budget.advice) == (block["limiting"], block["advice"])
+    # the parts are those of the stated 1-sigma
+    np.testing.assert_allclose(budget.x_sigma_robot**2 + budget.x_sigma_corners**2,
+                               load_result(solved_eye_in_hand).transform_sigma**2, rtol=1e-9)
+    older = load_result(edited(solved_eye_in_hand, tmp_path / "old.yaml", lambda d: d.pop("error_budget")))
+    assert older.budget is None and older.transform_sigma is not None
+    write_result(tmp_path / "again.yaml", older)  # and writes none
+    assert "error_budget" not in yaml.safe_load((tmp_path / "again.yaml").read_text())
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (setter("error_budget", "point_sigma_mm", value=[0.1, float("nan"), 0.1]), r"'error_budget.point_sigma_mm'"),
+    (setter("error_budget", "point_total_mm", value=-1.0), r"'error_budget.point_total_mm'"),
+    (setter("error_budget", "point_cam_mm", value=[0.0, 0.0]), r"'error_budget.point_cam_mm' must be 3 numbers"),
+    (setter("error_budget", "limiting", value="luck"), r"'error_budget.limiting' must be robot or corners"),
+    (setter("error_budget", "transform_robot", value={"translation_mm": [0.1, 0.1, 0.1]}),
+     r"'error_budget.transform_robot' needs translation_mm and rotation_deg"),
+    (lambda d: d["error_budget"].pop("advice"), r"'error_budget' has no 'advice'"),
+    (setter("error_budget", value=[1, 2]), r"'error_budget' must be a mapping"),
+])
+def test_an_error_budget_that_is_no_budget_is_refused(solved_eye_in_hand, tmp_path, edit, message):
+    with pytest.raises(ResultFileError, match=message):
+        load_result(edited(solved_eye_in_hand, tmp_path / "r.yaml", edit))
 
 
 def test_an_older_result_file_without_residuals_reads_with_the_defaults(tmp_path, solved_eye_in_hand):

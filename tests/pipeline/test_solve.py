@@ -11,7 +11,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from handeye_cli.core.errors import SolveError
+from handeye_cli.core.budget import mean_board_point_cam
+from handeye_cli.core.errors import SolveError, UsageError
 from handeye_cli.core.geometry import invert_transform, transform_difference
 from handeye_cli.pipeline.observe import subset_observations
 from handeye_cli.pipeline.solve import (
@@ -113,6 +114,53 @@ def test_focal_check_refines_a_focal_length_far_off_and_warns(rng):
     assert dt < 1e-3  # metres
     off_kept = refine_step(off, x0, t0, SolveOptions(check_focal_length=False))
     assert off_kept.camera is off.camera and not any("focal" in w for w in off_kept.warnings)
+
+
+def test_the_budget_when_the_focal_check_fires_is_that_of_the_focal_refinement(rng):
+    data = synthetic(rng, n=20, pixel_sigma=0.05)
+    cam = data.obs.camera
+    k = cam.camera_matrix.copy()
+    k[0, 0] *= 1.004
+    k[1, 1] *= 1.004  # as in the test above: the focal check fires
+    from handeye_cli.pipeline.observe import replace_camera
+
+    off = replace_camera(data.obs, replace(cam, camera_matrix=k))
+    result = solve_observations(off, SolveOptions(choose_model=False))
+    assert result.camera.source.endswith("+focal refined") and result.budget is not None
+    # its parts add up to the stated 1-sigma, which is the focal refinement's (the first
+    # refinement's parts, with the focal length wrong, state a different one)
+    np.testing.assert_allclose(result.budget.x_sigma_robot**2 + result.budget.x_sigma_corners**2,
+                               result.transform_sigma**2, rtol=1e-9)
+    # the working point: the board's mean position through the refined focal length
+    obs_final = replace_camera(off, result.camera)
+    np.testing.assert_allclose(result.budget.point_cam_m,
+                               mean_board_point_cam(obs_final.target2cam,
+                                                    [d.object_points for d in obs_final.detections]), rtol=1e-12)
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_the_budget_is_stated_with_a_1_sigma_only_and_at_the_working_point_given(rng, setup):
+    data = synthetic(rng, setup, n=10)
+    assert solve_observations(data.obs, SolveOptions(refine=False)).budget is None  # no 1-sigma, no budget
+    result = solve_observations(data.obs, SolveOptions(choose_model=False))
+    assert result.budget is not None and result.transform_sigma is not None
+    at = solve_observations(data.obs, SolveOptions(choose_model=False, working_point_cam_m=(0.01, -0.02, 1.5)))
+    assert at.budget is not None
+    np.testing.assert_array_equal(at.budget.point_cam_m, [0.01, -0.02, 1.5])
+    np.testing.assert_allclose(at.budget.x_sigma_robot, result.budget.x_sigma_robot, rtol=1e-12)
+    assert at.budget.point_total_m > result.budget.point_total_m  # farther than the board: the rotation's share
+
+
+@pytest.mark.parametrize(("point", "message"), [
+    ((0.0, 0.0, float("nan")), r"the working point \(0, 0, nan\) mm is not three finite numbers"),
+    ((0.0, 0.0, -0.5), r"the working point \(0, 0, -500\) mm is not in front of the camera"),
+    ((0.0, 0.0, 1e6), r"the working point .* beyond"),
+])
+def test_a_working_point_that_is_none_is_refused_before_the_solve(rng, point, message):
+    data = synthetic(rng, n=6)
+    with pytest.raises(UsageError, match=message) as err:
+        solve_observations(data.obs, SolveOptions(working_point_cam_m=point))
+    assert "--" not in str(err.value)  # the library names no flag
 
 
 def test_final_checks_refuse_a_chain_that_does_not_close(rng):

@@ -180,3 +180,29 @@ def test_report_renders_in_headless_chromium(tmp_path, report_run):
     # histogram outline only exist in the SVG plots, so the plots were rendered.
     assert pixels(GOOD_CSS) > 5000
     assert pixels(CV_CSS) > 500
+
+
+def test_the_report_shows_the_results_error_budget(report_run, solved, tmp_path, eye_in_hand_session):
+    out, _ = report_run
+    text = (out / "report.html").read_text(encoding="utf-8")
+    block = yaml.safe_load(solved.read_text())["error_budget"]
+    tree = Tree()
+    tree.feed(text)
+    assert {"budget", "budget-advice"} <= {a.get("id") for _, a, _ in tree.tags} and "<h2>Error budget</h2>" in text
+    budget_table = text.split('<table class="summary" id="budget">', 1)[1].split("</table>", 1)[0]
+    p = block["point_cam_mm"]
+    assert f"{p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f} mm in the camera frame" in budget_table
+    assert f"<b>{block['point_total_mm']:.3f} mm</b> (x, y, z of gripper:" in budget_table
+    assert f"{block['point_total_robot_mm']:.3f} mm; cam2gripper translation" in budget_table
+    assert f"{block['point_total_corners_mm']:.3f} mm; cam2gripper translation" in budget_table
+    advice = text.split('<p id="budget-advice">', 1)[1].split("</p>", 1)[0]
+    assert advice == block["advice"].replace("'", "&#x27;")
+    # a result without a budget (an older file): no section
+    data = yaml.safe_load(solved.read_text())
+    del data["error_budget"]
+    older = tmp_path / "older.yaml"
+    older.write_text(yaml.safe_dump(data, sort_keys=False))
+    res = run(older, eye_in_hand_session, "--report", tmp_path / "r.html")
+    assert res.exit_code == 0, res.output + res.stderr
+    page = (tmp_path / "r.html").read_text(encoding="utf-8")
+    assert "Error budget" not in page and 'id="budget' not in page and "$" not in page

@@ -177,10 +177,12 @@ def working_point_m(at_mm: str | None) -> tuple[float, float, float] | None:
 
 
 def budget_lines(result: Any, point_given: bool = False) -> list[str]:
-    """The error budget's two lines (figures, then the advice), or none when the result has no budget."""
+    """The error budget's two lines (figures, then the advice); none when the result has no budget
+    (one saying so when its point was given)."""
     budget = result.budget
     if budget is None:
-        return []
+        # asked for at a point, it is not silently absent
+        return ["error budget: none, the answer states no 1-sigma (it was not refined)"] if point_given else []
     p_mm = budget.point_cam_m * 1000.0
     where = "the point given" if point_given else "the board's mean position"
     frame = result.transform_name.split("2")[1]

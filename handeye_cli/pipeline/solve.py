@@ -493,15 +493,15 @@ def check_working_point(point_cam_m: Array | tuple[float, float, float]) -> Arra
     point = np.asarray(point_cam_m, dtype=float).reshape(-1)
     shown = ", ".join(f"{v * 1000:g}" for v in point)
     if point.shape != (3,) or not np.all(np.isfinite(point)):
-        raise UsageError(f"the working point ({shown}) mm is not three finite numbers: give X,Y,Z in mm in the "
-                         "camera frame")
+        raise UsageError(f"the working point ({shown}) mm is not three finite numbers: give a point in the camera "
+                         "frame, in front of the camera")
     if point[2] <= 0.0:
         raise UsageError(f"the working point ({shown}) mm is not in front of the camera (its z must be > 0 in the "
                          "camera frame, which looks along +z)")
     try:
         check_translation(point, "the working point")
     except ValueError as err:
-        raise UsageError(f"{err}: give a point the camera can see, in mm in the camera frame") from err
+        raise UsageError(f"{err}: give a point the camera can see, in the camera frame") from err
     return point
 
 

@@ -417,6 +417,11 @@ def test_solve_at_a_working_point_prints_and_writes_its_budget(tmp_path, eye_in_
     assert "(10.0, -20.0, 1500.0 mm in the camera frame)" in line
     assert f"1-sigma {block_at['point_total_mm']:.3f} mm" in line
     assert block_at["advice"] in res_at.output
+    # not refined: no 1-sigma, no budget, and the output says so
+    closed = run("solve", eye_in_hand_session, "-o", tmp_path / "closed.yaml", "--no-refine", "--at", "0,0,500")
+    assert closed.exit_code == 0, closed.output + closed.stderr
+    assert "error budget: none, the answer states no 1-sigma (it was not refined)" in closed.output
+    assert "error_budget" not in yaml.safe_load((tmp_path / "closed.yaml").read_text())
 
 
 @pytest.mark.parametrize(("at", "message"), [

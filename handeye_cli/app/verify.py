@@ -212,7 +212,27 @@ def summary_lines(sv: Any) -> list[str]:
             f"the answer moves by {_f(cv.spread_translation_mm)} mm, {_f(cv.spread_rotation_deg, 4)} deg RMS "
             "between folds"
         )
+    lines += working_distance_lines(sv)
     for note in v.notes:
         lines.append(f"note: {cli_words(note)}")
     lines.append(cli_words(v.verdict_line))
+    return lines
+
+
+def working_distance_lines(sv: Any) -> list[str]:
+    """The 1-sigma of a point at this session's working distance, and the solve's error budget advice."""
+    from handeye_cli.core.budget import mean_board_point_cam
+    from handeye_cli.pipeline.gate import sigma_at_point_mm
+
+    obs, res = sv.observations, sv.verification.result
+    if not len(obs.target2cam):
+        return []
+    point = mean_board_point_cam(obs.target2cam, [d.object_points for d in obs.detections])
+    sigma_mm = sigma_at_point_mm(res, point)
+    if sigma_mm is None:
+        return ["1-sigma at the working distance: unknown (the result states no 1-sigma)"]
+    lines = [f"1-sigma at the working distance (this session's board, {float(point[2]):.2f} m ahead): "
+             f"{_f(sigma_mm)} mm, from the result's per-axis 1-sigma"]
+    if res.budget is not None:
+        lines.append(f"error budget of the solve: {res.budget.advice}")
     return lines

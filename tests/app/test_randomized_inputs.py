@@ -38,7 +38,7 @@ from handeye_cli.core.errors import DataError
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import load_plan
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.io.session_writer import WRITER_KEYS, SessionWriter
+from handeye_cli.io.session_writer import WRITER_KEYS, RobotReading, SessionWriter
 from tests.support.mutate import mutate_csv, mutate_tree
 
 pytestmark = pytest.mark.slow
@@ -110,8 +110,9 @@ def capture_session(tmp_path_factory) -> Path:
         for k, name in enumerate(poses.image_names[:12]):
             from handeye_cli.core.geometry import pose_rotvec_from_transform
 
-            writer.add((CALIB_DATA / "images" / name).read_bytes(), pose_rotvec_from_transform(poses.gripper2base[k]),
-                       1000.0 + k, 1.7e9 + k, 40, None, np.linspace(-1.0, 1.0, 6) + 0.01 * k)
+            reading = RobotReading(pose_rotvec_from_transform(poses.gripper2base[k]), 1000.0 + k,
+                                   np.linspace(-1.0, 1.0, 6) + 0.01 * k)
+            writer.add((CALIB_DATA / "images" / name).read_bytes(), reading, 1.7e9 + k, 40, None)
         writer.end_run("count reached")
     finally:
         writer.close()
@@ -187,8 +188,8 @@ def test_mutated_capture_sessions_are_refused_in_one_line_or_resumed_without_los
         writer = SessionWriter.resume(session, None, None)
         try:
             writer.begin_run({"mode": "auto"})
-            added = writer.add((CALIB_DATA / "images" / "000.png").read_bytes(), np.array([0.4, 0, 0.3, 0, 3.1, 0]),
-                               2000.0, 1.8e9, 40, None)
+            added = writer.add((CALIB_DATA / "images" / "000.png").read_bytes(),
+                               RobotReading(np.array([0.4, 0, 0.3, 0, 3.1, 0]), 2000.0), 1.8e9, 40, None)
             assert writer.undo() is added, what
             assert writer.undo() is None, f"{what}: undo reached a sample of an earlier run"
             writer.end_run("finished")

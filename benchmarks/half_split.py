@@ -46,6 +46,7 @@ from handeye_cli.core.projection import project_camera_points
 from handeye_cli.core.refine import RefineProblem, RefineSettings, image_noise_from_pnp, refine_chain
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
+from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline.model_choice import MODELS
 from handeye_cli.pipeline.observe import observe_session, subset_observations
 from handeye_cli.pipeline.simulate import default_rig, simulate_poses
@@ -276,7 +277,7 @@ def main() -> None:
         if wanted and path.name not in wanted:
             continue
         t = time.perf_counter()
-        obs = observe_session(path / "images", path / "robot.csv", load_board(path / "board.yaml"),
+        obs = observe_session(SessionPaths(path / "images", path / "robot.csv"), load_board(path / "board.yaml"),
                               load_camera(path / "camera.yaml"), setup_of(path))
         rows.append(session_row(path.name, obs, args.random, args.seed))
         print(f"{path.name}: {time.perf_counter() - t:.0f} s", flush=True)

@@ -254,11 +254,16 @@ def test_ctrl_c_stops_the_arm_and_a_protective_stop_pauses(cell):
     twin, result = cell
     host = free_loopback_host()
     with running_emulator(twin.control(), host, time_scale=1.0) as emulator:
-        def interrupt() -> None:  # Ctrl-C a second into the first move (10 mm/s: it takes many seconds)
+        def interrupt() -> None:  # Ctrl-C once the arm is 5 mm into the first move (10 mm/s: it takes seconds)
             deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and not emulator.commands("moveL"):
-                time.sleep(0.02)
-            time.sleep(1.0)
+            while time.monotonic() < deadline:
+                try:  # a poll that fails under load is tried again, never ends the thread without its Ctrl-C
+                    if emulator.commands("moveL") and np.linalg.norm(
+                            tcp_pose_now(host)[:3] - twin.start_pose[:3]) > 0.006:
+                        break
+                except Exception:  # noqa: BLE001
+                    pass
+                time.sleep(0.1)
             os.kill(os.getpid(), signal.SIGINT)
 
         thread = threading.Thread(target=interrupt, daemon=True)

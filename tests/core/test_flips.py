@@ -21,7 +21,7 @@ from handeye_cli.core.geometry import invert_transform, transform_difference, tr
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
-from handeye_cli.pipeline.observe import gather_observations
+from handeye_cli.pipeline.observe import DetectionPass, gather_observations
 from handeye_cli.pipeline.simulate import SimulateOptions, default_rig, simulate_poses, simulate_session
 from handeye_cli.pipeline.solve import solve_observations
 from handeye_cli.vision.detect import estimate_target2cam
@@ -82,7 +82,7 @@ def detected_obs(chess_session):
         board,
         load_camera(chess_session / "camera.yaml"),
         "eye-in-hand",
-        jobs=2,
+        DetectionPass(jobs=2),
     )
 
 
@@ -226,7 +226,7 @@ def test_real_chessboard_sessions(name):
         board,
         load_camera(session / "camera.yaml"),
         "eye-in-hand",
-        jobs=2,
+        DetectionPass(jobs=2),
     )
     # How many come flipped varies from run to run: findChessboardCornersSB's corner
     # order depends on the state of OpenCV's per-thread random generator (measured on
@@ -294,7 +294,7 @@ def test_square_board_quarter_turns_are_resolved_and_the_solve_recovers_the_trut
         board,
         load_camera(square_session / "camera.yaml"),
         "eye-in-hand",
-        jobs=2,
+        DetectionPass(jobs=2),
     )
     # gather_observations resolved the orders: every image now agrees with the truth up to one common turn
     fixed = turns_against_truth(square_session, obs)

@@ -186,6 +186,7 @@ def test_solve_without_a_camera_file_calibrates_as_handeye_intrinsics_does(tmp_p
     decides it (main: fx 590.5 px in solve, OpenCV's default criteria; 634.3 px in
     ``handeye intrinsics``, 200 iterations)."""
     from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.session import SessionPaths
     from handeye_cli.pipeline.intrinsics import calibrate_session_images
     from handeye_cli.pipeline.observe import observe_session
 
@@ -198,7 +199,7 @@ def test_solve_without_a_camera_file_calibrates_as_handeye_intrinsics_does(tmp_p
     (tmp_path / "robot.csv").write_text("\n".join([rows[0], *(r for r in rows if r.split(",")[0] in names)]) + "\n")
     board = load_board(source / "board.yaml")
     report = calibrate_session_images(tmp_path / "images", board, jobs=2)
-    obs = observe_session(tmp_path / "images", tmp_path / "robot.csv", board, None, "eye-in-hand", jobs=2)
+    obs = observe_session(SessionPaths(tmp_path / "images", tmp_path / "robot.csv"), board, None, "eye-in-hand", jobs=2)
     assert obs.images == report.images == names  # the same images in the same order, so the same fit
     np.testing.assert_array_equal(obs.camera.camera_matrix, report.camera.camera_matrix)
     np.testing.assert_array_equal(obs.camera.dist_coeffs, report.camera.dist_coeffs)

@@ -125,3 +125,21 @@ def test_a_camera_held_by_an_open_capture_is_refused_in_one_line():
     again = CameraSource(f"genicam:{VIKY}:1")  # released: it opens again
     again.open()
     again.close()
+
+
+def test_ctrl_c_still_interrupts_while_a_genicam_camera_is_open():
+    """The Viky producer installs its own SIGINT handler when loaded: a capture must keep Ctrl-C (it stops the arm)."""
+    import os
+    import signal
+
+    camera = CameraSource(f"genicam:{VIKY}:1")
+    camera.open()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(1.0)  # the interrupt arrives within it, or the test fails
+    finally:
+        camera.close()
+    with pytest.raises(KeyboardInterrupt):  # and after it is closed
+        os.kill(os.getpid(), signal.SIGINT)
+        time.sleep(1.0)

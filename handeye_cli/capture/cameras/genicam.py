@@ -19,7 +19,11 @@ camera reports no intrinsics.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
+import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -77,8 +81,32 @@ def split_target(target: str) -> tuple[Path, str]:
     return Path(head + cti).expanduser(), serial[1:]
 
 
+@contextlib.contextmanager
+def _keeping_ctrl_c() -> Iterator[None]:
+    """Give Ctrl-C back to Python after a GenTL producer took it.
+
+    A producer may install its own C-level SIGINT handler when it is loaded or opens a
+    device (the Viky producer of the genicam package does): Ctrl-C would then no longer
+    raise KeyboardInterrupt, and a capture could not stop the arm with it. The handler
+    Python had is installed again on the way out (from the main thread; elsewhere signal
+    handlers cannot be set and none is taken).
+    """
+    main = threading.current_thread() is threading.main_thread()
+    previous = signal.getsignal(signal.SIGINT) if main else None
+    try:
+        yield
+    finally:
+        if main and previous is not None:
+            signal.signal(signal.SIGINT, previous)
+
+
 def _harvester(producers: list[Path]) -> Any:
     """A harvesters ``Harvester`` with ``producers`` loaded and its device list updated."""
+    with _keeping_ctrl_c():
+        return _loaded_harvester(producers)
+
+
+def _loaded_harvester(producers: list[Path]) -> Any:
     harvester = _core().Harvester()
     for producer in producers:
         if not producer.is_file():
@@ -145,7 +173,8 @@ def open_camera(target: str, options: list[tuple[str, str]]) -> GenICamCamera:
                                     "no other program holds the camera")
         chosen = serial or serials[0]
         try:
-            acquirer = harvester.create({"serial_number": chosen})
+            with _keeping_ctrl_c():
+                acquirer = harvester.create({"serial_number": chosen})
         except Exception as err:  # noqa: BLE001 - the producer's own exception classes
             raise DeviceCameraError(f"cannot open camera {chosen} of {producer.name} ({_reason(err)}): close the "
                                     "program using it and retry") from err

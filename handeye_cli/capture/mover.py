@@ -542,3 +542,11 @@ class RobotMover:
 
     def describe(self) -> str:
         return f"control of {self.host} through ur_rtde's control script"
+
+
+def lost_connection_message(err: Exception, mover: RobotMover, state: str, stop: str = "the stop") -> str:
+    """One line for a robot connection lost mid-run: the error, a stop the controller did not
+    confirm (named ``stop``) and the arm's last known state (``state``, as described)."""
+    unconfirmed = "" if mover.last_stop in (None, STOP_CONFIRMED) else (
+        f"; {stop} was not confirmed ({mover.last_stop}): check the arm on the pendant")
+    return f"{err}{unconfirmed}; the arm's last known state: {state}"

@@ -59,6 +59,7 @@ from handeye_cli.capture.mover import (
     StationCheck,
     check_controller_version,
     import_rtde_control,
+    lost_connection_message,
     move_time_s,
 )
 from handeye_cli.capture.native_stderr import NativeStderr
@@ -445,10 +446,8 @@ def _execute(settings: PlannedCaptureSettings, plan: LoadedPlan, checks: list[St
             report.error = (f"interrupted, and the stop (stopJ) was not confirmed ({mover.last_stop}): check the "
                             f"arm on the pendant; its last known state: {describe_state(robot.last_state)}")
     except RobotConnectionError as err:
-        stop = "" if mover.last_stop in (None, STOP_CONFIRMED) else (
-            f"; the stop (stopJ) was not confirmed ({mover.last_stop}): check the arm on the pendant")
         report.stopped = "robot connection lost"
-        report.error = f"{err}{stop}; the arm's last known state: {describe_state(robot.last_state)}"
+        report.error = lost_connection_message(err, mover, describe_state(robot.last_state), "the stop (stopJ)")
     except CameraError as err:
         report.stopped, report.error = "camera lost", str(err)
     except OSError as err:

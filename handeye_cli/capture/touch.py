@@ -51,6 +51,7 @@ from handeye_cli.capture.mover import (
     StationCheck,
     check_controller_version,
     import_rtde_control,
+    lost_connection_message,
 )
 from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.capture.planned import MAX_TRIES, check_chain
@@ -391,10 +392,8 @@ def _execute(report: TouchReport, path: list[Array], settings: TouchSettings, ro
             report.error = (f"interrupted, and the stop was not confirmed ({mover.last_stop}): check the arm on the "
                             f"pendant; its last known state: {describe_state(robot.last_state)}")
     except RobotConnectionError as err:
-        stop = "" if mover.last_stop in (None, STOP_CONFIRMED) else (
-            f"; the stop was not confirmed ({mover.last_stop}): check the arm on the pendant")
         report.stopped = "robot connection lost"
-        report.error = f"{err}{stop}; the arm's last known state: {describe_state(robot.last_state)}"
+        report.error = lost_connection_message(err, mover, describe_state(robot.last_state))
 
 
 def _visited(point: TouchPoint, reached: Array, miss_mm: float | None) -> TouchPoint:

@@ -174,7 +174,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import select
 import signal
 import socket
@@ -1060,7 +1059,10 @@ class Emulator:
                 journal.write(json.dumps(entry) + "\n")
         if self.freeze_on_command == self.commands_received:
             _log(f"command {self.commands_received} ({entry['command']}) arrived: freezing (SIGSTOP)")
-            os.kill(os.getpid(), signal.SIGSTOP)
+            # to this very thread: a process-directed SIGSTOP is taken by whichever thread the
+            # kernel wakes, and under load this one ran on, answering the command, before the
+            # process stopped (seen once in 25 runs)
+            signal.pthread_kill(threading.get_ident(), signal.SIGSTOP)
             _log("resumed (SIGCONT)")
 
     def note_start(self, wall: float) -> None:

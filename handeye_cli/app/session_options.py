@@ -10,6 +10,7 @@ one ``session`` argument, a :class:`~handeye_cli.pipeline.session_input.SessionI
     --camera-info-topic TOPIC  ROS bag: sensor_msgs/CameraInfo (default: beside the image topic)
     --base-frame FRAME --tool-frame FRAME   ROS bag: gripper2base from the /tf + /tf_static chain
     --pose-topic TOPIC         ROS bag: gripper2base from geometry_msgs/PoseStamped instead
+    --joint-state-topic TOPIC  ROS bag: gripper2base from sensor_msgs/JointState and the robot_description
 """
 
 from __future__ import annotations
@@ -41,8 +42,11 @@ _BAG_OPTIONS = [
     click.option("--pose-topic", metavar="TOPIC",
                  help="ROS bag: robot poses (TCP in the base frame) from a geometry_msgs/PoseStamped topic "
                       "instead of /tf."),
+    click.option("--joint-state-topic", metavar="TOPIC",
+                 help="ROS bag: robot poses from the sensor_msgs/JointState topic through the bag's "
+                      "/robot_description URDF instead of /tf (default: /joint_states when tf lacks the chain)."),
 ]
-_BAG_NAMES = ("image_topic", "camera_info_topic", "base_frame", "tool_frame", "pose_topic")
+_BAG_NAMES = ("image_topic", "camera_info_topic", "base_frame", "tool_frame", "pose_topic", "joint_state_topic")
 
 
 def session_options(*, verify: bool, camera_help: str) -> Callable[[F], F]:

@@ -14,14 +14,19 @@ What a bag holds, as read here:
 * the robot pose ``gripper2base`` over time, either the tf chain ``base_frame <- tool_frame``
   composed from ``/tf`` and ``/tf_static`` (each moving link interpolated, linear in
   translation and slerp in rotation, at the union of the times its links were published)
-  or the samples of a ``geometry_msgs/PoseStamped`` topic.
+  or the samples of a ``geometry_msgs/PoseStamped`` topic;
+* the joint angles of ``sensor_msgs/JointState`` messages, by joint name (each joint a
+  series of its own, so joint states published by several nodes on one topic read
+  alike), and the robot's URDF from a ``std_msgs/String`` topic (``/robot_description``,
+  as ROS 2's robot_state_publisher publishes it; a ROS 1 bag holds it only when it was
+  recorded as a topic, since ROS 1 keeps it in a parameter).
 
 A tf ``TransformStamped`` with ``header.frame_id = parent`` and ``child_frame_id = child``
 is ``child2parent``: it maps points in the child frame into the parent frame. The chain
 from ``tool_frame`` up to the common ancestor and down to ``base_frame`` gives
 ``tool2base = inv(base2ancestor) @ tool2ancestor``, which is ``gripper2base``.
 
-Bounds: at most :data:`MAX_TF_SAMPLES` tf samples per link and
+Bounds: at most :data:`MAX_TF_SAMPLES` tf samples per link (and joint states per joint) and
 :data:`MAX_IMAGE_BYTES` bytes a decoded image. Before rosbags opens anything,
 :func:`check_bag` bounds what it will be given (rosbags reads whatever it is handed: a
 FIFO blocks it forever, YAML aliases in metadata.yaml keep its parser busy for minutes):
@@ -56,6 +61,12 @@ BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
+JOINT_STATE_TYPE = "sensor_msgs/msg/JointState"
+#: The type of a ``robot_description`` topic (the URDF as text).
+STRING_TYPE = "std_msgs/msg/String"
+#: The topics a bag's joint states and URDF are looked for on first.
+JOINT_STATES_TOPIC = "/joint_states"
+ROBOT_DESCRIPTION_TOPIC = "/robot_description"
 TF_TYPE = "tf2_msgs/msg/TFMessage"
 TF_TOPICS = ("/tf", "/tf_static")
 #: Raw image encodings read, and their channels and bytes per channel.
@@ -514,6 +525,67 @@ class BagReader:
         if keep.sum() < 2:
             raise DataError(f"{self.path}: {topic} holds {int(keep.sum())} poses with distinct stamps: need 2 or more")
         return PoseTrack(t[keep], g[keep])
+
+
+    def joint_states(self, topic: str) -> dict[str, tuple[Array, Array]]:
+        """The angle of every joint ``topic``'s ``sensor_msgs/JointState`` messages name, over time.
+
+        Returns
+        -------
+        Joint name -> (times (M,) seconds, sorted and distinct; positions (M,) radians as
+        published). A joint missing from some messages has fewer samples.
+
+        Raises
+        ------
+        DataError
+            No such topic (the message lists the JointState topics), a message whose
+            ``position`` does not hold one number per ``name`` or names a joint twice, a
+            position that is not finite, more than :data:`MAX_TF_SAMPLES` of one joint.
+        """
+        self._check_topic(topic, (JOINT_STATE_TYPE,), option("joint_state_topic"), "JointState")
+        samples: dict[str, tuple[list[float], list[float]]] = {}
+        for _, timestamp_ns, msg in self._messages([topic]):
+            stamp = self._stamp(msg, timestamp_ns)
+            names = [str(n) for n in msg.name]
+            positions = np.asarray(msg.position, dtype=float).ravel()
+            where = f"{self.path}: {topic} at {stamp:.9f} s"
+            if len(positions) != len(names):
+                raise DataError(f"{where} names {len(names)} joints but holds {len(positions)} positions: "
+                                "a JointState holds one position per joint name")
+            if len(set(names)) != len(names):
+                twice = sorted({n for n in names if names.count(n) > 1})
+                raise DataError(f"{where} names joint {twice[0][:80]!r} twice")
+            if not np.all(np.isfinite(positions)):
+                bad = names[int(np.flatnonzero(~np.isfinite(positions))[0])]
+                raise DataError(f"{where}: the position of joint {bad[:80]!r} is not finite")
+            for name, value in zip(names, positions):
+                times, values = samples.setdefault(name, ([], []))
+                if len(times) >= MAX_TF_SAMPLES:
+                    raise DataError(f"{self.path}: more than {MAX_TF_SAMPLES} joint states of {name[:80]!r} on {topic}")
+                times.append(stamp)
+                values.append(float(value))
+        out: dict[str, tuple[Array, Array]] = {}
+        for name, (times, values) in samples.items():
+            t, v = np.array(times), np.array(values)
+            order = np.argsort(t, kind="stable")
+            t, v = t[order], v[order]
+            keep = np.r_[True, np.diff(t) > 0]  # one sample per stamp
+            out[name] = (t[keep], v[keep])
+        return out
+
+    def robot_description(self, topic: str) -> str:
+        """The text of the first ``std_msgs/String`` message on ``topic`` (the URDF of ``robot_description``).
+
+        Raises
+        ------
+        DataError
+            ``topic`` is not a String topic of the bag, or no message on it.
+        """
+        if self.topics().get(topic) != STRING_TYPE:
+            raise DataError(f"{self.path} has no std_msgs/String topic {topic} (a robot_description)")
+        for _, _, msg in self._messages([topic]):
+            return str(msg.data)
+        raise DataError(f"{self.path}: no message on {topic}: the robot_description was not recorded")
 
 
 def _ancestors(frame: str, parent_of: dict[str, str]) -> list[str]:

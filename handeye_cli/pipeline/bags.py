@@ -303,7 +303,8 @@ def _joints_at(source: _JointSource, stamps_s: Array, where: str) -> Array:
             raise DataError(
                 f"{where} at {stamp:.9f} s has no joint state of {name!r} within {MAX_JOINT_STATE_GAP_S:g} s on both "
                 f"sides ({source.topic} holds it from {times[0]:.3f} to {times[-1]:.3f} s, {len(times)} samples; "
-                f"{bad.size} of the {len(stamps_s)} images lack one): record the joint states all the while the images are taken"
+                f"{bad.size} of the {len(stamps_s)} images lack one): record the joint states all the while the "
+                "images are taken"
             )
         q[:, j] = np.interp(stamps_s, times, values)
     return q
@@ -497,8 +498,8 @@ def check_bag_arguments(first: str | os.PathLike[str] | None, robot_poses: str |
         return False
     if robot_poses is not None:
         raise UsageError(
-            f"{first} is a ROS bag: its robot poses come from /tf ({option('base_frame')}, {option('tool_frame')}) "
-            f"or {option('pose_topic')}; give no ROBOT_POSES ({robot_poses})"
+            f"{first} is a ROS bag: its robot poses come from /tf ({option('base_frame')}, {option('tool_frame')}), "
+            f"{option('pose_topic')} or its joint states; give no ROBOT_POSES ({robot_poses})"
         )
     return True
 

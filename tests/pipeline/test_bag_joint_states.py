@@ -211,7 +211,7 @@ def test_a_bag_from_the_twin_solves_to_the_session_folders_cam2gripper(tmp_path,
 
 
 def test_tf_still_wins_when_it_has_the_chain(tmp_path, small_twin):
-    """With base_link -> tool0 in tf the joint states are not read (a robot_description that is no URDF does not matter)."""
+    """With base_link -> tool0 in tf the joint states are not read (a robot_description that is no URDF is ignored)."""
     bag = tmp_path / "run"
     write_joint_bag(small_twin, bag, tf=True, description="not a URDF")
     session = session_from_bag(bag, BagOptions(), tmp_path / "s")

@@ -325,7 +325,8 @@ def _still_images(source: _JointSource, names: list[str], stamps_s: Array) -> di
         return {}
     q = np.stack([np.interp(times, *source.series[n]) for n in chain], axis=1)
     track = PoseTrack(times, source.model.tcp2base(q))
-    return match_images_to_track(track, names, stamps_s, 0.0).skipped
+    skipped = match_images_to_track(track, names, stamps_s, 0.0).skipped
+    return {name: why for name, why in skipped.items() if why.startswith("taken while the arm moved")}
 
 
 def _joint_robot_csv(source: _JointSource, entries: list[dict[str, object]],
@@ -373,7 +374,10 @@ def session_from_bag(bag: str | os.PathLike[str], options: BagOptions | None, ou
     UsageError
         No such topic or frame option fits (the message lists what the bag holds).
     DataError
-        The bag cannot be read, the frames are not connected, no images.
+        The bag cannot be read, the frames are not connected, no images; with joint states
+        (module docstring): a robot_description that is not a URDF of a 6-joint chain, joint
+        states that lack a joint of the chain or are malformed, an image without joint states
+        around its stamp. Nothing is written then (the folder is staged).
     """
     opts = options or BagOptions()
     bag_path = Path(bag)

@@ -12,7 +12,9 @@ kinematics; ``robot.csv``'s pose columns are the nominal model's, as a controlle
 ROS URDF without the factory calibration) reports them. The board is detected once, with
 the true intrinsics (the session's camera.yaml), and solved without and with the joint-offset
 correction (``SolveOptions(kinematics="joint-offsets")``: the offsets of joints 2-5 estimated with
-the hand-eye transform, from robot.csv's joint angles and the nominal model) twice:
+the hand-eye transform, from robot.csv's joint angles and the nominal model) and with the DH
+correction (``SolveOptions(kinematics="dh")``: the 16 DH parameters of a UR the data can tell
+apart, :func:`handeye_cli.core.kinematics.dh_identifiability`), twice:
 
 * perturbed: from the pose columns of robot.csv;
 * exact: from the true poses (ground_truth.yaml's ``gripper2base_true``), which is what an
@@ -27,7 +29,14 @@ views). The first and the last joint's offsets cannot be estimated (the unknowns
 up: :func:`handeye_cli.pipeline.solve.kinematic_terms`), so the errors are against the true
 transform in the frames the model's joint angles define
 (:func:`handeye_cli.pipeline.solve.transform_in_model_frames`), the "raw" column against the
-true transform itself. The link errors (d, a) are not corrected by joint offsets.
+true transform itself. The link errors (d, a) are not corrected by joint offsets. The DH
+correction leaves out more (link 1's theta and d, link 6's four, d_3 and d_4 merged into d_2), so
+its answer is compared with the truth in its own corrected frames
+(:func:`handeye_cli.core.kinematics.dh_delta_in_model_frames`,
+:func:`handeye_cli.pipeline.solve.transform_in_corrected_frames`), and so is the uncorrected answer
+in the "without, DH frames" column; "pinned" counts the estimated DH parameters whose posterior
+1-sigma is under :data:`handeye_cli.pipeline.solve.PINNED_SIGMA_RATIO` of the prior's, "worst
+link error" is the largest miss of an estimated d or a against the value it converges to.
 """
 
 from __future__ import annotations
@@ -41,7 +50,14 @@ import numpy as np
 import yaml
 
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
-from handeye_cli.core.kinematics import LINK_ERROR_MM, PerturbedArm, inverse_kinematics
+from handeye_cli.core.kinematics import (
+    LINK_ERROR_MM,
+    PerturbedArm,
+    dh_delta_in_model_frames,
+    dh_identifiability,
+    dh_parameter_label,
+    inverse_kinematics,
+)
 from handeye_cli.core.model import Observations
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
@@ -50,7 +66,12 @@ from handeye_cli.pipeline.joint_poses import read_joint_samples
 from handeye_cli.pipeline.observe import DetectionPass, gather_observations
 from handeye_cli.pipeline.simulate import SimulateOptions
 from handeye_cli.pipeline.simulate_joints import ARM_PRESET, JointSessionOptions, simulate_joint_session
-from handeye_cli.pipeline.solve import SolveOptions, solve_observations, transform_in_model_frames
+from handeye_cli.pipeline.solve import (
+    SolveOptions,
+    solve_observations,
+    transform_in_corrected_frames,
+    transform_in_model_frames,
+)
 
 Joints = dict[str, np.ndarray]
 
@@ -91,6 +112,28 @@ def observations(cache: Path, setup: str, seed: int, poses: int, size: tuple[int
             model_error)
 
 
+def dh_figures(setup: str, model: str, obs: Observations, joints: Joints, arm: PerturbedArm, truth: np.ndarray,
+               plain: np.ndarray, seed: int) -> tuple[list[float], str]:
+    """The DH correction on one session: [without (DH frames) mm, deg, with mm, deg, pinned count, worst
+    d/a miss mm] and the log text."""
+    nominal = arm.nominal
+    used = arm if model == "perturbed" else PerturbedArm.exact(arm.preset)
+    found = dh_identifiability(nominal)
+    converged, base_error, tcp_error = dh_delta_in_model_frames(nominal, used.delta, found)
+    frame = transform_in_corrected_frames(setup, truth, base_error, tcp_error)
+    dh = solve_observations(obs, SolveOptions(seed=seed, kinematics="dh", robot_model=nominal, joint_angles_rad=joints))
+    without_t, without_r = transform_difference(plain, frame)
+    with_t, with_r = transform_difference(dh.transform, frame)
+    labels = [dh_parameter_label(k) for k in found.estimated]
+    pinned = sum(bool(dh.refinement[f"dh_{label}_pinned"]) for label in labels)
+    misses = [abs(float(dh.refinement[f"dh_{dh_parameter_label(k)}_mm"]) - converged[k] * 1000.0)
+              for k in found.estimated if dh_parameter_label(k).startswith(("d_", "a_"))]
+    row = [without_t * 1000, float(np.degrees(without_r)), with_t * 1000, float(np.degrees(with_r)), float(pinned),
+           float(max(misses))]
+    return row, (f"DH: without {row[0]:.3f} mm {row[1]:.4f} deg, with {row[2]:.3f} mm {row[3]:.4f} deg "
+                 f"({pinned}/{len(labels)} pinned, d/a off by at most {row[5]:.3f} mm);")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seeds", type=int, default=20)
@@ -127,9 +170,12 @@ def main() -> None:
                 true_deg = np.degrees(offsets[1:-1]) if model == "perturbed" else np.zeros(len(offsets) - 2)
                 found = np.array([corrected.refinement[f"joint_offset_{k}_deg"] for k in range(2, len(offsets))])
                 worst = float(np.max(np.abs(found - true_deg)))
-                rows.setdefault((setup, model), []).append(row + off + [worst])
+                dh_row, dh_text = dh_figures(setup, model, obs, joints, drawn_arm(seed, (low, high)), truth, plain,
+                                             seed)
+                rows.setdefault((setup, model), []).append(row + off + [worst] + dh_row)
                 line.append(f"{model}: raw {row[0]:.3f} mm {row[1]:.4f} deg, without {row[2]:.3f} mm {row[3]:.4f} deg, "
-                            f"with {row[4]:.3f} mm {row[5]:.4f} deg (offsets 2-5 off by at most {worst:.4f} deg);")
+                            f"with {row[4]:.3f} mm {row[5]:.4f} deg (offsets 2-5 off by at most {worst:.4f} deg); "
+                            + dh_text)
             print(" ".join(line), flush=True)
     print()
     print(f"{args.seeds} seeds, {args.poses} views, {size[0]}x{size[1]}, a {ARM_PRESET} with link errors of "
@@ -137,12 +183,20 @@ def main() -> None:
           "median over seeds")
     print("| setup | model | raw error without correction: mm, deg | without correction: mm, deg "
           "| with joint offsets: mm, deg | robot pose error the model makes: mm, deg "
-          "| worst joint offset error (joints 2-5): deg |")
-    print("|---|---|---|---|---|---|---|")
+          "| worst joint offset error (joints 2-5): deg | without, DH frames: mm, deg | with DH: mm, deg "
+          "| DH parameters pinned (of 16) | worst link error: mm |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for (setup, model), values in rows.items():
         med = np.median(np.array(values), axis=0)
         print(f"| {setup} | {model} | {med[0]:.4f}, {med[1]:.5f} | {med[2]:.4f}, {med[3]:.5f} "
-              f"| {med[4]:.4f}, {med[5]:.5f} | {med[6]:.3f}, {med[7]:.4f} | {med[8]:.4f} |")
+              f"| {med[4]:.4f}, {med[5]:.5f} | {med[6]:.3f}, {med[7]:.4f} | {med[8]:.4f} "
+              f"| {med[9]:.4f}, {med[10]:.5f} | {med[11]:.4f}, {med[12]:.5f} | {med[13]:.0f} | {med[14]:.4f} |")
+    print()
+    for (setup, model), values in rows.items():  # how many times smaller the DH correction makes the error
+        r = np.array(values)[:, [9, 10]] / np.array(values)[:, [11, 12]]
+        print(f"{setup}, {model}: without / with DH, per seed: translation {r[:, 0].min():.2f}-{r[:, 0].max():.2f}x "
+              f"(median {np.median(r[:, 0]):.2f}), rotation {r[:, 1].min():.2f}-{r[:, 1].max():.2f}x "
+              f"(median {np.median(r[:, 1]):.2f})")
 
 
 if __name__ == "__main__":

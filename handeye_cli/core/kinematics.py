@@ -430,6 +430,175 @@ class RobotModel:
         return out if np.ndim(q_rad) == 2 else out[0]
 
 
+#: Joint configurations :func:`dh_identifiability` puts the arm in (seeded draw, radians):
+#: generic ones, so a dependency found holds at every configuration, not by chance at one.
+_IDENTIFIABILITY_CONFIGURATIONS = 24
+#: A DH parameter is left out when the part of its Jacobian column that the unknowns and the
+#: parameters kept before it cannot explain is below this fraction of the column (an exact
+#: dependency leaves ~1e-15; a real but weak direction at these arms' sizes is above 1e-3).
+DH_IDENTIFIABILITY_TOLERANCE = 1e-8
+
+
+@dataclass(frozen=True)
+class DHIdentifiability:
+    """Which DH parameters hand-eye data can tell apart from the unknowns (:func:`dh_identifiability`).
+
+    Indices are into the 24 of :meth:`DHParameters.as_vector` (theta, d, a, alpha; six each).
+
+    Attributes
+    ----------
+    estimated : the parameters a correction estimates.
+    world_side : left out, a fixed motion of the base frame (taken up by the world-side
+        unknown: ``target2base`` eye-in-hand, ``cam2base`` eye-to-hand).
+    hand_side : left out, a fixed motion of the TCP in its own frame (taken up by the
+        hand-side unknown: ``cam2gripper``, ``target2gripper``).
+    merged : left out parameter -> the estimated one whose Jacobian column is the same
+        (a ``d`` along an axis parallel to the one before it: only their sum is seen).
+    """
+
+    estimated: tuple[int, ...]
+    world_side: tuple[int, ...]
+    hand_side: tuple[int, ...]
+    merged: dict[int, int]
+
+
+def dh_parameter_label(index: int) -> str:
+    """``"theta_1"`` ... ``"alpha_6"``: the name of DH parameter ``index`` (of the 24), joints from 1."""
+    return f"{DH_PARAMETER_NAMES[index // JOINT_COUNT].split('_')[0]}_{index % JOINT_COUNT + 1}"
+
+
+def _unexplained(columns: Array, basis: Array) -> Array:
+    """Fraction of each column of ``columns`` (R, k) outside the span of ``basis`` (R, m): (k,)."""
+    if basis.shape[1] == 0:
+        return np.ones(columns.shape[1])
+    u, s, _ = np.linalg.svd(basis, full_matrices=False)
+    u = u[:, s > s[0] * 1e-12]
+    rest = columns - u @ (u.T @ columns)
+    return np.linalg.norm(rest, axis=0) / np.maximum(np.linalg.norm(columns, axis=0), 1e-300)
+
+
+def dh_identifiability(model: RobotModel, *, seed: int = 0) -> DHIdentifiability:
+    """Find numerically which of ``model``'s 24 DH parameters hand-eye data can estimate.
+
+    In a hand-eye session both ends of the chain are unknown: the world side (a fixed
+    pose in the base frame, ``target2base`` or ``cam2base``) and the hand side (a fixed
+    pose in the TCP frame). A change of the world-side pose moves every TCP pose by the
+    fixed base-frame motion ``xi``, in the TCP's own frame ``Ad(tcp2base(q)^-1) xi``; one of
+    the hand side by a fixed TCP-frame motion. Stacked over generic joint angles, those
+    twelve columns and :meth:`RobotModel.dh_jacobian`'s 24 show every dependency that holds
+    at all configurations. The parameters are taken in order (theta, d, a, alpha; base joint
+    first) and one is kept when its column is not (to :data:`DH_IDENTIFIABILITY_TOLERANCE`)
+    a combination of the unknowns' and of those kept before it. Each left-out one is then
+    classed: explained by the world side alone, by the hand side alone, or the same column
+    as a kept one (a ``d`` along an axis parallel to an earlier one). For a 6R arm this is
+    the known rule (link 1's theta and d, link 6's four, all but the first ``d`` of
+    consecutive parallel axes: UR joints 2-4) without it being written in.
+
+    Parameters
+    ----------
+    model : an arm with DH parameters (its TCP offset does not change the answer).
+    seed : the draw of the joint configurations.
+
+    Raises
+    ------
+    ValueError
+        The model has no DH parameters, or a left-out parameter is none of the three kinds.
+    """
+    q = np.random.default_rng(seed).uniform(-math.pi, math.pi, (_IDENTIFIABILITY_CONFIGURATIONS, model.joint_count))
+    dh_columns = model.dh_jacobian(q).transpose(1, 0, 2).reshape(-1, 4 * JOINT_COUNT)  # rows: component, config
+    tcp2base = model.tcp2base(q)
+    base2tcp = invert_transform(tcp2base)
+    adjoint = np.zeros((len(q), 6, 6))
+    rot = base2tcp[:, :3, :3]
+    adjoint[:, :3, :3] = adjoint[:, 3:, 3:] = rot
+    skew = np.zeros((len(q), 3, 3))
+    p = base2tcp[:, :3, 3]
+    skew[:, 0, 1], skew[:, 0, 2], skew[:, 1, 2] = -p[:, 2], p[:, 1], -p[:, 0]
+    skew = skew - skew.transpose(0, 2, 1)
+    adjoint[:, :3, 3:] = skew @ rot
+    world = adjoint.transpose(1, 0, 2).reshape(-1, 6)
+    hand = np.tile(np.eye(6)[:, None, :], (1, len(q), 1)).reshape(-1, 6)
+    estimated: list[int] = []
+    world_side: list[int] = []
+    hand_side: list[int] = []
+    merged: dict[int, int] = {}
+    tol = DH_IDENTIFIABILITY_TOLERANCE
+    for k in range(4 * JOINT_COUNT):
+        column = dh_columns[:, k:k + 1]
+        if _unexplained(column, np.hstack([world, hand, dh_columns[:, estimated]]))[0] > tol:
+            estimated.append(k)
+        elif _unexplained(column, world)[0] <= tol:
+            world_side.append(k)
+        elif _unexplained(column, hand)[0] <= tol:
+            hand_side.append(k)
+        else:
+            same = [j for j in estimated if _unexplained(column, dh_columns[:, j:j + 1])[0] <= tol]
+            if not same:
+                raise ValueError(f"{model.name}: DH parameter {dh_parameter_label(k)} is a combination of others "
+                                 "and of the unknowns that is none of the kinds a correction can carry")
+            merged[k] = same[0]
+    return DHIdentifiability(tuple(estimated), tuple(world_side), tuple(hand_side), merged)
+
+
+def dh_delta_in_model_frames(model: RobotModel, delta: DHParameters,
+                             identifiability: DHIdentifiability) -> tuple[Array, Array, Array]:
+    """What a DH correction converges to when the true arm is ``model``'s DH plus ``delta``.
+
+    The left-out parameters (:func:`dh_identifiability`) ride on the unknowns: link 1's
+    turn about and slide along the base z axis on the world side, link n's four on the
+    hand side, and a merged ``d`` (along an axis parallel to the kept one's, through the
+    twists of zero between them) adds to the kept ``d``. Then, exactly,
+    ``true.tcp2base(q) = base_error @ corrected.tcp2base(q) @ tcp_error`` at every q, with
+    ``corrected`` the model's DH plus the returned deltas (for twins: the truth a
+    corrected answer is compared with, :func:`handeye_cli.pipeline.solve.transform_in_corrected_frames`).
+
+    Parameters
+    ----------
+    model : the nominal model (with DH parameters; its TCP offset is used).
+    delta : the true DH minus the nominal (:attr:`PerturbedArm.delta`).
+    identifiability : :func:`dh_identifiability` of ``model``.
+
+    Returns
+    -------
+    converged : (24,) the deltas the estimated parameters converge to (zero at the left-out ones).
+    base_error : (4, 4) the fixed motion of the base frame (true base in the corrected model's), metres.
+    tcp_error : (4, 4) the fixed motion of the TCP in its own frame, metres.
+
+    Raises
+    ------
+    ValueError
+        A left-out parameter that is not of link 1 (world side) or link n (hand side) or a ``d``.
+    """
+    assert model.dh is not None, "a DH correction needs a DH model"
+    n = JOINT_COUNT
+    names = [dh_parameter_label(k) for k in range(4 * n)]
+    world_ok, hand_ok = {0, n}, {n - 1, 2 * n - 1, 3 * n - 1, 4 * n - 1}  # theta_1, d_1; link n's four
+    for kind, indices, allowed in (("world-side", identifiability.world_side, world_ok),
+                                   ("hand-side", identifiability.hand_side, hand_ok),
+                                   ("merged", tuple(identifiability.merged), set(range(n, 2 * n)))):
+        odd = [names[k] for k in indices if k not in allowed]
+        if odd:
+            raise ValueError(f"{model.name}: {kind} parameter(s) {', '.join(odd)} cannot be carried by the unknowns")
+    d = delta.as_vector()
+    converged = np.zeros(4 * n)
+    converged[list(identifiability.estimated)] = d[list(identifiability.estimated)]
+    for left, kept in identifiability.merged.items():
+        converged[kept] += d[left]
+    base_error = np.eye(4)
+    if 0 in identifiability.world_side:
+        base_error = _rotations_z(np.array([d[0]]))[0]
+    if n in identifiability.world_side:
+        base_error[2, 3] = d[n]
+    dh = model.dh
+    nominal_last = _fixed_dh_parts(dh.d_m[-1:], dh.a_m[-1:], dh.alpha_rad[-1:])[0]
+    hand = {k: (d[k] if k in identifiability.hand_side else 0.0) for k in hand_ok}
+    true_last = _fixed_dh_parts(dh.d_m[-1:] + hand[2 * n - 1], dh.a_m[-1:] + hand[3 * n - 1],
+                                dh.alpha_rad[-1:] + hand[4 * n - 1])[0]
+    flange_error = invert_transform(nominal_last) @ _rotations_z(np.array([hand[n - 1]]))[0] @ true_last
+    tcp_error = invert_transform(model.tcp2flange) @ flange_error @ model.tcp2flange
+    return converged, base_error, tcp_error
+
+
 def check_joint_angles(q_rad: ArrayLike, joint_count: int = JOINT_COUNT, name: str = "joint angles") -> Array:
     """Return ``q_rad`` as an (N, joint_count) float array after checking every angle is finite and
     within :data:`MAX_JOINT_ANGLE_RAD`.
@@ -646,6 +815,7 @@ class PerturbedArm:
 
 
 __all__ = [
+    "DH_IDENTIFIABILITY_TOLERANCE",
     "DH_PARAMETER_NAMES",
     "JOINT_COUNT",
     "JOINT_OFFSET_ERROR_DEG",
@@ -654,12 +824,16 @@ __all__ = [
     "MAX_JOINT_ANGLE_RAD",
     "MAX_MODEL_ANGLE_RAD",
     "PRESETS",
+    "DHIdentifiability",
     "DHParameters",
     "JointChain",
     "PerturbedArm",
     "RobotModel",
     "check_joint_angles",
     "check_model",
+    "dh_delta_in_model_frames",
+    "dh_identifiability",
+    "dh_parameter_label",
     "inverse_kinematics",
     "perturbed_dh",
 ]

@@ -17,6 +17,7 @@ observations and :mod:`handeye_cli.pipeline.calibrate` runs the whole command.
 
 from __future__ import annotations
 
+import math
 import os
 from collections import Counter
 from collections.abc import Mapping
@@ -26,7 +27,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core import daniilidis, diagnostics, low_dof
+from handeye_cli.core import daniilidis, diagnostics, kinematics, low_dof
 from handeye_cli.core.board import Board
 from handeye_cli.core.budget import ErrorBudget, error_budget, mean_board_point_cam
 from handeye_cli.core.camera import CameraIntrinsics, check_intrinsics_bounds
@@ -71,10 +72,19 @@ DEFAULT_ROBOT_SIGMA_DEG = 0.01
 #: A median board disagreement beyond this (mm) is no calibration but a format mistake.
 GROSS_ERROR_MM = 50.0
 #: The kinematic corrections the refinement can estimate (``SolveOptions.kinematics``).
-KINEMATICS = ("joint-offsets",)
+KINEMATICS = ("joint-offsets", "dh")
 #: Prior 1-sigma of each joint zero offset the correction estimates, degrees: an
 #: uncalibrated arm's encoder offsets are 0.05-0.1 degree (issue 30), well inside it.
 JOINT_OFFSET_PRIOR_DEG = 0.5
+#: Prior 1-sigma of each DH angle (theta, alpha) the DH correction estimates, degrees ...
+DH_ANGLE_PRIOR_DEG = 0.5
+#: ... and of each DH length (d, a), millimetres: a machined arm's link errors are 0.2-0.5 mm
+#: (issue 30), well inside it.
+DH_LENGTH_PRIOR_MM = 1.0
+#: A kinematic parameter is "pinned down" by the session when its posterior 1-sigma is at most
+#: this fraction of its prior's: the data then hold about (1 / 0.3)^2 - 1 = 10 times the
+#: prior's information on it. Above, the answer is mostly the prior (it is "left at its prior").
+PINNED_SIGMA_RATIO = 0.3
 
 
 @dataclass(frozen=True)
@@ -163,8 +173,10 @@ class Refinement:
         None when no 1-sigma is stated.
     robot_corrections : (N, 6) the refinement's robot pose corrections (m, rad, TCP frame),
         None when the closed form was kept (the model choice starts from them).
-    kinematic_params : (n - 2,) the estimated zero offsets of joints 2 .. n - 1 (radians) with
-        ``kinematics`` (:func:`kinematic_terms`), and ``kinematic_sigma`` their 1-sigma; None without.
+    kinematic_params : (P,) the estimated kinematic parameters with ``kinematics``
+        (:func:`kinematic_terms`: the zero offsets of joints 2 .. n - 1, or the DH parameters of
+        :func:`~handeye_cli.core.kinematics.dh_identifiability`'s ``estimated``; radians and
+        metres), and ``kinematic_sigma`` their 1-sigma; None without.
     """
 
     transform: Array
@@ -181,7 +193,7 @@ class Refinement:
 
 
 def kinematic_terms(obs: Observations, opts: SolveOptions) -> tuple[Array | None, Array | None]:
-    """The refinement's kinematic Jacobians (N, 6, n - 2) and prior sigmas (n - 2,), or (None, None).
+    """The refinement's kinematic Jacobians (N, 6, P) and prior sigmas (P,), or (None, None).
 
     With ``opts.kinematics == "joint-offsets"``: image i's column k is the small motion of
     its TCP pose in its own frame per radian of the zero offset of joint k + 2 (of n), at
@@ -195,10 +207,18 @@ def kinematic_terms(obs: Observations, opts: SolveOptions) -> tuple[Array | None
     angles define (for a UR, ``cam2gripper`` is the true one turned by the last
     joint's offset about the flange's z axis).
 
+    With ``"dh"``: the columns of :meth:`~handeye_cli.core.kinematics.RobotModel.dh_jacobian`
+    that :func:`~handeye_cli.core.kinematics.dh_identifiability` finds the data can tell
+    apart from the unknowns (for a UR 16 of the 24: link 1's theta and d ride on the world
+    side, link 6's four on the hand side, d_3 and d_4 are seen only in their sum with d_2),
+    priors :data:`DH_ANGLE_PRIOR_DEG` and :data:`DH_LENGTH_PRIOR_MM`
+    (:func:`kinematic_parameters` names them).
+
     Raises
     ------
     DataError
-        An image without joint angles, or with angles not of the model's joint count.
+        An image without joint angles, or with angles not of the model's joint count; the
+        DH correction with a model without DH parameters (a URDF).
     """
     if opts.kinematics is None:
         return None, None
@@ -206,14 +226,119 @@ def kinematic_terms(obs: Observations, opts: SolveOptions) -> tuple[Array | None
     model, joints = opts.robot_model, opts.joint_angles_rad
     missing = [name for name in obs.images if name not in joints]
     if missing:
-        raise DataError(f"{len(missing)} image(s) have no joint angles ({', '.join(missing[:3])}): the joint-offset "
-                        "correction needs the joint angles of every image")
+        raise DataError(f"{len(missing)} image(s) have no joint angles ({', '.join(missing[:3])}): the "
+                        f"{opts.kinematics} correction needs the joint angles of every image")
     q = np.array([np.asarray(joints[name], dtype=float).ravel() for name in obs.images])
     if q.shape[1] != model.joint_count:
         raise DataError(f"the images have {q.shape[1]} joint angles each, the robot model {model.name} has "
                         f"{model.joint_count} joints")
+    if opts.kinematics == "dh":
+        estimated = list(_dh_identifiability(model).estimated)
+        return model.dh_jacobian(q)[:, :, estimated], np.array([p.prior_sigma for p in kinematic_parameters(opts)])
     return (model.joint_offset_jacobian(q)[:, :, 1:-1],
             np.full(model.joint_count - 2, np.deg2rad(JOINT_OFFSET_PRIOR_DEG)))
+
+
+
+def corrected_robot_poses(obs: Observations, opts: SolveOptions, params: Array) -> Array:
+    """(N, 4, 4) ``obs``'s robot poses corrected by kinematic parameters, as the refinement corrects them.
+
+    Image i's ``gripper2base @ [R(w) | v]`` with ``(v, w) = J_i @ params`` (:func:`kinematic_terms`'
+    Jacobians, TCP frame): to predict images a correction was not estimated on (held out) with the
+    parameters estimated on the others. Metres, base frame.
+
+    Parameters
+    ----------
+    obs : the images (their joint angles in ``opts.joint_angles_rad``).
+    opts : the correction (``kinematics``, ``robot_model``, ``joint_angles_rad``).
+    params : (P,) the parameters (:func:`kinematic_params_of` a result), radians and metres.
+    """
+    jacobians, _ = kinematic_terms(obs, opts)
+    if jacobians is None:
+        return np.array(obs.gripper2base, dtype=float)
+    twist = jacobians @ np.asarray(params, dtype=float)  # (N, 6): v, w
+    motion = np.tile(np.eye(4), (len(twist), 1, 1))
+    motion[:, :3, :3] = rotation_from_rotvec(twist[:, 3:]).reshape(-1, 3, 3)
+    motion[:, :3, 3] = twist[:, :3]
+    return np.asarray(obs.gripper2base, dtype=float) @ motion
+
+
+def kinematic_params_of(opts: SolveOptions, refinement: Mapping[str, object]) -> Array:
+    """(P,) the kinematic parameters a result's ``refinement:`` block holds (radians, metres), in
+    :func:`kinematic_terms`' order: the inverse of :func:`kinematic_info`'s units."""
+    return np.array([float(refinement[p.key]) / p.scale for p in kinematic_parameters(opts)])  # type: ignore[arg-type]
+
+@dataclass(frozen=True)
+class KinematicParameter:
+    """One parameter a kinematic correction estimates, as the result file names it.
+
+    Attributes
+    ----------
+    key : the result file's name with its unit (``joint_offset_2_deg``, ``dh_d_2_mm``).
+    label : the parameter (``joint_offset_2``, ``d_2``).
+    scale : the factor from the refinement's unit (radians, metres) to the key's.
+    prior_sigma : its prior 1-sigma, in the refinement's unit.
+    """
+
+    key: str
+    label: str
+    scale: float
+    prior_sigma: float
+
+
+def _dh_identifiability(model: RobotModel) -> kinematics.DHIdentifiability:
+    """:func:`~handeye_cli.core.kinematics.dh_identifiability`, as a ``DataError`` for a URDF model."""
+    if model.dh is None:
+        raise DataError(f"the robot model {model.name} has no DH parameters (a URDF chain): the dh correction "
+                        "needs a DH model (a preset or a UR calibration file); a URDF's is the joint-offsets one")
+    return kinematics.dh_identifiability(model)
+
+
+def kinematic_parameters(opts: SolveOptions) -> list[KinematicParameter]:
+    """The parameters ``opts.kinematics`` estimates, in the order of :func:`kinematic_terms`' columns."""
+    if opts.kinematics is None:
+        return []
+    assert opts.robot_model is not None
+    model = opts.robot_model
+    if opts.kinematics == "joint-offsets":
+        return [KinematicParameter(f"joint_offset_{k}_deg", f"joint_offset_{k}", 180.0 / math.pi,
+                                   math.radians(JOINT_OFFSET_PRIOR_DEG)) for k in range(2, model.joint_count)]
+    out = []
+    for index in _dh_identifiability(model).estimated:
+        label = kinematics.dh_parameter_label(index)
+        angle = label.startswith(("theta", "alpha"))
+        out.append(KinematicParameter(f"dh_{label}_{'deg' if angle else 'mm'}", label,
+                                      180.0 / math.pi if angle else 1000.0,
+                                      math.radians(DH_ANGLE_PRIOR_DEG) if angle else DH_LENGTH_PRIOR_MM * 1e-3))
+    return out
+
+
+def kinematic_info(opts: SolveOptions, setup: str, params: Array, sigma: Array) -> dict[str, float | bool | str]:
+    """The ``refinement:`` block's figures of a kinematic correction.
+
+    Each estimated parameter's value and 1-sigma in the key's unit; with the DH correction
+    also whether the session pinned it down (``<key>_pinned``: posterior 1-sigma at most
+    :data:`PINNED_SIGMA_RATIO` of the prior's; else it stayed near its prior) and
+    ``dh_left_out``: the parameters no hand-eye data can tell apart from the unknowns and
+    what takes them up.
+    """
+    info: dict[str, float | bool | str] = {"kinematics": str(opts.kinematics)}
+    for p, value, s in zip(kinematic_parameters(opts), params, sigma):
+        info[p.key] = float(value * p.scale)
+        info[p.key.replace(p.label, p.label + "_sigma")] = float(s * p.scale)
+        if opts.kinematics == "dh":
+            info[f"dh_{p.label}_pinned"] = bool(s <= PINNED_SIGMA_RATIO * p.prior_sigma)
+    if opts.kinematics == "dh":
+        assert opts.robot_model is not None
+        ident = _dh_identifiability(opts.robot_model)
+        world, hand = ("target2base", "cam2gripper") if setup == "eye-in-hand" else ("cam2base", "target2gripper")
+        label = kinematics.dh_parameter_label
+        parts = [f"{', '.join(label(k) for k in ident.world_side)}: taken up by {world}",
+                 f"{', '.join(label(k) for k in ident.hand_side)}: taken up by {hand}"]
+        parts += [f"{label(left)}: only its sum with {label(kept)} is seen (estimated as {label(kept)})"
+                  for left, kept in ident.merged.items()]
+        info["dh_left_out"] = "; ".join(parts)
+    return info
 
 
 def check_enough_images(obs: Observations) -> None:
@@ -334,8 +459,31 @@ def transform_in_model_frames(setup: str, model: RobotModel, transform: Array, f
     base_turn = first2base @ turn(chain.axes[0], first_offset_rad) @ invert_transform(first2base)
     tcp2last = chain.flange2last @ model.tcp2flange
     tcp_turn = invert_transform(tcp2last) @ turn(chain.axes[-1], last_offset_rad) @ tcp2last
+    return transform_in_corrected_frames(setup, transform, base_turn, tcp_turn)
+
+
+def transform_in_corrected_frames(setup: str, transform: Array, base_error: Array, tcp_error: Array) -> Array:
+    """The true hand-eye transform in the frames of a corrected model, whose left-out parameters ride on the unknowns.
+
+    When the true arm is ``true.tcp2base(q) = base_error @ corrected.tcp2base(q) @ tcp_error``
+    (:func:`transform_in_model_frames` for joint offsets;
+    :func:`~handeye_cli.core.kinematics.dh_delta_in_model_frames` for the DH correction), the
+    answer a correction converges to is ``tcp_error @ cam2gripper`` (eye-in-hand) or
+    ``inv(base_error) @ cam2base`` (eye-to-hand).
+
+    Parameters
+    ----------
+    setup : ``"eye-in-hand"`` or ``"eye-to-hand"``.
+    transform : (4, 4) the true ``cam2gripper`` or ``cam2base``, metres.
+    base_error : (4, 4) the fixed motion of the base frame, metres.
+    tcp_error : (4, 4) the fixed motion of the TCP in its own frame, metres.
+
+    Returns
+    -------
+    (4, 4) the transform in the corrected model's frames.
+    """
     x = np.asarray(transform, dtype=float)
-    return tcp_turn @ x if setup == "eye-in-hand" else invert_transform(base_turn) @ x
+    return tcp_error @ x if setup == "eye-in-hand" else invert_transform(base_error) @ x
 
 
 def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions) -> Refinement:
@@ -379,10 +527,7 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         "converged": refined.converged,
     }
     if refined.kinematic_params is not None and refined.kinematic_sigma is not None:
-        info["kinematics"] = str(opts.kinematics)
-        for k, (value, sigma) in enumerate(zip(refined.kinematic_params, refined.kinematic_sigma)):
-            info[f"joint_offset_{k + 2}_deg"] = float(np.rad2deg(value))  # joints 2 .. n - 1
-            info[f"joint_offset_{k + 2}_sigma_deg"] = float(np.rad2deg(sigma))
+        info.update(kinematic_info(opts, obs.setup, refined.kinematic_params, refined.kinematic_sigma))
     if not _real_camera(refined.camera_matrix, refined.dist_coeffs, camera):
         # too few images for the intrinsics asked for: the refinement ran away
         return Refinement(

@@ -28,6 +28,9 @@ from handeye_cli.core.kinematics import (
     RobotModel,
     check_joint_angles,
     check_model,
+    dh_delta_in_model_frames,
+    dh_identifiability,
+    dh_parameter_label,
     inverse_kinematics,
     perturbed_dh,
 )
@@ -361,3 +364,45 @@ def test_a_perturbed_arm_is_where_the_true_model_puts_it(rng):
     np.testing.assert_allclose(exact.true_tcp2base(q, reported), reported, atol=1e-12)
     with pytest.raises(ValueError, match="no preset 'ur7'"):
         PerturbedArm("ur7", arm.delta)
+
+
+# ------------------------------------------------------------------ what hand-eye data can tell apart
+
+
+@pytest.mark.parametrize("preset", UR_PRESETS)
+def test_dh_identifiability_finds_the_parameters_the_unknowns_take_up(preset):
+    found = dh_identifiability(PRESETS[preset].with_tcp(transform_from_pose_rotvec([0.0, 0.01, 0.15, 0.0, 0.0, 0.3])))
+    labels = [dh_parameter_label(k) for k in found.estimated]
+    assert [dh_parameter_label(k) for k in found.world_side] == ["theta_1", "d_1"]
+    assert [dh_parameter_label(k) for k in found.hand_side] == ["theta_6", "d_6", "a_6", "alpha_6"]
+    # joints 2-4 turn about parallel axes: a slide along them is one motion whichever d it is in
+    assert {dh_parameter_label(a): dh_parameter_label(b) for a, b in found.merged.items()} == {"d_3": "d_2",
+                                                                                                "d_4": "d_2"}
+    assert len(labels) == 16 and "d_2" in labels and "d_5" in labels
+
+
+def test_dh_identifiability_is_found_from_the_axes_not_written_in():
+    # tilt the third axis off the second's (alpha_2 = 0.3 rad): d_3 is then its own motion, d_4 still d_3's
+    nominal = PRESETS["ur5e"].dh
+    assert nominal is not None
+    tilted = PRESETS["ur5e"].with_dh(nominal.with_deltas(delta_alpha_rad=[0.0, 0.3, 0.0, 0.0, 0.0, 0.0]))
+    found = dh_identifiability(tilted)
+    assert {dh_parameter_label(a): dh_parameter_label(b) for a, b in found.merged.items()} == {"d_4": "d_3"}
+    assert "d_3" in [dh_parameter_label(k) for k in found.estimated]
+
+
+def test_the_dh_deltas_left_out_ride_on_fixed_motions_of_the_base_and_the_tcp(rng):
+    arm = PerturbedArm.drawn("ur5e", np.random.default_rng(4))
+    tcp = transform_from_pose_rotvec([0.01, -0.02, 0.12, 0.2, -0.1, 0.4])
+    nominal = arm.nominal.with_tcp(tcp)
+    found = dh_identifiability(nominal)
+    converged, base_error, tcp_error = dh_delta_in_model_frames(nominal, arm.delta, found)
+    assert nominal.dh is not None
+    corrected = nominal.with_dh(DHParameters.from_vector(nominal.dh.as_vector() + converged))
+    q = rng.uniform(-3.0, 3.0, (8, JOINT_COUNT))
+    np.testing.assert_allclose(base_error @ corrected.tcp2base(q) @ tcp_error, arm.true.with_tcp(tcp).tcp2base(q),
+                               rtol=0, atol=1e-12)
+    left_out = [*found.world_side, *found.hand_side, *found.merged]
+    assert np.all(converged[left_out] == 0.0)
+    d = arm.delta.as_vector()
+    assert converged[JOINT_COUNT + 1] == pytest.approx(d[JOINT_COUNT + 1] + d[JOINT_COUNT + 2] + d[JOINT_COUNT + 3])

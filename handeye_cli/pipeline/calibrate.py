@@ -20,6 +20,7 @@ from handeye_cli.core.model import CalibrationResult
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.result_file import write_result
 from handeye_cli.pipeline.compare import MethodRow, compare_methods
+from handeye_cli.pipeline.joint_poses import with_kinematics
 from handeye_cli.pipeline.session_input import PathLike, SessionInput, check_output_files, open_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
 
@@ -53,7 +54,8 @@ def solve_files(session: SessionInput | PathLike, output: PathLike | None = None
         no camera file: the intrinsics are calibrated from the images.
     output : the result file (default: handeye.yaml in the session folder; for a bag
         ``<bag name>.handeye.yaml`` beside it).
-    options : how to solve; ``options.method`` is the closed form written.
+    options : how to solve; ``options.method`` is the closed form written. Its kinematic
+        correction comes from ``session.robot`` (:func:`~handeye_cli.pipeline.joint_poses.with_kinematics`).
     compare_all : also run every closed-form method on the same images (``--method all``).
     jobs : detection threads (None: all cores).
 
@@ -71,8 +73,9 @@ def solve_files(session: SessionInput | PathLike, output: PathLike | None = None
         opened.refuse_overwriting(outputs)
         board = opened.board
         camera = load_camera(opened.paths.camera_file) if opened.paths.camera_file else None
+        # the joint-space poses' model and angles for the correction asked for, before the images are read
+        opts = with_kinematics(options or SolveOptions(), session.robot, opened.joint_angles_rad())
         obs = opened.observe(camera, opened.setup or "eye-in-hand", jobs, progress)
-        opts = options or SolveOptions()
         rows = None
         if compare_all:
             result, rows = compare_methods(obs, replace(opts, method="daniilidis"))

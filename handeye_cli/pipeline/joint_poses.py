@@ -14,26 +14,120 @@ name, any order, other columns ignored, the same bounds on lines and rows); the
 ``image`` column, when present, names each row's image. Every row must hold all six
 joint angles: a row without them (a sample taken before the joint angles were recorded
 leaves them empty) is refused, naming its line.
+
+A session's pose file is read through a model when :class:`RobotModelOptions` names one
+(then its joint columns are required, and its pose columns, if any, are not used), or
+when it holds joint columns and no pose columns (a joint-space session, which then needs
+a model): :func:`session_joint_poses`. :func:`with_kinematics` hands the joint angles and
+the model to the solve's :class:`~handeye_cli.pipeline.solve.SolveOptions`, for the
+kinematic correction asked for; :func:`corrected_model` is the model a result's joint-offset
+correction describes, for verifying it.
 """
 
 from __future__ import annotations
 
 import os
 from array import array
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import PoseFileError
+from handeye_cli.core.errors import DataError, Metavar, PoseFileError, UsageError, option
 from handeye_cli.core.kinematics import MAX_JOINT_ANGLE_RAD, RobotModel
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, IMAGE_COLUMNS, MAX_IMAGE_ROWS, MAX_NAME_CHARS, RobotPoses
+from handeye_cli.io.recordings import sniff_recording
+from handeye_cli.io.robot_model import load_robot_model
 from handeye_cli.io.tables import field_value, header_index, iter_text_rows, open_table
+
+if TYPE_CHECKING:
+    from handeye_cli.pipeline.solve import SolveOptions
 
 Array = NDArray[np.float64]
 
 WHAT = "robot pose file"
+
+#: The kinematic corrections a session may ask for: ``auto`` (the model choice decides),
+#: ``none`` (the model's poses as they are), or a correction the refinement estimates.
+KINEMATICS_CHOICES = ("auto", "none", "joint-offsets", "dh")
+#: Columns of a pose table that hold a TCP position (any of its formats,
+#: :func:`handeye_cli.io.poses.read_pose_table`): a table with joint columns and none of
+#: these is a joint-space session.
+POSITION_COLUMNS = ("x", "y", "z", "tx", "ty", "tz", "m03", "m13", "m23")
+#: The largest joint zero offset a result's correction may hold, degrees (half a turn).
+MAX_OFFSET_DEG = 180.0
+#: How a message names the robot model setting's value.
+MODEL_METAVAR = Metavar("ur5e|PATH.urdf|PRESET:PATH.conf")
+
+
+@dataclass(frozen=True)
+class RobotModelOptions:
+    """The robot's kinematic model a session's joint angles are read through (the command-line options).
+
+    Attributes
+    ----------
+    spec : what :func:`handeye_cli.io.robot_model.load_robot_model` reads (a preset name,
+        a URDF, ``PRESET:calibration.conf``), or None: the pose columns as they are.
+    kinematics : one of :data:`KINEMATICS_CHOICES`; a correction (``joint-offsets``,
+        ``dh``) needs ``spec``.
+    base_frame, tool_frame : the URDF links of the chain (URDF only; None: the defaults).
+
+    Raises
+    ------
+    UsageError
+        An unknown ``kinematics``, a correction without a model, frames without a model.
+    """
+
+    spec: str | None = None
+    kinematics: str = "auto"
+    base_frame: str | None = None
+    tool_frame: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.kinematics not in KINEMATICS_CHOICES:
+            raise UsageError(f"unknown kinematic correction {self.kinematics!r}: one of "
+                             f"{', '.join(KINEMATICS_CHOICES)}")
+        if self.spec is None and self.kinematics not in ("auto", "none"):
+            raise UsageError(f"the {self.kinematics} correction corrects the robot's kinematic model, and none was "
+                             f"given: give {option('robot_model', MODEL_METAVAR)}")
+        if self.spec is None and (self.base_frame is not None or self.tool_frame is not None):
+            raise UsageError(f"{option('base_frame')} and {option('tool_frame')} name links of a URDF robot model, "
+                             f"and none was given: give {option('robot_model', Metavar('PATH.urdf'))}")
+
+    @cached_property
+    def model(self) -> RobotModel | None:
+        """The model, loaded when first asked for; None without ``spec``."""
+        if self.spec is None:
+            return None
+        return load_robot_model(self.spec, base_frame=self.base_frame, tool_frame=self.tool_frame)
+
+
+@dataclass(frozen=True)
+class SessionJointPoses:
+    """A session's robot poses computed from its joint angles (:func:`session_joint_poses`).
+
+    Attributes
+    ----------
+    poses : ``gripper2base`` (N, 4, 4) per row, the model's ``tcp2base(q)``, metres.
+    samples : the joint angles they came from.
+    model : the model.
+    notes : lines for the user (where the poses came from).
+    """
+
+    poses: RobotPoses
+    samples: JointSamples
+    model: RobotModel
+    notes: tuple[str, ...]
+
+    def joint_angles_rad(self, matched: RobotPoses) -> dict[str, Array]:
+        """Image name -> its (n,) joint angles, radians, for ``poses`` matched to the images (by their lines)."""
+        assert matched.image_names is not None  # matched to images: every row named
+        row_of_line = {line: k for k, line in enumerate(self.samples.lines)}
+        return {name: self.samples.q_rad[row_of_line[line]] for name, line in zip(matched.image_names, matched.lines)}
 
 
 @dataclass(frozen=True)
@@ -136,4 +230,119 @@ def read_joint_space_poses(path: str | os.PathLike[str], model: RobotModel) -> R
     return joint_space_poses(read_joint_samples(path), model)
 
 
-__all__ = ["JointSamples", "joint_space_poses", "read_joint_samples", "read_joint_space_poses"]
+def holds_joints_only(path: str | os.PathLike[str]) -> bool:
+    """True when the pose table ``path`` has joint angle columns and no TCP position column.
+
+    Only the header is read; a file that is no readable text table (a missing file, an
+    RTDE recording) is False here, and refused as it always was by the pose readers.
+    """
+    p = Path(path)
+    if sniff_recording(p) is not None:
+        return False
+    try:
+        with open_table(p, WHAT) as fh:
+            _, rows = iter_text_rows(p, WHAT, fh)
+            header_line, header = next(rows)
+            have = header_index(p, header_line, header)
+    except (PoseFileError, StopIteration):
+        return False
+    return any(c in have for c in CAPTURE_JOINT_COLUMNS) and not any(c in have for c in POSITION_COLUMNS)
+
+
+def session_joint_poses(path: str | os.PathLike[str], robot: RobotModelOptions) -> SessionJointPoses | None:
+    """The poses of a session's pose file through its robot model; None when they are the pose columns.
+
+    Parameters
+    ----------
+    path : the pose file (robot.csv).
+    robot : the model (``robot.spec`` None: the pose file's own poses are used, unless it
+        holds joint angles only).
+
+    Raises
+    ------
+    UsageError
+        The file holds joint angles and no TCP poses, and no model was given.
+    PoseFileError, DataError
+        The model or the joint angles cannot be read (see :func:`read_joint_samples`,
+        :func:`~handeye_cli.io.robot_model.load_robot_model`).
+    """
+    model = robot.model
+    if model is None:
+        if holds_joints_only(path):
+            raise UsageError(f"{path} holds joint angles and no TCP poses: its poses are the forward kinematics of "
+                             f"the robot's model, so give {option('robot_model', MODEL_METAVAR)} (the arm's type, "
+                             "its URDF or its calibration file)")
+        return None
+    samples = read_joint_samples(path)
+    note = (f"robot poses: the forward kinematics of robot model {model.name} at the joint angles of {path} "
+            f"({len(samples.lines)} rows{'' if holds_joints_only(path) else '; its TCP pose columns are not used'})")
+    return SessionJointPoses(joint_space_poses(samples, model), samples, model, (note,))
+
+
+def kinematics_of_auto() -> str | None:
+    """What ``kinematics="auto"`` asks of :class:`~handeye_cli.pipeline.solve.SolveOptions`, with a model.
+
+    The model choice among no correction and the corrections (issue 30) is not merged on
+    this branch and SolveOptions refuses ``"auto"``: until it is, ``auto`` asks for no
+    correction (None). The one place to switch to ``"auto"``.
+    """
+    return None
+
+
+def with_kinematics(options: SolveOptions, robot: RobotModelOptions,
+                    joint_angles_rad: Mapping[str, Array] | None) -> SolveOptions:
+    """``options`` with the kinematic correction ``robot.kinematics`` asks for.
+
+    Parameters
+    ----------
+    options : the solve's options (their ``kinematics`` None).
+    robot : the model options; without a model, or with ``kinematics="none"``, the
+        options are returned as they are (the poses, the model's or the file's, as given).
+    joint_angles_rad : image name -> (n,) joint angles, radians, of the joint-space poses
+        (None: the session has none).
+
+    Raises
+    ------
+    UsageError
+        An unknown correction (:class:`~handeye_cli.pipeline.solve.SolveOptions` checks it).
+    """
+    if robot.model is None or joint_angles_rad is None or robot.kinematics == "none":
+        return options
+    kinematics = kinematics_of_auto() if robot.kinematics == "auto" else robot.kinematics
+    if kinematics is None:
+        return options
+    return replace(options, kinematics=kinematics, robot_model=robot.model, joint_angles_rad=dict(joint_angles_rad))
+
+
+def corrected_model(model: RobotModel, refinement: Mapping[str, Any], where: str) -> RobotModel:
+    """The model a result's kinematic correction describes (``refinement``: its ``refinement:`` block).
+
+    ``kinematics: joint-offsets`` adds the estimated zero offsets (``joint_offset_K_deg``,
+    the joints it estimated; the others 0) to ``model``; no ``kinematics``: ``model``.
+
+    Raises
+    ------
+    DataError
+        A correction that cannot be applied: another kind, or offsets that are not numbers.
+    """
+    kind = refinement.get("kinematics")
+    if kind is None:
+        return model
+    if kind != "joint-offsets":
+        raise DataError(f"{where}: the robot model's {kind} correction cannot be applied to the joint-space poses "
+                        "here: verify it on its pose columns, or solve with the joint-offset correction")
+    offsets_rad = np.zeros(model.joint_count)
+    for k in range(model.joint_count):
+        value = refinement.get(f"joint_offset_{k + 1}_deg")
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not abs(value) <= MAX_OFFSET_DEG:
+            raise DataError(f"{where}: refinement joint_offset_{k + 1}_deg is {value!r}, not a number of degrees "
+                            f"within +-{MAX_OFFSET_DEG:g}")
+        offsets_rad[k] = np.deg2rad(float(value))
+    return model.with_joint_offsets(offsets_rad)
+
+
+__all__ = ["KINEMATICS_CHOICES", "JointSamples", "RobotModelOptions", "SessionJointPoses", "corrected_model",
+           "holds_joints_only", "joint_space_poses", "kinematics_of_auto", "read_joint_samples",
+           "read_joint_space_poses", "session_joint_poses", "with_kinematics"]

@@ -181,14 +181,26 @@ def load_poses_for_images(images: Sequence[Path], pose_path: Path, session_file:
         if table.image_names is not None or table.times_s is None:
             if opts.image_time_regex is not None or opts.time_offset is not None:
                 notes.append(f"{pose_path} has one pose per image: --image-time-regex and --time-offset are not used")
-            return _per_image(table.robot_poses(), images, notes)
+            return poses_per_image(table.robot_poses(), images, notes)
         recording = recording_from_table(str(pose_path), table.times_s, table.gripper2base, table.lines)
         notes.append(f"{pose_path}: pose log with a time column, {len(recording.track.times_s)} samples "
                      f"({table.rotation_format}); matched to images by time")
     return _by_time(recording, images, session_file, opts, board_poses_fn, notes)
 
 
-def _per_image(poses: RobotPoses, images: list[Path], notes: list[str]) -> tuple[RobotPoses, list[str], dict[str, str]]:
+def poses_per_image(poses: RobotPoses, images: list[Path],
+                    notes: list[str]) -> tuple[RobotPoses, list[str], dict[str, str]]:
+    """A per-image pose table's rows matched to ``images``: by its image names, else row k to image k.
+
+    Returns what :func:`load_poses_for_images` returns (``notes`` passed on); images without
+    a row are skipped with the reason.
+
+    Raises
+    ------
+    SessionError
+        No image names and a row count other than the image count; a name that is no
+        image file of the folder (or outside it).
+    """
     names = [p.name for p in images]
     folder = images[0].parent if images else Path(".")
     if poses.image_names is None:

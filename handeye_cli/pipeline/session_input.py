@@ -6,31 +6,46 @@ options). :func:`open_session` is the one function that opens it: it extracts a 
 temporary folder (:func:`handeye_cli.pipeline.bags.extracted_bag`), finds the files
 (:func:`handeye_cli.io.session.resolve_session`) and reads the board;
 :meth:`OpenedSession.observe` then turns images and robot poses into observations
-(:func:`handeye_cli.pipeline.observe.observe_session`) with the bag's notes.
+(:func:`handeye_cli.pipeline.observe.observe_session`) with the bag's notes. With a robot
+model (:class:`~handeye_cli.pipeline.joint_poses.RobotModelOptions`), or a robot.csv of joint
+angles only, the robot poses are the model's forward kinematics of the joint angles
+(:func:`handeye_cli.pipeline.joint_poses.session_joint_poses`).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 
+import numpy as np
+from numpy.typing import NDArray
+
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.model import SETUPS, Observations
 from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.bags import bag_files
 from handeye_cli.io.board_file import load_board
-from handeye_cli.io.session import SessionPaths, read_session_setup, resolve_session
+from handeye_cli.io.poses import RobotPoses
+from handeye_cli.io.session import SessionPaths, read_session_setup, resolve_session, scan_images
 from handeye_cli.pipeline.bags import BagOptions, BagSession, check_bag_arguments, default_bag_output, extracted_bag
-from handeye_cli.pipeline.observe import observe_session
-from handeye_cli.pipeline.poses import PoseSourceOptions
+from handeye_cli.pipeline.joint_poses import (
+    MODEL_METAVAR,
+    RobotModelOptions,
+    SessionJointPoses,
+    corrected_model,
+    session_joint_poses,
+)
+from handeye_cli.pipeline.observe import DetectionPass, gather_observations, observe_session
+from handeye_cli.pipeline.poses import PoseSourceOptions, poses_per_image
 
 PathLike = str | os.PathLike[str]
+Array = NDArray[np.float64]
 #: (the setting that names an output, its path or None when not given), per output file
 Outputs = Sequence[tuple[str, PathLike | None]]
 
@@ -55,6 +70,8 @@ class SessionInput:
     setup : ``"eye-in-hand"`` or ``"eye-to-hand"`` (None: session.yaml's, else eye-in-hand).
     poses : how to read the pose file and match it to the images.
     bags : the topics and frames of a bag.
+    robot : the robot's kinematic model, when the robot poses are to be computed from the
+        pose file's joint angles (and the correction asked of the solve).
     """
 
     source: Path | None = None
@@ -64,6 +81,7 @@ class SessionInput:
     setup: str | None = None
     poses: PoseSourceOptions = field(default_factory=PoseSourceOptions)
     bags: BagOptions = field(default_factory=BagOptions)
+    robot: RobotModelOptions = field(default_factory=RobotModelOptions)
 
     def __post_init__(self) -> None:
         for name in ("source", "robot_poses", "board", "camera"):
@@ -86,11 +104,52 @@ class OpenedSession:
     input : what was asked for.
     paths : the session's files (for a bag: those of its temporary session folder).
     bag : what the bag was extracted into, or None for a session on disk.
+    correction : a result's ``refinement:`` block and the result file, when the joint-space
+        poses are to be those of the model it corrected (:meth:`corrected_by`); None: the
+        model as given.
     """
 
     input: SessionInput
     paths: SessionPaths
     bag: BagSession | None = None
+    correction: tuple[Mapping[str, object], str] | None = None
+
+    def corrected_by(self, refinement: Mapping[str, object], where: str) -> OpenedSession:
+        """This session read with the kinematic correction of a result (``where``: its file).
+
+        Raises
+        ------
+        UsageError
+            The result was solved with a correction and no robot model is given.
+        """
+        if refinement.get("kinematics") is not None and self.input.robot.spec is None:
+            raise UsageError(f"{where} was solved with the {refinement['kinematics']} correction of a robot model's "
+                             f"joint-space poses: give the same {option('robot_model', MODEL_METAVAR)}")
+        return replace(self, correction=(refinement, where))
+
+    @cached_property
+    def joint_space(self) -> tuple[SessionJointPoses, RobotPoses, list[str], dict[str, str]] | None:
+        """The joint-space poses matched to the images (poses, matched, notes, skipped), or None.
+
+        None when the robot poses are the pose file's own (no robot model, and pose columns).
+        """
+        joint = session_joint_poses(self.paths.robot_poses, self.input.robot)
+        if joint is None:
+            return None
+        if self.correction is not None:
+            refinement, where = self.correction
+            joint = replace(joint, model=corrected_model(joint.model, refinement, where))
+            joint = replace(joint, poses=replace(joint.poses, gripper2base=joint.model.tcp2base(joint.samples.q_rad)))
+        images = scan_images(Path(self.paths.images_dir))[0]
+        matched, notes, skipped = poses_per_image(joint.poses, images, list(joint.notes))
+        return joint, matched, notes, skipped
+
+    def joint_angles_rad(self) -> dict[str, Array] | None:
+        """Image name -> (n,) its joint angles, radians, for a joint-space session; else None."""
+        if self.joint_space is None:
+            return None
+        joint, matched, _, _ = self.joint_space
+        return joint.joint_angles_rad(matched)
 
     @cached_property
     def board(self) -> Board:
@@ -139,7 +198,13 @@ class OpenedSession:
         For a bag, the notes name the bag rather than its temporary folder, after the
         bag's own notes (topics and frames read).
         """
-        obs = observe_session(self.paths, self.board, camera, setup, self.input.poses, jobs, progress)
+        if self.joint_space is None:
+            obs = observe_session(self.paths, self.board, camera, setup, self.input.poses, jobs, progress)
+        else:
+            _, matched, notes, skipped = self.joint_space
+            obs = gather_observations(Path(self.paths.images_dir), matched, self.board, camera, setup,
+                                      DetectionPass(jobs, progress))
+            obs = replace(obs, skipped={**skipped, **obs.skipped}, notes=(*notes, *obs.notes))
         if self.bag is None:
             return obs
         return replace(obs, notes=(*self.bag.notes, *map(self.bag.name_the_bag, obs.notes)))

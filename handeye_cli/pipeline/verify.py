@@ -510,7 +510,8 @@ def verify_session(result_path: str | os.PathLike[str], session: SessionInput | 
     result_path : the result file (``handeye.yaml``).
     session : the session (a path: a session folder or a bag, read with the defaults); its
         ``source`` None: the result file's folder (where ``handeye solve`` writes it). Robot
-        poses are read and matched to the images as for ``handeye solve``. By default the
+        poses are read and matched to the images as for ``handeye solve`` (with a robot model,
+        through the kinematic correction the result records). By default the
         intrinsics stored in the result are used (else the session's ``camera.yaml``).
     max_rms_px : verdict threshold, pixels (positive).
     cv_folds : K-fold cross-validation (an int >= 2, or ``"loo"``), None for none.
@@ -539,6 +540,7 @@ def verify_opened(result: CalibrationResult, opened: OpenedSession, check: Verif
     from handeye_cli.io.camera_file import load_camera
     from handeye_cli.io.session import list_images
 
+    opened = opened.corrected_by(result.refinement, str(result.path))  # joint-space poses as the solve corrected them
     paths = opened.paths
     session_setup = read_session_setup(paths.session_file)
     if session_setup is not None and session_setup != result.setup:

@@ -44,6 +44,11 @@ Files (:mod:`handeye_cli.io`): :func:`load_board`, :func:`load_camera`,
 :func:`load_result` (-> the :class:`CalibrationResult` solve made), :func:`load_result_mapping`
 (the raw mapping).
 
+Joint-space sessions (:mod:`handeye_cli.pipeline.joint_poses`, docs/kinematics.md):
+:class:`SessionInput`'s ``robot`` (:class:`RobotModelOptions`: a robot model and the
+kinematic correction) reads the robot poses as the model's forward kinematics of robot.csv's
+joint angles.
+
 ROS bags (:mod:`handeye_cli.pipeline.bags`, the ``ros`` extra; docs/bags.md):
 :class:`SessionInput` takes a bag as its ``source``, read as ``bags`` says (:class:`BagOptions`:
 topics and tf frames); :func:`session_from_bag` writes a bag out as a session folder.
@@ -97,6 +102,7 @@ from handeye_cli.io.rig_file import Rig, load_rig
 from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline.bags import BagOptions, session_from_bag
 from handeye_cli.pipeline.calibrate import SolvedSession, solve_files
+from handeye_cli.pipeline.joint_poses import RobotModelOptions
 from handeye_cli.pipeline.observe import DetectionPass, gather_observations, observe_session
 from handeye_cli.pipeline.plan import PlanOutcome, plan_capture
 from handeye_cli.pipeline.plan_request import PlanInputs, PlanOutputs, PlanRequest, PlanSearch
@@ -114,7 +120,8 @@ __all__ = [
     "load_plan", "load_rig", "Observations", "observe_session", "OpenedSession", "open_session", "PlanConstraints",
     "PlanInputs", "PlanNoise", "PlanOutcome", "PlanOutputs", "PlanRequest", "PlanSearch", "PlannedCaptureReport",
     "PlannedCaptureSettings", "plan_capture", "plan_on_robot", "PoseSourceOptions", "read_robot_csv", "Rig",
-    "RobotPoses", "run_planned_capture", "ros_translation_quaternion", "session_from_bag", "SessionInput",
+    "RobotModelOptions", "RobotPoses", "run_planned_capture", "ros_translation_quaternion", "session_from_bag",
+    "SessionInput",
     "SessionPaths", "SessionVerification", "simulate_session", "SimulatedSession", "SimulateOptions", "solve_files",
     "solve_observations", "solve_session", "SolvedSession", "SolveOptions", "ur_pendant_values", "urdf_origin",
     "UsageError", "verify_session", "write_result",

@@ -6,14 +6,14 @@ one ``session`` argument, a :class:`~handeye_cli.pipeline.session_input.SessionI
     SESSION_DIR | IMAGES_DIR ROBOT_POSES | BAG    where the data are
     --board FILE  --camera FILE  [--setup]         board, intrinsics, setup (solve)
     the pose options of :func:`handeye_cli.app.pose_options.pose_source_options`
+    --robot-model ur5e|PATH.urdf|PRESET:PATH.conf   the robot poses are the model's forward
+                               kinematics of robot.csv's joint angles
+    --kinematics auto|none|joint-offsets|dh   (solve) the correction of the model the solve estimates
     --image-topic TOPIC        ROS bag: sensor_msgs/Image or CompressedImage (default: the only one)
     --camera-info-topic TOPIC  ROS bag: sensor_msgs/CameraInfo (default: beside the image topic)
     --base-frame FRAME --tool-frame FRAME   ROS bag: gripper2base from the /tf + /tf_static chain;
                                with a URDF --robot-model: the links of its chain
     --pose-topic TOPIC         ROS bag: gripper2base from geometry_msgs/PoseStamped instead
-    --robot-model ur5e|PATH.urdf|PRESET:PATH.conf   the robot poses are the model's forward
-                               kinematics of robot.csv's joint angles
-    --kinematics auto|none|joint-offsets|dh   (solve) the correction of the model the solve estimates
 """
 
 from __future__ import annotations
@@ -34,23 +34,6 @@ from handeye_cli.pipeline.poses import PoseSourceOptions
 
 F = TypeVar("F", bound=Callable[..., Any])
 
-_BAG_OPTIONS = [
-    click.option("--image-topic", metavar="TOPIC",
-                 help="ROS bag: the sensor_msgs/Image or CompressedImage topic (default: the bag's only one)."),
-    click.option("--camera-info-topic", metavar="TOPIC",
-                 help="ROS bag: the sensor_msgs/CameraInfo topic for the intrinsics when no --camera is given "
-                      "(default: camera_info beside the image topic)."),
-    click.option("--base-frame", metavar="FRAME",
-                 help="ROS bag: the robot base frame of the /tf chain (e.g. base_link). With a URDF --robot-model: "
-                      "the link its chain starts from (default base_link)."),
-    click.option("--tool-frame", metavar="FRAME",
-                 help="ROS bag: the tool frame of the /tf chain, the TCP (e.g. tool0). With a URDF --robot-model: "
-                      "the link its chain ends at (default tool0, else flange)."),
-    click.option("--pose-topic", metavar="TOPIC",
-                 help="ROS bag: robot poses (TCP in the base frame) from a geometry_msgs/PoseStamped topic "
-                      "instead of /tf."),
-]
-_BAG_NAMES = ("image_topic", "camera_info_topic", "base_frame", "tool_frame", "pose_topic")
 _FRAME_NAMES = ("base_frame", "tool_frame")
 
 _ROBOT_MODEL_OPTION = click.option(
@@ -78,6 +61,25 @@ def robot_model_options(robot_model: str | None, base_frame: str | None, tool_fr
     if robot_model is None:
         return RobotModelOptions(kinematics=kinematics)
     return RobotModelOptions(robot_model, kinematics, base_frame, tool_frame)
+
+
+_BAG_OPTIONS = [
+    click.option("--image-topic", metavar="TOPIC",
+                 help="ROS bag: the sensor_msgs/Image or CompressedImage topic (default: the bag's only one)."),
+    click.option("--camera-info-topic", metavar="TOPIC",
+                 help="ROS bag: the sensor_msgs/CameraInfo topic for the intrinsics when no --camera is given "
+                      "(default: camera_info beside the image topic)."),
+    click.option("--base-frame", metavar="FRAME",
+                 help="ROS bag: the robot base frame of the /tf chain (e.g. base_link). With a URDF --robot-model: "
+                      "the link its chain starts from (default base_link)."),
+    click.option("--tool-frame", metavar="FRAME",
+                 help="ROS bag: the tool frame of the /tf chain, the TCP (e.g. tool0). With a URDF --robot-model: "
+                      "the link its chain ends at (default tool0, else flange)."),
+    click.option("--pose-topic", metavar="TOPIC",
+                 help="ROS bag: robot poses (TCP in the base frame) from a geometry_msgs/PoseStamped topic "
+                      "instead of /tf."),
+]
+_BAG_NAMES = ("image_topic", "camera_info_topic", "base_frame", "tool_frame", "pose_topic")
 
 
 def session_options(*, verify: bool, camera_help: str) -> Callable[[F], F]:

@@ -60,6 +60,9 @@ KINEMATICS_CHOICES = ("auto", "none", "joint-offsets", "dh")
 POSITION_COLUMNS = ("x", "y", "z", "tx", "ty", "tz", "m03", "m13", "m23")
 #: The largest joint zero offset a result's correction may hold, degrees (half a turn).
 MAX_OFFSET_DEG = 180.0
+#: The largest DH length delta (d, a) a result file may hold, millimetres (the model
+#: files' own bound on a delta is 50 mm).
+MAX_DH_LENGTH_DELTA_MM = 50.0
 #: How a message names the robot model setting's value.
 MODEL_METAVAR = Metavar("ur5e|PATH.urdf|PRESET:PATH.conf")
 
@@ -318,29 +321,50 @@ def corrected_model(model: RobotModel, refinement: Mapping[str, Any], where: str
     """The model a result's kinematic correction describes (``refinement``: its ``refinement:`` block).
 
     ``kinematics: joint-offsets`` adds the estimated zero offsets (``joint_offset_K_deg``,
-    the joints it estimated; the others 0) to ``model``; no ``kinematics``: ``model``.
+    the joints it estimated; the others 0) to ``model``; ``kinematics: dh`` adds the
+    estimated DH deltas (``dh_theta_K_deg``, ``dh_d_K_mm``, ``dh_a_K_mm``,
+    ``dh_alpha_K_deg``; those the session could not tell apart are 0, as the solve left
+    them) to its DH parameters; no ``kinematics``: ``model``.
 
     Raises
     ------
     DataError
-        A correction that cannot be applied: another kind, or offsets that are not numbers.
+        A correction that cannot be applied: another kind, a DH correction of a model
+        without DH parameters, or values that are not numbers within bounds.
     """
     kind = refinement.get("kinematics")
     if kind is None:
         return model
-    if kind != "joint-offsets":
-        raise DataError(f"{where}: the robot model's {kind} correction cannot be applied to the joint-space poses "
-                        "here: verify it on its pose columns, or solve with the joint-offset correction")
-    offsets_rad = np.zeros(model.joint_count)
-    for k in range(model.joint_count):
-        value = refinement.get(f"joint_offset_{k + 1}_deg")
+
+    def figure(key: str, bound: float, unit: str) -> float | None:
+        value = refinement.get(key)
         if value is None:
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not abs(value) <= MAX_OFFSET_DEG:
-            raise DataError(f"{where}: refinement joint_offset_{k + 1}_deg is {value!r}, not a number of degrees "
-                            f"within +-{MAX_OFFSET_DEG:g}")
-        offsets_rad[k] = np.deg2rad(float(value))
-    return model.with_joint_offsets(offsets_rad)
+            return None
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not abs(value) <= bound:
+            raise DataError(f"{where}: refinement {key} is {value!r}, not a number of {unit} within +-{bound:g}")
+        return float(value)
+
+    n = model.joint_count
+    if kind == "joint-offsets":
+        offsets = [figure(f"joint_offset_{k + 1}_deg", MAX_OFFSET_DEG, "degrees") for k in range(n)]
+        return model.with_joint_offsets(np.deg2rad([v or 0.0 for v in offsets]))
+    if kind != "dh":
+        raise DataError(f"{where}: the robot model's {kind} correction cannot be applied to the joint-space poses "
+                        "here: verify it on its pose columns, or solve again with this version")
+    if model.dh is None:
+        raise DataError(f"{where}: the result holds a DH correction and the robot model {model.name} has no DH "
+                        "parameters (a URDF): give the robot model the session was solved with")
+    deltas = {}
+    for name, unit, scale, bound in (("theta", "deg", np.pi / 180.0, MAX_OFFSET_DEG),
+                                     ("d", "mm", 1e-3, MAX_DH_LENGTH_DELTA_MM),
+                                     ("a", "mm", 1e-3, MAX_DH_LENGTH_DELTA_MM),
+                                     ("alpha", "deg", np.pi / 180.0, MAX_OFFSET_DEG)):
+        units = "degrees" if unit == "deg" else "millimetres"
+        values = [figure(f"dh_{name}_{k + 1}_{unit}", bound, units) for k in range(n)]
+        deltas[name] = np.array([v or 0.0 for v in values]) * scale
+    dh = model.dh.with_deltas(delta_theta_rad=deltas["theta"], delta_d_m=deltas["d"], delta_a_m=deltas["a"],
+                              delta_alpha_rad=deltas["alpha"])
+    return model.with_dh(dh)
 
 
 __all__ = ["KINEMATICS_CHOICES", "JointSamples", "RobotModelOptions", "SessionJointPoses", "corrected_model",

@@ -111,6 +111,24 @@ def test_joint_offsets_are_estimated_written_and_reused_by_verify(exact_session,
     assert "solved with the joint-offsets correction" in one_line_error(res) and "--robot-model" in res.stderr
 
 
+def test_the_dh_correction_from_the_command_line_is_written_and_reused_by_verify(exact_session, tmp_path):
+    out = tmp_path / "dh.yaml"
+    solved(exact_session, "--robot-model", "ur5e", "--kinematics", "dh", "-o", out)
+    refinement = yaml.safe_load(out.read_text())["refinement"]
+    assert refinement["kinematics"] == "dh"
+    assert "taken up by cam2gripper" in refinement["dh_left_out"]
+    deltas = [k for k in refinement if k.startswith("dh_") and k.endswith(("_deg", "_mm")) and "_sigma_" not in k]
+    assert len(deltas) == 16
+    for key in deltas:
+        # an exact model: every delta is zero within its noise (5 sigma)
+        unit = key.rsplit("_", 1)[1]
+        sigma = refinement[key[: -len(unit) - 1] + "_sigma_" + unit]
+        assert abs(refinement[key]) < 5 * sigma, key
+    res = run("verify", out, exact_session, "--robot-model", "ur5e", "-o", tmp_path / "figures.yaml")
+    assert res.exit_code == 0, res.output + res.stderr
+    assert "forward kinematics of robot model UR5e" in res.output
+
+
 def test_verify_on_a_joint_space_session_reads_the_models_poses(exact_session, tmp_path):
     joints = joints_only(exact_session, tmp_path / "joints")
     out = tmp_path / "joints.yaml"

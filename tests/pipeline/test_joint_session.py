@@ -85,12 +85,28 @@ def test_a_results_joint_offsets_are_added_to_the_model(tmp_path, rng):
     with open_session(SessionInput(tmp_path)) as opened:
         with pytest.raises(UsageError, match=r"r.yaml was solved with the joint-offsets correction"):
             opened.corrected_by(refinement, "r.yaml")
-    for bad, match in (({"kinematics": "dh"}, "dh correction cannot be applied"),
+    for bad, match in (({"kinematics": "links"}, "links correction cannot be applied"),
+                       ({"kinematics": "dh", "dh_d_2_mm": 80.0}, r"dh_d_2_mm is 80.0, not a number of millimetres"),
                        ({**refinement, "joint_offset_3_deg": math.nan}, "joint_offset_3_deg is nan"),
                        ({**refinement, "joint_offset_3_deg": "x"}, "joint_offset_3_deg is 'x'")):
         with open_session(SessionInput(tmp_path, robot=RobotModelOptions("ur5e"))) as opened:
             with pytest.raises(DataError, match=match):
                 opened.corrected_by(bad, "r.yaml").joint_angles_rad()
+
+
+def test_a_results_dh_deltas_are_added_to_the_models_dh_parameters(tmp_path, rng):
+    q = write_session(tmp_path, rng, BOTH)
+    refinement = {"kinematics": "dh", "dh_theta_2_deg": 0.06, "dh_d_2_mm": 0.4, "dh_a_2_mm": -0.3,
+                  "dh_alpha_1_deg": 0.02, "dh_a_3_mm": 0.25, "dh_d_2_sigma_mm": 0.01, "dh_d_2_pinned": True}
+    with open_session(SessionInput(tmp_path, robot=RobotModelOptions("ur5e"))) as opened:
+        corrected = opened.corrected_by(refinement, "r.yaml").joint_space[1]
+    assert UR5E.dh is not None
+    truth = UR5E.with_dh(UR5E.dh.with_deltas(delta_theta_rad=np.deg2rad([0, 0.06, 0, 0, 0, 0]),
+                                             delta_d_m=[0, 0.4e-3, 0, 0, 0, 0],
+                                             delta_a_m=[0, -0.3e-3, 0.25e-3, 0, 0, 0],
+                                             delta_alpha_rad=np.deg2rad([0.02, 0, 0, 0, 0, 0])))
+    np.testing.assert_allclose(corrected.gripper2base, truth.tcp2base(q), rtol=0, atol=1e-12)
+    assert np.abs(corrected.gripper2base[:, :3, 3] - UR5E.tcp2base(q)[:, :3, 3]).max() > 2e-4  # it moved the poses
 
 
 def test_the_correction_asked_for_reaches_the_solve_options(tmp_path, rng):

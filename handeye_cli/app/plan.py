@@ -20,7 +20,7 @@ from handeye_cli.core.geometry import pose_rotvec_from_transform
 from handeye_cli.core.low_dof import FixedComponent
 from handeye_cli.core.model import SETUPS, TRANSFORM_NAMES
 from handeye_cli.core.plan import DEFAULT_DWELL_S, MOVES, PlanConstraints, PlanNoise
-from handeye_cli.pipeline.plan_request import PlanInputs, PlanOutputs, PlanSearch
+from handeye_cli.pipeline.plan_request import PlanInputs, PlanKinematicsRequest, PlanOutputs, PlanSearch
 
 _BRACKETS = re.compile(r"^\s*p?\s*\[(.*)\]\s*$", re.DOTALL)
 
@@ -68,6 +68,27 @@ def _box(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple
     if value is None:
         return None
     return parse_numbers(value, 6, "6 numbers XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX (base frame, metres)")
+
+
+def _joints(ctx: click.Context, param: click.Parameter, value: str | None) -> np.ndarray | None:
+    if value is None:
+        return None
+    return np.array(parse_numbers(value, 6, "6 joint angles Q1,...,Q6 in radians, base first"))
+
+
+def _robot_model(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """A preset name, or a file (``PRESET:FILE.conf`` a calibration file) that exists: the planner's models."""
+    if value is None:
+        return None
+    from handeye_cli.core.kinematics import PRESETS
+
+    preset, _, rest = value.partition(":")
+    if value.strip().lower() in PRESETS or (rest and preset.strip().lower() in PRESETS and Path(rest).is_file()):
+        return value
+    if not rest and Path(value).is_file():
+        return value
+    raise click.BadParameter(f"{value!r} is neither a robot preset ({', '.join(PRESETS)}) nor a robot model file "
+                             "(URDF, or PRESET:calibration.conf) that exists")
 
 
 POSE = "X,Y,Z,RX,RY,RZ"
@@ -165,6 +186,45 @@ noise_options = option_group("noise", [
                  help="Robot rotation noise assumed, per axis."),
 ], _noise_in_si)
 
+@dataclass(frozen=True)
+class KinematicsOptions:
+    """``--kinematics``, ``--robot-model``, ``--start-joints-rad`` as given (the model not yet read)."""
+
+    kind: str | None
+    robot_model: str | None
+    start_joints_rad: np.ndarray | None
+
+    def __post_init__(self) -> None:
+        if self.kind is not None and self.robot_model is None:
+            raise UsageError("--kinematics plans for the robot's kinematic model: give --robot-model (a preset such "
+                             "as ur5e, a URDF or PRESET:calibration.conf)")
+        if self.kind is None and (self.robot_model is not None or self.start_joints_rad is not None):
+            raise UsageError("--robot-model and --start-joints-rad are for a kinematic plan: give --kinematics "
+                             "joint-offsets")
+
+    def request(self) -> PlanKinematicsRequest | None:
+        """The kinematics part of the request, the robot model read (None without ``--kinematics``)."""
+        if self.kind is None:
+            return None
+        from handeye_cli.io.robot_model import load_robot_model
+
+        assert self.robot_model is not None  # checked in __post_init__
+        return PlanKinematicsRequest(self.kind, load_robot_model(self.robot_model), self.start_joints_rad)
+
+
+kinematics_options = option_group("kinematics", [
+    click.option("--kinematics", "kind", type=click.Choice(("joint-offsets", "dh")),
+                 help="Also choose the stations for this kinematic correction of the solve (joint-offsets: the zero "
+                      "offsets of joints 2-5): they spread the joints, and the plan says how many stations the "
+                      "correction needs. Needs --robot-model."),
+    click.option("--robot-model", metavar="PRESET|PATH.urdf|PRESET:PATH.conf", callback=_robot_model,
+                 help="The arm's kinematic model (as solve's): a preset (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e), a "
+                      "URDF or a UR calibration file on a preset. Its TCP is the flange."),
+    click.option("--start-joints-rad", metavar="Q1,...,Q6", callback=_joints,
+                 help="--kinematics: joint angles near the start's configuration, radians (default: shoulder -90, "
+                      "elbow 90, wrists -90 and -90 degrees); the stations keep that configuration."),
+], KinematicsOptions)
+
 search_options = option_group("search", [
     click.option("--stations", type=int, default=core_plan.DEFAULT_STATIONS, show_default=True,
                  help="Stations to plan."),
@@ -194,9 +254,10 @@ output_options = option_group("outputs", [
 @output_options
 @constraint_options
 @noise_options
+@kinematics_options
 @handle_errors
 def plan(start: StartOptions, inputs: PlanInputs, search: PlanSearch, outputs: PlanOutputs,
-         constraints: PlanConstraints, noise: PlanNoise) -> None:
+         constraints: PlanConstraints, noise: PlanNoise, kinematics: KinematicsOptions) -> None:
     """Plan the robot stations of a calibration for the lowest predicted error, before moving.
 
     From the TCP's start pose (--start-pose, or read from the robot with --robot) and two
@@ -221,7 +282,7 @@ def plan(start: StartOptions, inputs: PlanInputs, search: PlanSearch, outputs: P
         pose = read_tcp_pose(start.robot_host)
         click.echo(f"start pose read from {start.robot_host}: " + ",".join(f"{v:.6f}" for v in pose))
     # --check-on-robot: the start pose is read from the robot
-    request = PlanRequest(pose, inputs, constraints, noise, search, outputs)
+    request = PlanRequest(pose, inputs, constraints, noise, search, outputs, kinematics=kinematics.request())
     if start.check_on_robot:
         from handeye_cli.capture.planned import plan_on_robot
 
@@ -259,6 +320,7 @@ def summary_lines(outcome: Any) -> list[str]:
     lines.append(f"  translation [mm]  {t_mm[0]:.4f} {t_mm[1]:.4f} {t_mm[2]:.4f}   "
                  f"rotation [deg]  {r_deg[0]:.5f} {r_deg[1]:.5f} {r_deg[2]:.5f}")
     lines += _fixed_lines(p)
+    lines += kinematic_lines(p)
     first = n - len(p.score_by_stations) + 1
     scores = " ".join(f"{s * 1000:.3f}" for s in p.score_by_stations)
     lines.append(f"  score [mm, lever {p.lever_m:.2f} m] after {first}..{n} stations: {scores}")
@@ -267,6 +329,30 @@ def summary_lines(outcome: Any) -> list[str]:
     if previews:
         files.append(f"{len(previews)} previews in {previews[0].parent}")
     lines.append("wrote " + ", ".join(files))
+    return lines
+
+
+def kinematic_lines(p: Any) -> list[str]:
+    """The printout's lines on a kinematic plan: the predicted 1-sigma of each parameter, the stations needed."""
+    kin = p.kinematic
+    if kin is None:
+        return []
+    k = kin.kinematics
+    names = [name.removesuffix("_offset_rad") for name in k.parameter_names]
+    sigmas = " ".join(f"{name} {math.degrees(v):.4f}" for name, v in zip(names, kin.sigma, strict=True))
+    prior = ", ".join(sorted({f"{math.degrees(v):g}" for v in k.prior_sigma}))
+    lines = [f"kinematic correction {k.kind} ({k.model.name}): predicted 1-sigma [deg] {sigmas} (prior {prior} deg)"]
+    rule = f"every parameter's predicted 1-sigma under {k.fraction:g} of its prior"
+    n = len(p.gripper2base)
+    if kin.stations_needed is None:
+        lines.append(f"  the correction needs more than {kin.searched} stations ({rule}): the candidates do not get "
+                     "there; widen the motions (travel, rotation)")
+    elif kin.stations_needed <= n:
+        lines.append(f"  the correction needs {kin.stations_needed} stations ({rule}): the plan's first "
+                     f"{kin.stations_needed}")
+    else:
+        lines.append(f"  the correction needs {kin.stations_needed} stations ({rule}): plan them with "
+                     f"--stations {kin.stations_needed}")
     return lines
 
 

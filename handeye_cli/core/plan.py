@@ -78,6 +78,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -91,8 +92,10 @@ from handeye_cli.core.geometry import (
     invert_transform,
     rotation_angle,
     rotation_from_rotvec,
+    rotvec_from_rotation,
     transform_from_pose_rotvec,
 )
+from handeye_cli.core.kinematics import RobotModel, inverse_kinematics
 from handeye_cli.core.low_dof import DEFAULT_FIXED_SIGMA_M, FixedComponent, fixed_prior
 from handeye_cli.core.model import SETUPS
 from handeye_cli.core.projection import full_distortion, project_camera_points, radial_factor
@@ -179,6 +182,27 @@ MAX_FOUR_AXIS_START_TILT_DEG = 1.0
 #: A component whose variance has a part along a direction the information does not
 #: determine (an eigenvalue below this fraction of the largest, diagonal scaled) is NaN.
 NULL_EIGENVALUE_RELATIVE = 1e-12
+
+#: A kinematic plan names the stations its correction needs: the fewest at which every
+#: kinematic parameter's predicted 1-sigma is below this fraction of its prior 1-sigma (the
+#: data, not the prior, then pin it down). With the solve's 0.5 deg prior on a joint offset
+#: that is 0.05 deg, the smallest offset error of an uncalibrated UR (issue 30); at 0.3 the
+#: first three stations of a plan already pass.
+KINEMATIC_FRACTION = 0.1
+#: A candidate whose joint Jacobian (TCP motion in metres and radians per radian of each
+#: joint) has a singular value below this is near a singularity and dropped: a UR5e's
+#: smallest is 0.2-0.4 in the middle of its reach, and 0.002-0.004 with its wrist or its
+#: elbow 0.1 deg from straight.
+MIN_JOINT_SINGULAR_VALUE = 0.02
+#: The count of stations a kinematic correction needs is searched up to this many.
+MAX_KINEMATIC_STATIONS = 200
+#: The candidates' joint angles: damped least squares on all at once for at most this many
+#: steps (of at most :data:`IK_MAX_STEP_RAD` per joint) to within :data:`IK_START_TOLERANCE`
+#: (metres and radians), then :func:`~handeye_cli.core.kinematics.inverse_kinematics` from there.
+IK_MAX_ITERATIONS = 100
+IK_MAX_STEP_RAD = 0.2
+IK_START_TOLERANCE = 1e-6
+IK_DAMPING = 1e-4
 
 _BATCH = 2000
 _EDGE_SAMPLES = 8
@@ -492,6 +516,9 @@ class Candidates:
     violated : constraint name -> how many of those tried break it.
     only_violated : constraint name -> how many break it and nothing else (relaxing it
         alone would have admitted them).
+    joints_rad : (C, n) each candidate's joint angles (:func:`with_joint_angles`), or None.
+    dropped : why candidates were dropped after the constraints (``"out of reach"``,
+        ``"near a singularity"``) -> how many.
     """
 
     target2cam: Array
@@ -500,6 +527,8 @@ class Candidates:
     tried: int
     violated: dict[str, int]
     only_violated: dict[str, int]
+    joints_rad: Array | None = None
+    dropped: dict[str, int] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.target2cam)
@@ -510,7 +539,8 @@ class Candidates:
         figures = StationFigures(f.distance_m[keep], f.tilt_rad[keep], f.fill[keep], f.in_view[keep],
                                  f.tcp_position_m[keep], f.travel_m[keep], f.rotation_rad[keep])
         return Candidates(self.target2cam[keep], self.gripper2base[keep], figures, self.tried, dict(self.violated),
-                          dict(self.only_violated))
+                          dict(self.only_violated), None if self.joints_rad is None else self.joints_rad[keep],
+                          dict(self.dropped))
 
     def most_limiting(self) -> str:
         """The constraint whose relaxing would admit the most stations (a name of :data:`CONSTRAINTS`)."""
@@ -541,6 +571,7 @@ class Plan:
         (:func:`prior_information`; needed for a 4-axis arm), or None.
     fixed_assumed : True when ``fixed`` is not the user's but :func:`four_axis_prior`'s
         default (its sigma :data:`~handeye_cli.core.low_dof.DEFAULT_FIXED_SIGMA_M`, no value).
+    kinematic : the prediction for a kinematic correction estimated with (X, T), or None.
     """
 
     plan_setup: PlanSetup
@@ -558,6 +589,169 @@ class Plan:
     violated: dict[str, int] = field(default_factory=dict)
     fixed: FixedComponent | None = None
     fixed_assumed: bool = False
+    kinematic: KinematicPlan | None = None
+
+
+def _joint_offset_jacobians(model: RobotModel, joints_rad: Array) -> Array:
+    """(M, 6, n - 2): the TCP motion per radian of the zero offsets of joints 2 .. n - 1.
+
+    The parameters ``handeye solve --kinematics joint-offsets`` estimates: the first and the
+    last joint's offsets are left out, the unknowns (X, T) take them up
+    (:func:`handeye_cli.pipeline.solve.kinematic_terms`).
+    """
+    return model.joint_offset_jacobian(np.asarray(joints_rad, dtype=float).reshape(-1, model.joint_count))[:, :, 1:-1]
+
+
+#: The kinematic corrections a plan can be made for: the kind -> the Jacobians of its
+#: parameters at the stations' joint angles (:meth:`PlanKinematics.jacobians`).
+KINEMATIC_PARAMETER_SETS: dict[str, Callable[[RobotModel, Array], Array]] = {
+    "joint-offsets": _joint_offset_jacobians,
+}
+
+
+@dataclass(frozen=True, eq=False)
+class PlanKinematics:
+    """The kinematic correction a plan is made for: its kind, the arm's model, its priors.
+
+    Attributes
+    ----------
+    kind : a key of :data:`KINEMATIC_PARAMETER_SETS` (``"joint-offsets"``).
+    model : the arm's kinematic model; its TCP is the plan's TCP (``tcp2base(q)`` is
+        ``gripper2base``).
+    start_joints_rad : (n,) the joint angles at the start pose, radians: every station's
+        joint angles are found from them (:func:`with_joint_angles`).
+    prior_sigma : (P,) the prior 1-sigma of each parameter the correction estimates, in its
+        unit (radians for joint offsets), as the solve takes it.
+    fraction : the correction needs the stations at which every parameter's predicted
+        1-sigma is below ``fraction * prior_sigma`` (:data:`KINEMATIC_FRACTION`).
+    """
+
+    kind: str
+    model: RobotModel
+    start_joints_rad: Array
+    prior_sigma: Array
+    fraction: float = KINEMATIC_FRACTION
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINEMATIC_PARAMETER_SETS:
+            raise ValueError(f"Expected a kinematic correction of {', '.join(KINEMATIC_PARAMETER_SETS)}, got "
+                             f"{self.kind!r}")
+        q = np.asarray(self.start_joints_rad, dtype=float)
+        if q.shape != (self.model.joint_count,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"Expected {self.model.joint_count} finite start joint angles, got {q.tolist()}")
+        object.__setattr__(self, "start_joints_rad", q)
+        p = self.jacobians(q[None]).shape[2]
+        sigma = np.asarray(self.prior_sigma, dtype=float)
+        if sigma.shape != (p,) or not np.all(sigma > 0):
+            raise ValueError(f"Expected {p} positive prior sigmas, got {sigma.tolist()}")
+        object.__setattr__(self, "prior_sigma", sigma)
+        if not 0 < self.fraction < 1:
+            raise ValueError(f"Expected a fraction of the prior in (0, 1), got {self.fraction}")
+
+    def jacobians(self, joints_rad: Array) -> Array:
+        """(M, 6, P) the TCP motion in its own frame per unit of each parameter, at joint angles (M, n)."""
+        return KINEMATIC_PARAMETER_SETS[self.kind](self.model, joints_rad)
+
+    @property
+    def parameter_names(self) -> list[str]:
+        """The estimated parameters' names (``joint2_offset_rad`` ... for joint offsets)."""
+        n = self.model.joint_count
+        return [f"joint{k + 1}_offset_rad" for k in range(1, n - 1)]
+
+    @property
+    def prior_information(self) -> Array:
+        """(P, P) the information of the priors: ``diag(1 / prior_sigma^2)``."""
+        return np.diag(1.0 / self.prior_sigma**2)
+
+
+@dataclass(frozen=True, eq=False)
+class KinematicPlan:
+    """What a plan predicts of a kinematic correction estimated with (X, T).
+
+    Attributes
+    ----------
+    kinematics : what the correction is (kind, model, priors).
+    joints_rad : (N, n) the joint angles of each station, radians, in the plan's order.
+    sigma : (P,) predicted 1-sigma of each parameter from all N stations, its unit.
+    sigma_by_stations : (N - 2, P) the same after the first 3, 4, ..., N stations.
+    stations_needed : the fewest stations (the plan's first k, or beyond N more chosen the
+        same way from the candidates) at which every parameter's predicted 1-sigma is below
+        ``kinematics.fraction`` of its prior; None when not even ``searched`` get there.
+    searched : the most stations the count was searched up to.
+    dropped : why candidates were dropped (``"out of reach"``, ``"near a singularity"``) -> how many.
+    """
+
+    kinematics: PlanKinematics
+    joints_rad: Array
+    sigma: Array
+    sigma_by_stations: Array
+    stations_needed: int | None
+    searched: int
+    dropped: dict[str, int]
+
+
+def with_joint_angles(candidates: Candidates, kinematics: PlanKinematics) -> Candidates:
+    """The candidates the arm reaches away from singularities, each with its joint angles.
+
+    Each candidate's joint angles are :func:`~handeye_cli.core.kinematics.inverse_kinematics`
+    of its ``gripper2base`` from ``kinematics.start_joints_rad`` (the start's configuration
+    kept, as the controller's inverse kinematics near the present joints gives them). A
+    candidate is dropped when that fails or needs a joint beyond +-:data:`MAX_JOINT_ANGLE_RAD`
+    (``"out of reach"``), or when its joint Jacobian has a
+    singular value below :data:`MIN_JOINT_SINGULAR_VALUE` (``"near a singularity"``).
+
+    Returns
+    -------
+    Candidates : those kept, with ``joints_rad`` (C', n) and ``dropped`` counting the others.
+    """
+    model = kinematics.model
+    joints = np.zeros((len(candidates), model.joint_count))
+    near = _joint_angles_near(model, candidates.gripper2base, kinematics.start_joints_rad)
+    reason: list[str | None] = []
+    for k, g2b in enumerate(candidates.gripper2base):
+        q = None if np.any(np.isnan(near[k])) else inverse_kinematics(model, g2b, near[k])
+        if q is None or np.any(np.abs(q) > MAX_JOINT_ANGLE_RAD):
+            reason.append("out of reach")
+            continue
+        joints[k] = q
+        smallest = float(np.linalg.svd(model.joint_offset_jacobian(q), compute_uv=False)[-1])
+        reason.append("near a singularity" if smallest < MIN_JOINT_SINGULAR_VALUE else None)
+    keep = np.array([why is None for why in reason], dtype=bool)
+    dropped = dict(candidates.dropped)
+    for why in reason:
+        if why is not None:
+            dropped[why] = dropped.get(why, 0) + 1
+    return replace(candidates.subset(keep), joints_rad=joints[keep], dropped=dropped)
+
+
+def _joint_angles_near(model: RobotModel, tcp2base: Array, start_joints_rad: Array) -> Array:
+    """(C, n) joint angles that put the TCP near each of ``tcp2base`` (C, 4, 4), NaN where none is found.
+
+    All candidates at once: the damped least squares steps of
+    :func:`~handeye_cli.core.kinematics.inverse_kinematics` from ``start_joints_rad``,
+    stopped within :data:`IK_START_TOLERANCE` (a start that function finishes in a step).
+    """
+    target = np.asarray(tcp2base, dtype=float).reshape(-1, 4, 4)
+    q = np.tile(np.asarray(start_joints_rad, dtype=float), (len(target), 1))
+    found = np.zeros(len(target), dtype=bool)
+    active = np.arange(len(target))
+    for _ in range(IK_MAX_ITERATIONS):
+        if len(active) == 0:
+            break
+        relative = invert_transform(model.tcp2base(q[active])) @ target[active]
+        error = np.concatenate([relative[:, :3, 3], rotvec_from_rotation(relative[:, :3, :3])], axis=1)
+        close = np.all(np.abs(error) <= IK_START_TOLERANCE, axis=1)
+        found[active[close]] = True
+        active, error = active[~close], error[~close]
+        if len(active) == 0:
+            break
+        jac = model.joint_offset_jacobian(q[active])  # (A, 6, n): per radian of each joint
+        gram = jac @ np.swapaxes(jac, 1, 2) + IK_DAMPING**2 * np.eye(6)
+        step = np.einsum("aij,ai->aj", jac, np.linalg.solve(gram, error[:, :, None])[:, :, 0])
+        largest = np.max(np.abs(step), axis=1, keepdims=True)
+        q[active] += step * np.minimum(1.0, IK_MAX_STEP_RAD / np.maximum(largest, 1e-300))
+    q[~found] = np.nan
+    return q
 
 
 # ------------------------------------------------------------------ geometry of a view
@@ -868,7 +1062,8 @@ def too_close(gripper2base: Array, min_motion_rad: float, min_motion_m: float) -
 # ------------------------------------------------------------------------- prediction
 
 
-def station_information(plan_setup: PlanSetup, noise: PlanNoise, target2cam: Array) -> Array:
+def station_information(plan_setup: PlanSetup, noise: PlanNoise, target2cam: Array,
+                        kinematic_jacobians: Array | None = None) -> Array:
     """What each station adds to the information on (X, T): (M, 12, 12).
 
     The board's corners are projected exactly through ``target2cam``; corners behind the
@@ -876,6 +1071,10 @@ def station_information(plan_setup: PlanSetup, noise: PlanNoise, target2cam: Arr
     :data:`MIN_CORNERS` in view adds nothing (the board is not found). See
     :func:`handeye_cli.core.refine.image_information`; parameters (dX, dT) are right
     perturbations of ``plan_setup.cam2hand`` and ``plan_setup.target2world``.
+    With ``kinematic_jacobians`` (M, 6, P) (:meth:`PlanKinematics.jacobians` at the
+    stations' joint angles) the information is on (X, T, p), (M, 12 + P, 12 + P): the
+    kinematic parameters p move each station's TCP by ``J_i p`` as in the refinement, their
+    prior not included (:meth:`PlanKinematics.prior_information`, added once).
     """
     ps = plan_setup
     t2c = np.asarray(target2cam, dtype=float).reshape(-1, 4, 4)
@@ -893,10 +1092,12 @@ def station_information(plan_setup: PlanSetup, noise: PlanNoise, target2cam: Arr
             objs.append(pts[seen])
             uvs.append(uv[seen])
             keep.append(i)
-    out = np.zeros((len(t2c), 12, 12))
+    kin = None if kinematic_jacobians is None else np.asarray(kinematic_jacobians, dtype=float).reshape(len(t2c), 6, -1)
+    size = 12 if kin is None else 12 + kin.shape[2]
+    out = np.zeros((len(t2c), size, size))
     if keep:
         problem = RefineProblem(ps.setup, ps.gripper2base(t2c[keep]), objs, uvs, ps.camera.camera_matrix,
-                                ps.camera.dist_coeffs)
+                                ps.camera.dist_coeffs, kinematic_jacobians=None if kin is None else kin[keep])
         out[keep] = image_information(problem, ps.cam2hand, ps.target2world, noise.pixel_sigma,
                                       noise.robot_sigma_m, noise.robot_sigma_rad)
     return out
@@ -904,6 +1105,17 @@ def station_information(plan_setup: PlanSetup, noise: PlanNoise, target2cam: Arr
 
 def predicted_sigma(plan_setup: PlanSetup, information: Array) -> Array:
     """(6,) predicted 1-sigma of X from the summed information (12, 12) of a set of stations.
+
+    See :func:`predicted_sigmas`, of which these are the first six.
+    """
+    return predicted_sigmas(plan_setup, information)[:6]
+
+
+def predicted_sigmas(plan_setup: PlanSetup, information: Array) -> Array:
+    """(G,) predicted 1-sigma of every parameter from the summed information (G, G), G = 12 + P.
+
+    (X (6), T (6), the kinematic parameters (P)); X and T as below, the kinematic
+    parameters in their units.
 
     Translation (m) per axis of X's destination frame, rotation (rad) about the axes of
     its source frame, as ``RefineResult.x_sigma``; NaN where the stations do not determine
@@ -914,8 +1126,8 @@ def predicted_sigma(plan_setup: PlanSetup, information: Array) -> Array:
     inverse on the determined directions.
     """
     info = np.asarray(information, dtype=float)
-    if info.shape != (12, 12) or not np.all(np.isfinite(info)):
-        return np.full(6, np.nan)
+    if info.ndim != 2 or info.shape[0] != info.shape[1] or info.shape[0] < 12 or not np.all(np.isfinite(info)):
+        return np.full(max(12, info.shape[0] if info.ndim else 0), np.nan)
     info = 0.5 * (info + info.T)
     diag = np.diag(info)
     scale = np.where(diag > 0, np.sqrt(np.maximum(diag, 0.0)), 1.0)
@@ -924,10 +1136,11 @@ def predicted_sigma(plan_setup: PlanSetup, information: Array) -> Array:
     kept = eigvec[:, ~null]
     cov = (kept / eigval[~null]) @ kept.T / np.outer(scale, scale)
     cov = covariance_in_destination_frames(cov, plan_setup.cam2hand, plan_setup.target2world)
-    var = np.diag(cov)[:6].copy()
-    # X's components as rows over the scaled parameters: one along an open direction is undetermined
-    to_dest = np.eye(12)[:6] / scale
+    var = np.diag(cov).copy()
+    # the components as rows over the scaled parameters: one along an open direction is undetermined
+    to_dest = np.eye(len(info)) / scale
     to_dest[:3, :3] = plan_setup.cam2hand[:3, :3] / scale[:3]
+    to_dest[6:9, 6:9] = plan_setup.target2world[:3, :3] / scale[6:9]
     along_null = np.linalg.norm(to_dest @ eigvec[:, null], axis=1)
     var[along_null > 1e-6 * np.linalg.norm(to_dest, axis=1)] = np.nan
     var[~(var > 0)] = np.nan
@@ -983,12 +1196,22 @@ def score_m(sigma: Array, lever_m: float) -> float:
 
 
 def _weighted_traces(base: Array, information: Array, weights: Array) -> Array:
-    """(E,) ``sum_j weights_j inv(base + information_e)_jj`` over the 6 parameters of X."""
+    """(E,) ``sum_j weights_j inv(base + information_e)_jj`` over the parameters (G,) weighted."""
     try:
         cov = np.linalg.inv(base[None] + information)
     except np.linalg.LinAlgError:  # one singular sum among them: one at a time
         cov = np.array([np.linalg.pinv(base + s) for s in information])
-    return np.einsum("eii,i->e", cov[:, :6, :6], weights)
+    return np.einsum("eii,i->e", cov, weights)
+
+
+def score_weights(lever_m: float, kinematic_count: int = 0) -> Array:
+    """(12 + P,) the weights of the parameters' variances in the score (:func:`score_m`).
+
+    X's translations 1, its rotations ``lever_m^2``, T's 0; each kinematic parameter (an
+    angle: a joint offset) ``lever_m^2``, as a rotation of X: its error turns what the
+    camera sees at the lever arm as much.
+    """
+    return np.r_[np.ones(3), np.full(3, lever_m**2), np.zeros(6), np.full(kinematic_count, lever_m**2)]
 
 
 def _greedy_order(information: Array, pool: list[int], n: int, prior: Array, weights: Array,
@@ -1012,6 +1235,12 @@ def _greedy_order(information: Array, pool: list[int], n: int, prior: Array, wei
     return chosen
 
 
+def _weak_prior(information: Array, prior: Array | None) -> Array:
+    """``prior`` plus :data:`PRIOR_RELATIVE` of the candidates' (C, G, G) mean information on each parameter."""
+    scale = np.maximum(np.mean(np.diagonal(information, axis1=1, axis2=2), axis=0), 1e-300)
+    return np.diag(PRIOR_RELATIVE * scale) + (0.0 if prior is None else np.asarray(prior, dtype=float))
+
+
 def select_stations(
     information: Array, n: int, lever_m: float, close: BoolArray | None = None, sweeps: int = 10,
     prior: Array | None = None,
@@ -1023,12 +1252,13 @@ def select_stations(
 
     Parameters
     ----------
-    information : (C, 12, 12) per station, from :func:`station_information`.
+    information : (C, G, G) per station, from :func:`station_information` (G = 12, or 12 + P
+        with kinematic parameters, whose variances the score then weighs too: :func:`score_weights`).
     n : stations to choose.
     lever_m : lever arm of the score (:func:`score_m`).
     close : (C, C) True for pairs too close to both be chosen (:func:`too_close`), or None.
     sweeps : most exchange sweeps.
-    prior : (12, 12) information known besides the stations' (:func:`prior_information`), or None.
+    prior : (G, G) information known besides the stations' (:func:`prior_information`), or None.
 
     Returns
     -------
@@ -1042,12 +1272,12 @@ def select_stations(
     info = np.asarray(information, dtype=float)
     if len(info) < n:
         raise ValueError(f"Expected at least {n} candidate stations, got {len(info)}")
-    weights = np.r_[np.ones(3), np.full(3, lever_m**2)]
-    scale = np.maximum(np.mean(np.diagonal(info, axis1=1, axis2=2), axis=0), 1e-300)
-    prior = np.diag(PRIOR_RELATIVE * scale) + (0.0 if prior is None else np.asarray(prior, dtype=float))
+    size = info.shape[1] if info.ndim == 3 else 12
+    weights = score_weights(lever_m, size - 12)
+    prior = _weak_prior(info, prior)
     chosen = _greedy_order(info, list(range(len(info))), n, prior, weights, close)
     total = prior + info[chosen].sum(axis=0)
-    current = float(_weighted_traces(total, np.zeros((1, 12, 12)), weights)[0])
+    current = float(_weighted_traces(total, np.zeros((1, size, size)), weights)[0])
     for _ in range(sweeps):
         swapped = False
         for j in range(len(chosen)):
@@ -1082,10 +1312,17 @@ def sigma_by_stations(plan_setup: PlanSetup, information: Array, first: int = 3,
 
     ``prior`` : (12, 12) information added to every sum (:func:`prior_information`), or None.
     """
+    return sigmas_by_stations(plan_setup, information, first, prior)[:, :6]
+
+
+def sigmas_by_stations(plan_setup: PlanSetup, information: Array, first: int = 3, prior: Array | None = None
+                       ) -> Array:
+    """(N - first + 1, G) :func:`predicted_sigmas` after the first k = first, ..., N stations (G, G each)."""
     cumulative = np.cumsum(np.asarray(information, dtype=float), axis=0)
     if prior is not None:
         cumulative = cumulative + prior
-    return np.array([predicted_sigma(plan_setup, cumulative[k - 1]) for k in range(first, len(information) + 1)])
+    return np.array([predicted_sigmas(plan_setup, cumulative[k - 1]) for k in range(first, len(information) + 1)]
+                    ).reshape(-1, np.shape(information)[1] if np.ndim(information) == 3 else 12)
 
 
 def plan_stations(
@@ -1097,6 +1334,7 @@ def plan_stations(
     lever_m: float | None = None,
     fixed: FixedComponent | None = None,
     fixed_assumed: bool = False,
+    kinematics: PlanKinematics | None = None,
 ) -> Plan:
     """Choose ``n`` stations among ``candidates`` for the lowest predicted error (steps 2-4).
 
@@ -1105,18 +1343,29 @@ def plan_stations(
     lever_m : the score's lever arm; None: the camera-board distance at the start pose.
     fixed : a component the solve will be given with its 1-sigma (:func:`prior_information`;
         a 4-axis arm's z, :func:`four_axis_prior`), or None; ``fixed_assumed`` as in :class:`Plan`.
+    kinematics : a kinematic correction the solve will estimate with (X, T), or None. The
+        candidates must then have their joint angles (:func:`with_joint_angles`); each
+        station's information includes the correction's parameters (their Jacobians at its
+        joint angles, their priors added once), the score weighs their variances too
+        (:func:`score_weights`), so the stations spread the joints; the plan's
+        ``kinematic`` holds the prediction and the stations the correction needs.
 
     Raises
     ------
     ValueError
         Fewer than ``n`` candidates, or fewer than ``n`` of them far enough apart
-        (``min_motion``).
+        (``min_motion``); ``kinematics`` with candidates without joint angles.
     """
     ps = plan_setup
     if lever_m is None:
         lever_m = float(np.linalg.norm(ps.target2cam_start[:3, :3] @ ps.board_centre + ps.target2cam_start[:3, 3]))
-    info = station_information(ps, noise, candidates.target2cam)
-    prior = prior_information(ps, fixed)
+    kin_jac = None
+    if kinematics is not None:
+        if candidates.joints_rad is None:
+            raise ValueError("the candidates have no joint angles: with_joint_angles gives them")
+        kin_jac = kinematics.jacobians(candidates.joints_rad)
+    info = station_information(ps, noise, candidates.target2cam, kin_jac)
+    prior = _full_prior(ps, fixed, kinematics)
     close = too_close(candidates.gripper2base, constraints.min_motion_rad, constraints.min_motion_m)
     order = select_stations(info, n, lever_m, close, prior=prior)
     if len(order) < n:
@@ -1125,7 +1374,20 @@ def plan_stations(
             f"or {constraints.min_motion_m * 1000:g} mm, {n} are needed"
         )
     t2c = candidates.target2cam[order]
-    by_k, scores = _predictions(ps, info[order], lever_m, prior)
+    by_all, scores = _predictions(ps, info[order], lever_m, prior)
+    by_k = by_all[:, :6]
+    kinematic = None
+    if kinematics is not None:
+        assert candidates.joints_rad is not None  # checked above
+        needed, searched = _stations_needed(kinematics, by_all[:, 12:])
+        if needed is None:
+            far = np.flatnonzero(~np.any(close[order], axis=0))  # the candidates the plan's stations allow
+            more = _greedy_order(info, far.tolist(), min(MAX_KINEMATIC_STATIONS, len(info)),
+                                 _weak_prior(info, prior), score_weights(lever_m, info.shape[1] - 12), close,
+                                 [int(k) for k in order])
+            needed, searched = _stations_needed(kinematics, sigmas_by_stations(ps, info[more], prior=prior)[:, 12:])
+        kinematic = KinematicPlan(kinematics, candidates.joints_rad[order], by_all[-1, 12:], by_all[:, 12:], needed,
+                                  searched, dict(candidates.dropped))
     return Plan(
         plan_setup=ps,
         constraints=constraints,
@@ -1142,13 +1404,33 @@ def plan_stations(
         violated=dict(candidates.violated),
         fixed=fixed,
         fixed_assumed=fixed_assumed,
+        kinematic=kinematic,
     )
 
 
+def _full_prior(plan_setup: PlanSetup, fixed: FixedComponent | None, kinematics: PlanKinematics | None) -> Array:
+    """(G, G) the information known besides the stations': the fixed component's, the kinematic priors."""
+    fixed_info = prior_information(plan_setup, fixed)
+    if kinematics is None:
+        return fixed_info
+    p = len(kinematics.prior_sigma)
+    out = np.zeros((12 + p, 12 + p))
+    out[:12, :12] = fixed_info
+    out[12:, 12:] = kinematics.prior_information
+    return out
+
+
+def _stations_needed(kinematics: PlanKinematics, sigma_by_k: Array, first: int = 3) -> tuple[int | None, int]:
+    """(the fewest k whose kinematic sigmas (rows of ``sigma_by_k``, k = first, ...) are all below the
+    fraction of their priors, or None; the largest k looked at)."""
+    ok = np.all(np.asarray(sigma_by_k) < kinematics.fraction * kinematics.prior_sigma, axis=1)  # NaN: not below
+    return (first + int(np.argmax(ok)) if ok.any() else None), first + len(ok) - 1
+
+
 def _predictions(plan_setup: PlanSetup, information: Array, lever_m: float, prior: Array) -> tuple[Array, Array]:
-    """(sigma_by_stations (N - 2, 6), score_by_stations (N - 2,)) of stations' information (N, 12, 12) in order."""
-    by_k = sigma_by_stations(plan_setup, information, prior=prior)
-    return by_k, np.array([score_m(s, lever_m) for s in by_k])
+    """(sigmas_by_stations (N - 2, G), score_by_stations (N - 2,)) of stations' information (N, G, G) in order."""
+    by_all = sigmas_by_stations(plan_setup, information, prior=prior)
+    return by_all, np.array([score_m(s, lever_m) for s in by_all])
 
 
 def plan_in_order(plan: Plan, order: NDArray[np.int64] | list[int]) -> Plan:
@@ -1175,11 +1457,21 @@ def plan_in_order(plan: Plan, order: NDArray[np.int64] | list[int]) -> Plan:
         raise ValueError(f"Expected a permutation of the {n} stations, got {idx.tolist()}")
     ps = plan.plan_setup
     t2c = plan.target2cam[idx]
-    by_k, scores = _predictions(ps, station_information(ps, plan.noise, t2c), plan.lever_m,
-                                prior_information(ps, plan.fixed))
+    kin = plan.kinematic
+    kinematics = None if kin is None else kin.kinematics
+    jac = None if kin is None else kin.kinematics.jacobians(kin.joints_rad[idx])
+    by_all, scores = _predictions(ps, station_information(ps, plan.noise, t2c, jac), plan.lever_m,
+                                  _full_prior(ps, plan.fixed, kinematics))
+    by_k = by_all[:, :6]
+    if kin is not None:
+        needed, searched = _stations_needed(kin.kinematics, by_all[:, 12:])
+        if needed is None:  # not within the plan: the count beyond it stays
+            needed, searched = kin.stations_needed, kin.searched
+        kin = replace(kin, joints_rad=kin.joints_rad[idx], sigma=by_all[-1, 12:], sigma_by_stations=by_all[:, 12:],
+                      stations_needed=needed, searched=searched)
     return replace(plan, gripper2base=plan.gripper2base[idx], target2cam=t2c,
                    figures=station_figures(ps, plan.constraints, t2c), sigma=by_k[-1], sigma_by_stations=by_k,
-                   score_by_stations=scores)
+                   score_by_stations=scores, kinematic=kin)
 
 
 def move_times_s(joint_move_rad: Array, speed_rad_s: float, acceleration_rad_s2: float) -> Array:

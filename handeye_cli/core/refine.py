@@ -693,19 +693,27 @@ def image_information(
 
     Returns
     -------
-    (N, 12, 12) per image, over (dX (6), dT (6)) as right perturbations.
+    (N, 12, 12) per image, over (dX (6), dT (6)) as right perturbations; (N, 12 + P, 12 + P)
+    over (dX, dT, p) when the problem has ``kinematic_jacobians`` (N, 6, P), without their
+    prior (``kinematic_prior_sigma`` is not used: the prior is added once, not per image).
     """
     prior_w = 1.0 / np.r_[np.full(3, float(robot_sigma_m)), np.full(3, float(robot_sigma_rad))] ** 2
     scale = problem.image_noise_scale
-    out = np.empty((len(problem.object_points), 12, 12))
+    kin = None if problem.kinematic_jacobians is None else np.asarray(problem.kinematic_jacobians, dtype=float)
+    n_kin = 0 if kin is None else kin.shape[2]
+    out = np.empty((len(problem.object_points), 12 + n_kin, 12 + n_kin))
     for i in range(len(out)):
         one = RefineProblem(problem.setup, np.asarray(problem.gripper2base)[i : i + 1], [problem.object_points[i]],
                             [problem.image_points[i]], problem.camera_matrix, problem.dist_coeffs,
-                            None if scale is None else np.asarray(scale)[i : i + 1])
+                            None if scale is None else np.asarray(scale)[i : i + 1],
+                            kinematic_jacobians=None if kin is None else kin[i : i + 1],
+                            kinematic_prior_sigma=None if kin is None else np.ones(n_kin))
         solver = _Solver(_Chain(one, False), huber_sigmas=np.inf)
-        st = _State(np.asarray(x, dtype=float), np.asarray(target, dtype=float), np.zeros((1, 6)), solver.chain.intr)
+        st = _State(np.asarray(x, dtype=float), np.asarray(target, dtype=float), np.zeros((1, 6)), solver.chain.intr,
+                    np.zeros(n_kin))
         nm = solver.normal(st, float(pixel_sigma), prior_w)
         out[i] = nm.u - nm.w[0] @ np.linalg.solve(nm.v[0], nm.w[0].T)
+        out[i, 12:, 12:] -= np.eye(n_kin)  # the unit prior normal() added
     return out
 
 

@@ -25,6 +25,7 @@ from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_from
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
 from handeye_cli.core.plan import (
     DEFAULT_DWELL_S,
+    MAX_JOINT_ANGLE_RAD,
     MAX_TCP_DISTANCE_M,
     MOVES,
     ROBOT_DOFS,
@@ -81,6 +82,9 @@ def plan_to_mapping(plan: Plan, sources: dict[str, str] | None = None) -> dict[s
          "rotation_from_start_deg": math.degrees(float(f.rotation_rad[k]))}
         for k, (g2b, t2c) in enumerate(zip(plan.gripper2base, plan.target2cam))
     ]
+    if plan.kinematic is not None:
+        for station, q in zip(stations, plan.kinematic.joints_rad, strict=True):
+            station["joints_rad"] = [float(v) for v in q]
     first = len(plan.gripper2base) - len(plan.sigma_by_stations) + 1
     by_stations = [{"stations": first + k, **_sigma(sigma, plan.lever_m)}
                    for k, sigma in enumerate(plan.sigma_by_stations)]
@@ -122,6 +126,29 @@ def plan_to_mapping(plan: Plan, sources: dict[str, str] | None = None) -> dict[s
         },
         "candidates": {"tried": plan.tried, "kept": plan.candidates, "violated": dict(plan.violated)},
         **({} if plan.fixed is None else {"fixed": _fixed_block(plan)}),
+        **({} if plan.kinematic is None else {"kinematics": _kinematics_block(plan)}),
+    }
+
+
+def _kinematics_block(plan: Plan) -> dict[str, Any]:
+    """The plan's ``kinematics`` block: the correction planned for and its prediction (docs/kinematics.md)."""
+    kin = plan.kinematic
+    assert kin is not None
+    k = kin.kinematics
+    first = len(plan.gripper2base) - len(kin.sigma_by_stations) + 1
+    return {
+        "kind": k.kind,
+        "robot_model": k.model.name,
+        "start_joints_rad": [float(v) for v in k.start_joints_rad],
+        "parameters": list(k.parameter_names),
+        "prior_sigma": [float(v) for v in k.prior_sigma],
+        "sigma": [float(v) for v in kin.sigma],
+        "sigma_by_stations": [{"stations": first + j, "sigma": [float(v) for v in row]}
+                              for j, row in enumerate(kin.sigma_by_stations)],
+        "fraction_of_prior": k.fraction,
+        "stations_needed": kin.stations_needed,
+        "stations_searched": kin.searched,
+        "candidates_dropped": dict(kin.dropped),
     }
 
 
@@ -167,6 +194,9 @@ class LoadedPlan:
     outside_limits : (N,) per station, how it breaks ``limits`` (beyond
         :data:`handeye_cli.core.plan.LIMIT_TOLERANCE_MM` / ``LIMIT_TOLERANCE_DEG``), or None:
         such a station is never sent to the robot.
+    joints_rad : (N, n) the stations' joint angles a kinematic plan found (radians, in the
+        plan's robot model; ``stations[k].joints_rad``), or None. Only a record: the arm is
+        moved to the TCP poses.
     """
 
     setup: str
@@ -176,6 +206,7 @@ class LoadedPlan:
     limits: StationLimits
     outside_limits: tuple[str | None, ...]
     robot_dof: int = 6
+    joints_rad: Array | None = None
 
 
 def _is_number(value: Any) -> bool:
@@ -278,7 +309,28 @@ def load_plan(path: str | os.PathLike[str]) -> LoadedPlan:
         raise DataError(f"{p}: start.tcp_pose is outside the plan's constraints.workspace_m box: plan again")
     tcp_poses = np.array(poses)
     outside = limits.problems(start_g2b, transform_from_pose_rotvec(tcp_poses))
-    return LoadedPlan(setup, start_pose, tcp_poses, data, limits, tuple(outside), int(robot_dof))
+    return LoadedPlan(setup, start_pose, tcp_poses, data, limits, tuple(outside), int(robot_dof),
+                      _station_joints(stations, p))
+
+
+def _station_joints(stations: list[Any], p: Path) -> Array | None:
+    """(N, n) the stations' ``joints_rad`` (every station has them, or none), or None."""
+    given = ["joints_rad" in station for station in stations]
+    if not any(given):
+        return None
+    if not all(given):
+        raise DataError(f"{p}: stations[{given.index(False)}] has no joints_rad, others have: every station has its "
+                        "joint angles or none; plan again with handeye plan")
+    rows = []
+    for k, station in enumerate(stations):
+        q = station["joints_rad"]
+        where = f"{p}: stations[{k}].joints_rad"
+        if (not isinstance(q, list) or not q or len(q) != len(stations[0]["joints_rad"] or [])
+                or not all(_is_number(v) and abs(v) <= MAX_JOINT_ANGLE_RAD for v in q)):
+            raise DataError(f"{where} must be a list of joint angles in radians, each within "
+                            f"+-{MAX_JOINT_ANGLE_RAD:.4g}, as many as the other stations', got {reprlib.repr(q)}")
+        rows.append([float(v) for v in q])
+    return np.array(rows)
 
 
 def urscript_text(setup: str, start_tcp_pose: Array, tcp_poses: Array, move: str = "movel",

@@ -30,6 +30,7 @@ from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, DetectionError, Metavar, UsageError, option
 from handeye_cli.core.geometry import invert_transform, transform_from_pose_rotvec
+from handeye_cli.core.kinematics import inverse_kinematics
 from handeye_cli.core.low_dof import FixedComponent
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, Detection, Observations
 from handeye_cli.core.plan import Plan, PlanConstraints, PlanNoise, PlanSetup
@@ -38,13 +39,21 @@ from handeye_cli.io.atomic import atomic_write_bytes, refuse_overwriting_inputs
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.plan_file import write_plan, write_urscript
-from handeye_cli.pipeline.plan_request import PlanRequest, StationChain
+from handeye_cli.pipeline.plan_request import PlanKinematicsRequest, PlanRequest, StationChain
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, ImageQuality, perturb
+from handeye_cli.pipeline.solve import JOINT_OFFSET_PRIOR_DEG
 from handeye_cli.vision.detect import detect_images, estimate_target2cam
 from handeye_cli.vision.render import render_view
 from handeye_cli.vision.targets import board_texture
 
 Array = NDArray[np.float64]
+
+#: The start pose's joint angles are found from these unless given (radians, base first):
+#: a UR's usual working configuration (shoulder left, elbow up, wrist down), 90 degrees
+#: at the shoulder, elbow and wrists.
+REFERENCE_JOINTS_RAD = (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
+#: The prior 1-sigma of each parameter of a kinematic correction, as the solve takes it.
+KINEMATIC_PRIOR_SIGMA = {"joint-offsets": math.radians(JOINT_OFFSET_PRIOR_DEG)}
 
 #: What to relax when a constraint leaves too few stations: what it is, and the keywords
 #: of :class:`~handeye_cli.core.plan.PlanConstraints` that set it.
@@ -196,17 +205,54 @@ class _Prior:
     assumed: bool = False
 
 
+def plan_kinematics(request: PlanKinematicsRequest, gripper2base_start: Array) -> core_plan.PlanKinematics:
+    """The kinematic correction as the core plans it: the start's joint angles found, the solve's priors.
+
+    Raises
+    ------
+    DataError
+        The model's arm cannot reach the start pose from the start joints given (or from
+        :data:`REFERENCE_JOINTS_RAD`).
+    """
+    model = request.robot_model
+    near = request.start_joints_rad
+    if near is None:
+        near = np.array(REFERENCE_JOINTS_RAD[:model.joint_count] + (0.0,) * (model.joint_count - 6))
+    start = inverse_kinematics(model, gripper2base_start, near)
+    if start is None:
+        raise DataError(f"{model.name} does not reach the start pose from the joint angles "
+                        f"{', '.join(f'{v:.3f}' for v in near)} rad: give the arm's joint angles at the start "
+                        f"({option('start_joints_rad')}), or check the start pose and the robot model")
+    count = core_plan.KINEMATIC_PARAMETER_SETS[request.kind](model, start[None]).shape[2]
+    return core_plan.PlanKinematics(request.kind, model, start, np.full(count, KINEMATIC_PRIOR_SIGMA[request.kind]))
+
+
+def _kinematic_candidates(candidates: core_plan.Candidates, kinematics: core_plan.PlanKinematics, wanted: int,
+                          notes: list[str]) -> core_plan.Candidates:
+    """The candidates the arm reaches away from singularities (:func:`~handeye_cli.core.plan.with_joint_angles`)."""
+    kept = core_plan.with_joint_angles(candidates, kinematics)
+    dropped = "; ".join(f"{n} {why}" for why, n in sorted(kept.dropped.items(), key=lambda kv: -kv[1]))
+    notes.append(f"{kinematics.model.name}: {len(kept)} of the {len(candidates)} candidates have joint angles from "
+                 f"the start's configuration" + (f" ({dropped}: dropped)" if dropped else ""))
+    if len(kept) < wanted:
+        raise UsageError(f"only {len(kept)} candidate stations are within the arm's reach away from singularities, "
+                         f"{wanted} are needed: {_FEWER}, or start from a pose nearer the middle of the arm's reach")
+    return kept
+
+
 def _plan_stations(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest,
-                   candidates: core_plan.Candidates, prior: _Prior) -> Plan:
+                   candidates: core_plan.Candidates, prior: _Prior,
+                   kinematics: core_plan.PlanKinematics | None = None) -> Plan:
     try:
         return core_plan.plan_stations(ps, constraints, r.noise, candidates, r.search.stations, r.search.lever_m,
-                                       prior.fixed, prior.assumed)
+                                       prior.fixed, prior.assumed, kinematics)
     except ValueError as err:
         raise UsageError(f"{err}: {_FEWER}") from err
 
 
 def _plan_checked(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest, candidates: core_plan.Candidates,
-                  chain_check: Callable[[Array], StationChain], notes: list[str], prior: _Prior) -> Plan:
+                  chain_check: Callable[[Array], StationChain], notes: list[str], prior: _Prior,
+                  kinematics: core_plan.PlanKinematics | None = None) -> Plan:
     """Plan; let the robot order the chosen stations and check them as the chain it would move
     through; put them in that order (the prediction recomputed for it); drop the refused ones
     from the pool and plan again, until a chain passes."""
@@ -215,7 +261,7 @@ def _plan_checked(ps: PlanSetup, constraints: PlanConstraints, r: PlanRequest, c
     checked: set[bytes] = set()
     pool = candidates
     for _ in range(MAX_CHECK_ROUNDS):
-        plan = _plan_stations(ps, constraints, r, pool, prior)
+        plan = _plan_stations(ps, constraints, r, pool, prior, kinematics)
         chain = chain_check(plan.gripper2base)
         ordered = core_plan.plan_in_order(plan, chain.order)
         checked.update(g2b.tobytes() for g2b in ordered.gripper2base)
@@ -305,10 +351,14 @@ def plan_capture(request: PlanRequest) -> PlanOutcome:
     candidates = core_plan.generate_candidates(ps, constraints, np.random.default_rng(r.search.seed))
     if len(candidates) < r.search.stations:
         raise UsageError(_too_few_message(candidates, r.search.stations, constraints))
+    kinematics = None
+    if r.kinematics is not None:
+        kinematics = plan_kinematics(r.kinematics, ps.gripper2base_start)
+        candidates = _kinematic_candidates(candidates, kinematics, r.search.stations, notes)
     if r.station_chain is None:
-        plan = _plan_stations(ps, constraints, r, candidates, prior)
+        plan = _plan_stations(ps, constraints, r, candidates, prior, kinematics)
     else:
-        plan = _plan_checked(ps, constraints, r, candidates, r.station_chain, notes, prior)
+        plan = _plan_checked(ps, constraints, r, candidates, r.station_chain, notes, prior, kinematics)
     sources = {"board_file": str(inputs.board_file), "camera_file": str(inputs.camera_file)}
     if inputs.image is not None:
         sources["image_file"] = str(inputs.image)

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core import plan as core_plan
 from handeye_cli.core.errors import UsageError, option
+from handeye_cli.core.kinematics import RobotModel
 from handeye_cli.core.low_dof import FixedComponent
 from handeye_cli.core.model import MIN_POSES, SETUPS, TARGET_NAMES, TRANSFORM_NAMES
 from handeye_cli.core.plan import DEFAULT_DWELL_S, MOVES, PlanConstraints, PlanNoise
@@ -152,6 +153,42 @@ class PlanOutputs:
             raise UsageError(f"{option('dwell_s')} must be a positive number of seconds, got {self.dwell_s:g}")
 
 
+@dataclass(frozen=True, eq=False)
+class PlanKinematicsRequest:
+    """A kinematic correction the plan is for (``handeye plan --kinematics``).
+
+    Attributes
+    ----------
+    kind : the correction the solve will estimate: a key of
+        :data:`handeye_cli.core.plan.KINEMATIC_PARAMETER_SETS` (``"joint-offsets"``).
+    robot_model : the arm's kinematic model (its TCP is the plan's TCP).
+    start_joints_rad : (n,) joint angles near the start's configuration (radians), or None
+        for :data:`handeye_cli.pipeline.plan.REFERENCE_JOINTS_RAD`: the start pose's joint
+        angles are found from them, and every station's from the start's.
+
+    Raises
+    ------
+    UsageError
+        A kind the planner has no parameters for, or start joints that are not the model's
+        count of finite numbers.
+    """
+
+    kind: str
+    robot_model: RobotModel
+    start_joints_rad: Array | None = None
+
+    def __post_init__(self) -> None:
+        if self.kind not in core_plan.KINEMATIC_PARAMETER_SETS:
+            raise UsageError(f"the plan knows the parameters of the {', '.join(core_plan.KINEMATIC_PARAMETER_SETS)} "
+                             f"correction, not of {self.kind!r}: check {option('kinematics')}")
+        if self.start_joints_rad is not None:
+            q = np.asarray(self.start_joints_rad, dtype=float)
+            if q.shape != (self.robot_model.joint_count,) or not np.all(np.isfinite(q)):
+                raise UsageError(f"the start joint angles must be {self.robot_model.joint_count} finite numbers "
+                                 f"(radians), got {q.ravel().tolist()}: check {option('start_joints_rad')}")
+            object.__setattr__(self, "start_joints_rad", q)
+
+
 @dataclass(frozen=True)
 class PlanRequest:
     """What ``handeye plan`` was asked, in SI units, each part checked when it is made.
@@ -172,6 +209,7 @@ class PlanRequest:
         --check-on-robot``: the order of the moves, then the controller's safety limits,
         inverse kinematics and joint moves of each from the one before, as ``handeye
         capture-plan`` checks them); the plan takes that order, and refused stations are replaced.
+    kinematics : the kinematic correction the stations are chosen for too, or None.
 
     Raises
     ------
@@ -186,8 +224,12 @@ class PlanRequest:
     search: PlanSearch = field(default_factory=PlanSearch)
     outputs: PlanOutputs = field(default_factory=PlanOutputs)
     station_chain: Callable[[Array], StationChain] | None = None
+    kinematics: PlanKinematicsRequest | None = None
 
     def __post_init__(self) -> None:
+        if self.kinematics is not None and self.constraints.robot_dof != 6:
+            raise UsageError(f"the kinematic plan is for a 6-axis arm's model: plan it with "
+                             f"{option('robot_dof', 6)}")
         start = _pose_or_none(self.start_tcp_pose, "start_tcp_pose")
         object.__setattr__(self, "start_tcp_pose", start)
         box = self.constraints.workspace_m

@@ -1,0 +1,221 @@
+"""``handeye plan --kinematics``: stations chosen for a joint-offset correction on a UR5e.
+
+The predicted 1-sigma of the joint offsets falls with the stations and is far below its
+prior at the count the plan names; the stations spread the joints more than a plan for the
+hand-eye transform alone; plan.yaml records each station's joint angles and reads back;
+bad usage is one line, exit 2.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+from click.testing import CliRunner
+
+from handeye_cli.app.cli import main
+from handeye_cli.core import plan as cp
+from handeye_cli.core.errors import DataError
+from handeye_cli.core.geometry import (
+    invert_transform,
+    pose_rotvec_from_transform,
+    transform_from_pose_rotvec,
+    transform_from_rotation_translation,
+)
+from handeye_cli.core.kinematics import PRESETS
+from handeye_cli.io.board_file import write_board
+from handeye_cli.io.camera_file import write_camera
+from handeye_cli.io.plan_file import load_plan
+from handeye_cli.pipeline.plan import plan_capture, plan_kinematics
+from handeye_cli.pipeline.plan_request import PlanInputs, PlanKinematicsRequest, PlanOutputs, PlanRequest, PlanSearch
+from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, default_rig
+
+from ..conftest import one_line_error
+
+UR5E = PRESETS["ur5e"]
+#: The start: a UR5e in its usual configuration, the tool pointing down, the camera 0.5 m above the board.
+START_JOINTS_RAD = np.array([0.0, -1.7, 1.7, -1.57, -1.57, 0.0])
+CANDIDATES = 300
+
+
+def ur5e_plan_setup() -> cp.PlanSetup:
+    """The simulator's eye-in-hand camera and board on a UR5e at :data:`START_JOINTS_RAD`."""
+    rig = default_rig("eye-in-hand")
+    start = UR5E.tcp2base(START_JOINTS_RAD)
+    w, h = rig.board.size_m
+    cam2target = transform_from_rotation_translation(np.eye(3), [w / 2, h / 2, -0.5])
+    target2base = start @ rig.cam2hand @ invert_transform(cam2target)
+    return cp.PlanSetup("eye-in-hand", start, rig.cam2hand, target2base, rig.board, rig.camera)
+
+
+_CACHE: dict[str, object] = {}
+
+
+def ur5e_candidates() -> tuple[cp.PlanSetup, cp.PlanConstraints, cp.Candidates, cp.PlanKinematics]:
+    """Candidates with their joint angles, and the joint-offset correction (cached: deterministic)."""
+    if "cand" not in _CACHE:
+        ps = ur5e_plan_setup()
+        distance = cp.default_distance_range(ps.board, ps.camera, border_m=PRINT_MARGIN_M)
+        c = cp.PlanConstraints(distance_m=distance, border_m=PRINT_MARGIN_M)
+        kin = plan_kinematics(PlanKinematicsRequest("joint-offsets", UR5E), ps.gripper2base_start)
+        cand = cp.with_joint_angles(cp.generate_candidates(ps, c, np.random.default_rng(0), count=CANDIDATES), kin)
+        _CACHE["cand"] = (ps, c, cand, kin)
+    return _CACHE["cand"]  # type: ignore[return-value]
+
+
+def test_the_start_joints_are_found_from_the_reference_configuration():
+    ps, _, cand, kin = ur5e_candidates()
+    np.testing.assert_allclose(kin.start_joints_rad, START_JOINTS_RAD, atol=1e-9)
+    np.testing.assert_allclose(kin.prior_sigma, np.full(4, math.radians(0.5)))
+    # every candidate kept has joint angles that put the TCP at its pose
+    np.testing.assert_allclose(UR5E.tcp2base(cand.joints_rad), cand.gripper2base, atol=1e-9)
+    assert len(cand) + sum(cand.dropped.values()) == CANDIDATES
+
+
+def test_kinematic_sigmas_fall_with_the_stations_and_are_far_below_the_prior_at_the_count_named():
+    ps, c, cand, kin = ur5e_candidates()
+    plan = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 12, kinematics=kin)
+    k = plan.kinematic
+    assert k is not None and k.sigma_by_stations.shape == (10, 4)
+    # information only adds: never rises, and falls by more than half from 3 to 12 stations
+    assert np.all(np.diff(k.sigma_by_stations, axis=0) <= 1e-12)
+    assert np.all(k.sigma_by_stations[-1] < 0.5 * k.sigma_by_stations[0])
+    needed = k.stations_needed
+    assert needed is not None and 3 <= needed <= 12
+    limit = cp.KINEMATIC_FRACTION * kin.prior_sigma
+    assert np.all(k.sigma_by_stations[needed - 3] < limit)
+    if needed > 3:  # the smallest such count
+        assert np.any(k.sigma_by_stations[needed - 4] >= limit)
+    assert np.all(k.sigma < 0.1 * kin.prior_sigma)
+    # the joint angles recorded are the stations'
+    np.testing.assert_allclose(UR5E.tcp2base(k.joints_rad), plan.gripper2base, atol=1e-9)
+
+
+def test_a_count_beyond_the_plan_is_searched_among_the_candidates():
+    ps, c, cand, kin = ur5e_candidates()
+    strict = cp.PlanKinematics(kin.kind, kin.model, kin.start_joints_rad, kin.prior_sigma, fraction=0.01)
+    plan = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 4, kinematics=strict)
+    k = plan.kinematic
+    assert k is not None
+    assert k.stations_needed is None or k.stations_needed > 4
+    if k.stations_needed is None:
+        assert k.searched > 4
+    # a fraction no count reaches: "more than" the most searched
+    never = cp.PlanKinematics(kin.kind, kin.model, kin.start_joints_rad, kin.prior_sigma, fraction=1e-6)
+    k = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 4, kinematics=never).kinematic
+    assert k is not None and k.stations_needed is None and k.searched == min(len(cand), cp.MAX_KINEMATIC_STATIONS)
+
+
+def test_the_kinematic_plan_spreads_the_joints_more_than_a_plan_for_the_answer_alone():
+    ps, c, cand, kin = ur5e_candidates()
+    n = 12
+    kinematic = cp.plan_stations(ps, c, cp.PlanNoise(), cand, n, kinematics=kin)
+    plain = cp.plan_stations(ps, c, cp.PlanNoise(), cand, n)
+    index = {g.tobytes(): k for k, g in enumerate(cand.gripper2base)}
+    plain_joints = cand.joints_rad[[index[g.tobytes()] for g in plain.gripper2base]]
+    assert kinematic.kinematic is not None
+    spread_kinematic = np.std(kinematic.kinematic.joints_rad[:, 1:5], axis=0)
+    spread_plain = np.std(plain_joints[:, 1:5], axis=0)
+    assert spread_kinematic.mean() > spread_plain.mean()
+    # and its joint offsets are better determined than the plain plan's stations would give
+    info = cp.station_information(ps, cp.PlanNoise(), plain.target2cam, kin.jacobians(plain_joints)).sum(axis=0)
+    info[12:, 12:] += kin.prior_information
+    plain_sigma = cp.predicted_sigmas(ps, info)[12:]
+    assert np.max(kinematic.kinematic.sigma) < np.max(plain_sigma)
+
+
+def _files(folder):
+    ps = ur5e_plan_setup()
+    write_board(folder / "board.yaml", ps.board)
+    write_camera(folder / "camera.yaml", ps.camera)
+    return ps
+
+
+def test_plan_yaml_records_the_kinematics_and_each_stations_joint_angles(tmp_path):
+    ps = _files(tmp_path)
+    inputs = PlanInputs("eye-in-hand", tmp_path / "board.yaml", tmp_path / "camera.yaml",
+                        cam2gripper=pose_rotvec_from_transform(ps.cam2hand),
+                        target2base=pose_rotvec_from_transform(ps.target2world))
+    request = PlanRequest(pose_rotvec_from_transform(ps.gripper2base_start), inputs, search=PlanSearch(stations=6),
+                          outputs=PlanOutputs(out=tmp_path / "plan.yaml"),
+                          kinematics=PlanKinematicsRequest("joint-offsets", UR5E))
+    outcome = plan_capture(request)
+    kin = outcome.plan.kinematic
+    assert kin is not None and any("candidates have joint angles" in note for note in outcome.notes)
+    loaded = load_plan(tmp_path / "plan.yaml")
+    assert loaded.joints_rad is not None and loaded.joints_rad.shape == (6, 6)
+    np.testing.assert_allclose(loaded.joints_rad, kin.joints_rad, atol=1e-12)
+    # the joint angles put the model's TCP at the stations' poses
+    np.testing.assert_allclose(UR5E.tcp2base(loaded.joints_rad), transform_from_pose_rotvec(loaded.tcp_poses),
+                               atol=1e-9)
+    block = loaded.data["kinematics"]
+    assert block["kind"] == "joint-offsets" and block["robot_model"] == UR5E.name
+    assert block["parameters"] == ["joint2_offset_rad", "joint3_offset_rad", "joint4_offset_rad", "joint5_offset_rad"]
+    assert block["stations_needed"] == kin.stations_needed
+    np.testing.assert_allclose(block["sigma"], kin.sigma)
+    np.testing.assert_allclose(block["start_joints_rad"], START_JOINTS_RAD, atol=1e-9)
+
+
+def test_a_plan_with_joint_angles_on_some_stations_only_is_refused(tmp_path):
+    ps = _files(tmp_path)
+    inputs = PlanInputs("eye-in-hand", tmp_path / "board.yaml", tmp_path / "camera.yaml",
+                        cam2gripper=pose_rotvec_from_transform(ps.cam2hand),
+                        target2base=pose_rotvec_from_transform(ps.target2world))
+    plan_capture(PlanRequest(pose_rotvec_from_transform(ps.gripper2base_start), inputs, search=PlanSearch(stations=4),
+                             outputs=PlanOutputs(out=tmp_path / "plan.yaml"),
+                             kinematics=PlanKinematicsRequest("joint-offsets", UR5E)))
+    data = yaml.safe_load((tmp_path / "plan.yaml").read_text())
+    del data["stations"][2]["joints_rad"]
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(DataError, match=r"stations\[2\] has no joints_rad"):
+        load_plan(tmp_path / "bad.yaml")
+    data = yaml.safe_load((tmp_path / "plan.yaml").read_text())
+    data["stations"][1]["joints_rad"][0] = 1e300
+    (tmp_path / "bad.yaml").write_text(yaml.safe_dump(data))
+    with pytest.raises(DataError, match=r"stations\[1\]\.joints_rad must be a list of joint angles"):
+        load_plan(tmp_path / "bad.yaml")
+
+
+@pytest.fixture(scope="module")
+def cell_args(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("plan-kinematics")
+    ps = _files(folder)
+    text = lambda a2b: ",".join(f"{v:.9f}" for v in pose_rotvec_from_transform(a2b))  # noqa: E731
+    return folder, ["plan", "--board", folder / "board.yaml", "--camera", folder / "camera.yaml", "--start-pose",
+                    text(ps.gripper2base_start), "--cam2gripper", text(ps.cam2hand), "--target2base",
+                    text(ps.target2world)]
+
+
+def run(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def test_the_command_prints_the_kinematic_prediction_and_the_stations_needed(cell_args, tmp_path):
+    _, args = cell_args
+    res = run(*args, "--stations", "5", "--kinematics", "joint-offsets", "--robot-model", "ur5e",
+              "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == 0, res.stderr
+    assert "kinematic correction joint-offsets (UR5e (nominal DH)): predicted 1-sigma [deg] joint2 " in res.output
+    assert "the correction needs " in res.output
+    assert "candidates have joint angles from the start's configuration" in res.output
+    data = yaml.safe_load((tmp_path / "plan.yaml").read_text())
+    assert all(len(station["joints_rad"]) == 6 for station in data["stations"])
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--kinematics", "joint-offsets"], "--kinematics plans for the robot's kinematic model: give --robot-model"),
+    (["--kinematics", "joint-offsets", "--robot-model", "ur99"], "'ur99' is neither a robot preset"),
+    (["--kinematics", "joint-offsets", "--robot-model", "no/such.urdf"], "is neither a robot preset"),
+    (["--kinematics", "dh", "--robot-model", "ur5e"], "not of 'dh'"),
+    (["--robot-model", "ur5e"], "--robot-model and --start-joints-rad are for a kinematic plan"),
+    (["--kinematics", "joint-offsets", "--robot-model", "ur5e", "--start-joints-rad", "1,2,3"], "6 joint angles"),
+    (["--kinematics", "joint-offsets", "--robot-model", "ur5e", "--robot-dof", "4"], "6-axis arm"),
+])
+def test_bad_kinematic_usage_is_one_line_exit_2_and_nothing_written(cell_args, tmp_path, extra, message):
+    _, args = cell_args
+    res = run(*args, "--stations", "4", *extra, "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == 2, res.output
+    assert message in one_line_error(res)
+    assert not (tmp_path / "plan.yaml").exists()

@@ -95,13 +95,13 @@ def test_kinematic_sigmas_fall_with_the_stations_and_are_far_below_the_prior_at_
 
 def test_a_count_beyond_the_plan_is_searched_among_the_candidates():
     ps, c, cand, kin = ur5e_candidates()
-    strict = cp.PlanKinematics(kin.kind, kin.model, kin.start_joints_rad, kin.prior_sigma, fraction=0.01)
-    plan = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 4, kinematics=strict)
-    k = plan.kinematic
-    assert k is not None
-    assert k.stations_needed is None or k.stations_needed > 4
-    if k.stations_needed is None:
-        assert k.searched > 4
+    strict = cp.PlanKinematics(kin.kind, kin.model, kin.start_joints_rad, kin.prior_sigma, fraction=0.05)
+    k = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 4, kinematics=strict).kinematic
+    assert k is not None and k.stations_needed is not None and k.stations_needed > 4
+    assert np.any(k.sigma >= strict.fraction * strict.prior_sigma)  # 4 stations do not get there
+    # a plan of the count named gets there within its stations
+    again = cp.plan_stations(ps, c, cp.PlanNoise(), cand, k.stations_needed, kinematics=strict).kinematic
+    assert again is not None and again.stations_needed is not None and again.stations_needed <= k.stations_needed
     # a fraction no count reaches: "more than" the most searched
     never = cp.PlanKinematics(kin.kind, kin.model, kin.start_joints_rad, kin.prior_sigma, fraction=1e-6)
     k = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 4, kinematics=never).kinematic
@@ -219,3 +219,43 @@ def test_bad_kinematic_usage_is_one_line_exit_2_and_nothing_written(cell_args, t
     assert res.exit_code == 2, res.output
     assert message in one_line_error(res)
     assert not (tmp_path / "plan.yaml").exists()
+
+
+@pytest.mark.slow
+def test_a_twin_on_the_planned_stations_recovers_the_offsets_within_the_predicted_sigma():
+    """A UR5e twin whose joint offsets are off: corners projected from the true arm's poses at the
+    planned joint angles, the poses reported by the nominal model, solved with the correction."""
+    from dataclasses import replace
+
+    from handeye_cli.core.kinematics import PerturbedArm
+    from handeye_cli.pipeline.plan import simulate_observations
+    from handeye_cli.pipeline.simulate import perturb
+    from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+
+    ps, c, cand, kin = ur5e_candidates()
+    noise = cp.PlanNoise()
+    plan = cp.plan_stations(ps, c, noise, cand, 17, kinematics=kin)
+    assert plan.kinematic is not None
+    q = plan.kinematic.joints_rad
+    predicted_deg = np.degrees(plan.kinematic.sigma)
+    errors_deg = []
+    for seed in range(8):
+        arm = PerturbedArm.drawn("ur5e", np.random.default_rng(seed), link_error_mm=(0.0, 0.0))
+        rng = np.random.default_rng(100 + seed)
+        obs = simulate_observations(ps, arm.true.tcp2base(q), noise, rng)  # what the camera sees: the true arm
+        assert len(obs.images) == 17
+        reported = np.array([perturb(g, rng, noise.robot_sigma_m, noise.robot_sigma_rad)
+                             for g in arm.nominal.tcp2base(q)])  # what the controller says: the nominal model
+        obs = replace(obs, gripper2base=reported)
+        result = solve_observations(obs, SolveOptions(kinematics="joint-offsets", robot_model=arm.nominal,
+                                                      joint_angles_rad=dict(zip(obs.images, q))))
+        estimated = np.array([result.refinement[f"joint_offset_{k}_deg"] for k in range(2, 6)])
+        errors_deg.append(estimated - np.degrees(arm.delta.theta_rad[1:5]))
+    z = np.array(errors_deg) / predicted_deg  # (8, 4): errors in units of the predicted 1-sigma
+    rms = float(np.sqrt(np.mean(z**2)))
+    print(f"\npredicted 1-sigma of the offsets of joints 2-5 [deg]: {np.round(predicted_deg, 4)}; "
+          f"errors / predicted 1-sigma over 8 twins: rms {rms:.2f}, largest {np.abs(z).max():.2f}")
+    # 32 errors: their rms is 1 within about 25% (chi-square of 32), a model error would make it far larger;
+    # the bounds leave room for the solve's own noise estimate and the linearisation
+    assert 0.5 < rms < 1.6
+    assert np.abs(z).max() < 4.0

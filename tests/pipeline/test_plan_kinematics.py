@@ -108,6 +108,23 @@ def test_a_count_beyond_the_plan_is_searched_among_the_candidates():
     assert k is not None and k.stations_needed is None and k.searched == min(len(cand), cp.MAX_KINEMATIC_STATIONS)
 
 
+def test_a_kinematic_plan_in_another_order_keeps_its_joint_angles_with_its_stations():
+    ps, c, cand, kin = ur5e_candidates()
+    plan = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 8, kinematics=kin)
+    order = np.arange(8)[::-1]
+    again = cp.plan_in_order(plan, order)
+    assert plan.kinematic is not None and again.kinematic is not None
+    np.testing.assert_array_equal(again.kinematic.joints_rad, plan.kinematic.joints_rad[order])
+    np.testing.assert_allclose(UR5E.tcp2base(again.kinematic.joints_rad), again.gripper2base, atol=1e-9)
+    # the same set: the same prediction from all 8; after k < 8 that of the new order's first k
+    np.testing.assert_allclose(again.kinematic.sigma, plan.kinematic.sigma, rtol=1e-9)
+    info = cp.station_information(ps, plan.noise, again.target2cam, kin.jacobians(again.kinematic.joints_rad))
+    prior = np.zeros((16, 16))
+    prior[12:, 12:] = kin.prior_information
+    np.testing.assert_allclose(again.kinematic.sigma_by_stations, cp.sigmas_by_stations(ps, info, prior=prior)[:, 12:],
+                               rtol=1e-9)
+
+
 def test_the_kinematic_plan_spreads_the_joints_more_than_a_plan_for_the_answer_alone():
     ps, c, cand, kin = ur5e_candidates()
     n = 12

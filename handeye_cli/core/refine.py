@@ -762,11 +762,15 @@ class CandidateModel:
     refine_intrinsics : which intrinsics it refines, as ``RefineSettings.refine_intrinsics``.
     camera_matrix : (3, 3), dist_coeffs : (k,) its intrinsics where it does not refine
         them (the camera it predicts with), pixels.
+    kinematics : it also estimates the problem's kinematic parameters p
+        (``RefineProblem.kinematic_jacobians``), and predicts a held-out image through its
+        robot pose corrected by ``J_i p`` (its own correction at its prior mean, 0).
     """
 
     refine_intrinsics: bool | str
     camera_matrix: Array
     dist_coeffs: Array
+    kinematics: bool = False
 
 
 def leave_out_prediction(
@@ -800,8 +804,9 @@ def leave_out_prediction(
     ----------
     problem : the images; its ``camera_matrix`` and ``dist_coeffs`` are the
         linearisation point of the intrinsics (those ``x``, ``target`` were solved with).
-        Its kinematic parameters, if any, are not among the models' (they predict through
-        the poses as given).
+        Its kinematic parameters, if any, are among the parameters only of the models
+        with ``kinematics`` (the others predict through the poses as given); the
+        linearisation point has them at 0.
     x, target : (4, 4) the hand-eye transform and ``target2world``, the solve on all images.
     settings : the noise levels (``pixel_sigma``, ``robot_sigma_m``, ``robot_sigma_rad``,
         fixed) and ``huber_sigmas``; the rest is not used.
@@ -815,7 +820,8 @@ def leave_out_prediction(
     equations are singular on a fold (the data leave its parameters open).
     """
     prior_w = 1.0 / np.r_[np.full(3, settings.robot_sigma_m), np.full(3, settings.robot_sigma_rad)] ** 2
-    problem = replace(problem, kinematic_jacobians=None, kinematic_prior_sigma=None)  # the models hold the poses
+    if not any(model.kinematics for model in models.values()):  # the models hold the poses
+        problem = replace(problem, kinematic_jacobians=None, kinematic_prior_sigma=None)
     n = len(problem.object_points)
     st = _State(np.asarray(x, dtype=float), np.asarray(target, dtype=float), np.zeros((n, 6)), np.zeros(0))
     if robot_corrections is not None:
@@ -826,7 +832,7 @@ def leave_out_prediction(
         st, _, _ = fixed.minimise(st, settings.pixel_sigma, prior_w, CORRECTION_ITERATIONS, freeze_global=True)
     chain = _Chain(problem, "all")
     solver = _Solver(chain, settings.huber_sigmas)
-    st = _State(st.x, st.t, st.deltas, chain.intr.copy())
+    st = _State(st.x, st.t, st.deltas, chain.intr.copy(), np.zeros(chain.n_kin))
     nm = solver.normal(st, settings.pixel_sigma, prior_w, by_image=True)
     assert nm.u_images is not None
     wv = nm.w @ np.linalg.inv(nm.v)  # (N, G, 6)
@@ -847,6 +853,8 @@ def leave_out_prediction(
         free = _free_intrinsics(_intrinsics_mode(model.refine_intrinsics), n_intr)
         held = np.setdiff1d(np.arange(n_intr), free)
         sel = np.r_[np.arange(12), 12 + np.asarray(free, dtype=int)]
+        if model.kinematics:
+            sel = np.r_[sel, np.arange(chain.kin_start, chain.n_global)]
         sq = np.zeros(chain.n)
         try:
             for test in folds:
@@ -856,7 +864,8 @@ def leave_out_prediction(
                 d[sel] = np.linalg.solve(s_mat[np.ix_(sel, sel)], rhs[sel])
                 d[12 + held] = offset[held]
                 sq += _held_out_squared_error(chain, _perturb(st.x, d[0:6]), _perturb(st.t, d[6:12]),
-                                              chain.intr + d[12:], np.asarray(test))
+                                              chain.intr + d[12:chain.kin_start], np.asarray(test),
+                                              d[chain.kin_start:] if model.kinematics else None)
         except np.linalg.LinAlgError:
             out[name] = None
             continue
@@ -886,11 +895,13 @@ def held_out_squared_error(problem: RefineProblem, estimates: list[tuple[Indices
     return sq
 
 
-def _held_out_squared_error(chain: _Chain, x: Array, t: Array, intr: Array, images: Indices) -> Array:
+def _held_out_squared_error(chain: _Chain, x: Array, t: Array, intr: Array, images: Indices,
+                            kin: Array | None = None) -> Array:
     """(N,) per image of ``images``, the summed squared corner error (px^2) through its reported
-    robot pose (no correction); 0 for the other images."""
+    robot pose (no correction; with ``kin`` (P,), corrected by ``J_i kin`` alone); 0 for the other images."""
     mask = np.isin(chain.img, images)
-    pc, _, _ = chain.points_cam(x, t, None, mask)
+    pc, _, _ = chain.points_cam(x, t, chain.pose_corrections(np.zeros((chain.n, 6)), kin) if kin is not None else None,
+                                mask)
     k, d = chain.camera(intr)
     err = project_camera_points(pc, k, d) - chain.uv[mask]
     return np.bincount(chain.img[mask], weights=np.sum(err**2, axis=1), minlength=chain.n).astype(float)

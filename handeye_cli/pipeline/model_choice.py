@@ -56,6 +56,7 @@ import numpy as np
 
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import SolveError
+from handeye_cli.core.geometry import rotation_from_rotvec, stack_transforms
 from handeye_cli.core.model import MIN_POSES, CalibrationResult, Observations
 from handeye_cli.core.refine import (
     CandidateModel,
@@ -64,6 +65,7 @@ from handeye_cli.core.refine import (
     held_out_squared_error,
     image_noise_from_pnp,
     leave_out_prediction,
+    refine_chain,
 )
 from handeye_cli.pipeline.closed_form import closed_form
 from handeye_cli.pipeline.figures import format_figure
@@ -324,7 +326,7 @@ def _decide(rms: dict[str, float], per_image: dict[str, np.ndarray]) -> str:
     chosen = "file"
     if "file" in per_image:
         for model, mse in per_image.items():
-            better = rms[model] < rms["file"] * (1.0 - TOLERANCE) and sign_test_p(mse, per_image["file"]) < SIGNIFICANCE
+            better = _beats(rms[model], rms["file"], mse, per_image["file"])
             if better and rms[model] < rms[chosen]:
                 chosen = model
     elif per_image:
@@ -349,14 +351,10 @@ def _close_calls(rms: dict[str, float], per_image: dict[str, np.ndarray]) -> lis
     for model, mse in per_image.items():
         if model == "file":
             continue
-        ratio, p = rms[model] / rms["file"], sign_test_p(mse, per_image["file"])
-        rms_clear_pass, rms_clear_fail = ratio < 1.0 - TOLERANCE - SCREEN_BAND, ratio > 1.0 - TOLERANCE + SCREEN_BAND
-        p_clear_pass, p_clear_fail = p < SIGNIFICANCE / SCREEN_P_FACTOR, p > min(SIGNIFICANCE * SCREEN_P_FACTOR, 0.5)
-        if rms_clear_fail or p_clear_fail:
-            continue
-        if rms_clear_pass and p_clear_pass:
+        verdict = _verdict(rms[model], rms["file"], mse, per_image["file"])
+        if verdict == "pass":
             passing.append(model)
-        else:
+        elif verdict == "doubt":
             close.append(model)
     for model in passing:
         if any(other != model and abs(rms[other] / rms[model] - 1.0) < SCREEN_BAND for other in passing):
@@ -487,3 +485,261 @@ def _figures(
             continue
         per_image[model] = mse
     return rms, per_image, unusable
+
+
+# ---------------------------------------------------------------------------------------------
+# The kinematic correction: whether the robot model's error is estimated (issue 30)
+
+#: What "no correction" is called in the kinematic comparison (the reference every correction must beat).
+NO_CORRECTION = "none"
+#: The default's refinement without correction, when the intrinsics choice kept the closed
+#: form: a reference a correction must beat as well (what the correction adds, not the refinement).
+REFINED_NO_CORRECTION = "none, refined"
+#: Kinematic Jacobians and prior sigmas of a correction kind on some observations:
+#: ``(obs, kind) -> ((N, 6, P), (P,))`` (:func:`handeye_cli.pipeline.solve.kinematic_terms`,
+#: passed in since the solve calls this module).
+KinematicTerms = Callable[[Observations, str], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class KinematicChoice:
+    """The held-out comparison of no kinematic correction with the corrections.
+
+    Attributes
+    ----------
+    chosen : :data:`NO_CORRECTION` or the correction used (a kind of ``solve.KINEMATICS``).
+    compared : the candidates, simplest first (:data:`NO_CORRECTION`, then the corrections).
+    held_out_rms_px : candidate -> RMS over every corner of the held-out images, pixels
+        (``inf`` where it could not be compared).
+    intrinsics : what the intrinsics were in every candidate (those of the solve without
+        correction: the chosen intrinsics model's).
+    folds, images, seconds : how the comparison was made and what it cost.
+    approximate : the candidates whose folds were approximated (one Gauss-Newton step from
+        the solve without correction); the others' were solved.
+    unusable : candidate -> why it could not be compared (never chosen).
+    """
+
+    chosen: str
+    compared: list[str]
+    held_out_rms_px: dict[str, float]
+    intrinsics: str
+    folds: int
+    images: int
+    seconds: float
+    approximate: list[str] = field(default_factory=list)
+    unusable: dict[str, str] = field(default_factory=dict)
+
+    def note(self) -> str:
+        """One line for the user: what was compared, the held-out figures, what was chosen (``~``: approximated)."""
+        figures = "; ".join(
+            f"{m} {'~' if m in self.approximate else ''}{format_figure(self.held_out_rms_px[m])} px"
+            for m in self.compared if m not in self.unusable)
+        dropped = "".join(f"; not usable: {m} ({why})" for m, why in self.unusable.items())
+        how = ", ~: folds approximated by a Gauss-Newton step from the solve without correction" \
+            if self.approximate else ""
+        return (
+            f"kinematic correction chosen by held-out prediction ({self.folds}-fold over {self.images} images, "
+            f"{self.intrinsics}{how}, {self.seconds:.2f} s): {self.chosen}; held-out RMS: {figures}{dropped}"
+        )
+
+    def as_mapping(self) -> dict[str, object]:
+        return {
+            "chosen": self.chosen,
+            "compared": list(self.compared),
+            "intrinsics": self.intrinsics,
+            "folds": self.folds,
+            "images": self.images,
+            "held_out_rms_px": {m: (None if not np.isfinite(v) else round(float(v), 6))
+                                for m, v in self.held_out_rms_px.items()},
+            "approximate": list(self.approximate),
+        }
+
+
+def _verdict(rms: float, reference_rms: float, mse: np.ndarray, reference_mse: np.ndarray) -> str:
+    """How approximate figures of a model compare with a reference's under the rule of
+    :func:`_beats`: ``"pass"`` or ``"fail"`` (clearly, beyond :data:`SCREEN_BAND` and
+    :data:`SCREEN_P_FACTOR`), else ``"doubt"``."""
+    ratio, p = rms / reference_rms, sign_test_p(mse, reference_mse)
+    if ratio > 1.0 - TOLERANCE + SCREEN_BAND or p > min(SIGNIFICANCE * SCREEN_P_FACTOR, 0.5):
+        return "fail"
+    if ratio < 1.0 - TOLERANCE - SCREEN_BAND and p < SIGNIFICANCE / SCREEN_P_FACTOR:
+        return "pass"
+    return "doubt"
+
+
+def _beats(rms: float, reference_rms: float, mse: np.ndarray, reference_mse: np.ndarray) -> bool:
+    """The rule: held-out RMS lower than the reference's by more than :data:`TOLERANCE`, and
+    better image by image than chance allows (sign test p below :data:`SIGNIFICANCE`)."""
+    return bool(rms < reference_rms * (1.0 - TOLERANCE) and sign_test_p(mse, reference_mse) < SIGNIFICANCE)
+
+
+def decide_kinematics(rms: dict[str, float], per_image: dict[str, np.ndarray], compared: list[str]) -> str:
+    """The candidate the kinematic rule picks (see :func:`choose_kinematics`): a correction
+    replaces the choice so far when it beats it, and :data:`REFINED_NO_CORRECTION` where compared."""
+    chosen = NO_CORRECTION
+    if chosen not in per_image:
+        return chosen
+    for kind in compared[1:]:
+        if kind == REFINED_NO_CORRECTION or kind not in per_image:
+            continue
+        references = [m for m in (chosen, REFINED_NO_CORRECTION) if m in per_image]
+        if all(_beats(rms[kind], rms[ref], per_image[kind], per_image[ref]) for ref in references):
+            chosen = kind
+    return chosen
+
+
+def _kinematic_doubts(rms: dict[str, float], per_image: dict[str, np.ndarray], compared: list[str]) -> bool:
+    """Whether approximate figures leave a comparison the kinematic rule can make in doubt
+    (a correction against no correction or a simpler correction)."""
+    usable = [m for m in compared if m in per_image]
+    return any(_verdict(rms[kind], rms[ref], per_image[kind], per_image[ref]) == "doubt"
+               for k, kind in enumerate(usable) if kind != REFINED_NO_CORRECTION for ref in usable[:k])
+
+
+def _corrected(problem: RefineProblem, jacobians: np.ndarray | None, params: np.ndarray | None) -> RefineProblem:
+    """``problem`` with its robot poses corrected by ``J_i p`` (the parameters' share alone), if any."""
+    if jacobians is None or params is None:
+        return problem
+    delta = jacobians @ params  # (N, 6): m, rad, TCP frame, as core.refine corrects a pose
+    moves = stack_transforms(rotation_from_rotvec(delta[:, 3:]).reshape(-1, 3, 3), delta[:, :3])
+    return replace(problem, gripper2base=np.asarray(problem.gripper2base) @ moves)
+
+
+def kinematic_held_out_errors(obs: Observations, full: FullSolve, refine_intrinsics: bool | str, folds: int,
+                              terms: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+    """Per image, the summed squared corner error (px^2) of a candidate solved on the other folds.
+
+    Each fold is refined (:func:`~handeye_cli.core.refine.refine_chain`, from ``full``'s X and
+    target pose, with its noise levels fixed and ``refine_intrinsics`` free from ``full.camera``)
+    on the images outside it, with the kinematic parameters of ``terms`` (Jacobians (N, 6, P)
+    and prior sigmas (P,) of every image of ``obs``; None: no correction). A held-out image is
+    predicted through its robot pose corrected by ``J_i p`` with the fold's parameters p (its
+    own correction at its prior mean, 0), the fold's X, target pose and intrinsics.
+
+    Raises
+    ------
+    SolveError
+        A fold's refinement does not give finite numbers.
+    """
+    n = len(obs.images)
+    problem, pixel_sigma = refine_problem(obs, full.camera)
+    settings = RefineSettings(pixel_sigma, full.robot_sigma_mm * 1e-3, float(np.deg2rad(full.robot_sigma_deg)),
+                              refine_intrinsics=refine_intrinsics, estimate_noise=False, compare_start=False)
+    jacobians = None if terms is None else terms[0]
+    sq = np.zeros(n)
+    for test in folds_of(n, folds):
+        train = np.setdiff1d(np.arange(n), test)
+        train_problem = _problem_subset(problem, train)
+        if terms is not None:
+            train_problem = replace(train_problem, kinematic_jacobians=terms[0][train], kinematic_prior_sigma=terms[1])
+        fold = refine_chain(train_problem, full.transform, full.target, settings)
+        if not (np.all(np.isfinite(fold.x)) and np.all(np.isfinite(fold.target))):
+            raise SolveError("a fold's refinement did not give finite numbers")
+        held = replace(_problem_subset(problem, test), camera_matrix=fold.camera_matrix, dist_coeffs=fold.dist_coeffs)
+        held = _corrected(held, None if jacobians is None else jacobians[test], fold.kinematic_params)
+        sq[test] = held_out_squared_error(held, [(np.arange(len(test)), fold.x, fold.target)])
+    return sq
+
+
+def _problem_subset(problem: RefineProblem, images: np.ndarray) -> RefineProblem:
+    """``problem`` restricted to ``images`` (indices)."""
+    scale = problem.image_noise_scale
+    return replace(problem, gripper2base=np.asarray(problem.gripper2base)[images],
+                   object_points=[problem.object_points[i] for i in images],
+                   image_points=[problem.image_points[i] for i in images],
+                   image_noise_scale=None if scale is None else np.asarray(scale)[images])
+
+
+def choose_kinematics(obs: Observations, full: FullSolve, refine_intrinsics: bool | str, intrinsics: str,
+                      kinds: tuple[str, ...], terms: KinematicTerms, folds: int = FOLDS,
+                      exact: bool = False, unrefined_method: str | None = None) -> KinematicChoice:
+    """Compare no kinematic correction with each correction of ``kinds`` on held-out images.
+
+    The candidates are refined alike (the intrinsics as in ``full``, the solve without
+    correction of the chosen intrinsics model, ``refine_intrinsics`` free; the noise levels
+    fixed at ``full``'s), but for the kinematic parameters; a held-out image is predicted
+    through its joint angles with the fold's parameters (its pose corrected by ``J_i p``).
+    Unless ``exact``, the folds are approximated by one Gauss-Newton step from ``full``
+    (:func:`~handeye_cli.core.refine.leave_out_prediction`); when that leaves a comparison
+    of the rule in doubt (:func:`_verdict`), every candidate's folds are solved.
+
+    The rule (:func:`decide_kinematics`), stricter than the intrinsics': the candidates are
+    taken simplest first (no correction, then ``kinds`` in order), and a correction replaces
+    the one chosen so far only when it beats it as another model beats the camera file
+    (held-out RMS lower by more than :data:`TOLERANCE`, and better in more images than
+    chance allows: sign test p below :data:`SIGNIFICANCE`). A tie goes to the simpler; a
+    session whose robot model is exact keeps no correction unless its noise fakes a
+    significant gain. Where no correction is the closed form (``unrefined_method``), a
+    correction must also beat the same refinement without it (:data:`REFINED_NO_CORRECTION`,
+    never chosen): the gain must be the correction's, not the refinement's.
+
+    Parameters
+    ----------
+    obs : the images the solve keeps; at most :data:`MAX_IMAGES` of them are compared.
+    full : the solve without correction on all of ``obs`` (its robot corrections of every image).
+    refine_intrinsics : the intrinsics the chosen model refines (False: held at ``full.camera``).
+    intrinsics : what they are, for the user.
+    kinds : the corrections to compare (``solve.KINEMATICS``), simplest first.
+    terms : the Jacobians and priors of a kind on observations (:data:`KinematicTerms`).
+    unrefined_method : when the intrinsics choice kept the closed form unrefined, its method:
+        no correction is then that closed form (its folds solved, :func:`closed_form_errors`),
+        and the corrections are refined from ``full``, the default's refinement.
+    """
+    start = time.perf_counter()
+    n = len(obs.images)
+    idx = np.unique(np.linspace(0, n - 1, min(n, MAX_IMAGES)).astype(int))
+    sub = subset_observations(obs, idx)
+    k = min(folds, len(sub.images))
+    compared = [NO_CORRECTION, *([REFINED_NO_CORRECTION] if unrefined_method else []), *kinds]
+    kin_terms: dict[str, tuple[np.ndarray, np.ndarray] | None] = {NO_CORRECTION: None, REFINED_NO_CORRECTION: None}
+    kin_terms.update({kind: terms(sub, kind) for kind in kinds})
+    count = np.array([float(len(d.corner_ids)) for d in sub.detections])
+    errors: dict[str, tuple[np.ndarray, np.ndarray] | str] = {}
+    approximate: list[str] = []
+    redo = True
+    if not exact:
+        problem, pixel_sigma = refine_problem(sub, full.camera)
+        settings = RefineSettings(pixel_sigma, full.robot_sigma_mm * 1e-3, float(np.deg2rad(full.robot_sigma_deg)))
+        corrections = None if full.robot_corrections is None else full.robot_corrections[idx]
+        plain = CandidateModel(refine_intrinsics, full.camera.camera_matrix, full.camera.dist_coeffs)
+        for kind in kinds:
+            jac, sigma = kin_terms[kind]  # type: ignore[misc]
+            models = {kind: replace(plain, kinematics=True)}
+            plain_name = REFINED_NO_CORRECTION if unrefined_method else NO_CORRECTION
+            if plain_name not in errors:
+                models[plain_name] = plain
+            got = leave_out_prediction(replace(problem, kinematic_jacobians=jac, kinematic_prior_sigma=sigma),
+                                       full.transform, full.target, settings, folds_of(len(sub.images), k), models,
+                                       corrections)
+            for model, sq in got.items():
+                if sq is not None:
+                    errors[model] = (sq, count)
+                    approximate.append(model)
+        if unrefined_method is not None:
+            errors[NO_CORRECTION] = _unrefined_errors(sub, k, unrefined_method, count)
+        rms, per_image, _ = _figures(errors)
+        redo = any(m not in errors for m in compared) or _kinematic_doubts(rms, per_image, compared)
+    if redo:
+        errors, approximate = {}, []
+        for model in compared:
+            if model == NO_CORRECTION and unrefined_method is not None:
+                errors[model] = _unrefined_errors(sub, k, unrefined_method, count)
+                continue
+            try:
+                errors[model] = (kinematic_held_out_errors(sub, full, refine_intrinsics, k, kin_terms[model]), count)
+            except (SolveError, np.linalg.LinAlgError) as err:
+                errors[model] = str(err) or "a fold's normal equations are singular"
+    rms, per_image, unusable = _figures(errors)
+    return KinematicChoice(decide_kinematics(rms, per_image, compared), compared,
+                           {m: rms[m] for m in compared if m in rms}, intrinsics, k, len(sub.images),
+                           time.perf_counter() - start, [m for m in compared if m in approximate],
+                           {m: unusable[m] for m in compared if m in unusable})
+
+
+def _unrefined_errors(obs: Observations, folds: int, method: str,
+                      count: np.ndarray) -> tuple[np.ndarray, np.ndarray] | str:
+    """:func:`closed_form_errors` with the corner counts, or why a fold could not be solved."""
+    try:
+        return closed_form_errors(obs, folds, method), count
+    except SolveError as err:  # a fold's motions do not determine the transform
+        return str(err)

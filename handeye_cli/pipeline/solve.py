@@ -72,6 +72,8 @@ DEFAULT_ROBOT_SIGMA_DEG = 0.01
 GROSS_ERROR_MM = 50.0
 #: The kinematic corrections the refinement can estimate (``SolveOptions.kinematics``).
 KINEMATICS = ("joint-offsets",)
+#: ``SolveOptions.kinematics`` that lets the model choice decide whether a correction is used.
+AUTO_KINEMATICS = "auto"
 #: Prior 1-sigma of each joint zero offset the correction estimates, degrees: an
 #: uncalibrated arm's encoder offsets are 0.05-0.1 degree (issue 30), well inside it.
 JOINT_OFFSET_PRIOR_DEG = 0.5
@@ -110,11 +112,15 @@ class SolveOptions:
     fixed : a translation component given by the user (:class:`~handeye_cli.core.low_dof.FixedComponent`),
         needed when every robot rotation is about one axis (a SCARA): the closed form takes
         it and the refinement has it as a prior of its sigma. None: the motions must determine X.
-    kinematics : None (the robot poses as given) or ``"joint-offsets"``: the refinement also
-        estimates the robot model's joint zero offsets (prior 1-sigma :data:`JOINT_OFFSET_PRIOR_DEG`)
-        that the data can tell apart (:func:`kinematic_terms`: all but the first and the last
-        joint's), which needs ``robot_model`` and ``joint_angles_rad``.
-        The model choice then does not run (the correction is a model chosen explicitly).
+    kinematics : None (the robot poses as given), a correction of :data:`KINEMATICS`, or
+        ``"auto"``; all but None need ``robot_model`` and ``joint_angles_rad``. With
+        ``"joint-offsets"`` the refinement also estimates the robot model's joint zero
+        offsets (prior 1-sigma :data:`JOINT_OFFSET_PRIOR_DEG`) that the data can tell apart
+        (:func:`kinematic_terms`: all but the first and the last joint's); a correction named
+        is an explicit choice (no model choice runs). ``"auto"``: the model choice decides by
+        held-out prediction between no correction and each of :data:`KINEMATICS`
+        (:func:`handeye_cli.pipeline.model_choice.choose_kinematics`), after choosing the
+        intrinsics without correction as it does without ``kinematics``.
     robot_model : the kinematic model the poses came from (``gripper2base = robot_model.tcp2base(q)``).
     joint_angles_rad : image name -> (6,) its joint angles, radians, base joint first
         (robot.csv's joint columns), for every image the solve uses.
@@ -139,10 +145,13 @@ class SolveOptions:
     def __post_init__(self) -> None:
         if self.kinematics is None:
             return
-        if self.kinematics not in KINEMATICS:
-            raise UsageError(f"unknown kinematic correction {self.kinematics!r}: one of {', '.join(KINEMATICS)}")
+        if self.kinematics not in (*KINEMATICS, AUTO_KINEMATICS):
+            raise UsageError(f"unknown kinematic correction {self.kinematics!r}: one of "
+                             f"{', '.join((*KINEMATICS, AUTO_KINEMATICS))}")
         if self.robot_model is None or self.joint_angles_rad is None:
-            raise UsageError(f"the {self.kinematics} correction needs the robot's kinematic model and the joint "
+            what = ("the choice of a kinematic correction" if self.kinematics == AUTO_KINEMATICS
+                    else f"the {self.kinematics} correction")
+            raise UsageError(f"{what} needs the robot's kinematic model and the joint "
                              "angles of every image (robot.csv's joint columns)")
 
 
@@ -628,6 +637,61 @@ def budget_step(obs: Observations, x: Array, refined: Refinement | None, opts: S
     return error_budget(x, cov_robot, cov_corners, point)
 
 
+def kinematics_choice_step(
+    obs: Observations, x0: Array, target0: Array, opts: SolveOptions, refined: Refinement | None,
+    intrinsics_model: str | None, default: Refinement | None = None, exact: bool = False,
+) -> tuple[Refinement | None, SolveOptions, model_choice.KinematicChoice | None, str]:
+    """``kinematics="auto"``: whether a kinematic correction is used, by held-out prediction.
+
+    ``refined`` is the solve without correction with the intrinsics chosen (``intrinsics_model``,
+    a key of :data:`~handeye_cli.pipeline.model_choice.MODELS`, None: as ``opts`` asks): the
+    comparison starts from it (:func:`handeye_cli.pipeline.model_choice.choose_kinematics`,
+    every kind of :data:`KINEMATICS`; ``exact``: every fold solved), and it stays the answer
+    unless a correction wins. When the intrinsics choice kept the closed form unrefined (``refined`` None), no
+    correction is that closed form and the corrections start from ``default``, the
+    default model's refinement (a wrong robot model is a reason for the closed form to
+    predict better than a refinement that trusts the poses).
+
+    Returns
+    -------
+    The refinement of the answer, the options it was solved with (``kinematics`` the
+    correction chosen, or None), the comparison (None when there was none: nothing refined,
+    too few images), and the note for the user.
+    """
+    unrefined = intrinsics_model == "closed-form" and default is not None and default.transform is not x0
+    start = default if unrefined else refined
+    if start is None or start.transform is x0 or not model_choice.enough_images(len(obs.images)):
+        why = "the answer is not refined" if start is None or start.transform is x0 else "too few images to compare"
+        return refined, opts, None, f"kinematic correction: none ({why})"
+    full = model_choice.FullSolve.from_solve(start.transform, start.target, start.camera, start.info, True,
+                                             start.robot_corrections)
+    assert full is not None  # refined, with its noise levels
+    if unrefined:  # the corrections are refined as the default is
+        opts = model_choice.options_for("file", opts)  # type: ignore[assignment]
+    free = opts.refine_intrinsics if opts.refine_intrinsics not in (False, "none") else False
+    if unrefined:
+        intrinsics = f"none is the closed form kept, the corrections {model_choice.MODEL_TEXT['file']}"
+    else:
+        intrinsics = f"intrinsics {model_choice.MODEL_TEXT[intrinsics_model]}" if intrinsics_model else \
+            "intrinsics as asked"
+
+    def terms(part: Observations, kind: str) -> tuple[Array, Array]:
+        jacobians, sigma = kinematic_terms(part, replace(opts, kinematics=kind))
+        assert jacobians is not None and sigma is not None
+        return jacobians, sigma
+
+    choice = model_choice.choose_kinematics(obs, full, free, intrinsics, KINEMATICS, terms,
+                                            exact=exact, unrefined_method=opts.method if unrefined else None)
+    if choice.chosen == model_choice.NO_CORRECTION:
+        if unrefined:  # the closed form stays, as the intrinsics choice decided
+            return refined, model_choice.options_for("closed-form", opts), choice, choice.note()  # type: ignore[return-value]
+        assert refined is not None
+        refined.info["kinematics"] = model_choice.NO_CORRECTION
+        return refined, opts, choice, choice.note()
+    opts = replace(opts, kinematics=choice.chosen)
+    return refine_step(obs, x0, target0, opts), opts, choice, choice.note()
+
+
 def solve_observations(obs: Observations, options: SolveOptions | None = None) -> CalibrationResult:
     """Solve AX = XB on gathered observations, step by step.
 
@@ -662,7 +726,10 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     if low is not None:  # the component the user fixed (core/low_dof.py)
         x0, target0, sol = low.closed_form(obs.hand2world, obs.target2cam, x0, target0, sol)
     check_within_cell(obs.setup, x0, target0)
-    refined = None
+    auto_kinematics = opts.kinematics == AUTO_KINEMATICS
+    if auto_kinematics:  # the intrinsics are chosen without correction, the correction after them
+        opts = replace(opts, kinematics=None)
+    refined = default = None
     choice = None
     if opts.kinematics is None and model_choice.applies(obs, opts):
         # the default model's refinement: the comparison starts from it, and it is the
@@ -678,6 +745,11 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         refined = default if choice.chosen == "file" else None
     if refined is None and (opts.refine or opts.refine_intrinsics not in (False, "none")):
         refined = refine_step(obs, x0, target0, opts)
+    kinematic = None
+    if auto_kinematics:
+        refined, opts, kinematic, note = kinematics_choice_step(obs, x0, target0, opts, refined,
+                                                                choice.chosen if choice else None, default)
+        notes.append(note)
     if refined is not None:
         warnings += refined.warnings
     x, target = (refined.transform, refined.target) if refined else (x0, target0)
@@ -712,7 +784,8 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         outliers=outliers,
         refinement=refined.info if refined else {},
         corner_order_reversed=list(obs.corner_order_reversed),
-        model_choice=choice.as_mapping() if choice else {},
+        model_choice={**(choice.as_mapping() if choice else {}),
+                      **({"kinematics": kinematic.as_mapping()} if kinematic else {})},
         # a given component's sigma is neither the robot's nor the corners': no budget splits it
         budget=budget_step(obs_final, x, refined, opts) if low is None else None,
         fixed=low.as_mapping(x, target) if low else {},

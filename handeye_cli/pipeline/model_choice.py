@@ -44,6 +44,17 @@ exact=True)`` solves every fold.
 
 ``--fixed-intrinsics``, ``--refine-intrinsics``, ``--no-refine`` and ``--method`` choose
 the model explicitly and skip the comparison.
+
+The kinematic correction (issue 30): with ``SolveOptions(kinematics="auto")`` and a robot
+model, the intrinsics are chosen as above without correction, then
+:func:`choose_kinematics` compares no correction with each correction the refinement
+knows (``solve.KINEMATICS``), the intrinsics held as chosen: the same folds, a held-out
+image predicted through its joint angles with the fold's kinematic parameters (its
+pose corrected by ``J_i p``), the folds approximated by one Gauss-Newton step from the
+solve without correction (exact folds for close calls). A correction is used only when
+it beats no correction (and any simpler correction) by the rule above; so a session
+whose robot model is exact keeps the answer it has without ``kinematics``. A correction
+named explicitly is not second-guessed.
 """
 
 from __future__ import annotations

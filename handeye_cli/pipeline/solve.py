@@ -701,7 +701,9 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     2. :func:`check_convention_mistakes` (unless ``check_conventions`` is off);
     3. :func:`remove_bad_poses` (unless ``keep_all``);
     4. :func:`closed_form` (Daniilidis, or an OpenCV method);
-    5. :func:`refine_step` with the focal check (unless ``refine`` is off and the intrinsics are fixed);
+    5. :func:`refine_step` with the focal check (unless ``refine`` is off and the intrinsics are fixed),
+       the model by held-out prediction where ``choose_model`` applies, and with
+       ``kinematics="auto"`` whether a kinematic correction is used (:func:`kinematics_choice_step`);
     6. :func:`final_checks`;
     7. :func:`budget_step`: the error budget, when the answer states a 1-sigma.
     """

@@ -193,10 +193,14 @@ class ModelChoice:
             "chosen": self.chosen,
             "folds": self.folds,
             "images": self.images,
-            "held_out_rms_px": {m: (None if not np.isfinite(v) else round(float(v), 6))
-                                for m, v in self.held_out_rms_px.items()},
+            "held_out_rms_px": rounded_px(self.held_out_rms_px),
             "approximate": list(self.approximate),
         }
+
+
+def rounded_px(figures: Mapping[str, float]) -> dict[str, float | None]:
+    """Held-out figures (px) for a result file: rounded to 1e-6 px, None where not finite."""
+    return {m: (None if not np.isfinite(v) else round(float(v), 6)) for m, v in figures.items()}
 
 
 def applies(obs: Observations, options: object) -> bool:
@@ -560,8 +564,7 @@ class KinematicChoice:
             "intrinsics": self.intrinsics,
             "folds": self.folds,
             "images": self.images,
-            "held_out_rms_px": {m: (None if not np.isfinite(v) else round(float(v), 6))
-                                for m, v in self.held_out_rms_px.items()},
+            "held_out_rms_px": rounded_px(self.held_out_rms_px),
             "approximate": list(self.approximate),
         }
 

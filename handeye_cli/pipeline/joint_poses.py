@@ -38,7 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, Metavar, PoseFileError, UsageError, option
-from handeye_cli.core.kinematics import MAX_JOINT_ANGLE_RAD, RobotModel
+from handeye_cli.core.kinematics import MAX_JOINT_ANGLE_RAD, NO_CORRECTION, RobotModel
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, IMAGE_COLUMNS, MAX_IMAGE_ROWS, MAX_NAME_CHARS, RobotPoses
 from handeye_cli.io.recordings import sniff_recording
 from handeye_cli.io.robot_model import load_robot_model
@@ -282,16 +282,6 @@ def session_joint_poses(path: str | os.PathLike[str], robot: RobotModelOptions) 
     return SessionJointPoses(joint_space_poses(samples, model), samples, model, (note,))
 
 
-def kinematics_of_auto() -> str | None:
-    """What ``kinematics="auto"`` asks of :class:`~handeye_cli.pipeline.solve.SolveOptions`, with a model.
-
-    The model choice among no correction and the corrections (issue 30) is not merged on
-    this branch and SolveOptions refuses ``"auto"``: until it is, ``auto`` asks for no
-    correction (None). The one place to switch to ``"auto"``.
-    """
-    return None
-
-
 def with_kinematics(options: SolveOptions, robot: RobotModelOptions,
                     joint_angles_rad: Mapping[str, Array] | None) -> SolveOptions:
     """``options`` with the kinematic correction ``robot.kinematics`` asks for.
@@ -309,12 +299,10 @@ def with_kinematics(options: SolveOptions, robot: RobotModelOptions,
     UsageError
         An unknown correction (:class:`~handeye_cli.pipeline.solve.SolveOptions` checks it).
     """
-    if robot.model is None or joint_angles_rad is None or robot.kinematics == "none":
+    if robot.model is None or joint_angles_rad is None or robot.kinematics == NO_CORRECTION:
         return options
-    kinematics = kinematics_of_auto() if robot.kinematics == "auto" else robot.kinematics
-    if kinematics is None:
-        return options
-    return replace(options, kinematics=kinematics, robot_model=robot.model, joint_angles_rad=dict(joint_angles_rad))
+    return replace(options, kinematics=robot.kinematics, robot_model=robot.model,
+                   joint_angles_rad=dict(joint_angles_rad))
 
 
 def corrected_model(model: RobotModel, refinement: Mapping[str, Any], where: str) -> RobotModel:
@@ -324,7 +312,7 @@ def corrected_model(model: RobotModel, refinement: Mapping[str, Any], where: str
     the joints it estimated; the others 0) to ``model``; ``kinematics: dh`` adds the
     estimated DH deltas (``dh_theta_K_deg``, ``dh_d_K_mm``, ``dh_a_K_mm``,
     ``dh_alpha_K_deg``; those the session could not tell apart are 0, as the solve left
-    them) to its DH parameters; no ``kinematics``: ``model``.
+    them) to its DH parameters; no ``kinematics``, or ``none``: ``model``.
 
     Raises
     ------
@@ -333,7 +321,7 @@ def corrected_model(model: RobotModel, refinement: Mapping[str, Any], where: str
         without DH parameters, or values that are not numbers within bounds.
     """
     kind = refinement.get("kinematics")
-    if kind is None:
+    if kind in (None, NO_CORRECTION):  # none asked for, or the model choice chose none
         return model
 
     def figure(key: str, bound: float, unit: str) -> float | None:
@@ -368,5 +356,5 @@ def corrected_model(model: RobotModel, refinement: Mapping[str, Any], where: str
 
 
 __all__ = ["KINEMATICS_CHOICES", "JointSamples", "RobotModelOptions", "SessionJointPoses", "corrected_model",
-           "holds_joints_only", "joint_space_poses", "kinematics_of_auto", "read_joint_samples",
+           "holds_joints_only", "joint_space_poses", "read_joint_samples",
            "read_joint_space_poses", "session_joint_poses", "with_kinematics"]

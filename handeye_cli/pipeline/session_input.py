@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError, option
+from handeye_cli.core.kinematics import NO_CORRECTION
 from handeye_cli.core.model import SETUPS, Observations
 from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.bags import bag_files
@@ -122,7 +123,7 @@ class OpenedSession:
         UsageError
             The result was solved with a correction and no robot model is given.
         """
-        if refinement.get("kinematics") is not None and self.input.robot.spec is None:
+        if refinement.get("kinematics") not in (None, NO_CORRECTION) and self.input.robot.spec is None:
             raise UsageError(f"{where} was solved with the {refinement['kinematics']} correction of a robot model's "
                              f"joint-space poses: give the same {option('robot_model', MODEL_METAVAR)}")
         return replace(self, correction=(refinement, where))

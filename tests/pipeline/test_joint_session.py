@@ -78,9 +78,11 @@ def test_a_results_joint_offsets_are_added_to_the_model(tmp_path, rng):
     with open_session(SessionInput(tmp_path, robot=RobotModelOptions("ur5e"))) as opened:
         corrected = opened.corrected_by(refinement, "r.yaml").joint_space[1]
         plain = opened.corrected_by({}, "r.yaml").joint_space[1]
+        chose_none = opened.corrected_by({"kinematics": "none"}, "r.yaml").joint_space[1]
     offsets = np.deg2rad([0.0, 0.05, -0.08, 0.07, -0.06, 0.0])
     np.testing.assert_allclose(corrected.gripper2base, UR5E.with_joint_offsets(offsets).tcp2base(q), rtol=0, atol=1e-12)
     np.testing.assert_allclose(plain.gripper2base, UR5E.tcp2base(q), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(chose_none.gripper2base, plain.gripper2base)
     # a result with a correction, verified without the model, or with one that cannot be applied
     with open_session(SessionInput(tmp_path)) as opened:
         with pytest.raises(UsageError, match=r"r.yaml was solved with the joint-offsets correction"):
@@ -114,9 +116,12 @@ def test_the_correction_asked_for_reaches_the_solve_options(tmp_path, rng):
     angles = {"000.png": np.zeros(6)}
     opts = with_kinematics(SolveOptions(), RobotModelOptions("ur5e", "joint-offsets"), angles)
     assert opts.kinematics == "joint-offsets" and opts.robot_model is UR5E and set(opts.joint_angles_rad) == {"000.png"}
-    for robot in (RobotModelOptions("ur5e", "none"), RobotModelOptions("ur5e", "auto"), RobotModelOptions()):
-        # none: the model's poses as they are; auto: the model choice, not merged here (no correction)
+    for robot in (RobotModelOptions("ur5e", "none"), RobotModelOptions()):
+        # none: the model's poses as they are; no model: the pose columns
         assert with_kinematics(SolveOptions(), robot, angles) == SolveOptions()
+    # auto: the model choice decides, given the model and the joint angles
+    auto = with_kinematics(SolveOptions(), RobotModelOptions("ur5e", "auto"), angles)
+    assert auto.kinematics == "auto" and auto.robot_model is UR5E and set(auto.joint_angles_rad) == {"000.png"}
     for kwargs, match in (({"kinematics": "joint-offsets"}, "corrects the robot's kinematic model, and none was given"),
                           ({"kinematics": "wobble"}, "unknown kinematic correction 'wobble'"),
                           ({"base_frame": "base"}, "name links of a URDF robot model, and none was given")):

@@ -55,7 +55,8 @@ def solve_files(session: SessionInput | PathLike, output: PathLike | None = None
     output : the result file (default: handeye.yaml in the session folder; for a bag
         ``<bag name>.handeye.yaml`` beside it).
     options : how to solve; ``options.method`` is the closed form written. Its kinematic
-        correction comes from ``session.robot`` (:func:`~handeye_cli.pipeline.joint_poses.with_kinematics`).
+        correction comes from ``session.robot``, or a bag's robot_description when no model is
+        given (``OpenedSession.robot``; :func:`~handeye_cli.pipeline.joint_poses.with_kinematics`).
     compare_all : also run every closed-form method on the same images (``--method all``).
     jobs : detection threads (None: all cores).
 
@@ -74,7 +75,7 @@ def solve_files(session: SessionInput | PathLike, output: PathLike | None = None
         board = opened.board
         camera = load_camera(opened.paths.camera_file) if opened.paths.camera_file else None
         # the joint-space poses' model and angles for the correction asked for, before the images are read
-        opts = with_kinematics(options or SolveOptions(), session.robot, opened.joint_angles_rad())
+        opts = with_kinematics(options or SolveOptions(), opened.robot, opened.joint_angles_rad())
         obs = opened.observe(camera, opened.setup or "eye-in-hand", jobs, progress)
         rows = None
         if compare_all:

@@ -82,7 +82,8 @@ class RobotModelOptions:
     Raises
     ------
     UsageError
-        An unknown ``kinematics``, a correction without a model, frames without a model.
+        An unknown ``kinematics``, frames without a model (a correction without one:
+        :meth:`check_model_given`, which a session input calls unless it is a bag).
     """
 
     spec: str | None = None
@@ -94,12 +95,22 @@ class RobotModelOptions:
         if self.kinematics not in KINEMATICS_CHOICES:
             raise UsageError(f"unknown kinematic correction {self.kinematics!r}: one of "
                              f"{', '.join(KINEMATICS_CHOICES)}")
-        if self.spec is None and self.kinematics not in ("auto", "none"):
-            raise UsageError(f"the {self.kinematics} correction corrects the robot's kinematic model, and none was "
-                             f"given: give {option('robot_model', MODEL_METAVAR)}")
         if self.spec is None and (self.base_frame is not None or self.tool_frame is not None):
             raise UsageError(f"{option('base_frame')} and {option('tool_frame')} name links of a URDF robot model, "
                              f"and none was given: give {option('robot_model', Metavar('PATH.urdf'))}")
+
+    def check_model_given(self) -> None:
+        """Refuse a correction without a model (a bag's own robot_description is one: see
+        :attr:`~handeye_cli.pipeline.session_input.OpenedSession.robot`).
+
+        Raises
+        ------
+        UsageError
+            ``joint-offsets`` or ``dh`` and no ``spec``.
+        """
+        if self.spec is None and self.kinematics not in ("auto", NO_CORRECTION):
+            raise UsageError(f"the {self.kinematics} correction corrects the robot's kinematic model, and none was "
+                             f"given: give {option('robot_model', MODEL_METAVAR)}")
 
     @cached_property
     def model(self) -> RobotModel | None:

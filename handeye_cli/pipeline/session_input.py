@@ -30,7 +30,7 @@ from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.kinematics import NO_CORRECTION
 from handeye_cli.core.model import SETUPS, Observations
 from handeye_cli.io.atomic import refuse_overwriting_inputs
-from handeye_cli.io.bags import bag_files
+from handeye_cli.io.bags import bag_files, is_bag
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, read_session_setup, resolve_session, scan_images
@@ -89,6 +89,8 @@ class SessionInput:
             object.__setattr__(self, name, _path(getattr(self, name)))
         if self.setup is not None and self.setup not in SETUPS:
             raise UsageError(f"setup must be eye-in-hand or eye-to-hand, got {self.setup!r}")
+        if self.source is None or not is_bag(self.source):  # a bag may bring its robot_description
+            self.robot.check_model_given()
 
     @classmethod
     def of(cls, session: SessionInput | PathLike | None) -> SessionInput:
@@ -123,10 +125,29 @@ class OpenedSession:
         UsageError
             The result was solved with a correction and no robot model is given.
         """
-        if refinement.get("kinematics") not in (None, NO_CORRECTION) and self.input.robot.spec is None:
+        if refinement.get("kinematics") not in (None, NO_CORRECTION) and self.robot.spec is None:
             raise UsageError(f"{where} was solved with the {refinement['kinematics']} correction of a robot model's "
                              f"joint-space poses: give the same {option('robot_model', MODEL_METAVAR)}")
         return replace(self, correction=(refinement, where))
+
+    @cached_property
+    def robot(self) -> RobotModelOptions:
+        """The robot model options the session is read with: those asked for; for a bag whose
+        poses came from its joint states and no model given, the bag's robot_description
+        (:attr:`~handeye_cli.pipeline.bags.BagSession.robot_model_file`, the chain of the bag's
+        frames), so that a correction can be asked of a bag without extracting its URDF.
+
+        Raises
+        ------
+        UsageError
+            A correction asked for, no model given, and none in the bag.
+        """
+        given = self.input.robot
+        if given.spec is None and self.bag is not None and self.bag.robot_model_file is not None:
+            return replace(given, spec=str(self.bag.robot_model_file), base_frame=self.input.bags.base_frame,
+                           tool_frame=self.input.bags.tool_frame)
+        given.check_model_given()
+        return given
 
     @cached_property
     def joint_space(self) -> tuple[SessionJointPoses, RobotPoses, list[str], dict[str, str]] | None:
@@ -134,7 +155,7 @@ class OpenedSession:
 
         None when the robot poses are the pose file's own (no robot model, and pose columns).
         """
-        joint = session_joint_poses(self.paths.robot_poses, self.input.robot)
+        joint = session_joint_poses(self.paths.robot_poses, self.robot)
         if joint is None:
             return None
         if self.correction is not None:

@@ -199,7 +199,8 @@ def test_a_bag_from_the_twin_solves_to_the_session_folders_cam2gripper(tmp_path,
     from_session, from_bag = tmp_path / "session.yaml", tmp_path / "bag.yaml"
     res = run("solve", twin, "-o", from_session)
     assert res.exit_code == 0, res.output + res.stderr
-    res = run("solve", bag, "--board", twin / "board.yaml", "-o", from_bag)
+    # the bag brings its robot_description, and so a robot model: no correction, as the folder without one
+    res = run("solve", bag, "--board", twin / "board.yaml", "--kinematics", "none", "-o", from_bag)
     assert res.exit_code == 0, res.output + res.stderr
     assert "robot poses from /joint_states (JointState) through the URDF on /robot_description" in res.output
     assert "images: 10 used, 0 skipped" in res.output
@@ -221,6 +222,11 @@ def test_tf_still_wins_when_it_has_the_chain(tmp_path, small_twin):
     with pytest.raises(DataError, match=r"/robot_description:1: not valid XML"):
         session_from_bag(bag, BagOptions(joint_state_topic="/joint_states"), tmp_path / "j")
     assert not (tmp_path / "j").exists()
+    # poses from tf bring no robot model: a correction asked for without one is refused, one line
+    res = run("solve", bag, "--board", small_twin / "board.yaml", "--kinematics", "joint-offsets",
+              "-o", tmp_path / "r.yaml")
+    assert res.exit_code == 2 and "corrects the robot's kinematic model, and none was given" in res.output + res.stderr
+    assert not (tmp_path / "r.yaml").exists()
 
 
 def _not_urdf(text: str) -> dict:
@@ -270,3 +276,29 @@ def test_a_joint_state_topic_without_a_robot_description_is_refused(tmp_path, sm
         session_from_bag(bag, BagOptions(image_topic="/camera/image_raw", joint_state_topic="/joint_states"),
                          tmp_path / "s")
     assert not (tmp_path / "s").exists()
+
+
+@pytest.mark.slow
+def test_a_correction_of_a_joint_state_bag_uses_its_robot_description(tmp_path, twin):
+    """No robot model given: the bag's URDF is the model the joint-offset correction corrects,
+    as the same URDF given with the session folder."""
+    bag = tmp_path / "twin_bag"
+    write_joint_bag(twin, bag)
+    urdf = tmp_path / "ur5e.urdf"
+    urdf.write_text(ur_description_urdf())
+    from_session, from_bag = tmp_path / "session.yaml", tmp_path / "bag.yaml"
+    res = run("solve", twin, "--robot-model", urdf, "--kinematics", "joint-offsets", "-o", from_session)
+    assert res.exit_code == 0, res.output + res.stderr
+    res = run("solve", bag, "--board", twin / "board.yaml", "--kinematics", "joint-offsets", "-o", from_bag)
+    assert res.exit_code == 0, res.output + res.stderr
+    results = [yaml.safe_load(path.read_text()) for path in (from_session, from_bag)]
+    assert [r["refinement"]["kinematics"] for r in results] == ["joint-offsets", "joint-offsets"]
+    for k in (2, 3, 4, 5):
+        key = f"joint_offset_{k}_deg"
+        assert results[1]["refinement"][key] == pytest.approx(results[0]["refinement"][key], abs=1e-7), key
+    dt, dr = transform_difference(*(np.array(r["transform"]["matrix"]) for r in results))
+    assert dt < 1e-6 and dr < 1e-6
+    # the bag's model is a URDF: no DH parameters to correct, one line
+    res = run("solve", bag, "--board", twin / "board.yaml", "--kinematics", "dh", "-o", tmp_path / "dh.yaml")
+    assert res.exit_code == 1 and "has no DH parameters" in res.output + res.stderr
+    assert not (tmp_path / "dh.yaml").exists()

@@ -122,8 +122,10 @@ def test_the_correction_asked_for_reaches_the_solve_options(tmp_path, rng):
     # auto: the model choice decides, given the model and the joint angles
     auto = with_kinematics(SolveOptions(), RobotModelOptions("ur5e", "auto"), angles)
     assert auto.kinematics == "auto" and auto.robot_model is UR5E and set(auto.joint_angles_rad) == {"000.png"}
-    for kwargs, match in (({"kinematics": "joint-offsets"}, "corrects the robot's kinematic model, and none was given"),
-                          ({"kinematics": "wobble"}, "unknown kinematic correction 'wobble'"),
+    for kwargs, match in (({"kinematics": "wobble"}, "unknown kinematic correction 'wobble'"),
                           ({"base_frame": "base"}, "name links of a URDF robot model, and none was given")):
         with pytest.raises(UsageError, match=match):
             RobotModelOptions(**kwargs)
+    # a correction without a model: refused for a session on disk (a bag may bring its robot_description)
+    with pytest.raises(UsageError, match="corrects the robot's kinematic model, and none was given"):
+        SessionInput(tmp_path, robot=RobotModelOptions(kinematics="joint-offsets"))

@@ -37,6 +37,9 @@ its answer is compared with the truth in its own corrected frames
 in the "without, DH frames" column; "pinned" counts the estimated DH parameters whose posterior
 1-sigma is under :data:`handeye_cli.pipeline.solve.PINNED_SIGMA_RATIO` of the prior's, "worst
 link error" is the largest miss of an estimated d or a against the value it converges to.
+"auto" is the default, ``SolveOptions(kinematics="auto")``: the model choice decides by held-out
+prediction among no correction, the joint offsets and the DH correction; its error is against
+the truth in the frames of what it chose (no correction: the DH frames).
 """
 
 from __future__ import annotations
@@ -113,9 +116,9 @@ def observations(cache: Path, setup: str, seed: int, poses: int, size: tuple[int
 
 
 def dh_figures(setup: str, model: str, obs: Observations, joints: Joints, arm: PerturbedArm, truth: np.ndarray,
-               plain: np.ndarray, seed: int) -> tuple[list[float], str]:
+               plain: np.ndarray, seed: int) -> tuple[list[float], str, np.ndarray]:
     """The DH correction on one session: [without (DH frames) mm, deg, with mm, deg, pinned count, worst
-    d/a miss mm] and the log text."""
+    d/a miss mm], the log text and the truth in the DH-corrected frames (4, 4)."""
     nominal = arm.nominal
     used = arm if model == "perturbed" else PerturbedArm.exact(arm.preset)
     found = dh_identifiability(nominal)
@@ -131,7 +134,13 @@ def dh_figures(setup: str, model: str, obs: Observations, joints: Joints, arm: P
     row = [without_t * 1000, float(np.degrees(without_r)), with_t * 1000, float(np.degrees(with_r)), float(pinned),
            float(max(misses))]
     return row, (f"DH: without {row[0]:.3f} mm {row[1]:.4f} deg, with {row[2]:.3f} mm {row[3]:.4f} deg "
-                 f"({pinned}/{len(labels)} pinned, d/a off by at most {row[5]:.3f} mm);")
+                 f"({pinned}/{len(labels)} pinned, d/a off by at most {row[5]:.3f} mm);", frame)
+
+
+def chosen_counts(chosen: list[str]) -> str:
+    """``"dh 18, none 2"``: how often the model choice chose each correction."""
+    kinds = sorted(set(chosen), key=lambda k: -chosen.count(k))
+    return ", ".join(f"{k} {chosen.count(k)}" for k in kinds)
 
 
 def main() -> None:
@@ -150,6 +159,7 @@ def main() -> None:
     cache.mkdir(parents=True, exist_ok=True)
     setups = ("eye-in-hand", "eye-to-hand") if args.setup == "both" else (args.setup,)
     rows: dict[tuple[str, str], list[list[float]]] = {}
+    picks: dict[tuple[str, str], list[str]] = {}
     for setup in setups:
         for seed in range(args.seeds):
             by_model, truth, (model_mm, model_deg) = observations(cache, setup, seed, args.poses, size, args.jobs,
@@ -170,12 +180,21 @@ def main() -> None:
                 true_deg = np.degrees(offsets[1:-1]) if model == "perturbed" else np.zeros(len(offsets) - 2)
                 found = np.array([corrected.refinement[f"joint_offset_{k}_deg"] for k in range(2, len(offsets))])
                 worst = float(np.max(np.abs(found - true_deg)))
-                dh_row, dh_text = dh_figures(setup, model, obs, joints, drawn_arm(seed, (low, high)), truth, plain,
-                                             seed)
-                rows.setdefault((setup, model), []).append(row + off + [worst] + dh_row)
+                dh_row, dh_text, dh_frame = dh_figures(setup, model, obs, joints, drawn_arm(seed, (low, high)), truth,
+                                                       plain, seed)
+                # the default: the model choice decides (none, joint offsets, DH); its answer against the
+                # truth in the frames of what it chose (none: the DH frames, as "without, DH frames")
+                auto = solve_observations(obs, SolveOptions(seed=seed, kinematics="auto", robot_model=nominal,
+                                                            joint_angles_rad=joints))
+                chosen = str(auto.refinement.get("kinematics", "none"))
+                frame = in_model if chosen == "joint-offsets" else dh_frame
+                auto_t, auto_r = transform_difference(auto.transform, frame)
+                picks.setdefault((setup, model), []).append(chosen)
+                rows.setdefault((setup, model), []).append(row + off + [worst] + dh_row
+                                                           + [auto_t * 1000, float(np.degrees(auto_r))])
                 line.append(f"{model}: raw {row[0]:.3f} mm {row[1]:.4f} deg, without {row[2]:.3f} mm {row[3]:.4f} deg, "
                             f"with {row[4]:.3f} mm {row[5]:.4f} deg (offsets 2-5 off by at most {worst:.4f} deg); "
-                            + dh_text)
+                            + dh_text + f" auto: {chosen}, {auto_t * 1000:.3f} mm {np.degrees(auto_r):.4f} deg;")
             print(" ".join(line), flush=True)
     print()
     print(f"{args.seeds} seeds, {args.poses} views, {size[0]}x{size[1]}, a {ARM_PRESET} with link errors of "
@@ -184,13 +203,14 @@ def main() -> None:
     print("| setup | model | raw error without correction: mm, deg | without correction: mm, deg "
           "| with joint offsets: mm, deg | robot pose error the model makes: mm, deg "
           "| worst joint offset error (joints 2-5): deg | without, DH frames: mm, deg | with DH: mm, deg "
-          "| DH parameters pinned (of 16) | worst link error: mm |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| DH parameters pinned (of 16) | worst link error: mm | auto (the default): mm, deg | auto chose |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for (setup, model), values in rows.items():
         med = np.median(np.array(values), axis=0)
         print(f"| {setup} | {model} | {med[0]:.4f}, {med[1]:.5f} | {med[2]:.4f}, {med[3]:.5f} "
               f"| {med[4]:.4f}, {med[5]:.5f} | {med[6]:.3f}, {med[7]:.4f} | {med[8]:.4f} "
-              f"| {med[9]:.4f}, {med[10]:.5f} | {med[11]:.4f}, {med[12]:.5f} | {med[13]:.0f} | {med[14]:.4f} |")
+              f"| {med[9]:.4f}, {med[10]:.5f} | {med[11]:.4f}, {med[12]:.5f} | {med[13]:.0f} | {med[14]:.4f} "
+              f"| {med[15]:.4f}, {med[16]:.5f} | {chosen_counts(picks[setup, model])} |")
     print()
     for (setup, model), values in rows.items():  # how many times smaller the DH correction makes the error
         r = np.array(values)[:, [9, 10]] / np.array(values)[:, [11, 12]]

@@ -134,7 +134,7 @@ def dh_figures(setup: str, model: str, obs: Observations, joints: Joints, arm: P
     row = [without_t * 1000, float(np.degrees(without_r)), with_t * 1000, float(np.degrees(with_r)), float(pinned),
            float(max(misses))]
     return row, (f"DH: without {row[0]:.3f} mm {row[1]:.4f} deg, with {row[2]:.3f} mm {row[3]:.4f} deg "
-                 f"({pinned}/{len(labels)} pinned, d/a off by at most {row[5]:.3f} mm);", frame)
+                 f"({pinned}/{len(labels)} pinned, d/a off by at most {row[5]:.3f} mm);"), frame
 
 
 def chosen_counts(chosen: list[str]) -> str:

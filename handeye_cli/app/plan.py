@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -215,8 +216,9 @@ class KinematicsOptions:
 kinematics_options = option_group("kinematics", [
     click.option("--kinematics", "kind", type=click.Choice(("joint-offsets", "dh")),
                  help="Also choose the stations for this kinematic correction of the solve (joint-offsets: the zero "
-                      "offsets of joints 2-5): they spread the joints, and the plan says how many stations the "
-                      "correction needs. Needs --robot-model."),
+                      "offsets of joints 2-5; dh: the DH parameters the solve estimates, 16 of a UR's 24, not for a "
+                      "URDF): they spread the joints, and the plan says how many stations the correction needs. "
+                      "Needs --robot-model."),
     click.option("--robot-model", metavar="PRESET|PATH.urdf|PRESET:PATH.conf", callback=_robot_model,
                  help="The arm's kinematic model (as solve's): a preset (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e), a "
                       "URDF or a UR calibration file on a preset. Its TCP is the flange."),
@@ -338,10 +340,15 @@ def kinematic_lines(p: Any) -> list[str]:
     if kin is None:
         return []
     k = kin.kinematics
-    names = [name.removesuffix("_offset_rad") for name in k.parameter_names]
-    sigmas = " ".join(f"{name} {math.degrees(v):.4f}" for name, v in zip(names, kin.sigma, strict=True))
-    prior = ", ".join(sorted({f"{math.degrees(v):g}" for v in k.prior_sigma}))
-    lines = [f"kinematic correction {k.kind} ({k.model.name}): predicted 1-sigma [deg] {sigmas} (prior {prior} deg)"]
+    shown = [_shown_parameter(name, unit) for name, unit in zip(k.parameter_names, k.parameter_units, strict=True)]
+    groups, priors = [], []
+    for unit in dict.fromkeys(u for _, u, _ in shown):  # deg, then mm, as the parameters come
+        rows = [(name, scale, v, prior) for (name, u, scale), v, prior in zip(shown, kin.sigma, k.prior_sigma,
+                                                                              strict=True) if u == unit]
+        groups.append(f"[{unit}] " + " ".join(f"{name} {scale(v):.4f}" for name, scale, v, _ in rows))
+        priors += [f"{value} {unit}" for value in dict.fromkeys(f"{scale(prior):g}" for _, scale, _, prior in rows)]
+    lines = [f"kinematic correction {k.kind} ({k.model.name}): predicted 1-sigma {'; '.join(groups)} "
+             f"(prior {', '.join(priors)})"]
     rule = f"every parameter's predicted 1-sigma under {k.fraction:g} of its prior"
     n = len(p.gripper2base)
     if kin.stations_needed is None:
@@ -354,6 +361,14 @@ def kinematic_lines(p: Any) -> list[str]:
         lines.append(f"  the correction needs {kin.stations_needed} stations ({rule}): plan them with "
                      f"--stations {kin.stations_needed}")
     return lines
+
+
+def _shown_parameter(name: str, unit: str) -> tuple[str, str, Callable[[float], float]]:
+    """(its name without ``dh_``, ``_offset`` and the unit; the unit shown, deg or mm; SI -> that unit)."""
+    short = name.removesuffix(f"_{unit}").removesuffix("_offset").removeprefix("dh_")
+    if unit == "rad":
+        return short, "deg", math.degrees
+    return short, "mm", lambda v: v * 1000.0
 
 
 def _fixed_lines(p: Any) -> list[str]:

@@ -78,7 +78,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -95,7 +95,7 @@ from handeye_cli.core.geometry import (
     rotvec_from_rotation,
     transform_from_pose_rotvec,
 )
-from handeye_cli.core.kinematics import RobotModel, inverse_kinematics
+from handeye_cli.core.kinematics import RobotModel, dh_identifiability, dh_parameter_label, inverse_kinematics
 from handeye_cli.core.low_dof import DEFAULT_FIXED_SIGMA_M, FixedComponent, fixed_prior
 from handeye_cli.core.model import SETUPS
 from handeye_cli.core.projection import full_distortion, project_camera_points, radial_factor
@@ -602,11 +602,61 @@ def _joint_offset_jacobians(model: RobotModel, joints_rad: Array) -> Array:
     return model.joint_offset_jacobian(np.asarray(joints_rad, dtype=float).reshape(-1, model.joint_count))[:, :, 1:-1]
 
 
-#: The kinematic corrections a plan can be made for: the kind -> the Jacobians of its
-#: parameters at the stations' joint angles (:meth:`PlanKinematics.jacobians`).
-KINEMATIC_PARAMETER_SETS: dict[str, Callable[[RobotModel, Array], Array]] = {
-    "joint-offsets": _joint_offset_jacobians,
+def _joint_offset_names(model: RobotModel) -> list[str]:
+    """``joint2_offset_rad`` ... ``joint<n-1>_offset_rad``: the joint offsets the correction estimates."""
+    return [f"joint{k + 1}_offset_rad" for k in range(1, model.joint_count - 1)]
+
+
+def _dh_jacobians(model: RobotModel, joints_rad: Array) -> Array:
+    """(M, 6, P): the TCP motion per radian or metre of the DH parameters the correction estimates.
+
+    The columns of :meth:`~handeye_cli.core.kinematics.RobotModel.dh_jacobian` that
+    :func:`~handeye_cli.core.kinematics.dh_identifiability` finds hand-eye data can tell
+    apart from the unknowns (for a UR 16 of the 24), as ``handeye solve --kinematics dh``
+    estimates them (:func:`handeye_cli.pipeline.solve.kinematic_terms`).
+    """
+    q = np.asarray(joints_rad, dtype=float).reshape(-1, model.joint_count)
+    return model.dh_jacobian(q)[:, :, list(dh_identifiability(model).estimated)]
+
+
+def _dh_names(model: RobotModel) -> list[str]:
+    """``dh_theta_2_rad``, ``dh_d_2_m`` ...: the estimated DH parameters (the solve's labels), SI units."""
+    labels = [dh_parameter_label(k) for k in dh_identifiability(model).estimated]
+    return [f"dh_{label}_{'rad' if label.startswith(('theta', 'alpha')) else 'm'}" for label in labels]
+
+
+@dataclass(frozen=True)
+class KinematicParameterSet:
+    """The parameters a kinematic correction estimates, for a robot model.
+
+    Attributes
+    ----------
+    jacobians : (model, joint angles (M, n) radians) -> (M, 6, P) the TCP motion in its own
+        frame (metres, radians) per unit of each parameter.
+    names : model -> the P parameters' names, each ending in its unit (``_rad`` an angle,
+        ``_m`` a length).
+    """
+
+    jacobians: Callable[[RobotModel, Array], Array]
+    names: Callable[[RobotModel], list[str]]
+
+
+#: The kinematic corrections a plan can be made for: the kind -> its parameters
+#: (:meth:`PlanKinematics.jacobians`, :attr:`PlanKinematics.parameter_names`).
+KINEMATIC_PARAMETER_SETS: dict[str, KinematicParameterSet] = {
+    "joint-offsets": KinematicParameterSet(_joint_offset_jacobians, _joint_offset_names),
+    "dh": KinematicParameterSet(_dh_jacobians, _dh_names),
 }
+#: The units of the parameters' names (their last part): the angles and the lengths.
+KINEMATIC_UNITS = ("rad", "m")
+
+
+def parameter_unit(name: str) -> str:
+    """The unit of a kinematic parameter named by :class:`KinematicParameterSet` (``"rad"`` or ``"m"``)."""
+    unit = name.rsplit("_", 1)[-1]
+    if unit not in KINEMATIC_UNITS:
+        raise ValueError(f"Expected a parameter name ending in _rad or _m, got {name!r}")
+    return unit
 
 
 @dataclass(frozen=True, eq=False)
@@ -615,13 +665,13 @@ class PlanKinematics:
 
     Attributes
     ----------
-    kind : a key of :data:`KINEMATIC_PARAMETER_SETS` (``"joint-offsets"``).
+    kind : a key of :data:`KINEMATIC_PARAMETER_SETS` (``"joint-offsets"``, ``"dh"``).
     model : the arm's kinematic model; its TCP is the plan's TCP (``tcp2base(q)`` is
         ``gripper2base``).
     start_joints_rad : (n,) the joint angles at the start pose, radians: every station's
         joint angles are found from them (:func:`with_joint_angles`).
     prior_sigma : (P,) the prior 1-sigma of each parameter the correction estimates, in its
-        unit (radians for joint offsets), as the solve takes it.
+        unit (radians for an angle, metres for a length: :attr:`parameter_units`), as the solve takes it.
     fraction : the correction needs the stations at which every parameter's predicted
         1-sigma is below ``fraction * prior_sigma`` (:data:`KINEMATIC_FRACTION`).
     """
@@ -650,13 +700,18 @@ class PlanKinematics:
 
     def jacobians(self, joints_rad: Array) -> Array:
         """(M, 6, P) the TCP motion in its own frame per unit of each parameter, at joint angles (M, n)."""
-        return KINEMATIC_PARAMETER_SETS[self.kind](self.model, joints_rad)
+        return KINEMATIC_PARAMETER_SETS[self.kind].jacobians(self.model, joints_rad)
 
     @property
     def parameter_names(self) -> list[str]:
-        """The estimated parameters' names (``joint2_offset_rad`` ... for joint offsets)."""
-        n = self.model.joint_count
-        return [f"joint{k + 1}_offset_rad" for k in range(1, n - 1)]
+        """The estimated parameters' names with their units (``joint2_offset_rad`` ..., ``dh_theta_2_rad``,
+        ``dh_d_2_m`` ...)."""
+        return KINEMATIC_PARAMETER_SETS[self.kind].names(self.model)
+
+    @property
+    def parameter_units(self) -> tuple[str, ...]:
+        """(P,) each parameter's unit: ``"rad"`` (an angle) or ``"m"`` (a length)."""
+        return tuple(parameter_unit(name) for name in self.parameter_names)
 
     @property
     def prior_information(self) -> Array:
@@ -677,7 +732,8 @@ class KinematicPlan:
     stations_needed : the fewest stations (the plan's first k, or beyond N more chosen the
         same way from the candidates) at which every parameter's predicted 1-sigma is below
         ``kinematics.fraction`` of its prior; None when not even ``searched`` get there.
-    searched : the most stations the count was searched up to.
+    searched : the most stations the count was searched up to (:data:`MAX_KINEMATIC_STATIONS`,
+        or all the candidates, when not even all of them at once get there).
     dropped : why candidates were dropped (``"out of reach"``, ``"near a singularity"``) -> how many.
     """
 
@@ -1204,14 +1260,19 @@ def _weighted_traces(base: Array, information: Array, weights: Array) -> Array:
     return np.einsum("eii,i->e", cov, weights)
 
 
-def score_weights(lever_m: float, kinematic_count: int = 0) -> Array:
+def score_weights(lever_m: float, kinematic_units: Sequence[str] = ()) -> Array:
     """(12 + P,) the weights of the parameters' variances in the score (:func:`score_m`).
 
-    X's translations 1, its rotations ``lever_m^2``, T's 0; each kinematic parameter (an
-    angle: a joint offset) ``lever_m^2``, as a rotation of X: its error turns what the
-    camera sees at the lever arm as much.
+    X's translations 1, its rotations ``lever_m^2``, T's 0; each kinematic parameter by its
+    unit (``kinematic_units``, :attr:`PlanKinematics.parameter_units`): an angle (``"rad"``:
+    a joint offset, a DH theta or alpha) ``lever_m^2``, as a rotation of X (its error turns
+    what the camera sees at the lever arm as much); a length (``"m"``: a DH d or a) 1, as a
+    translation of X (its error moves it as much).
     """
-    return np.r_[np.ones(3), np.full(3, lever_m**2), np.zeros(6), np.full(kinematic_count, lever_m**2)]
+    if not set(kinematic_units) <= set(KINEMATIC_UNITS):
+        raise ValueError(f"Expected units of {', '.join(KINEMATIC_UNITS)}, got {list(kinematic_units)}")
+    kinematic = [lever_m**2 if unit == "rad" else 1.0 for unit in kinematic_units]
+    return np.r_[np.ones(3), np.full(3, lever_m**2), np.zeros(6), np.array(kinematic, dtype=float)]
 
 
 def _greedy_order(information: Array, pool: list[int], n: int, prior: Array, weights: Array,
@@ -1243,7 +1304,7 @@ def _weak_prior(information: Array, prior: Array | None) -> Array:
 
 def select_stations(
     information: Array, n: int, lever_m: float, close: BoolArray | None = None, sweeps: int = 10,
-    prior: Array | None = None,
+    prior: Array | None = None, kinematic_units: Sequence[str] = (),
 ) -> NDArray[np.int64]:
     """Choose ``n`` of C stations that minimise the score, in the order to capture them.
 
@@ -1259,6 +1320,8 @@ def select_stations(
     close : (C, C) True for pairs too close to both be chosen (:func:`too_close`), or None.
     sweeps : most exchange sweeps.
     prior : (G, G) information known besides the stations' (:func:`prior_information`), or None.
+    kinematic_units : (P,) the unit of each kinematic parameter (``"rad"``, ``"m"``:
+        :attr:`PlanKinematics.parameter_units`), which sets its weight in the score.
 
     Returns
     -------
@@ -1267,13 +1330,15 @@ def select_stations(
     Raises
     ------
     ValueError
-        Fewer than ``n`` candidates.
+        Fewer than ``n`` candidates; not one unit per kinematic parameter.
     """
     info = np.asarray(information, dtype=float)
     if len(info) < n:
         raise ValueError(f"Expected at least {n} candidate stations, got {len(info)}")
     size = info.shape[1] if info.ndim == 3 else 12
-    weights = score_weights(lever_m, size - 12)
+    if len(kinematic_units) != size - 12:
+        raise ValueError(f"Expected the units of {size - 12} kinematic parameters, got {list(kinematic_units)}")
+    weights = score_weights(lever_m, kinematic_units)
     prior = _weak_prior(info, prior)
     chosen = _greedy_order(info, list(range(len(info))), n, prior, weights, close)
     total = prior + info[chosen].sum(axis=0)
@@ -1367,7 +1432,8 @@ def plan_stations(
     info = station_information(ps, noise, candidates.target2cam, kin_jac)
     prior = _full_prior(ps, fixed, kinematics)
     close = too_close(candidates.gripper2base, constraints.min_motion_rad, constraints.min_motion_m)
-    order = select_stations(info, n, lever_m, close, prior=prior)
+    units = () if kinematics is None else kinematics.parameter_units
+    order = select_stations(info, n, lever_m, close, prior=prior, kinematic_units=units)
     if len(order) < n:
         raise ValueError(
             f"only {len(order)} candidate stations differ by at least {math.degrees(constraints.min_motion_rad):g} deg "
@@ -1381,11 +1447,8 @@ def plan_stations(
         assert candidates.joints_rad is not None  # checked above
         needed, searched = _stations_needed(kinematics, by_all[:, 12:])
         if needed is None:
-            far = np.flatnonzero(~np.any(close[order], axis=0))  # the candidates the plan's stations allow
-            more = _greedy_order(info, far.tolist(), min(MAX_KINEMATIC_STATIONS, len(info)),
-                                 _weak_prior(info, prior), score_weights(lever_m, info.shape[1] - 12), close,
-                                 [int(k) for k in order])
-            needed, searched = _stations_needed(kinematics, sigmas_by_stations(ps, info[more], prior=prior)[:, 12:])
+            needed, searched = _stations_needed_beyond(ps, kinematics, info, [int(k) for k in order], close, prior,
+                                                       score_weights(lever_m, units))
         kinematic = KinematicPlan(kinematics, candidates.joints_rad[order], by_all[-1, 12:], by_all[:, 12:], needed,
                                   searched, dict(candidates.dropped))
     return Plan(
@@ -1418,6 +1481,32 @@ def _full_prior(plan_setup: PlanSetup, fixed: FixedComponent | None, kinematics:
     out[:12, :12] = fixed_info
     out[12:, 12:] = kinematics.prior_information
     return out
+
+
+def _stations_needed_beyond(plan_setup: PlanSetup, kinematics: PlanKinematics, information: Array, order: list[int],
+                            close: BoolArray, prior: Array, weights: Array) -> tuple[int | None, int]:
+    """:func:`_stations_needed` beyond a plan's stations ``order``: more candidates added greedily to them.
+
+    When even every candidate the plan's stations allow, all at once, leaves a parameter's
+    1-sigma at or above the fraction of its prior, no set of them gets there (information
+    only adds): (None, the most searched) at once. Else the greedy sequence grows, doubling
+    (the same sequence as grown to the most at once), until a count gets there or it holds
+    :data:`MAX_KINEMATIC_STATIONS` (or every candidate).
+    """
+    most = min(MAX_KINEMATIC_STATIONS, len(information))
+    far = np.flatnonzero(~np.any(close[order], axis=0))  # the candidates the plan's stations allow
+    every = prior + information[order].sum(axis=0) + information[far].sum(axis=0)
+    if not np.all(predicted_sigmas(plan_setup, every)[12:] < kinematics.fraction * kinematics.prior_sigma):
+        return None, most
+    weak = _weak_prior(information, prior)
+    more = list(order)
+    while True:
+        size = min(most, 2 * len(more))
+        more = _greedy_order(information, far.tolist(), size, weak, weights, close, more)
+        needed, searched = _stations_needed(kinematics, sigmas_by_stations(plan_setup, information[more],
+                                                                           prior=prior)[:, 12:])
+        if needed is not None or len(more) < size or size == most:
+            return needed, searched
 
 
 def _stations_needed(kinematics: PlanKinematics, sigma_by_k: Array, first: int = 3) -> tuple[int | None, int]:

@@ -41,7 +41,7 @@ from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.plan_file import write_plan, write_urscript
 from handeye_cli.pipeline.plan_request import PlanKinematicsRequest, PlanRequest, StationChain
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, ImageQuality, perturb
-from handeye_cli.pipeline.solve import JOINT_OFFSET_PRIOR_DEG
+from handeye_cli.pipeline.solve import DH_ANGLE_PRIOR_DEG, DH_LENGTH_PRIOR_MM, JOINT_OFFSET_PRIOR_DEG
 from handeye_cli.vision.detect import detect_images, estimate_target2cam
 from handeye_cli.vision.render import render_view
 from handeye_cli.vision.targets import board_texture
@@ -52,8 +52,13 @@ Array = NDArray[np.float64]
 #: a UR's usual working configuration (shoulder left, elbow up, wrist down), 90 degrees
 #: at the shoulder, elbow and wrists.
 REFERENCE_JOINTS_RAD = (0.0, -math.pi / 2, math.pi / 2, -math.pi / 2, -math.pi / 2, 0.0)
-#: The prior 1-sigma of each parameter of a kinematic correction, as the solve takes it.
-KINEMATIC_PRIOR_SIGMA = {"joint-offsets": math.radians(JOINT_OFFSET_PRIOR_DEG)}
+#: The prior 1-sigma of each parameter of a kinematic correction, as the solve takes it: the
+#: kind -> the unit of the parameter (:attr:`~handeye_cli.core.plan.PlanKinematics.parameter_units`)
+#: -> its 1-sigma in that unit (radians, metres).
+KINEMATIC_PRIOR_SIGMA = {
+    "joint-offsets": {"rad": math.radians(JOINT_OFFSET_PRIOR_DEG)},
+    "dh": {"rad": math.radians(DH_ANGLE_PRIOR_DEG), "m": DH_LENGTH_PRIOR_MM * 1e-3},
+}
 
 #: What to relax when a constraint leaves too few stations: what it is, and the keywords
 #: of :class:`~handeye_cli.core.plan.PlanConstraints` that set it.
@@ -223,8 +228,10 @@ def plan_kinematics(request: PlanKinematicsRequest, gripper2base_start: Array) -
         raise DataError(f"{model.name} does not reach the start pose from the joint angles "
                         f"{', '.join(f'{v:.3f}' for v in near)} rad: give the arm's joint angles at the start "
                         f"({option('start_joints_rad')}), or check the start pose and the robot model")
-    count = core_plan.KINEMATIC_PARAMETER_SETS[request.kind](model, start[None]).shape[2]
-    return core_plan.PlanKinematics(request.kind, model, start, np.full(count, KINEMATIC_PRIOR_SIGMA[request.kind]))
+    names = core_plan.KINEMATIC_PARAMETER_SETS[request.kind].names(model)
+    priors = KINEMATIC_PRIOR_SIGMA[request.kind]
+    return core_plan.PlanKinematics(request.kind, model, start,
+                                    np.array([priors[core_plan.parameter_unit(name)] for name in names]))
 
 
 def _kinematic_candidates(candidates: core_plan.Candidates, kinematics: core_plan.PlanKinematics, wanted: int,

@@ -160,7 +160,7 @@ class PlanKinematicsRequest:
     Attributes
     ----------
     kind : the correction the solve will estimate: a key of
-        :data:`handeye_cli.core.plan.KINEMATIC_PARAMETER_SETS` (``"joint-offsets"``).
+        :data:`handeye_cli.core.plan.KINEMATIC_PARAMETER_SETS` (``"joint-offsets"``, ``"dh"``).
     robot_model : the arm's kinematic model (its TCP is the plan's TCP).
     start_joints_rad : (n,) joint angles near the start's configuration (radians), or None
         for :data:`handeye_cli.pipeline.plan.REFERENCE_JOINTS_RAD`: the start pose's joint
@@ -169,8 +169,9 @@ class PlanKinematicsRequest:
     Raises
     ------
     UsageError
-        A kind the planner has no parameters for, or start joints that are not the model's
-        count of finite numbers.
+        A kind the planner has no parameters for, the DH correction for a model without DH
+        parameters (a URDF, as the solve refuses it), or start joints that are not the
+        model's count of finite numbers.
     """
 
     kind: str
@@ -181,6 +182,10 @@ class PlanKinematicsRequest:
         if self.kind not in core_plan.KINEMATIC_PARAMETER_SETS:
             raise UsageError(f"the plan knows the parameters of the {', '.join(core_plan.KINEMATIC_PARAMETER_SETS)} "
                              f"correction, not of {self.kind!r}: check {option('kinematics')}")
+        if self.kind == "dh" and self.robot_model.dh is None:
+            raise UsageError(f"the robot model {self.robot_model.name} has no DH parameters (a URDF chain): the dh "
+                             "correction needs a DH model (a preset or a UR calibration file); a URDF's is the "
+                             "joint-offsets one")
         if self.start_joints_rad is not None:
             q = np.asarray(self.start_joints_rad, dtype=float)
             if q.shape != (self.robot_model.joint_count,) or not np.all(np.isfinite(q)):

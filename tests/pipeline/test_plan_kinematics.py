@@ -1,4 +1,4 @@
-"""``handeye plan --kinematics``: stations chosen for a joint-offset correction on a UR5e.
+"""``handeye plan --kinematics``: stations chosen for a joint-offset or a DH correction on a UR5e.
 
 The predicted 1-sigma of the joint offsets falls with the stations and is far below its
 prior at the count the plan names; the stations spread the joints more than a plan for the
@@ -27,7 +27,7 @@ from handeye_cli.core.geometry import (
 from handeye_cli.core.kinematics import PRESETS
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import write_camera
-from handeye_cli.io.plan_file import load_plan
+from handeye_cli.io.plan_file import load_plan, write_plan
 from handeye_cli.pipeline.plan import plan_capture, plan_kinematics
 from handeye_cli.pipeline.plan_request import PlanInputs, PlanKinematicsRequest, PlanOutputs, PlanRequest, PlanSearch
 from handeye_cli.pipeline.simulate import PRINT_MARGIN_M, default_rig
@@ -225,7 +225,6 @@ def test_the_command_prints_the_kinematic_prediction_and_the_stations_needed(cel
     (["--kinematics", "joint-offsets"], "--kinematics plans for the robot's kinematic model: give --robot-model"),
     (["--kinematics", "joint-offsets", "--robot-model", "ur99"], "'ur99' is neither a robot preset"),
     (["--kinematics", "joint-offsets", "--robot-model", "no/such.urdf"], "is neither a robot preset"),
-    (["--kinematics", "dh", "--robot-model", "ur5e"], "not of 'dh'"),
     (["--robot-model", "ur5e"], "--robot-model and --start-joints-rad are for a kinematic plan"),
     (["--kinematics", "joint-offsets", "--robot-model", "ur5e", "--start-joints-rad", "1,2,3"], "6 joint angles"),
     (["--kinematics", "joint-offsets", "--robot-model", "ur5e", "--robot-dof", "4"], "6-axis arm"),
@@ -276,3 +275,143 @@ def test_a_twin_on_the_planned_stations_recovers_the_offsets_within_the_predicte
     # the bounds leave room for the solve's own noise estimate and the linearisation
     assert 0.5 < rms < 1.6
     assert np.abs(z).max() < 4.0
+
+
+# ------------------------------------------------------------------ --kinematics dh
+
+
+def ur5e_dh() -> cp.PlanKinematics:
+    """The DH correction on the UR5e at :data:`START_JOINTS_RAD` (the solve's parameters and priors)."""
+    ps, _, _, _ = ur5e_candidates()
+    return plan_kinematics(PlanKinematicsRequest("dh", UR5E), ps.gripper2base_start)
+
+
+def dh_plan() -> cp.Plan:
+    """12 stations for the DH correction among :func:`ur5e_candidates` (cached: deterministic)."""
+    if "dh" not in _CACHE:
+        ps, c, cand, _ = ur5e_candidates()
+        _CACHE["dh"] = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 12, kinematics=ur5e_dh())
+    return _CACHE["dh"]  # type: ignore[return-value]
+
+
+def test_a_dh_plan_has_the_solves_parameters_and_priors():
+    from handeye_cli.pipeline.solve import SolveOptions, kinematic_parameters
+
+    dh = ur5e_dh()
+    solved = kinematic_parameters(SolveOptions(kinematics="dh", robot_model=UR5E, joint_angles_rad={}))
+    assert len(solved) == 16
+    # the same parameters in the same order: the plan's names are the solve's labels with the SI unit
+    assert [name.removeprefix("dh_").rsplit("_", 1)[0] for name in dh.parameter_names] == [p.label for p in solved]
+    assert dh.parameter_units == tuple("rad" if p.label.startswith(("theta", "alpha")) else "m" for p in solved)
+    np.testing.assert_allclose(dh.prior_sigma, [p.prior_sigma for p in solved], rtol=1e-12)
+    # the Jacobians the plan predicts with are the solve's columns at the same joint angles
+    from handeye_cli.core.model import Observations
+    from handeye_cli.pipeline.solve import kinematic_terms
+
+    q = np.array([START_JOINTS_RAD, START_JOINTS_RAD + 0.3])
+    ps = ur5e_plan_setup()
+    obs = Observations("eye-in-hand", ["a.png", "b.png"], [], UR5E.tcp2base(q), np.tile(np.eye(4), (2, 1, 1)),
+                       [0.0, 0.0], ps.camera, {})
+    jacobians, priors = kinematic_terms(obs, SolveOptions(kinematics="dh", robot_model=UR5E,
+                                                          joint_angles_rad={"a.png": q[0], "b.png": q[1]}))
+    np.testing.assert_array_equal(dh.jacobians(q), jacobians)
+    np.testing.assert_array_equal(dh.prior_sigma, priors)
+
+
+def test_the_score_weighs_dh_angles_as_rotations_and_lengths_as_translations():
+    weights = cp.score_weights(0.5, ur5e_dh().parameter_units)
+    np.testing.assert_allclose(weights[:6], [1, 1, 1, 0.25, 0.25, 0.25])
+    units = ur5e_dh().parameter_units
+    np.testing.assert_allclose(weights[12:], [0.25 if u == "rad" else 1.0 for u in units])
+    assert set(weights[12:]) == {0.25, 1.0}
+    # the selection is not left to guess the units
+    ps, _, cand, _ = ur5e_candidates()
+    info = cp.station_information(ps, cp.PlanNoise(), cand.target2cam[:20], ur5e_dh().jacobians(cand.joints_rad[:20]))
+    with pytest.raises(ValueError, match="units of 16 kinematic parameters"):
+        cp.select_stations(info, 5, 0.5)
+
+
+def test_dh_sigmas_fall_with_the_stations_and_the_count_named_is_true():
+    ps, c, cand, _ = ur5e_candidates()
+    dh = ur5e_dh()
+    k = dh_plan().kinematic
+    assert k is not None and k.sigma_by_stations.shape == (10, 16)
+    assert np.all(np.diff(k.sigma_by_stations, axis=0) <= 1e-12)
+    assert np.all(k.sigma_by_stations[-1] < 0.7 * k.sigma_by_stations[0])
+    limit = dh.fraction * dh.prior_sigma
+    if k.stations_needed is not None:
+        assert np.all(k.sigma_by_stations[min(k.stations_needed, 12) - 3] < limit) or k.stations_needed > 12
+    else:
+        # "more than N": true, for even every candidate at once leaves a parameter above the fraction
+        assert k.searched == min(len(cand), cp.MAX_KINEMATIC_STATIONS)
+        info = cp.station_information(ps, cp.PlanNoise(), cand.target2cam, dh.jacobians(cand.joints_rad)).sum(axis=0)
+        info[12:, 12:] += dh.prior_information
+        assert np.any(cp.predicted_sigmas(ps, info)[12:] >= limit)
+    # a fraction the candidates reach (the solve's "pinned down", 0.3): beyond the 12 planned, a plan of the
+    # count named gets there within its stations
+    pinned = cp.PlanKinematics("dh", UR5E, dh.start_joints_rad, dh.prior_sigma, fraction=0.3)
+    k = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 12, kinematics=pinned).kinematic
+    assert k is not None and k.stations_needed is not None and k.stations_needed > 12
+    assert np.any(k.sigma >= 0.3 * dh.prior_sigma)  # 12 stations do not get there
+    again = cp.plan_stations(ps, c, cp.PlanNoise(), cand, k.stations_needed, kinematics=pinned).kinematic
+    assert again is not None and again.stations_needed is not None and again.stations_needed <= k.stations_needed
+    assert np.all(again.sigma_by_stations[again.stations_needed - 3] < 0.3 * dh.prior_sigma)
+    assert np.any(again.sigma_by_stations[again.stations_needed - 4] >= 0.3 * dh.prior_sigma)
+
+
+def test_the_dh_plan_spreads_the_joints_more_than_a_plan_for_the_answer_alone():
+    ps, c, cand, _ = ur5e_candidates()
+    dh = ur5e_dh()
+    plan = dh_plan()
+    plain = cp.plan_stations(ps, c, cp.PlanNoise(), cand, 12)
+    index = {g.tobytes(): k for k, g in enumerate(cand.gripper2base)}
+    plain_joints = cand.joints_rad[[index[g.tobytes()] for g in plain.gripper2base]]
+    assert plan.kinematic is not None
+    spread_dh = np.std(plan.kinematic.joints_rad[:, :5], axis=0)
+    spread_plain = np.std(plain_joints[:, :5], axis=0)
+    assert spread_dh.mean() > spread_plain.mean()
+    # its DH parameters are better determined than from the plain plan's stations, relative to their priors
+    info = cp.station_information(ps, cp.PlanNoise(), plain.target2cam, dh.jacobians(plain_joints)).sum(axis=0)
+    info[12:, 12:] += dh.prior_information
+    plain_ratio = cp.predicted_sigmas(ps, info)[12:] / dh.prior_sigma
+    assert np.max(plan.kinematic.sigma / dh.prior_sigma) < np.max(plain_ratio)
+
+
+def test_a_dh_plan_yaml_names_its_parameters_with_their_units(tmp_path):
+    plan = dh_plan()
+    kin = plan.kinematic
+    assert kin is not None
+    write_plan(tmp_path / "plan.yaml", plan)
+    loaded = load_plan(tmp_path / "plan.yaml")
+    np.testing.assert_allclose(loaded.joints_rad, kin.joints_rad, atol=1e-12)
+    block = loaded.data["kinematics"]
+    assert block["kind"] == "dh" and block["parameters"] == ur5e_dh().parameter_names
+    assert block["parameters"][:5] == ["dh_theta_2_rad", "dh_theta_3_rad", "dh_theta_4_rad", "dh_theta_5_rad",
+                                       "dh_d_2_m"]
+    np.testing.assert_allclose(block["prior_sigma"], ur5e_dh().prior_sigma)
+    np.testing.assert_allclose(block["sigma"], kin.sigma)
+    np.testing.assert_allclose([row["sigma"] for row in block["sigma_by_stations"]], kin.sigma_by_stations)
+    assert block["stations_needed"] == kin.stations_needed and block["stations_searched"] == kin.searched
+
+
+def test_the_command_prints_the_dh_prediction_in_deg_and_mm(cell_args, tmp_path):
+    _, args = cell_args
+    # turns of at most 30 deg: not even every candidate at once pins the lengths down, said at once
+    res = run(*args, "--stations", "4", "--max-rotation-deg", "30", "--kinematics", "dh", "--robot-model", "ur5e",
+              "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == 0, res.stderr
+    line = next(text for text in res.output.splitlines() if text.startswith("kinematic correction dh"))
+    assert "predicted 1-sigma [deg] theta_2 " in line and "; [mm] d_2 " in line and "(prior 0.5 deg, 1 mm)" in line
+    assert "the correction needs more than 200 stations" in res.output
+
+
+def test_a_dh_plan_for_a_urdf_model_is_one_line_exit_2(cell_args, tmp_path):
+    from tests.io.test_robot_model import dh_urdf
+
+    _, args = cell_args
+    (tmp_path / "ur5e.urdf").write_text(dh_urdf())
+    res = run(*args, "--stations", "4", "--kinematics", "dh", "--robot-model", tmp_path / "ur5e.urdf",
+              "-o", tmp_path / "plan.yaml")
+    assert res.exit_code == 2, res.output
+    assert "has no DH parameters (a URDF chain): the dh correction needs a DH model" in one_line_error(res)
+    assert not (tmp_path / "plan.yaml").exists()

@@ -367,9 +367,15 @@ def test_the_dh_plan_spreads_the_joints_more_than_a_plan_for_the_answer_alone():
     index = {g.tobytes(): k for k, g in enumerate(cand.gripper2base)}
     plain_joints = cand.joints_rad[[index[g.tobytes()] for g in plain.gripper2base]]
     assert plan.kinematic is not None
-    spread_dh = np.std(plan.kinematic.joints_rad[:, :5], axis=0)
-    spread_plain = np.std(plain_joints[:, :5], axis=0)
-    assert spread_dh.mean() > spread_plain.mean()
+
+    def spread_rad(q):
+        """The joints 1-5's spread in every direction at once: det(their covariance)^(1/10), radians."""
+        return float(np.linalg.det(np.cov(q[:, :5].T)) ** 0.1)
+
+    # the DH parameters need the joints to move independently, not together: over 8 draws of the
+    # candidates this spread is 12.0-13.1 deg for a dh plan, 8.5-11.1 deg for a plain one (the mean
+    # of the joints' own spreads is not larger in 3 of the 8)
+    assert spread_rad(plan.kinematic.joints_rad) > 1.2 * spread_rad(plain_joints)
     # its DH parameters are better determined than from the plain plan's stations, relative to their priors
     info = cp.station_information(ps, cp.PlanNoise(), plain.target2cam, dh.jacobians(plain_joints)).sum(axis=0)
     info[12:, 12:] += dh.prior_information

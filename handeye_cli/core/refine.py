@@ -315,40 +315,41 @@ class _Chain:
         return project_camera_points(pc, k, d) - self.uv
 
     def jacobians(
-        self, x: Array, t: Array, deltas: Array, intr: Array, kin: Array | None = None
-    ) -> tuple[Array, Array, Array]:
-        """Residuals (M, 2) and Jacobians w.r.t. global (M, 2, G) and local (M, 2, 6) parameters."""
+        self, x: Array, t: Array, deltas: Array, intr: Array, kin: Array | None = None, with_global: bool = True
+    ) -> tuple[Array, Array | None, Array]:
+        """Residuals (M, 2) and Jacobians w.r.t. global (M, 2, G) and local (M, 2, 6) parameters.
+
+        ``with_global`` False: the global Jacobian is not computed (None), for a step of
+        the robot corrections alone (``freeze_global``).
+        """
         pc, g, t2c = self.points_cam(x, t, self.pose_corrections(deltas, kin))
         k, d = self.camera(intr)
         uv, jp = project_with_jacobian(pc, k, d)  # and d(pixel)/d(point in camera frame)
         m = len(pc)
-        # Rows of jp @ [v]x are cross(row, v): the chain rule below is done with cross
-        # products instead of (M, 3, 3) matrix products.
-        def times_skew(rows: Array, v: Array) -> Array:  # (M, 2, 3) @ [v]x for v (M, 3)
-            return np.cross(rows, v[:, None, :])
-
-        jg = np.zeros((m, 2, self.n_global))
-        # X -> X exp(dX): point_cam -> exp(-dX) point_cam: d/d(dX) = [-I, [pc]x]
-        jg[:, :, 0:3] = -jp
-        jg[:, :, 3:6] = times_skew(jp, pc)
-        # T -> T exp(dT): point_cam = t2c exp(dT) P: d/d(dT) = R_t2c [I, -[P]x]
-        jr = np.einsum("mai,mij->maj", jp, t2c[self.img, :3, :3])
-        jg[:, :, 6:9] = jr
-        jg[:, :, 9:12] = -times_skew(jr, self.obj)
         jl = np.empty((m, 2, 6))
         if self.eye_in_hand:
             # point_cam = inv(X) exp(-d) inv(g) T P, s = inv(g) T P in the TCP frame
             g2t = invert_transform(g) @ t
             s_pts = np.einsum("mij,mj->mi", g2t[self.img, :3, :3], self.obj) + g2t[self.img, :3, 3]
-            jx = jp @ x[:3, :3].T
+            jx = (jp.reshape(2 * m, 3) @ x[:3, :3].T).reshape(m, 2, 3)
             jl[:, :, 0:3] = -jx
-            jl[:, :, 3:6] = times_skew(jx, s_pts)
+            jl[:, :, 3:6] = _times_skew(jx, s_pts)
         else:
             # point_cam = inv(X) g exp(d) T P, s = T P in the TCP frame
             s_pts = self.obj @ t[:3, :3].T + t[:3, 3]
-            jx = np.einsum("mai,mij->maj", jp, (invert_transform(x) @ g)[self.img, :3, :3])
+            jx = jp @ (invert_transform(x) @ g)[self.img, :3, :3]
             jl[:, :, 0:3] = jx
-            jl[:, :, 3:6] = -times_skew(jx, s_pts)
+            jl[:, :, 3:6] = -_times_skew(jx, s_pts)
+        if not with_global:
+            return uv - self.uv, None, jl
+        jg = np.empty((m, 2, self.n_global))
+        # X -> X exp(dX): point_cam -> exp(-dX) point_cam: d/d(dX) = [-I, [pc]x]
+        jg[:, :, 0:3] = -jp
+        jg[:, :, 3:6] = _times_skew(jp, pc)
+        # T -> T exp(dT): point_cam = t2c exp(dT) P: d/d(dT) = R_t2c [I, -[P]x]
+        jr = jp @ t2c[self.img, :3, :3]
+        jg[:, :, 6:9] = jr
+        jg[:, :, 9:12] = -_times_skew(jr, self.obj)
         for col, a in enumerate(self.free_intr):
             step = np.zeros(len(intr))
             hh = 1e-6 * max(1.0, abs(intr[a]))
@@ -359,6 +360,15 @@ class _Chain:
         if self.kin_jacobians is not None:  # p moves image i's pose by J_i p: d res / d p = jl @ J_i
             jg[:, :, self.kin_start:] = jl @ self.kin_jacobians[self.img]
         return uv - self.uv, jg, jl
+
+
+def _times_skew(rows: Array, v: Array) -> Array:
+    """``rows @ [v]x`` for rows (M, 2, 3) and v (M, 3): each row's cross product with its v.
+
+    The chain rule of :meth:`_Chain.jacobians` through a rotation's skew matrix, with
+    cross products instead of (M, 3, 3) matrix products.
+    """
+    return np.cross(rows, v[:, None, :])
 
 
 def _kinematic_terms(problem: RefineProblem, n: int) -> tuple[Array | None, Array | None]:
@@ -407,6 +417,23 @@ class _Solver:
     def __init__(self, chain: _Chain, huber_sigmas: float) -> None:
         self.chain = chain
         self.c = huber_sigmas
+        # the last state's residuals and Jacobians: the noise estimation and the next solve
+        # build the normal equations at the same state with other weights
+        self._last: tuple[tuple[Array, ...], tuple[Array, Array, Array]] | None = None
+
+    def _jacobians(self, st: _State) -> tuple[Array, Array, Array]:
+        """:meth:`_Chain.jacobians` at ``st``, reused when the last call was at the same state.
+
+        The same state means the same arrays (identity): every step makes new ones
+        (:meth:`apply`), nothing changes them in place.
+        """
+        key = (st.x, st.t, st.deltas, st.intr, st.kin)
+        if self._last is not None and all(a is b for a, b in zip(self._last[0], key)):
+            return self._last[1]
+        res, jg, jl = self.chain.jacobians(st.x, st.t, st.deltas, st.intr, st.kin)
+        assert jg is not None
+        self._last = key, (res, jg, jl)
+        return res, jg, jl
 
     def cost(self, res: Array, deltas: Array, pixel_sigma: float, prior_w: Array) -> float:
         e = np.linalg.norm(res, axis=1) / (pixel_sigma * self.chain.corner_scale)
@@ -424,7 +451,7 @@ class _Solver:
 
     def normal(self, st: _State, pixel_sigma: float, prior_w: Array, by_image: bool = False) -> _Normal:
         ch = self.chain
-        res, jg, jl = ch.jacobians(st.x, st.t, st.deltas, st.intr, st.kin)
+        res, jg, jl = self._jacobians(st)
         sig = pixel_sigma * ch.corner_scale
         e = np.linalg.norm(res, axis=1) / sig
         hw = np.where(e <= self.c, 1.0, self.c / np.maximum(e, 1e-12))
@@ -459,6 +486,29 @@ class _Solver:
             bg[kin] -= ch.kin_prior_w * st.kin
         return _Normal(u, v, cross, bg, bl, res, hw, bg_images, u_images)
 
+    def local_normal(self, st: _State, pixel_sigma: float, prior_w: Array) -> _Normal:
+        """The normal equations of the robot corrections alone (the rest fixed: ``freeze_global``).
+
+        Only ``v`` and ``bl`` (with ``res``, ``huber_w``) are computed, as :meth:`normal` does;
+        the global blocks are zeros, so that :meth:`step` gives the same step without the
+        global Jacobian.
+        """
+        ch = self.chain
+        res, _, jl = ch.jacobians(st.x, st.t, st.deltas, st.intr, st.kin, with_global=False)
+        sig = pixel_sigma * ch.corner_scale
+        e = np.linalg.norm(res, axis=1) / sig
+        hw = np.where(e <= self.c, 1.0, self.c / np.maximum(e, 1e-12))
+        wjl = jl * (hw / sig**2)[:, None, None]
+        m = len(res)
+        jl2, wjl2 = jl.reshape(2 * m, 6), wjl.reshape(2 * m, 6)
+        rows = ch.starts * 2
+        ends = np.r_[rows[1:], 2 * m]
+        v = np.stack([wjl2[a:b].T @ jl2[a:b] for a, b in zip(rows, ends)])
+        v[:, np.arange(6), np.arange(6)] += prior_w
+        bl = -np.add.reduceat(wjl2 * res.reshape(2 * m)[:, None], rows, axis=0) - st.deltas * prior_w
+        ng = ch.n_global
+        return _Normal(np.zeros((ng, ng)), v, np.zeros((ch.n, ng, 6)), np.zeros(ng), bl, res, hw, np.zeros((ch.n, ng)))
+
     def step(self, nm: _Normal, lam: float, freeze_global: bool) -> tuple[Array, Array]:
         v_d = nm.v + lam * (nm.v * np.eye(6))
         v_inv = np.linalg.inv(v_d)
@@ -484,7 +534,7 @@ class _Solver:
         lam = 1e-3
         converged = False
         for _ in range(max_iterations):
-            nm = self.normal(st, pixel_sigma, prior_w)
+            nm = self.local_normal(st, pixel_sigma, prior_w) if freeze_global else self.normal(st, pixel_sigma, prior_w)
             improved = False
             for _attempt in range(12):
                 try:

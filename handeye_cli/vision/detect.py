@@ -259,7 +259,10 @@ def _read_checked(path: Path) -> bytes:
                     beyond_limits=True,
                 )
             fh.seek(0)
-            data = fh.read(MAX_IMAGE_FILE_BYTES + 1)
+            # the size it has (a size hint of the limit would allocate 512 MB per image)
+            data = fh.read(st.st_size + 1)
+            if len(data) > st.st_size:  # it grew since: read on, up to the limit
+                data += fh.read(MAX_IMAGE_FILE_BYTES + 1 - len(data))
     except OSError:
         raise _Unusable(UNREADABLE) from None
     if not data or len(data) > MAX_IMAGE_FILE_BYTES:

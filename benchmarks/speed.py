@@ -10,7 +10,10 @@ cores, refinement and checks included) and a single-process script doing OpenCV'
 detection, PnP and ``calibrateHandEye``. Prints the ratio handeye / OpenCV per size
 (issue 28's targets: <= 1.0 at 20 and 50 images, 0.8 at 300, 0.5 at 1000), and the floor
 (:data:`FLOOR_SCRIPT`: the imports handeye's command line needs and the threaded
-detection, nothing else) as a fraction of the script: no solve can be faster than it.
+detection, nothing else) as a fraction of the script: no solve can be faster than it;
+and the second floor (:data:`ONE_REFINEMENT`: ``handeye solve`` with one refinement of the
+default model, no bad-pose search, no model choice, no focal check), the cost of the
+refinement the accuracy needs on top of handeye's own detection, PnP, checks and files.
 The package's bytecode is written first (:func:`compile_package`). ``--record`` appends
 the table to benchmarks/RESULTS.md with the commit and the command.
 """
@@ -67,6 +70,12 @@ with ThreadPoolExecutor(os.cpu_count()) as pool:
     found = list(pool.map(detect, sorted((session / "images").iterdir())))
 print(sum(f[1] is not None for f in found))
 '''
+
+
+#: The second floor: ``handeye solve`` options that leave one refinement of the default model
+#: (the camera file's intrinsics): no bad-pose search (``--keep-all``), no model choice and no
+#: focal check (``--fixed-intrinsics``); the convention checks, PnP and the result file stay.
+ONE_REFINEMENT = ("--keep-all", "--fixed-intrinsics")
 
 
 #: Runs a command and prints its wall time and the peak RSS of its process tree (children).
@@ -141,24 +150,27 @@ def main() -> None:
     rows = []
     for n in (int(v) for v in args.sizes.split(",")):
         session = session_for(handeye, folder, n, args.image_size)
-        ours, cv, floor = [], [], []
+        ours, cv, floor, once = [], [], [], []
         for _ in range(args.repeat):
             cv.append(measured([sys.executable, str(script), str(session)]))
             ours.append(measured([handeye, "solve", str(session), "-o", str(out)]))
             floor.append(measured([sys.executable, str(floor_script), str(session)]))
+            once.append(measured([handeye, "solve", str(session), "-o", str(out), *ONE_REFINEMENT]))
         t_ours, t_cv, t_floor = min(t for t, _ in ours), min(t for t, _ in cv), min(t for t, _ in floor)
+        t_once = min(t for t, _ in once)
         m_ours, m_cv = max(m for _, m in ours), max(m for _, m in cv)
-        rows.append((n, t_ours, t_cv, m_ours, m_cv, t_floor))
+        rows.append((n, t_ours, t_cv, m_ours, m_cv, t_floor, t_once))
         print(f"{n:6d} images {args.image_size}: handeye {t_ours:7.2f} s {m_ours:7.0f} MB | OpenCV script "
               f"{t_cv:7.2f} s {m_cv:7.0f} MB | ratio {t_ours / t_cv:.2f} | floor {t_floor:.2f} s, "
-              f"{t_floor / t_cv:.2f} of the script", flush=True)
+              f"{t_floor / t_cv:.2f} of the script | one refinement {t_once:.2f} s, {t_once / t_cv:.2f}", flush=True)
     if args.record:
         cmd = "python benchmarks/speed.py " + " ".join(sys.argv[1:])
         lines = [f"\n## Speed and memory by session size ({commit()})\n", f"    {cmd}\n",
-                 "| images | handeye solve | peak MB | OpenCV script | peak MB | ratio | floor | floor / script |",
-                 "|---|---|---|---|---|---|---|---|"]
-        lines += [f"| {n} | {a:.2f} s | {ma:.0f} | {b:.2f} s | {mb:.0f} | {a / b:.2f} | {f:.2f} s | {f / b:.2f} |"
-                  for n, a, b, ma, mb, f in rows]
+                 "| images | handeye solve | peak MB | OpenCV script | peak MB | ratio | floor | floor / script "
+                 "| one refinement | its ratio |",
+                 "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {n} | {a:.2f} s | {ma:.0f} | {b:.2f} s | {mb:.0f} | {a / b:.2f} | {f:.2f} s | {f / b:.2f} "
+                  f"| {o:.2f} s | {o / b:.2f} |" for n, a, b, ma, mb, f, o in rows]
         results = Path(__file__).with_name("RESULTS.md")
         with results.open("a") as fh:
             fh.write("\n".join(lines) + "\n")

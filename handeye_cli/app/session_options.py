@@ -109,7 +109,7 @@ def session_options(*, verify: bool, camera_help: str) -> Callable[[F], F]:
                                         kwargs.pop("kinematics", "auto"))
             if robot.spec is not None:  # the frames are the URDF's
                 bag.update(dict.fromkeys(_FRAME_NAMES))
-            session = SessionInput(
+            session = handle_errors(SessionInput)(  # it refuses a correction without a model (but for a bag)
                 values["first"], values["robot_poses"], values["board"], values["camera"], kwargs.pop("setup", None),
                 pose_options, BagOptions(**bag), robot,
             )

@@ -1,4 +1,4 @@
-"""Robot model files: a preset name, a URDF, or a UR controller's calibration file.
+"""Robot model files: a preset name, a URDF, a UR controller's calibration file, or ur_calibration's YAML.
 
 :func:`load_robot_model` reads one ``spec``:
 
@@ -31,9 +31,29 @@
     The controller computes its TCP pose with the nominal parameters plus these deltas
     (every delta is used). Other keys (``joint_checksum``, ``calibration_status``, ...)
     and other sections are ignored.
+``PATH.yaml`` / ``PATH.yml`` (or any file with a top-level ``kinematics:`` key)
+    The ``kinematics`` YAML of Universal Robots' ``ur_calibration`` (``my_robot_calibration.yaml``,
+    the format of ``ur_description``'s ``config/<type>/default_kinematics.yaml``)::
+
+        kinematics:
+          shoulder:  {x: 0, y: 0, z: 0.1625, roll: 0, pitch: 0, yaw: 0}
+          upper_arm: {x: 0, y: 0, z: 0, roll: 1.570796327, pitch: 0, yaw: 0}
+          ...        # forearm, wrist_1, wrist_2, wrist_3
+          hash: calib_12345
+
+    Entry ``k`` (:data:`UR_KINEMATICS_JOINTS`) is the origin of joint ``k`` (shoulder_pan
+    ... wrist_3) in the frame of the link before it, the first in the controller's base
+    frame (ur_description's ``base_link_inertia``, which is ``base``); every joint turns
+    about its z axis; the flange (``tool0``) is wrist_3's frame. ``x, y, z`` are metres;
+    ``roll, pitch, yaw`` radians, as ur_calibration writes them (Eigen's
+    ``eulerAngles(0, 1, 2)``): ``R = Rx(roll) Ry(pitch) Rz(yaw)``, which is not URDF's
+    ``Rz(yaw) Ry(pitch) Rx(roll)`` (:func:`read_ur_kinematics_yaml`). The model has no
+    DH parameters; its ``flange2base`` is the controller's (``base`` -> ``tool0``).
 
 The files are untrusted: a file larger than its bound (:data:`MAX_URDF_BYTES`,
-:data:`MAX_CALIBRATION_BYTES`) is refused before it is parsed; a URDF is parsed by the
+:data:`MAX_CALIBRATION_BYTES`, :data:`MAX_KINEMATICS_YAML_BYTES`) is refused before it is
+parsed; a kinematics YAML is read by :mod:`handeye_cli.io.yamlio` (the safe loader, with
+at most :data:`MAX_KINEMATICS_ALIAS_NODES` nodes added by aliases); a URDF is parsed by the
 standard library's expat with document type declarations refused (no entities, so no
 entity expansion bombs and no external entities); loops, mimic joints, prismatic or
 floating joints, missing frames, a number of turning joints other than 6, and numbers
@@ -68,7 +88,7 @@ from handeye_cli.core.kinematics import (
 )
 from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norm
 from handeye_cli.io.tables import shortened
-from handeye_cli.io.yamlio import read_text_bounded
+from handeye_cli.io.yamlio import load_yaml_mapping, read_text_bounded
 
 Array = NDArray[np.float64]
 
@@ -82,6 +102,19 @@ MAX_URDF_ELEMENTS = 10_000
 #: Frames a URDF chain runs between by default: the base, then the tool frames tried in order.
 DEFAULT_BASE_FRAME = "base_link"
 DEFAULT_TOOL_FRAMES = ("tool0", "flange")
+#: Largest ur_calibration kinematics YAML read, bytes (a real one is under 1 kB).
+MAX_KINEMATICS_YAML_BYTES = 1 * 2**20
+#: Most nodes YAML aliases may add to a kinematics YAML (ur_calibration writes none).
+MAX_KINEMATICS_ALIAS_NODES = 1000
+#: The entries of a kinematics YAML's ``kinematics`` mapping, base joint first, and the
+#: ur_description joint each one is the origin of.
+UR_KINEMATICS_JOINTS = (("shoulder", "shoulder_pan_joint"), ("upper_arm", "shoulder_lift_joint"),
+                        ("forearm", "elbow_joint"), ("wrist_1", "wrist_1_joint"), ("wrist_2", "wrist_2_joint"),
+                        ("wrist_3", "wrist_3_joint"))
+#: The keys of one entry: the origin's position (metres), then its angles (radians).
+UR_KINEMATICS_KEYS = ("x", "y", "z", "roll", "pitch", "yaw")
+#: File name endings read as a kinematics YAML.
+KINEMATICS_YAML_SUFFIXES = (".yaml", ".yml")
 #: The ``[mounting]`` keys of a calibration file and the DH parameter each one adds to.
 CALIBRATION_KEYS = ("delta_theta", "delta_a", "delta_d", "delta_alpha")
 #: The largest calibration delta of an angle (theta, alpha), radians: half a turn.
@@ -99,12 +132,14 @@ def preset_names() -> str:
 
 def load_robot_model(spec: str | os.PathLike[str], *, base_frame: str | None = None,
                      tool_frame: str | None = None) -> RobotModel:
-    """The robot model ``spec`` names: a preset, a URDF, or ``PRESET:calibration.conf`` (module docstring).
+    """The robot model ``spec`` names: a preset, a URDF, ``PRESET:calibration.conf`` or a kinematics YAML.
+
+    See the module docstring for each.
 
     Parameters
     ----------
-    spec : a preset name (``ur5e``, any case), a URDF path, or a preset and a controller
-        calibration file joined by ``:``.
+    spec : a preset name (``ur5e``, any case), a URDF path, a preset and a controller
+        calibration file joined by ``:``, or the path of ur_calibration's kinematics YAML.
     base_frame, tool_frame : the URDF links the chain runs between (URDF only); default
         :data:`DEFAULT_BASE_FRAME` and the first of :data:`DEFAULT_TOOL_FRAMES` present.
 
@@ -112,8 +147,8 @@ def load_robot_model(spec: str | os.PathLike[str], *, base_frame: str | None = N
     -------
     RobotModel
         Its ``flange2base`` is the pose of ``tool_frame`` in ``base_frame`` for a URDF; the
-        controller's flange in its base frame for a preset or a calibration file. The TCP
-        offset is the identity.
+        controller's flange in its base frame for a preset, a calibration file or a
+        kinematics YAML. The TCP offset is the identity.
 
     Raises
     ------
@@ -121,19 +156,23 @@ def load_robot_model(spec: str | os.PathLike[str], *, base_frame: str | None = N
         A file that is missing, too large, malformed or describes no 6-joint arm of a
         robot cell; a name that is neither a preset nor a file.
     UsageError
-        Frames given with a preset or a calibration file.
+        Frames given with a preset, a calibration file or a kinematics YAML.
     """
     text = os.fspath(spec)
     name = text.strip().lower()
     preset, _, rest = text.partition(":")
-    if name in PRESETS or (rest and preset.strip().lower() in PRESETS):
+    path = Path(text)
+    is_preset = name in PRESETS or bool(rest and preset.strip().lower() in PRESETS)
+    is_kinematics = not is_preset and path.exists() and _is_kinematics_yaml(path)
+    if is_preset or is_kinematics:
         if base_frame is not None or tool_frame is not None:
             raise UsageError(f"{option('base_frame')} and {option('tool_frame')} name links of a URDF; "
                              f"robot model {text!r} is not one")
+        if is_kinematics:
+            return read_ur_kinematics_yaml(path)
         if name in PRESETS:
             return PRESETS[name]
         return read_calibration_file(Path(rest), preset.strip().lower())
-    path = Path(text)
     if not path.exists():
         raise DataError(f"robot model {shortened(text, 200)!r} is neither a preset ({preset_names()}) nor a file")
     if path.suffix.lower() == ".conf":
@@ -220,6 +259,101 @@ def _delta_list(text: str, key: str, path: Path, line_no: int) -> Array:
             raise DataError(f"{path}:{line_no}: {key}[{k}] is {shortened(item)}; a calibration delta is {limit}")
         out[k] = v
     return out
+
+
+# ------------------------------------------------- ur_calibration's kinematics YAML
+
+_KINEMATICS_KEY = re.compile(r"^kinematics\s*:", re.MULTILINE)
+
+
+def _is_kinematics_yaml(path: Path) -> bool:
+    """Whether ``path`` is read as a kinematics YAML: by its name, or a top-level ``kinematics:`` key.
+
+    A file that is not a regular file, too large or not UTF-8 is left to the URDF reader,
+    which refuses it in its own words.
+    """
+    if path.suffix.lower() in KINEMATICS_YAML_SUFFIXES:
+        return True
+    try:
+        text = read_text_bounded(path, "robot model", DataError, MAX_KINEMATICS_YAML_BYTES)
+    except DataError:
+        return False
+    return not text.lstrip().startswith("<") and _KINEMATICS_KEY.search(text) is not None
+
+
+def read_ur_kinematics_yaml(path: Path) -> RobotModel:
+    """The arm of ur_calibration's ``kinematics`` YAML (module docstring), ``base`` -> ``tool0``.
+
+    Joint ``k``'s origin is ``Trans(x, y, z) Rx(roll) Ry(pitch) Rz(yaw)`` of entry ``k``
+    (:data:`UR_KINEMATICS_JOINTS`): ur_calibration writes each entry from the matrix
+    ``Rx(alpha_{k-1}) Tx(a_{k-1}) Rz(theta_k) Tz(d_k)`` of the controller's calibrated DH
+    with Eigen's ``eulerAngles(0, 1, 2)``, whose angles compose in that order. The joints
+    turn about z; the flange is the last joint's frame (``Tx(a_6) Rx(alpha_6)``, zero on a
+    UR, is not in the file). ``hash`` is ignored.
+
+    Returns
+    -------
+    RobotModel
+        ``flange2base`` is the pose of the flange (``tool0``) in the controller's base
+        frame (``base``), metres; no DH parameters.
+
+    Raises
+    ------
+    DataError
+        Missing or too large file, not YAML, aliases that expand too far, no
+        ``kinematics`` mapping, a joint entry missing, an unknown key, a value that is not
+        a finite number, a position more than :data:`MAX_TRANSLATION_M` from the link
+        before, an angle beyond :data:`MAX_MODEL_ANGLE_RAD`, an arm that leaves the cell.
+    """
+    data = load_yaml_mapping(path, "UR kinematics", DataError, max_bytes=MAX_KINEMATICS_YAML_BYTES,
+                             max_alias_nodes=MAX_KINEMATICS_ALIAS_NODES)
+    entries = data.get("kinematics")
+    if not isinstance(entries, dict):
+        raise DataError(f"{path}: no 'kinematics' mapping of joint origins: not a ur_calibration kinematics file "
+                        f"(its keys: {', '.join(shortened(str(k)) for k in list(data)[:12]) or 'none'})")
+    known = {name for name, _ in UR_KINEMATICS_JOINTS} | {"hash"}
+    unknown = sorted(str(k) for k in entries if k not in known)
+    if unknown:
+        raise DataError(f"{path}: kinematics has no entry {shortened(unknown[0])!r}: its entries are "
+                        f"{', '.join(name for name, _ in UR_KINEMATICS_JOINTS)} (and hash)")
+    origins = [_kinematics_origin(entries.get(name), name, path) for name, _ in UR_KINEMATICS_JOINTS]
+    try:
+        chain = JointChain(np.array(origins), np.tile([0.0, 0.0, 1.0], (JOINT_COUNT, 1)), np.eye(4),
+                           joint_names=tuple(joint for _, joint in UR_KINEMATICS_JOINTS))
+        return check_model(RobotModel(f"{path.name}: base -> tool0", chain))
+    except ValueError as err:
+        raise DataError(f"{path}: these joint origins are no arm of a robot cell: {err}") from err
+
+
+def _kinematics_origin(entry: object, name: str, path: Path) -> Array:
+    """(4, 4) joint origin of one ``kinematics`` entry, checked (:func:`read_ur_kinematics_yaml`)."""
+    keys = ", ".join(UR_KINEMATICS_KEYS)
+    if entry is None:
+        raise DataError(f"{path}: kinematics has no {name!r} entry; a ur_calibration file gives "
+                        f"{', '.join(n for n, _ in UR_KINEMATICS_JOINTS)}")
+    if not isinstance(entry, dict):
+        raise DataError(f"{path}: kinematics.{name} must be a mapping of {keys}")
+    unknown = sorted(str(k) for k in entry if k not in UR_KINEMATICS_KEYS)
+    missing = [k for k in UR_KINEMATICS_KEYS if k not in entry]
+    if unknown or missing:
+        problem = f"has no key {shortened(unknown[0])!r}" if unknown else f"lacks {', '.join(missing)}"
+        raise DataError(f"{path}: kinematics.{name} {problem}: an entry holds {keys}")
+    values = []
+    for key in UR_KINEMATICS_KEYS:
+        value = entry[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise DataError(f"{path}: kinematics.{name}.{key} is {shortened(str(value))!r}, not a finite number")
+        values.append(float(value))
+    xyz_m, rpy_rad = np.array(values[:3]), np.array(values[3:])
+    length = safe_norm(xyz_m)
+    if length > MAX_TRANSLATION_M:
+        raise DataError(f"{path}: kinematics.{name} is {length:.6g} m from the link before it, beyond "
+                        f"{MAX_TRANSLATION_M:g} m (millimetres written as metres?)")
+    if np.max(np.abs(rpy_rad)) > MAX_MODEL_ANGLE_RAD:
+        raise DataError(f"{path}: kinematics.{name}: roll, pitch, yaw beyond +-{MAX_MODEL_ANGLE_RAD:.4g} rad "
+                        "(degrees written as radians?)")
+    # Rx(roll) Ry(pitch) Rz(yaw) is the transpose of URDF's rpy of the negated angles, Rz(-yaw) Ry(-pitch) Rx(-roll).
+    return transform_from_rotation_translation(rotation_from_rpy(-rpy_rad).T, xyz_m)
 
 
 # ------------------------------------------------------- a twin's true kinematics
@@ -558,13 +692,19 @@ __all__ = [
     "DEFAULT_BASE_FRAME",
     "DEFAULT_TOOL_FRAMES",
     "DELTA_KEYS",
+    "KINEMATICS_YAML_SUFFIXES",
     "MAX_CALIBRATION_BYTES",
+    "MAX_KINEMATICS_ALIAS_NODES",
+    "MAX_KINEMATICS_YAML_BYTES",
     "MAX_TWIN_DELTA_M",
     "MAX_URDF_BYTES",
+    "UR_KINEMATICS_JOINTS",
+    "UR_KINEMATICS_KEYS",
     "load_robot_model",
     "perturbed_arm_block",
     "perturbed_arm_from_block",
     "read_calibration_file",
+    "read_ur_kinematics_yaml",
     "read_urdf",
     "robot_model_from_urdf",
 ]

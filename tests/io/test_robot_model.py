@@ -1,4 +1,5 @@
-"""Robot model files (io/robot_model.py): presets, URDFs and UR calibration files, hostile ones too."""
+"""Robot model files (io/robot_model.py): presets, URDFs, UR calibration files and ur_calibration's
+kinematics YAML, hostile ones too."""
 
 from __future__ import annotations
 
@@ -11,9 +12,10 @@ import pytest
 
 from handeye_cli.core.errors import DataError, UsageError
 from handeye_cli.core.geometry import invert_transform, rotvec_from_rotation, transform_from_pose_rotvec
-from handeye_cli.core.kinematics import JOINT_COUNT, PRESETS, PerturbedArm
+from handeye_cli.core.kinematics import JOINT_COUNT, PRESETS, DHParameters, PerturbedArm, RobotModel
 from handeye_cli.io.robot_model import (
     MAX_CALIBRATION_BYTES,
+    MAX_KINEMATICS_YAML_BYTES,
     MAX_URDF_BYTES,
     load_robot_model,
     perturbed_arm_block,
@@ -359,6 +361,196 @@ def test_a_calibration_file_needs_the_arms_type_and_a_bounded_size(tmp_path):
     refused(f"ur5e:{big}", r"the UR calibration file is larger than 1 MB")
     with pytest.raises(UsageError):
         load_robot_model(f"ur5e:{path}", base_frame="base")
+
+
+# ------------------------------------------------- ur_calibration's kinematics YAML
+
+#: ur_description's config/ur5e/default_kinematics.yaml (Universal_Robots_ROS2_Description 2.4.5), as it is.
+UR5E_DEFAULT_KINEMATICS = """kinematics:
+  shoulder:
+    x: 0
+    y: 0
+    z: 0.1625
+    roll: 0
+    pitch: 0
+    yaw: 0
+  upper_arm:
+    x: 0
+    y: 0
+    z: 0
+    roll: 1.570796327
+    pitch: 0
+    yaw: 0
+  forearm:
+    x: -0.425
+    y: 0
+    z: 0
+    roll: 0
+    pitch: 0
+    yaw: 0
+  wrist_1:
+    x: -0.3922
+    y: 0
+    z: 0.1333
+    roll: 0
+    pitch: 0
+    yaw: 0
+  wrist_2:
+    x: 0
+    y: -0.0997
+    z: -2.044881182297852e-11
+    roll: 1.570796327
+    pitch: 0
+    yaw: 0
+  wrist_3:
+    x: 0
+    y: 0.09959999999999999
+    z: -2.042830148012698e-11
+    roll: 1.570796326589793
+    pitch: 3.141592653589793
+    yaw: 3.141592653589793
+  hash: calib_12788084448423163542
+"""
+UR_CALIBRATION_NAMES = ("shoulder", "upper_arm", "forearm", "wrist_1", "wrist_2", "wrist_3")
+
+
+def _rotation_x(angle_rad):
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _rotation_z(angle_rad):
+    c, s = math.cos(angle_rad), math.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def eigen_euler_angles_xyz(rotation):
+    """Eigen's ``Matrix3d::eulerAngles(0, 1, 2)`` (Eigen 3.3/3.4 EulerAngles.h), the angles
+    ur_calibration writes: ``rotation = Rx(a0) Ry(a1) Rz(a2)``, a0 in [0, pi]."""
+    m = rotation
+    res = np.zeros(3)
+    res[0] = math.atan2(m[1, 2], m[2, 2])
+    c2 = math.hypot(m[0, 0], m[0, 1])
+    if res[0] > 0:
+        res[0] -= math.pi
+        res[1] = math.atan2(-m[0, 2], -c2)
+    else:
+        res[1] = math.atan2(-m[0, 2], c2)
+    s1, c1 = math.sin(res[0]), math.cos(res[0])
+    res[2] = math.atan2(s1 * m[2, 0] - c1 * m[1, 0], c1 * m[1, 1] - s1 * m[2, 1])
+    return -res
+
+
+def ur_calibration_yaml(dh) -> str:
+    """The kinematics YAML ur_calibration writes for DH ``dh`` (calibration.cpp: buildChain, getSimplified,
+    toYaml; without its correctChain, which keeps the forward kinematics): entry k is the matrix
+    ``Rx(alpha_{k-1}) Tx(a_{k-1}) Rz(theta_k) Tz(d_k)``, its angles by Eigen's eulerAngles(0, 1, 2)."""
+    lines = ["kinematics:"]
+    for k, name in enumerate(UR_CALIBRATION_NAMES):
+        before = np.eye(4)
+        if k > 0:
+            before[:3, :3], before[0, 3] = _rotation_x(dh.alpha_rad[k - 1]), dh.a_m[k - 1]
+        joint = np.eye(4)
+        joint[:3, :3], joint[2, 3] = _rotation_z(dh.theta_rad[k]), dh.d_m[k]
+        segment = before @ joint
+        roll, pitch, yaw = (float(v) for v in eigen_euler_angles_xyz(segment[:3, :3]))
+        x, y, z = (float(v) for v in segment[:3, 3])
+        lines.append(f"  {name}: {{x: {x!r}, y: {y!r}, z: {z!r}, roll: {roll!r}, pitch: {pitch!r}, yaw: {yaw!r}}}")
+    return "\n".join(lines) + "\n  hash: calib_1234\n"
+
+
+def test_ur_descriptions_ur5e_default_kinematics_gives_the_presets_fk(tmp_path, rng):
+    model = load_robot_model(write(tmp_path, "default_kinematics.yaml", UR5E_DEFAULT_KINEMATICS))
+    assert model.dh is None and model.name == "default_kinematics.yaml: base -> tool0"
+    assert model.chain.joint_names == ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
+                                       "wrist_2_joint", "wrist_3_joint")
+    q = rng.uniform(-2 * PI, 2 * PI, size=(50, JOINT_COUNT))
+    # the file's numbers are rounded to 1e-10 rad and 2e-11 m: well within 1e-9
+    for a2b, c2b in zip(model.flange2base(q), UR5E.flange2base(q)):
+        assert_same_pose(a2b, c2b)
+
+
+def test_a_calibrated_kinematics_yaml_gives_the_controllers_calibrated_fk(tmp_path, rng):
+    """The file ur_calibration writes from a controller's calibration reproduces that controller's
+    calibrated DH (the same deltas as a calibration.conf), which reading its angles as URDF rpy would
+    not (by about a millimetre for these deltas)."""
+    dtheta, da, dd, dalpha = (rng.normal(0, s, 6) for s in (1e-3, 2e-4, 3e-4, 1e-3))
+    da[5] = dalpha[5] = 0.0  # Tx(a_6) Rx(alpha_6) is not in the file; a UR's a_6 and alpha_6 are zero
+    calibrated = UR5E.dh.with_deltas(delta_theta_rad=dtheta, delta_a_m=da, delta_d_m=dd, delta_alpha_rad=dalpha)
+    model = load_robot_model(write(tmp_path, "my_robot_calibration.yaml", ur_calibration_yaml(calibrated)))
+    conf = load_robot_model(f"ur5e:{write(tmp_path, 'calibration.conf', calibration_text(dtheta, da, dd, dalpha))}")
+    moved = []
+    for q in rng.uniform(-PI, PI, size=(30, JOINT_COUNT)):
+        assert_same_pose(model.flange2base(q), RobotModel.from_dh("true", calibrated).flange2base(q))
+        assert_same_pose(model.flange2base(q), conf.flange2base(q))
+        moved.append(np.linalg.norm(model.flange2base(q)[:3, 3] - UR5E.flange2base(q)[:3, 3]))
+    assert 1e-4 < np.median(moved) < 1e-2
+
+
+def test_a_delta_on_one_joint_origin_moves_the_fk_as_that_link_length(tmp_path, rng):
+    """forearm.x is the upper arm's length (DH a_2): 1 mm longer is the preset with a_2 1 mm longer."""
+    text = UR5E_DEFAULT_KINEMATICS.replace("x: -0.425\n", "x: -0.426\n")
+    model = load_robot_model(write(tmp_path, "longer.yaml", text))
+    dh = UR5E.dh
+    longer = RobotModel.from_dh("longer", DHParameters(d_m=dh.d_m, a_m=dh.a_m + [0, -0.001, 0, 0, 0, 0],
+                                                       alpha_rad=dh.alpha_rad))
+    for q in rng.uniform(-PI, PI, size=(20, JOINT_COUNT)):
+        assert_same_pose(model.flange2base(q), longer.flange2base(q))
+        assert np.linalg.norm(model.flange2base(q)[:3, 3] - UR5E.flange2base(q)[:3, 3]) > 1e-5
+
+
+def test_a_kinematics_yaml_is_known_by_its_key_and_takes_no_frames(tmp_path, rng):
+    model = load_robot_model(write(tmp_path, "robot_calibration.txt", UR5E_DEFAULT_KINEMATICS))
+    q = rng.uniform(-PI, PI, size=JOINT_COUNT)
+    assert_same_pose(model.flange2base(q), UR5E.flange2base(q))
+    with pytest.raises(UsageError, match="name links of a URDF"):
+        load_robot_model(tmp_path / "robot_calibration.txt", base_frame="base_link")
+
+
+def _without_line(text: str, line: str) -> str:
+    assert line in text
+    return text.replace(line, "", 1)
+
+
+ALIAS_BOMB = ("a: &a [0, 0, 0, 0, 0, 0, 0, 0, 0, 0]\nb: &b [*a, *a, *a, *a, *a, *a, *a, *a, *a, *a]\n"
+              "c: &c [*b, *b, *b, *b, *b, *b, *b, *b, *b, *b]\nd: &d [*c, *c, *c, *c, *c, *c, *c, *c, *c, *c]\n"
+              "e: [*d, *d, *d, *d, *d, *d, *d, *d, *d, *d]\n" + UR5E_DEFAULT_KINEMATICS)
+
+
+@pytest.mark.parametrize("text, match", [
+    ("- 1\n- 2\n", r"expected a YAML mapping of keys for a UR kinematics file, got list"),
+    ("kinematics: [1, 2]\n", r"no 'kinematics' mapping of joint origins: not a ur_calibration kinematics file"),
+    ("robot: ur5e\n", r"no 'kinematics' mapping .*\(its keys: robot\)"),
+    (UR5E_DEFAULT_KINEMATICS.replace("  wrist_2:\n", "  wrist_2:\n    elbow: 0\n"),
+     r"kinematics.wrist_2 has no key 'elbow': an entry holds x, y, z, roll, pitch, yaw"),
+    (UR5E_DEFAULT_KINEMATICS.split("  wrist_3:")[0], r"kinematics has no 'wrist_3' entry; a ur_calibration file gives"),
+    (UR5E_DEFAULT_KINEMATICS.replace("  forearm:", "  elbow:"), r"kinematics has no entry 'elbow': its entries are"),
+    (UR5E_DEFAULT_KINEMATICS.split("  forearm:")[0] + "  forearm: 3\n  wrist_1:" + UR5E_DEFAULT_KINEMATICS.split(
+        "  wrist_1:")[1],
+     r"kinematics.forearm must be a mapping of x, y, z, roll, pitch, yaw"),
+    (_without_line(UR5E_DEFAULT_KINEMATICS, "    yaw: 3.141592653589793\n"), r"kinematics.wrist_3 lacks yaw"),
+    (UR5E_DEFAULT_KINEMATICS.replace("z: 0.1625", "z: .nan"), r"kinematics.shoulder.z is 'nan', not a finite number"),
+    (UR5E_DEFAULT_KINEMATICS.replace("z: 0.1625", "z: -.inf"), r"kinematics.shoulder.z is '-inf', not a finite"),
+    (UR5E_DEFAULT_KINEMATICS.replace("z: 0.1625", "z: '0.1625'"), r"kinematics.shoulder.z is '0.1625', not a fin"),
+    (UR5E_DEFAULT_KINEMATICS.replace("z: 0.1625", "z: true"), r"kinematics.shoulder.z is 'True', not a finite"),
+    (UR5E_DEFAULT_KINEMATICS.replace("x: -0.425", "x: -425"),
+     r"kinematics.forearm is 425 m from the link before it, beyond 20 m \(millimetres written as metres\?\)"),
+    (UR5E_DEFAULT_KINEMATICS.replace("roll: 1.570796327", "roll: 90", 1),
+     r"kinematics.upper_arm: roll, pitch, yaw beyond \+-12.57 rad \(degrees written as radians\?\)"),
+    (UR5E_DEFAULT_KINEMATICS.replace("x: -0.425", "x: -15").replace("x: -0.3922", "x: -15"),
+     r"these joint origins are no arm of a robot cell: at joint angles .* the flange is 3\d\.\d+ m from the base"),
+    ("kinematics: {shoulder: [\n", r":2: not valid YAML"),
+    (ALIAS_BOMB, r"YAML aliases \(\*name\) expand this \d+-node document to .* nodes, more than the 1000 extra"),
+])
+def test_bad_kinematics_yaml_is_refused(tmp_path, text, match):
+    message = refused(write(tmp_path, "calibration.yaml", text), match)
+    assert str(tmp_path / "calibration.yaml") in message
+
+
+def test_a_kinematics_yaml_beyond_the_size_bound_is_refused_before_parsing(tmp_path):
+    big = write(tmp_path, "big.yaml", UR5E_DEFAULT_KINEMATICS + "#" * MAX_KINEMATICS_YAML_BYTES)
+    refused(big, r"big.yaml: the UR kinematics file is larger than 1 MB, the most handeye reads")
+    refused(tmp_path / "missing.yaml", r"is neither a preset .* nor a file")
 
 
 # ------------------------------------------------------- a twin's true kinematics

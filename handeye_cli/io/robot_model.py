@@ -345,13 +345,9 @@ def _kinematics_origin(entry: object, name: str, path: Path) -> Array:
             raise DataError(f"{path}: kinematics.{name}.{key} is {shortened(str(value))!r}, not a finite number")
         values.append(float(value))
     xyz_m, rpy_rad = np.array(values[:3]), np.array(values[3:])
-    length = safe_norm(xyz_m)
-    if length > MAX_TRANSLATION_M:
-        raise DataError(f"{path}: kinematics.{name} is {length:.6g} m from the link before it, beyond "
-                        f"{MAX_TRANSLATION_M:g} m (millimetres written as metres?)")
-    if np.max(np.abs(rpy_rad)) > MAX_MODEL_ANGLE_RAD:
-        raise DataError(f"{path}: kinematics.{name}: roll, pitch, yaw beyond +-{MAX_MODEL_ANGLE_RAD:.4g} rad "
-                        "(degrees written as radians?)")
+    problem = _origin_bounds_problem(xyz_m, rpy_rad, "x, y, z", "roll, pitch, yaw")
+    if problem is not None:
+        raise DataError(f"{path}: kinematics.{name}: {problem}")
     # Rx(roll) Ry(pitch) Rz(yaw) is the transpose of URDF's rpy of the negated angles, Rz(-yaw) Ry(-pitch) Rx(-roll).
     return transform_from_rotation_translation(rotation_from_rpy(-rpy_rad).T, xyz_m)
 
@@ -550,14 +546,25 @@ def _joint_origin(joint: _Joint, where: str) -> Array:
     xyz = _numbers(joint.xyz, (0.0, 0.0, 0.0), "origin xyz", joint, where)
     rpy = _numbers(joint.rpy, (0.0, 0.0, 0.0), "origin rpy", joint, where)
     line = joint.xyz[1] if joint.xyz is not None else joint.line
-    length = safe_norm(xyz)
-    if length > MAX_TRANSLATION_M:
-        raise DataError(f"{where}:{line}: joint {joint.name!r}: origin xyz is {length:.6g} m from its parent link, "
-                        f"beyond {MAX_TRANSLATION_M:g} m (millimetres written as metres?)")
-    if np.max(np.abs(rpy)) > MAX_MODEL_ANGLE_RAD:
-        raise DataError(f"{where}:{line}: joint {joint.name!r}: origin rpy {joint.rpy[0] if joint.rpy else ''!r} "
-                        f"beyond +-{MAX_MODEL_ANGLE_RAD:.4g} rad (degrees written as radians?)")
+    problem = _origin_bounds_problem(xyz, rpy, "origin xyz", f"origin rpy {joint.rpy[0] if joint.rpy else ''!r}")
+    if problem is not None:
+        raise DataError(f"{where}:{line}: joint {joint.name!r}: {problem}")
     return transform_from_rotation_translation(rotation_from_rpy(rpy), xyz)
+
+
+def _origin_bounds_problem(xyz_m: Array, angles_rad: Array, position: str, angles: str) -> str | None:
+    """What is beyond a robot cell in a joint origin (``position`` and ``angles`` name its parts), or None.
+
+    ``xyz_m`` (3,) must lie within :data:`MAX_TRANSLATION_M` of the parent link, every
+    angle of ``angles_rad`` (3,) within :data:`MAX_MODEL_ANGLE_RAD`.
+    """
+    length = safe_norm(xyz_m)
+    if length > MAX_TRANSLATION_M:
+        return (f"{position} is {length:.6g} m from its parent link, beyond {MAX_TRANSLATION_M:g} m "
+                "(millimetres written as metres?)")
+    if np.max(np.abs(angles_rad)) > MAX_MODEL_ANGLE_RAD:
+        return f"{angles} beyond +-{MAX_MODEL_ANGLE_RAD:.4g} rad (degrees written as radians?)"
+    return None
 
 
 def _path_to_root(frame: str, parents: dict[str, _Joint], where: str) -> list[_Joint]:

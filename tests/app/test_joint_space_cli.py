@@ -17,7 +17,7 @@ from handeye_cli.app.cli import main
 from handeye_cli.core.kinematics import PerturbedArm
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS
 from handeye_cli.pipeline.simulate_joints import JointSessionOptions, simulate_joint_session
-from tests.io.test_robot_model import BILLION_LAUGHS, dh_urdf
+from tests.io.test_robot_model import BILLION_LAUGHS, UR5E_DEFAULT_KINEMATICS, dh_urdf
 
 from ..conftest import one_line_error
 
@@ -91,6 +91,19 @@ def test_a_joint_space_session_through_the_exact_model_solves_as_its_pose_column
         np.testing.assert_allclose(transform(tmp_path / f"{name}.yaml"), reference, rtol=0, atol=1e-9, err_msg=name)
     # without a model the (wrong) pose columns were used
     assert np.abs(transform(tmp_path / "both-poses.yaml") - reference).max() > 1e-4
+
+
+def test_ur_calibrations_kinematics_yaml_solves_as_the_preset(exact_session, tmp_path):
+    """--robot-model my_robot_calibration.yaml (ur_description's nominal UR5e values) is the ur5e preset."""
+    joints = joints_only(exact_session, tmp_path / "joints")
+    (tmp_path / "my_robot_calibration.yaml").write_text(UR5E_DEFAULT_KINEMATICS)
+    solved(joints, "--robot-model", "ur5e", "--kinematics", "none", "-o", tmp_path / "preset.yaml")
+    res = solved(joints, "--robot-model", tmp_path / "my_robot_calibration.yaml", "--kinematics", "none",
+                 "-o", tmp_path / "yaml.yaml")
+    assert "my_robot_calibration.yaml: base -> tool0" in res.output
+    # the file's numbers are rounded to 1e-10 rad: the same poses to 1e-9, the same answer
+    np.testing.assert_allclose(transform(tmp_path / "yaml.yaml"), transform(tmp_path / "preset.yaml"), rtol=0,
+                               atol=1e-9)
 
 
 def test_joint_offsets_are_estimated_written_and_reused_by_verify(exact_session, tmp_path):

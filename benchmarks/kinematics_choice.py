@@ -9,8 +9,9 @@ Joint-space twin sessions of a UR5e (:mod:`handeye_cli.pipeline.simulate_joints`
 ``kinematics=None`` and ``"auto"``; printed per session: the correction chosen by the solve
 (approximate folds, exact ones for close calls) and by every fold solved
 (``kinematics_choice_step(..., exact=True)``), the held-out RMS of no correction and of the
-joint offsets (px), the cam2gripper / cam2base error without and with auto (mm, deg, against the
-truth in the frames of the controller's joint angles), the comparison's own seconds and the
+joint offsets and of the DH correction (px), the cam2gripper / cam2base error without and with
+auto (mm, deg; both against the truth in the frames of what auto chose: those of the controller's
+joint angles, or for the DH correction its corrected frames), the comparison's own seconds and the
 median of 3 solves of each (s).
 """
 
@@ -24,7 +25,7 @@ import numpy as np
 import yaml
 
 from handeye_cli.core.geometry import transform_difference
-from handeye_cli.core.kinematics import PerturbedArm
+from handeye_cli.core.kinematics import PerturbedArm, dh_delta_in_model_frames, dh_identifiability
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
@@ -33,7 +34,12 @@ from handeye_cli.pipeline.closed_form import closed_form
 from handeye_cli.pipeline.joint_poses import read_joint_samples
 from handeye_cli.pipeline.observe import DetectionPass, gather_observations
 from handeye_cli.pipeline.simulate_joints import JointSessionOptions, simulate_joint_session
-from handeye_cli.pipeline.solve import SolveOptions, solve_observations, transform_in_model_frames
+from handeye_cli.pipeline.solve import (
+    SolveOptions,
+    solve_observations,
+    transform_in_corrected_frames,
+    transform_in_model_frames,
+)
 
 
 def arm_of(kind: str, seed: int) -> PerturbedArm:
@@ -72,7 +78,7 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=Path("/tmp/kinematics_choice"))
     args = parser.parse_args()
     width, height = (int(v) for v in args.size.split("x"))
-    print("| setup | arm | seed | auto picks | solved folds pick | held out: none, joint-offsets px "
+    print("| setup | arm | seed | auto picks | solved folds pick | held out: none, joint-offsets, dh px "
           "| error without: mm, deg | error auto: mm, deg | comparison s | solve s: None, auto |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for setup in ("eye-in-hand", "eye-to-hand"):
@@ -91,7 +97,10 @@ def main() -> None:
                 joints = dict(zip(samples.image_names or [], samples.q_rad))
                 truth = np.array(yaml.safe_load((folder / "ground_truth.yaml").read_text())["transform"]["matrix"])
                 offsets = arm.delta.theta_rad
-                frame = transform_in_model_frames(setup, arm.nominal, truth, float(offsets[0]), float(offsets[-1]))
+                in_model = transform_in_model_frames(setup, arm.nominal, truth, float(offsets[0]), float(offsets[-1]))
+                _, base_error, tcp_error = dh_delta_in_model_frames(arm.nominal, arm.delta,
+                                                                    dh_identifiability(arm.nominal))
+                in_dh = transform_in_corrected_frames(setup, truth, base_error, tcp_error)
                 plain_opts = SolveOptions(robot_model=arm.nominal, joint_angles_rad=joints)
                 plain, plain_s = timed(obs, plain_opts)
                 auto, auto_s = timed(obs, SolveOptions(kinematics="auto", robot_model=arm.nominal,
@@ -101,12 +110,14 @@ def main() -> None:
                 note = next((n for n in auto.notes if n.startswith("kinematic correction chosen")), "")
                 seconds = note.split(" s): ")[0].rsplit(", ", 1)[-1] if note else "-"
                 errors = []
+                frame = in_dh if block.get("chosen") == "dh" else in_model  # the frames of what auto chose
                 for result in (plain, auto):
                     dt, dr = transform_difference(result.transform, frame)
                     errors.append(f"{dt * 1000:.4f}, {np.degrees(dr):.5f}")
                 solved = exact_choice(obs, plain_opts, str(plain.model_choice.get("chosen", "file")))
                 print(f"| {setup} | {kind} | {seed} | {block.get('chosen', '-')} | {solved} "
-                      f"| {rms.get('none', float('nan')):.4f}, {rms.get('joint-offsets', float('nan')):.4f} "
+                      f"| {rms.get('none', float('nan')):.4f}, {rms.get('joint-offsets', float('nan')):.4f}, "
+                      f"{rms.get('dh', float('nan')):.4f} "
                       f"| {errors[0]} | {errors[1]} | {seconds} | {plain_s:.2f}, {auto_s:.2f} |", flush=True)
 
 

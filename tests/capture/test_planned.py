@@ -65,8 +65,8 @@ class Twin:
     Every station of the plans below is then within the UR5e's reach.
     """
 
-    def __init__(self, folder: Path, setup: str = "eye-in-hand") -> None:
-        rig = default_rig(setup, camera=default_camera(IMAGE_SIZE))
+    def __init__(self, folder: Path, setup: str = "eye-in-hand", image_size: tuple[int, int] = IMAGE_SIZE) -> None:
+        rig = default_rig(setup, camera=default_camera(image_size))
         if setup == "eye-in-hand":  # the board flat on the table, printed side up
             rig = replace(rig, target2world=transform_from_pose_rotvec([0.30, -0.25, 0.01, math.pi, 0.0, 0.1]))
         self.setup = setup
@@ -126,9 +126,11 @@ def twin(tmp_path_factory) -> Twin:
     return Twin(tmp_path_factory.mktemp("twin"))
 
 
-def make_plan(twin: Twin, host: str, out: Path, stations: int = STATIONS) -> dict:
+def make_plan(twin: Twin, host: str, out: Path, stations: int = STATIONS, *extra: object) -> dict:
+    """``handeye plan`` for the twin (``extra``: more of plan's options); the plan file's mapping."""
     res = run("plan", "--robot", host, "--board", twin.folder / "board.yaml", "--camera", twin.folder / "camera.yaml",
-              *twin.rough(), "--stations", stations, "--max-travel-mm", 150, "--max-rotation-deg", 35, "-o", out)
+              *twin.rough(), "--stations", stations, "--max-travel-mm", 150, "--max-rotation-deg", 35, *extra,
+              "-o", out)
     assert res.exit_code == 0, res.output + res.stderr
     return yaml.safe_load(out.read_text())
 

@@ -587,16 +587,28 @@ def _beats(rms: float, reference_rms: float, mse: np.ndarray, reference_mse: np.
 
 
 def decide_kinematics(rms: dict[str, float], per_image: dict[str, np.ndarray], compared: list[str]) -> str:
-    """The candidate the kinematic rule picks (see :func:`choose_kinematics`): a correction
-    replaces the choice so far when it beats it, and :data:`REFINED_NO_CORRECTION` where compared."""
+    """The candidate the kinematic rule picks (see :func:`choose_kinematics`).
+
+    A correction is a candidate only when it beats no correction (and
+    :data:`REFINED_NO_CORRECTION` where compared) by the whole rule, the sign test
+    included: that keeps an exact model's session uncorrected. Among the candidates, one
+    replaces the choice so far (simplest first) when it beats it by the whole rule, or when
+    its held-out RMS is lower by more than :data:`TOLERANCE`: between two corrections that
+    both predict clearly better than none, the one that predicts better is the one whose
+    model is nearer the arm's (the joint offsets cannot represent link errors, and a session
+    of 20 images may not give the sign test its significance between the two).
+    """
     chosen = NO_CORRECTION
     if chosen not in per_image:
         return chosen
+    references = [m for m in (NO_CORRECTION, REFINED_NO_CORRECTION) if m in per_image]
     for kind in compared[1:]:
         if kind == REFINED_NO_CORRECTION or kind not in per_image:
             continue
-        references = [m for m in (chosen, REFINED_NO_CORRECTION) if m in per_image]
-        if all(_beats(rms[kind], rms[ref], per_image[kind], per_image[ref]) for ref in references):
+        if not all(_beats(rms[kind], rms[ref], per_image[kind], per_image[ref]) for ref in references):
+            continue
+        if chosen == NO_CORRECTION or _beats(rms[kind], rms[chosen], per_image[kind], per_image[chosen]) or \
+                rms[kind] < rms[chosen] * (1.0 - TOLERANCE):
             chosen = kind
     return chosen
 
@@ -677,12 +689,13 @@ def choose_kinematics(obs: Observations, full: FullSolve, refine_intrinsics: boo
     of the rule in doubt (:func:`_verdict`), every candidate's folds are solved.
 
     The rule (:func:`decide_kinematics`), stricter than the intrinsics': the candidates are
-    taken simplest first (no correction, then ``kinds`` in order), and a correction replaces
-    the one chosen so far only when it beats it as another model beats the camera file
-    (held-out RMS lower by more than :data:`TOLERANCE`, and better in more images than
-    chance allows: sign test p below :data:`SIGNIFICANCE`). A tie goes to the simpler; a
-    session whose robot model is exact keeps no correction unless its noise fakes a
-    significant gain. Where no correction is the closed form (``unrefined_method``), a
+    taken simplest first (no correction, then ``kinds`` in order); a correction must beat no
+    correction as another model beats the camera file (held-out RMS lower by more than
+    :data:`TOLERANCE`, and better in more images than chance allows: sign test p below
+    :data:`SIGNIFICANCE`), and replaces a simpler correction chosen so far when its held-out
+    RMS is lower by more than :data:`TOLERANCE` (:func:`decide_kinematics`). A tie goes to
+    the simpler; a session whose robot model is exact keeps no correction unless its noise
+    fakes a significant gain. Where no correction is the closed form (``unrefined_method``), a
     correction must also beat the same refinement without it (:data:`REFINED_NO_CORRECTION`,
     never chosen): the gain must be the correction's, not the refinement's.
 

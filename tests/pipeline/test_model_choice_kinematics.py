@@ -166,3 +166,32 @@ def test_the_approximate_folds_pick_what_solved_folds_pick(name, request):
 def test_auto_needs_the_robot_model_and_the_joint_angles():
     with pytest.raises(UsageError, match="the choice of a kinematic correction needs the robot's kinematic model"):
         SolveOptions(kinematics="auto")
+
+
+def _figures(per_image: dict[str, np.ndarray]) -> dict[str, float]:
+    return {k: float(np.sqrt(np.mean(v))) for k, v in per_image.items()}
+
+
+def test_between_two_corrections_that_beat_none_the_one_that_predicts_better_is_chosen():
+    """The sign test guards a correction against none (an exact model keeps none); between two
+    corrections that both beat none, a held-out RMS lower by more than the tolerance decides,
+    as on the issue's twin of 20 views where the DH correction predicted 8% better than the
+    joint offsets in 12 of 20 images (a sign test p of 0.25) and the offsets' answer was worse
+    than none's."""
+    none = np.full(20, 1.0)
+    offsets = np.full(20, 0.020)
+    dh = np.where(np.arange(20) < 12, 0.012, 0.024)  # better in 12 of 20, RMS 8% lower
+    assert model_choice.sign_test_p(dh, offsets) > 0.05
+    compared = ["none", "joint-offsets", "dh"]
+    per_image = {"none": none, "joint-offsets": offsets, "dh": dh}
+    rms = _figures(per_image)
+    assert rms["dh"] < rms["joint-offsets"] * 0.95
+    assert model_choice.decide_kinematics(rms, per_image, compared) == "dh"
+    # the DH correction no better than the offsets (an arm whose error is in its offsets): the simpler
+    per_image = {"none": none, "joint-offsets": offsets, "dh": offsets * 1.005}
+    assert model_choice.decide_kinematics(_figures(per_image), per_image, compared) == "joint-offsets"
+    # neither beats none by the sign test (an exact model): none, however low a correction's RMS
+    tied = np.where(np.arange(20) < 11, 0.5, 1.2)
+    per_image = {"none": none, "joint-offsets": tied, "dh": tied * 0.9}
+    assert model_choice.sign_test_p(tied * 0.9, none) > 0.05
+    assert model_choice.decide_kinematics(_figures(per_image), per_image, compared) == "none"

@@ -41,7 +41,7 @@ from handeye_cli.core.model import TRANSFORM_NAMES, Detection, DetectionOutcome,
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, list_images, resolve_image_name, scan_images
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
-from handeye_cli.vision.detect import detect_images, estimate_target2cam, project_points
+from handeye_cli.vision.detect import detect_images_then, estimate_target2cam, project_points
 from handeye_cli.vision.intrinsics import calibrate_detections
 
 Array = NDArray[np.float64]
@@ -133,9 +133,13 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
     pairs = match_images_to_poses(images_dir, poses)
     known = detection.detected or {}
     todo = [p for p, _ in pairs if p.name not in known]
-    fresh = dict(zip((p.name for p in todo),
-                     detect_images(todo, board, jobs=detection.jobs, progress=detection.progress)))
-    outcomes = [known[p.name] if p.name in known else fresh[p.name] for p, _ in pairs]
+    # with the camera known, each worker fits the board pose of its image as soon as it is detected
+    fit_pose = None if camera is None else _pose_fit(camera)
+    fresh = dict(zip((p.name for p in todo), detect_images_then(todo, board, fit_pose, detection.jobs,
+                                                                detection.progress)))
+    outcomes = [known[p.name] if p.name in known else fresh[p.name][0] for p, _ in pairs]
+    fitted = {outcome.detection.image: pose for outcome, pose in fresh.values()
+              if outcome.detection is not None and pose is not None}
     skipped: dict[str, str] = {}
     found: list[tuple[Detection, int]] = []
     for (path, k), outcome in zip(pairs, outcomes):
@@ -163,7 +167,9 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
             f"{image_size[0]}x{image_size[1]}: use the camera file of this resolution"
         )
     images, detections, g2b, t2c, pnp, rows = [], [], [], [], [], []
-    board_poses = estimate_board_poses([det for det, _ in found], camera, detection.jobs)
+    unfitted = [det for det, _ in found if det.image not in fitted]  # detected earlier, or before the camera was known
+    fitted.update(zip((det.image for det in unfitted), estimate_board_poses(unfitted, camera, detection.jobs)))
+    board_poses = [fitted[det.image] for det, _ in found]
     for (det, k), pose in zip(found, board_poses):
         if isinstance(pose, str):
             skipped[det.image] = pose
@@ -315,6 +321,11 @@ def estimate_board_pose(detection: Detection, camera: CameraIntrinsics) -> tuple
     except ValueError as err:
         return str(err)
     return board_pose_problem(target2cam, rms) or (target2cam, rms)
+
+
+def _pose_fit(camera: CameraIntrinsics) -> Callable[[Detection], tuple[Array, float] | str]:
+    """:func:`estimate_board_pose` through ``camera``, as a function of the detection alone."""
+    return lambda detection: estimate_board_pose(detection, camera)
 
 
 def estimate_board_poses(detections: Sequence[Detection], camera: CameraIntrinsics,

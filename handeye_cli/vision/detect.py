@@ -24,7 +24,7 @@ import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, TypeVar
 
 import cv2
 import numpy as np
@@ -35,6 +35,8 @@ from handeye_cli.core.errors import ImageFileError
 from handeye_cli.core.geometry import rotation_from_rotvec, transform_from_rotation_translation
 from handeye_cli.core.model import Detection, DetectionOutcome
 from handeye_cli.vision.targets.base import Target
+
+T = TypeVar("T")
 
 #: Largest image decoded, pixels. Beyond the largest machine-vision sensors (about 150
 #: megapixels are rare; calibration cameras have 1 to 25). ChArUco detection of a
@@ -414,25 +416,51 @@ def detect_images(
     -------
     list of DetectionOutcome, in the order of ``paths``.
     """
+    return [outcome for outcome, _ in detect_images_then(paths, board, None, jobs, progress)]
+
+
+def detect_images_then(
+    paths: Sequence[str | os.PathLike[str]],
+    board: Target,
+    then: Callable[[Detection], T] | None,
+    jobs: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[tuple[DetectionOutcome, T | None]]:
+    """:func:`detect_images`, and ``then(detection)`` of each detection in the same worker thread.
+
+    ``then`` (e.g. the board pose fit, which needs the camera) runs while the other threads
+    still detect, instead of in a pass of its own after the last image.
+
+    Returns
+    -------
+    per image of ``paths``, in their order: its outcome and ``then`` of its detection
+    (None where the board was not detected, or without ``then``).
+    """
     files = [str(p) for p in paths]
     n_jobs = jobs or os.cpu_count() or 1
     n_jobs = max(1, min(n_jobs, len(files)))
+
+    def finish(outcome: DetectionOutcome) -> tuple[DetectionOutcome, T | None]:
+        if then is None or outcome.detection is None:
+            return outcome, None
+        return outcome, then(outcome.detection)
+
     if n_jobs == 1:
         detector = BoardDetector(board)
-        outcomes: list[DetectionOutcome] = []
+        outcomes: list[tuple[DetectionOutcome, T | None]] = []
         for k, f in enumerate(files):
-            outcomes.append(_detect_file(detector, f))
+            outcomes.append(finish(_detect_file(detector, f)))
             if progress:
                 progress(k + 1, len(files))
         return outcomes
     local = threading.local()
 
-    def work(path: str) -> DetectionOutcome:
+    def work(path: str) -> tuple[DetectionOutcome, T | None]:
         if not hasattr(local, "detector"):
             local.detector = BoardDetector(board)
-        return _detect_file(local.detector, path)
+        return finish(_detect_file(local.detector, path))
 
-    results: list[DetectionOutcome | None] = [None] * len(files)
+    results: list[tuple[DetectionOutcome, T | None] | None] = [None] * len(files)
     # One image per thread: OpenCV's own worker threads would only compete with ours
     # (50 images 1280x960, 2 cores: 0.87 s with them, 0.83 s without).
     opencv_threads = cv2.getNumThreads()

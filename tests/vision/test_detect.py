@@ -219,3 +219,28 @@ def test_unreadable_reason_is_kept_for_sessions(tmp_path):
     (tmp_path / "a.png").write_bytes(b"not a png")
     (outcome,) = detect_images([tmp_path / "a.png"], Chessboard(9, 6, 0.02), jobs=1)
     assert outcome.reason == UNREADABLE == "unreadable image file"
+
+
+def test_the_board_pose_fitted_in_the_detection_threads_is_the_one_fitted_after(tmp_path):
+    # detect_images_then runs the pose fit in the worker that detected the image: the same
+    # numbers, bit for bit, as the fit after detection; nothing for an image without the board.
+    from handeye_cli.io.board_file import load_board
+    from handeye_cli.io.camera_file import load_camera
+    from handeye_cli.vision.detect import detect_images_then, estimate_target2cam
+
+    simulate_session(tmp_path / "s", SimulateOptions(n_poses=6, seed=5, image_size=(640, 480)))
+    board = load_board(tmp_path / "s" / "board.yaml")
+    camera = load_camera(tmp_path / "s" / "camera.yaml")
+    images = sorted((tmp_path / "s" / "images").iterdir())
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((480, 640), 128, np.uint8))
+    paths = [*images, blank]
+    for jobs in (1, 2):
+        found = detect_images_then(paths, board, lambda det: estimate_target2cam(det, camera), jobs=jobs)
+        plain = detect_images(paths, board, jobs=jobs)
+        assert [o.image for o, _ in found] == [o.image for o in plain] == [p.name for p in paths]
+        assert found[-1] == (plain[-1], None) and plain[-1].detection is None
+        for (outcome, pose), alone in zip(found[:-1], plain[:-1]):
+            assert alone.detection is not None and pose is not None
+            target2cam, rms = estimate_target2cam(alone.detection, camera)
+            assert np.array_equal(pose[0], target2cam) and pose[1] == rms

@@ -17,7 +17,14 @@ from typing import Any
 import click
 
 from handeye_cli._version import __version__
-from handeye_cli.app.common import one_line
+
+# One BLAS thread in the command's process, set before numpy loads (app.common loads it):
+# handeye's matrices are small, and OpenBLAS's idle threads spin on the cores the detection
+# threads need (benchmarks/RESULTS.md: the whole solve's CPU 25% lower, wall no higher, on
+# 2 cores). A value the user set is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from handeye_cli.app.common import one_line  # noqa: E402 - after the BLAS setting
 
 #: Exit status after Ctrl-C (128 + SIGINT), as ``handeye capture`` and shells use.
 INTERRUPTED = 130

@@ -601,7 +601,9 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
     n, ng = chain.n, chain.n_global
     sig_px, sig_t, sig_r = float(pixel_sigma), float(robot_sigma_m), float(robot_sigma_rad)
     kin0 = np.zeros(chain.n_kin)
-    deltas0 = np.zeros((n, 6)) if robot_corrections0 is None else np.array(robot_corrections0, dtype=float).reshape(n, 6)
+    deltas0 = np.zeros((n, 6))
+    if robot_corrections0 is not None:
+        deltas0 = np.array(robot_corrections0, dtype=float).reshape(n, 6)
     kin_init = kin0 if kinematic_params0 is None else np.array(kinematic_params0, dtype=float).reshape(chain.n_kin)
     st = _State(np.array(x0, dtype=float), np.array(target0, dtype=float), deltas0, chain.intr.copy(), kin_init)
     res0 = chain.residuals(st.x, st.t, np.zeros((n, 6)), st.intr, kin0)  # the start as given, uncorrected

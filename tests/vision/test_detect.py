@@ -241,6 +241,7 @@ def test_the_board_pose_fitted_in_the_detection_threads_is_the_one_fitted_after(
         assert [o.image for o, _ in found] == [o.image for o in plain] == [p.name for p in paths]
         assert found[-1] == (plain[-1], None) and plain[-1].detection is None
         for (outcome, pose), alone in zip(found[:-1], plain[:-1]):
-            assert alone.detection is not None and pose is not None
+            assert alone.detection is not None and outcome.detection is not None and pose is not None
+            assert np.array_equal(outcome.detection.image_points, alone.detection.image_points)
             target2cam, rms = estimate_target2cam(alone.detection, camera)
             assert np.array_equal(pose[0], target2cam) and pose[1] == rms

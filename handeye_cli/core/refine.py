@@ -109,8 +109,6 @@ class RefineSettings:
         component estimation) before the final solve.
     noise_rounds : at most this many rounds of that estimation.
     compare_start : also compute ``RefineResult.cost_start`` (else NaN).
-    damping : the Levenberg-Marquardt damping the final solve starts with (relative to the
-        normal equations' diagonal); 0: Gauss-Newton steps while they lower the cost.
     """
 
     pixel_sigma: float
@@ -122,7 +120,6 @@ class RefineSettings:
     estimate_noise: bool = True
     noise_rounds: int = 4
     compare_start: bool = True
-    damping: float = 1e-3
 
 
 @dataclass(frozen=True)
@@ -531,11 +528,10 @@ class _Solver:
         return _State(_perturb(st.x, dg[0:6]), _perturb(st.t, dg[6:12]), st.deltas + dl, intr, st.kin + dg[ks:])
 
     def minimise(
-        self, st: _State, pixel_sigma: float, prior_w: Array, max_iterations: int, freeze_global: bool = False,
-        damping: float = 1e-3,
+        self, st: _State, pixel_sigma: float, prior_w: Array, max_iterations: int, freeze_global: bool = False
     ) -> tuple[_State, float, bool]:
         cost = self.state_cost(st, pixel_sigma, prior_w)
-        lam = damping
+        lam = 1e-3
         converged = False
         for _ in range(max_iterations):
             nm = self.local_normal(st, pixel_sigma, prior_w) if freeze_global else self.normal(st, pixel_sigma, prior_w)
@@ -544,18 +540,18 @@ class _Solver:
                 try:
                     dg, dl = self.step(nm, lam, freeze_global)
                 except np.linalg.LinAlgError:
-                    lam = lam * 10.0 if lam > 0.0 else 1e-3
+                    lam *= 10.0
                     continue
                 new = self.apply(st, dg, dl)
                 new_cost = self.state_cost(new, pixel_sigma, prior_w)
                 if np.isfinite(new_cost) and new_cost < cost:
                     rel = (cost - new_cost) / max(cost, 1e-300)
                     st, cost = new, new_cost
-                    lam = max(lam / 3.0, 1e-9) if lam > 0.0 else 0.0
+                    lam = max(lam / 3.0, 1e-9)
                     improved = True
                     converged = rel < 1e-8
                     break
-                lam = lam * 10.0 if lam > 0.0 else 1e-3
+                lam *= 10.0
             if not improved:
                 converged = True  # no step lowers the cost: at the minimum
                 break
@@ -564,8 +560,7 @@ class _Solver:
         return st, cost, converged
 
 
-def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: RefineSettings,
-                 robot_corrections0: Array | None = None, kinematic_params0: Array | None = None) -> RefineResult:
+def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: RefineSettings) -> RefineResult:
     """Refine X, the target pose, the robot pose corrections (and intrinsics) jointly.
 
     Levenberg-Marquardt on the normal equations, whose block-arrow structure (a few
@@ -583,9 +578,6 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
     problem : observations.
     x0, target0 : (4, 4) starting hand-eye transform and ``target2world`` (closed form).
     settings : the starting noise levels and the options (:class:`RefineSettings`).
-    robot_corrections0 : (N, 6) starting robot pose corrections (m, rad, TCP frame), e.g.
-        those of a refinement of the same images with fewer parameters free; None: zero.
-    kinematic_params0 : (P,) starting kinematic parameters; None: zero (their prior mean).
 
     Returns
     -------
@@ -601,12 +593,8 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
     n, ng = chain.n, chain.n_global
     sig_px, sig_t, sig_r = float(pixel_sigma), float(robot_sigma_m), float(robot_sigma_rad)
     kin0 = np.zeros(chain.n_kin)
-    deltas0 = np.zeros((n, 6))
-    if robot_corrections0 is not None:
-        deltas0 = np.array(robot_corrections0, dtype=float).reshape(n, 6)
-    kin_init = kin0 if kinematic_params0 is None else np.array(kinematic_params0, dtype=float).reshape(chain.n_kin)
-    st = _State(np.array(x0, dtype=float), np.array(target0, dtype=float), deltas0, chain.intr.copy(), kin_init)
-    res0 = chain.residuals(st.x, st.t, np.zeros((n, 6)), st.intr, kin0)  # the start as given, uncorrected
+    st = _State(np.array(x0, dtype=float), np.array(target0, dtype=float), np.zeros((n, 6)), chain.intr.copy(), kin0)
+    res0 = chain.residuals(st.x, st.t, st.deltas, st.intr, st.kin)
     converged = False
     if estimate_noise:
         for _round in range(noise_rounds):
@@ -621,7 +609,7 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
             if change < 0.05:
                 break
     prior_w = 1.0 / np.r_[np.full(3, sig_t), np.full(3, sig_r)] ** 2
-    st, cost, converged = solver.minimise(st, sig_px, prior_w, max_iterations, damping=settings.damping)
+    st, cost, converged = solver.minimise(st, sig_px, prior_w, max_iterations)
     # The closed form under the same noise model, its robot corrections optimised.
     cost_start = float("nan")
     if compare_start:

@@ -630,11 +630,10 @@ def focal_check_step(
 ) -> tuple[RefineResult, CameraIntrinsics, str] | str | None:
     """Do the robot motions say the camera file's focal length is off? If so, refine fx, fy.
 
-    One Gauss-Newton step from the optimum (its robot corrections and kinematic parameters
-    too) with fx, fy free tells how far they would move and how many sigmas that is
-    (written into ``info`` as ``focal_check_sigmas`` and ``focal_check_percent``). Beyond
-    :data:`FOCAL_SIGNIFICANCE` sigmas and :data:`FOCAL_MIN_RELATIVE`, with a lower cost,
-    fx, fy are refined to convergence.
+    A few iterations from the optimum with fx, fy free tell how far they would move and
+    how many sigmas that is (written into ``info`` as ``focal_check_sigmas`` and
+    ``focal_check_percent``). Beyond :data:`FOCAL_SIGNIFICANCE` sigmas and
+    :data:`FOCAL_MIN_RELATIVE`, with a lower cost, fx, fy are refined to convergence.
 
     Returns
     -------
@@ -643,7 +642,7 @@ def focal_check_step(
     refinement ran away beyond a real camera's focal lengths, what it came to (str).
     """
 
-    def with_focal(iterations: int, warm: bool) -> RefineResult:
+    def with_focal(iterations: int) -> RefineResult:
         return refine_chain(problem, refined.x, refined.target, RefineSettings(
             refined.pixel_sigma,
             refined.robot_sigma_m,
@@ -652,14 +651,9 @@ def focal_check_step(
             estimate_noise=False,
             max_iterations=iterations,
             compare_start=False,
-            damping=0.0 if warm else 1e-3,
-        ), robot_corrections0=refined.robot_corrections if warm else None,
-            kinematic_params0=refined.kinematic_params if warm else None)
+        ))
 
-    # one step from the optimum, undamped: LM's damping would shorten it along the flat
-    # direction of focal length against board distance (it costs less than half of the 4
-    # iterations from zero robot corrections it replaces: benchmarks/RESULTS.md)
-    focal = with_focal(1, warm=True)
+    focal = with_focal(4)
     f0 = np.array([camera.camera_matrix[0, 0], camera.camera_matrix[1, 1]])
     f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
     z = float(np.max(np.abs(f1 - f0) / np.maximum(focal.intrinsics_sigma[:2], 1e-12)))
@@ -668,7 +662,7 @@ def focal_check_step(
     info["focal_check_percent"] = rel * 100.0
     if not (z > FOCAL_SIGNIFICANCE and rel > FOCAL_MIN_RELATIVE and focal.cost_end < refined.cost_end):
         return None
-    focal = with_focal(50, warm=False)  # they do: converge fully
+    focal = with_focal(50)  # they do: converge fully
     f1 = np.array([focal.camera_matrix[0, 0], focal.camera_matrix[1, 1]])
     if not _real_camera(focal.camera_matrix, camera.dist_coeffs, camera):
         return f"refined they ran away to {format_figure(f1[0], 2)}, {format_figure(f1[1], 2)} px"

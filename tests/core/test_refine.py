@@ -279,26 +279,3 @@ def test_kinematic_parameters_are_estimated_with_the_chain(setup):
                 {"kinematic_prior_sigma": np.array([0.01, 0.0])}, {"kinematic_prior_sigma": None}):
         with pytest.raises(ValueError, match="kinematic"):
             refine_chain(replace(problem, **bad), syn.truth_x, syn.truth_target, RefineSettings(0.1, 1e-6, 1e-7))
-
-
-def test_one_undamped_step_from_a_warm_start_reaches_the_optimum_with_fx_fy_free(rng):
-    # The focal check's step: from the optimum with the intrinsics fixed (its robot
-    # corrections as the start, refine_chain's robot_corrections0), one Gauss-Newton step
-    # (damping 0) with fx, fy free lands where the full refinement with fx, fy free does.
-    # The camera's fx, fy are 0.3% too large, as in the test above.
-    syn = synthetic(rng, "eye-in-hand", n=20, pixel_sigma=0.05, robot_mm=0.1, robot_deg=0.01)
-    problem = problem_of(syn.obs)
-    problem = replace(problem, camera_matrix=np.diag([1.003, 1.003, 1.0]) @ problem.camera_matrix)
-    fixed = refine_chain(problem, syn.truth_x, syn.truth_target, RefineSettings(0.05, 1e-4, 1e-4))
-    settings = RefineSettings(fixed.pixel_sigma, fixed.robot_sigma_m, fixed.robot_sigma_rad, refine_intrinsics="focal",
-                              estimate_noise=False, compare_start=False)
-    full = refine_chain(problem, fixed.x, fixed.target, settings)
-    step = refine_chain(problem, fixed.x, fixed.target, replace(settings, max_iterations=1, damping=0.0),
-                        robot_corrections0=fixed.robot_corrections)
-    cold = refine_chain(problem, fixed.x, fixed.target, replace(settings, max_iterations=1, damping=0.0))
-    moved = full.camera_matrix[0, 0] - fixed.camera_matrix[0, 0]
-    assert abs(moved) > 3.0 * full.intrinsics_sigma[0]  # the focal check's evidence
-    assert abs(step.camera_matrix[0, 0] - full.camera_matrix[0, 0]) < 0.02 * abs(moved)
-    assert abs(cold.camera_matrix[0, 0] - full.camera_matrix[0, 0]) > 0.02 * abs(moved)  # the warm start matters
-    np.testing.assert_allclose(step.intrinsics_sigma, full.intrinsics_sigma, rtol=1e-3)
-    assert step.pixel_rms_start == full.pixel_rms_start  # the start's figure: uncorrected, as given

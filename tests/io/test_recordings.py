@@ -72,9 +72,19 @@ def test_ur_rtde_recording_is_read_by_header_name(recorded):
             dt, dr = transform_difference(g, expected)
             assert dt < 2e-6 and dr < 5e-6
         assert np.abs(rec.tcp_speed[inside]).max() < 1e-9
-    # target_TCP_pose is read from its own columns (the emulator reports it equal to actual)
+    # target_TCP_pose is read from its own columns: the transform of the first row of each
+    # timestamp's target_TCP_pose_0..5 (the emulator reports it equal to actual, but ur_rtde's
+    # recorder writes a row's fields while its receive thread updates them, so under load a row
+    # mid-move can hold two packages' values, target from one and actual from the next: the
+    # columns themselves are the reference, not the actual pose)
     target = read_recording(recorded.recording, pose_field="target_TCP_pose")
-    np.testing.assert_allclose(target.gripper2base, rec.gripper2base, atol=1e-12)
+    with open(recorded.recording, newline="") as fh:
+        first_rows: dict[float, dict[str, str]] = {}
+        for row in csv.DictReader(fh):
+            first_rows.setdefault(float(row["timestamp"]), row)  # a repeated timestamp: the first row is kept
+    expected = np.array([transform_from_pose_rotvec([float(first_rows[t][f"target_TCP_pose_{k}"]) for k in range(6)])
+                         for t in target.timestamps_s])
+    np.testing.assert_allclose(target.gripper2base, expected, atol=1e-12)
 
 
 @needs_ur_rtde

@@ -51,7 +51,9 @@ frame after ``Rz(theta_i + q_i) Tz(d_i)``.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
+from types import MappingProxyType
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -462,7 +464,7 @@ class DHIdentifiability:
     estimated: tuple[int, ...]
     world_side: tuple[int, ...]
     hand_side: tuple[int, ...]
-    merged: dict[int, int]
+    merged: Mapping[int, int]
 
 
 def dh_parameter_label(index: int) -> str:
@@ -478,6 +480,11 @@ def _unexplained(columns: Array, basis: Array) -> Array:
     u = u[:, s > s[0] * 1e-12]
     rest = columns - u @ (u.T @ columns)
     return np.linalg.norm(rest, axis=0) / np.maximum(np.linalg.norm(columns, axis=0), 1e-300)
+
+
+#: :func:`dh_identifiability`'s answers by (the DH parameters' bytes, seed): a solve, its model
+#: choice and a plan ask for the same model's several times (30-70 ms each).
+_IDENTIFIABILITY: dict[tuple[bytes, int], DHIdentifiability] = {}
 
 
 def dh_identifiability(model: RobotModel, *, seed: int = 0) -> DHIdentifiability:
@@ -507,6 +514,9 @@ def dh_identifiability(model: RobotModel, *, seed: int = 0) -> DHIdentifiability
     ValueError
         The model has no DH parameters, or a left-out parameter is none of the three kinds.
     """
+    key = (model.dh.as_vector().tobytes(), seed) if model.dh is not None else None
+    if key is not None and key in _IDENTIFIABILITY:
+        return _IDENTIFIABILITY[key]
     q = np.random.default_rng(seed).uniform(-math.pi, math.pi, (_IDENTIFIABILITY_CONFIGURATIONS, model.joint_count))
     dh_columns = model.dh_jacobian(q).transpose(1, 0, 2).reshape(-1, 4 * JOINT_COUNT)  # rows: component, config
     tcp2base = model.tcp2base(q)
@@ -540,7 +550,10 @@ def dh_identifiability(model: RobotModel, *, seed: int = 0) -> DHIdentifiability
                 raise ValueError(f"{model.name}: DH parameter {dh_parameter_label(k)} is a combination of others "
                                  "and of the unknowns that is none of the kinds a correction can carry")
             merged[k] = same[0]
-    return DHIdentifiability(tuple(estimated), tuple(world_side), tuple(hand_side), merged)
+    found = DHIdentifiability(tuple(estimated), tuple(world_side), tuple(hand_side), MappingProxyType(merged))
+    if key is not None and len(_IDENTIFIABILITY) < 64:  # a handful of models per process
+        _IDENTIFIABILITY[key] = found
+    return found
 
 
 def dh_delta_in_model_frames(model: RobotModel, delta: DHParameters,

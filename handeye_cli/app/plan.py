@@ -89,7 +89,7 @@ def _robot_model(ctx: click.Context, param: click.Parameter, value: str | None) 
     if not rest and Path(value).is_file():
         return value
     raise click.BadParameter(f"{value!r} is neither a robot preset ({', '.join(PRESETS)}) nor a robot model file "
-                             "(URDF, or PRESET:calibration.conf) that exists")
+                             "(URDF, kinematics YAML, or PRESET:calibration.conf) that exists")
 
 
 POSE = "X,Y,Z,RX,RY,RZ"
@@ -219,9 +219,10 @@ kinematics_options = option_group("kinematics", [
                       "offsets of joints 2-5; dh: the DH parameters the solve estimates, 16 of a UR's 24, not for a "
                       "URDF): they spread the joints, and the plan says how many stations the correction needs. "
                       "Needs --robot-model."),
-    click.option("--robot-model", metavar="PRESET|PATH.urdf|PRESET:PATH.conf", callback=_robot_model,
+    click.option("--robot-model", metavar="ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf", callback=_robot_model,
                  help="The arm's kinematic model (as solve's): a preset (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e), a "
-                      "URDF or a UR calibration file on a preset. Its TCP is the flange."),
+                      "URDF, ur_calibration's kinematics YAML, or a UR calibration file on a preset. Its TCP is the "
+                      "flange."),
     click.option("--start-joints-rad", metavar="Q1,...,Q6", callback=_joints,
                  help="--kinematics: joint angles near the start's configuration, radians (default: shoulder -90, "
                       "elbow 90, wrists -90 and -90 degrees); the stations keep that configuration."),

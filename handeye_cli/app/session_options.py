@@ -6,7 +6,7 @@ one ``session`` argument, a :class:`~handeye_cli.pipeline.session_input.SessionI
     SESSION_DIR | IMAGES_DIR ROBOT_POSES | BAG    where the data are
     --board FILE  --camera FILE  [--setup]         board, intrinsics, setup (solve)
     the pose options of :func:`handeye_cli.app.pose_options.pose_source_options`
-    --robot-model ur5e|PATH.urdf|PRESET:PATH.conf   the robot poses are the model's forward
+    --robot-model ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf   the robot poses are the model's forward
                                kinematics of robot.csv's joint angles
     --kinematics auto|none|joint-offsets|dh   (solve) the correction of the model the solve estimates
     --image-topic TOPIC        ROS bag: sensor_msgs/Image or CompressedImage (default: the only one)
@@ -38,10 +38,11 @@ F = TypeVar("F", bound=Callable[..., Any])
 _FRAME_NAMES = ("base_frame", "tool_frame")
 
 _ROBOT_MODEL_OPTION = click.option(
-    "--robot-model", metavar="ur5e|PATH.urdf|PRESET:PATH.conf",
+    "--robot-model", metavar="ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf",
     help="The robot poses are this kinematic model's forward kinematics of robot.csv's joint angles (q_base_rad ... "
          "q_wrist3_rad): a preset (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e), a URDF (the chain from --base-frame to "
-         "--tool-frame), or a UR controller's calibration file after the arm's type (ur5e:calibration.conf). "
+         "--tool-frame), ur_calibration's kinematics YAML, or a UR controller's calibration file after the arm's "
+         "type (ur5e:calibration.conf). "
          "Needed when robot.csv has joint angles and no poses (docs/kinematics.md).")
 _KINEMATICS_OPTION = click.option(
     "--kinematics", type=click.Choice(KINEMATICS_CHOICES), default="auto", show_default=True,

@@ -64,7 +64,7 @@ MAX_OFFSET_DEG = 180.0
 #: files' own bound on a delta is 50 mm).
 MAX_DH_LENGTH_DELTA_MM = 50.0
 #: How a message names the robot model setting's value.
-MODEL_METAVAR = Metavar("ur5e|PATH.urdf|PRESET:PATH.conf")
+MODEL_METAVAR = Metavar("ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf")
 
 
 @dataclass(frozen=True)

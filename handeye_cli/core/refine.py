@@ -560,7 +560,31 @@ class _Solver:
         return st, cost, converged
 
 
-def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: RefineSettings) -> RefineResult:
+@dataclass(frozen=True)
+class RefineStart:
+    """Where :func:`refine_chain` starts, instead of its ``x0, target0`` with zero robot corrections.
+
+    The optimum is the same from any start near it (to the optimiser's stopping test, a
+    relative cost change of 1e-8); a start close to it saves iterations (the model choice's
+    folds start from the solve on all the images). ``x0, target0`` stay what the refinement
+    is compared with (``RefineResult.cost_start``, ``pixel_rms_start``).
+
+    Attributes
+    ----------
+    x, target : (4, 4) the hand-eye transform and ``target2world`` to start from.
+    robot_corrections : (N, 6) robot pose corrections (m, rad, TCP frame) of the problem's
+        images to start from, or None (zero).
+    kinematic_params : (P,) kinematic parameters to start from (the problem's units), or None (zero).
+    """
+
+    x: Array
+    target: Array
+    robot_corrections: Array | None = None
+    kinematic_params: Array | None = None
+
+
+def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: RefineSettings,
+                 start: RefineStart | None = None) -> RefineResult:
     """Refine X, the target pose, the robot pose corrections (and intrinsics) jointly.
 
     Levenberg-Marquardt on the normal equations, whose block-arrow structure (a few
@@ -578,6 +602,7 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
     problem : observations.
     x0, target0 : (4, 4) starting hand-eye transform and ``target2world`` (closed form).
     settings : the starting noise levels and the options (:class:`RefineSettings`).
+    start : where the iterations start (:class:`RefineStart`); None: at ``x0, target0``.
 
     Returns
     -------
@@ -595,6 +620,13 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
     kin0 = np.zeros(chain.n_kin)
     st = _State(np.array(x0, dtype=float), np.array(target0, dtype=float), np.zeros((n, 6)), chain.intr.copy(), kin0)
     res0 = chain.residuals(st.x, st.t, st.deltas, st.intr, st.kin)
+    if start is not None:
+        deltas = np.zeros((n, 6)) if start.robot_corrections is None else np.array(start.robot_corrections, float)
+        kin = kin0 if start.kinematic_params is None else np.array(start.kinematic_params, float)
+        if deltas.shape != (n, 6) or kin.shape != kin0.shape:
+            raise ValueError(f"the start's robot corrections must be ({n}, 6) and its kinematic parameters "
+                             f"({len(kin0)},), got {deltas.shape} and {kin.shape}")
+        st = _State(np.array(start.x, dtype=float), np.array(start.target, dtype=float), deltas, chain.intr.copy(), kin)
     converged = False
     if estimate_noise:
         for _round in range(noise_rounds):

@@ -528,10 +528,11 @@ class _Solver:
         return _State(_perturb(st.x, dg[0:6]), _perturb(st.t, dg[6:12]), st.deltas + dl, intr, st.kin + dg[ks:])
 
     def minimise(
-        self, st: _State, pixel_sigma: float, prior_w: Array, max_iterations: int, freeze_global: bool = False
+        self, st: _State, pixel_sigma: float, prior_w: Array, max_iterations: int, freeze_global: bool = False,
+        damping: float = 1e-3,
     ) -> tuple[_State, float, bool]:
         cost = self.state_cost(st, pixel_sigma, prior_w)
-        lam = 1e-3
+        lam = damping
         converged = False
         for _ in range(max_iterations):
             nm = self.local_normal(st, pixel_sigma, prior_w) if freeze_global else self.normal(st, pixel_sigma, prior_w)
@@ -575,12 +576,17 @@ class RefineStart:
     robot_corrections : (N, 6) robot pose corrections (m, rad, TCP frame) of the problem's
         images to start from, or None (zero).
     kinematic_params : (P,) kinematic parameters to start from (the problem's units), or None (zero).
+    damping : the Levenberg-Marquardt damping the iterations start with (relative to the
+        diagonal of the normal equations; the closed form's start has 1e-3). Near the optimum
+        a small one lets the steps be Gauss-Newton's, which converge in a few iterations where
+        1e-3, shrinking by 3 per step, takes 5-7; a step that does not lower the cost raises it.
     """
 
     x: Array
     target: Array
     robot_corrections: Array | None = None
     kinematic_params: Array | None = None
+    damping: float = 1e-3
 
 
 def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: RefineSettings,
@@ -627,12 +633,13 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
             raise ValueError(f"the start's robot corrections must be ({n}, 6) and its kinematic parameters "
                              f"({len(kin0)},), got {deltas.shape} and {kin.shape}")
         st = _State(np.array(start.x, dtype=float), np.array(start.target, dtype=float), deltas, chain.intr.copy(), kin)
+    damping = 1e-3 if start is None else start.damping
     converged = False
     if estimate_noise:
         for _round in range(noise_rounds):
             prior_w = 1.0 / np.r_[np.full(3, sig_t), np.full(3, sig_r)] ** 2
             # these rounds only need to come close: the final solve below converges fully
-            st, _, _ = solver.minimise(st, sig_px, prior_w, 5)
+            st, _, _ = solver.minimise(st, sig_px, prior_w, 5, damping=damping)
             new = _variance_components(solver, st, sig_px, prior_w)
             if new is None:
                 break
@@ -641,7 +648,7 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
             if change < 0.05:
                 break
     prior_w = 1.0 / np.r_[np.full(3, sig_t), np.full(3, sig_r)] ** 2
-    st, cost, converged = solver.minimise(st, sig_px, prior_w, max_iterations)
+    st, cost, converged = solver.minimise(st, sig_px, prior_w, max_iterations, damping=damping)
     # The closed form under the same noise model, its robot corrections optimised.
     cost_start = float("nan")
     if compare_start:

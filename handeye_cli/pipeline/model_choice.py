@@ -74,6 +74,7 @@ from handeye_cli.core.refine import (
     CandidateModel,
     RefineProblem,
     RefineSettings,
+    RefineStart,
     held_out_squared_error,
     image_noise_from_pnp,
     leave_out_prediction,
@@ -142,6 +143,12 @@ SCREEN_P_FACTOR = 4.0
 #: The comparison looks at most at this many images (evenly spread over the session),
 #: so that its cost stays bounded on large sessions.
 MAX_IMAGES = 30
+#: The Levenberg-Marquardt damping an exact fold's refinement starts with when it starts from
+#: the solve on all the images (:func:`held_out_errors`). That start is near the fold's optimum,
+#: where Gauss-Newton steps converge in 3-4 iterations; with the closed form's damping (1e-3,
+#: shrinking by 3 per step) the same start takes as many iterations as the closed form, 6-9:
+#: the damping, not the distance, sets their count (the 300-image speed session, pumpkin, visp).
+FOLD_DAMPING = 1e-9
 #: A camera file without a lens model is pointed out when refining the distortion
 #: predicts held-out images this many times better than the file.
 UNMODELLED_LENS_FACTOR = 1.3
@@ -232,15 +239,26 @@ def options_for(model: str, options: object) -> object:
 
 
 def held_out_errors(
-    obs: Observations, options: object, folds: int, solve: Solver
+    obs: Observations, options: object, folds: int, solve: Solver, start: FullSolve | None = None,
+    images: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per image, the summed squared corner error (px^2) and the corner count, as predicted
-    by the solve of the fold that did not see it (exact: every fold solved)."""
+    by the solve of the fold that did not see it (exact: every fold solved).
+
+    ``start``: each fold's refinement starts from this solve on a superset of the images (its
+    X, target pose and the robot corrections of the fold's images; ``images``: the indices of
+    ``obs``'s images among those it was solved on, default the same images) instead of the
+    fold's closed form (``SolveOptions.refine_start``): the same fold optimum, to the
+    refinement's stopping test, in fewer iterations. Everything else of the fold's solve
+    (its closed form and the cost the refinement must beat, the focal check) is as without.
+    """
     n = len(obs.images)
     sq, count = np.zeros(n), np.zeros(n)
+    images = np.arange(n) if images is None else np.asarray(images)
     for test in folds_of(n, folds):
         train = np.setdiff1d(np.arange(n), test)
-        sol = solve(subset_observations(obs, train), options)
+        warm = None if start is None else _start_from(start, images[train])
+        sol = solve(subset_observations(obs, train), replace(options, refine_start=warm))  # type: ignore[type-var]
         held = subset_observations(obs, test)
         if sol.camera is not obs.camera:
             held = replace(held, camera=sol.camera)
@@ -281,6 +299,13 @@ class FullSolve:
         return cls(np.asarray(transform), np.asarray(target), camera,
                    float(refinement["robot_sigma_mm"]), float(refinement["robot_sigma_deg"]),  # type: ignore[arg-type]
                    robot_corrections)
+
+
+def _start_from(full: FullSolve, images: np.ndarray) -> RefineStart:
+    """Where a refinement of ``images`` (indices into those ``full`` was solved on) starts from
+    ``full``: its X, target pose and those images' robot corrections, with :data:`FOLD_DAMPING`."""
+    corrections = None if full.robot_corrections is None else np.asarray(full.robot_corrections)[images]
+    return RefineStart(full.transform, full.target, corrections, damping=FOLD_DAMPING)
 
 
 def folds_of(n: int, folds: int) -> list[np.ndarray]:
@@ -402,7 +427,7 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
     idx = np.unique(np.linspace(0, n - 1, min(n, MAX_IMAGES)).astype(int))
     sub = subset_observations(obs, idx)
     k = min(folds, len(sub.images))
-    base = replace(options, keep_all=True, check_conventions=False)  # type: ignore[type-var]
+    base = replace(options, keep_all=True, check_conventions=False, refine_start=None)  # type: ignore[type-var]
 
     own: list[CalibrationResult] = []
 
@@ -417,7 +442,13 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
         fixed in every fold, so that only the model differs (and no fold repeats the estimation)."""
         if full is not None and len(idx) == n:  # the default solved on these very images
             return replace(base, robot_sigma_mm=full.robot_sigma_mm, robot_sigma_deg=full.robot_sigma_deg)
-        info = default_here().refinement
+        if own:
+            info = own[0].refinement
+        else:  # the noise levels are the refinement's, estimated before the focal check: the camera
+            # file as is gives them without the check's cost; started from ``full`` where it was solved
+            # on more images (its noise rounds then start near their optimum)
+            warm = None if full is None or full_images is None else _start_from(full, full_images)
+            info = solve(sub, replace(options_for("fixed", base), refine_start=warm)).refinement  # type: ignore[type-var]
         if not info:
             return base
         return replace(base, robot_sigma_mm=float(info["robot_sigma_mm"]),  # type: ignore[arg-type]
@@ -453,8 +484,10 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
         redo = models
     fold_options = fixed_noise() if redo else base
     for model in redo:
+        if model == "closed-form" and model in errors and getattr(options, "fixed", None) is None:
+            continue  # closed_form_errors is already the exact folds' figures (the solve adds nothing to them)
         try:
-            errors[model] = held_out_errors(sub, options_for(model, fold_options), k, solve)
+            errors[model] = held_out_errors(sub, options_for(model, fold_options), k, solve, full, full_images)
         except SolveError as err:  # a fold not solved, or intrinsics that give an image no board pose
             errors[model] = str(err)
         if model in approximate:

@@ -36,7 +36,14 @@ from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec, tr
 from handeye_cli.core.kinematics import RobotModel
 from handeye_cli.core.limits import check_cell_transform, check_translation
 from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
-from handeye_cli.core.refine import RefineProblem, RefineResult, RefineSettings, image_noise_from_pnp, refine_chain
+from handeye_cli.core.refine import (
+    RefineProblem,
+    RefineResult,
+    RefineSettings,
+    RefineStart,
+    image_noise_from_pnp,
+    refine_chain,
+)
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline import model_choice
@@ -134,6 +141,11 @@ class SolveOptions:
     robot_model : the kinematic model the poses came from (``gripper2base = robot_model.tcp2base(q)``).
     joint_angles_rad : image name -> (6,) its joint angles, radians, base joint first
         (robot.csv's joint columns), for every image the solve uses.
+    refine_start : where the refinement's iterations start (:class:`~handeye_cli.core.refine.RefineStart`,
+        its robot corrections those of the images solved, after the bad-pose search), None: at
+        the closed form. The optimum is the same (to the refinement's stopping test); the
+        closed form is still what the refinement must beat. The model choice's exact folds
+        start from the solve on all the images (:func:`handeye_cli.pipeline.model_choice.held_out_errors`).
     """
 
     method: str = "daniilidis"
@@ -151,6 +163,7 @@ class SolveOptions:
     kinematics: str | None = None
     robot_model: RobotModel | None = None
     joint_angles_rad: Mapping[str, Array] | None = None
+    refine_start: RefineStart | None = None
 
     def __post_init__(self) -> None:
         if self.kinematics is None:
@@ -524,7 +537,7 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         np.deg2rad(opts.robot_sigma_deg if opts.robot_sigma_deg is not None else DEFAULT_ROBOT_SIGMA_DEG),
         refine_intrinsics=opts.refine_intrinsics,
         estimate_noise=not fixed,
-    ))
+    ), opts.refine_start)
     info: dict[str, float | bool | str] = {
         "noise_model": "given" if fixed else "estimated from the data",
         "pixel_sigma_px": refined.pixel_sigma,

@@ -664,13 +664,16 @@ def _corrected(problem: RefineProblem, jacobians: np.ndarray | None, params: np.
 
 
 def kinematic_held_out_errors(obs: Observations, full: FullSolve, refine_intrinsics: bool | str, folds: int,
-                              terms: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+                              terms: tuple[np.ndarray, np.ndarray] | None,
+                              images: np.ndarray | None = None) -> np.ndarray:
     """Per image, the summed squared corner error (px^2) of a candidate solved on the other folds.
 
-    Each fold is refined (:func:`~handeye_cli.core.refine.refine_chain`, from ``full``'s X and
-    target pose, with its noise levels fixed and ``refine_intrinsics`` free from ``full.camera``)
-    on the images outside it, with the kinematic parameters of ``terms`` (Jacobians (N, 6, P)
-    and prior sigmas (P,) of every image of ``obs``; None: no correction). A held-out image is
+    Each fold is refined (:func:`~handeye_cli.core.refine.refine_chain`, from ``full``'s X,
+    target pose and robot corrections (``images``: the indices of ``obs``'s images among those
+    ``full`` was solved on, default the same), with :data:`FOLD_DAMPING`, its noise levels fixed
+    and ``refine_intrinsics`` free from ``full.camera``) on the images outside it, with the
+    kinematic parameters of ``terms`` (Jacobians (N, 6, P) and prior sigmas (P,) of every image
+    of ``obs``; None: no correction). A held-out image is
     predicted through its robot pose corrected by ``J_i p`` with the fold's parameters p (its
     own correction at its prior mean, 0), the fold's X, target pose and intrinsics.
 
@@ -685,12 +688,13 @@ def kinematic_held_out_errors(obs: Observations, full: FullSolve, refine_intrins
                               refine_intrinsics=refine_intrinsics, estimate_noise=False, compare_start=False)
     jacobians = None if terms is None else terms[0]
     sq = np.zeros(n)
+    images = np.arange(n) if images is None else np.asarray(images)
     for test in folds_of(n, folds):
         train = np.setdiff1d(np.arange(n), test)
         train_problem = _problem_subset(problem, train)
         if terms is not None:
             train_problem = replace(train_problem, kinematic_jacobians=terms[0][train], kinematic_prior_sigma=terms[1])
-        fold = refine_chain(train_problem, full.transform, full.target, settings)
+        fold = refine_chain(train_problem, full.transform, full.target, settings, _start_from(full, images[train]))
         if not (np.all(np.isfinite(fold.x)) and np.all(np.isfinite(fold.target))):
             raise SolveError("a fold's refinement did not give finite numbers")
         held = replace(_problem_subset(problem, test), camera_matrix=fold.camera_matrix, dist_coeffs=fold.dist_coeffs)
@@ -785,7 +789,8 @@ def choose_kinematics(obs: Observations, full: FullSolve, refine_intrinsics: boo
                 errors[model] = _unrefined_errors(sub, k, unrefined_method, count)
                 continue
             try:
-                errors[model] = (kinematic_held_out_errors(sub, full, refine_intrinsics, k, kin_terms[model]), count)
+                errors[model] = (kinematic_held_out_errors(sub, full, refine_intrinsics, k, kin_terms[model], idx),
+                                 count)
             except (SolveError, np.linalg.LinAlgError) as err:
                 errors[model] = str(err) or "a fold's normal equations are singular"
     rms, per_image, unusable = _figures(errors)

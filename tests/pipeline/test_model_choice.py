@@ -7,11 +7,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from handeye_cli.core.refine import RefineStart
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.session import SessionPaths
 from handeye_cli.pipeline import model_choice
-from handeye_cli.pipeline.observe import observe_session
+from handeye_cli.pipeline.observe import observe_session, subset_observations
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
 
 from ..conftest import ROOT, shared_session
@@ -118,3 +119,77 @@ def test_a_close_call_is_decided_by_solved_folds():
     block = result.model_choice
     assert block["chosen"] == "file"
     assert "focal" not in block["approximate"] and "file" not in block["approximate"]
+
+
+@pytest.mark.parametrize("model", ["file", "lens"])
+def test_exact_folds_started_from_the_full_solve_land_where_the_closed_form_ones_do(sample_obs, model):
+    """An exact fold starts from the solve on all the images (its X, target pose, robot
+    corrections, and Gauss-Newton's damping) instead of the fold's closed form: the same fold
+    optimum, to the refinement's stopping test (a relative cost change of 1e-8), image by image;
+    the closed form stays what the fold's refinement must beat."""
+    from handeye_cli.pipeline.closed_form import closed_form
+    from handeye_cli.pipeline.solve import refine_step
+
+    x0, target0, _ = closed_form("daniilidis", sample_obs.hand2world, sample_obs.target2cam)
+    default = refine_step(sample_obs, x0, target0, model_choice.options_for("file", SolveOptions()))
+    full = model_choice.FullSolve.from_solve(default.transform, default.target, default.camera, default.info, True,
+                                             default.robot_corrections)
+    assert full is not None and full.robot_corrections is not None
+    base = SolveOptions(keep_all=True, check_conventions=False, robot_sigma_mm=full.robot_sigma_mm,
+                        robot_sigma_deg=full.robot_sigma_deg)
+    options = model_choice.options_for(model, base)
+    cold, count = model_choice.held_out_errors(sample_obs, options, 5, solve_observations)
+    warm, count_warm = model_choice.held_out_errors(sample_obs, options, 5, solve_observations, full)
+    np.testing.assert_array_equal(count, count_warm)
+    np.testing.assert_allclose(warm, cold, rtol=1e-4)  # per image (here within 1e-5)
+    assert np.sqrt(warm.sum() / count.sum()) == pytest.approx(np.sqrt(cold.sum() / count.sum()), rel=1e-6)
+    # one fold, solved both ways: the same answer; the same closed form and cost to beat
+    train = np.setdiff1d(np.arange(len(sample_obs.images)), model_choice.folds_of(len(sample_obs.images), 5)[0])
+    part = subset_observations(sample_obs, train)
+    start = RefineStart(full.transform, full.target, full.robot_corrections[train], damping=model_choice.FOLD_DAMPING)
+    a = solve_observations(part, options)
+    b = solve_observations(part, replace(options, refine_start=start))
+    assert a.method == b.method == "daniilidis+refined"
+    np.testing.assert_array_equal(a.closed_form[0], b.closed_form[0])
+    assert a.refinement["cost_closed_form"] == b.refinement["cost_closed_form"]
+    assert b.refinement["cost_refined"] == pytest.approx(a.refinement["cost_refined"], rel=1e-7)
+    np.testing.assert_allclose(b.transform[:3, 3], a.transform[:3, 3], atol=1e-6)  # metres
+    np.testing.assert_allclose(b.transform[:3, :3], a.transform[:3, :3], atol=1e-6)
+
+
+def test_a_close_call_solves_only_the_folds_it_needs():
+    """Beyond MAX_IMAGES, with the closed form a close call (this synthetic session of 40
+    images: ~0.8% below the file, by approximate figures): the closed form's folds are already
+    exact (``closed_form_errors``) and are not solved again; the compared images' noise levels
+    come from one solve without the focal check (they are estimated before it), started from
+    the solve on all the images; the default's five folds start from it too. The pick and the
+    figures are those of every fold solved."""
+    from handeye_cli.pipeline.closed_form import closed_form
+    from handeye_cli.pipeline.solve import refine_step
+
+    from ..synthetic import synthetic
+
+    syn = synthetic(np.random.default_rng(0), "eye-in-hand", n=40, pixel_sigma=0.1, robot_mm=0.1, robot_deg=0.01)
+    obs = replace(syn.obs, camera=replace(syn.obs.camera, source="file"))
+    options = SolveOptions(keep_all=True)
+    x0, target0, _ = closed_form("daniilidis", obs.hand2world, obs.target2cam)
+    default = refine_step(obs, x0, target0, model_choice.options_for("file", options))
+    full = model_choice.FullSolve.from_solve(default.transform, default.target, default.camera, default.info, True,
+                                             default.robot_corrections)
+    calls = []
+
+    def solve(part, opts):
+        calls.append((len(part.images), opts.refine, opts.check_focal_length, opts.refine_start))
+        return solve_observations(part, opts)
+
+    choice = model_choice.choose_model(obs, options, solve, full=full)
+    assert set(choice.approximate) == {"focal", "pinhole", "lens"}  # file and the closed form: exact
+    assert all(refine for _, refine, _, _ in calls)  # no closed form solved
+    noise, *folds = calls
+    assert noise[:3] == (model_choice.MAX_IMAGES, True, False) and noise[3] is not None
+    assert len(folds) == 5 and all(focal and start is not None and start.robot_corrections.shape == (n, 6)
+                                   for n, _, focal, start in folds)
+    exact = model_choice.choose_model(obs, options, solve_observations, exact=True)
+    assert choice.chosen == exact.chosen
+    for model in ("file", "closed-form"):
+        assert choice.held_out_rms_px[model] == pytest.approx(exact.held_out_rms_px[model], rel=1e-6), model

@@ -35,8 +35,9 @@ between candidates that are close, where it matters; the closed form's folds are
 within :data:`SCREEN_BAND` of ``1 - TOLERANCE``, a sign test's p within a factor
 :data:`SCREEN_P_FACTOR` of :data:`SIGNIFICANCE`, two passing models close), the folds of
 those models and of the default are solved, and their figures replace the approximate
-ones. On the 4 shared real sessions and the 240 rendered ones of
-``benchmarks/accuracy.py`` the pick is the one every fold solved gives
+ones; each of those fold solves starts its refinement from the default's on all the images
+(:func:`held_out_errors`: the same fold optimum in about half the iterations). On the 4
+shared real sessions and the 240 rendered ones of ``benchmarks/accuracy.py`` the pick is the one every fold solved gives
 (``benchmarks/model_choice.py``; exact folds ran in 2 and 22 of them). The comparison
 costs about a quarter of one refinement at 20 images. The note (``~``) and the result
 file (``approximate``) say which figures are approximate; ``choose_model(...,

@@ -148,7 +148,7 @@ MAX_IMAGES = 30
 #: the solve on all the images (:func:`held_out_errors`). That start is near the fold's optimum,
 #: where Gauss-Newton steps converge in 3-4 iterations; with the closed form's damping (1e-3,
 #: shrinking by 3 per step) the same start takes as many iterations as the closed form, 6-9:
-#: the damping, not the distance, sets their count (the 300-image speed session, pumpkin, visp).
+#: the damping, not the distance, sets their count (folds of the 300- and 50-image speed sessions).
 FOLD_DAMPING = 1e-9
 #: A camera file without a lens model is pointed out when refining the distortion
 #: predicts held-out images this many times better than the file.

@@ -528,10 +528,11 @@ class _Solver:
         return _State(_perturb(st.x, dg[0:6]), _perturb(st.t, dg[6:12]), st.deltas + dl, intr, st.kin + dg[ks:])
 
     def minimise(
-        self, st: _State, pixel_sigma: float, prior_w: Array, max_iterations: int, freeze_global: bool = False
+        self, st: _State, pixel_sigma: float, prior_w: Array, max_iterations: int, freeze_global: bool = False,
+        damping: float = 1e-3,
     ) -> tuple[_State, float, bool]:
         cost = self.state_cost(st, pixel_sigma, prior_w)
-        lam = 1e-3
+        lam = damping
         converged = False
         for _ in range(max_iterations):
             nm = self.local_normal(st, pixel_sigma, prior_w) if freeze_global else self.normal(st, pixel_sigma, prior_w)
@@ -560,7 +561,36 @@ class _Solver:
         return st, cost, converged
 
 
-def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: RefineSettings) -> RefineResult:
+@dataclass(frozen=True)
+class RefineStart:
+    """Where :func:`refine_chain` starts, instead of its ``x0, target0`` with zero robot corrections.
+
+    The optimum is the same from any start near it (to the optimiser's stopping test, a
+    relative cost change of 1e-8); a start close to it saves iterations (the model choice's
+    folds start from the solve on all the images). ``x0, target0`` stay what the refinement
+    is compared with (``RefineResult.cost_start``, ``pixel_rms_start``).
+
+    Attributes
+    ----------
+    x, target : (4, 4) the hand-eye transform and ``target2world`` to start from.
+    robot_corrections : (N, 6) robot pose corrections (m, rad, TCP frame) of the problem's
+        images to start from, or None (zero).
+    kinematic_params : (P,) kinematic parameters to start from (the problem's units), or None (zero).
+    damping : the Levenberg-Marquardt damping the iterations start with (relative to the
+        diagonal of the normal equations; the closed form's start has 1e-3). Near the optimum
+        a small one lets the steps be Gauss-Newton's, which converge in a few iterations where
+        1e-3, shrinking by 3 per step, takes 5-7; a step that does not lower the cost raises it.
+    """
+
+    x: Array
+    target: Array
+    robot_corrections: Array | None = None
+    kinematic_params: Array | None = None
+    damping: float = 1e-3
+
+
+def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: RefineSettings,
+                 start: RefineStart | None = None) -> RefineResult:
     """Refine X, the target pose, the robot pose corrections (and intrinsics) jointly.
 
     Levenberg-Marquardt on the normal equations, whose block-arrow structure (a few
@@ -578,6 +608,7 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
     problem : observations.
     x0, target0 : (4, 4) starting hand-eye transform and ``target2world`` (closed form).
     settings : the starting noise levels and the options (:class:`RefineSettings`).
+    start : where the iterations start (:class:`RefineStart`); None: at ``x0, target0``.
 
     Returns
     -------
@@ -595,12 +626,20 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
     kin0 = np.zeros(chain.n_kin)
     st = _State(np.array(x0, dtype=float), np.array(target0, dtype=float), np.zeros((n, 6)), chain.intr.copy(), kin0)
     res0 = chain.residuals(st.x, st.t, st.deltas, st.intr, st.kin)
+    if start is not None:
+        deltas = np.zeros((n, 6)) if start.robot_corrections is None else np.array(start.robot_corrections, float)
+        kin = kin0 if start.kinematic_params is None else np.array(start.kinematic_params, float)
+        if deltas.shape != (n, 6) or kin.shape != kin0.shape:
+            raise ValueError(f"the start's robot corrections must be ({n}, 6) and its kinematic parameters "
+                             f"({len(kin0)},), got {deltas.shape} and {kin.shape}")
+        st = _State(np.array(start.x, dtype=float), np.array(start.target, dtype=float), deltas, chain.intr.copy(), kin)
+    damping = 1e-3 if start is None else start.damping
     converged = False
     if estimate_noise:
         for _round in range(noise_rounds):
             prior_w = 1.0 / np.r_[np.full(3, sig_t), np.full(3, sig_r)] ** 2
             # these rounds only need to come close: the final solve below converges fully
-            st, _, _ = solver.minimise(st, sig_px, prior_w, 5)
+            st, _, _ = solver.minimise(st, sig_px, prior_w, 5, damping=damping)
             new = _variance_components(solver, st, sig_px, prior_w)
             if new is None:
                 break
@@ -609,7 +648,7 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
             if change < 0.05:
                 break
     prior_w = 1.0 / np.r_[np.full(3, sig_t), np.full(3, sig_r)] ** 2
-    st, cost, converged = solver.minimise(st, sig_px, prior_w, max_iterations)
+    st, cost, converged = solver.minimise(st, sig_px, prior_w, max_iterations, damping=damping)
     # The closed form under the same noise model, its robot corrections optimised.
     cost_start = float("nan")
     if compare_start:

@@ -35,8 +35,9 @@ between candidates that are close, where it matters; the closed form's folds are
 within :data:`SCREEN_BAND` of ``1 - TOLERANCE``, a sign test's p within a factor
 :data:`SCREEN_P_FACTOR` of :data:`SIGNIFICANCE`, two passing models close), the folds of
 those models and of the default are solved, and their figures replace the approximate
-ones. On the 4 shared real sessions and the 240 rendered ones of
-``benchmarks/accuracy.py`` the pick is the one every fold solved gives
+ones; each of those fold solves starts its refinement from the default's on all the images
+(:func:`held_out_errors`: the same fold optimum in about half the iterations). On the 4
+shared real sessions and the 240 rendered ones of ``benchmarks/accuracy.py`` the pick is the one every fold solved gives
 (``benchmarks/model_choice.py``; exact folds ran in 2 and 22 of them). The comparison
 costs about a quarter of one refinement at 20 images. The note (``~``) and the result
 file (``approximate``) say which figures are approximate; ``choose_model(...,
@@ -74,6 +75,7 @@ from handeye_cli.core.refine import (
     CandidateModel,
     RefineProblem,
     RefineSettings,
+    RefineStart,
     held_out_squared_error,
     image_noise_from_pnp,
     leave_out_prediction,
@@ -142,6 +144,12 @@ SCREEN_P_FACTOR = 4.0
 #: The comparison looks at most at this many images (evenly spread over the session),
 #: so that its cost stays bounded on large sessions.
 MAX_IMAGES = 30
+#: The Levenberg-Marquardt damping an exact fold's refinement starts with when it starts from
+#: the solve on all the images (:func:`held_out_errors`). That start is near the fold's optimum,
+#: where Gauss-Newton steps converge in 3-4 iterations; with the closed form's damping (1e-3,
+#: shrinking by 3 per step) the same start takes as many iterations as the closed form, 6-9:
+#: the damping, not the distance, sets their count (folds of the 300- and 50-image speed sessions).
+FOLD_DAMPING = 1e-9
 #: A camera file without a lens model is pointed out when refining the distortion
 #: predicts held-out images this many times better than the file.
 UNMODELLED_LENS_FACTOR = 1.3
@@ -232,15 +240,26 @@ def options_for(model: str, options: object) -> object:
 
 
 def held_out_errors(
-    obs: Observations, options: object, folds: int, solve: Solver
+    obs: Observations, options: object, folds: int, solve: Solver, start: FullSolve | None = None,
+    images: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Per image, the summed squared corner error (px^2) and the corner count, as predicted
-    by the solve of the fold that did not see it (exact: every fold solved)."""
+    by the solve of the fold that did not see it (exact: every fold solved).
+
+    ``start``: each fold's refinement starts from this solve on a superset of the images (its
+    X, target pose and the robot corrections of the fold's images; ``images``: the indices of
+    ``obs``'s images among those it was solved on, default the same images) instead of the
+    fold's closed form (``SolveOptions.refine_start``): the same fold optimum, to the
+    refinement's stopping test, in fewer iterations. Everything else of the fold's solve
+    (its closed form and the cost the refinement must beat, the focal check) is as without.
+    """
     n = len(obs.images)
     sq, count = np.zeros(n), np.zeros(n)
+    images = np.arange(n) if images is None else np.asarray(images)
     for test in folds_of(n, folds):
         train = np.setdiff1d(np.arange(n), test)
-        sol = solve(subset_observations(obs, train), options)
+        warm = None if start is None else _start_from(start, images[train])
+        sol = solve(subset_observations(obs, train), replace(options, refine_start=warm))  # type: ignore[type-var]
         held = subset_observations(obs, test)
         if sol.camera is not obs.camera:
             held = replace(held, camera=sol.camera)
@@ -281,6 +300,13 @@ class FullSolve:
         return cls(np.asarray(transform), np.asarray(target), camera,
                    float(refinement["robot_sigma_mm"]), float(refinement["robot_sigma_deg"]),  # type: ignore[arg-type]
                    robot_corrections)
+
+
+def _start_from(full: FullSolve, images: np.ndarray) -> RefineStart:
+    """Where a refinement of ``images`` (indices into those ``full`` was solved on) starts from
+    ``full``: its X, target pose and those images' robot corrections, with :data:`FOLD_DAMPING`."""
+    corrections = None if full.robot_corrections is None else np.asarray(full.robot_corrections)[images]
+    return RefineStart(full.transform, full.target, corrections, damping=FOLD_DAMPING)
 
 
 def folds_of(n: int, folds: int) -> list[np.ndarray]:
@@ -402,7 +428,7 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
     idx = np.unique(np.linspace(0, n - 1, min(n, MAX_IMAGES)).astype(int))
     sub = subset_observations(obs, idx)
     k = min(folds, len(sub.images))
-    base = replace(options, keep_all=True, check_conventions=False)  # type: ignore[type-var]
+    base = replace(options, keep_all=True, check_conventions=False, refine_start=None)  # type: ignore[type-var]
 
     own: list[CalibrationResult] = []
 
@@ -417,7 +443,13 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
         fixed in every fold, so that only the model differs (and no fold repeats the estimation)."""
         if full is not None and len(idx) == n:  # the default solved on these very images
             return replace(base, robot_sigma_mm=full.robot_sigma_mm, robot_sigma_deg=full.robot_sigma_deg)
-        info = default_here().refinement
+        if own:
+            info = own[0].refinement
+        else:  # the noise levels are the refinement's, estimated before the focal check: the camera
+            # file as is gives them without the check's cost; started from ``full`` where it was solved
+            # on more images (its noise rounds then start near their optimum)
+            warm = None if full is None or full_images is None else _start_from(full, full_images)
+            info = solve(sub, replace(options_for("fixed", base), refine_start=warm)).refinement  # type: ignore[type-var]
         if not info:
             return base
         return replace(base, robot_sigma_mm=float(info["robot_sigma_mm"]),  # type: ignore[arg-type]
@@ -453,8 +485,10 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
         redo = models
     fold_options = fixed_noise() if redo else base
     for model in redo:
+        if model == "closed-form" and model in errors and getattr(options, "fixed", None) is None:
+            continue  # closed_form_errors is already the exact folds' figures (the solve adds nothing to them)
         try:
-            errors[model] = held_out_errors(sub, options_for(model, fold_options), k, solve)
+            errors[model] = held_out_errors(sub, options_for(model, fold_options), k, solve, full, full_images)
         except SolveError as err:  # a fold not solved, or intrinsics that give an image no board pose
             errors[model] = str(err)
         if model in approximate:
@@ -631,13 +665,16 @@ def _corrected(problem: RefineProblem, jacobians: np.ndarray | None, params: np.
 
 
 def kinematic_held_out_errors(obs: Observations, full: FullSolve, refine_intrinsics: bool | str, folds: int,
-                              terms: tuple[np.ndarray, np.ndarray] | None) -> np.ndarray:
+                              terms: tuple[np.ndarray, np.ndarray] | None,
+                              images: np.ndarray | None = None) -> np.ndarray:
     """Per image, the summed squared corner error (px^2) of a candidate solved on the other folds.
 
-    Each fold is refined (:func:`~handeye_cli.core.refine.refine_chain`, from ``full``'s X and
-    target pose, with its noise levels fixed and ``refine_intrinsics`` free from ``full.camera``)
-    on the images outside it, with the kinematic parameters of ``terms`` (Jacobians (N, 6, P)
-    and prior sigmas (P,) of every image of ``obs``; None: no correction). A held-out image is
+    Each fold is refined (:func:`~handeye_cli.core.refine.refine_chain`, from ``full``'s X,
+    target pose and robot corrections (``images``: the indices of ``obs``'s images among those
+    ``full`` was solved on, default the same), with :data:`FOLD_DAMPING`, its noise levels fixed
+    and ``refine_intrinsics`` free from ``full.camera``) on the images outside it, with the
+    kinematic parameters of ``terms`` (Jacobians (N, 6, P) and prior sigmas (P,) of every image
+    of ``obs``; None: no correction). A held-out image is
     predicted through its robot pose corrected by ``J_i p`` with the fold's parameters p (its
     own correction at its prior mean, 0), the fold's X, target pose and intrinsics.
 
@@ -652,12 +689,13 @@ def kinematic_held_out_errors(obs: Observations, full: FullSolve, refine_intrins
                               refine_intrinsics=refine_intrinsics, estimate_noise=False, compare_start=False)
     jacobians = None if terms is None else terms[0]
     sq = np.zeros(n)
+    images = np.arange(n) if images is None else np.asarray(images)
     for test in folds_of(n, folds):
         train = np.setdiff1d(np.arange(n), test)
         train_problem = _problem_subset(problem, train)
         if terms is not None:
             train_problem = replace(train_problem, kinematic_jacobians=terms[0][train], kinematic_prior_sigma=terms[1])
-        fold = refine_chain(train_problem, full.transform, full.target, settings)
+        fold = refine_chain(train_problem, full.transform, full.target, settings, _start_from(full, images[train]))
         if not (np.all(np.isfinite(fold.x)) and np.all(np.isfinite(fold.target))):
             raise SolveError("a fold's refinement did not give finite numbers")
         held = replace(_problem_subset(problem, test), camera_matrix=fold.camera_matrix, dist_coeffs=fold.dist_coeffs)
@@ -752,7 +790,8 @@ def choose_kinematics(obs: Observations, full: FullSolve, refine_intrinsics: boo
                 errors[model] = _unrefined_errors(sub, k, unrefined_method, count)
                 continue
             try:
-                errors[model] = (kinematic_held_out_errors(sub, full, refine_intrinsics, k, kin_terms[model]), count)
+                errors[model] = (kinematic_held_out_errors(sub, full, refine_intrinsics, k, kin_terms[model], idx),
+                                 count)
             except (SolveError, np.linalg.LinAlgError) as err:
                 errors[model] = str(err) or "a fold's normal equations are singular"
     rms, per_image, unusable = _figures(errors)

@@ -17,8 +17,10 @@ and board pose of ``ground_truth.yaml``. Strategies:
 * ``default+margin-refine``: the default, then each corner refined again with
   ``cornerSubPix`` in a window clear of the markers (``CharucoFinder.refine_corners``);
 * ``finder``: the board's finder as ``handeye solve`` runs it (``CharucoFinder``: markers
-  on the image halved while its longer side stays >= 640 px, the full image when that
-  search misses markers, then the margin refinement); the printout counts its fallbacks.
+  by the quick search, one threshold window, on the image halved while its longer side stays
+  >= 640 px, the markers it missed looked for among its rejected candidates, then the full
+  image when the searches still miss markers; then the margin refinement); the printout
+  counts its fallbacks to the full image.
 
 Times are the median CPU time of the detecting thread per image over ``--repeat`` passes,
 the strategies interleaved image by image, OpenCV on one thread (as ``handeye solve`` runs
@@ -145,7 +147,7 @@ def main() -> None:
     print(f"{len(names)} images {images[names[0]].shape[1]}x{images[names[0]].shape[0]} ({session})")
     detectors = strategies(board)
     finder = CharucoFinder(board)
-    fallbacks = sum(finder.reduced_markers(images[n]) is None for n in names)
+    fallbacks = sum(finder.quick_markers(images[n]) is None for n in names)
     seconds: dict[str, list[float]] = {name: [] for name in detectors}
     results: dict[str, dict[str, tuple[np.ndarray | None, np.ndarray | None]]] = {name: {} for name in detectors}
     for _ in range(args.repeat):

@@ -36,7 +36,7 @@ def _view(distance_m: float, rpy_deg: tuple[float, float, float], seed: int) -> 
 def test_reduced_search_finds_the_full_image_corners(rpy_deg, seed):
     image, truth = _view(0.55, rpy_deg, seed)  # the board ~600 px wide
     finder = CharucoFinder(BOARD)
-    assert finder.reduced_markers(image) is not None  # the markers came from the 640x480 search
+    assert finder.quick_markers(image) is not None  # the markers came from the 640x480 search
     ids, corners = finder(image)
     full_ids, full_corners = CharucoFinder(BOARD, reduced_search=False)(image)
     assert ids.tolist() == full_ids.tolist() == list(range(BOARD.corner_count))
@@ -50,7 +50,7 @@ def test_reduced_search_finds_the_full_image_corners(rpy_deg, seed):
 def test_a_small_board_falls_back_to_the_full_image():
     image, truth = _view(2.0, (10.0, -10.0, 0.0), 3)  # the board ~130 px wide, markers ~10 px
     finder = CharucoFinder(BOARD)
-    assert finder.reduced_markers(image) is None  # too small for the 640x480 search
+    assert finder.quick_markers(image) is None  # too small for the 640x480 search
     found = finder(image)
     assert not isinstance(found, str), found
     ids, corners = found
@@ -66,25 +66,33 @@ VIEWS = [((-10.0, 8.0, 30.0), 0.55), ((12.0, 0.0, 45.0), 0.6), ((20.0, -15.0, 10
          ((-25.0, 10.0, -20.0), 0.5), ((5.0, 25.0, 60.0), 0.65), ((0.0, 0.0, 0.0), 0.6)]
 
 
-def test_the_board_finder_searches_large_images_reduced_and_small_ones_as_opencv_does():
-    """The default finder: 1280x960 images through the reduced search and the margin refinement
-    (closer to the truth than OpenCV's own corners over six views: 0.039 against 0.052 px RMS
-    when written); 640x480 ones exactly as OpenCV finds them."""
-    squared, squared_cv = [], []
+def test_the_board_finder_finds_opencvs_corners_closer_to_the_truth_at_both_sizes():
+    """The default finder on 1280x960 images (the quick search on the image halved) and on
+    640x480 ones (the quick search on the image itself), then the margin refinement: the
+    corners OpenCV's full search finds; at 1280x960 closer to the truth (six views, when
+    written: 0.039 against 0.052 px RMS), at 640x480 as close (0.0522 against 0.0519)."""
+    squared: dict[str, list[float]] = {"1280": [], "640": []}
+    squared_cv: dict[str, list[float]] = {"1280": [], "640": []}
     opencv = cv2.aruco.CharucoDetector(cv_charuco_board(BOARD))
+    quick = 0
     for seed, (rpy_deg, distance_m) in enumerate(VIEWS):
         image, truth = _view(distance_m, rpy_deg, seed + 10)
-        found = BOARD.detector()(image)
-        assert not isinstance(found, str), found
-        ids, corners = found
-        corners_cv, ids_cv, _, _ = opencv.detectBoard(image)
-        assert ids.tolist() == ids_cv.ravel().tolist()
-        squared += list(np.sum((corners - truth[ids]) ** 2, axis=1))
-        squared_cv += list(np.sum((corners_cv.reshape(-1, 2) - truth[ids]) ** 2, axis=1))
         small = cv2.resize(image, (640, 480), interpolation=cv2.INTER_AREA)
-        small_ids, small_corners = BOARD.detector()(small)
-        small_cv, small_ids_cv, _, _ = opencv.detectBoard(small)
-        assert small_ids.tolist() == small_ids_cv.ravel().tolist()
-        assert np.array_equal(small_corners, small_cv.reshape(-1, 2).astype(np.float64))
-    rms, rms_cv = float(np.sqrt(np.mean(squared))), float(np.sqrt(np.mean(squared_cv)))
-    assert rms < 0.85 * rms_cv, (rms, rms_cv)
+        # pixel centres: full-size pixel c is reduced pixel (c + 0.5) / 2 - 0.5
+        for size, img, true_px in (("1280", image, truth), ("640", small, (truth + 0.5) / 2.0 - 0.5)):
+            found = BOARD.detector()(img)
+            assert not isinstance(found, str), found
+            ids, corners = found
+            corners_cv, ids_cv, _, _ = opencv.detectBoard(img)
+            assert ids.tolist() == ids_cv.ravel().tolist()
+            squared[size] += list(np.sum((corners - true_px[ids]) ** 2, axis=1))
+            squared_cv[size] += list(np.sum((corners_cv.reshape(-1, 2) - true_px[ids]) ** 2, axis=1))
+        # the quick search (one threshold, markers it missed recovered from its rejected candidates)
+        # finds what it must on most views; the others fall back to OpenCV's search
+        quick += CharucoFinder(BOARD).quick_markers(small) is not None
+    assert quick >= 4, quick
+    rms = {size: float(np.sqrt(np.mean(squared[size]))) for size in squared}
+    rms_cv = {size: float(np.sqrt(np.mean(squared_cv[size]))) for size in squared}
+    assert rms["1280"] < 0.85 * rms_cv["1280"], (rms, rms_cv)
+    # at 640x480 the white margins are ~4 px, the refinement's smallest window: no closer, no farther
+    assert rms["640"] < 1.05 * rms_cv["640"], (rms, rms_cv)

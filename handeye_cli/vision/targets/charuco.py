@@ -262,6 +262,12 @@ class CharucoBoard(Target):
 #: search finds every marker of a 10x7 board filling a third of the view; at 320x240 it
 #: misses half of them (benchmarks/RESULTS.md, "ChArUco detection at full accuracy").
 REDUCED_SEARCH_MIN_SIDE_PX = 640
+#: The quick marker search thresholds the search image once, with this adaptive window
+#: (pixels), where OpenCV's default thresholds it three times (windows 3, 13 and 23 px). On
+#: 640x480 renders it finds every marker of 41 of 60 images, 5 of 6 of the rest with the
+#: markers recovered from its rejected candidates; 1 in 3 windows costs ~40% of the search
+#: (benchmarks/RESULTS.md, "The quick marker search").
+QUICK_THRESHOLD_WINDOW_PX = 7
 #: Markers needed on the reduced image to predict where the others are (a homography).
 MIN_MARKERS_FOR_PREDICTION = 3
 #: A board marker predicted this far inside the image (fraction of its longer side) must
@@ -281,16 +287,22 @@ FoundMarkers = tuple[tuple[NDArray[np.float32], ...], NDArray[np.int32]]
 
 
 class CharucoFinder:
-    """Finds a ChArUco board: markers on a reduced image, ChArUco corners at full resolution.
+    """Finds a ChArUco board: markers by a quick search, ChArUco corners at full resolution.
 
-    1. The ArUco markers are searched on the image halved while its longer side stays at
-       least :data:`REDUCED_SEARCH_MIN_SIDE_PX` (:meth:`reduced_markers`); their corners are
-       scaled back to full-resolution pixels. When that search finds fewer than
-       :data:`MIN_MARKERS_FOR_PREDICTION` markers, or misses a board marker that the
-       homography of the found ones puts inside the image (small or blurred markers), the
-       full image is searched instead (:meth:`full_board`): OpenCV's ``CharucoDetector``,
-       then a second pass with ``tryRefineMarkers`` when it missed corners (rosi_charuco's
-       2.png has 4 corners without it, 6+ with; ~7% more per image, so only then).
+    1. The ArUco markers are searched on the search image: the image halved while its longer
+       side stays at least :data:`REDUCED_SEARCH_MIN_SIDE_PX`, or the image itself
+       (:meth:`quick_markers`). The quick search thresholds it once
+       (:data:`QUICK_THRESHOLD_WINDOW_PX`); on a reduced image OpenCV's full search of it
+       follows when the quick one missed markers. A search misses markers when it finds fewer
+       than :data:`MIN_MARKERS_FOR_PREDICTION`, or misses a board marker that the homography
+       of the found ones puts inside the image (small or blurred markers, an unlucky
+       threshold); the missed ones are first looked for among the search's rejected
+       candidates (OpenCV's ``refineDetectedMarkers``, which decodes each near its predicted
+       place). Marker corners are scaled back to full-resolution pixels. When every search
+       misses markers, the full image is searched (:meth:`full_board`): OpenCV's
+       ``CharucoDetector``, then a second pass with ``tryRefineMarkers`` when it missed
+       corners (rosi_charuco's 2.png has 4 corners without it, 6+ with; ~7% more per image,
+       so only then).
     2. The ChArUco corners are interpolated from the markers and refined by OpenCV on the
        full-size image (``detectBoard`` with the markers given).
     3. Each corner is refined again with ``cornerSubPix`` on the full-size image, its window
@@ -298,7 +310,7 @@ class CharucoFinder:
        (:meth:`refine_corners`). OpenCV's own window reaches past that margin (its half-size
        is the distance to the marker corner less 2 px, so the square window's diagonal takes
        in the marker) and it stops at a 0.3 px step; both leave an error that depends on
-       where the refinement started, which is why markers found on a reduced image used
+       where the refinement started, which is why markers found by a cheaper search used
        to give larger errors.
 
     Pixel coordinates are OpenCV's (the centre of the top-left pixel is (0, 0)). Fewer than
@@ -307,10 +319,11 @@ class CharucoFinder:
     Parameters
     ----------
     board : the board.
-    reduced_search : step 1 on the reduced image; False searches the full image always.
-    refine : step 3 on every image (True), only on the corners found from markers of the
-        reduced image (``"reduced"``: without it their error grows by a third), or never
-        (False: OpenCV's corners).
+    reduced_search : step 1 (the quick and reduced searches); False searches the full image
+        always, as OpenCV's ``CharucoDetector`` does.
+    refine : step 3 on every image (True), only on the corners found from markers of step 1
+        (``"reduced"``: without it their error grows by a third), or never (False: OpenCV's
+        corners).
     """
 
     def __init__(self, board: CharucoBoard, reduced_search: bool = True, refine: bool | str = True) -> None:
@@ -323,12 +336,15 @@ class CharucoFinder:
         refine.tryRefineMarkers = True
         self._second = cv2.aruco.CharucoDetector(self._cv_board, refine, cv2.aruco.DetectorParameters())
         self._markers = cv2.aruco.ArucoDetector(self._cv_board.getDictionary(), cv2.aruco.DetectorParameters())
+        quick = cv2.aruco.DetectorParameters()
+        quick.adaptiveThreshWinSizeMin = quick.adaptiveThreshWinSizeMax = QUICK_THRESHOLD_WINDOW_PX
+        self._quick = cv2.aruco.ArucoDetector(self._cv_board.getDictionary(), quick)
         self._marker_ids = np.asarray(self._cv_board.getIds(), dtype=np.int64).ravel()
         self._marker_index = {int(v): k for k, v in enumerate(self._marker_ids)}
         self._marker_xy_m = np.asarray(self._cv_board.getObjPoints(), dtype=np.float64)[:, :, :2]
 
     def __call__(self, gray: NDArray[np.uint8]) -> Found:
-        markers = self.reduced_markers(gray) if self.reduced_search else None
+        markers = self.quick_markers(gray) if self.reduced_search else None
         if markers is None:
             corners, ids, n_markers = self.full_board(gray)
         else:
@@ -345,30 +361,41 @@ class CharucoFinder:
         refine = self.refine is True or (self.refine == "reduced" and markers is not None)
         return ids, self.refine_corners(gray, ids, corners_px) if refine else corners_px
 
-    def reduced_markers(self, gray: NDArray[np.uint8]) -> FoundMarkers | None:
-        """The markers found on the reduced image, or None when the full image must be searched.
+    def quick_markers(self, gray: NDArray[np.uint8]) -> FoundMarkers | None:
+        """The markers of step 1 (the quick search, then a reduced image's full search), or None
+        when the full image must be searched.
 
         Returns
         -------
         corners : tuple of (1, 4, 2) float32, full-resolution pixels, OpenCV's marker corner order.
         ids : (M, 1) int32.
-        None : the image is not reduced (longer side under twice :data:`REDUCED_SEARCH_MIN_SIDE_PX`),
-            or the reduced search found too few markers or missed one it should have found.
+        None : every search of step 1 found too few markers or missed one it should have found.
         """
         scale = 1.0
         while max(gray.shape) * scale / 2.0 >= REDUCED_SEARCH_MIN_SIDE_PX:
             scale /= 2.0
+        small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        size = (int(gray.shape[1]), int(gray.shape[0]))
+        for search in (self._quick,) if scale == 1.0 else (self._quick, self._markers):
+            found, ids, rejected = search.detectMarkers(small)
+            if ids is None:
+                continue
+            corners = self._full_size(found, scale)
+            if self._missed_markers(corners, ids, size):
+                found, ids, _, _ = search.refineDetectedMarkers(small, self._cv_board, found, ids, rejected)
+                corners = self._full_size(found, scale)
+                if self._missed_markers(corners, ids, size):
+                    continue
+            return corners, ids
+        return None
+
+    @staticmethod
+    def _full_size(found: Any, scale: float) -> tuple[NDArray[np.float32], ...]:
+        """Marker corners found on the image scaled by ``scale``, in full-size pixels (OpenCV's
+        pixel centres: full-size pixel c covers reduced pixels (c + 0.5) * scale - 0.5)."""
         if scale == 1.0:
-            return None
-        small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        found, ids, _ = self._markers.detectMarkers(small)
-        if ids is None:
-            return None
-        # pixel centres: full-size pixel c covers reduced pixels (c + 0.5) * scale - 0.5
-        corners = tuple(((np.asarray(c, dtype=np.float64) + 0.5) / scale - 0.5).astype(np.float32) for c in found)
-        if self._missed_markers(corners, ids, (int(gray.shape[1]), int(gray.shape[0]))):
-            return None
-        return corners, ids
+            return tuple(np.asarray(c, dtype=np.float32) for c in found)
+        return tuple(((np.asarray(c, dtype=np.float64) + 0.5) / scale - 0.5).astype(np.float32) for c in found)
 
     def _missed_markers(self, corners: tuple[NDArray[np.float32], ...], ids: NDArray[np.int32],
                         size: tuple[int, int]) -> bool:

@@ -127,6 +127,11 @@ def rotation_from_rotvec(rotvec: ArrayLike) -> Array:
     return np.eye(3) + a * k + b * (k @ k)
 
 
+#: Shepperd's candidates as indices into the ten numbers of :func:`quaternion_wxyz_from_rotation`:
+#: row i (largest diagonal entry i, or 3: the trace) lists where its (w, x, y, z) come from.
+_SHEPPERD_PIECES = np.array([[0, 6, 3, 4], [1, 3, 7, 5], [2, 4, 5, 8], [9, 0, 1, 2]])
+
+
 def quaternion_wxyz_from_rotation(rotation: ArrayLike) -> Array:
     """Unit quaternion ``(w, x, y, z)`` with ``w >= 0`` of a rotation matrix ((3, 3) or (N, 3, 3)).
 
@@ -136,24 +141,14 @@ def quaternion_wxyz_from_rotation(rotation: ArrayLike) -> Array:
     r = np.asarray(rotation, dtype=float)
     if r.shape[-2:] != (3, 3):
         raise ValueError(f"Expected rotation with shape (3, 3) or (N, 3, 3), got {r.shape}")
-    flat = r.reshape(-1, 3, 3)
-    tr = flat[:, 0, 0] + flat[:, 1, 1] + flat[:, 2, 2]
-    choice = np.argmax(np.stack([flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2], tr], axis=1), axis=1)
-    q = np.zeros((len(flat), 4))
-    for i in range(3):
-        sel = choice == i
-        m = flat[sel]
-        j, k = (i + 1) % 3, (i + 2) % 3
-        q[sel, 1 + i] = 1.0 - tr[sel] + 2.0 * m[:, i, i]
-        q[sel, 1 + j] = m[:, j, i] + m[:, i, j]
-        q[sel, 1 + k] = m[:, k, i] + m[:, i, k]
-        q[sel, 0] = m[:, k, j] - m[:, j, k]
-    sel = choice == 3
-    m = flat[sel]
-    q[sel, 0] = 1.0 + tr[sel]
-    q[sel, 1] = m[:, 2, 1] - m[:, 1, 2]
-    q[sel, 2] = m[:, 0, 2] - m[:, 2, 0]
-    q[sel, 3] = m[:, 1, 0] - m[:, 0, 1]
+    m = r.reshape(-1, 9)
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m.T
+    tr = m00 + m11 + m22
+    choice = np.argmax(np.stack([m00, m11, m22, tr], axis=1), axis=1)
+    # every candidate's four components from ten numbers, then each row's pick (no loop)
+    pieces = np.stack([m21 - m12, m02 - m20, m10 - m01, m01 + m10, m02 + m20, m12 + m21,
+                       1.0 - tr + 2.0 * m00, 1.0 - tr + 2.0 * m11, 1.0 - tr + 2.0 * m22, 1.0 + tr], axis=1)
+    q = np.take_along_axis(pieces, _SHEPPERD_PIECES[choice], axis=1)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q *= np.where(q[:, :1] < 0, -1.0, 1.0)
     return q.reshape(r.shape[:-2] + (4,))
@@ -180,7 +175,8 @@ def rotation_from_quaternion_wxyz(q_wxyz: ArrayLike) -> Array:
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     if np.any(norm < 1e-12) or not np.all(np.isfinite(q)):
         raise ValueError("quaternion has zero or non-finite norm")
-    w, x, y, z = np.moveaxis(q / norm, -1, 0)
+    unit = q / norm
+    w, x, y, z = unit[..., 0], unit[..., 1], unit[..., 2], unit[..., 3]
     out = np.empty(q.shape[:-1] + (3, 3))
     out[..., 0, 0] = 1 - 2 * (y * y + z * z)
     out[..., 0, 1] = 2 * (x * y - z * w)
@@ -284,11 +280,16 @@ def quaternion_multiply(p_wxyz: ArrayLike, q_wxyz: ArrayLike) -> Array:
     """Hamilton product ``p q`` of quaternions ``(w, x, y, z)`` (broadcasts over leading axes)."""
     p = np.asarray(p_wxyz, dtype=float)
     q = np.asarray(q_wxyz, dtype=float)
-    pw, pv = p[..., :1], p[..., 1:]
-    qw, qv = q[..., :1], q[..., 1:]
-    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    v = pw * qv + qw * pv + np.cross(pv, qv)
-    return np.concatenate([w, v], axis=-1)
+    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    w = pw * qw - (px * qx + py * qy + pz * qz)
+    out = np.empty(w.shape + (4,))
+    out[..., 0] = w
+    # pw qv + qw pv + pv x qv, the cross product's terms as np.cross orders them
+    out[..., 1] = pw * qx + qw * px + (py * qz - pz * qy)
+    out[..., 2] = pw * qy + qw * py + (pz * qx - px * qz)
+    out[..., 3] = pw * qz + qw * pz + (px * qy - py * qx)
+    return out
 
 
 def quaternion_conjugate(q_wxyz: ArrayLike) -> Array:

@@ -33,8 +33,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core.camera import DISTORTION_LENGTHS, distortion_lengths_text
 
-__all__ = ["FULL_LENGTH", "distort", "distort_with_jacobian", "full_distortion", "project_camera_points",
-           "project_with_jacobian", "radial_factor", "tilt_matrix"]
+__all__ = ["FULL_LENGTH", "distort", "distort_with_jacobian", "full_distortion", "pixels_of_distorted",
+           "project_camera_points", "project_with_jacobian", "radial_factor", "tilt_matrix"]
 
 Array = NDArray[np.float64]
 FArray = NDArray[np.floating[Any]]  # float32 or float64
@@ -215,13 +215,26 @@ def project_camera_points(points_cam: ArrayLike, camera_matrix: ArrayLike, dist:
     dist : OpenCV distortion coefficients (length 0, 4, 5, 8, 12 or 14).
     """
     p = np.asarray(points_cam, dtype=float)
-    k = np.asarray(camera_matrix, dtype=float)
     d = full_distortion(dist)
     z = p[:, 2]
     xd, yd = distort(p[:, 0] / z, p[:, 1] / z, d)
-    u = k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
-    w = k[1, 1] * yd + k[1, 2]
-    return np.stack([u, w], axis=1)
+    return np.stack(pixels_of_distorted(xd, yd, camera_matrix), axis=1)
+
+
+def pixels_of_distorted(xd: Array, yd: Array, camera_matrix: ArrayLike) -> tuple[Array, Array]:
+    """Pixel coordinates ``(u, v)`` of distorted normalised coordinates, the pinhole of OpenCV's model.
+
+    Parameters
+    ----------
+    xd, yd : (K,) distorted normalised coordinates (:func:`distort`).
+    camera_matrix : (3, 3) ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``.
+
+    Returns
+    -------
+    u, v : (K,) pixels, ``u = fx xd + s yd + cx``, ``v = fy yd + cy``.
+    """
+    k = np.asarray(camera_matrix, dtype=float)
+    return k[0, 0] * xd + k[0, 1] * yd + k[0, 2], k[1, 1] * yd + k[1, 2]
 
 
 def project_with_jacobian(points_cam: ArrayLike, camera_matrix: ArrayLike, dist: ArrayLike) -> tuple[Array, Array]:
@@ -242,7 +255,7 @@ def project_with_jacobian(points_cam: ArrayLike, camera_matrix: ArrayLike, dist:
     z = p[:, 2]
     x, y = p[:, 0] / z, p[:, 1] / z
     xd, yd, j00, j01, j10, j11 = distort_with_jacobian(x, y, d)
-    uv = np.stack([k[0, 0] * xd + k[0, 1] * yd + k[0, 2], k[1, 1] * yd + k[1, 2]], axis=1)
+    uv = np.stack(pixels_of_distorted(xd, yd, k), axis=1)
     # d(x, y)/d(point): [[1/z, 0, -x/z], [0, 1/z, -y/z]]
     inv_z = 1.0 / z
     jac = np.zeros((len(p), 2, 3))

@@ -43,7 +43,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec
-from handeye_cli.core.projection import project_camera_points, project_with_jacobian
+from handeye_cli.core.projection import (
+    distort,
+    full_distortion,
+    pixels_of_distorted,
+    project_camera_points,
+    project_with_jacobian,
+)
 
 Array = NDArray[np.float64]
 Indices = NDArray[np.int_]
@@ -264,6 +270,11 @@ class _Chain:
         counts = np.array([len(p) for p in problem.object_points])
         self.starts = np.r_[0, np.cumsum(counts)[:-1]]
         self.img = np.repeat(np.arange(self.n), counts)
+        # where each of the 2M rows (a corner's u, v) goes in the (N, 2 K_max) rows of by_image()
+        self.rows_per_image = 2 * int(counts.max(initial=0))
+        self.equal_counts = bool(np.all(counts == counts[0])) if self.n else True
+        first = self.img * self.rows_per_image + 2 * (np.arange(len(self.img)) - self.starts[self.img])
+        self.padded_rows = (first[:, None] + np.arange(2)).ravel()
         self.obj = np.concatenate(problem.object_points).astype(float)
         self.uv = np.concatenate(problem.image_points).astype(float)
         scale = np.ones(self.n) if problem.image_noise_scale is None else np.asarray(problem.image_noise_scale, float)
@@ -283,6 +294,32 @@ class _Chain:
         self.kin_start = 12 + len(self.free_intr)  # where p starts in g
         self.n_global = self.kin_start + self.n_kin
         self.global_prior = problem.global_prior
+
+    def by_image(self, rows: Array) -> Array:
+        """(2M, k) rows, two per corner (u, v), as (N, 2 K_max, k): image i's rows, then zero rows.
+
+        One batched matrix product over the images then gives every image's block (zero rows
+        add nothing); images of one corner count need no copy.
+        """
+        if self.equal_counts:
+            return rows.reshape(self.n, self.rows_per_image, rows.shape[1])
+        out = np.zeros((self.n * self.rows_per_image, rows.shape[1]))
+        out[self.padded_rows] = rows
+        return out.reshape(self.n, self.rows_per_image, rows.shape[1])
+
+    def image_blocks(self, weighted: Array, rows: Array) -> Array:
+        """(N, a, b) per image, ``weighted[image's rows].T @ rows[image's rows]`` of (2M, a) and (2M, b) rows."""
+        return np.matmul(self.by_image(weighted).transpose(0, 2, 1), self.by_image(rows))
+
+    def times_image_matrices(self, rows: Array, mats: Array) -> Array:
+        """(M, 2, b) each corner's rows (M, 2, a) times its image's matrix of ``mats`` (N, a, b).
+
+        One matrix product per image (:meth:`by_image`) instead of one per corner: the same
+        sums, as many products as images.
+        """
+        m = len(rows)
+        prod = (self.by_image(rows.reshape(2 * m, rows.shape[2])) @ mats).reshape(-1, mats.shape[2])
+        return (prod if self.equal_counts else prod[self.padded_rows]).reshape(m, 2, mats.shape[2])
 
     def pose_corrections(self, deltas: Array | None, kin: Array | None) -> Array | None:
         """(N, 6) each image's robot pose correction ``delta_i + J_i p`` (``deltas`` alone without p)."""
@@ -306,8 +343,7 @@ class _Chain:
         else:
             t2c = invert_transform(x) @ g @ t
         img, obj = (self.img, self.obj) if corners is None else (self.img[corners], self.obj[corners])
-        pc = np.einsum("mij,mj->mi", t2c[img, :3, :3], obj) + t2c[img, :3, 3]
-        return pc, g, t2c
+        return _per_corner_points(t2c, img, obj), g, t2c
 
     def residuals(self, x: Array, t: Array, deltas: Array, intr: Array, kin: Array | None = None) -> Array:
         pc, _, _ = self.points_cam(x, t, self.pose_corrections(deltas, kin))
@@ -330,45 +366,64 @@ class _Chain:
         if self.eye_in_hand:
             # point_cam = inv(X) exp(-d) inv(g) T P, s = inv(g) T P in the TCP frame
             g2t = invert_transform(g) @ t
-            s_pts = np.einsum("mij,mj->mi", g2t[self.img, :3, :3], self.obj) + g2t[self.img, :3, 3]
+            s_pts = _per_corner_points(g2t, self.img, self.obj)
             jx = (jp.reshape(2 * m, 3) @ x[:3, :3].T).reshape(m, 2, 3)
             jl[:, :, 0:3] = -jx
-            jl[:, :, 3:6] = _times_skew(jx, s_pts)
+            _times_skew(jx, s_pts, jl[:, :, 3:6])
         else:
             # point_cam = inv(X) g exp(d) T P, s = T P in the TCP frame
             s_pts = self.obj @ t[:3, :3].T + t[:3, 3]
-            jx = jp @ (invert_transform(x) @ g)[self.img, :3, :3]
+            jx = self.times_image_matrices(jp, (invert_transform(x) @ g)[:, :3, :3])
             jl[:, :, 0:3] = jx
-            jl[:, :, 3:6] = -_times_skew(jx, s_pts)
+            _times_skew(jx, s_pts, jl[:, :, 3:6], negate=True)
         if not with_global:
             return uv - self.uv, None, jl
         jg = np.empty((m, 2, self.n_global))
         # X -> X exp(dX): point_cam -> exp(-dX) point_cam: d/d(dX) = [-I, [pc]x]
         jg[:, :, 0:3] = -jp
-        jg[:, :, 3:6] = _times_skew(jp, pc)
+        _times_skew(jp, pc, jg[:, :, 3:6])
         # T -> T exp(dT): point_cam = t2c exp(dT) P: d/d(dT) = R_t2c [I, -[P]x]
-        jr = jp @ t2c[self.img, :3, :3]
+        jr = self.times_image_matrices(jp, t2c[:, :3, :3])
         jg[:, :, 6:9] = jr
-        jg[:, :, 9:12] = -_times_skew(jr, self.obj)
+        _times_skew(jr, self.obj, jg[:, :, 9:12], negate=True)
+        if self.refine_intrinsics:  # central differences, each the difference of two projections of pc
+            xn, yn = pc[:, 0] / pc[:, 2], pc[:, 1] / pc[:, 2]
+            undisturbed = distort(xn, yn, full_distortion(d))  # a pinhole parameter leaves them as they are
         for col, a in enumerate(self.free_intr):
             step = np.zeros(len(intr))
             hh = 1e-6 * max(1.0, abs(intr[a]))
             step[a] = hh
-            kp, dp = self.camera(intr + step)
-            km, dm = self.camera(intr - step)
-            jg[:, :, 12 + col] = (project_camera_points(pc, kp, dp) - project_camera_points(pc, km, dm)) / (2 * hh)
+            (kp, dp), (km, dm) = self.camera(intr + step), self.camera(intr - step)
+            up, vp = pixels_of_distorted(*(undisturbed if a < 4 else distort(xn, yn, full_distortion(dp))), kp)
+            um, vm = pixels_of_distorted(*(undisturbed if a < 4 else distort(xn, yn, full_distortion(dm))), km)
+            jg[:, 0, 12 + col] = (up - um) / (2 * hh)
+            jg[:, 1, 12 + col] = (vp - vm) / (2 * hh)
         if self.kin_jacobians is not None:  # p moves image i's pose by J_i p: d res / d p = jl @ J_i
-            jg[:, :, self.kin_start:] = jl @ self.kin_jacobians[self.img]
+            jg[:, :, self.kin_start:] = self.times_image_matrices(jl, self.kin_jacobians)
         return uv - self.uv, jg, jl
 
 
-def _times_skew(rows: Array, v: Array) -> Array:
-    """``rows @ [v]x`` for rows (M, 2, 3) and v (M, 3): each row's cross product with its v.
+def _times_skew(rows: Array, v: Array, out: Array, negate: bool = False) -> None:
+    """``out = rows @ [v]x`` (or its negative) for rows (M, 2, 3) and v (M, 3): each row's cross product with its v.
 
     The chain rule of :meth:`_Chain.jacobians` through a rotation's skew matrix, with
-    cross products instead of (M, 3, 3) matrix products.
+    cross products instead of (M, 3, 3) matrix products, written into ``out`` (M, 2, 3)
+    component by component: the arithmetic of ``np.cross`` (``a1 b2 - a2 b1``, ...;
+    ``negate`` swaps the two terms, the exact negative) without its per-call overhead.
     """
-    return np.cross(rows, v[:, None, :])
+    r0, r1, r2 = rows[:, :, 0], rows[:, :, 1], rows[:, :, 2]
+    v0, v1, v2 = v[:, None, 0], v[:, None, 1], v[:, None, 2]
+    for col, (a, b, c, d) in enumerate(((r1, v2, r2, v1), (r2, v0, r0, v2), (r0, v1, r1, v0))):
+        if negate:  # -(a b - c d) == c d - a b exactly
+            np.subtract(c * d, a * b, out=out[:, :, col])
+        else:
+            np.subtract(a * b, c * d, out=out[:, :, col])
+
+
+def _per_corner_points(a2b: Array, img: Indices, points: Array) -> Array:
+    """(M, 3) each point (M, 3) mapped by its image's transform: ``a2b[img] @ point`` for a2b (N, 4, 4)."""
+    rows = np.take(a2b[:, :3, :], img, axis=0)  # (M, 3, 4): one gather of the rows, not two of the blocks
+    return np.einsum("mij,mj->mi", rows[:, :, :3], points) + rows[:, :, 3]
 
 
 def _kinematic_terms(problem: RefineProblem, n: int) -> tuple[Array | None, Array | None]:
@@ -396,6 +451,16 @@ class _State:
     kin: Array = field(default_factory=lambda: np.zeros(0))  # (P,) kinematic parameters
 
 
+def _state_key(st: _State) -> tuple[Array, ...]:
+    """The arrays that make a state, for :func:`_same_state`."""
+    return st.x, st.t, st.deltas, st.intr, st.kin
+
+
+def _same_state(a: tuple[Array, ...], b: tuple[Array, ...]) -> bool:
+    """Whether two state keys hold the same arrays (identity: a state's arrays are never changed in place)."""
+    return all(u is v for u, v in zip(a, b))
+
+
 @dataclass
 class _Normal:
     """Normal equations at a state: global block u, per-image blocks v, cross blocks w."""
@@ -420,20 +485,36 @@ class _Solver:
         # the last state's residuals and Jacobians: the noise estimation and the next solve
         # build the normal equations at the same state with other weights
         self._last: tuple[tuple[Array, ...], tuple[Array, Array, Array]] | None = None
+        # the last state whose residuals were computed (a step tried, or a Jacobian's state):
+        # a minimisation starts where the last one ended, the noise rounds at the same state
+        self._last_res: tuple[tuple[Array, ...], Array] | None = None
 
     def _jacobians(self, st: _State) -> tuple[Array, Array, Array]:
         """:meth:`_Chain.jacobians` at ``st``, reused when the last call was at the same state.
 
-        The same state means the same arrays (identity): every step makes new ones
-        (:meth:`apply`), nothing changes them in place.
+        The same state means the same arrays (identity, :func:`_same_state`): every step makes
+        new ones (:meth:`apply`), nothing changes them in place.
         """
-        key = (st.x, st.t, st.deltas, st.intr, st.kin)
-        if self._last is not None and all(a is b for a, b in zip(self._last[0], key)):
+        key = _state_key(st)
+        if self._last is not None and _same_state(self._last[0], key):
             return self._last[1]
         res, jg, jl = self.chain.jacobians(st.x, st.t, st.deltas, st.intr, st.kin)
         assert jg is not None
         self._last = key, (res, jg, jl)
+        self._last_res = key, res
         return res, jg, jl
+
+    def _residuals(self, st: _State) -> Array:
+        """:meth:`_Chain.residuals` at ``st`` (M, 2), reused when the last residuals were at the same state.
+
+        The Jacobians' residuals are the same numbers (the same projection of the same points).
+        """
+        key = _state_key(st)
+        if self._last_res is not None and _same_state(self._last_res[0], key):
+            return self._last_res[1]
+        res = self.chain.residuals(st.x, st.t, st.deltas, st.intr, st.kin)
+        self._last_res = key, res
+        return res
 
     def cost(self, res: Array, deltas: Array, pixel_sigma: float, prior_w: Array) -> float:
         e = np.linalg.norm(res, axis=1) / (pixel_sigma * self.chain.corner_scale)
@@ -446,8 +527,7 @@ class _Solver:
         extra = 0.0 if ch.global_prior is None else 0.5 * float(np.sum(ch.global_prior(st.x, st.t)[0] ** 2))
         if ch.kin_prior_w is not None:
             extra += 0.5 * float(np.sum(st.kin**2 * ch.kin_prior_w))
-        res = ch.residuals(st.x, st.t, st.deltas, st.intr, st.kin)
-        return self.cost(res, st.deltas, pixel_sigma, prior_w) + extra
+        return self.cost(self._residuals(st), st.deltas, pixel_sigma, prior_w) + extra
 
     def normal(self, st: _State, pixel_sigma: float, prior_w: Array, by_image: bool = False) -> _Normal:
         ch = self.chain
@@ -462,14 +542,13 @@ class _Solver:
         jg2, jl2 = jg.reshape(2 * m, -1), jl.reshape(2 * m, 6)
         wjg2, wjl2 = wjg.reshape(2 * m, -1), wjl.reshape(2 * m, 6)
         r2 = res.reshape(2 * m)
-        rows = np.repeat(ch.starts * 2, 1)
-        ends = np.r_[rows[1:], 2 * m]
-        u_images = np.stack([wjg2[a:b].T @ jg2[a:b] for a, b in zip(rows, ends)]) if by_image else None
+        rows = ch.starts * 2
+        u_images = ch.image_blocks(wjg2, jg2) if by_image else None
         u = u_images.sum(axis=0) if u_images is not None else wjg2.T @ jg2
         # per image, one small matrix product gives its cross block (G x 6) and its local
         # block (6 x 6): [wjg | wjl]^T @ jl over the image's rows
         both = np.concatenate([wjg2, wjl2], axis=1)
-        blocks = np.stack([both[a:b].T @ jl2[a:b] for a, b in zip(rows, ends)])
+        blocks = ch.image_blocks(both, jl2)
         ng = wjg2.shape[1]
         cross, v = blocks[:, :ng], blocks[:, ng:].copy()
         v[:, np.arange(6), np.arange(6)] += prior_w
@@ -495,6 +574,7 @@ class _Solver:
         """
         ch = self.chain
         res, _, jl = ch.jacobians(st.x, st.t, st.deltas, st.intr, st.kin, with_global=False)
+        self._last_res = _state_key(st), res
         sig = pixel_sigma * ch.corner_scale
         e = np.linalg.norm(res, axis=1) / sig
         hw = np.where(e <= self.c, 1.0, self.c / np.maximum(e, 1e-12))
@@ -502,8 +582,7 @@ class _Solver:
         m = len(res)
         jl2, wjl2 = jl.reshape(2 * m, 6), wjl.reshape(2 * m, 6)
         rows = ch.starts * 2
-        ends = np.r_[rows[1:], 2 * m]
-        v = np.stack([wjl2[a:b].T @ jl2[a:b] for a, b in zip(rows, ends)])
+        v = ch.image_blocks(wjl2, jl2)
         v[:, np.arange(6), np.arange(6)] += prior_w
         bl = -np.add.reduceat(wjl2 * res.reshape(2 * m)[:, None], rows, axis=0) - st.deltas * prior_w
         ng = ch.n_global

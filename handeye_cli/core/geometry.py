@@ -101,11 +101,15 @@ def invert_transform(a2b: ArrayLike) -> Array:
 def skew(v: ArrayLike) -> Array:
     """Cross-product matrices ``[v]x`` of vectors (3,) or (..., 3): ``skew(v) @ w == cross(v, w)``."""
     v = np.asarray(v, dtype=float)
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
+    out = np.zeros(v.shape[:-1] + (9,))
+    out[..., _SKEW_ENTRIES] = v[..., _SKEW_COMPONENTS] * _SKEW_SIGNS  # one scatter of the six entries
+    return out.reshape(v.shape[:-1] + (3, 3))
+
+
+#: ``skew``'s six non-zero entries (flat row-major indices), the components of v they hold and their signs.
+_SKEW_ENTRIES = np.array([1, 2, 3, 5, 6, 7])
+_SKEW_COMPONENTS = np.array([2, 1, 2, 0, 1, 0])
+_SKEW_SIGNS = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
 
 
 def rotation_from_rotvec(rotvec: ArrayLike) -> Array:
@@ -117,19 +121,33 @@ def rotation_from_rotvec(rotvec: ArrayLike) -> Array:
     v = np.asarray(rotvec, dtype=float)
     if v.shape[-1] != 3:
         raise ValueError(f"Expected rotation vector with shape (3,) or (N, 3), got {v.shape}")
-    t = np.linalg.norm(v, axis=-1)[..., None, None]
+    t = np.sqrt(np.add.reduce(v * v, axis=-1))[..., None, None]  # np.linalg.norm's own sum
     small = t < 1e-4
     t2 = t * t
-    safe = np.where(small, 1.0, t)
-    a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - np.cos(safe)) / (safe * safe))
+    # each branch only where some angle takes it (both through np.where otherwise: the same numbers)
+    if small.all():
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    elif not small.any():
+        a = np.sin(t) / t
+        b = (1.0 - np.cos(t)) / (t * t)
+    else:
+        safe = np.where(small, 1.0, t)
+        a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(safe) / safe)
+        b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - np.cos(safe)) / (safe * safe))
     k = skew(v)
-    return np.eye(3) + a * k + b * (k @ k)
+    out = a * k + b * (k @ k)
+    out[..., _DIAGONAL, _DIAGONAL] += 1.0  # + I (a k has zeros there: the same sums as I + a k + b k^2)
+    return out
 
 
 #: Shepperd's candidates as indices into the ten numbers of :func:`quaternion_wxyz_from_rotation`:
 #: row i (largest diagonal entry i, or 3: the trace) lists where its (w, x, y, z) come from.
 _SHEPPERD_PIECES = np.array([[0, 6, 3, 4], [1, 3, 7, 5], [2, 4, 5, 8], [9, 0, 1, 2]])
+
+
+#: The diagonal of (..., 3, 3) matrices, for ``m[..., _DIAGONAL, _DIAGONAL]``.
+_DIAGONAL = np.arange(3)
 
 
 def quaternion_wxyz_from_rotation(rotation: ArrayLike) -> Array:

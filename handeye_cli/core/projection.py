@@ -138,16 +138,23 @@ def _distort(x: FArray, y: FArray, d: FArray, jacobian: bool) -> tuple[FArray, .
     r2 = x * x + y * y
     radial, dradial = _radial(r2, d, jacobian)
     xy = x * y
-    xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x) + s1 * r2 + s2 * r2 * r2
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy + s3 * r2 + s4 * r2 * r2
+    # the thin prism's terms only with a thin prism: without one they add zeros (and cost a third)
+    prism = bool(s1 or s2 or s3 or s4)
+    xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
+    if prism:
+        xd = xd + s1 * r2 + s2 * r2 * r2
+        yd = yd + s3 * r2 + s4 * r2 * r2
     if dradial is not None:
-        prism_x = 2.0 * (s1 + 2.0 * s2 * r2)  # d(s1 r2 + s2 r2^2)/d r2, times 2
-        prism_y = 2.0 * (s3 + 2.0 * s4 * r2)
         two_dr = 2.0 * dradial
-        j00 = radial + two_dr * x * x + 2.0 * p1 * y + 6.0 * p2 * x + prism_x * x
-        j01 = two_dr * xy + 2.0 * p1 * x + 2.0 * p2 * y + prism_x * y
-        j10 = two_dr * xy + 2.0 * p1 * x + 2.0 * p2 * y + prism_y * x
-        j11 = radial + two_dr * y * y + 6.0 * p1 * y + 2.0 * p2 * x + prism_y * y
+        j00 = radial + two_dr * x * x + 2.0 * p1 * y + 6.0 * p2 * x
+        j01 = two_dr * xy + 2.0 * p1 * x + 2.0 * p2 * y
+        j10 = j01.copy() if isinstance(j01, np.ndarray) else j01  # the same sums: copied, not computed again
+        j11 = radial + two_dr * y * y + 6.0 * p1 * y + 2.0 * p2 * x
+        if prism:
+            prism_x = 2.0 * (s1 + 2.0 * s2 * r2)  # d(s1 r2 + s2 r2^2)/d r2, times 2
+            prism_y = 2.0 * (s3 + 2.0 * s4 * r2)
+            j00, j01, j10, j11 = j00 + prism_x * x, j01 + prism_x * y, j10 + prism_y * x, j11 + prism_y * y
     if tau_x or tau_y:
         m = tilt_matrix(tau_x, tau_y)
         v2 = m[2, 0] * xd + m[2, 1] * yd + m[2, 2]

@@ -353,16 +353,19 @@ class _Chain:
     def jacobians(
         self, x: Array, t: Array, deltas: Array, intr: Array, kin: Array | None = None, with_global: bool = True
     ) -> tuple[Array, Array | None, Array]:
-        """Residuals (M, 2) and Jacobians w.r.t. global (M, 2, G) and local (M, 2, 6) parameters.
+        """Residuals (M, 2) and Jacobians w.r.t. global and local parameters.
 
-        ``with_global`` False: the global Jacobian is not computed (None), for a step of
-        the robot corrections alone (``freeze_global``).
+        Returns the residuals, the Jacobian w.r.t. all parameters (M, 2, G + 6), the global
+        ones (G) first, then the image's robot correction (6), and the local part (M, 2, 6)
+        (a view of its last columns). ``with_global`` False: the global part is not computed
+        (None instead of the whole), for a step of the robot corrections alone (``freeze_global``).
         """
         pc, g, t2c = self.points_cam(x, t, self.pose_corrections(deltas, kin))
         k, d = self.camera(intr)
         uv, jp = project_with_jacobian(pc, k, d)  # and d(pixel)/d(point in camera frame)
         m = len(pc)
-        jl = np.empty((m, 2, 6))
+        both = np.empty((m, 2, self.n_global + 6)) if with_global else None
+        jl = np.empty((m, 2, 6)) if both is None else both[:, :, self.n_global:]
         if self.eye_in_hand:
             # point_cam = inv(X) exp(-d) inv(g) T P, s = inv(g) T P in the TCP frame
             g2t = invert_transform(g) @ t
@@ -376,9 +379,9 @@ class _Chain:
             jx = self.times_image_matrices(jp, (invert_transform(x) @ g)[:, :3, :3])
             jl[:, :, 0:3] = jx
             _times_skew(jx, s_pts, jl[:, :, 3:6], negate=True)
-        if not with_global:
+        if both is None:
             return uv - self.uv, None, jl
-        jg = np.empty((m, 2, self.n_global))
+        jg = both[:, :, :self.n_global]
         # X -> X exp(dX): point_cam -> exp(-dX) point_cam: d/d(dX) = [-I, [pc]x]
         jg[:, :, 0:3] = -jp
         _times_skew(jp, pc, jg[:, :, 3:6])
@@ -400,7 +403,7 @@ class _Chain:
             jg[:, 1, 12 + col] = (vp - vm) / (2 * hh)
         if self.kin_jacobians is not None:  # p moves image i's pose by J_i p: d res / d p = jl @ J_i
             jg[:, :, self.kin_start:] = self.times_image_matrices(jl, self.kin_jacobians)
-        return uv - self.uv, jg, jl
+        return uv - self.uv, both, jl
 
 
 def _times_skew(rows: Array, v: Array, out: Array, negate: bool = False) -> None:
@@ -484,7 +487,7 @@ class _Solver:
         self.c = huber_sigmas
         # the last state's residuals and Jacobians: the noise estimation and the next solve
         # build the normal equations at the same state with other weights
-        self._last: tuple[tuple[Array, ...], tuple[Array, Array, Array]] | None = None
+        self._last: tuple[tuple[Array, ...], tuple[Array, Array, Array]] | None = None  # (res, jall, jl)
         # the last state whose residuals were computed (a step tried, or a Jacobian's state):
         # a minimisation starts where the last one ended, the noise rounds at the same state
         self._last_res: tuple[tuple[Array, ...], Array] | None = None
@@ -498,11 +501,11 @@ class _Solver:
         key = _state_key(st)
         if self._last is not None and _same_state(self._last[0], key):
             return self._last[1]
-        res, jg, jl = self.chain.jacobians(st.x, st.t, st.deltas, st.intr, st.kin)
-        assert jg is not None
-        self._last = key, (res, jg, jl)
+        res, both, jl = self.chain.jacobians(st.x, st.t, st.deltas, st.intr, st.kin)
+        assert both is not None
+        self._last = key, (res, both, jl)
         self._last_res = key, res
-        return res, jg, jl
+        return res, both, jl
 
     def _residuals(self, st: _State) -> Array:
         """:meth:`_Chain.residuals` at ``st`` (M, 2), reused when the last residuals were at the same state.
@@ -531,29 +534,30 @@ class _Solver:
 
     def normal(self, st: _State, pixel_sigma: float, prior_w: Array, by_image: bool = False) -> _Normal:
         ch = self.chain
-        res, jg, jl = self._jacobians(st)
+        res, jall, jl = self._jacobians(st)
         sig = pixel_sigma * ch.corner_scale
         e = np.linalg.norm(res, axis=1) / sig
         hw = np.where(e <= self.c, 1.0, self.c / np.maximum(e, 1e-12))
         w = hw / sig**2
-        wjg, wjl = jg * w[:, None, None], jl * w[:, None, None]
-        m = len(res)
-        # (M, 2, k) -> (2M, k): the per-corner sums become matrix products
-        jg2, jl2 = jg.reshape(2 * m, -1), jl.reshape(2 * m, 6)
-        wjg2, wjl2 = wjg.reshape(2 * m, -1), wjl.reshape(2 * m, 6)
+        m, ng = len(res), ch.n_global
+        # (M, 2, k) -> (2M, k): the per-corner sums become matrix products; the global and
+        # local columns weighted at once
+        both = jall.reshape(2 * m, ng + 6)
+        jg2, jl2 = both[:, :ng], jl.reshape(2 * m, 6)
+        wboth = both * np.repeat(w, 2)[:, None]
+        wjg2 = wboth[:, :ng]
         r2 = res.reshape(2 * m)
         rows = ch.starts * 2
         u_images = ch.image_blocks(wjg2, jg2) if by_image else None
         u = u_images.sum(axis=0) if u_images is not None else wjg2.T @ jg2
         # per image, one small matrix product gives its cross block (G x 6) and its local
         # block (6 x 6): [wjg | wjl]^T @ jl over the image's rows
-        both = np.concatenate([wjg2, wjl2], axis=1)
-        blocks = ch.image_blocks(both, jl2)
-        ng = wjg2.shape[1]
+        blocks = ch.image_blocks(wboth, jl2)
         cross, v = blocks[:, :ng], blocks[:, ng:].copy()
         v[:, np.arange(6), np.arange(6)] += prior_w
-        bg_images = -np.add.reduceat(wjg2 * r2[:, None], rows, axis=0)
-        bl = -np.add.reduceat(wjl2 * r2[:, None], rows, axis=0) - st.deltas * prior_w
+        sums = -np.add.reduceat(wboth * r2[:, None], rows, axis=0)  # (N, G + 6)
+        bg_images = sums[:, :ng]
+        bl = sums[:, ng:] - st.deltas * prior_w
         bg = bg_images.sum(axis=0)
         if ch.global_prior is not None:  # measured values of X or T: their information and gradient
             pr, pj = ch.global_prior(st.x, st.t)

@@ -193,10 +193,17 @@ def motions_from_poses(
     return a_motions, b_motions, pair_arr
 
 
+def _check_motion_shapes(a: NDArray[np.float64], b: NDArray[np.float64]) -> None:
+    """Refuse A and B motions that are not both (M, 4, 4) (they are converted together, then split)."""
+    if a.ndim != 3 or a.shape[1:] != (4, 4) or b.shape != a.shape:
+        raise ValueError(f"Expected A and B motions with the same shape (M, 4, 4), got {a.shape} and {b.shape}")
+
+
 def usable_motion_mask(a_motions: ArrayLike, b_motions: ArrayLike) -> NDArray[np.bool_]:
     """True for motions whose rotation angle (both A and B) is away from 0 and 180 degrees."""
-    ang_a = np.asarray(rotation_angle(np.asarray(a_motions)[:, :3, :3]))
-    ang_b = np.asarray(rotation_angle(np.asarray(b_motions)[:, :3, :3]))
+    a, b = np.asarray(a_motions), np.asarray(b_motions)
+    _check_motion_shapes(a, b)
+    ang_a, ang_b = np.split(np.asarray(rotation_angle(np.concatenate([a[:, :3, :3], b[:, :3, :3]]))), 2)
     hi = np.pi - MAX_MOTION_ANGLE_MARGIN_RAD
     return (
         (ang_a > MIN_MOTION_ANGLE_RAD)
@@ -217,17 +224,19 @@ def motion_blocks(a_motions: ArrayLike, b_motions: ArrayLike) -> Array:
     unambiguous because motions near 180 degrees (``qw`` near 0) are left out by
     :func:`usable_motion_mask` before this is called.
     """
-    dq_a = dual_quaternion_from_transform(np.asarray(a_motions, dtype=float))
-    dq_b = dual_quaternion_from_transform(np.asarray(b_motions, dtype=float))
-    a, a_d = dq_a[:, 1:4], dq_a[:, 5:8]
-    b, b_d = dq_b[:, 1:4], dq_b[:, 5:8]
-    s = np.zeros((len(dq_a), 6, 8))
-    s[:, 0:3, 0] = a - b
-    s[:, 0:3, 1:4] = skew(a + b)
-    s[:, 3:6, 0] = a_d - b_d
-    s[:, 3:6, 1:4] = skew(a_d + b_d)
-    s[:, 3:6, 4] = a - b
-    s[:, 3:6, 5:8] = skew(a + b)
+    a_arr, b_arr = np.asarray(a_motions, dtype=float), np.asarray(b_motions, dtype=float)
+    _check_motion_shapes(a_arr, b_arr)
+    dq_a, dq_b = np.split(dual_quaternion_from_transform(np.concatenate([a_arr, b_arr])), 2)
+    # the vector parts of the real (1:4) and dual (5:8) quaternions, both at once
+    a, b = dq_a[:, [1, 2, 3, 5, 6, 7]].reshape(-1, 2, 3), dq_b[:, [1, 2, 3, 5, 6, 7]].reshape(-1, 2, 3)
+    diff, skews = a - b, skew(a + b)  # (M, 2, 3), (M, 2, 3, 3): real, dual
+    s = np.zeros((len(a_arr), 6, 8))
+    s[:, 0:3, 0] = diff[:, 0]
+    s[:, 0:3, 1:4] = skews[:, 0]
+    s[:, 3:6, 0] = diff[:, 1]
+    s[:, 3:6, 1:4] = skews[:, 1]
+    s[:, 3:6, 4] = diff[:, 0]
+    s[:, 3:6, 5:8] = skews[:, 0]
     return s
 
 
@@ -294,10 +303,7 @@ def solve_ax_xb(a_motions: ArrayLike, b_motions: ArrayLike) -> DaniilidisSolutio
     """
     a = np.asarray(a_motions, dtype=float)
     b = np.asarray(b_motions, dtype=float)
-    if a.ndim != 3 or a.shape[1:] != (4, 4) or b.shape != a.shape:
-        raise ValueError(
-            f"Expected A and B motions with the same shape (M, 4, 4), got {a.shape} and {b.shape}"
-        )
+    _check_motion_shapes(a, b)
     mask = usable_motion_mask(a, b)
     n_used = int(mask.sum())
     if n_used < 2:

@@ -20,6 +20,8 @@ Conventions (see docs/conventions.md):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -193,19 +195,27 @@ def rotation_from_quaternion_wxyz(q_wxyz: ArrayLike) -> Array:
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     if np.any(norm < 1e-12) or not np.all(np.isfinite(q)):
         raise ValueError("quaternion has zero or non-finite norm")
-    unit = q / norm
-    w, x, y, z = unit[..., 0], unit[..., 1], unit[..., 2], unit[..., 3]
-    out = np.empty(q.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - z * w)
-    out[..., 0, 2] = 2 * (x * z + y * w)
-    out[..., 1, 0] = 2 * (x * y + z * w)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - x * w)
-    out[..., 2, 0] = 2 * (x * z - y * w)
-    out[..., 2, 1] = 2 * (y * z + x * w)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
+    w, x, y, z = _components(q / norm)
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, x * w, y * w, z * w
+    return _assemble([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+                      2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+                      2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)], (3, 3))
+
+
+def _components(a: Array) -> list[Any]:
+    """The components of vectors (..., k) along the last axis: (...) arrays, or floats for one vector.
+
+    One vector's arithmetic in Python floats is the same IEEE arithmetic as numpy's (``+ - * /``),
+    without a numpy call per operation.
+    """
+    return a.tolist() if a.ndim == 1 else [a[..., i] for i in range(a.shape[-1])]
+
+
+def _assemble(entries: list[Any], tail: tuple[int, ...]) -> Array:
+    """Entries from :func:`_components`' arithmetic, all floats or all (...) arrays, as one (..., *tail) array."""
+    if isinstance(entries[0], float):
+        return np.array(entries).reshape(tail)
+    return np.stack(entries, axis=-1).reshape(entries[0].shape + tail)
 
 
 def rpy_from_rotation(rotation: ArrayLike) -> Array:
@@ -298,16 +308,15 @@ def quaternion_multiply(p_wxyz: ArrayLike, q_wxyz: ArrayLike) -> Array:
     """Hamilton product ``p q`` of quaternions ``(w, x, y, z)`` (broadcasts over leading axes)."""
     p = np.asarray(p_wxyz, dtype=float)
     q = np.asarray(q_wxyz, dtype=float)
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    w = pw * qw - (px * qx + py * qy + pz * qz)
-    out = np.empty(w.shape + (4,))
-    out[..., 0] = w
-    # pw qv + qw pv + pv x qv, the cross product's terms as np.cross orders them
-    out[..., 1] = pw * qx + qw * px + (py * qz - pz * qy)
-    out[..., 2] = pw * qy + qw * py + (pz * qx - px * qz)
-    out[..., 3] = pw * qz + qw * pz + (px * qy - py * qx)
-    return out
+    if p.shape[-1:] != (4,) or q.shape[-1:] != (4,):
+        raise ValueError(f"Expected quaternions with shape (..., 4), got {p.shape} and {q.shape}")
+    pw, px, py, pz = _components(p)
+    qw, qx, qy, qz = _components(q)
+    # w = pw qw - pv . qv, v = pw qv + qw pv + pv x qv (the cross product's terms as np.cross orders them)
+    return _assemble([pw * qw - (px * qx + py * qy + pz * qz),
+                      pw * qx + qw * px + (py * qz - pz * qy),
+                      pw * qy + qw * py + (pz * qx - px * qz),
+                      pw * qz + qw * pz + (px * qy - py * qx)], (4,))
 
 
 def quaternion_conjugate(q_wxyz: ArrayLike) -> Array:

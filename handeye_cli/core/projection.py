@@ -228,7 +228,7 @@ def project_camera_points(points_cam: ArrayLike, camera_matrix: ArrayLike, dist:
     return np.stack(pixels_of_distorted(xd, yd, camera_matrix), axis=1)
 
 
-def pixels_of_distorted(xd: Array, yd: Array, camera_matrix: ArrayLike) -> tuple[Array, Array]:
+def pixels_of_distorted(xd: FArray, yd: FArray, camera_matrix: ArrayLike) -> tuple[FArray, FArray]:
     """Pixel coordinates ``(u, v)`` of distorted normalised coordinates, the pinhole of OpenCV's model.
 
     Parameters
@@ -262,7 +262,7 @@ def project_with_jacobian(points_cam: ArrayLike, camera_matrix: ArrayLike, dist:
     z = p[:, 2]
     x, y = p[:, 0] / z, p[:, 1] / z
     xd, yd, j00, j01, j10, j11 = distort_with_jacobian(x, y, d)
-    uv = np.stack(pixels_of_distorted(xd, yd, k), axis=1)
+    uv: Array = np.stack(pixels_of_distorted(xd, yd, k), axis=1)
     # d(x, y)/d(point): [[1/z, 0, -x/z], [0, 1/z, -y/z]]
     inv_z = 1.0 / z
     jac = np.zeros((len(p), 2, 3))

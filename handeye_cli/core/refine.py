@@ -345,13 +345,16 @@ class _Chain:
         img, obj = (self.img, self.obj) if corners is None else (self.img[corners], self.obj[corners])
         return _per_corner_points(t2c, img, obj), g, t2c
 
-    def residuals(self, x: Array, t: Array, deltas: Array, intr: Array, kin: Array | None = None) -> Array:
-        pc, _, _ = self.points_cam(x, t, self.pose_corrections(deltas, kin))
+    def residuals(self, x: Array, t: Array, deltas: Array, intr: Array, kin: Array | None = None,
+                  points: tuple[Array, Array, Array] | None = None) -> Array:
+        """Residuals (M, 2), pixels; ``points``: :meth:`points_cam` at (x, t, deltas, kin), when known."""
+        pc, _, _ = self.points_cam(x, t, self.pose_corrections(deltas, kin)) if points is None else points
         k, d = self.camera(intr)
         return project_camera_points(pc, k, d) - self.uv
 
     def jacobians(
-        self, x: Array, t: Array, deltas: Array, intr: Array, kin: Array | None = None, with_global: bool = True
+        self, x: Array, t: Array, deltas: Array, intr: Array, kin: Array | None = None, with_global: bool = True,
+        points: tuple[Array, Array, Array] | None = None,
     ) -> tuple[Array, Array | None, Array]:
         """Residuals (M, 2) and Jacobians w.r.t. global and local parameters.
 
@@ -359,8 +362,9 @@ class _Chain:
         ones (G) first, then the image's robot correction (6), and the local part (M, 2, 6)
         (a view of its last columns). ``with_global`` False: the global part is not computed
         (None instead of the whole), for a step of the robot corrections alone (``freeze_global``).
+        ``points``: :meth:`points_cam` at (x, t, deltas, kin), when known.
         """
-        pc, g, t2c = self.points_cam(x, t, self.pose_corrections(deltas, kin))
+        pc, g, t2c = self.points_cam(x, t, self.pose_corrections(deltas, kin)) if points is None else points
         k, d = self.camera(intr)
         uv, jp = project_with_jacobian(pc, k, d)  # and d(pixel)/d(point in camera frame)
         m = len(pc)
@@ -491,6 +495,8 @@ class _Solver:
         # the last state whose residuals were computed (a step tried, or a Jacobian's state):
         # a minimisation starts where the last one ended, the noise rounds at the same state
         self._last_res: tuple[tuple[Array, ...], Array] | None = None
+        # the last state's corner points in the camera frame (they do not depend on the intrinsics)
+        self._last_points: tuple[tuple[Array, ...], tuple[Array, Array, Array]] | None = None
 
     def _jacobians(self, st: _State) -> tuple[Array, Array, Array]:
         """:meth:`_Chain.jacobians` at ``st``, reused when the last call was at the same state.
@@ -501,7 +507,7 @@ class _Solver:
         key = _state_key(st)
         if self._last is not None and _same_state(self._last[0], key):
             return self._last[1]
-        res, both, jl = self.chain.jacobians(st.x, st.t, st.deltas, st.intr, st.kin)
+        res, both, jl = self.chain.jacobians(st.x, st.t, st.deltas, st.intr, st.kin, points=self._points(st))
         assert both is not None
         self._last = key, (res, both, jl)
         self._last_res = key, res
@@ -515,9 +521,18 @@ class _Solver:
         key = _state_key(st)
         if self._last_res is not None and _same_state(self._last_res[0], key):
             return self._last_res[1]
-        res = self.chain.residuals(st.x, st.t, st.deltas, st.intr, st.kin)
+        res = self.chain.residuals(st.x, st.t, st.deltas, st.intr, st.kin, points=self._points(st))
         self._last_res = key, res
         return res
+
+    def _points(self, st: _State) -> tuple[Array, Array, Array]:
+        """:meth:`_Chain.points_cam` at ``st`` (its robot poses corrected), reused at the same pose state."""
+        key = (st.x, st.t, st.deltas, st.kin)
+        if self._last_points is not None and _same_state(self._last_points[0], key):
+            return self._last_points[1]
+        points = self.chain.points_cam(st.x, st.t, self.chain.pose_corrections(st.deltas, st.kin))
+        self._last_points = key, points
+        return points
 
     def cost(self, res: Array, deltas: Array, pixel_sigma: float, prior_w: Array) -> float:
         e = np.linalg.norm(res, axis=1) / (pixel_sigma * self.chain.corner_scale)
@@ -577,7 +592,7 @@ class _Solver:
         global Jacobian.
         """
         ch = self.chain
-        res, _, jl = ch.jacobians(st.x, st.t, st.deltas, st.intr, st.kin, with_global=False)
+        res, _, jl = ch.jacobians(st.x, st.t, st.deltas, st.intr, st.kin, with_global=False, points=self._points(st))
         self._last_res = _state_key(st), res
         sig = pixel_sigma * ch.corner_scale
         e = np.linalg.norm(res, axis=1) / sig

@@ -20,6 +20,8 @@ Conventions (see docs/conventions.md):
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -101,11 +103,15 @@ def invert_transform(a2b: ArrayLike) -> Array:
 def skew(v: ArrayLike) -> Array:
     """Cross-product matrices ``[v]x`` of vectors (3,) or (..., 3): ``skew(v) @ w == cross(v, w)``."""
     v = np.asarray(v, dtype=float)
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
-    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
-    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
-    return out
+    out = np.zeros(v.shape[:-1] + (9,))
+    out[..., _SKEW_ENTRIES] = v[..., _SKEW_COMPONENTS] * _SKEW_SIGNS  # one scatter of the six entries
+    return out.reshape(v.shape[:-1] + (3, 3))
+
+
+#: ``skew``'s six non-zero entries (flat row-major indices), the components of v they hold and their signs.
+_SKEW_ENTRIES = np.array([1, 2, 3, 5, 6, 7])
+_SKEW_COMPONENTS = np.array([2, 1, 2, 0, 1, 0])
+_SKEW_SIGNS = np.array([-1.0, 1.0, 1.0, -1.0, -1.0, 1.0])
 
 
 def rotation_from_rotvec(rotvec: ArrayLike) -> Array:
@@ -117,14 +123,33 @@ def rotation_from_rotvec(rotvec: ArrayLike) -> Array:
     v = np.asarray(rotvec, dtype=float)
     if v.shape[-1] != 3:
         raise ValueError(f"Expected rotation vector with shape (3,) or (N, 3), got {v.shape}")
-    t = np.linalg.norm(v, axis=-1)[..., None, None]
+    t = np.sqrt(np.add.reduce(v * v, axis=-1))[..., None, None]  # np.linalg.norm's own sum
     small = t < 1e-4
     t2 = t * t
-    safe = np.where(small, 1.0, t)
-    a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(safe) / safe)
-    b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - np.cos(safe)) / (safe * safe))
+    # each branch only where some angle takes it (both through np.where otherwise: the same numbers)
+    if small.all():
+        a = 1.0 - t2 / 6.0 + t2 * t2 / 120.0
+        b = 0.5 - t2 / 24.0 + t2 * t2 / 720.0
+    elif not small.any():
+        a = np.sin(t) / t
+        b = (1.0 - np.cos(t)) / (t * t)
+    else:
+        safe = np.where(small, 1.0, t)
+        a = np.where(small, 1.0 - t2 / 6.0 + t2 * t2 / 120.0, np.sin(safe) / safe)
+        b = np.where(small, 0.5 - t2 / 24.0 + t2 * t2 / 720.0, (1.0 - np.cos(safe)) / (safe * safe))
     k = skew(v)
-    return np.eye(3) + a * k + b * (k @ k)
+    out = a * k + b * (k @ k)
+    out[..., _DIAGONAL, _DIAGONAL] += 1.0  # + I (a k has zeros there: the same sums as I + a k + b k^2)
+    return out
+
+
+#: Shepperd's candidates as indices into the ten numbers of :func:`quaternion_wxyz_from_rotation`:
+#: row i (largest diagonal entry i, or 3: the trace) lists where its (w, x, y, z) come from.
+_SHEPPERD_PIECES = np.array([[0, 6, 3, 4], [1, 3, 7, 5], [2, 4, 5, 8], [9, 0, 1, 2]])
+
+
+#: The diagonal of (..., 3, 3) matrices, for ``m[..., _DIAGONAL, _DIAGONAL]``.
+_DIAGONAL = np.arange(3)
 
 
 def quaternion_wxyz_from_rotation(rotation: ArrayLike) -> Array:
@@ -136,24 +161,14 @@ def quaternion_wxyz_from_rotation(rotation: ArrayLike) -> Array:
     r = np.asarray(rotation, dtype=float)
     if r.shape[-2:] != (3, 3):
         raise ValueError(f"Expected rotation with shape (3, 3) or (N, 3, 3), got {r.shape}")
-    flat = r.reshape(-1, 3, 3)
-    tr = flat[:, 0, 0] + flat[:, 1, 1] + flat[:, 2, 2]
-    choice = np.argmax(np.stack([flat[:, 0, 0], flat[:, 1, 1], flat[:, 2, 2], tr], axis=1), axis=1)
-    q = np.zeros((len(flat), 4))
-    for i in range(3):
-        sel = choice == i
-        m = flat[sel]
-        j, k = (i + 1) % 3, (i + 2) % 3
-        q[sel, 1 + i] = 1.0 - tr[sel] + 2.0 * m[:, i, i]
-        q[sel, 1 + j] = m[:, j, i] + m[:, i, j]
-        q[sel, 1 + k] = m[:, k, i] + m[:, i, k]
-        q[sel, 0] = m[:, k, j] - m[:, j, k]
-    sel = choice == 3
-    m = flat[sel]
-    q[sel, 0] = 1.0 + tr[sel]
-    q[sel, 1] = m[:, 2, 1] - m[:, 1, 2]
-    q[sel, 2] = m[:, 0, 2] - m[:, 2, 0]
-    q[sel, 3] = m[:, 1, 0] - m[:, 0, 1]
+    m = r.reshape(-1, 9)
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = m.T
+    tr = m00 + m11 + m22
+    choice = np.argmax(np.stack([m00, m11, m22, tr], axis=1), axis=1)
+    # every candidate's four components from ten numbers, then each row's pick (no loop)
+    pieces = np.stack([m21 - m12, m02 - m20, m10 - m01, m01 + m10, m02 + m20, m12 + m21,
+                       1.0 - tr + 2.0 * m00, 1.0 - tr + 2.0 * m11, 1.0 - tr + 2.0 * m22, 1.0 + tr], axis=1)
+    q = np.take_along_axis(pieces, _SHEPPERD_PIECES[choice], axis=1)
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q *= np.where(q[:, :1] < 0, -1.0, 1.0)
     return q.reshape(r.shape[:-2] + (4,))
@@ -180,18 +195,27 @@ def rotation_from_quaternion_wxyz(q_wxyz: ArrayLike) -> Array:
     norm = np.linalg.norm(q, axis=-1, keepdims=True)
     if np.any(norm < 1e-12) or not np.all(np.isfinite(q)):
         raise ValueError("quaternion has zero or non-finite norm")
-    w, x, y, z = np.moveaxis(q / norm, -1, 0)
-    out = np.empty(q.shape[:-1] + (3, 3))
-    out[..., 0, 0] = 1 - 2 * (y * y + z * z)
-    out[..., 0, 1] = 2 * (x * y - z * w)
-    out[..., 0, 2] = 2 * (x * z + y * w)
-    out[..., 1, 0] = 2 * (x * y + z * w)
-    out[..., 1, 1] = 1 - 2 * (x * x + z * z)
-    out[..., 1, 2] = 2 * (y * z - x * w)
-    out[..., 2, 0] = 2 * (x * z - y * w)
-    out[..., 2, 1] = 2 * (y * z + x * w)
-    out[..., 2, 2] = 1 - 2 * (x * x + y * y)
-    return out
+    w, x, y, z = _components(q / norm)
+    xx, yy, zz, xy, xz, yz, wx, wy, wz = x * x, y * y, z * z, x * y, x * z, y * z, x * w, y * w, z * w
+    return _assemble([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+                      2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+                      2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)], (3, 3))
+
+
+def _components(a: Array) -> list[Any]:
+    """The components of vectors (..., k) along the last axis: (...) arrays, or floats for one vector.
+
+    One vector's arithmetic in Python floats is the same IEEE arithmetic as numpy's (``+ - * /``),
+    without a numpy call per operation.
+    """
+    return a.tolist() if a.ndim == 1 else [a[..., i] for i in range(a.shape[-1])]
+
+
+def _assemble(entries: list[Any], tail: tuple[int, ...]) -> Array:
+    """Entries from :func:`_components`' arithmetic, all floats or all (...) arrays, as one (..., *tail) array."""
+    if isinstance(entries[0], float):
+        return np.array(entries).reshape(tail)
+    return np.stack(entries, axis=-1).reshape(entries[0].shape + tail)
 
 
 def rpy_from_rotation(rotation: ArrayLike) -> Array:
@@ -284,11 +308,15 @@ def quaternion_multiply(p_wxyz: ArrayLike, q_wxyz: ArrayLike) -> Array:
     """Hamilton product ``p q`` of quaternions ``(w, x, y, z)`` (broadcasts over leading axes)."""
     p = np.asarray(p_wxyz, dtype=float)
     q = np.asarray(q_wxyz, dtype=float)
-    pw, pv = p[..., :1], p[..., 1:]
-    qw, qv = q[..., :1], q[..., 1:]
-    w = pw * qw - np.sum(pv * qv, axis=-1, keepdims=True)
-    v = pw * qv + qw * pv + np.cross(pv, qv)
-    return np.concatenate([w, v], axis=-1)
+    if p.shape[-1:] != (4,) or q.shape[-1:] != (4,):
+        raise ValueError(f"Expected quaternions with shape (..., 4), got {p.shape} and {q.shape}")
+    pw, px, py, pz = _components(p)
+    qw, qx, qy, qz = _components(q)
+    # w = pw qw - pv . qv, v = pw qv + qw pv + pv x qv (the cross product's terms as np.cross orders them)
+    return _assemble([pw * qw - (px * qx + py * qy + pz * qz),
+                      pw * qx + qw * px + (py * qz - pz * qy),
+                      pw * qy + qw * py + (pz * qx - px * qz),
+                      pw * qz + qw * pz + (px * qy - py * qx)], (4,))
 
 
 def quaternion_conjugate(q_wxyz: ArrayLike) -> Array:

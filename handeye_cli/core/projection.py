@@ -33,8 +33,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core.camera import DISTORTION_LENGTHS, distortion_lengths_text
 
-__all__ = ["FULL_LENGTH", "distort", "distort_with_jacobian", "full_distortion", "project_camera_points",
-           "project_with_jacobian", "radial_factor", "tilt_matrix"]
+__all__ = ["FULL_LENGTH", "distort", "distort_with_jacobian", "full_distortion", "pixels_of_distorted",
+           "project_camera_points", "project_with_jacobian", "radial_factor", "tilt_matrix"]
 
 Array = NDArray[np.float64]
 FArray = NDArray[np.floating[Any]]  # float32 or float64
@@ -138,16 +138,23 @@ def _distort(x: FArray, y: FArray, d: FArray, jacobian: bool) -> tuple[FArray, .
     r2 = x * x + y * y
     radial, dradial = _radial(r2, d, jacobian)
     xy = x * y
-    xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x) + s1 * r2 + s2 * r2 * r2
-    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy + s3 * r2 + s4 * r2 * r2
+    # the thin prism's terms only with a thin prism: without one they add zeros (and cost a third)
+    prism = bool(s1 or s2 or s3 or s4)
+    xd = x * radial + 2.0 * p1 * xy + p2 * (r2 + 2.0 * x * x)
+    yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * xy
+    if prism:
+        xd = xd + s1 * r2 + s2 * r2 * r2
+        yd = yd + s3 * r2 + s4 * r2 * r2
     if dradial is not None:
-        prism_x = 2.0 * (s1 + 2.0 * s2 * r2)  # d(s1 r2 + s2 r2^2)/d r2, times 2
-        prism_y = 2.0 * (s3 + 2.0 * s4 * r2)
         two_dr = 2.0 * dradial
-        j00 = radial + two_dr * x * x + 2.0 * p1 * y + 6.0 * p2 * x + prism_x * x
-        j01 = two_dr * xy + 2.0 * p1 * x + 2.0 * p2 * y + prism_x * y
-        j10 = two_dr * xy + 2.0 * p1 * x + 2.0 * p2 * y + prism_y * x
-        j11 = radial + two_dr * y * y + 6.0 * p1 * y + 2.0 * p2 * x + prism_y * y
+        j00 = radial + two_dr * x * x + 2.0 * p1 * y + 6.0 * p2 * x
+        j01 = two_dr * xy + 2.0 * p1 * x + 2.0 * p2 * y
+        j10 = j01.copy() if isinstance(j01, np.ndarray) else j01  # the same sums: copied, not computed again
+        j11 = radial + two_dr * y * y + 6.0 * p1 * y + 2.0 * p2 * x
+        if prism:
+            prism_x = 2.0 * (s1 + 2.0 * s2 * r2)  # d(s1 r2 + s2 r2^2)/d r2, times 2
+            prism_y = 2.0 * (s3 + 2.0 * s4 * r2)
+            j00, j01, j10, j11 = j00 + prism_x * x, j01 + prism_x * y, j10 + prism_y * x, j11 + prism_y * y
     if tau_x or tau_y:
         m = tilt_matrix(tau_x, tau_y)
         v2 = m[2, 0] * xd + m[2, 1] * yd + m[2, 2]
@@ -215,13 +222,26 @@ def project_camera_points(points_cam: ArrayLike, camera_matrix: ArrayLike, dist:
     dist : OpenCV distortion coefficients (length 0, 4, 5, 8, 12 or 14).
     """
     p = np.asarray(points_cam, dtype=float)
-    k = np.asarray(camera_matrix, dtype=float)
     d = full_distortion(dist)
     z = p[:, 2]
     xd, yd = distort(p[:, 0] / z, p[:, 1] / z, d)
-    u = k[0, 0] * xd + k[0, 1] * yd + k[0, 2]
-    w = k[1, 1] * yd + k[1, 2]
-    return np.stack([u, w], axis=1)
+    return np.stack(pixels_of_distorted(xd, yd, camera_matrix), axis=1)
+
+
+def pixels_of_distorted(xd: FArray, yd: FArray, camera_matrix: ArrayLike) -> tuple[FArray, FArray]:
+    """Pixel coordinates ``(u, v)`` of distorted normalised coordinates, the pinhole of OpenCV's model.
+
+    Parameters
+    ----------
+    xd, yd : (K,) distorted normalised coordinates (:func:`distort`).
+    camera_matrix : (3, 3) ``[[fx, s, cx], [0, fy, cy], [0, 0, 1]]``.
+
+    Returns
+    -------
+    u, v : (K,) pixels, ``u = fx xd + s yd + cx``, ``v = fy yd + cy``.
+    """
+    k = np.asarray(camera_matrix, dtype=float)
+    return k[0, 0] * xd + k[0, 1] * yd + k[0, 2], k[1, 1] * yd + k[1, 2]
 
 
 def project_with_jacobian(points_cam: ArrayLike, camera_matrix: ArrayLike, dist: ArrayLike) -> tuple[Array, Array]:
@@ -242,7 +262,7 @@ def project_with_jacobian(points_cam: ArrayLike, camera_matrix: ArrayLike, dist:
     z = p[:, 2]
     x, y = p[:, 0] / z, p[:, 1] / z
     xd, yd, j00, j01, j10, j11 = distort_with_jacobian(x, y, d)
-    uv = np.stack([k[0, 0] * xd + k[0, 1] * yd + k[0, 2], k[1, 1] * yd + k[1, 2]], axis=1)
+    uv: Array = np.stack(pixels_of_distorted(xd, yd, k), axis=1)
     # d(x, y)/d(point): [[1/z, 0, -x/z], [0, 1/z, -y/z]]
     inv_z = 1.0 / z
     jac = np.zeros((len(p), 2, 3))

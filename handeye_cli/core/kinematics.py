@@ -51,7 +51,7 @@ frame after ``Rz(theta_i + q_i) Tz(d_i)``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 
@@ -637,8 +637,8 @@ def check_joint_angles(q_rad: ArrayLike, joint_count: int = JOINT_COUNT, name: s
 
 
 #: Joint configurations :func:`check_model` puts the arm in: zero, and a few spread ones (radians).
-_REACH_CHECK_Q = np.array([[0.0] * 6, [0.0, -1.57, 1.57, -1.57, -1.57, 0.0], [1.0, -2.0, 2.0, 1.0, 1.0, 1.0],
-                           [-2.5, -0.5, -2.5, -2.0, 2.0, -3.0]])
+_REACH_CHECK_Q = ((0.0,) * 6, (0.0, -1.57, 1.57, -1.57, -1.57, 0.0), (1.0, -2.0, 2.0, 1.0, 1.0, 1.0),
+                  (-2.5, -0.5, -2.5, -2.0, 2.0, -3.0))
 
 
 def check_model(model: RobotModel) -> RobotModel:
@@ -654,7 +654,7 @@ def check_model(model: RobotModel) -> RobotModel:
         A configuration that puts the flange or the TCP beyond the bound.
     """
     q = np.zeros((len(_REACH_CHECK_Q), model.joint_count))
-    q[:, :min(6, model.joint_count)] = _REACH_CHECK_Q[:, :min(6, model.joint_count)]
+    q[:, :min(6, model.joint_count)] = np.array(_REACH_CHECK_Q)[:, :min(6, model.joint_count)]
     for frame, poses in (("flange", model.flange2base(q)), ("TCP", model.tcp2base(q))):
         for row, pose in zip(q, poses):
             reach = safe_norm(pose[:3, 3])
@@ -671,17 +671,54 @@ def _ur_preset(name: str, d_m: tuple[float, ...], a_m: tuple[float, ...]) -> Rob
                                                                    alpha_rad=np.array(alpha)))
 
 
-#: The built-in models by lower-case name: Universal Robots' nominal DH (see the module docstring).
-PRESETS: dict[str, RobotModel] = {
-    "ur3": _ur_preset("UR3", (0.1519, 0.0, 0.0, 0.11235, 0.08535, 0.0819), (0.0, -0.24365, -0.21325, 0.0, 0.0, 0.0)),
-    "ur5": _ur_preset("UR5", (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823), (0.0, -0.425, -0.39225, 0.0, 0.0, 0.0)),
-    "ur10": _ur_preset("UR10", (0.1273, 0.0, 0.0, 0.163941, 0.1157, 0.0922), (0.0, -0.612, -0.5723, 0.0, 0.0, 0.0)),
-    "ur3e": _ur_preset("UR3e", (0.15185, 0.0, 0.0, 0.13105, 0.08535, 0.0921), (0.0, -0.24355, -0.2132, 0.0, 0.0, 0.0)),
-    "ur5e": _ur_preset("UR5e", (0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996), (0.0, -0.425, -0.3922, 0.0, 0.0, 0.0)),
-    "ur10e": _ur_preset("UR10e", (0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655),
-                        (0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0)),
-    "ur16e": _ur_preset("UR16e", (0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655), (0.0, -0.4784, -0.36, 0.0, 0.0, 0.0)),
+#: Universal Robots' nominal DH by lower-case name: (the arm's name, d_m, a_m); alpha is
+#: the same for all (:func:`_ur_preset`).
+_UR_NOMINAL_DH: dict[str, tuple[str, tuple[float, ...], tuple[float, ...]]] = {
+    "ur3": ("UR3", (0.1519, 0.0, 0.0, 0.11235, 0.08535, 0.0819), (0.0, -0.24365, -0.21325, 0.0, 0.0, 0.0)),
+    "ur5": ("UR5", (0.089159, 0.0, 0.0, 0.10915, 0.09465, 0.0823), (0.0, -0.425, -0.39225, 0.0, 0.0, 0.0)),
+    "ur10": ("UR10", (0.1273, 0.0, 0.0, 0.163941, 0.1157, 0.0922), (0.0, -0.612, -0.5723, 0.0, 0.0, 0.0)),
+    "ur3e": ("UR3e", (0.15185, 0.0, 0.0, 0.13105, 0.08535, 0.0921), (0.0, -0.24355, -0.2132, 0.0, 0.0, 0.0)),
+    "ur5e": ("UR5e", (0.1625, 0.0, 0.0, 0.1333, 0.0997, 0.0996), (0.0, -0.425, -0.3922, 0.0, 0.0, 0.0)),
+    "ur10e": ("UR10e", (0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655), (0.0, -0.6127, -0.57155, 0.0, 0.0, 0.0)),
+    "ur16e": ("UR16e", (0.1807, 0.0, 0.0, 0.17415, 0.11985, 0.11655), (0.0, -0.4784, -0.36, 0.0, 0.0, 0.0)),
 }
+
+
+class _Presets(Mapping[str, RobotModel]):
+    """The built-in models by lower-case name, each built (and checked, :func:`check_model`)
+    the first time it is asked for, then the same object on every later look-up.
+
+    The names, their order, ``in`` and ``len`` need no model: importing this module runs no
+    forward kinematics.
+    """
+
+    def __init__(self, nominal_dh: Mapping[str, tuple[str, tuple[float, ...], tuple[float, ...]]]) -> None:
+        self._nominal_dh = nominal_dh
+        self._built: dict[str, RobotModel] = {}
+
+    def __getitem__(self, name: str) -> RobotModel:
+        model = self._built.get(name)
+        if model is None:
+            arm, d_m, a_m = self._nominal_dh[name]  # KeyError for a name that is no preset
+            model = self._built.setdefault(name, _ur_preset(arm, d_m, a_m))  # the first one built, if two threads race
+        return model
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._nominal_dh
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._nominal_dh)
+
+    def __len__(self) -> int:
+        return len(self._nominal_dh)
+
+    def __repr__(self) -> str:
+        return f"PRESETS({', '.join(self._nominal_dh)})"
+
+
+#: The built-in models by lower-case name: Universal Robots' nominal DH (see the module
+#: docstring), a read-only mapping that builds a model when it is first looked up.
+PRESETS: Mapping[str, RobotModel] = _Presets(_UR_NOMINAL_DH)
 
 #: Joint zero offset errors :func:`perturbed_dh` draws, degrees (magnitude range): what an
 #: uncalibrated UR's encoders are off by (issue 30: 0.05-0.1 degree).

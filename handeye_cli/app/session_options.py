@@ -22,16 +22,17 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
 from handeye_cli.app.common import handle_errors
 from handeye_cli.app.pose_options import add_options, pose_source_options
 from handeye_cli.core.model import SETUPS
-from handeye_cli.pipeline.bags import BagOptions
 from handeye_cli.pipeline.joint_poses import KINEMATICS_CHOICES, RobotModelOptions
-from handeye_cli.pipeline.poses import PoseSourceOptions
+
+if TYPE_CHECKING:
+    from handeye_cli.pipeline.poses import PoseSourceOptions
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -102,6 +103,7 @@ def session_options(*, verify: bool, camera_help: str) -> Callable[[F], F]:
     def decorate(func: F) -> F:
         @functools.wraps(func)
         def wrapper(*args: Any, pose_options: PoseSourceOptions, **kwargs: Any) -> Any:
+            from handeye_cli.pipeline.bags import BagOptions  # not at import: "solve --help" needs no bag module
             from handeye_cli.pipeline.session_input import SessionInput  # not at import: it loads OpenCV
 
             values = {name: kwargs.pop(name) for name in ("first", "robot_poses", "board", "camera")}

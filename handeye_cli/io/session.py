@@ -36,7 +36,6 @@ from handeye_cli.core.model import SETUPS
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.poses import MAX_IMAGE_ROWS
 from handeye_cli.io.timestamps import parse_time_value
-from handeye_cli.io.yamlio import display_name, load_yaml_mapping
 
 Array = NDArray[np.float64]
 
@@ -83,13 +82,15 @@ def scan_images(images_dir: Path) -> tuple[list[Path], dict[str, str]]:
     Returns
     -------
     images : the image files.
-    left_out : printable name (see :func:`display_name`) -> why it was left out.
+    left_out : printable name (see :func:`~handeye_cli.io.yamlio.display_name`) -> why it was left out.
 
     Raises
     ------
     SessionError
         More than :data:`MAX_SESSION_IMAGES` images.
     """
+    from handeye_cli.io.yamlio import display_name  # not at import: it loads PyYAML (a help text needs none)
+
     files: list[Path] = []
     left_out: dict[str, str] = {}
     for p in images_dir.iterdir():
@@ -187,6 +188,8 @@ def read_session_setup(session_file: Path | None) -> str | None:
     """The ``setup`` recorded in session.yaml, or None."""
     if session_file is None:
         return None
+    from handeye_cli.io.yamlio import load_yaml_mapping
+
     data = load_yaml_mapping(session_file, "session", SessionError)
     setup = data.get("setup")
     if setup is None:

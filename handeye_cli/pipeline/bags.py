@@ -52,13 +52,13 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field, fields
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, HandEyeError, Metavar, SessionError, UsageError, option
 from handeye_cli.core.geometry import pose_rotvec_from_transform
-from handeye_cli.core.kinematics import RobotModel
 from handeye_cli.core.timesync import DEFAULT_WINDOW_S, PoseTrack, match_images_to_track
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text, input_file_problem
 from handeye_cli.io.bags import (
@@ -73,9 +73,10 @@ from handeye_cli.io.bags import (
     is_bag,
 )
 from handeye_cli.io.poses import format_pose_log, format_robot_csv
-from handeye_cli.io.robot_model import DEFAULT_BASE_FRAME, DEFAULT_TOOL_FRAMES, robot_model_from_urdf
-from handeye_cli.io.session_writer import write_bag_session_file
 from handeye_cli.io.tables import shortened
+
+if TYPE_CHECKING:
+    from handeye_cli.core.kinematics import RobotModel
 
 Array = NDArray[np.float64]
 
@@ -230,6 +231,7 @@ def _joint_topics(reader: BagReader, options: BagOptions) -> tuple[str, str] | N
 
 def _pose_source(reader: BagReader, options: BagOptions) -> tuple[PoseTrack, str] | _JointSource:
     """Where the robot poses come from: ``pose_topic``, else tf when it gives the chain, else the joint states."""
+    from handeye_cli.io.robot_model import DEFAULT_BASE_FRAME, DEFAULT_TOOL_FRAMES, robot_model_from_urdf
     if options.pose_topic is not None:
         if options.base_frame is not None or options.tool_frame is not None or options.joint_state_topic is not None:
             raise UsageError(
@@ -390,6 +392,7 @@ def session_from_bag(bag: str | os.PathLike[str], options: BagOptions | None, ou
         board_file: Path | None = find_bag_board(bag_path, board)
     except SessionError:
         board_file = None
+    from handeye_cli.io.session_writer import write_bag_session_file
     from handeye_cli.pipeline.simulate import staged_folder  # not at import: it loads OpenCV
 
     notes: list[str] = []

@@ -13,16 +13,19 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.errors import option
 from handeye_cli.core.model import CalibrationResult
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.result_file import write_result
-from handeye_cli.pipeline.compare import MethodRow, compare_methods
 from handeye_cli.pipeline.joint_poses import with_kinematics
 from handeye_cli.pipeline.session_input import PathLike, SessionInput, check_output_files, open_session
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
+
+if TYPE_CHECKING:
+    from handeye_cli.pipeline.compare import MethodRow
 
 
 @dataclass(frozen=True)
@@ -79,6 +82,8 @@ def solve_files(session: SessionInput | PathLike, output: PathLike | None = None
         obs = opened.observe(camera, opened.setup or "eye-in-hand", jobs, progress)
         rows = None
         if compare_all:
+            from handeye_cli.pipeline.compare import compare_methods  # not at import: only to compare methods
+
             result, rows = compare_methods(obs, replace(opts, method="daniilidis"))
         else:
             result = solve_observations(obs, opts)

@@ -41,7 +41,6 @@ from handeye_cli.core.errors import DataError, Metavar, PoseFileError, UsageErro
 from handeye_cli.core.kinematics import MAX_JOINT_ANGLE_RAD, NO_CORRECTION, RobotModel
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, IMAGE_COLUMNS, MAX_IMAGE_ROWS, MAX_NAME_CHARS, RobotPoses
 from handeye_cli.io.recordings import sniff_recording
-from handeye_cli.io.robot_model import load_robot_model
 from handeye_cli.io.tables import field_value, header_index, iter_text_rows, open_table
 
 if TYPE_CHECKING:
@@ -117,6 +116,8 @@ class RobotModelOptions:
         """The model, loaded when first asked for; None without ``spec``."""
         if self.spec is None:
             return None
+        from handeye_cli.io.robot_model import load_robot_model  # not at import: a pose file needs no model
+
         return load_robot_model(self.spec, base_frame=self.base_frame, tool_frame=self.tool_frame)
 
 

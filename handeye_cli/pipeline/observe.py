@@ -42,7 +42,6 @@ from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, list_images, resolve_image_name, scan_images
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
 from handeye_cli.vision.detect import detect_images_then, estimate_target2cam, project_points
-from handeye_cli.vision.intrinsics import calibrate_detections
 
 Array = NDArray[np.float64]
 
@@ -155,6 +154,8 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
     found, copy_notes = _drop_copies(found, poses.gripper2base, skipped)
     image_size = one_image_size([d for d, _ in found], images_dir)
     if camera is None:
+        from handeye_cli.vision.intrinsics import calibrate_detections  # not at import: only without a camera file
+
         try:
             camera = calibrate_detections([d for d, _ in found], image_size).camera
         except DetectionError as err:

@@ -9,7 +9,8 @@ import pytest
 
 from handeye_cli.core.errors import SessionError, UsageError
 from handeye_cli.io import session as session_module
-from handeye_cli.io.session import display_name, list_images, resolve_image_name, resolve_session, scan_images
+from handeye_cli.io.session import list_images, resolve_image_name, resolve_session, scan_images
+from handeye_cli.io.yamlio import display_name
 
 
 def _session(root: Path) -> Path:

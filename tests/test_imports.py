@@ -2,8 +2,8 @@
 
 ``handeye solve`` of a session folder reads images, a pose file, a board and a camera
 file: the ROS bag reader, the URDF reader, the session writer of ``handeye capture``, the
-method comparison, the camera calibration, the capture, plan and report
-layers are not loaded for it (each is imported where it is used), and its help
+method comparison, the camera calibration, the other target types, the capture, plan and
+report layers are not loaded for it (each is imported where it is used), and its help
 loads neither PyYAML nor a bag module. Importing :mod:`handeye_cli.core.kinematics` builds
 no robot model: a preset is built, and its chain checked, when it is first looked up. Each
 check runs in a fresh interpreter, since this one has imported everything already.
@@ -31,6 +31,10 @@ NOT_USED_BY_A_FOLDER_SOLVE = (
     "handeye_cli.pipeline.plan",
     "handeye_cli.core.plan",
     "handeye_cli.io.export",
+    # the session's board is a ChArUco board: the other target types' modules are not loaded
+    "handeye_cli.vision.targets.chessboard",
+    "handeye_cli.vision.targets.circles",
+    "handeye_cli.vision.targets.aprilgrid",
 )
 #: Packages none of whose modules a solve of a session folder uses.
 PACKAGES_NOT_USED = ("handeye_cli.capture", "handeye_cli.report")

@@ -12,20 +12,58 @@ A new target type is a new module here with its class and one entry in :data:`TA
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.vision.targets.aprilgrid import AprilGrid
 from handeye_cli.vision.targets.base import Target
-from handeye_cli.vision.targets.charuco import CharucoBoard, DictionarySpec
-from handeye_cli.vision.targets.chessboard import Chessboard
-from handeye_cli.vision.targets.circles import CircleGrid
+
+if TYPE_CHECKING:
+    from handeye_cli.vision.targets.aprilgrid import AprilGrid
+    from handeye_cli.vision.targets.charuco import CharucoBoard, DictionarySpec
+    from handeye_cli.vision.targets.chessboard import Chessboard
+    from handeye_cli.vision.targets.circles import CircleGrid
+
+#: The board file's ``type`` -> the module here that defines its target and the class, in the
+#: order messages list them; a module is imported when its type is first looked up.
+_TARGET_CLASSES = {"charuco": ("charuco", "CharucoBoard"), "chessboard": ("chessboard", "Chessboard"),
+                   "circles": ("circles", "CircleGrid"), "aprilgrid": ("aprilgrid", "AprilGrid")}
+#: The names this package gives from its target modules, loaded on first use (PEP 562).
+_LAZY_NAMES = {**{name: module for module, name in _TARGET_CLASSES.values()}, "DictionarySpec": "charuco"}
+
+
+class _Targets(Mapping[str, type[Target]]):
+    """The target classes by type; the names, ``in`` and ``len`` import no target module."""
+
+    def __getitem__(self, kind: str) -> type[Target]:
+        module, name = _TARGET_CLASSES[kind]  # KeyError for a type that is no target
+        target: type[Target] = getattr(importlib.import_module(f"{__name__}.{module}"), name)
+        return target
+
+    def __contains__(self, kind: object) -> bool:
+        return kind in _TARGET_CLASSES
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(_TARGET_CLASSES)
+
+    def __len__(self) -> int:
+        return len(_TARGET_CLASSES)
+
 
 #: The target classes by the board file's ``type``, in the order messages list them.
-TARGETS: dict[str, type[Target]] = {target.type: target for target in (CharucoBoard, Chessboard, CircleGrid, AprilGrid)}
+TARGETS: Mapping[str, type[Target]] = _Targets()
 
 __all__ = ["TARGETS", "AprilGrid", "CharucoBoard", "Chessboard", "CircleGrid", "DictionarySpec", "Target",
            "board_texture"]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY_NAMES:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY_NAMES[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def board_texture(board: Target, px_per_square: int = 100) -> NDArray[np.uint8]:

@@ -394,7 +394,9 @@ def check_conventions(
     congruence and the board consistency after solving. Each is divided by the best
     value any reading reaches (floored at 0.01 deg, 0.1 mm and 0.1 mm), so the scale is
     the data's own noise; a reading's score is its worst ratio. An alternative is a
-    suspect when its score is ``ratio`` times better than the given reading's.
+    suspect when its score is ``ratio`` times better than the given reading's and it fits the
+    motions itself (:func:`_fits`: at most :data:`SUSPECT_MAX_ANGLE_DEG` and
+    :data:`SUSPECT_MAX_CONSISTENCY_MM`).
 
     Raises
     ------
@@ -462,9 +464,27 @@ def check_conventions(
     suspect, best = None, None
     for name, (r, _) in alts.items():
         sc = score(r)
-        if sc * ratio < given_score and (best is None or sc < best):
+        if sc * ratio < given_score and _fits(r) and (best is None or sc < best):
             suspect, best = name, sc
     return ConventionCheck(given, alts, suspect)
+
+
+#: A reading named as the convention mistake must itself fit the camera motions: its screw
+#: congruence rotation mismatch at most this (degrees; no robot and board pose have half a
+#: degree of rotation noise, :data:`MAX_ROTATION_NOISE_RAD`) ...
+SUSPECT_MAX_ANGLE_DEG = 2.0
+#: ... and its board consistency at most this (millimetres; a bad pose is 30 mm off).
+SUSPECT_MAX_CONSISTENCY_MM = 50.0
+
+
+def _fits(reading: Reading) -> bool:
+    """Whether a reading fits the camera motions as a robot's poses do (:data:`SUSPECT_MAX_ANGLE_DEG`,
+    :data:`SUSPECT_MAX_CONSISTENCY_MM`). Scores are relative to the best reading: on data that no
+    reading fits (intrinsics that bend every board pose) the least bad one can score ``ratio``
+    times better than the given one and still be no answer; a units change, which leaves the
+    rotations as they are, cannot mend a rotation mismatch of tens of degrees."""
+    return (reading.congruence.angle_deg <= SUSPECT_MAX_ANGLE_DEG
+            and reading.consistency_mm <= SUSPECT_MAX_CONSISTENCY_MM)
 
 
 #: Below these (degrees) the rotations between poses are too small for a good translation.

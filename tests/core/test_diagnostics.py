@@ -105,3 +105,27 @@ def test_per_image_median_matches_numpy_per_image():
         mine = values[(pairs == k).any(axis=1)]
         assert got[k] == pytest.approx(np.median(mine)) if len(mine) else np.isnan(got[k])
     assert np.isnan(got[8])
+
+
+def test_a_reading_that_does_not_fit_either_is_not_named(rng):
+    """Board poses that no reading of the robot poses fits, as intrinsics far off make them
+    (calib_data with a camera file of distortion 1000: the boards 1000 times too near and every
+    camera rotation off by tens of degrees): the millimetre reading scores far better than the
+    given one, but a units change leaves the rotations as they are; naming it would send the
+    user after the wrong mistake (it did: 'fit far better if the positions are in millimetres'
+    at an 84 deg rotation mismatch)."""
+    from dataclasses import replace
+
+    syn = synthetic(rng, "eye-in-hand", n=15)
+    vec = pose_rotvec_from_transform(syn.obs.gripper2base)
+    near = syn.obs.target2cam.copy()
+    near[:, :3, 3] *= 1e-3
+    bent = near.copy()
+    bent[:, :3, :3] = bent[:, :3, :3] @ Rotation.from_rotvec(rng.normal(0.0, 0.6, (len(bent), 3))).as_matrix()
+    check = readings(replace(syn.obs, target2cam=bent, pose_vectors=vec), vec)
+    mm, _ = check.alternatives["the positions are in millimetres"]
+    assert mm.congruence.angle_deg > 10 * diagnostics.SUSPECT_MAX_ANGLE_DEG  # no reading fits the rotations
+    assert check.suspect is None, check.message()
+    # the boards as near but the rotations as they were: the same poses fit in millimetres, and are named so
+    fine = readings(replace(syn.obs, target2cam=near, pose_vectors=vec), vec)
+    assert fine.suspect == "the positions are in millimetres"

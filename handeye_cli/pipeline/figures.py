@@ -28,5 +28,5 @@ def format_figure(value: float, decimals: int = 3) -> str:
     if not math.isfinite(v):
         return NOT_FINITE
     if abs(v) >= LARGEST_FIXED:
-        return f"{v:.3g}"
+        return f"{v:.2e}"  # three significant digits, trailing zeros kept: 3.90e+18, not 3.9e+18
     return f"{v:.{decimals}f}"

@@ -261,9 +261,11 @@ def test_a_solve_far_off_prints_its_figures_readably(tmp_path):
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 def test_a_solve_far_off_names_the_unusable_models(tmp_path):
-    # k6 = 3000: folds whose solve lands beyond the cell (the corners of calib_data's
-    # 1280x960 images as the board's finder refines them; 1000 * 5 did it before that)
-    session = _sample_with_distortion(tmp_path, [-0.11, 0.09, 0.0004, -0.0003, -0.02, 0.0, 0.0, 3000.0])
+    # k6 = 800: folds whose solve lands beyond the cell (the corners of calib_data's
+    # 1280x960 images from the quick marker search; 3000 before it, with the board's finder
+    # refining them; 1000 * 5 did it before that: which k6 reaches the guard depends on the
+    # corners to a hundredth of a pixel)
+    session = _sample_with_distortion(tmp_path, [-0.11, 0.09, 0.0004, -0.0003, -0.02, 0.0, 0.0, 800.0])
     res = run("solve", session, "--skip-checks")
     assert res.exit_code == 0, res.output
     note = next(ln for ln in res.stdout.splitlines() if ln.startswith("note: model chosen by held-out prediction"))
@@ -276,9 +278,10 @@ def test_a_solve_far_off_names_the_unusable_models(tmp_path):
     # main: "internal error: ValueError: camera_matrix needs positive finite focal lengths, got
     # [[-34.36..., 0.0, 636.5], [0.0, 8.87..., 482.25], ...]" (a focal check's fx, fy), and
     # [[1802.5..., 0.0, 636.5], [0.0, -126.7..., 482.25], ...] for the second
-    # (the k6 values that reach each guard on the corners of the board's finder: -1e5 and 1000 before it)
-    (-3e4, r"refined they ran away to -?[\d.]+, -?[\d.]+ px"),
-    (800.0, r"with fx, fy refined an image has no board pose within the cell \(\d+\.png: the board pose fitted "),
+    # (the k6 values that reach each guard on the corners of the quick marker search: -3e4 and
+    # 800 on those of the board's finder before it, -1e5 and 1000 before that)
+    (-5e4, r"refined they ran away to -?[\d.]+, -?[\d.]+ px"),
+    (4000.0, r"with fx, fy refined an image has no board pose within the cell \(\d+\.png: the board pose fitted "),
 ])
 def test_a_focal_check_that_fails_keeps_the_camera_file_with_a_warning(tmp_path, k6, why):
     session = _sample_with_distortion(tmp_path, [-0.11, 0.09, 0.0004, -0.0003, -0.02, 0.0, 0.0, k6])

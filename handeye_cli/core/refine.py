@@ -670,7 +670,9 @@ class RefineStart:
 
     Attributes
     ----------
-    x, target : (4, 4) the hand-eye transform and ``target2world`` to start from.
+    x : (4, 4) X to start from, ``cam2hand`` as in the module's model (``cam2gripper`` eye-in-hand,
+        ``cam2base`` eye-to-hand), metres.
+    target : (4, 4) ``target2world`` to start from, metres.
     robot_corrections : (N, 6) robot pose corrections (m, rad, TCP frame) of the problem's
         images to start from, or None (zero).
     kinematic_params : (P,) kinematic parameters to start from (the problem's units), or None (zero).

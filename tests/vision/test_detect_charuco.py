@@ -3,6 +3,10 @@ the fall back to the full image when the reduced search misses markers (rendered
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -96,3 +100,52 @@ def test_the_board_finder_finds_opencvs_corners_closer_to_the_truth_at_both_size
     assert rms["1280"] < 0.85 * rms_cv["1280"], (rms, rms_cv)
     # at 640x480 the white margins are ~4 px, the refinement's smallest window: no closer, no farther
     assert rms["640"] < 1.05 * rms_cv["640"], (rms, rms_cv)
+
+
+def test_the_quick_search_passes_over_contours_shorter_than_a_readable_marker():
+    """Specks (7x7 px black squares, contours of 24 px: over OpenCV's default minimum of
+    0.03 x 640 = 19 px) scattered on the flat parts of a 640x480 image are no candidates of the quick
+    search: a 5x5 marker of one pixel a cell (7 cells with its border) is 28 px around. The
+    board's markers are found as by OpenCV's default search."""
+    image, _ = _view(0.6, (5.0, -8.0, 15.0), 21)
+    small = cv2.resize(image, (640, 480), interpolation=cv2.INTER_AREA)
+    rng = np.random.default_rng(4)
+    for x, y in rng.integers((5, 5), (625, 465), size=(400, 2)):
+        patch = small[y - 4:y + 11, x - 4:x + 11]
+        if int(patch.max()) - int(patch.min()) < 25:  # on flat ground only, clear of the board's ink
+            small[y:y + 7, x:x + 7] = patch.min() // 3
+    finder = CharucoFinder(BOARD)
+    search = finder._marker_search(640, quick=True)
+    corners, ids, rejected = search.detectMarkers(small)
+    perimeters = [cv2.arcLength(np.asarray(c, dtype=np.float32).reshape(-1, 1, 2), True) for c in rejected]
+    assert min(perimeters, default=28.0) >= 27.0, sorted(perimeters)[:5]
+    default = cv2.aruco.ArucoDetector(cv_charuco_board(BOARD).getDictionary(), cv2.aruco.DetectorParameters())
+    _, default_ids, default_rejected = default.detectMarkers(small)
+    assert sorted(ids.ravel().tolist()) == sorted(default_ids.ravel().tolist())
+    # the specks were there to be picked: OpenCV's default takes them in as candidates
+    default_perimeters = [cv2.arcLength(np.asarray(c, dtype=np.float32).reshape(-1, 1, 2), True)
+                          for c in default_rejected]
+    assert sum(p < 27.0 for p in default_perimeters) >= 100
+    found = finder(small)
+    full = CharucoFinder(BOARD, reduced_search=False)(small)
+    assert not isinstance(found, str) and not isinstance(full, str)
+    assert found[0].tolist() == full[0].tolist()
+
+
+def test_detecting_a_charuco_board_does_not_load_numpy_ma():
+    """numpy.ma costs ~15-20 ms to import, once, holding the GIL in a detection thread while the
+    others wait; nothing a ChArUco detection does needs it (np.unique loads it)."""
+    code = (
+        "import sys, cv2, numpy as np\n"
+        "from tests.vision.test_detect_charuco import BOARD, _view\n"
+        "image, _ = _view(0.55, (-10.0, 8.0, 30.0), 1)\n"
+        "assert 'numpy.ma' not in sys.modules, 'loaded before the detection'\n"
+        "from handeye_cli.vision.detect import BoardDetector\n"
+        "outcome = BoardDetector(BOARD).detect(image, 'view.png')\n"
+        "assert outcome.detection is not None, outcome\n"
+        "print('numpy.ma' in sys.modules)\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "False"

@@ -231,14 +231,15 @@ class CharucoBoard(Target):
         return warnings
 
     def detector(self) -> Finder:
-        """The board's finder: :class:`CharucoFinder`, markers searched on a reduced image.
+        """The board's finder: :class:`CharucoFinder`, markers found by the quick search.
 
-        Images under 1280 px on their longer side are searched at full size and their
-        corners are OpenCV's, as before the reduced search; larger ones are searched at half
-        size (or less) and their corners refined in the margin window (at 1280x960, 2.0x
-        faster and a corner RMS error of 0.038 px against 0.056 px: benchmarks/RESULTS.md,
-        "ChArUco detection at full accuracy"). The margin refinement on every image would
-        cost 5-9% more per image at 640x480 for 0.053 against 0.055 px.
+        Every image is searched by the quick marker search (on the image halved while its
+        longer side stays at least :data:`REDUCED_SEARCH_MIN_SIDE_PX`, else on the image
+        itself), and the corners found from its markers are refined in the margin window;
+        only when the quick and reduced searches miss markers is the full image searched,
+        and those corners are OpenCV's (benchmarks/RESULTS.md, "ChArUco detection at full
+        accuracy" and "The quick marker search": at 1280x960 a corner RMS error of 0.038 px
+        against OpenCV's 0.056 px; at 640x480 0.0511 against 0.0523 px).
         """
         return CharucoFinder(self, reduced_search=True, refine="reduced")
 
@@ -268,6 +269,13 @@ REDUCED_SEARCH_MIN_SIDE_PX = 640
 #: markers recovered from its rejected candidates; 1 in 3 windows costs ~40% of the search
 #: (benchmarks/RESULTS.md, "The quick marker search").
 QUICK_THRESHOLD_WINDOW_PX = 7
+#: The marker searches of step 1 (quick, and OpenCV's on a reduced image) pass over contours
+#: shorter than the perimeter of a marker of one pixel a cell (its bits and border), which no
+#: search can read: 4 x 7 = 28 px for a 5x5 dictionary, a perimeter rate of 0.044 on a 640 px
+#: search image where OpenCV's default rate 0.03 takes 19 px. What they pass over is noise and
+#: marker bits: on the 640x480 speed session, calib_data and rosi_charuco the same markers and
+#: corners as before (benchmarks/RESULTS.md, "ChArUco detection: less work per image").
+MIN_MARKER_CELL_PX = 1.0
 #: Markers needed on the reduced image to predict where the others are (a homography).
 MIN_MARKERS_FOR_PREDICTION = 3
 #: A board marker predicted this far inside the image (fraction of its longer side) must
@@ -292,11 +300,12 @@ class CharucoFinder:
     1. The ArUco markers are searched on the search image: the image halved while its longer
        side stays at least :data:`REDUCED_SEARCH_MIN_SIDE_PX`, or the image itself
        (:meth:`quick_markers`). The quick search thresholds it once
-       (:data:`QUICK_THRESHOLD_WINDOW_PX`); on a reduced image OpenCV's full search of it
-       follows when the quick one missed markers. A search misses markers when it finds fewer
-       than :data:`MIN_MARKERS_FOR_PREDICTION`, or misses a board marker that the homography
-       of the found ones puts inside the image (small or blurred markers, an unlucky
-       threshold); the missed ones are first looked for among the search's rejected
+       (:data:`QUICK_THRESHOLD_WINDOW_PX`), and neither it nor OpenCV's search below takes a
+       contour shorter than a readable marker (:data:`MIN_MARKER_CELL_PX`); on a reduced
+       image OpenCV's full search of it follows when the quick one missed markers. A search
+       misses markers when it finds fewer than :data:`MIN_MARKERS_FOR_PREDICTION`, or misses
+       a board marker that the homography of the found ones puts inside the image (small or
+       blurred markers, an unlucky threshold); the missed ones are first looked for among the search's rejected
        candidates (OpenCV's ``refineDetectedMarkers``, which decodes each near its predicted
        place). Marker corners are scaled back to full-resolution pixels. When every search
        misses markers, the full image is searched (:meth:`full_board`): OpenCV's
@@ -332,15 +341,14 @@ class CharucoFinder:
         self.refine = refine
         self._cv_board = cv_charuco_board(board)
         self._first = cv2.aruco.CharucoDetector(self._cv_board)
-        refine = cv2.aruco.CharucoParameters()
-        refine.tryRefineMarkers = True
-        self._second = cv2.aruco.CharucoDetector(self._cv_board, refine, cv2.aruco.DetectorParameters())
-        self._markers = cv2.aruco.ArucoDetector(self._cv_board.getDictionary(), cv2.aruco.DetectorParameters())
-        quick = cv2.aruco.DetectorParameters()
-        quick.adaptiveThreshWinSizeMin = quick.adaptiveThreshWinSizeMax = QUICK_THRESHOLD_WINDOW_PX
-        self._quick = cv2.aruco.ArucoDetector(self._cv_board.getDictionary(), quick)
+        self._default = cv2.aruco.ArucoDetector(self._cv_board.getDictionary(), cv2.aruco.DetectorParameters())
+        self._cells = int(self._cv_board.getDictionary().markerSize) + 2  # bits and a one-cell border
+        self._searches: dict[tuple[int, bool], cv2.aruco.ArucoDetector] = {}
         self._marker_ids = np.asarray(self._cv_board.getIds(), dtype=np.int64).ravel()
-        self._marker_index = {int(v): k for k, v in enumerate(self._marker_ids)}
+        #: board index of each dictionary id, -1 for ids not on the board
+        self._index_of_id = np.full(max(len(self._cv_board.getDictionary().bytesList),
+                                        int(self._marker_ids.max()) + 1), -1, dtype=np.int64)
+        self._index_of_id[self._marker_ids] = np.arange(len(self._marker_ids))
         self._marker_xy_m = np.asarray(self._cv_board.getObjPoints(), dtype=np.float64)[:, :, :2]
 
     def __call__(self, gray: NDArray[np.uint8]) -> Found:
@@ -376,7 +384,9 @@ class CharucoFinder:
             scale /= 2.0
         small = gray if scale == 1.0 else cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         size = (int(gray.shape[1]), int(gray.shape[0]))
-        for search in (self._quick,) if scale == 1.0 else (self._quick, self._markers):
+        side = max(small.shape)
+        searches = (True,) if scale == 1.0 else (True, False)
+        for search in (self._marker_search(side, quick) for quick in searches):
             found, ids, rejected = search.detectMarkers(small)
             if ids is None:
                 continue
@@ -389,22 +399,48 @@ class CharucoFinder:
             return corners, ids
         return None
 
+    def _marker_search(self, longer_side_px: int, quick: bool) -> cv2.aruco.ArucoDetector:
+        """The marker search of step 1 for a search image of this longer side (pixels): the quick
+        one (one threshold window, :data:`QUICK_THRESHOLD_WINDOW_PX`) or OpenCV's default, both
+        passing over contours shorter than a marker of :data:`MIN_MARKER_CELL_PX` a cell. Made
+        once per size."""
+        detector = self._searches.get((longer_side_px, quick))
+        if detector is None:
+            params = cv2.aruco.DetectorParameters()
+            if quick:
+                params.adaptiveThreshWinSizeMin = params.adaptiveThreshWinSizeMax = QUICK_THRESHOLD_WINDOW_PX
+            shortest = 4.0 * self._cells * MIN_MARKER_CELL_PX / longer_side_px
+            params.minMarkerPerimeterRate = max(float(params.minMarkerPerimeterRate), shortest)
+            detector = cv2.aruco.ArucoDetector(self._cv_board.getDictionary(), params)
+            self._searches[(longer_side_px, quick)] = detector
+        return detector
+
     @staticmethod
     def _full_size(found: Any, scale: float) -> tuple[NDArray[np.float32], ...]:
         """Marker corners found on the image scaled by ``scale``, in full-size pixels (OpenCV's
         pixel centres: full-size pixel c covers reduced pixels (c + 0.5) * scale - 0.5)."""
         if scale == 1.0:
-            return tuple(np.asarray(c, dtype=np.float32) for c in found)
+            return tuple(found)  # OpenCV's (1, 4, 2) float32 arrays
         return tuple(((np.asarray(c, dtype=np.float64) + 0.5) / scale - 0.5).astype(np.float32) for c in found)
+
+    def _board_index(self, ids: NDArray[np.int32]) -> NDArray[np.int64]:
+        """(M,) board index of each found marker id, -1 for an id not on the board."""
+        found = np.asarray(ids, dtype=np.int64).ravel()
+        inside = (found >= 0) & (found < len(self._index_of_id))
+        return np.where(inside, self._index_of_id[np.where(inside, found, 0)], -1)
 
     def _missed_markers(self, corners: tuple[NDArray[np.float32], ...], ids: NDArray[np.int32],
                         size: tuple[int, int]) -> bool:
         """True when too few markers were found to predict the rest, or a predicted one is missing."""
-        index = [self._marker_index[int(v)] for v in np.asarray(ids).ravel() if int(v) in self._marker_index]
-        if len(set(index)) < MIN_MARKERS_FOR_PREDICTION:
+        board_index = self._board_index(ids)
+        keep = np.flatnonzero(board_index >= 0)
+        index = board_index[keep]
+        distinct = len(set(index.tolist()))
+        if distinct < MIN_MARKERS_FOR_PREDICTION:
             return True
-        keep = [k for k, v in enumerate(np.asarray(ids).ravel()) if int(v) in self._marker_index]
-        image_px = np.concatenate([np.asarray(corners[k], dtype=np.float64).reshape(4, 2) for k in keep])
+        if distinct == len(self._marker_ids):  # every board marker found: none to predict
+            return False
+        image_px = np.array(corners, dtype=np.float64).reshape(-1, 4, 2)[keep].reshape(-1, 2)
         target2image, _ = cv2.findHomography(self._marker_xy_m[index].reshape(-1, 2), image_px)
         if target2image is None:
             return True
@@ -416,17 +452,33 @@ class CharucoFinder:
             & (predicted[..., 1] > margin) & (predicted[..., 1] < height - 1 - margin),
             axis=1,
         )
-        return bool(set(np.flatnonzero(inside).tolist()) - set(index))
+        found = np.zeros(len(inside), dtype=bool)
+        found[index] = True
+        return bool(np.any(inside & ~found))
 
     def full_board(self, gray: NDArray[np.uint8]) -> tuple[Any, Any, int]:
-        """OpenCV's ``CharucoDetector`` on the full image, again with ``tryRefineMarkers`` when it missed
-        corners: (corners (N, 1, 2) or None, ids (N, 1) or None, markers found)."""
-        corners, ids, marker_corners, _ = self._first.detectBoard(gray)
+        """OpenCV's ``CharucoDetector`` on the full image and, when it missed corners, the markers
+        it missed looked for among its rejected candidates (``refineDetectedMarkers``, what
+        ``tryRefineMarkers`` does) and the corners interpolated again: (corners (N, 1, 2) or
+        None, ids (N, 1) or None, markers found).
+
+        The image is searched once: the markers of OpenCV's default search are given to
+        ``detectBoard``, which finds from them what it finds searching the image itself, and the
+        second pass starts from the same markers and rejected candidates instead of searching
+        again (the same corners; at 1600x1200 a search costs ~60 ms).
+        """
+        markers, marker_ids, rejected = self._default.detectMarkers(gray)
+        if marker_ids is None or len(marker_ids) == 0:
+            return None, None, 0
+        corners, ids, _, _ = self._first.detectBoard(gray, markerCorners=markers, markerIds=marker_ids)
+        found = len(markers)
         if ids is None or len(ids) < self.board.corner_count:
-            again = self._second.detectBoard(gray)
-            if again[1] is not None and (ids is None or len(again[1]) > len(ids)):
-                corners, ids, marker_corners, _ = again
-        return corners, ids, 0 if marker_corners is None else len(marker_corners)
+            more, more_ids, _, _ = self._default.refineDetectedMarkers(gray, self._cv_board, markers, marker_ids,
+                                                                       rejected)
+            again, again_ids, _, _ = self._first.detectBoard(gray, markerCorners=more, markerIds=more_ids)
+            if again_ids is not None and (ids is None or len(again_ids) > len(ids)):
+                corners, ids, found = again, again_ids, len(more)
+        return corners, ids, found
 
     def refine_corners(self, gray: NDArray[np.uint8], ids: NDArray[np.int64],
                        corners_px: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -463,7 +515,7 @@ class CharucoFinder:
         half_window = np.floor(reach - 0.5)
         refined = corners_px.copy()
         usable = np.isfinite(half_window) & (half_window >= MIN_REFINE_HALF_WINDOW_PX)
-        for size in np.unique(half_window[usable]):
+        for size in sorted(set(half_window[usable].tolist())):
             chosen = np.flatnonzero(usable & (half_window == size))
             points = corners_px[chosen].astype(np.float32).reshape(-1, 1, 2)
             win = int(size)

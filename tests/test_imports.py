@@ -31,7 +31,17 @@ NOT_USED_BY_A_FOLDER_SOLVE = (
     "handeye_cli.pipeline.plan",
     "handeye_cli.core.plan",
     "handeye_cli.io.export",
-    # the session's board is a ChArUco board: the other target types' modules are not loaded
+    # no robot model: the kinematics are not loaded (a pose file of TCP poses), and a pose file
+    # with one row per image is matched to the images by name, not by time
+    "handeye_cli.core.timesync",
+    "handeye_cli.core.kinematics",
+    # the solve's random draws: the bad-pose search's are Python's (fewer than 64 images)
+    "numpy.random",
+    # medians and set operations through core/numeric (numpy's check for masked arrays)
+    "numpy.ma",
+    # the session's board is a ChArUco board: the other target types' modules are not loaded, nor
+    # the corner-order flips of grid boards
+    "handeye_cli.core.flips",
     "handeye_cli.vision.targets.chessboard",
     "handeye_cli.vision.targets.circles",
     "handeye_cli.vision.targets.aprilgrid",

@@ -28,7 +28,7 @@ from typing import Any, TypeVar
 import click
 
 from handeye_cli.core.errors import UsageError
-from handeye_cli.core.timesync import SpeedLimit
+from handeye_cli.core.still import SpeedLimit
 from handeye_cli.io.poses import check_euler_sequence
 from handeye_cli.io.recordings import POSE_FIELDS
 from handeye_cli.pipeline.poses import POSE_FORMATS, PoseSourceOptions, parse_max_speed, parse_time_offset

@@ -23,7 +23,7 @@ from handeye_cli.pipeline.figures import format_figure as _f
 
 if TYPE_CHECKING:
     from handeye_cli.pipeline.session_input import SessionInput
-    from handeye_cli.pipeline.solve import SolveOptions
+    from handeye_cli.pipeline.solve_options import SolveOptions
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -81,7 +81,7 @@ def solve_options(func: F) -> F:
                 "give one of them"
             )
         from handeye_cli.core.low_dof import FixedComponent
-        from handeye_cli.pipeline.solve import SolveOptions
+        from handeye_cli.pipeline.solve_options import SolveOptions
 
         options = SolveOptions(
             keep_all=keep_all, refine=not no_refine, refine_intrinsics=refine_intrinsics or False,

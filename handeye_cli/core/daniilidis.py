@@ -240,45 +240,58 @@ def motion_blocks(a_motions: ArrayLike, b_motions: ArrayLike) -> Array:
     return s
 
 
-def _combine_null_vectors(v7: Array, v8: Array) -> Array:
-    """Solve eq. 18 for x = l1 v7 + l2 v8 with q.q = 1 and q.q' = 0.
+def _row_dot(a: Array, b: Array) -> Array:
+    """(...,) the dot product of each row pair of (..., k) arrays, as ``a[i] @ b[i]`` gives it (bit for bit:
+    numpy's matmul of one vector by one vector is the same BLAS dot)."""
+    return np.matmul(a[..., None, :], b[..., :, None])[..., 0, 0]
+
+
+def combine_null_vectors(v7: Array, v8: Array) -> Array:
+    """Solve eq. 18 for x = l1 v7 + l2 v8 with q.q = 1 and q.q' = 0, for each row of (H, 8) null vectors.
 
     ``q.q' = 0`` is a homogeneous quadratic in (l1, l2):
     ``l1^2 u1.v1 + l1 l2 (u1.v2 + u2.v1) + l2^2 u2.v2 = 0``. Of its two roots
-    s = l1/l2 (or l2/l1), the one giving the larger ``q.q`` before scaling is
-    taken (the other root is the spurious solution of the pair (0, q)); then
-    ``q.q = 1`` fixes the scale.
+    s = l1/l2 (or l2/l1, whichever ratio keeps the leading coefficient large), the one
+    giving the larger ``q.q`` before scaling is taken (the other root is the spurious
+    solution of the pair (0, q)); then ``q.q = 1`` fixes the scale, and ``qw >= 0`` the sign.
+
+    Returns
+    -------
+    (H, 8) the unit dual quaternions ``(qw, qx, qy, qz, dw, dx, dy, dz)``: real part q (the
+    rotation of X), dual part q' (:func:`~handeye_cli.core.geometry.dual_quaternion_from_transform`'s
+    order); NaN in the rows whose null space gives none.
     """
-    u1, w1 = v7[:4], v7[4:]
-    u2, w2 = v8[:4], v8[4:]
-    c_aa = float(u1 @ w1)
-    c_ab = float(u1 @ w2 + u2 @ w1)
-    c_bb = float(u2 @ w2)
-    candidates: list[tuple[float, float]] = []
-    # Parametrise by whichever ratio keeps the leading coefficient large.
-    if abs(c_aa) >= abs(c_bb):
-        # l1 = s l2: c_aa s^2 + c_ab s + c_bb = 0
-        disc = max(c_ab * c_ab - 4.0 * c_aa * c_bb, 0.0)
-        for s in ((-c_ab + np.sqrt(disc)) / (2.0 * c_aa), (-c_ab - np.sqrt(disc)) / (2.0 * c_aa)):
-            candidates.append((s, 1.0))
-    else:
-        # l2 = s l1: c_bb s^2 + c_ab s + c_aa = 0
-        disc = max(c_ab * c_ab - 4.0 * c_aa * c_bb, 0.0)
-        for s in ((-c_ab + np.sqrt(disc)) / (2.0 * c_bb), (-c_ab - np.sqrt(disc)) / (2.0 * c_bb)):
-            candidates.append((1.0, s))
-    best = None
-    best_norm = -1.0
-    for l1, l2 in candidates:
-        q = l1 * u1 + l2 * u2
-        n = float(q @ q)
-        if n > best_norm:
-            best_norm, best = n, (l1, l2)
-    if best is None or best_norm <= 0.0 or not np.isfinite(best_norm):
+    u1, w1, u2, w2 = v7[:, :4], v7[:, 4:], v8[:, :4], v8[:, 4:]
+    c_aa, c_bb = _row_dot(u1, w1), _row_dot(u2, w2)
+    c_ab = _row_dot(u1, w2) + _row_dot(u2, w1)
+    by_first = np.abs(c_aa) >= np.abs(c_bb)  # l1 = s l2: c_aa s^2 + c_ab s + c_bb = 0; else l2 = s l1
+    root = np.sqrt(np.maximum(c_ab * c_ab - 4.0 * c_aa * c_bb, 0.0))
+    lead = np.where(by_first, c_aa, c_bb)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratios = ((-c_ab + root) / (2.0 * lead), (-c_ab - root) / (2.0 * lead))
+        pairs = [(np.where(by_first, r, 1.0), np.where(by_first, 1.0, r)) for r in ratios]
+        norms = [_row_dot(q, q) for q in (l1[:, None] * u1 + l2[:, None] * u2 for l1, l2 in pairs)]
+        # the first root unless the second's q.q is larger (or the first's is NaN)
+        second = (norms[1] > norms[0]) | (np.isnan(norms[0]) & ~np.isnan(norms[1]))
+        best_norm = np.where(second, norms[1], norms[0])
+        l1, l2 = (np.where(second, b, a) for a, b in zip(*pairs))
+        x = (1.0 / np.sqrt(best_norm))[:, None] * (l1[:, None] * v7 + l2[:, None] * v8)
+    x = np.where(x[:, :1] < 0, -x, x)
+    x[~((best_norm > 0.0) & np.isfinite(best_norm))] = np.nan
+    return x
+
+
+def _combine_null_vectors(v7: Array, v8: Array) -> Array:
+    """(8,) :func:`combine_null_vectors` of one pair of null vectors (8,).
+
+    Raises
+    ------
+    ValueError
+        The null space gives no unit dual quaternion.
+    """
+    x = combine_null_vectors(v7[None], v8[None])[0]
+    if not np.all(np.isfinite(x)):
         raise ValueError("the null space of T gives no unit dual quaternion")
-    scale = 1.0 / np.sqrt(best_norm)
-    x = scale * (best[0] * v7 + best[1] * v8)
-    if x[0] < 0:
-        x = -x
     return x
 
 

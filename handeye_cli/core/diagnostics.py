@@ -14,6 +14,7 @@ error exceeds a multiple of that median (the data's own noise level) are outlier
 
 from __future__ import annotations
 
+import random
 from dataclasses import dataclass
 from typing import Any
 
@@ -30,7 +31,8 @@ from handeye_cli.core.geometry import (
     rotation_from_rpy,
     rotvec_from_rotation,
 )
-from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norm
+from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norms
+from handeye_cli.core.numeric import median
 
 Array = NDArray[np.float64]
 
@@ -57,7 +59,7 @@ def check_pose_values(poses: Array, what: str) -> Array:
             f"the {what} of {len(bad)} of {len(arr)} images hold NaN or infinite values "
             f"(the first is image {bad[0] + 1}): they are no poses; leave those images out"
         )
-    lengths = np.array([safe_norm(t) for t in arr[:, :3, 3]])
+    lengths = safe_norms(arr[:, :3, 3])
     if np.any(lengths > MAX_TRANSLATION_M):
         k = int(np.argmax(lengths))
         raise SolveError(
@@ -72,16 +74,20 @@ def check_chain_poses(hand2world: Array, target2cam: Array) -> tuple[Array, Arra
     return check_pose_values(hand2world, "robot pose"), check_pose_values(target2cam, "board pose (target2cam)")
 
 
+def screw_of(motions: Array) -> tuple[Array, Array]:
+    """Per motion (M, 4, 4): its rotation angle (radians) and its pitch, the translation along its
+    screw axis (metres; the whole translation's length for a motion that does not rotate)."""
+    m = np.asarray(motions, dtype=float)
+    rv = rotvec_from_rotation(m[:, :3, :3]).reshape(-1, 3)
+    angle = np.linalg.norm(rv, axis=1)
+    safe = np.maximum(angle, 1e-12)
+    pitch = np.where(angle > 1e-9, np.sum(m[:, :3, 3] * rv, axis=1) / safe, np.linalg.norm(m[:, :3, 3], axis=1))
+    return angle, pitch
+
+
 def screw_mismatch(a_motions: Array, b_motions: Array) -> tuple[Array, Array]:
     """Per motion: |angle(A) - angle(B)| (radians) and |pitch(A) - pitch(B)| (metres)."""
-    a = np.asarray(a_motions, dtype=float)
-    b = np.asarray(b_motions, dtype=float)
-    rva = rotvec_from_rotation(a[:, :3, :3]).reshape(-1, 3)
-    rvb = rotvec_from_rotation(b[:, :3, :3]).reshape(-1, 3)
-    ang_a, ang_b = np.linalg.norm(rva, axis=1), np.linalg.norm(rvb, axis=1)
-    safe_a, safe_b = np.maximum(ang_a, 1e-12), np.maximum(ang_b, 1e-12)
-    pitch_a = np.where(ang_a > 1e-9, np.sum(a[:, :3, 3] * rva, axis=1) / safe_a, np.linalg.norm(a[:, :3, 3], axis=1))
-    pitch_b = np.where(ang_b > 1e-9, np.sum(b[:, :3, 3] * rvb, axis=1) / safe_b, np.linalg.norm(b[:, :3, 3], axis=1))
+    (ang_a, pitch_a), (ang_b, pitch_b) = screw_of(a_motions), screw_of(b_motions)
     return np.abs(ang_a - ang_b), np.abs(pitch_a - pitch_b)
 
 
@@ -94,13 +100,13 @@ class Congruence:
     angle_deg : median over motions of the rotation-angle mismatch, degrees.
     pitch_mm : median over motions of the pitch mismatch, millimetres.
     per_image_angle_deg, per_image_pitch_mm : (N,) median over the motions that involve
-        each image.
+        each image; None when not asked for (the convention check's readings use the medians alone).
     """
 
     angle_deg: float
     pitch_mm: float
-    per_image_angle_deg: Array
-    per_image_pitch_mm: Array
+    per_image_angle_deg: Array | None
+    per_image_pitch_mm: Array | None
 
 
 def spread_pairs(n_images: int, max_pairs: int) -> NDArray[np.int64]:
@@ -126,17 +132,22 @@ def per_image_median(pairs: NDArray[np.int64], values: Array, n: int) -> Array:
     return out
 
 
-def _congruence_of(a: Array, b: Array, pairs: NDArray[np.int64], n: int) -> Congruence:
+def _congruence_of(a: Array, b_screw: tuple[Array, Array], pairs: NDArray[np.int64], n: int,
+                   per_image: bool = True) -> Congruence:
+    """Screw congruence of the motions A (M, 4, 4) with B's :func:`screw_of` (of the same pairs (M, 2) of n
+    images); ``per_image`` False: without the per-image medians."""
     keep = np.asarray(rotation_angle(a[:, :3, :3])) > daniilidis.MIN_MOTION_ANGLE_RAD
     if not keep.any():
         keep = np.ones(len(a), dtype=bool)
-    ang, pitch = screw_mismatch(a[keep], b[keep])
+    ang_a, pitch_a = screw_of(a[keep])
+    ang, pitch = np.abs(ang_a - b_screw[0][keep]), np.abs(pitch_a - b_screw[1][keep])
+    angle_deg, pitch_mm = float(np.rad2deg(median(ang))), float(median(pitch) * 1000)
+    if not per_image:
+        return Congruence(angle_deg, pitch_mm, None, None)
     pairs = pairs[keep]
     per_a = per_image_median(pairs, ang, n)
     per_p = per_image_median(pairs, pitch, n)
-    return Congruence(
-        float(np.rad2deg(np.median(ang))), float(np.median(pitch) * 1000), np.rad2deg(per_a), per_p * 1000
-    )
+    return Congruence(angle_deg, pitch_mm, np.rad2deg(per_a), per_p * 1000)
 
 
 def congruence(hand2world: Array, target2cam: Array, max_pairs: int = 600) -> Congruence:
@@ -147,7 +158,7 @@ def congruence(hand2world: Array, target2cam: Array, max_pairs: int = 600) -> Co
     hand2world, target2cam = check_chain_poses(hand2world, target2cam)
     pairs = spread_pairs(len(hand2world), max_pairs)
     a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam, pairs)
-    return _congruence_of(a, b, pairs, len(hand2world))
+    return _congruence_of(a, screw_of(b), pairs, len(hand2world))
 
 
 # ------------------------------------------------------------------ bad poses
@@ -186,13 +197,11 @@ def _fit_triplets(hand2world: Array, target2cam: Array, triplets: NDArray[np.int
         _, sv, vt = np.linalg.svd(blocks, full_matrices=False)
     except np.linalg.LinAlgError:  # no hypothesis from these triplets: the caller fits all images
         return xs
-    for k in range(h):
-        if not usable[k] or sv[k, 5] < 1e-6 * sv[k, 0]:
-            continue
-        try:
-            xs[k] = daniilidis.transform_from_dual_quaternion(daniilidis._combine_null_vectors(vt[k, 6], vt[k, 7]))
-        except ValueError:
-            continue
+    good = np.flatnonzero(usable & (sv[:, 5] >= 1e-6 * sv[:, 0]))
+    dq = daniilidis.combine_null_vectors(vt[good, 6], vt[good, 7])
+    found = np.all(np.isfinite(dq), axis=1)
+    if found.any():
+        xs[good[found]] = daniilidis.transform_from_dual_quaternion(dq[found])
     return xs
 
 
@@ -231,13 +240,14 @@ def find_bad_poses(
     hand2world: Array,
     target2cam: Array,
     board_corners: Array,
-    rng: np.random.Generator | None = None,
+    seed: int = 0,
 ) -> OutlierSearch:
     """Robustly find images whose robot pose or board pose disagrees with the rest.
 
     Hypotheses X are solved from triplets of images (all of them up to 8 images, else
-    :data:`N_HYPOTHESES` random ones: with a quarter of the images bad, 80 draws all miss a
-    clean triplet with probability 0.58**80 < 1e-18); the one with the least
+    :data:`N_HYPOTHESES` random ones, drawn by Python's :class:`random.Random` from ``seed``;
+    numpy.random would cost a fresh process ~20 ms of imports for 80 draws: with a quarter of
+    the images bad, 80 draws all miss a clean triplet with probability 0.58**80 < 1e-18); the one with the least
     median per-image error wins (LMedS). The inliers are then refit and the error
     recomputed until the set is stable. An image is an outlier when its error exceeds
     :data:`CUT` times the median error of the inliers (at least :data:`FLOOR_MM`): the
@@ -248,6 +258,7 @@ def find_bad_poses(
     ----------
     hand2world : (N, 4, 4), target2cam : (N, 4, 4) as for AX = XB.
     board_corners : (4, 3) outer corners of the board in the target frame, metres.
+    seed : seed of the triplets' draw (the search is reproducible).
 
     Raises
     ------
@@ -256,7 +267,6 @@ def find_bad_poses(
     """
     hand2world, target2cam = check_chain_poses(hand2world, target2cam)
     n = len(hand2world)
-    rng = rng or np.random.default_rng(0)
     all_idx = np.arange(n)
     if n < 6:
         fit = _fit(hand2world, target2cam, all_idx)
@@ -266,28 +276,28 @@ def find_bad_poses(
     if n <= 8:
         triplets = np.array([(i, j, k) for i in range(n) for j in range(i + 1, n) for k in range(j + 1, n)])
     else:
-        triplets = np.array([np.sort(rng.choice(n, 3, replace=False)) for _ in range(N_HYPOTHESES)])
+        draw = random.Random(seed)
+        triplets = np.array([sorted(draw.sample(range(n), 3)) for _ in range(N_HYPOTHESES)])
     best_fit = None
     xs = _fit_triplets(hand2world, target2cam, triplets)
     ok = np.all(np.isfinite(xs), axis=(1, 2))
     xs, triplets = xs[ok], triplets[ok]
     if len(xs):
         implied = hand2world[None] @ xs[:, None] @ target2cam[None]  # (H, N, 4, 4)
-        target_h = np.array([mean_transform(implied[h, trip]) for h, trip in enumerate(triplets)])
+        target_h = mean_transform(np.take_along_axis(implied, triplets[:, :, None, None], axis=1))  # (H, 4, 4)
         pts = np.c_[board_corners, np.ones(len(board_corners))].T
         diff = (implied @ pts)[:, :, :3] - (target_h @ pts)[:, None, :3]
         err_h = np.sqrt(np.mean(np.sum(diff**2, axis=2), axis=2)) * 1000.0
-        h = int(np.argmin(np.median(err_h, axis=1)))
+        h = int(np.argmin(median(err_h, axis=1)))
         best_fit = (xs[h], target_h[h])
-    full = _fit(hand2world, target2cam, all_idx)
     if best_fit is None:
-        best_fit = full
+        best_fit = _fit(hand2world, target2cam, all_idx)
     if best_fit is None:
         return OutlierSearch(np.ones(n, dtype=bool), np.zeros(n), float("inf"), False)
     inliers = np.ones(n, dtype=bool)
     err = board_corner_error_mm(hand2world @ best_fit[0] @ target2cam, best_fit[1], board_corners)
     for _ in range(5):
-        threshold = max(CUT * float(np.median(err[inliers] if inliers.any() else err)), FLOOR_MM)
+        threshold = max(CUT * float(median(err[inliers] if inliers.any() else err)), FLOOR_MM)
         new_inliers = err <= threshold
         if new_inliers.sum() < 3:
             break
@@ -299,7 +309,7 @@ def find_bad_poses(
             inliers = new_inliers
             break
         inliers = new_inliers
-    threshold = max(CUT * float(np.median(err[inliers])), FLOOR_MM)
+    threshold = max(CUT * float(median(err[inliers])), FLOOR_MM)
     inliers = err <= threshold
     if (~inliers).sum() > MAX_FRACTION * n:
         return OutlierSearch(np.ones(n, dtype=bool), err, threshold, True)
@@ -357,11 +367,37 @@ class ConventionCheck:
         )
 
 
-def _reading(hand2world: Array, target2cam: Array, board_corners: Array, max_pairs: int = 300) -> Reading:
-    """Congruence and solved consistency of one reading, from one set of motions."""
+@dataclass(frozen=True)
+class _CameraMotions:
+    """What every reading of the robot poses shares: the board poses, the pairs and their camera motions B.
+
+    Attributes
+    ----------
+    target2cam : (N, 4, 4) the board poses.
+    pairs : (M, 2) the image pairs (:func:`spread_pairs`).
+    b : (M, 4, 4) the camera motions of the pairs (:func:`~handeye_cli.core.daniilidis.motions_from_poses`).
+    screw : B's :func:`screw_of`.
+    """
+
+    target2cam: Array
+    pairs: NDArray[np.int64]
+    b: Array
+    screw: tuple[Array, Array]
+
+    @classmethod
+    def of(cls, target2cam: Array, max_pairs: int = 300) -> _CameraMotions:
+        """The camera motions of :func:`spread_pairs` (at most ``max_pairs``) of the board poses (N, 4, 4)."""
+        pairs = spread_pairs(len(target2cam), max_pairs)
+        b = target2cam[pairs[:, 1]] @ invert_transform(target2cam[pairs[:, 0]])  # as motions_from_poses' B
+        return cls(target2cam, pairs, b, screw_of(b))
+
+
+def _reading(hand2world: Array, camera: _CameraMotions, board_corners: Array) -> Reading:
+    """Congruence and solved consistency of one reading of the robot poses (N, 4, 4), on the shared camera motions."""
     n = len(hand2world)
-    a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam, spread_pairs(n, max_pairs))
-    cong = _congruence_of(a, b, pairs, n)
+    target2cam, pairs, b = camera.target2cam, camera.pairs, camera.b
+    a = invert_transform(hand2world[pairs[:, 1]]) @ hand2world[pairs[:, 0]]  # as motions_from_poses' A
+    cong = _congruence_of(a, camera.screw, pairs, n, per_image=False)
     try:
         sol = daniilidis.solve_ax_xb(a, b)
     except ValueError:
@@ -370,7 +406,7 @@ def _reading(hand2world: Array, target2cam: Array, board_corners: Array, max_pai
         return Reading(cong, float("inf"))
     implied = hand2world @ sol.x @ target2cam
     err = board_corner_error_mm(implied, mean_transform(implied), board_corners)
-    return Reading(cong, float(np.median(err)))
+    return Reading(cong, float(median(err)))
 
 
 def check_conventions(
@@ -409,10 +445,11 @@ def check_conventions(
     def hand(g: Array, s: str) -> Array:
         return g if s == "eye-in-hand" else invert_transform(g)
 
-    given = _reading(hand(gripper2base, setup), target2cam, board_corners)
+    camera = _CameraMotions.of(target2cam)
+    given = _reading(hand(gripper2base, setup), camera, board_corners)
     alts: dict[str, tuple[Reading, str]] = {}
     alts["the setup is " + other + " or the poses are TCP -> base"] = (
-        _reading(hand(gripper2base, other), target2cam, board_corners),
+        _reading(hand(gripper2base, other), camera, board_corners),
         f"if the camera is {'fixed in the cell' if other == 'eye-to-hand' else 'on the gripper'} rerun with "
         f"{option('setup', other)}; otherwise the robot poses are inverted "
         "(give the TCP pose in the base frame, as the robot reports it)",
@@ -427,7 +464,7 @@ def check_conventions(
     ):
         g = gripper2base.copy()
         g[:, :3, 3] *= scale
-        alts[name] = (_reading(hand(g, setup), target2cam, board_corners), advice)
+        alts[name] = (_reading(hand(g, setup), camera, board_corners), advice)
     rv = (
         pose_vectors[:, 3:6]
         if pose_vectors is not None
@@ -439,7 +476,7 @@ def check_conventions(
         g = gripper2base.copy()
         g[:, :3, :3] = rotation_from_rpy(rv * factor)
         alts[f"rx, ry, rz are roll-pitch-yaw in {unit}"] = (
-            _reading(hand(g, setup), target2cam, board_corners),
+            _reading(hand(g, setup), camera, board_corners),
             f"the rotation columns look like roll, pitch, yaw ({unit}): rerun with {option('euler', 'xyz')}"
             + (" " + option("angle_units", "deg") if unit == "degrees" else ""),
         )
@@ -447,7 +484,7 @@ def check_conventions(
         g = gripper2base.copy()
         g[:, :3, :3] = rotation_from_rotvec(rv * np.pi / 180)
         alts["rx, ry, rz are a rotation vector in degrees"] = (
-            _reading(hand(g, setup), target2cam, board_corners),
+            _reading(hand(g, setup), camera, board_corners),
             "the rotation vector looks like degrees: rerun with " + option("angle_units", "deg"),
         )
     readings = [given] + [r for r, _ in alts.values()]
@@ -574,7 +611,8 @@ def common_rotation_axis(rotations: Array) -> tuple[Array, Array, Array]:
     return k, w, kept - w
 
 
-def parallel_rotation_axes(hand2world: Array, target2cam: Array) -> ParallelAxes:
+def parallel_rotation_axes(hand2world: Array, target2cam: Array,
+                           motions: tuple[Array, Array] | None = None) -> ParallelAxes:
     """Test whether the robot's rotations are all about one axis, within the data's noise.
 
     See :class:`ParallelAxes`. The noise is the screw congruence's angle mismatch over the
@@ -585,6 +623,8 @@ def parallel_rotation_axes(hand2world: Array, target2cam: Array) -> ParallelAxes
     Parameters
     ----------
     hand2world : (N, 4, 4), target2cam : (N, 4, 4) as for AX = XB.
+    motions : their motions A, B (M, 4, 4) each of
+        :func:`~handeye_cli.core.daniilidis.motions_from_poses` (default pairs), when the caller has them.
 
     Raises
     ------
@@ -593,10 +633,10 @@ def parallel_rotation_axes(hand2world: Array, target2cam: Array) -> ParallelAxes
     """
     hand2world, target2cam = check_chain_poses(hand2world, target2cam)
     k, w, tilts = common_rotation_axis(hand2world[:, :3, :3])
-    a, b, _ = daniilidis.motions_from_poses(hand2world, target2cam)
+    a, b = motions if motions is not None else daniilidis.motions_from_poses(hand2world, target2cam)[:2]
     keep = np.asarray(rotation_angle(a[:, :3, :3])) > daniilidis.MIN_MOTION_ANGLE_RAD
     angle_mismatch, _ = screw_mismatch(a[keep], b[keep]) if keep.any() else (np.zeros(1), None)
-    noise = float(np.clip(1.4826 * float(np.median(angle_mismatch)) / np.sqrt(2.0), MIN_ROTATION_NOISE_RAD,
+    noise = float(np.clip(1.4826 * float(median(angle_mismatch)) / np.sqrt(2.0), MIN_ROTATION_NOISE_RAD,
                           MAX_ROTATION_NOISE_RAD))
     n = len(hand2world)
     dof = max(2 * n - 4, 1)
@@ -607,7 +647,8 @@ def parallel_rotation_axes(hand2world: Array, target2cam: Array) -> ParallelAxes
                         statistic, threshold)
 
 
-def check_motion_diversity(hand2world: Array, parallel_axes: bool = False) -> list[str]:
+def check_motion_diversity(hand2world: Array, parallel_axes: bool = False,
+                           a_motions: Array | None = None) -> list[str]:
     """Refuse motions that barely rotate; return warnings for weak ones.
 
     Parameters
@@ -616,6 +657,8 @@ def check_motion_diversity(hand2world: Array, parallel_axes: bool = False) -> li
     parallel_axes : the caller found every rotation to be about one axis within the noise
         (:func:`parallel_rotation_axes`) and handles that (the component it leaves open is
         given, or refused there): no warning that the axes span little.
+    a_motions : (M, 4, 4) the robot motions A of
+        :func:`~handeye_cli.core.daniilidis.motions_from_poses` (default pairs), when the caller has them.
 
     Raises
     ------
@@ -624,7 +667,8 @@ def check_motion_diversity(hand2world: Array, parallel_axes: bool = False) -> li
         beyond the cell (:func:`check_pose_values`).
     """
     hand2world = check_pose_values(hand2world, "robot pose")
-    a_motions, _, _ = daniilidis.motions_from_poses(hand2world, hand2world)
+    if a_motions is None:
+        a_motions, _, _ = daniilidis.motions_from_poses(hand2world, hand2world)
     angles = np.asarray(rotation_angle(a_motions[:, :3, :3]))
     usable = angles > daniilidis.MIN_MOTION_ANGLE_RAD
     if usable.sum() < 2:
@@ -644,7 +688,7 @@ def check_motion_diversity(hand2world: Array, parallel_axes: bool = False) -> li
             f"robot rotation axes span only {spread_deg:.1f} deg: the result is poorly constrained; "
             "add poses tilted about other axes by 20 degrees or more"
         )
-    median_deg, max_deg = float(np.rad2deg(np.median(angles))), float(np.rad2deg(angles.max()))
+    median_deg, max_deg = float(np.rad2deg(median(angles))), float(np.rad2deg(angles.max()))
     if median_deg < WEAK_MEDIAN_ROTATION_DEG or max_deg < WEAK_MAX_ROTATION_DEG:
         # The translation error of X grows like 1 / sin(angle / 2) of the motions.
         warnings.append(

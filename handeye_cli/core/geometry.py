@@ -295,13 +295,18 @@ def quaternions_equal(q1_wxyz: ArrayLike, q2_wxyz: ArrayLike, atol: float = 1e-9
 
 
 def mean_transform(a2b: ArrayLike) -> Array:
-    """Mean of N transforms (N, 4, 4): chordal L2 mean rotation, arithmetic mean translation."""
+    """Mean of N transforms (N, 4, 4): chordal L2 mean rotation, arithmetic mean translation.
+
+    Sets of them (..., N, 4, 4) give their means (..., 4, 4), one batched SVD for all.
+    """
     arr = np.asarray(a2b, dtype=float)
-    m = arr[:, :3, :3].sum(axis=0)
-    u, _, vt = np.linalg.svd(m)
-    d = np.sign(np.linalg.det(u @ vt))
-    rot = u @ np.diag([1.0, 1.0, d]) @ vt
-    return transform_from_rotation_translation(rot, arr[:, :3, 3].mean(axis=0))
+    u, _, vt = np.linalg.svd(arr[..., :3, :3].sum(axis=-3))
+    flip = np.ones(u.shape[:-1])  # diag(1, 1, det) of the nearest rotation, as (..., 3)
+    flip[..., 2] = np.sign(np.linalg.det(u @ vt))
+    rot, translation = (u * flip[..., None, :]) @ vt, arr[..., :3, 3].mean(axis=-2)
+    if arr.ndim == 3:
+        return transform_from_rotation_translation(rot, translation)
+    return stack_transforms(rot, translation)
 
 
 def quaternion_multiply(p_wxyz: ArrayLike, q_wxyz: ArrayLike) -> Array:

@@ -63,9 +63,6 @@ from handeye_cli.core.limits import MAX_TRANSLATION_M, ROTATION_TOLERANCE, check
 
 Array = NDArray[np.float64]
 
-#: The name of no kinematic correction: ``--kinematics none``, and a result's
-#: ``refinement: kinematics:`` when the model choice chose none.
-NO_CORRECTION = "none"
 #: Joints of the arms handeye models (a UR, and any 6-joint arm given by a URDF).
 JOINT_COUNT = 6
 #: The DH parameters in the order of :meth:`DHParameters.as_vector` and of the columns of

@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core import daniilidis
-from handeye_cli.core.diagnostics import ParallelAxes, check_motion_diversity, parallel_rotation_axes
+from handeye_cli.core.diagnostics import ParallelAxes, check_chain_poses, check_motion_diversity, parallel_rotation_axes
 from handeye_cli.core.errors import Metavar, SolveError, UsageError, option
 from handeye_cli.core.geometry import (
     mean_transform,
@@ -245,8 +245,10 @@ def check_motions(
         message names the component left open and the setting that gives it; or the fixed
         axis is nearly across the open one (it cannot tell it); or the robot barely rotates.
     """
-    axes = parallel_rotation_axes(hand2world, target2cam)
-    warnings = check_motion_diversity(hand2world, parallel_axes=axes.parallel)
+    hand2world, target2cam = check_chain_poses(hand2world, target2cam)
+    a, b, _ = daniilidis.motions_from_poses(hand2world, target2cam)  # both checks' motions, the pairs chosen once
+    axes = parallel_rotation_axes(hand2world, target2cam, (a, b))
+    warnings = check_motion_diversity(hand2world, parallel_axes=axes.parallel, a_motions=a)
     x_name, t_name = TRANSFORM_NAMES[setup], TARGET_NAMES[setup]
     x_frame, t_frame = x_name.split("2")[1], t_name.split("2")[1]
     j = AXES[int(np.argmax(np.abs(axes.axis_hand)))]

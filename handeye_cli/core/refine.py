@@ -43,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec
+from handeye_cli.core.numeric import complement, median
 from handeye_cli.core.projection import (
     distort,
     full_distortion,
@@ -234,7 +235,7 @@ def image_noise_from_pnp(pnp_rms_px: list[float], corners: list[int]) -> tuple[f
     rms = np.asarray(pnp_rms_px, dtype=float)
     k = np.asarray(corners, dtype=float)
     own = rms * np.sqrt(k / np.maximum(2 * k - 6, 1.0))
-    mid = float(np.median(own)) if len(own) else float("nan")
+    mid = float(median(own)) if len(own) else float("nan")
     if not np.isfinite(mid) or mid <= 0:
         return 0.02, np.ones(len(rms))
     return max(mid, 0.02), np.clip(own / mid, 1 / 3, 3.0)
@@ -368,56 +369,55 @@ class _Chain:
         k, d = self.camera(intr)
         uv, jp = project_with_jacobian(pc, k, d)  # and d(pixel)/d(point in camera frame)
         m = len(pc)
-        both = np.empty((m, 2, self.n_global + 6)) if with_global else None
-        jl = np.empty((m, 2, 6)) if both is None else both[:, :, self.n_global:]
+        # each block of columns is computed contiguous, then the Jacobian written in one pass
+        # (filled in place, column group by column group, every group was a pass over all of it)
         if self.eye_in_hand:
             # point_cam = inv(X) exp(-d) inv(g) T P, s = inv(g) T P in the TCP frame
             g2t = invert_transform(g) @ t
             s_pts = _per_corner_points(g2t, self.img, self.obj)
             jx = (jp.reshape(2 * m, 3) @ x[:3, :3].T).reshape(m, 2, 3)
-            jl[:, :, 0:3] = -jx
-            _times_skew(jx, s_pts, jl[:, :, 3:6])
+            local = [-jx, _times_skew(jx, s_pts)]
         else:
             # point_cam = inv(X) g exp(d) T P, s = T P in the TCP frame
             s_pts = self.obj @ t[:3, :3].T + t[:3, 3]
             jx = self.times_image_matrices(jp, (invert_transform(x) @ g)[:, :3, :3])
-            jl[:, :, 0:3] = jx
-            _times_skew(jx, s_pts, jl[:, :, 3:6], negate=True)
-        if both is None:
-            return uv - self.uv, None, jl
-        jg = both[:, :, :self.n_global]
+            local = [jx, _times_skew(jx, s_pts, negate=True)]
+        if not with_global:
+            return uv - self.uv, None, np.concatenate(local, axis=2)
         # X -> X exp(dX): point_cam -> exp(-dX) point_cam: d/d(dX) = [-I, [pc]x]
-        jg[:, :, 0:3] = -jp
-        _times_skew(jp, pc, jg[:, :, 3:6])
         # T -> T exp(dT): point_cam = t2c exp(dT) P: d/d(dT) = R_t2c [I, -[P]x]
         jr = self.times_image_matrices(jp, t2c[:, :3, :3])
-        jg[:, :, 6:9] = jr
-        _times_skew(jr, self.obj, jg[:, :, 9:12], negate=True)
+        parts = [-jp, _times_skew(jp, pc), jr, _times_skew(jr, self.obj, negate=True)]
         if self.refine_intrinsics:  # central differences, each the difference of two projections of pc
             xn, yn = pc[:, 0] / pc[:, 2], pc[:, 1] / pc[:, 2]
             undisturbed = distort(xn, yn, full_distortion(d))  # a pinhole parameter leaves them as they are
-        for col, a in enumerate(self.free_intr):
-            step = np.zeros(len(intr))
-            hh = 1e-6 * max(1.0, abs(intr[a]))
-            step[a] = hh
-            (kp, dp), (km, dm) = self.camera(intr + step), self.camera(intr - step)
-            up, vp = pixels_of_distorted(*(undisturbed if a < 4 else distort(xn, yn, full_distortion(dp))), kp)
-            um, vm = pixels_of_distorted(*(undisturbed if a < 4 else distort(xn, yn, full_distortion(dm))), km)
-            jg[:, 0, 12 + col] = (up - um) / (2 * hh)
-            jg[:, 1, 12 + col] = (vp - vm) / (2 * hh)
+            j_intr = np.empty((m, 2, len(self.free_intr)))
+            for col, a in enumerate(self.free_intr):
+                step = np.zeros(len(intr))
+                hh = 1e-6 * max(1.0, abs(intr[a]))
+                step[a] = hh
+                (kp, dp), (km, dm) = self.camera(intr + step), self.camera(intr - step)
+                up, vp = pixels_of_distorted(*(undisturbed if a < 4 else distort(xn, yn, full_distortion(dp))), kp)
+                um, vm = pixels_of_distorted(*(undisturbed if a < 4 else distort(xn, yn, full_distortion(dm))), km)
+                j_intr[:, 0, col] = (up - um) / (2 * hh)
+                j_intr[:, 1, col] = (vp - vm) / (2 * hh)
+            parts.append(j_intr)
+        jl = np.concatenate(local, axis=2)
         if self.kin_jacobians is not None:  # p moves image i's pose by J_i p: d res / d p = jl @ J_i
-            jg[:, :, self.kin_start:] = self.times_image_matrices(jl, self.kin_jacobians)
-        return uv - self.uv, both, jl
+            parts.append(self.times_image_matrices(jl, self.kin_jacobians))
+        both = np.concatenate([*parts, jl], axis=2)
+        return uv - self.uv, both, both[:, :, self.n_global:]
 
 
-def _times_skew(rows: Array, v: Array, out: Array, negate: bool = False) -> None:
-    """``out = rows @ [v]x`` (or its negative) for rows (M, 2, 3) and v (M, 3): each row's cross product with its v.
+def _times_skew(rows: Array, v: Array, negate: bool = False) -> Array:
+    """``rows @ [v]x`` (or its negative), (M, 2, 3), for rows (M, 2, 3) and v (M, 3): each row crossed with its v.
 
     The chain rule of :meth:`_Chain.jacobians` through a rotation's skew matrix, with
-    cross products instead of (M, 3, 3) matrix products, written into ``out`` (M, 2, 3)
-    component by component: the arithmetic of ``np.cross`` (``a1 b2 - a2 b1``, ...;
-    ``negate`` swaps the two terms, the exact negative) without its per-call overhead.
+    cross products instead of (M, 3, 3) matrix products, component by component: the
+    arithmetic of ``np.cross`` (``a1 b2 - a2 b1``, ...; ``negate`` swaps the two terms, the
+    exact negative) without its per-call overhead.
     """
+    out = np.empty(rows.shape)
     r0, r1, r2 = rows[:, :, 0], rows[:, :, 1], rows[:, :, 2]
     v0, v1, v2 = v[:, None, 0], v[:, None, 1], v[:, None, 2]
     for col, (a, b, c, d) in enumerate(((r1, v2, r2, v1), (r2, v0, r0, v2), (r0, v1, r1, v0))):
@@ -425,6 +425,7 @@ def _times_skew(rows: Array, v: Array, out: Array, negate: bool = False) -> None
             np.subtract(c * d, a * b, out=out[:, :, col])
         else:
             np.subtract(a * b, c * d, out=out[:, :, col])
+    return out
 
 
 def _per_corner_points(a2b: Array, img: Indices, points: Array) -> Array:
@@ -561,16 +562,14 @@ class _Solver:
         jg2, jl2 = both[:, :ng], jl.reshape(2 * m, 6)
         wboth = both * np.repeat(w, 2)[:, None]
         wjg2 = wboth[:, :ng]
-        r2 = res.reshape(2 * m)
-        rows = ch.starts * 2
         u_images = ch.image_blocks(wjg2, jg2) if by_image else None
         u = u_images.sum(axis=0) if u_images is not None else wjg2.T @ jg2
-        # per image, one small matrix product gives its cross block (G x 6) and its local
-        # block (6 x 6): [wjg | wjl]^T @ jl over the image's rows
-        blocks = ch.image_blocks(wboth, jl2)
-        cross, v = blocks[:, :ng], blocks[:, ng:].copy()
+        # per image, one small matrix product gives its cross block (G x 6), its local block
+        # (6 x 6) and its gradient (G + 6): [wjg | wjl]^T @ [jl | r] over the image's rows
+        blocks = ch.image_blocks(wboth, np.concatenate([jl2, res.reshape(2 * m, 1)], axis=1))
+        cross, v = blocks[:, :ng, :6], blocks[:, ng:, :6].copy()
         v[:, np.arange(6), np.arange(6)] += prior_w
-        sums = -np.add.reduceat(wboth * r2[:, None], rows, axis=0)  # (N, G + 6)
+        sums = -blocks[:, :, 6]  # (N, G + 6)
         bg_images = sums[:, :ng]
         bl = sums[:, ng:] - st.deltas * prior_w
         bg = bg_images.sum(axis=0)
@@ -600,10 +599,10 @@ class _Solver:
         wjl = jl * (hw / sig**2)[:, None, None]
         m = len(res)
         jl2, wjl2 = jl.reshape(2 * m, 6), wjl.reshape(2 * m, 6)
-        rows = ch.starts * 2
-        v = ch.image_blocks(wjl2, jl2)
+        blocks = ch.image_blocks(wjl2, np.concatenate([jl2, res.reshape(2 * m, 1)], axis=1))  # [v | gradient]
+        v = blocks[:, :, :6].copy()
         v[:, np.arange(6), np.arange(6)] += prior_w
-        bl = -np.add.reduceat(wjl2 * res.reshape(2 * m)[:, None], rows, axis=0) - st.deltas * prior_w
+        bl = -blocks[:, :, 6] - st.deltas * prior_w
         ng = ch.n_global
         return _Normal(np.zeros((ng, ng)), v, np.zeros((ch.n, ng, 6)), np.zeros(ng), bl, res, hw, np.zeros((ch.n, ng)))
 
@@ -1048,7 +1047,7 @@ def leave_out_prediction(
         # its held intrinsics, from the linearisation point
         offset = np.r_[own, np.zeros(n_intr - len(own))] - chain.intr
         free = _free_intrinsics(_intrinsics_mode(model.refine_intrinsics), n_intr)
-        held = np.setdiff1d(np.arange(n_intr), free)
+        held = complement(n_intr, free)
         sel = np.r_[np.arange(12), 12 + np.asarray(free, dtype=int)]
         if model.kinematics:
             sel = np.r_[sel, np.arange(chain.kin_start, chain.n_global)]

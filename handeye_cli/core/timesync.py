@@ -43,15 +43,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core.errors import DataError, Metavar, UsageError, option
 from handeye_cli.core.geometry import rotation_angle, rotation_from_rotvec, rotvec_from_rotation, stack_transforms
+from handeye_cli.core.still import DEFAULT_WINDOW_S, SpeedLimit
 
 Array = NDArray[np.float64]
 
-#: Default speed limit for images: 5 mm/s and 1 deg/s.
-DEFAULT_MAX_LINEAR_M_S = 0.005
-DEFAULT_MAX_ANGULAR_RAD_S = math.radians(1.0)
-#: Default half-width of the time window around an image in which the arm must be still:
-#: exposure plus the jitter of the capture host's time stamp.
-DEFAULT_WINDOW_S = 0.02
 #: A gap in the recording longer than this many sample periods is not interpolated across
 #: unless the pose is the same on both sides (see :func:`untrusted_gaps`).
 MAX_GAP_PERIODS = 10.0
@@ -100,25 +95,6 @@ class PoseTrack:
 
     def line_of(self, k: int) -> int | None:
         return None if self.lines is None else int(self.lines[k])
-
-
-@dataclass(frozen=True)
-class SpeedLimit:
-    """Images are used only where the TCP moves no faster than this.
-
-    Attributes
-    ----------
-    linear_m_s : translation speed limit, m/s (``inf``: no limit).
-    angular_rad_s : rotation speed limit, rad/s (``inf``: no limit).
-    """
-
-    linear_m_s: float = DEFAULT_MAX_LINEAR_M_S
-    angular_rad_s: float = DEFAULT_MAX_ANGULAR_RAD_S
-
-    def describe(self) -> str:
-        if math.isinf(self.linear_m_s) and math.isinf(self.angular_rad_s):
-            return "no limit"
-        return f"{self.linear_m_s * 1000:g} mm/s, {math.degrees(self.angular_rad_s):g} deg/s"
 
 
 def _relative_rotvecs(rotations: Array) -> Array:

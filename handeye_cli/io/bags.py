@@ -42,7 +42,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path, PurePath
 from types import ModuleType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,9 +50,11 @@ from numpy.typing import NDArray
 from handeye_cli.core.camera import ROS_DISTORTION_MODELS, CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.errors import DataError, Metavar, MissingExtraError, option
 from handeye_cli.core.geometry import rotation_from_quaternion_wxyz
-from handeye_cli.core.timesync import PoseTrack, interpolate_gripper2base
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.yamlio import load_yaml_mapping
+
+if TYPE_CHECKING:
+    from handeye_cli.core.timesync import PoseTrack
 
 Array = NDArray[np.float64]
 
@@ -499,6 +501,8 @@ class BagReader:
         base2common = _compose(base_links, tree, times)
         gripper2base = np.linalg.inv(base2common) @ tool2common
         chain = up_tool[: up_tool.index(common) + 1] + list(reversed(up_base[: up_base.index(common)]))
+        from handeye_cli.core.timesync import PoseTrack  # not at import: a session folder's solve reads no bag
+
         return PoseTrack(times, gripper2base), chain
 
     def pose_track(self, topic: str) -> PoseTrack:
@@ -524,6 +528,8 @@ class BagReader:
         keep = np.r_[True, np.diff(t) > 0] if len(t) else np.zeros(0, bool)
         if keep.sum() < 2:
             raise DataError(f"{self.path}: {topic} holds {int(keep.sum())} poses with distinct stamps: need 2 or more")
+        from handeye_cli.core.timesync import PoseTrack
+
         return PoseTrack(t[keep], g[keep])
 
 
@@ -598,6 +604,8 @@ def _ancestors(frame: str, parent_of: dict[str, str]) -> list[str]:
 
 def _compose(links: list[tuple[str, str]], tree: TfTree, times: Array) -> Array:
     """(K, 4, 4) ``frame2ancestor`` at ``times`` for ``links`` = (parent, child) from the frame upwards."""
+    from handeye_cli.core.timesync import PoseTrack, interpolate_gripper2base
+
     out = np.broadcast_to(np.eye(4), (len(times), 4, 4)).copy()
     for link in links:
         if link in tree.moving:

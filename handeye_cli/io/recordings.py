@@ -46,16 +46,19 @@ import os
 from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import PoseFileError, UsageError, option
 from handeye_cli.core.geometry import transform_from_pose_rotvec
-from handeye_cli.core.timesync import MAX_GAP_PERIODS, PoseTrack
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.poses import MAX_LOG_ROWS, check_position_units
 from handeye_cli.io.tables import MAX_LINE_CHARS, iter_file_lines, sniff_delimiter
+
+if TYPE_CHECKING:
+    from handeye_cli.core.timesync import PoseTrack
 
 POSE_FIELDS = ("actual_TCP_pose", "target_TCP_pose")
 RECORDING_FORMATS = ("ur-rtde", "record", "record-binary")
@@ -372,6 +375,8 @@ def _build(
     path: Path, fmt: str, pose_field: str, times: NDArray[np.float64], poses: NDArray[np.float64],
     speed: NDArray[np.float64] | None, lines: NDArray[np.int64], rows_read: int, notes: list[str]
 ) -> PoseRecording:
+    from handeye_cli.core.timesync import MAX_GAP_PERIODS, PoseTrack  # not at import: sniffing needs neither
+
     unit = "line" if fmt != "record-binary" else "record"
     if len(times) < 2:
         raise PoseFileError(f"{path}: {len(times)} data rows: a recording needs at least 2")
@@ -422,6 +427,8 @@ def recording_from_table(
     PoseFileError
         Times going back or fewer than 2 distinct times (naming the line).
     """
+    from handeye_cli.core.timesync import PoseTrack  # not at import: sniffing needs none of it
+
     t = np.asarray(times_s, dtype=float)
     line_arr = np.asarray(lines, dtype=np.int64)
     order_bad = np.flatnonzero(np.diff(t) < 0)

@@ -34,7 +34,7 @@ between the two joint states around it, which must be at most
 :data:`MAX_JOINT_STATE_GAP_S` apart: a driver publishes at 100-500 Hz, so at a dwell the
 two are equal and in slow motion the error is second order in the interval (the nearest
 sample's is first order). Images taken while the TCP moved faster than the default
-still-frame limit (:class:`~handeye_cli.core.timesync.SpeedLimit`) are left out, as the
+still-frame limit (:class:`~handeye_cli.core.still.SpeedLimit`) are left out, as the
 session opener leaves them out of a pose log. ``robot.csv`` is then per image::
 
     image,x,y,z,rx,ry,rz,controller_time,host_time,q_base_rad,...,q_wrist3_rad
@@ -59,7 +59,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, HandEyeError, Metavar, SessionError, UsageError, option
 from handeye_cli.core.geometry import pose_rotvec_from_transform
-from handeye_cli.core.timesync import DEFAULT_WINDOW_S, PoseTrack, match_images_to_track
+from handeye_cli.core.still import DEFAULT_WINDOW_S
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text, input_file_problem
 from handeye_cli.io.bags import (
     CAMERA_INFO_TYPE,
@@ -77,6 +77,7 @@ from handeye_cli.io.tables import shortened
 
 if TYPE_CHECKING:
     from handeye_cli.core.kinematics import RobotModel
+    from handeye_cli.core.timesync import PoseTrack
 
 Array = NDArray[np.float64]
 
@@ -314,6 +315,8 @@ def _joints_at(source: _JointSource, stamps_s: Array, where: str) -> Array:
 
 def _still_images(source: _JointSource, names: list[str], stamps_s: Array) -> dict[str, str]:
     """The images taken while the TCP moved faster than the default still-frame limit, and why."""
+    from handeye_cli.core.timesync import PoseTrack, match_images_to_track  # not at import: bags of joint states
+
     chain = source.model.chain.joint_names
     times = np.unique(np.concatenate([source.series[n][0] for n in chain]))
     reach = DEFAULT_WINDOW_S + MAX_JOINT_STATE_GAP_S

@@ -18,11 +18,16 @@ Array = NDArray[np.float64]
 
 
 def closed_form(
-    method: str, hand2world: Array, target2cam: Array
+    method: str, hand2world: Array, target2cam: Array, motions: tuple[Array, Array] | None = None
 ) -> tuple[Array, Array, daniilidis.DaniilidisSolution | None]:
-    """X and target2world from a closed-form method; ours is ``daniilidis``."""
+    """X and target2world from a closed-form method; ours is ``daniilidis``.
+
+    ``motions``: the motions A, B (M, 4, 4) each of :func:`~handeye_cli.core.daniilidis.motions_from_poses`
+    on these poses, when the caller has them (``daniilidis`` only; None: computed here).
+    """
     if method == "daniilidis":
-        a_motions, b_motions, _ = daniilidis.motions_from_poses(hand2world, target2cam)
+        a_motions, b_motions = motions if motions is not None else \
+            daniilidis.motions_from_poses(hand2world, target2cam)[:2]
         try:
             sol = daniilidis.solve_ax_xb(a_motions, b_motions)
         except ValueError as err:

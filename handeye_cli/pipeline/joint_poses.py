@@ -38,21 +38,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, Metavar, PoseFileError, UsageError, option
-from handeye_cli.core.kinematics import MAX_JOINT_ANGLE_RAD, NO_CORRECTION, RobotModel
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, IMAGE_COLUMNS, MAX_IMAGE_ROWS, MAX_NAME_CHARS, RobotPoses
 from handeye_cli.io.recordings import sniff_recording
 from handeye_cli.io.tables import field_value, header_index, iter_text_rows, open_table
+from handeye_cli.pipeline.solve_options import KINEMATICS_CHOICES, NO_CORRECTION, SolveOptions
 
 if TYPE_CHECKING:
-    from handeye_cli.pipeline.solve import SolveOptions
+    from handeye_cli.core.kinematics import RobotModel
 
 Array = NDArray[np.float64]
 
 WHAT = "robot pose file"
 
-#: The kinematic corrections a session may ask for: ``auto`` (the model choice decides),
-#: ``none`` (the model's poses as they are), or a correction the refinement estimates.
-KINEMATICS_CHOICES = ("auto", "none", "joint-offsets", "dh")
 #: Columns of a pose table that hold a TCP position (any of its formats,
 #: :func:`handeye_cli.io.poses.read_pose_table`): a table with joint columns and none of
 #: these is a joint-space session.
@@ -174,6 +171,8 @@ def read_joint_samples(path: str | os.PathLike[str]) -> JointSamples:
         :data:`~handeye_cli.core.kinematics.MAX_JOINT_ANGLE_RAD` (file, line and column
         named), an empty image name or one given twice, no rows, too many rows.
     """
+    from handeye_cli.core.kinematics import MAX_JOINT_ANGLE_RAD  # not at import: only for joint angles
+
     p = Path(path)
     with open_table(p, WHAT) as fh:
         _, rows = iter_text_rows(p, WHAT, fh)

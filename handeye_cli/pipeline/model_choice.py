@@ -63,14 +63,16 @@ from __future__ import annotations
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field, replace
+from typing import Protocol
 
 import numpy as np
 
+from handeye_cli.core import daniilidis
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import SolveError
 from handeye_cli.core.geometry import rotation_from_rotvec, stack_transforms
-from handeye_cli.core.kinematics import NO_CORRECTION  # the reference every correction must beat
-from handeye_cli.core.model import MIN_POSES, CalibrationResult, Observations
+from handeye_cli.core.model import MIN_POSES, Observations
+from handeye_cli.core.numeric import complement, distinct_sorted
 from handeye_cli.core.refine import (
     CandidateModel,
     RefineProblem,
@@ -84,11 +86,37 @@ from handeye_cli.core.refine import (
 from handeye_cli.pipeline.closed_form import closed_form
 from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.observe import subset_observations
-from handeye_cli.pipeline.predict import check_images
+from handeye_cli.pipeline.solve_options import NO_CORRECTION  # the reference every correction must beat
 
-#: A solver: :func:`handeye_cli.pipeline.solve.solve_observations` (passed in, since the
-#: solve calls this module).
-Solver = Callable[[Observations, object], CalibrationResult]
+
+class FoldAnswer(Protocol):
+    """What the comparison reads of a solve: a :class:`~handeye_cli.core.model.CalibrationResult`
+    has it, and so has :func:`handeye_cli.pipeline.solve.solve_fold`'s answer (no residuals, no budget)."""
+
+    @property
+    def transform(self) -> np.ndarray:
+        """(4, 4) the hand-eye transform X (``cam2gripper`` or ``cam2base``), metres."""
+
+    @property
+    def target(self) -> np.ndarray:
+        """(4, 4) ``target2world``, metres."""
+
+    @property
+    def camera(self) -> CameraIntrinsics:
+        """The intrinsics of the answer."""
+
+    @property
+    def refinement(self) -> Mapping[str, object]:
+        """The ``refinement:`` figures (empty when not refined)."""
+
+    @property
+    def method(self) -> str:
+        """The closed form's method, ``+refined`` when refined."""
+
+
+#: A solver: :func:`handeye_cli.pipeline.solve.solve_fold` or
+#: :func:`~handeye_cli.pipeline.solve.solve_observations` (passed in, since the solve calls this module).
+Solver = Callable[[Observations, object], FoldAnswer]
 
 #: The candidates: name -> (refine, refine_intrinsics, focal check).
 MODELS: dict[str, tuple[bool, bool | str, bool]] = {
@@ -253,11 +281,13 @@ def held_out_errors(
     refinement's stopping test, in fewer iterations. Everything else of the fold's solve
     (its closed form and the cost the refinement must beat, the focal check) is as without.
     """
+    from handeye_cli.pipeline.predict import check_images  # not at import: exact folds only
+
     n = len(obs.images)
     sq, count = np.zeros(n), np.zeros(n)
     images = np.arange(n) if images is None else np.asarray(images)
     for test in folds_of(n, folds):
-        train = np.setdiff1d(np.arange(n), test)
+        train = complement(n, test)
         warm = None if start is None else _start_from(start, images[train])
         sol = solve(subset_observations(obs, train), replace(options, refine_start=warm))  # type: ignore[type-var]
         held = subset_observations(obs, test)
@@ -355,10 +385,19 @@ def closed_form_errors(obs: Observations, folds: int, method: str) -> np.ndarray
     on the other folds: what :func:`held_out_errors` gives for ``closed-form``, without the
     rest of a solve."""
     n = len(obs.images)
+    hand2world, target2cam = obs.hand2world, obs.target2cam
+    pairs = motions = None
+    if method == "daniilidis" and daniilidis.pair_count(n) <= daniilidis.MAX_MOTION_PAIRS:
+        # every pair's motion once: a fold's are those of its training images' pairs, in the order
+        # motion_pairs gives them (all pairs i < j of a fold, as they are all pairs of the images)
+        a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam)
     estimates = []
     for test in folds_of(n, folds):
-        train = subset_observations(obs, np.setdiff1d(np.arange(n), test))
-        x, target, _ = closed_form(method, train.hand2world, train.target2cam)
+        train = complement(n, test)
+        if pairs is not None:
+            in_train = ~np.isin(pairs, test).any(axis=1)
+            motions = a[in_train], b[in_train]
+        x, target, _ = closed_form(method, hand2world[train], target2cam[train], motions)
         estimates.append((test, x, target))
     return held_out_squared_error(refine_problem(obs, obs.camera)[0], estimates)
 
@@ -425,14 +464,14 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
     """
     start = time.perf_counter()
     n = len(obs.images)
-    idx = np.unique(np.linspace(0, n - 1, min(n, MAX_IMAGES)).astype(int))
+    idx = distinct_sorted(np.linspace(0, n - 1, min(n, MAX_IMAGES)).astype(int))
     sub = subset_observations(obs, idx)
     k = min(folds, len(sub.images))
     base = replace(options, keep_all=True, check_conventions=False, refine_start=None)  # type: ignore[type-var]
 
-    own: list[CalibrationResult] = []
+    own: list[FoldAnswer] = []
 
-    def default_here() -> CalibrationResult:
+    def default_here() -> FoldAnswer:
         """The default (``file``) solved on these images, once."""
         if not own:
             own.append(solve(sub, options_for("file", base)))
@@ -691,7 +730,7 @@ def kinematic_held_out_errors(obs: Observations, full: FullSolve, refine_intrins
     sq = np.zeros(n)
     images = np.arange(n) if images is None else np.asarray(images)
     for test in folds_of(n, folds):
-        train = np.setdiff1d(np.arange(n), test)
+        train = complement(n, test)
         train_problem = _problem_subset(problem, train)
         if terms is not None:
             train_problem = replace(train_problem, kinematic_jacobians=terms[0][train], kinematic_prior_sigma=terms[1])
@@ -751,7 +790,7 @@ def choose_kinematics(obs: Observations, full: FullSolve, refine_intrinsics: boo
     """
     start = time.perf_counter()
     n = len(obs.images)
-    idx = np.unique(np.linspace(0, n - 1, min(n, MAX_IMAGES)).astype(int))
+    idx = distinct_sorted(np.linspace(0, n - 1, min(n, MAX_IMAGES)).astype(int))
     sub = subset_observations(obs, idx)
     k = min(folds, len(sub.images))
     compared = [NO_CORRECTION, *([REFINED_NO_CORRECTION] if unrefined_method else []), *kinds]

@@ -34,7 +34,6 @@ from numpy.typing import NDArray
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, Metavar, SessionError, SolveError, UsageError, option
-from handeye_cli.core.flips import has_turn_symmetry
 from handeye_cli.core.geometry import invert_transform, rotation_angle
 from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
 from handeye_cli.core.model import TRANSFORM_NAMES, Detection, DetectionOutcome, ImageResidual, Observations
@@ -185,12 +184,14 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
     vectors = None if poses.pose_vectors is None else np.asarray(poses.pose_vectors)[rows]
     obs = Observations(setup, images, detections, np.array(g2b), np.array(t2c), pnp, camera, skipped, vectors,
                        notes=tuple(copy_notes))
-    if has_turn_symmetry(board) and len(images) >= 2:
+    if board.point_grid() is None or len(images) < 2:  # a coded target: every point is told apart
+        return obs
+    from handeye_cli.core.flips import has_turn_symmetry, resolve_observation_flips  # not at import: grids only
+
+    if has_turn_symmetry(board):
         # A chessboard's corner order can turn by a half turn (a quarter turn if square)
         # between images; only one ordering per image makes the chain consistent
         # (handeye_cli.core.flips).
-        from handeye_cli.core.flips import resolve_observation_flips
-
         obs, flips = resolve_observation_flips(obs, board)
         obs = replace(obs, corner_order_reversed=tuple(obs.images[k] for k in np.flatnonzero(flips.flipped)),
                       corner_order_ambiguous=tuple(obs.images[k] for k in flips.ambiguous))

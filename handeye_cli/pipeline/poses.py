@@ -23,23 +23,20 @@ from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, DetectionError, Metavar, SessionError, UsageError, option
-from handeye_cli.core.timesync import (
-    DEFAULT_WINDOW_S,
-    OffsetEstimate,
-    SpeedLimit,
-    estimate_clock_offset,
-    match_images_to_track,
-)
+from handeye_cli.core.still import DEFAULT_WINDOW_S, SpeedLimit
 from handeye_cli.io.poses import RobotPoses, read_pose_table
 from handeye_cli.io.recordings import PoseRecording, read_recording, recording_from_table, sniff_recording
 from handeye_cli.io.session import resolve_image_name, session_image_times
 from handeye_cli.io.timestamps import compile_image_time_regex, image_times_from_regex
+
+if TYPE_CHECKING:
+    from handeye_cli.core.timesync import OffsetEstimate
 
 Array = NDArray[np.float64]
 
@@ -278,6 +275,8 @@ def _by_time(recording: PoseRecording, images: list[Path], session_file: Path | 
     if opts.time_offset == "auto":
         t2c = _board_poses(board_poses_fn, images)
         use = [k for k, n in enumerate(names) if n in t2c and np.isfinite(times[k])]
+        from handeye_cli.core.timesync import estimate_clock_offset  # not at import: pose logs only
+
         estimate = estimate_clock_offset(
             track,
             times[use],
@@ -305,6 +304,8 @@ def _by_time(recording: PoseRecording, images: list[Path], session_file: Path | 
                 f"{option('time_offset', Metavar('SECONDS'))} "
                 f"(t_robot = t_image + SECONDS) or {option('time_offset', 'auto')}"
             )
+    from handeye_cli.core.timesync import match_images_to_track  # not at import: pose logs only
+
     match = match_images_to_track(track, names, times, offset, opts.max_speed, opts.window_s)
     skipped = dict(match.skipped)
     moving = [n for n, r in skipped.items() if r.startswith("taken while the arm moved")]

@@ -27,7 +27,6 @@ from numpy.typing import NDArray
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError, option
-from handeye_cli.core.kinematics import NO_CORRECTION
 from handeye_cli.core.model import SETUPS, Observations
 from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.bags import bag_files, is_bag
@@ -44,6 +43,7 @@ from handeye_cli.pipeline.joint_poses import (
 )
 from handeye_cli.pipeline.observe import DetectionPass, gather_observations, observe_session
 from handeye_cli.pipeline.poses import PoseSourceOptions, poses_per_image
+from handeye_cli.pipeline.solve_options import NO_CORRECTION
 
 PathLike = str | os.PathLike[str]
 Array = NDArray[np.float64]

@@ -23,24 +23,24 @@ from collections import Counter
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core import daniilidis, diagnostics, kinematics, low_dof
+from handeye_cli.core import daniilidis, diagnostics, low_dof
 from handeye_cli.core.board import Board
 from handeye_cli.core.budget import ErrorBudget, error_budget, mean_board_point_cam
 from handeye_cli.core.camera import CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.errors import DataError, SolveError, UsageError, option
 from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec, transform_difference
-from handeye_cli.core.kinematics import RobotModel
 from handeye_cli.core.limits import check_cell_transform, check_translation
 from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
+from handeye_cli.core.numeric import median
 from handeye_cli.core.refine import (
     RefineProblem,
     RefineResult,
     RefineSettings,
-    RefineStart,
     image_noise_from_pnp,
     refine_chain,
 )
@@ -58,6 +58,11 @@ from handeye_cli.pipeline.observe import (
     residuals_for,
     subset_observations,
 )
+from handeye_cli.pipeline.solve_options import AUTO_KINEMATICS, KINEMATICS, SolveOptions
+
+if TYPE_CHECKING:
+    from handeye_cli.core import kinematics
+    from handeye_cli.core.kinematics import RobotModel
 
 Array = NDArray[np.float64]
 
@@ -78,10 +83,6 @@ DEFAULT_ROBOT_SIGMA_MM = 0.1
 DEFAULT_ROBOT_SIGMA_DEG = 0.01
 #: A median board disagreement beyond this (mm) is no calibration but a format mistake.
 GROSS_ERROR_MM = 50.0
-#: The kinematic corrections the refinement can estimate (``SolveOptions.kinematics``).
-KINEMATICS = ("joint-offsets", "dh")
-#: ``SolveOptions.kinematics`` that lets the model choice decide whether a correction is used.
-AUTO_KINEMATICS = "auto"
 #: Prior 1-sigma of each joint zero offset the correction estimates, degrees: an
 #: uncalibrated arm's encoder offsets are 0.05-0.1 degree (issue 30), well inside it.
 JOINT_OFFSET_PRIOR_DEG = 0.5
@@ -94,88 +95,6 @@ DH_LENGTH_PRIOR_MM = 1.0
 #: this fraction of its prior's: the data then hold about (1 / 0.3)^2 - 1 = 10 times the
 #: prior's information on it. Above, the answer is mostly the prior (it is "left at its prior").
 PINNED_SIGMA_RATIO = 0.3
-
-
-@dataclass(frozen=True)
-class SolveOptions:
-    """How :func:`solve_observations` solves.
-
-    Attributes
-    ----------
-    method : closed-form solver: ``daniilidis`` (ours) or an OpenCV method name
-        (``tsai``, ``park``, ``horaud``, ``andreff``, ``shah``, ``li``) for comparison.
-    keep_all : keep every image (no search for bad poses).
-    refine : refine the closed form on the board corners through the whole chain.
-    refine_intrinsics : also refine the camera intrinsics: False, ``"focal"`` (fx, fy),
-        ``"pinhole"`` (fx, fy, cx, cy) or True (all, with the distortion).
-    robot_sigma_mm, robot_sigma_deg : per-axis 1-sigma error of the robot's reported
-        poses (the refinement's prior). None: estimated from the data, starting from
-        :data:`DEFAULT_ROBOT_SIGMA_MM` / :data:`DEFAULT_ROBOT_SIGMA_DEG` (a UR arm);
-        given: fixed.
-    check_conventions : refuse data that fit a common convention mistake far better.
-    check_focal_length : test whether the robot motions say the focal length is off
-        (beyond :data:`FOCAL_SIGNIFICANCE` sigmas and :data:`FOCAL_MIN_RELATIVE`); if so,
-        refine fx, fy and warn. False also keeps the intrinsics out of the model choice.
-    seed : seed of the robust search.
-    choose_model : when nothing above chose the model explicitly and the intrinsics come
-        from a camera file, choose it by held-out prediction
-        (:mod:`handeye_cli.pipeline.model_choice`): the camera file as is, fx and fy,
-        the pinhole, the lens model refined, or the closed form unrefined. The focal
-        check then does not run (the choice includes refining fx, fy).
-    working_point_cam_m : (3,) the point of the error budget
-        (:class:`~handeye_cli.core.model.CalibrationResult` ``budget``), camera frame,
-        metres, in front of the camera (z > 0); None: the board's mean position over the
-        session's images (the working distance).
-    fixed : a translation component given by the user (:class:`~handeye_cli.core.low_dof.FixedComponent`),
-        needed when every robot rotation is about one axis (a SCARA): the closed form takes
-        it and the refinement has it as a prior of its sigma. None: the motions must determine X.
-    kinematics : None (the robot poses as given), a correction of :data:`KINEMATICS`, or
-        ``"auto"``; all but None need ``robot_model`` and ``joint_angles_rad``. With
-        ``"joint-offsets"`` the refinement also estimates the robot model's joint zero
-        offsets (prior 1-sigma :data:`JOINT_OFFSET_PRIOR_DEG`) that the data can tell apart
-        (:func:`kinematic_terms`: all but the first and the last joint's); a correction named
-        is an explicit choice (no model choice runs). ``"auto"``: the model choice decides by
-        held-out prediction between no correction and each of :data:`KINEMATICS`
-        (:func:`handeye_cli.pipeline.model_choice.choose_kinematics`), after choosing the
-        intrinsics without correction as it does without ``kinematics``.
-    robot_model : the kinematic model the poses came from (``gripper2base = robot_model.tcp2base(q)``).
-    joint_angles_rad : image name -> (6,) its joint angles, radians, base joint first
-        (robot.csv's joint columns), for every image the solve uses.
-    refine_start : where the refinement's iterations start (:class:`~handeye_cli.core.refine.RefineStart`,
-        its robot corrections those of the images solved, after the bad-pose search), None: at
-        the closed form. The optimum is the same (to the refinement's stopping test); the
-        closed form is still what the refinement must beat. The model choice's exact folds
-        start from the solve on all the images (:func:`handeye_cli.pipeline.model_choice.held_out_errors`).
-    """
-
-    method: str = "daniilidis"
-    keep_all: bool = False
-    refine: bool = True
-    refine_intrinsics: bool | str = False
-    robot_sigma_mm: float | None = None
-    robot_sigma_deg: float | None = None
-    check_conventions: bool = True
-    check_focal_length: bool = True
-    seed: int = 0
-    choose_model: bool = True
-    working_point_cam_m: tuple[float, float, float] | None = None
-    fixed: low_dof.FixedComponent | None = None
-    kinematics: str | None = None
-    robot_model: RobotModel | None = None
-    joint_angles_rad: Mapping[str, Array] | None = None
-    refine_start: RefineStart | None = None
-
-    def __post_init__(self) -> None:
-        if self.kinematics is None:
-            return
-        if self.kinematics not in (*KINEMATICS, AUTO_KINEMATICS):
-            raise UsageError(f"unknown kinematic correction {self.kinematics!r}: one of "
-                             f"{', '.join((*KINEMATICS, AUTO_KINEMATICS))}")
-        if self.robot_model is None or self.joint_angles_rad is None:
-            what = ("the choice of a kinematic correction" if self.kinematics == AUTO_KINEMATICS
-                    else f"the {self.kinematics} correction")
-            raise UsageError(f"{what} needs the robot's kinematic model and the joint "
-                             "angles of every image (robot.csv's joint columns)")
 
 
 @dataclass
@@ -310,6 +229,8 @@ class KinematicParameter:
 
 def _dh_identifiability(model: RobotModel) -> kinematics.DHIdentifiability:
     """:func:`~handeye_cli.core.kinematics.dh_identifiability`, as a ``DataError`` for a URDF model."""
+    from handeye_cli.core import kinematics  # not at import: only with a robot model
+
     if model.dh is None:
         raise DataError(f"the robot model {model.name} has no DH parameters (a URDF chain): the dh correction "
                         "needs a DH model (a preset or a UR calibration file); a URDF's is the joint-offsets one")
@@ -325,9 +246,11 @@ def kinematic_parameters(opts: SolveOptions) -> list[KinematicParameter]:
     if opts.kinematics == "joint-offsets":
         return [KinematicParameter(f"joint_offset_{k}_deg", f"joint_offset_{k}", 180.0 / math.pi,
                                    math.radians(JOINT_OFFSET_PRIOR_DEG)) for k in range(2, model.joint_count)]
+    from handeye_cli.core.kinematics import dh_parameter_label
+
     out = []
     for index in _dh_identifiability(model).estimated:
-        label = kinematics.dh_parameter_label(index)
+        label = dh_parameter_label(index)
         angle = label.startswith(("theta", "alpha"))
         out.append(KinematicParameter(f"dh_{label}_{'deg' if angle else 'mm'}", label,
                                       180.0 / math.pi if angle else 1000.0,
@@ -354,7 +277,8 @@ def kinematic_info(opts: SolveOptions, setup: str, params: Array, sigma: Array) 
         assert opts.robot_model is not None
         ident = _dh_identifiability(opts.robot_model)
         world, hand = ("target2base", "cam2gripper") if setup == "eye-in-hand" else ("cam2base", "target2gripper")
-        label = kinematics.dh_parameter_label
+        from handeye_cli.core.kinematics import dh_parameter_label as label
+
         parts = [f"{', '.join(label(k) for k in ident.world_side)}: taken up by {world}",
                  f"{', '.join(label(k) for k in ident.hand_side)}: taken up by {hand}"]
         parts += [f"{label(left)}: only its sum with {label(kept)} is seen (estimated as {label(kept)})"
@@ -423,7 +347,7 @@ def remove_bad_poses(obs: Observations, seed: int = 0) -> tuple[Observations, di
     if n < 6:
         return obs, {}, []
     search = diagnostics.find_bad_poses(
-        obs.hand2world, obs.target2cam, board_outer_corners(obs), rng=np.random.default_rng(seed)
+        obs.hand2world, obs.target2cam, board_outer_corners(obs), seed=seed
     )
     if search.capped:
         return (
@@ -435,7 +359,7 @@ def remove_bad_poses(obs: Observations, seed: int = 0) -> tuple[Observations, di
                 "the error is systematic (check the intrinsics, the board dimensions and the setup)"
             ],
         )
-    typical = float(np.median(search.error_mm[search.inliers]))
+    typical = float(median(search.error_mm[search.inliers]))
     outliers = {
         obs.images[i]: (
             f"bad pose: its robot or board pose disagrees with the others (board corners off by "
@@ -708,7 +632,7 @@ def final_checks(
         )
     if check_gross:
         implied = obs.hand2world @ x @ obs.target2cam
-        median_mm = float(np.median(diagnostics.board_corner_error_mm(implied, target, board_outer_corners(obs))))
+        median_mm = float(median(diagnostics.board_corner_error_mm(implied, target, board_outer_corners(obs))))
         if median_mm > GROSS_ERROR_MM:
             raise SolveError(
                 f"the data do not fit one rigid hand-eye chain (the board poses implied by the images disagree by "
@@ -850,22 +774,59 @@ def kinematics_choice_step(
     return refine_step(obs, x0, target0, opts), opts, choice, choice.note()
 
 
-def solve_observations(obs: Observations, options: SolveOptions | None = None) -> CalibrationResult:
-    """Solve AX = XB on gathered observations, step by step.
+@dataclass
+class _Solved:
+    """What :func:`_solve_steps` found: the answer and all the result is made of but its residuals and budget.
 
-    1. :func:`check_enough_images`, every pose finite and within the cell
-       (:func:`handeye_cli.core.diagnostics.check_chain_poses`), the motions
-       (:func:`handeye_cli.core.low_dof.check_motions`: rotations about one axis need ``fixed``);
-    2. :func:`check_convention_mistakes` (unless ``check_conventions`` is off);
-    3. :func:`remove_bad_poses` (unless ``keep_all``);
-    4. :func:`closed_form` (Daniilidis, or an OpenCV method);
-    5. :func:`refine_step` with the focal check (unless ``refine`` is off and the intrinsics are fixed),
-       the model by held-out prediction where ``choose_model`` applies, and with
-       ``kinematics="auto"`` whether a kinematic correction is used (:func:`kinematics_choice_step`);
-    6. :func:`final_checks`;
-    7. :func:`budget_step`: the error budget, when the answer states a 1-sigma.
+    Attributes
+    ----------
+    obs : the observations solved (after the bad-pose search); ``obs_final`` the same through ``camera``.
+    opts : the options the answer was solved with (the model chosen).
+    x0, target0, sol : the closed form (``sol`` None for an OpenCV method): X and ``target2world``.
+    x, target, camera : the answer (refined, or the closed form) and the intrinsics in the end.
+        X (4, 4) is ``cam2gripper`` eye-in-hand, ``cam2base`` eye-to-hand; ``target2world`` is
+        ``target2base``, or ``target2gripper``; metres.
+    refined : the refinement of the answer, None when not refined.
+    low : the fixed component's handling (:mod:`handeye_cli.core.low_dof`), or None.
+    choice, kinematic : the model choice and the kinematic correction's comparison, or None.
+    notes, warnings, outliers : for the result.
     """
-    opts = options or SolveOptions()
+
+    obs: Observations
+    obs_final: Observations
+    opts: SolveOptions
+    x0: Array
+    target0: Array
+    sol: daniilidis.DaniilidisSolution | None
+    x: Array
+    target: Array
+    camera: CameraIntrinsics
+    refined: Refinement | None
+    low: low_dof.LowDof | None
+    choice: model_choice.ModelChoice | None
+    kinematic: model_choice.KinematicChoice | None
+    notes: list[str]
+    warnings: list[str]
+    outliers: dict[str, str]
+
+    @property
+    def transform(self) -> Array:
+        """The answer X (:class:`~handeye_cli.pipeline.model_choice.FoldAnswer`)."""
+        return self.x
+
+    @property
+    def refinement(self) -> dict[str, float | bool | str]:
+        """The ``refinement:`` figures, empty when not refined."""
+        return self.refined.info if self.refined else {}
+
+    @property
+    def method(self) -> str:
+        """The closed form's method, ``+refined`` when the answer is refined."""
+        return self.opts.method + ("+refined" if self.x is not self.x0 else "")
+
+
+def _solve_steps(obs: Observations, opts: SolveOptions) -> _Solved:
+    """Steps 1-6 of :func:`solve_observations`: everything but the residuals and the error budget."""
     if opts.working_point_cam_m is not None:
         check_working_point(opts.working_point_cam_m)
     check_enough_images(obs)
@@ -898,7 +859,7 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         default = refine_step(obs, x0, target0, opts)
         full = model_choice.FullSolve.from_solve(default.transform, default.target, default.camera, default.info,
                                                  default.transform is not x0, default.robot_corrections)
-        choice = model_choice.choose_model(obs, asked, solve_observations, full=full)  # type: ignore[arg-type]
+        choice = model_choice.choose_model(obs, asked, solve_fold, full=full)
         opts = model_choice.options_for(choice.chosen, opts)  # type: ignore[assignment]
         notes.append(choice.note())
         warnings += choice.warnings
@@ -923,31 +884,59 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
             "or add images from more viewpoints"
         ) from err
     warnings += final_checks(obs_final, x, target, sol, opts.check_conventions)
+    return _Solved(obs, obs_final, opts, x0, target0, sol, x, target, camera, refined, low, choice, kinematic,
+                   notes, warnings, outliers)
+
+
+def solve_fold(obs: Observations, options: SolveOptions) -> model_choice.FoldAnswer:
+    """:func:`solve_observations` as the model choice's folds need it: the answer, without the
+    residuals and the error budget of a result (nobody reads them there; the residuals alone
+    are ~15 ms of a 240-image fold)."""
+    return _solve_steps(obs, options)
+
+
+def solve_observations(obs: Observations, options: SolveOptions | None = None) -> CalibrationResult:
+    """Solve AX = XB on gathered observations, step by step.
+
+    1. :func:`check_enough_images`, every pose finite and within the cell
+       (:func:`handeye_cli.core.diagnostics.check_chain_poses`), the motions
+       (:func:`handeye_cli.core.low_dof.check_motions`: rotations about one axis need ``fixed``);
+    2. :func:`check_convention_mistakes` (unless ``check_conventions`` is off);
+    3. :func:`remove_bad_poses` (unless ``keep_all``);
+    4. :func:`closed_form` (Daniilidis, or an OpenCV method);
+    5. :func:`refine_step` with the focal check (unless ``refine`` is off and the intrinsics are fixed),
+       the model by held-out prediction where ``choose_model`` applies, and with
+       ``kinematics="auto"`` whether a kinematic correction is used (:func:`kinematics_choice_step`);
+    6. :func:`final_checks`;
+    7. :func:`budget_step`: the error budget, when the answer states a 1-sigma.
+    """
+    s = _solve_steps(obs, options or SolveOptions())
+    obs, x, target, refined, sol, low = s.obs, s.x, s.target, s.refined, s.sol, s.low
     n = len(obs.images)
     return CalibrationResult(
         setup=obs.setup,
         transform=x,
         target=target,
-        camera=camera,
+        camera=s.camera,
         images_used=list(obs.images),
         images_skipped=dict(obs.skipped),
-        residuals=residuals_for(obs_final, x, target),
-        method=opts.method + ("+refined" if x is not x0 else ""),
+        residuals=residuals_for(s.obs_final, x, target),
+        method=s.method,
         motions_used=sol.motions_used if sol else n * (n - 1) // 2,
         motions_dropped=sol.motions_dropped if sol else 0,
         singular_values=sol.singular_values if sol else np.full(8, np.nan),
-        warnings=warnings,
-        notes=notes,
-        closed_form=(x0, target0),
+        warnings=s.warnings,
+        notes=s.notes,
+        closed_form=(s.x0, s.target0),
         transform_sigma=refined.transform_sigma if refined else None,
         target_sigma=refined.target_sigma if refined else None,
-        outliers=outliers,
-        refinement=refined.info if refined else {},
+        outliers=s.outliers,
+        refinement=s.refinement,
         corner_order_reversed=list(obs.corner_order_reversed),
-        model_choice={**(choice.as_mapping() if choice else {}),
-                      **({"kinematics": kinematic.as_mapping()} if kinematic else {})},
+        model_choice={**(s.choice.as_mapping() if s.choice else {}),
+                      **({"kinematics": s.kinematic.as_mapping()} if s.kinematic else {})},
         # a given component's sigma is neither the robot's nor the corners': no budget splits it
-        budget=budget_step(obs_final, x, refined, opts) if low is None else None,
+        budget=budget_step(s.obs_final, x, refined, s.opts) if low is None else None,
         fixed=low.as_mapping(x, target) if low else {},
     )
 

@@ -12,7 +12,7 @@ from click.testing import CliRunner
 
 from handeye_cli.app.common import handle_errors
 from handeye_cli.app.pose_options import pose_source_options
-from handeye_cli.core.timesync import SpeedLimit
+from handeye_cli.core.still import SpeedLimit
 from handeye_cli.io.poses import write_robot_csv
 from handeye_cli.pipeline.poses import PoseSourceOptions, load_poses_for_images
 

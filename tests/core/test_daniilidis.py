@@ -150,3 +150,18 @@ def test_bounded_pairs_solve_as_well_as_all_pairs(rng):
     dt_b, dr_b = transform_difference(bounded.x, x_true)
     # the same accuracy within a factor 1.5 (a bound on sampling luck over 2000 of 44850 motions)
     assert dt_b < 1.5 * dt_all + 5e-5 and dr_b < 1.5 * dr_all + 1e-5, (dt_b, dt_all, dr_b, dr_all)
+
+
+def test_null_vectors_combined_in_a_batch_as_one_by_one(rng):
+    # the bad-pose search combines its hypotheses' null vectors at once (main: no batch)
+    hand, cam, _, _ = chain(rng, 12, "eye-in-hand", noise_rot=1e-3, noise_trans=1e-3)
+    a, b, _ = dq.motions_from_poses(hand, cam)
+    vt = np.array([np.linalg.svd(dq.motion_blocks(a[k:k + 3], b[k:k + 3]).reshape(-1, 8))[2] for k in range(40)])
+    v7, v8 = vt[:, 6], vt[:, 7]
+    v7[5] = v8[5] = 0.0  # no unit dual quaternion in that null space
+    batch = dq.combine_null_vectors(v7, v8)
+    assert np.isnan(batch[5]).all()
+    for k in set(range(40)) - {5}:
+        np.testing.assert_array_equal(batch[k], dq._combine_null_vectors(v7[k], v8[k]))
+    with pytest.raises(ValueError, match="no unit dual quaternion"):
+        dq._combine_null_vectors(v7[5], v8[5])

@@ -81,6 +81,15 @@ def test_mean_transform_of_identical_is_itself(rng):
     assert np.allclose(g.mean_transform(np.stack([a2b] * 5)), a2b)
 
 
+def test_mean_transforms_of_sets_are_each_sets_mean(rng):
+    # the bad-pose search takes the mean board pose of 80 hypotheses at once (main: a ValueError)
+    sets = np.array([[random_transform(rng) for _ in range(3)] for _ in range(7)])
+    means = g.mean_transform(sets)
+    assert means.shape == (7, 4, 4)
+    for one, mean in zip(sets, means):
+        np.testing.assert_array_equal(mean, g.mean_transform(one))
+
+
 def test_rotation_conversions_match_scipy(rng):
     # geometry.py converts rotations in numpy; scipy's Rotation is the reference here.
     from scipy.spatial.transform import Rotation

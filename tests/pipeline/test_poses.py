@@ -11,7 +11,7 @@ import pytest
 
 from handeye_cli.core.errors import DataError, PoseFileError, SessionError, UsageError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
-from handeye_cli.core.timesync import SpeedLimit
+from handeye_cli.core.still import SpeedLimit
 from handeye_cli.io.poses import write_robot_csv
 from handeye_cli.io.yamlio import write_yaml
 from handeye_cli.pipeline.poses import (

@@ -246,3 +246,19 @@ def test_intrinsics_that_give_an_image_no_board_pose_are_a_solve_error_naming_it
     with pytest.raises(SolveError, match=r"^\d{3}\.png: ") as err:
         replace_camera(obs, folding)
     assert "\n" not in str(err.value) and not str(err.value).startswith("000.png: 000.png")
+
+
+def test_a_solve_of_20_images_loads_no_numpy_random(rng, tmp_path):
+    # numpy.random costs a fresh process ~20 ms of imports; the bad-pose search's 80 triplet
+    # draws do not need it (main: np.random.default_rng in remove_bad_poses)
+    import pickle
+    import subprocess
+    import sys
+
+    path = tmp_path / "obs.pickle"
+    path.write_bytes(pickle.dumps(synthetic(rng, n=20).obs))
+    script = ("import pickle, sys; from handeye_cli.pipeline.solve import solve_observations; "
+              f"solve_observations(pickle.loads(open({str(path)!r}, 'rb').read())); "
+              "print('numpy.random' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "False", out.stderr

@@ -8,6 +8,7 @@ Ctrl-C stops at once with exit status 130 ("interrupted"). ``HANDEYE_DEBUG=1`` (
 
 from __future__ import annotations
 
+import gc
 import importlib
 import os
 import sys
@@ -18,13 +19,11 @@ import click
 
 from handeye_cli._version import __version__
 
-# One BLAS thread in the command's process, set before numpy loads (app.common loads it):
+# One BLAS thread in the command's process, set before numpy loads (a command's module loads it):
 # handeye's matrices are small, and OpenBLAS's idle threads spin on the cores the detection
 # threads need (benchmarks/RESULTS.md: the whole solve's CPU 25% lower, wall no higher, on
 # 2 cores). A value the user set is kept.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
-from handeye_cli.app.common import one_line  # noqa: E402 - after the BLAS setting
 
 #: Exit status after Ctrl-C (128 + SIGINT), as ``handeye capture`` and shells use.
 INTERRUPTED = 130
@@ -39,6 +38,11 @@ PLAN_ONLY_OPTIONS = ("--execute", "--yes", "--skip-refused", "--joint-speed-deg-
 #: (or ``--help`` lists the commands), so that a command loads only the libraries it uses.
 COMMANDS = {name: name.replace("-", "_") for name in (
     "board", "cameras", "capture", "capture-plan", "export", "intrinsics", "plan", "simulate", "solve", "verify")}
+#: The sub-commands that hold a robot or a camera (a capture with its live view, a planned
+#: capture, the camera list): they run with the cyclic garbage collector and end as Python
+#: ends, letting the drivers close their devices. The others read and write files, and
+#: :func:`run` runs them without the collector and ends their process at once.
+DEVICE_COMMANDS = ("cameras", "capture", "capture-plan")
 
 
 class OneLineErrors(click.Group):
@@ -48,7 +52,10 @@ class OneLineErrors(click.Group):
     one line saying what is wrong and what to do. The old spelling ``capture --plan`` is
     run as ``capture-plan`` (:func:`handeye_cli.app.capture_plan.args_of_old_spelling`).
     The commands of :data:`COMMANDS` are imported when they are asked for.
+    ``device_command`` says whether the command run is one of :data:`DEVICE_COMMANDS`.
     """
+
+    device_command = False
 
     def list_commands(self, ctx: click.Context) -> list[str]:
         return sorted({*COMMANDS, *self.commands})
@@ -58,6 +65,16 @@ class OneLineErrors(click.Group):
             module = importlib.import_module(f"handeye_cli.app.{COMMANDS[cmd_name]}")
             self.add_command(getattr(module, COMMANDS[cmd_name]), cmd_name)
         return super().get_command(ctx, cmd_name)
+
+    def resolve_command(self, ctx: click.Context,
+                        args: list[str]) -> tuple[str | None, click.Command | None, list[str]]:
+        name, command, rest = super().resolve_command(ctx, args)
+        if name in DEVICE_COMMANDS:
+            self.device_command = True
+            if not gc.isenabled():  # off for the start-up (run): on for a command that runs for hours
+                gc.freeze()  # what was loaded so far lives as long as the process: never scanned again
+                gc.enable()
+        return name, command, rest
 
     def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
         """Parse ``args``; the old spelling ``capture --plan PLAN`` is said to be old, then run as ``capture-plan``."""
@@ -85,6 +102,8 @@ class OneLineErrors(click.Group):
                 message = (f"{err.option_name} is an option of a planned capture: handeye capture-plan PLAN.yaml "
                            f"--robot HOST {err.option_name} ...")
                 where = "handeye capture-plan"
+            from handeye_cli.app.common import one_line
+
             click.echo(one_line(f"error: {message} (see '{where} --help')"), err=True)
             sys.exit(2)
         except click.ClickException as err:
@@ -140,17 +159,55 @@ def _exit_now(code: int) -> None:
     """Exit with ``code`` at once, also when worker threads are still finishing an image."""
     if threading.active_count() > 1:
         # Python would wait for the detection threads' running images; Ctrl-C must not.
-        for stream in (sys.stdout, sys.stderr):
-            try:
-                stream.flush()
-            except (ValueError, OSError):  # pragma: no cover
-                pass
-        os._exit(code)
+        _end_process(code)
     sys.exit(code)
 
 
 def run() -> None:
-    """Console entry point: like :func:`main`, but an unexpected error is one line too."""
+    """Console entry point (``handeye``, ``python -m handeye_cli``): :func:`run_command` as a process.
+
+    Two settings of the process, but in the :data:`DEVICE_COMMANDS`:
+
+    - the cyclic garbage collector is off: reference counting frees handeye's objects, and
+      the collector's passes over what the imports allocate cost a 20-image ``handeye solve``
+      14-15 ms of ~0.44 s on an idle host, 30-48 ms on a loaded one (a 300-image solve without
+      it leaves 669 objects of cyclic garbage at its end; the 1000-image solve's peak memory
+      is the same, 158 MB);
+    - the process ends at once when the command is done (``os._exit`` after flushing
+      stdout and stderr; every file is written and closed by then, io/atomic.py): tearing
+      the interpreter down (numpy, OpenCV, the modules' objects) took 34-53 ms of the same
+      solve on an idle host, against 5-6 ms (benchmarks/RESULTS.md).
+
+    An in-process caller (a test) calls :func:`run_command`.
+    """
+    gc.disable()
+    try:
+        run_command()
+    except SystemExit as done:
+        if main.device_command:
+            raise
+        code = done.code
+        if code is not None and not isinstance(code, int):  # sys.exit("message"), as Python shows it
+            print(code, file=sys.stderr)
+            code = 1
+        _end_process(code or 0)
+
+
+def _end_process(code: int) -> None:
+    """End the process now with ``code``, stdout and stderr flushed, without Python's teardown."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (ValueError, OSError):  # a closed stream, a reader gone (handeye solve ... | head)
+            pass
+    os._exit(code)
+
+
+def run_command() -> None:
+    """:func:`main`, but an unexpected error is one line too (exit status 1) and Ctrl-C exits 130 at once.
+
+    Raises SystemExit with the exit status, as :func:`main` in standalone mode.
+    """
     _prepare_process()
     try:
         main(standalone_mode=True)
@@ -164,6 +221,8 @@ def run() -> None:
     except Exception as err:  # noqa: BLE001 - last resort so users never see a traceback
         if debug_enabled():
             raise
+        from handeye_cli.app.common import one_line
+
         click.echo(
             one_line(f"internal error: {type(err).__name__}: {err} (rerun with HANDEYE_DEBUG=1 for details and report "
                      "it)"),

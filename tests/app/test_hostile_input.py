@@ -388,10 +388,10 @@ def test_handeye_debug_only_for_yes_values(monkeypatch, capsys, value, shown):
     monkeypatch.setenv("HANDEYE_DEBUG", value)
     if shown:
         with pytest.raises(RuntimeError, match="boom"):
-            cli.run()
+            cli.run_command()
         return
     with pytest.raises(SystemExit) as done:
-        cli.run()
+        cli.run_command()
     assert done.value.code == 1
     err = capsys.readouterr().err
     assert err.startswith("internal error: RuntimeError: boom (rerun with HANDEYE_DEBUG=1") and err.count("\n") == 1

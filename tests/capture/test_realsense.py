@@ -34,7 +34,11 @@ from tests.capture.session_files import csv_rows, solve_error_mm_deg
 from tests.conftest import one_line_error
 from tests.support.emulator_process import free_loopback_host, running_emulator
 
-rs = pytest.importorskip("pyrealsense2", reason="pyrealsense2 (the realsense extra) is not installed")
+# exc_type: pyrealsense2 installed but unable to load the system's libusb-1.0 raises ImportError, not
+# ModuleNotFoundError, which pytest 9 would report as an error of this module rather than skip it
+rs = pytest.importorskip("pyrealsense2", exc_type=ImportError,
+                         reason="pyrealsense2 (the realsense extra) is not installed, or cannot load the "
+                                "system's libusb-1.0 (apt-get install libusb-1.0-0)")
 
 try:
     import rtde_receive

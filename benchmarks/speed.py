@@ -9,8 +9,8 @@ For each size a session is rendered with ``handeye simulate`` (once; reused from
 cores, refinement and checks included) and a single-process script doing OpenCV's
 detection, PnP and ``calibrateHandEye``. Prints the ratio handeye / OpenCV per size
 (issue 28's targets: <= 1.0 at 20 and 50 images, 0.8 at 300, 0.5 at 1000), and the floor
-(:data:`FLOOR_SCRIPT`: the imports handeye's command line needs and the threaded
-detection, nothing else) as a fraction of the script: no solve can be faster than it;
+(:data:`FLOOR_SCRIPT`: the interpreter and the libraries handeye's command line needs,
+loaded and nothing done) as a fraction of the script: no solve can be faster than it;
 and the second floor (:data:`ONE_REFINEMENT`: ``handeye solve`` with one refinement of the
 default model, no bad-pose search, no model choice, no focal check), the cost of the
 refinement the accuracy needs on top of handeye's own detection, PnP, checks and files.
@@ -54,21 +54,12 @@ print(t.ravel())
 '''
 
 
-#: What no ``handeye solve`` can go below: the interpreter, the libraries its command line
-#: loads (numpy, cv2, click, yaml) and OpenCV's ChArUco detection on every image in a thread
-#: per core, as handeye detects; no refinement, no checks, no files written.
+#: What no ``handeye solve`` can go below: the interpreter and the libraries its command line
+#: needs (numpy, cv2, click, yaml) loaded, nothing done with them. (Until 4d073fa the floor
+#: was this and OpenCV's default ChArUco detection in a thread per core; handeye's own marker
+#: search is faster than that, so it was no longer a bound.)
 FLOOR_SCRIPT = r'''
-import os, sys, cv2, click, numpy as np, yaml
-from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
-session = Path(sys.argv[1])
-board = cv2.aruco.CharucoBoard((10, 7), 0.030, 0.022, cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_5X5_100))
-cv2.setNumThreads(1)
-def detect(path):
-    return cv2.aruco.CharucoDetector(board).detectBoard(cv2.imread(str(path), cv2.IMREAD_GRAYSCALE))
-with ThreadPoolExecutor(os.cpu_count()) as pool:
-    found = list(pool.map(detect, sorted((session / "images").iterdir())))
-print(sum(f[1] is not None for f in found))
+import cv2, click, numpy, yaml
 '''
 
 

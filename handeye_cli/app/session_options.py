@@ -103,7 +103,7 @@ def session_options(*, verify: bool, camera_help: str) -> Callable[[F], F]:
     def decorate(func: F) -> F:
         @functools.wraps(func)
         def wrapper(*args: Any, pose_options: PoseSourceOptions, **kwargs: Any) -> Any:
-            from handeye_cli.pipeline.bags import BagOptions  # not at import: "solve --help" needs no bag module
+            from handeye_cli.pipeline.bag_options import BagOptions  # not at import: "solve --help" needs no bag module
             from handeye_cli.pipeline.session_input import SessionInput  # not at import: it loads OpenCV
 
             values = {name: kwargs.pop(name) for name in ("first", "robot_poses", "board", "camera")}

@@ -20,6 +20,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,11 +30,11 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.model import SETUPS, Observations
 from handeye_cli.io.atomic import refuse_overwriting_inputs
-from handeye_cli.io.bags import bag_files, is_bag
+from handeye_cli.io.bags import is_bag
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, read_session_setup, resolve_session, scan_images
-from handeye_cli.pipeline.bags import BagOptions, BagSession, check_bag_arguments, default_bag_output, extracted_bag
+from handeye_cli.pipeline.bag_options import BagOptions, check_bag_arguments
 from handeye_cli.pipeline.joint_poses import (
     MODEL_METAVAR,
     RobotModelOptions,
@@ -44,6 +45,9 @@ from handeye_cli.pipeline.joint_poses import (
 from handeye_cli.pipeline.observe import DetectionPass, gather_observations, observe_session
 from handeye_cli.pipeline.poses import PoseSourceOptions, poses_per_image
 from handeye_cli.pipeline.solve_options import NO_CORRECTION
+
+if TYPE_CHECKING:
+    from handeye_cli.pipeline.bags import BagSession
 
 PathLike = str | os.PathLike[str]
 Array = NDArray[np.float64]
@@ -188,6 +192,8 @@ class OpenedSession:
     def default_output(self) -> Path:
         """Where ``handeye solve`` writes by default: handeye.yaml in the session, ``<bag>.handeye.yaml``."""
         if self.bag is not None:
+            from handeye_cli.pipeline.bags import default_bag_output
+
             return default_bag_output(self.bag.bag)
         assert self.paths.output is not None  # resolve_session names it
         return self.paths.output
@@ -260,6 +266,9 @@ def open_session(session: SessionInput, outputs: Outputs = (),
     if source is None:
         raise UsageError("no session given: give a session folder, an images folder and a pose file, or a bag")
     if check_bag_arguments(source, session.robot_poses, session.bags):
+        from handeye_cli.io.bags import bag_files
+        from handeye_cli.pipeline.bags import extracted_bag  # the bag reader, only for a bag
+
         refuse_overwriting_inputs(outputs, bag_files(source))
         with extracted_bag(source, session.bags, board=session.board, setup=session.setup) as bag:
             yield OpenedSession(session, resolve_session(bag.root, None, bag.board_file, session.camera), bag)

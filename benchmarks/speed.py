@@ -13,7 +13,10 @@ detection, PnP and ``calibrateHandEye``. Prints the ratio handeye / OpenCV per s
 loaded and nothing done) as a fraction of the script: no solve can be faster than it;
 and the second floor (:data:`ONE_REFINEMENT`: ``handeye solve`` with one refinement of the
 default model, no bad-pose search, no model choice, no focal check), the cost of the
-refinement the accuracy needs on top of handeye's own detection, PnP, checks and files.
+refinement the accuracy needs on top of handeye's own detection, PnP, checks and files;
+and the third (:data:`NO_SOLVE_SCRIPT`: what ``handeye solve`` does before it solves, its
+modules loaded, the images read and detected, the board poses found), what is left of the
+script's time for the solve.
 The package's bytecode is written first (:func:`compile_package`). ``--record`` appends
 the table to benchmarks/RESULTS.md with the commit and the command.
 """
@@ -60,6 +63,26 @@ print(t.ravel())
 #: search is faster than that, so it was no longer a bound.)
 FLOOR_SCRIPT = r'''
 import cv2, click, numpy, yaml
+'''
+
+
+#: The third floor: ``handeye solve`` with no solve. Everything a folder solve loads (the
+#: command line, the solver's modules), the session opened and every image read, detected and
+#: its board pose found (PnP), as ``handeye solve`` does before it solves; no closed form, no
+#: refinement, no checks, no result file; the process ends as the command's does (os._exit).
+NO_SOLVE_SCRIPT = r'''
+import gc, os, sys
+gc.disable()  # as handeye's process runs (app/cli.py: run)
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import handeye_cli.app.cli, handeye_cli.app.solve, handeye_cli.pipeline.calibrate
+from handeye_cli.io.camera_file import load_camera
+from handeye_cli.pipeline.session_input import SessionInput, open_session
+with open_session(SessionInput.of(sys.argv[1])) as opened:
+    camera = load_camera(opened.paths.camera_file) if opened.paths.camera_file else None
+    obs = opened.observe(camera, opened.setup or "eye-in-hand", None, None)
+print(len(obs.gripper2base))
+sys.stdout.flush()
+os._exit(0)
 '''
 
 
@@ -136,32 +159,36 @@ def main() -> None:
     script.write_text(OPENCV_SCRIPT)
     floor_script = script.with_name("floor.py")
     floor_script.write_text(FLOOR_SCRIPT)
+    no_solve_script = script.with_name("no_solve.py")
+    no_solve_script.write_text(NO_SOLVE_SCRIPT)
     out = Path(tempfile.mkdtemp()) / "r.yaml"
     compile_package()
     rows = []
     for n in (int(v) for v in args.sizes.split(",")):
         session = session_for(handeye, folder, n, args.image_size)
-        ours, cv, floor, once = [], [], [], []
+        ours, cv, floor, once, no_solve = [], [], [], [], []
         for _ in range(args.repeat):
             cv.append(measured([sys.executable, str(script), str(session)]))
             ours.append(measured([handeye, "solve", str(session), "-o", str(out)]))
             floor.append(measured([sys.executable, str(floor_script), str(session)]))
             once.append(measured([handeye, "solve", str(session), "-o", str(out), *ONE_REFINEMENT]))
+            no_solve.append(measured([sys.executable, str(no_solve_script), str(session)]))
         t_ours, t_cv, t_floor = min(t for t, _ in ours), min(t for t, _ in cv), min(t for t, _ in floor)
-        t_once = min(t for t, _ in once)
+        t_once, t_none = min(t for t, _ in once), min(t for t, _ in no_solve)
         m_ours, m_cv = max(m for _, m in ours), max(m for _, m in cv)
-        rows.append((n, t_ours, t_cv, m_ours, m_cv, t_floor, t_once))
+        rows.append((n, t_ours, t_cv, m_ours, m_cv, t_floor, t_once, t_none))
         print(f"{n:6d} images {args.image_size}: handeye {t_ours:7.2f} s {m_ours:7.0f} MB | OpenCV script "
               f"{t_cv:7.2f} s {m_cv:7.0f} MB | ratio {t_ours / t_cv:.2f} | floor {t_floor:.2f} s, "
-              f"{t_floor / t_cv:.2f} of the script | one refinement {t_once:.2f} s, {t_once / t_cv:.2f}", flush=True)
+              f"{t_floor / t_cv:.2f} of the script | no solve {t_none:.2f} s, {t_none / t_cv:.2f} "
+              f"| one refinement {t_once:.2f} s, {t_once / t_cv:.2f}", flush=True)
     if args.record:
         cmd = "python benchmarks/speed.py " + " ".join(sys.argv[1:])
         lines = [f"\n## Speed and memory by session size ({commit()})\n", f"    {cmd}\n",
                  "| images | handeye solve | peak MB | OpenCV script | peak MB | ratio | floor | floor / script "
-                 "| one refinement | its ratio |",
-                 "|---|---|---|---|---|---|---|---|---|---|"]
+                 "| no solve / script | one refinement | its ratio |",
+                 "|---|---|---|---|---|---|---|---|---|---|---|"]
         lines += [f"| {n} | {a:.2f} s | {ma:.0f} | {b:.2f} s | {mb:.0f} | {a / b:.2f} | {f:.2f} s | {f / b:.2f} "
-                  f"| {o:.2f} s | {o / b:.2f} |" for n, a, b, ma, mb, f, o in rows]
+                  f"| {z / b:.2f} | {o:.2f} s | {o / b:.2f} |" for n, a, b, ma, mb, f, o, z in rows]
         results = Path(__file__).with_name("RESULTS.md")
         with results.open("a") as fh:
             fh.write("\n".join(lines) + "\n")

@@ -577,6 +577,8 @@ class ControlledArm:
         self.runtime_state = RUNTIME_STATE_STOPPED
         self.program: _Program | None = None
         self.protective_stop_time: float | None = None
+        #: (safety mode, runtime state) just before the protective stop, for a sample of a time before it
+        self._before_stop: tuple[int, int] | None = None
         self.output_int: dict[int, int] = {}
         self.output_double: dict[int, float] = {}
         self.inputs: dict[str, object] = {}
@@ -615,9 +617,19 @@ class ControlledArm:
                                                    self.program is not None))
 
     def status_at(self, t: float) -> ArmStatus:
+        """Modes and registers at controller time ``t``.
+
+        Another thread (a client's input, the script server) may have run the arm past ``t``
+        already: a protective stop after ``t`` is not in a sample of ``t``, whose pose
+        (:meth:`kinematics_at`) is that of the arm still moving.
+        """
         with self.lock:
             self.advance_to(t)
-            return ArmStatus(self.safety_mode, self.runtime_state, dict(self.output_int),
+            safety_mode, runtime_state = self.safety_mode, self.runtime_state
+            stopped_at = self.protective_stop_time
+            if self._before_stop is not None and stopped_at is not None and t < stopped_at:
+                safety_mode, runtime_state = self._before_stop
+            return ArmStatus(safety_mode, runtime_state, dict(self.output_int),
                              dict(self.output_double), self.tcp_offset,
                              self.program.name if self.program else None)
 
@@ -782,6 +794,7 @@ class ControlledArm:
         if motion is not None:
             motion.law = motion.law.halted(t)
             motion.halfway_stop_time = motion.box_exit_s = None  # each fires once
+        self._before_stop = (self.safety_mode, self.runtime_state)
         self.safety_mode = SAFETY_MODE_PROTECTIVE_STOP
         self.protective_stop_time = t
         self._kinematics_cache.clear()

@@ -490,6 +490,7 @@ class _Solver:
     def __init__(self, chain: _Chain, huber_sigmas: float) -> None:
         self.chain = chain
         self.c = huber_sigmas
+        self.damping = 1e-3  # the damping the last minimisation ended with
         # the last state's residuals and Jacobians: the noise estimation and the next solve
         # build the normal equations at the same state with other weights
         self._last: tuple[tuple[Array, ...], tuple[Array, Array, Array]] | None = None  # (res, jall, jl)
@@ -655,6 +656,7 @@ class _Solver:
                 break
             if converged:
                 break
+        self.damping = lam  # where the next minimisation from this state may start (refine_chain)
         return st, cost, converged
 
 
@@ -739,6 +741,7 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
             prior_w = 1.0 / np.r_[np.full(3, sig_t), np.full(3, sig_r)] ** 2
             # these rounds only need to come close: the final solve below converges fully
             st, _, _ = solver.minimise(st, sig_px, prior_w, 5, damping=damping)
+            damping = solver.damping  # the next round starts near this one's optimum: Gauss-Newton's steps
             new = _variance_components(solver, st, sig_px, prior_w)
             if new is None:
                 break

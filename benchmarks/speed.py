@@ -73,8 +73,8 @@ import cv2, click, numpy, yaml
 NO_SOLVE_SCRIPT = r'''
 import gc, os, sys
 gc.disable()  # as handeye's process runs (app/cli.py: run)
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-import handeye_cli.app.cli, handeye_cli.app.solve, handeye_cli.pipeline.calibrate
+import handeye_cli.app.cli  # first: it sets one BLAS thread before numpy loads, as handeye does
+import handeye_cli.app.solve, handeye_cli.pipeline.calibrate
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.pipeline.session_input import SessionInput, open_session
 with open_session(SessionInput.of(sys.argv[1])) as opened:

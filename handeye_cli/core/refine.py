@@ -702,7 +702,9 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
     noise, robot translation noise, robot rotation noise) are re-estimated from the data
     after each round (Foerstner's variance component estimation: a group's weighted
     squared residuals over its redundancy), starting from the given values; otherwise
-    they are used as given. The covariance: see the module docstring.
+    they are used as given. Each pass after the first (a noise round, the final solve) starts
+    with the damping the one before ended with: it starts near the optimum. The covariance:
+    see the module docstring.
 
     Parameters
     ----------

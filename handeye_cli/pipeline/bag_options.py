@@ -44,7 +44,6 @@ class BagOptions:
         return [option(f.name) for f in fields(self) if getattr(self, f.name) is not None]
 
 
-
 def check_bag_arguments(first: str | os.PathLike[str] | None, robot_poses: str | os.PathLike[str] | None,
                         options: BagOptions | None) -> bool:
     """True when ``first`` is a ROS bag; refuses bag options without a bag and a pose file with one.
@@ -72,4 +71,3 @@ def check_bag_arguments(first: str | os.PathLike[str] | None, robot_poses: str |
             f"{option('pose_topic')} or its joint states; give no ROBOT_POSES ({robot_poses})"
         )
     return True
-

@@ -24,6 +24,8 @@ from click.testing import CliRunner
 
 from handeye_cli.app.cli import main
 from handeye_cli.capture.camera import CameraError, CameraSource
+from handeye_cli.capture.cameras import DeviceCameraError
+from handeye_cli.capture.cameras.realsense import open_camera
 from handeye_cli.core.geometry import pose_rotvec_from_transform
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import load_camera
@@ -70,10 +72,8 @@ def record(path: Path, images: list[np.ndarray], camera, fps: int = FPS, spacing
     """Write ``images`` (grey) as a RealSense colour recording with ``camera``'s intrinsics; the rs.intrinsics.
 
     The frames' timestamps are ``fps`` apart; they are pushed ``spacing_s`` apart in wall
-    time, which the recorder stores too: librealsense starts a playback in real time (by
-    those wall times) until the backend turns that off a moment later, and a recording
-    written faster than that would lose its first frames to it (as one from the
-    RealSense Viewer, recorded at the camera's pace, does not).
+    time, which the recorder stores too (a playback in real time would play them at those
+    wall times).
     """
     height, width = images[0].shape[:2]
     device = rs.software_device()
@@ -170,6 +170,34 @@ def test_the_end_of_a_recording_stops_the_camera_with_its_reason(tmp_path):
         camera.close()
     assert str(stopped.value) == "the recording short.db3 ended after 4 frames"
     assert levels[-3:] == [40, 80, 120]  # in order, none repeated (the first may be read before the loop asks)
+
+
+class StallingPipeline(rs.pipeline):
+    """The real pipeline, with the process held 0.3 s right after it starts (a host busy elsewhere)."""
+
+    def start(self, *args):
+        profile = super().start(*args)
+        time.sleep(0.3)
+        return profile
+
+
+def test_a_recording_loses_no_frame_when_the_host_stalls_as_its_playback_starts(tmp_path, monkeypatch):
+    # A playback starts in real time: had the backend turned that off only after the start, the
+    # stall would let the four frames (pushed 20 ms apart) play and all but the last be dropped.
+    path = tmp_path / "short.db3"
+    record(path, [np.full((48, 64), 40 * k, np.uint8) for k in range(4)], default_camera((64, 48)), spacing_s=0.02)
+    monkeypatch.setattr(rs, "pipeline", StallingPipeline)
+    camera = open_camera(str(path), [])
+    levels = []
+    try:
+        with pytest.raises(DeviceCameraError, match="ended after 4 frames"):
+            for _ in range(10):
+                image = camera.grab()
+                if image is not None:
+                    levels.append(int(image[0, 0, 0]))
+    finally:
+        camera.close()
+    assert levels == [0, 40, 80, 120]
 
 
 @needs_ur_rtde

@@ -122,6 +122,10 @@ def open_camera(target: str, options: list[tuple[str, str]]) -> RealSenseCamera:
         config.enable_stream(rs.stream.color, width, height, rs.format.bgr8, fps)
     pipeline = rs.pipeline()
     try:
+        if recording is not None:
+            # Every frame, in order, paced by its timestamps in grab(). Set before the start: a
+            # playback starts in real time, and frames it plays before this would be dropped.
+            config.resolve(pipeline).get_device().as_playback().set_real_time(False)
         started = pipeline.start(config)
     except RuntimeError as err:
         reason = " ".join(str(err).split())
@@ -131,8 +135,6 @@ def open_camera(target: str, options: list[tuple[str, str]]) -> RealSenseCamera:
                                 f"({reason}): the device may be in use by another program, or not offer it") from err
     try:
         device = started.get_device()
-        if recording is not None:
-            device.as_playback().set_real_time(False)  # every frame, in order; paced by its timestamps here
         settings = {k: _set_option(rs, device.first_color_sensor(), source, k, v) for k, v in sensor_options}
         stream = started.get_stream(rs.stream.color).as_video_stream_profile()
         intrinsics, reason = _intrinsics(rs, stream, device, recording)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import errno
 import os
 import stat
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -76,6 +75,23 @@ def _write_into(target: Path, data: bytes) -> None:
         os.close(fd)
 
 
+def _create_temporary(final: Path) -> tuple[int, str]:
+    """A new file ``.NAME.<random>.tmp`` beside ``final``, opened for writing: (descriptor, path).
+
+    Created exclusively (never an existing file or a link's target), with the mode a plain
+    ``open()`` gives (0666 less the umask). Not :func:`tempfile.mkstemp`: loading
+    :mod:`tempfile` (and the modules it imports) costs a folder solve ~5 ms.
+    """
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0)
+    for _ in range(100):
+        tmp = str(final.parent / f".{final.name[:100]}.{os.urandom(6).hex()}.tmp")
+        try:
+            return os.open(tmp, flags, 0o666), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(errno.EEXIST, "no unused temporary file name", str(final.parent))
+
+
 def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
     """Write ``data`` to ``path`` so that readers see the old file or the new one, never half.
 
@@ -114,18 +130,12 @@ def atomic_write_bytes(path: str | os.PathLike[str], data: bytes) -> None:
         raise OutputFileError(f"cannot write {target}: folder {final.parent} does not exist",
                               FileNotFoundError(errno.ENOENT, os.strerror(errno.ENOENT), str(final.parent)))
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{final.name[:100]}.", suffix=".tmp", dir=final.parent)
+        fd, tmp = _create_temporary(final)
     except OSError as err:
         raise OutputFileError(f"cannot write {target} in {final.parent}: {os_error_reason(err)}; {kept}", err) from err
     try:
-        # mkstemp makes the file private (0600); give it the mode a plain open() would.
         if st is not None:
-            mode = st.st_mode & 0o777
-        else:
-            mask = os.umask(0)
-            os.umask(mask)
-            mode = 0o666 & ~mask
-        os.fchmod(fd, mode)
+            os.fchmod(fd, st.st_mode & 0o777)  # the mode of the file it replaces
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

@@ -103,6 +103,33 @@ def test_a_long_file_name_is_not_made_too_long_by_the_temporary_name(tmp_path):
     assert target.read_text() == "ok"
 
 
+def test_a_new_file_gets_the_mode_of_a_plain_open_and_an_existing_file_keeps_its_own(tmp_path):
+    mask = os.umask(0o027)
+    try:
+        atomic_write_text(tmp_path / "new.yaml", "a")
+        with open(tmp_path / "plain.yaml", "w") as fh:
+            fh.write("a")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE((tmp_path / "new.yaml").stat().st_mode) == 0o640
+    assert stat.S_IMODE((tmp_path / "plain.yaml").stat().st_mode) == 0o640
+    (tmp_path / "new.yaml").chmod(0o604)
+    atomic_write_text(tmp_path / "new.yaml", "b")
+    assert stat.S_IMODE((tmp_path / "new.yaml").stat().st_mode) == 0o604
+    assert (tmp_path / "new.yaml").read_text() == "b"
+
+
+def test_a_file_that_has_the_temporary_name_already_is_left_alone(tmp_path, monkeypatch):
+    draws = iter([b"\x00" * 6, b"\x00" * 6, b"\x01" * 6])
+    monkeypatch.setattr(os, "urandom", lambda n: next(draws))
+    taken = tmp_path / f".out.yaml.{'00' * 6}.tmp"
+    taken.write_text("someone else's")
+    atomic_write_text(tmp_path / "out.yaml", "ours")
+    assert (tmp_path / "out.yaml").read_text() == "ours"
+    assert taken.read_text() == "someone else's"
+    assert sorted(p.name for p in tmp_path.iterdir()) == [taken.name, "out.yaml"]
+
+
 def test_text_with_lone_surrogates_is_written(tmp_path):
     atomic_write_text(tmp_path / "x.txt", "image " + os.fsdecode(b"\xff.png"))
     assert (tmp_path / "x.txt").read_bytes() == b"image \\udcff.png"

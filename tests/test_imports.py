@@ -38,6 +38,12 @@ NOT_USED_BY_A_FOLDER_SOLVE = (
     # with one row per image is matched to the images by name, not by time
     "handeye_cli.core.timesync",
     "handeye_cli.core.kinematics",
+    # the detection's threads are core/threads' (concurrent.futures loads logging), and a file is
+    # written through a temporary name of io/atomic's own (tempfile loads shutil, bz2, lzma)
+    "concurrent.futures",
+    "logging",
+    "tempfile",
+    "shutil",
     # the solve's random draws: the bad-pose search's are Python's (fewer than 64 images)
     "numpy.random",
     # medians and set operations through core/numeric (numpy's check for masked arrays)

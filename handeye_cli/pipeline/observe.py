@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -37,6 +36,7 @@ from handeye_cli.core.errors import DetectionError, Metavar, SessionError, Solve
 from handeye_cli.core.geometry import invert_transform, rotation_angle
 from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
 from handeye_cli.core.model import TRANSFORM_NAMES, Detection, DetectionOutcome, ImageResidual, Observations
+from handeye_cli.core.threads import thread_map
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, list_images, resolve_image_name, scan_images
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
@@ -335,12 +335,8 @@ def estimate_board_poses(detections: Sequence[Detection], camera: CameraIntrinsi
     """:func:`estimate_board_pose` of every detection, in threads (``jobs``; None: all cores)."""
     if not detections:
         return []
-    # OpenCV releases the GIL in solvePnP: the board poses run in parallel.
-    pool = ThreadPoolExecutor(max_workers=max(1, min(jobs or os.cpu_count() or 1, len(detections))))
-    try:
-        return list(pool.map(lambda det: estimate_board_pose(det, camera), detections))
-    finally:
-        pool.shutdown(wait=False, cancel_futures=True)  # Ctrl-C: do not wait for the rest
+    # OpenCV releases the GIL in solvePnP: the board poses run in parallel (Ctrl-C: the rest are dropped).
+    return thread_map(lambda det: estimate_board_pose(det, camera), detections, jobs or os.cpu_count() or 1)
 
 
 def usable_board_poses(obs: Observations) -> Observations:

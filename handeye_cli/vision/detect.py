@@ -22,7 +22,6 @@ import stat
 import struct
 import threading
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor, as_completed
 from pathlib import Path
 from typing import BinaryIO, TypeVar
 
@@ -34,6 +33,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import ImageFileError
 from handeye_cli.core.geometry import rotation_from_rotvec, transform_from_rotation_translation
 from handeye_cli.core.model import Detection, DetectionOutcome
+from handeye_cli.core.threads import thread_map
 from handeye_cli.vision.targets.base import Target
 
 T = TypeVar("T")
@@ -460,24 +460,16 @@ def detect_images_then(
             local.detector = BoardDetector(board)
         return finish(_detect_file(local.detector, path))
 
-    results: list[tuple[DetectionOutcome, T | None] | None] = [None] * len(files)
     # One image per thread: OpenCV's own worker threads would only compete with ours
     # (50 images 1280x960, 2 cores: 0.87 s with them, 0.83 s without).
     opencv_threads = cv2.getNumThreads()
     cv2.setNumThreads(1)
-    pool = ThreadPoolExecutor(max_workers=n_jobs)
     try:
-        futures = {pool.submit(work, f): k for k, f in enumerate(files)}
-        for done, fut in enumerate(as_completed(futures), start=1):
-            results[futures[fut]] = fut.result()
-            if progress:
-                progress(done, len(files))
+        # On Ctrl-C (or an error) the images not started are dropped and this thread does not
+        # wait for the running ones, so the interrupt is handled at once.
+        return thread_map(work, files, n_jobs, None if progress is None else lambda done: progress(done, len(files)))
     finally:
-        # Not ``with``: on Ctrl-C (or an error) the images not started are dropped and this
-        # thread does not wait for the running ones, so the interrupt is handled at once.
-        pool.shutdown(wait=False, cancel_futures=True)
         cv2.setNumThreads(opencv_threads)
-    return [r for r in results if r is not None]
 
 
 def estimate_target2cam(detection: Detection, camera: CameraIntrinsics) -> tuple[NDArray[np.float64], float]:

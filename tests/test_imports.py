@@ -31,9 +31,10 @@ NOT_USED_BY_A_FOLDER_SOLVE = (
     "handeye_cli.pipeline.plan",
     "handeye_cli.core.plan",
     "handeye_cli.io.export",
-    # not a bag: the bag reader is not loaded (only io/bags, whose is_bag says it is not one, and
+    # not a bag: the bag reader is not loaded (only io/bag_paths, whose is_bag says it is not one, and
     # pipeline/bag_options, the bag options' defaults)
     "handeye_cli.pipeline.bags",
+    "handeye_cli.io.bags",
     # no robot model: the kinematics are not loaded (a pose file of TCP poses), and a pose file
     # with one row per image is matched to the images by name, not by time
     "handeye_cli.core.timesync",

@@ -51,6 +51,8 @@ from handeye_cli.core.camera import ROS_DISTORTION_MODELS, CameraIntrinsics, che
 from handeye_cli.core.errors import DataError, Metavar, MissingExtraError, option
 from handeye_cli.core.geometry import rotation_from_quaternion_wxyz
 from handeye_cli.io.atomic import input_file_problem
+from handeye_cli.io.bag_paths import BAG_SUFFIXES as BAG_SUFFIXES  # re-exported: the bag format's names
+from handeye_cli.io.bag_paths import is_bag as is_bag
 from handeye_cli.io.yamlio import load_yaml_mapping
 
 if TYPE_CHECKING:
@@ -59,7 +61,6 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 
 #: File name endings of bag files; a ROS 2 bag folder holds a ``metadata.yaml``.
-BAG_SUFFIXES = (".bag", ".db3", ".mcap")
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 CAMERA_INFO_TYPE = "sensor_msgs/msg/CameraInfo"
 POSE_TYPE = "geometry_msgs/msg/PoseStamped"
@@ -89,18 +90,6 @@ MAX_METADATA_ALIAS_NODES = 1000
 MAX_STORAGE_FILES = 1000
 #: What to do about a metadata.yaml that cannot be read.
 _REINDEX = "ros2 bag reindex rebuilds metadata.yaml from the storage files"
-
-
-def is_bag(path: str | os.PathLike[str]) -> bool:
-    """True for a ``.bag``/``.db3``/``.mcap`` path or a folder holding a ROS 2 ``metadata.yaml``.
-
-    By name: whether the files are readable (regular files, not FIFOs) is for
-    :func:`check_bag` to say, naming the file.
-    """
-    p = Path(path)
-    if p.is_dir():
-        return os.path.lexists(p / "metadata.yaml")
-    return p.suffix.lower() in BAG_SUFFIXES and os.path.lexists(p)
 
 
 def check_bag(path: str | os.PathLike[str]) -> list[Path]:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 from handeye_cli.core.errors import UsageError, option
-from handeye_cli.io.bags import is_bag
+from handeye_cli.io.bag_paths import is_bag
 
 
 @dataclass(frozen=True)

@@ -30,7 +30,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.model import SETUPS, Observations
 from handeye_cli.io.atomic import refuse_overwriting_inputs
-from handeye_cli.io.bags import is_bag
+from handeye_cli.io.bag_paths import is_bag
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, read_session_setup, resolve_session, scan_images

@@ -8,7 +8,10 @@ bounds, all checked before the data are built:
   when expanded (a "billion laughs" file of a few hundred bytes would expand to
   hundreds of millions of nodes; no handeye file needs aliases, a few are allowed for
   hand-written files), and never refer to themselves;
-* nesting at most :data:`MAX_YAML_DEPTH` levels deep, aliases expanded.
+* nesting at most :data:`MAX_YAML_DEPTH` levels deep, aliases expanded;
+* no mapping gives a key twice (PyYAML keeps the last value silently, so a hand edit that
+  added a key again would lose the first one unseen); keys brought by a merge (``<<: *b``)
+  may be given again, as YAML means them to be.
 
 A format may ask for smaller size and alias bounds (a ROS 2 bag's metadata.yaml, which
 rosbags parses again with a slower parser, :mod:`handeye_cli.io.bags`).
@@ -38,8 +41,24 @@ MAX_YAML_DEPTH = 100
 _Loader: Any = getattr(yaml, "CSafeLoader", yaml.SafeLoader)
 
 
+def _check_unique_keys(node: yaml.MappingNode, where: str, error: type[DataError]) -> None:
+    """Refuse a mapping that gives a key twice: YAML's loaders keep the last silently, so an
+    edited file's first value (``squares_x: 10`` ... ``squares_x: 7``) would be lost unseen."""
+    seen: dict[tuple[str, str], int] = {}  # (tag, text) of each key -> its line
+    for key, _ in node.value:
+        if not isinstance(key, yaml.ScalarNode):
+            continue
+        line = key.start_mark.line + 1
+        ident = (key.tag, key.value)
+        if ident in seen:
+            lines = f"line {line}" if seen[ident] == line else f"lines {seen[ident]} and {line}"
+            raise error(f"{where}:{line}: the key {key.value!r} is given twice ({lines}): keep one of them")
+        seen[ident] = line
+
+
 def _check_node_graph(root: yaml.Node, where: str, error: type[DataError], max_alias_nodes: int) -> None:
-    """Refuse a composed document whose aliases add more than ``max_alias_nodes``, nest too deep or recurse.
+    """Refuse a composed document whose aliases add more than ``max_alias_nodes``, nest too deep, recurse,
+    or give a mapping's key twice.
 
     One pass over the distinct nodes (an alias is the same node object met again), so
     the cost is the size of the file, not of its expansion.
@@ -61,6 +80,8 @@ def _check_node_graph(root: yaml.Node, where: str, error: type[DataError], max_a
             continue
         if key in on_path:
             raise error(f"{where}: a YAML alias refers to a node that contains it (a recursive document)")
+        if isinstance(node, yaml.MappingNode):
+            _check_unique_keys(node, where, error)
         on_path.add(key)
         stack.append((node, True))
         for kid in _children(node):

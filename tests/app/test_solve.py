@@ -450,3 +450,16 @@ def test_a_working_point_that_is_none_is_one_usage_error(tmp_path, eye_in_hand_s
     assert res.exit_code == 2
     assert message in one_line_error(res)
     assert not (tmp_path / "r.yaml").exists()
+
+
+def test_a_board_file_with_a_key_given_twice_is_one_error_naming_the_lines(session_copy):
+    board = session_copy / "board.yaml"
+    text = board.read_text()
+    board.write_text(text + "squares_x: 12\n")  # a hand edit that forgot the first squares_x
+    line = len(text.splitlines()) + 1
+    first = next(k for k, ln in enumerate(text.splitlines(), start=1) if ln.startswith("squares_x:"))
+    res = run("solve", session_copy)
+    assert res.exit_code == 1
+    assert one_line_error(res) == (f"error: {board}:{line}: the key 'squares_x' is given twice "
+                                   f"(lines {first} and {line}): keep one of them")
+    assert not (session_copy / "handeye.yaml").exists()

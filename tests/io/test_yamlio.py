@@ -51,6 +51,27 @@ def test_a_few_aliases_and_merge_keys_still_read():
     assert parse_yaml(billion_laughs(levels=3, width=9), "f.yaml", DataError)["k2"][0][0] == ["lol"] * 9
 
 
+@pytest.mark.parametrize("text, message", [
+    ("squares_x: 10\nsquares_y: 7\nsquares_x: 7\n", "f.yaml:3: the key 'squares_x' is given twice (lines 1 and 3)"),
+    ("board:\n  type: charuco\n  marker_length: 0.022\n  marker_length: 0.02\n",
+     "f.yaml:4: the key 'marker_length' is given twice (lines 3 and 4)"),
+    ("a: {b: 1, b: 2}\n", "f.yaml:1: the key 'b' is given twice (line 1)"),
+    ("- {x: 1}\n- {y: 1, y: 1}\n", "f.yaml:2: the key 'y' is given twice (line 2)"),
+])
+def test_a_key_given_twice_is_refused_naming_both_lines(text, message):
+    # PyYAML keeps the last value silently: an edited file's first value would be lost unseen
+    assert yaml.safe_load(text) is not None
+    with pytest.raises(DataError) as refused:
+        parse_yaml(text, "f.yaml", DataError)
+    assert str(refused.value) == message + ": keep one of them"
+
+
+def test_keys_that_differ_in_type_or_come_by_a_merge_are_not_twice():
+    assert parse_yaml('1: int\n"1": text\n', "f.yaml", DataError) == {1: "int", "1": "text"}
+    text = "base: &b {a: 1, b: 2}\nx:\n  <<: *b\n  a: 3\ny: *b\n"
+    assert parse_yaml(text, "f.yaml", DataError)["x"] == {"a": 3, "b": 2}
+
+
 def test_deep_nesting_is_refused_without_recursion_error():
     with pytest.raises(DataError, match="nest"):
         parse_yaml("a: " + "[" * 5000 + "]" * 5000, "f.yaml", DataError)

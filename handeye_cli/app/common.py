@@ -8,6 +8,7 @@ import re
 import sys
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 import click
@@ -123,6 +124,25 @@ class FiniteFloat(click.ParamType):
 STATUS_AFTER_S = 10.0
 #: ... and then at most this often.
 STATUS_EVERY_S = 10.0
+
+
+def robot_model_argument(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
+    """``--robot-model``: a preset name, or a file (``PRESET:FILE.conf`` a calibration file) that exists.
+
+    Else a usage error (exit 2), as for any option naming a file that is not there; a file that
+    exists but is not a robot model is bad data, for the command that reads it to say (exit 1).
+    """
+    if value is None:
+        return None
+    from handeye_cli.core.kinematics import PRESETS  # not at import: only with --robot-model
+
+    preset, _, rest = value.partition(":")
+    if value.strip().lower() in PRESETS or (rest and preset.strip().lower() in PRESETS and Path(rest).is_file()):
+        return value
+    if Path(value).is_file():  # a file whose name holds a colon too
+        return value
+    raise click.BadParameter(f"{value!r} is neither a robot preset ({', '.join(PRESETS)}) nor a robot model file "
+                             "(URDF, kinematics YAML, or PRESET:calibration.conf) that exists")
 
 
 def progress_reporter(label: str) -> Callable[[int, int], None]:

@@ -13,7 +13,7 @@ import click
 import numpy as np
 
 from handeye_cli.app.advice import cli_words
-from handeye_cli.app.common import FiniteFloat, handle_errors
+from handeye_cli.app.common import FiniteFloat, handle_errors, robot_model_argument
 from handeye_cli.app.option_groups import option_group
 from handeye_cli.core import plan as core_plan
 from handeye_cli.core.errors import UsageError
@@ -75,21 +75,6 @@ def _joints(ctx: click.Context, param: click.Parameter, value: str | None) -> np
     if value is None:
         return None
     return np.array(parse_numbers(value, 6, "6 joint angles Q1,...,Q6 in radians, base first"))
-
-
-def _robot_model(ctx: click.Context, param: click.Parameter, value: str | None) -> str | None:
-    """A preset name, or a file (``PRESET:FILE.conf`` a calibration file) that exists: the planner's models."""
-    if value is None:
-        return None
-    from handeye_cli.core.kinematics import PRESETS
-
-    preset, _, rest = value.partition(":")
-    if value.strip().lower() in PRESETS or (rest and preset.strip().lower() in PRESETS and Path(rest).is_file()):
-        return value
-    if not rest and Path(value).is_file():
-        return value
-    raise click.BadParameter(f"{value!r} is neither a robot preset ({', '.join(PRESETS)}) nor a robot model file "
-                             "(URDF, kinematics YAML, or PRESET:calibration.conf) that exists")
 
 
 POSE = "X,Y,Z,RX,RY,RZ"
@@ -219,7 +204,7 @@ kinematics_options = option_group("kinematics", [
                       "offsets of joints 2-5; dh: the DH parameters the solve estimates, 16 of a UR's 24, not for a "
                       "URDF): they spread the joints, and the plan says how many stations the correction needs. "
                       "Needs --robot-model."),
-    click.option("--robot-model", metavar="ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf", callback=_robot_model,
+    click.option("--robot-model", metavar="ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf", callback=robot_model_argument,
                  help="The arm's kinematic model (as solve's): a preset (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e), a "
                       "URDF, ur_calibration's kinematics YAML, or a UR calibration file on a preset. Its TCP is the "
                       "flange."),

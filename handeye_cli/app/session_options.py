@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import click
 
-from handeye_cli.app.common import handle_errors
+from handeye_cli.app.common import handle_errors, robot_model_argument
 from handeye_cli.app.pose_options import add_options, pose_source_options
 from handeye_cli.core.model import SETUPS
 from handeye_cli.pipeline.joint_poses import KINEMATICS_CHOICES, RobotModelOptions
@@ -39,7 +39,7 @@ F = TypeVar("F", bound=Callable[..., Any])
 _FRAME_NAMES = ("base_frame", "tool_frame")
 
 _ROBOT_MODEL_OPTION = click.option(
-    "--robot-model", metavar="ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf",
+    "--robot-model", metavar="ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf", callback=robot_model_argument,
     help="The robot poses are this kinematic model's forward kinematics of robot.csv's joint angles (q_base_rad ... "
          "q_wrist3_rad): a preset (ur3, ur5, ur10, ur3e, ur5e, ur10e, ur16e), a URDF (the chain from --base-frame to "
          "--tool-frame), ur_calibration's kinematics YAML, or a UR controller's calibration file after the arm's "

@@ -179,6 +179,13 @@ BAD_INPUT = [
     ("a URDF with a mimic joint", "joints-only", ["--robot-model", "URDF:mimic"], 1, r"mimic joints are not supported"),
     ("a URDF with an entity bomb", "joints-only", ["--robot-model", "URDF:bomb"], 1,
      r"a document type declaration"),
+    # a model that is no preset and no file is a usage error, as for plan (a file that is there but
+    # is no model is bad data, above)
+    ("no such preset", "joints-only", ["--robot-model", "ur99"], 2, r"'ur99' is neither a robot preset \(ur3, "),
+    ("no such file", "joints-only", ["--robot-model", "no/such.urdf"], 2,
+     r"'no/such\.urdf' is neither a robot preset .* nor a robot model file .* that exists"),
+    ("a calibration file that is not there", "joints-only", ["--robot-model", "ur5e:no/such.conf"], 2,
+     r"is neither a robot preset"),
     ("frames with a preset", "joints-only", ["--robot-model", "ur5e", "--base-frame", "base"], 2,
      r"--base-frame and --tool-frame name links of a URDF"),
     ("the DH correction without a model", "both", ["--kinematics", "dh"], 2,

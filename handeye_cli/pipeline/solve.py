@@ -833,16 +833,18 @@ def _solve_steps(obs: Observations, opts: SolveOptions) -> _Solved:
     # observe_session checks every pose where it enters; observations made otherwise (the
     # API) are checked here, before any solver multiplies a NaN or a pose 1e77 m away
     diagnostics.check_chain_poses(obs.gripper2base, obs.target2cam)
-    warnings, low = low_dof.check_motions(obs.hand2world, obs.target2cam, obs.setup, opts.fixed)
-    notes, order_warnings = corner_order_messages(obs)
+    notes, warnings = corner_order_messages(obs)
     notes[:0] = list(obs.notes)
-    warnings += order_warnings
     if opts.check_conventions:
         check_convention_mistakes(obs)
     outliers: dict[str, str] = {}
     if not opts.keep_all:
         obs, outliers, bad_pose_warnings = remove_bad_poses(obs, opts.seed)
         warnings += bad_pose_warnings
+    # after the bad poses are gone: a bad pose's rotation error tilts the motions of a SCARA,
+    # which would pass them for motions that determine every component
+    motion_warnings, low = low_dof.check_motions(obs.hand2world, obs.target2cam, obs.setup, opts.fixed)
+    warnings[:0] = motion_warnings
     x0, target0, sol = closed_form(opts.method, obs.hand2world, obs.target2cam)
     if low is not None:  # the component the user fixed (core/low_dof.py)
         x0, target0, sol = low.closed_form(obs.hand2world, obs.target2cam, x0, target0, sol)
@@ -899,10 +901,10 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     """Solve AX = XB on gathered observations, step by step.
 
     1. :func:`check_enough_images`, every pose finite and within the cell
-       (:func:`handeye_cli.core.diagnostics.check_chain_poses`), the motions
-       (:func:`handeye_cli.core.low_dof.check_motions`: rotations about one axis need ``fixed``);
+       (:func:`handeye_cli.core.diagnostics.check_chain_poses`);
     2. :func:`check_convention_mistakes` (unless ``check_conventions`` is off);
-    3. :func:`remove_bad_poses` (unless ``keep_all``);
+    3. :func:`remove_bad_poses` (unless ``keep_all``), then the motions of the poses kept
+       (:func:`handeye_cli.core.low_dof.check_motions`: rotations about one axis need ``fixed``);
     4. :func:`closed_form` (Daniilidis, or an OpenCV method);
     5. :func:`refine_step` with the focal check (unless ``refine`` is off and the intrinsics are fixed),
        the model by held-out prediction where ``choose_model`` applies, and with

@@ -137,3 +137,26 @@ def test_an_unknown_robot_to_simulate_is_one_usage_error(tmp_path):
     res = run("simulate", tmp_path / "s", "--robot", "puma")
     assert res.exit_code == 2 and "'puma' is not one of '6-axis', 'scara'" in one_line_error(res)
     assert not (tmp_path / "s").exists()
+
+
+def test_bad_poses_do_not_pass_a_scara_session_for_one_that_determines_z(tmp_path):
+    # A bad pose's rotation error tilts the motions (here by 2.1 deg): judged before the bad poses
+    # were left out, the motions passed for ones that determine z, and the solve wrote a z whose
+    # 1-sigma was 1.2 m with exit 0. Judged on the poses kept, the session is refused as a clean
+    # SCARA session is, and with --fixed z it solves without the bad poses and without the warning.
+    session = tmp_path / "session"
+    res = run("simulate", session, "--robot", "scara", "--poses", 20, "--bad-poses", 2, "--seed", 4, "-j", 2)
+    assert res.exit_code == 0, res.output + res.stderr
+    planted = sorted(load_truth(session)["bad_poses"])
+    out = tmp_path / "handeye.yaml"
+    res = run("solve", session, "-o", out, "-j", 2)
+    assert res.exit_code == 1, res.output
+    assert "the z of cam2gripper's translation (gripper frame) undetermined" in one_line_error(res)
+    assert not out.exists()
+    x_true, _ = truth_of(session)
+    res = run("solve", session, "-o", out, "-j", 2, "--fixed", f"z={x_true[2, 3] * 1000:.4f}")
+    assert res.exit_code == 0, res.output + res.stderr
+    data = yaml.safe_load(out.read_text())
+    assert sorted(name for name, why in data["images"]["skipped"].items() if "bad pose" in why) == planted
+    assert "nearly all about one axis" not in res.output + res.stderr
+    assert np.abs(np.array(data["transform"]["matrix"])[:2, 3] - x_true[:2, 3]).max() < 0.5e-3

@@ -43,6 +43,8 @@ def test_pumpkin_small_rotations_warns_and_reports_tsai_failure(tmp_path):
     assert "warning: weak rotation diversity" in res.output
     # OpenCV's Tsai returns the identity on these data without a word; we say so.
     assert "method tsai failed: OpenCV's tsai returned the identity" in res.output
+    # a 6-axis session's closed forms determine every component: none is shown as open
+    assert "open*" not in res.output and "* open:" not in res.output
 
 
 def test_visp_eye_in_hand_lands_near_the_published_result(tmp_path):

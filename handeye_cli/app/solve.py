@@ -145,17 +145,29 @@ def solve(
         click.echo("")
         click.echo(f"methods on the same {len(result.images_used)} images ({result.transform_name}):")
         click.echo(
-            f"  {'method':<20} {'x mm':>9} {'y mm':>9} {'z mm':>9} {'rotvec deg (x, y, z)':>27} "
+            f"  {'method':<20} {'x mm':>9}  {'y mm':>9}  {'z mm':>9}  {'rotvec deg (x, y, z)':>26} "
             f"{'reproj px':>9} {'scatter mm':>10} {'scatter deg':>11} {'ms':>7}"
         )
+        open_axis = None
         for row in solved.methods:
             t = row.transform[:3, 3] * 1000
             rv = np.rad2deg(rotvec_from_rotation(row.transform[:3, :3]))
+            cells = [f"{v:9.3f} " for v in t]
+            if row.open_axis is not None:  # its translation along the open axis is arbitrary: not shown
+                open_axis = row.open_axis
+                cells[int(np.argmax(np.abs(row.open_axis)))] = f"{'open':>9}*"
             click.echo(
-                f"  {row.method:<20} {t[0]:9.3f} {t[1]:9.3f} {t[2]:9.3f} {rv[0]:9.4f}{rv[1]:9.4f}{rv[2]:9.4f} "
+                f"  {row.method:<20} " + " ".join(cells)
+                + f" {rv[0]:9.4f}{rv[1]:9.4f}{rv[2]:9.4f} "
                 f"{_f(row.reprojection_rms_px):>9} {_f(row.target_scatter_translation_mm):>10} "
                 f"{_f(row.target_scatter_rotation_deg, 4):>11} {row.seconds * 1000:7.1f}"
             )
+        if open_axis is not None:
+            from handeye_cli.core.low_dof import axis_name
+
+            frame = result.transform_name.split("2")[1]
+            click.echo(f"  * open: the robot's rotations are all about one axis ({axis_name(open_axis, frame)}), so a "
+                       f"closed form puts the translation along it anywhere; {result.method} has it from --fixed")
         click.echo(f"  written: {result.method}")
     click.echo(f"wrote {solved.output}")
 

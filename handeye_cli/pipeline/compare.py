@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from handeye_cli.core import low_dof
 from handeye_cli.core.errors import SolveError
 from handeye_cli.core.model import CalibrationResult, Observations
 from handeye_cli.pipeline.observe import residuals_for, subset_observations
@@ -30,6 +31,10 @@ class MethodRow:
     target_scatter_translation_mm: float
     target_scatter_rotation_deg: float
     seconds: float
+    #: the direction (unit, in the transform's destination frame) along which the motions leave the
+    #: translation open and this method does not take it from the fixed component: its translation
+    #: along it is arbitrary (a SCARA's closed forms); None when the method's translation is determined
+    open_axis: Array | None = None
 
 
 def compare_methods(obs: Observations,
@@ -50,6 +55,10 @@ def compare_methods(obs: Observations,
     elapsed = time.perf_counter() - start
     used = set(result.images_used)
     sub = subset_observations(obs, [k for k, name in enumerate(obs.images) if name in used])
+    # the solve refused motions about one axis without a fixed component; with one, the closed
+    # forms below still leave the translation along that axis open (only the solve used it)
+    low = low_dof.check_motions(sub.hand2world, sub.target2cam, sub.setup, opts.fixed)[1]
+    open_axis = low.axes.axis_hand if low is not None and low.degenerate else None
     rows = []
     for method in ("daniilidis",) + METHODS:
         t0 = time.perf_counter()
@@ -60,12 +69,12 @@ def compare_methods(obs: Observations,
             continue
         seconds = time.perf_counter() - t0
         fitted = CalibrationResult(sub.setup, x, target, sub.camera, sub.images, {}, residuals_for(sub, x, target))
-        rows.append(_row(method, fitted, seconds))
-    rows.append(_row(result.method, result, elapsed))
+        rows.append(_row(method, fitted, seconds, open_axis))
+    rows.append(_row(result.method, result, elapsed, None))
     return result, rows
 
 
-def _row(method: str, result: CalibrationResult, seconds: float) -> MethodRow:
+def _row(method: str, result: CalibrationResult, seconds: float, open_axis: Array | None) -> MethodRow:
     fig = result.summary_figures()
     return MethodRow(method, result.transform, fig["reprojection_rms_px"], fig["target_scatter_translation_mm"],
-                     fig["target_scatter_rotation_deg"], seconds)
+                     fig["target_scatter_rotation_deg"], seconds, open_axis)

@@ -102,17 +102,21 @@ def test_method_all_shows_how_the_general_methods_fail_on_the_open_component(tmp
     out = tmp_path / "handeye.yaml"
     res = run("solve", session, "-o", out, "-j", 2, "--fixed", f"z={x_true[2, 3] * 1000:.4f}", "--method", "all")
     assert res.exit_code == 0, res.output + res.stderr
-    rows = {}
-    for line in res.output.split("methods on the same")[1].splitlines()[2:]:
-        parts = line.split()
-        if len(parts) >= 4 and parts[0] != "written:":
-            rows[parts[0]] = [float(v) for v in parts[1:4]]
-    assert "daniilidis+refined" in rows and abs(rows["daniilidis+refined"][2] - x_true[2, 3] * 1000) < 0.1
+    table = res.output.split("methods on the same")[1].splitlines()[2:]
+    rows = {parts[0]: parts[1:4] for parts in (line.split() for line in table)
+            if len(parts) >= 4 and not parts[0].startswith(("written:", "*"))}
+    assert abs(float(rows["daniilidis+refined"][2]) - x_true[2, 3] * 1000) < 0.1
     failed = {m for m in ("tsai", "park", "horaud", "andreff", "opencv-daniilidis", "shah", "li")
               if f"method {m} failed" in res.output}
-    for method in ("tsai", "park", "horaud", "andreff", "opencv-daniilidis", "shah", "li"):
-        # each OpenCV method is off by centimetres or more on z, or said it failed
-        assert method in failed or abs(rows[method][2] - x_true[2, 3] * 1000) > 10.0, (method, rows.get(method))
+    for method in ("daniilidis", "tsai", "park", "horaud", "andreff", "opencv-daniilidis", "shah", "li"):
+        # a closed form's z is whatever its null space gave (metres to 10^7 m off before it was
+        # marked): shown as open, the footnote saying why, x and y as computed
+        if method not in failed:
+            assert rows[method][2] == "open*", (method, rows[method])
+            assert np.isfinite([float(v) for v in rows[method][:2]]).all()
+    name = "gripper" if setup == "eye-in-hand" else "base"
+    assert (f"  * open: the robot's rotations are all about one axis (the z axis of the {name} frame), so a closed "
+            "form puts the translation along it anywhere; daniilidis+refined has it from --fixed") in table
 
 
 @pytest.mark.parametrize("value, words", [

@@ -333,7 +333,7 @@ def check_result_mapping(data: dict[str, Any], where: str) -> dict[str, Any]:
             f"{__version__} reads: read it with the handeye that wrote it, or solve again"
         )
     setup = data.get("setup")
-    if setup not in TRANSFORM_NAMES:
+    if not isinstance(setup, str) or setup not in TRANSFORM_NAMES:  # a list or a mapping is no key
         raise ResultFileError(f"{where}: 'setup' must be eye-in-hand or eye-to-hand, got {setup!r}")
     out = dict(data)
     out["transform_matrix"] = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], where)
@@ -454,6 +454,10 @@ def _check_budget(block: Any, where: str) -> None:
         value = block[key]
         if not isinstance(value, list) or len(value) != 3:
             raise ResultFileError(f"{where}: 'error_budget.{key}' must be 3 numbers, one per axis")
+    for key in _BUDGET_TOTALS:
+        if not isinstance(block[key], (int, float)) or isinstance(block[key], bool):
+            raise ResultFileError(f"{where}: 'error_budget.{key}' must be one number (mm), "
+                                  f"got {str(block[key])[:40]!r}: fix the file, or solve again")
     try:
         check_translation(np.asarray(block["point_cam_mm"], dtype=float) / 1000.0, "'error_budget.point_cam_mm'")
     except (TypeError, ValueError) as err:

@@ -144,7 +144,7 @@ def load_rig(path: str | os.PathLike[str]) -> Rig:
     data = load_yaml_mapping(p, "rig", RigFileError)
     where = str(p)
     setup = data.get("setup")
-    if setup not in TRANSFORM_NAMES:
+    if not isinstance(setup, str) or setup not in TRANSFORM_NAMES:  # a list or a mapping is no key
         raise RigFileError(f"{where}: 'setup' must be eye-in-hand or eye-to-hand, got {str(setup)[:40]!r}")
     try:
         cam2hand = transform_from_block(data, "transform", TRANSFORM_NAMES[setup], where)

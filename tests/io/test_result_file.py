@@ -184,6 +184,9 @@ def test_the_error_budget_reads_back_and_an_older_file_has_none(tmp_path, solved
 @pytest.mark.parametrize(("edit", "message"), [
     (setter("error_budget", "point_sigma_mm", value=[0.1, float("nan"), 0.1]), r"'error_budget.point_sigma_mm'"),
     (setter("error_budget", "point_total_mm", value=-1.0), r"'error_budget.point_total_mm'"),
+    # found by HANDEYE_FUZZ_SCALE=25 (seed 3678): a total in a list was a TypeError when read
+    (setter("error_budget", "point_total_corners_mm", value=[0.1]),
+     r"'error_budget.point_total_corners_mm' must be one number \(mm\), got '\[0.1\]'"),
     (setter("error_budget", "point_cam_mm", value=[0.0, 0.0]), r"'error_budget.point_cam_mm' must be 3 numbers"),
     (setter("error_budget", "limiting", value="luck"), r"'error_budget.limiting' must be robot or corners"),
     (setter("error_budget", "transform_robot", value={"translation_mm": [0.1, 0.1, 0.1]}),
@@ -225,6 +228,10 @@ def test_an_older_result_file_without_residuals_reads_with_the_defaults(tmp_path
          r"'transform.rotation_vector' must be 3 finite numbers"),
         (lambda d: d.__setitem__("format_version", 2), r"format_version 2 is not the version 1 this handeye"),
         (lambda d: d.__setitem__("format_version", "1.0"), r"format_version '1.0' is not the version 1"),
+        # found by HANDEYE_FUZZ_SCALE=25 (seed 3238): a list is no setup, and was a TypeError
+        (lambda d: d.__setitem__("setup", [d["setup"]]),
+         r"'setup' must be eye-in-hand or eye-to-hand, got \['eye-in-hand'\]"),
+        (lambda d: d.__setitem__("setup", {"eye-in-hand": None}), r"'setup' must be eye-in-hand or eye-to-hand"),
     ],
 )
 def test_a_result_that_contradicts_itself_is_refused(solved_eye_in_hand, tmp_path, edit, message):

@@ -50,6 +50,9 @@ def test_eye_to_hand_chain(tmp_path):
 
 @pytest.mark.parametrize(("edit", "message"), [
     (lambda d: d.update(setup="eye-on-base"), "'setup' must be eye-in-hand or eye-to-hand"),
+    (lambda d: d.update(setup=["eye-in-hand"]),
+     r"'setup' must be eye-in-hand or eye-to-hand, got \"\['eye-in-hand'\]\""),
+    (lambda d: d.update(setup={"eye-in-hand": 1}), "'setup' must be eye-in-hand or eye-to-hand"),
     (lambda d: d["transform"].update(name="cam2base"), "'transform.name' is 'cam2base'"),
     (lambda d: d["target"].update(translation=[0, 0, 0]), "'target.translation' is .* mm from"),
     (lambda d: d.update(camera="nowhere.yaml"), "the camera file nowhere.yaml is not in"),

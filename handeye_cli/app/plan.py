@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +20,7 @@ from handeye_cli.core.geometry import pose_rotvec_from_transform
 from handeye_cli.core.low_dof import FixedComponent
 from handeye_cli.core.model import SETUPS, TRANSFORM_NAMES
 from handeye_cli.core.plan import DEFAULT_DWELL_S, MOVES, PlanConstraints, PlanNoise
+from handeye_cli.core.records import record
 from handeye_cli.pipeline.plan_request import PlanInputs, PlanKinematicsRequest, PlanOutputs, PlanSearch
 
 _BRACKETS = re.compile(r"^\s*p?\s*\[(.*)\]\s*$", re.DOTALL)
@@ -81,7 +81,7 @@ POSE = "X,Y,Z,RX,RY,RZ"
 NUMBER = FiniteFloat()
 
 
-@dataclass(frozen=True)
+@record
 class StartOptions:
     """Where the plan starts: a TCP pose given, or read from the robot (which may check the plan)."""
 
@@ -172,7 +172,7 @@ noise_options = option_group("noise", [
                  help="Robot rotation noise assumed, per axis."),
 ], _noise_in_si)
 
-@dataclass(frozen=True)
+@record
 class KinematicsOptions:
     """``--kinematics``, ``--robot-model``, ``--start-joints-rad`` as given (the model not yet read)."""
 

@@ -17,7 +17,6 @@ import re
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +27,7 @@ from numpy.typing import NDArray
 from handeye_cli.capture import cameras
 from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.core.errors import DataError, HandEyeError, Metavar, UsageError, option
+from handeye_cli.core.records import record
 
 #: Frames to wait for after the arm is known still (the first may have been exposed before).
 FRESH_FRAMES = 2
@@ -38,7 +38,7 @@ class CameraError(DataError):
     """The camera could not be opened or stopped delivering frames (exit status 1)."""
 
 
-@dataclass(frozen=True)
+@record
 class Frame:
     """One camera frame.
 

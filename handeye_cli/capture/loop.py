@@ -33,7 +33,6 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -50,6 +49,7 @@ from handeye_cli.core.coverage import ViewGeometry, hint_camera, pose_spread, vi
 from handeye_cli.core.errors import Metavar, RobotConnectionError, SessionError, UsageError, option
 from handeye_cli.core.geometry import rotation_angle, transform_from_pose_rotvec
 from handeye_cli.core.model import Detection
+from handeye_cli.core.records import record
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.session_writer import RobotReading, Sample, SessionWriter
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam
@@ -61,7 +61,7 @@ SETTLE_DRIFT_M = 2e-4
 SETTLE_DRIFT_RAD = math.radians(0.05)
 
 
-@dataclass(frozen=True)
+@record
 class CaptureIO:
     """What a capture (``handeye capture`` or ``capture-plan``) talks to and writes.
 
@@ -94,7 +94,7 @@ class CaptureIO:
             raise UsageError(f"{option('settle_s')} must be a number of seconds >= 0, got {self.settle_s:g}")
 
 
-@dataclass(frozen=True)
+@record
 class CaptureSettings:
     """What ``handeye capture`` was asked to do.
 
@@ -128,7 +128,7 @@ class CaptureSettings:
                              f"{motion[0]:g}, {motion[1]:g}: check {option('min_rotation_deg')}")
 
 
-@dataclass
+@record(frozen=False)
 class CaptureReport:
     """How a capture ended.
 

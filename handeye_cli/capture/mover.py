@@ -50,7 +50,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
@@ -62,6 +61,7 @@ from handeye_cli.capture.robot import BoundedCalls, RobotSource, RobotState, que
 from handeye_cli.core.errors import MissingExtraError, RobotConnectionError, option
 from handeye_cli.core.geometry import transform_difference, transform_from_pose_rotvec
 from handeye_cli.core.plan import MAX_JOINT_ANGLE_RAD, move_times_s, pose_problem
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -187,7 +187,7 @@ def move_time_s(joint_move_rad: float, speed_rad_s: float, acceleration_rad_s2: 
     return float(move_times_s(np.asarray(joint_move_rad, dtype=float), speed_rad_s, acceleration_rad_s2))
 
 
-@dataclass(frozen=True)
+@record
 class StationCheck:
     """What the controller says of one station, before anything moves.
 
@@ -216,7 +216,7 @@ class StationCheck:
         return math.degrees(abs(float(self.joint_move_rad[k]))), JOINT_NAMES[k]
 
 
-@dataclass(frozen=True)
+@record
 class MoveOutcome:
     """How a move ended: ``arrived``, or ``stopped`` with the reason (a protective stop, ...)."""
 

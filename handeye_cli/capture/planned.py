@@ -31,7 +31,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from pathlib import Path
 
 import numpy as np
@@ -68,6 +68,7 @@ from handeye_cli.capture.view import LiveView
 from handeye_cli.core.errors import DataError, Metavar, RobotConnectionError, SessionError, UsageError, option
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.core.plan import arm_order
+from handeye_cli.core.records import record
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.plan_file import LoadedPlan, load_plan
 from handeye_cli.io.session_writer import SessionWriter
@@ -90,7 +91,7 @@ START_TOLERANCE_DEG = 2.0
 OUTSIDE_PLAN_LIMITS = "outside the plan's limits"
 
 
-@dataclass(frozen=True)
+@record
 class JointMotion:
     """How a planned capture moves the arm.
 
@@ -115,7 +116,7 @@ class JointMotion:
                 raise UsageError(f"{option(name)} must be a number in (0, {high:g}], got {value:g}")
 
 
-@dataclass(frozen=True)
+@record
 class PlannedCaptureSettings:
     """What ``handeye capture-plan`` was asked to do.
 
@@ -156,7 +157,7 @@ class PlannedCaptureSettings:
             raise UsageError(f"{option('view')} shows a capture: add {option('execute')} (a dry run shows nothing)")
 
 
-@dataclass
+@record(frozen=False)
 class PlannedCaptureReport:
     """How a planned capture ended.
 

@@ -44,7 +44,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import field
 from types import ModuleType
 from typing import Any, TypeVar
 
@@ -54,6 +54,7 @@ from numpy.typing import NDArray
 from handeye_cli.capture.native_stderr import NativeStderr
 from handeye_cli.core.errors import MissingExtraError, RobotConnectionError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -96,7 +97,7 @@ _PROTECTIVE_STOP_BIT = 1 << 2
 _EMERGENCY_STOP_BIT = 1 << 7
 
 
-@dataclass(frozen=True)
+@record
 class RobotState:
     """One RTDE data package, read consistently (all fields from the same package).
 

@@ -36,7 +36,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 
 import cv2
 import numpy as np
@@ -69,6 +69,7 @@ from handeye_cli.core.geometry import (
     transform_from_rotation_translation,
 )
 from handeye_cli.core.model import CalibrationResult
+from handeye_cli.core.records import record
 from handeye_cli.io.board_file import load_board
 from handeye_cli.pipeline.touch import (
     FreshView,
@@ -99,7 +100,7 @@ PATH_SAMPLES = 200
 MISS_SIGMAS = 3.0
 
 
-@dataclass(frozen=True)
+@record
 class TouchPoint:
     """One touched point.
 
@@ -127,7 +128,7 @@ class TouchPoint:
     miss_mm: float | None = None
 
 
-@dataclass
+@record(frozen=False)
 class TouchReport:
     """How a touch test ended.
 

@@ -7,10 +7,10 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 
 from handeye_cli.capture.mover import DEFAULT_MAX_JOINT_MOVE_DEG
+from handeye_cli.core.records import record
 
 #: Height of the tip above each point, mm.
 DEFAULT_HOVER_MM = 10.0
@@ -20,7 +20,7 @@ DEFAULT_SPEED_MM_S = 50.0
 DEFAULT_FRAMES = 5
 
 
-@dataclass(frozen=True)
+@record
 class TouchSettings:
     """What the touch test was asked to do.
 
@@ -52,7 +52,7 @@ class TouchSettings:
     max_joint_move_deg: float = DEFAULT_MAX_JOINT_MOVE_DEG
 
 
-@dataclass(frozen=True)
+@record
 class TouchPrompts:
     """How the touch test asks its user.
 

@@ -8,7 +8,6 @@ import math
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +31,7 @@ from handeye_cli.core.coverage import board_fill, format_spread, next_pose_hint,
 from handeye_cli.core.errors import HandEyeError
 from handeye_cli.core.geometry import transform_from_pose_rotvec
 from handeye_cli.core.model import Detection, DetectionOutcome
+from handeye_cli.core.records import record
 from handeye_cli.io.session_writer import Sample
 from handeye_cli.vision.detect import BoardDetector, detect_images
 from handeye_cli.vision.intrinsics import COVERAGE_GRID, coverage_grid
@@ -96,7 +96,7 @@ def render_preview(image: Image, detector: BoardDetector, board: Board,
     return buf.tobytes(), corners
 
 
-@dataclass(frozen=True)
+@record
 class _SampleView:
     """What the page shows of one sample; ``detection`` feeds the coverage map and the solve."""
 

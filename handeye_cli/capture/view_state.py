@@ -11,7 +11,6 @@ import re
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -19,6 +18,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.capture.robot import RobotState
 from handeye_cli.core.errors import UsageError, option
+from handeye_cli.core.records import record
 
 Image = NDArray[np.uint8]
 
@@ -98,7 +98,7 @@ def url_host(host: str) -> str:
     return f"[{host}]" if ":" in host else host
 
 
-@dataclass(frozen=True)
+@record
 class PreviewFrame:
     """One rendered preview frame.
 

@@ -13,14 +13,15 @@ core/ uses only what :class:`Board` declares, so it stays numpy only.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
 
+from handeye_cli.core.records import record
 
-@dataclass(frozen=True)
+
+@record
 class PointGrid:
     """A rectangular grid of points: id ``k`` at column ``k % columns``, row ``k // columns``.
 

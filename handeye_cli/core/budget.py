@@ -25,17 +25,16 @@ point adds on top of it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.geometry import skew
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@record
 class ErrorBudget:
     """The split of a result's 1-sigma and the 1-sigma of a point located through it.
 

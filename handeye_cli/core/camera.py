@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -15,6 +15,7 @@ from handeye_cli.core.limits import (
     MIN_FOCAL_PX,
     PRINCIPAL_POINT_MARGIN,
 )
+from handeye_cli.core.records import record
 
 #: Distortion vector lengths OpenCV accepts: none, (k1, k2, p1, p2), + k3, + k4..k6 (rational),
 #: + s1..s4 (thin prism), + tau_x, tau_y (tilt). The one list: every length check uses it.
@@ -32,7 +33,7 @@ def distortion_lengths_text(lengths: tuple[int, ...] = DISTORTION_LENGTHS) -> st
     return ", ".join(str(n) for n in lengths[:-1]) + f" or {lengths[-1]}"
 
 
-@dataclass(frozen=True)
+@record
 class CameraIntrinsics:
     """Intrinsics of one camera, in OpenCV's model.
 

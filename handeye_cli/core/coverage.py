@@ -15,18 +15,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.geometry import rotation_angle, rotvec_from_rotation
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@record
 class ViewGeometry:
     """How the board is seen in one image, from an approximate pinhole camera.
 
@@ -76,7 +76,7 @@ def view_from_target2cam(target2cam: Array, points_target: Array) -> ViewGeometr
                         math.degrees(math.atan2(x_axis[1], x_axis[0])), float(np.linalg.norm(centre)))
 
 
-@dataclass(frozen=True)
+@record
 class PoseSpread:
     """How varied the samples are.
 
@@ -170,7 +170,7 @@ def next_pose_hint(spread: PoseSpread) -> str:
     return "good spread: keep varying tilt, roll and distance"
 
 
-@dataclass(frozen=True)
+@record
 class SpreadTarget:
     """One figure of a :class:`PoseSpread` against what :func:`next_pose_hint` asks of it.
 

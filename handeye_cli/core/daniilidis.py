@@ -21,8 +21,6 @@ small rotations, whose screw axes are poorly defined, count less.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -33,6 +31,7 @@ from handeye_cli.core.geometry import (
     skew,
     transform_from_dual_quaternion,
 )
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -42,7 +41,7 @@ MIN_MOTION_ANGLE_RAD = np.deg2rad(2.0)
 MAX_MOTION_ANGLE_MARGIN_RAD = np.deg2rad(2.0)
 
 
-@dataclass(frozen=True)
+@record
 class DaniilidisSolution:
     """Result of :func:`solve_ax_xb`.
 

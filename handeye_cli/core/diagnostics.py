@@ -15,7 +15,6 @@ error exceeds a multiple of that median (the data's own noise level) are outlier
 from __future__ import annotations
 
 import random
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -33,6 +32,7 @@ from handeye_cli.core.geometry import (
 )
 from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norms
 from handeye_cli.core.numeric import median
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -91,7 +91,7 @@ def screw_mismatch(a_motions: Array, b_motions: Array) -> tuple[Array, Array]:
     return np.abs(ang_a - ang_b), np.abs(pitch_a - pitch_b)
 
 
-@dataclass(frozen=True)
+@record
 class Congruence:
     """Screw congruence of a data set.
 
@@ -205,7 +205,7 @@ def _fit_triplets(hand2world: Array, target2cam: Array, triplets: NDArray[np.int
     return xs
 
 
-@dataclass(frozen=True)
+@record
 class OutlierSearch:
     """Result of :func:`find_bad_poses`.
 
@@ -319,7 +319,7 @@ def find_bad_poses(
 # ------------------------------------------------------------------ conventions
 
 
-@dataclass(frozen=True)
+@record
 class Reading:
     """How well one reading of the robot poses fits the camera motions.
 
@@ -342,7 +342,7 @@ class Reading:
         )
 
 
-@dataclass(frozen=True)
+@record
 class ConventionCheck:
     """The data as read and under common convention mistakes.
 
@@ -367,7 +367,7 @@ class ConventionCheck:
         )
 
 
-@dataclass(frozen=True)
+@record
 class _CameraMotions:
     """What every reading of the robot poses shares: the board poses, the pairs and their camera motions B.
 
@@ -552,7 +552,7 @@ def chi2_quantile(dof: float, z: float) -> float:
     return float(dof * max(1.0 - h + z * np.sqrt(h), 0.0) ** 3)
 
 
-@dataclass(frozen=True)
+@record
 class ParallelAxes:
     """Whether every robot rotation is about one axis (a SCARA or 4-axis arm), within the noise.
 

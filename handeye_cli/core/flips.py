@@ -56,7 +56,7 @@ Pure numpy (no OpenCV), like the solvers.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -65,6 +65,7 @@ from numpy.typing import ArrayLike, NDArray
 from handeye_cli.core import daniilidis
 from handeye_cli.core.board import PointGrid
 from handeye_cli.core.geometry import invert_transform, mean_transform, rotation_angle
+from handeye_cli.core.records import record
 
 if TYPE_CHECKING:  # pragma: no cover
     from handeye_cli.core.board import Board
@@ -112,7 +113,7 @@ def _half_turn(width_m: float, height_m: float) -> Array:
     return f
 
 
-@dataclass(frozen=True)
+@record
 class FlipResolution:
     """Which images of a chessboard session had their corner order turned, and by how much.
 

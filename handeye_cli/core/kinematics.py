@@ -52,7 +52,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from types import MappingProxyType
 
 import numpy as np
@@ -60,6 +60,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core.geometry import check_transform, invert_transform, rotation_from_rotvec, rotvec_from_rotation
 from handeye_cli.core.limits import MAX_TRANSLATION_M, ROTATION_TOLERANCE, check_cell_transform, safe_norm
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -93,7 +94,7 @@ def _vector6(values: ArrayLike, name: str, bound: float, unit: str) -> Array:
     return arr
 
 
-@dataclass(frozen=True, eq=False)
+@record(eq=False)
 class DHParameters:
     """Standard Denavit-Hartenberg parameters of a 6-joint arm (link i: Rz(theta_i + q_i) Tz(d_i) Tx(a_i) Rx(alpha_i)).
 
@@ -172,7 +173,7 @@ def _rotations_z(angle_rad: Array) -> Array:
     return out
 
 
-@dataclass(frozen=True, eq=False)
+@record(eq=False)
 class JointChain:
     """A serial chain of revolute joints: fixed joint origins and axes, as a URDF gives them.
 
@@ -298,7 +299,7 @@ def _slide_columns(suffix: Array, axis: Array) -> Array:
     return np.concatenate([v, np.zeros_like(v)], axis=1)
 
 
-@dataclass(frozen=True, eq=False)
+@record(eq=False)
 class RobotModel:
     """A robot's kinematic model: its chain, its DH parameters when it has them, its TCP.
 
@@ -441,7 +442,7 @@ _IDENTIFIABILITY_CONFIGURATIONS = 24
 DH_IDENTIFIABILITY_TOLERANCE = 1e-8
 
 
-@dataclass(frozen=True)
+@record
 class DHIdentifiability:
     """Which DH parameters hand-eye data can tell apart from the unknowns (:func:`dh_identifiability`).
 
@@ -797,7 +798,7 @@ def inverse_kinematics(model: RobotModel, tcp2base: ArrayLike, q_near_rad: Array
     return None
 
 
-@dataclass(frozen=True, eq=False)
+@record(eq=False)
 class PerturbedArm:
     """An arm whose true kinematics differ from the nominal model its controller reports poses with.
 

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +46,7 @@ from handeye_cli.core.geometry import (
 )
 from handeye_cli.core.limits import MAX_TRANSLATION_M
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -68,7 +68,7 @@ _FIXED_TEXT = re.compile(
 )
 
 
-@dataclass(frozen=True)
+@record
 class FixedComponent:
     """One translation component the robot's motions cannot give, given by the user.
 
@@ -134,7 +134,7 @@ class FixedComponent:
         return f"the {self.key[-1]} of {name}'s translation ({name.split('2')[1]} frame)"
 
 
-@dataclass(frozen=True)
+@record
 class LowDof:
     """What :func:`check_motions` found: the axes of the rotations, and what the user fixed.
 

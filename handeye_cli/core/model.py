@@ -11,7 +11,7 @@ returns. The names of the answer and of the board pose for each setup
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.geometry import (
     invert_transform,
 )
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -39,7 +40,7 @@ TRANSFORM_NAMES = {"eye-in-hand": "cam2gripper", "eye-to-hand": "cam2base"}
 TARGET_NAMES = {"eye-in-hand": "target2base", "eye-to-hand": "target2gripper"}
 
 
-@dataclass
+@record(frozen=False)
 class ImageResidual:
     """How well one image agrees with the solved chain.
 
@@ -62,7 +63,7 @@ class ImageResidual:
     corners: int
 
 
-@dataclass
+@record(frozen=False)
 class CalibrationResult:
     """A solved hand-eye calibration: what a solve returns and what a result file reads back as
     (:func:`handeye_cli.io.result_file.load_result`).
@@ -161,7 +162,7 @@ class CalibrationResult:
         }
 
 
-@dataclass(frozen=True)
+@record
 class Observations:
     """Everything the solver needs, per used image: what a session's files become.
 
@@ -205,7 +206,7 @@ class Observations:
         return self.gripper2base if self.setup == "eye-in-hand" else invert_transform(self.gripper2base)
 
 
-@dataclass(frozen=True)
+@record
 class Detection:
     """Corners of the target found in one image.
 
@@ -225,7 +226,7 @@ class Detection:
     object_points: NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@record
 class DetectionOutcome:
     """What detection made of one image: a detection, or the reason there is none."""
 

@@ -79,7 +79,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -99,6 +99,7 @@ from handeye_cli.core.kinematics import RobotModel, dh_identifiability, dh_param
 from handeye_cli.core.low_dof import DEFAULT_FIXED_SIGMA_M, FixedComponent, fixed_prior
 from handeye_cli.core.model import SETUPS
 from handeye_cli.core.projection import full_distortion, project_camera_points, radial_factor
+from handeye_cli.core.records import record
 from handeye_cli.core.refine import RefineProblem, covariance_in_destination_frames, image_information
 
 Array = NDArray[np.float64]
@@ -260,7 +261,7 @@ def _outside_box(positions_m: Array, workspace_m: tuple[float, ...] | None, marg
     return np.any((p < box[:3] - margin_m) | (p > box[3:] + margin_m), axis=1)
 
 
-@dataclass(frozen=True)
+@record
 class StationLimits:
     """The limits every station of a plan keeps, checkable without the camera: the constraints
     ``travel``, ``rotation`` and ``workspace`` of :class:`PlanConstraints`.
@@ -305,7 +306,7 @@ class StationLimits:
         return out
 
 
-@dataclass(frozen=True)
+@record
 class PlanConstraints:
     """What every station must satisfy; the names in :data:`CONSTRAINTS` refer to these.
 
@@ -378,7 +379,7 @@ class PlanConstraints:
         return StationLimits(self.max_travel_m, self.max_rotation_rad, self.workspace_m)
 
 
-@dataclass(frozen=True)
+@record
 class PlanNoise:
     """Noise the prediction assumes.
 
@@ -401,7 +402,7 @@ class PlanNoise:
                                  f"{option(name)}")
 
 
-@dataclass(frozen=True)
+@record
 class PlanSetup:
     """The cell as it is known before the plan.
 
@@ -457,7 +458,7 @@ class PlanSetup:
         return np.array([w / 2.0, h / 2.0, 0.0])
 
 
-@dataclass(frozen=True)
+@record
 class StationFigures:
     """How each of M stations sees the board and how far it is from the start.
 
@@ -504,7 +505,7 @@ class StationFigures:
         }
 
 
-@dataclass(frozen=True)
+@record
 class Candidates:
     """Stations that meet every constraint, and what was tried to find them.
 
@@ -549,7 +550,7 @@ class Candidates:
         return max(CONSTRAINTS, key=lambda k: self.violated[k])
 
 
-@dataclass(frozen=True)
+@record
 class Plan:
     """N stations in capture order and the accuracy predicted for them.
 
@@ -625,7 +626,7 @@ def _dh_names(model: RobotModel) -> list[str]:
     return [f"dh_{label}_{'rad' if label.startswith(('theta', 'alpha')) else 'm'}" for label in labels]
 
 
-@dataclass(frozen=True)
+@record
 class KinematicParameterSet:
     """The parameters a kinematic correction estimates, for a robot model.
 
@@ -659,7 +660,7 @@ def parameter_unit(name: str) -> str:
     return unit
 
 
-@dataclass(frozen=True, eq=False)
+@record(eq=False)
 class PlanKinematics:
     """The kinematic correction a plan is made for: its kind, the arm's model, its priors.
 
@@ -719,7 +720,7 @@ class PlanKinematics:
         return np.diag(1.0 / self.prior_sigma**2)
 
 
-@dataclass(frozen=True, eq=False)
+@record(eq=False)
 class KinematicPlan:
     """What a plan predicts of a kinematic correction estimated with (X, T).
 

@@ -37,7 +37,7 @@ see :mod:`handeye_cli.core.budget`.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,12 +51,13 @@ from handeye_cli.core.projection import (
     project_camera_points,
     project_with_jacobian,
 )
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 Indices = NDArray[np.int_]
 
 
-@dataclass(frozen=True)
+@record
 class RefineProblem:
     """Observations for :func:`refine_chain`.
 
@@ -98,7 +99,7 @@ class RefineProblem:
     kinematic_prior_sigma: Array | None = None
 
 
-@dataclass(frozen=True)
+@record
 class RefineSettings:
     """How :func:`refine_chain` refines: its starting noise levels and its options.
 
@@ -129,7 +130,7 @@ class RefineSettings:
     compare_start: bool = True
 
 
-@dataclass(frozen=True)
+@record
 class RefineResult:
     """Output of :func:`refine_chain`.
 
@@ -450,7 +451,7 @@ def _kinematic_terms(problem: RefineProblem, n: int) -> tuple[Array | None, Arra
     return jac, 1.0 / sigma**2
 
 
-@dataclass
+@record(frozen=False)
 class _State:
     x: Array
     t: Array
@@ -469,7 +470,7 @@ def _same_state(a: tuple[Array, ...], b: tuple[Array, ...]) -> bool:
     return all(u is v for u, v in zip(a, b))
 
 
-@dataclass
+@record(frozen=False)
 class _Normal:
     """Normal equations at a state: global block u, per-image blocks v, cross blocks w."""
 
@@ -660,7 +661,7 @@ class _Solver:
         return st, cost, converged
 
 
-@dataclass(frozen=True)
+@record
 class RefineStart:
     """Where :func:`refine_chain` starts, instead of its ``x0, target0`` with zero robot corrections.
 
@@ -954,7 +955,7 @@ def _variance_components(
 CORRECTION_ITERATIONS = 2
 
 
-@dataclass(frozen=True)
+@record
 class CandidateModel:
     """A model whose held-out prediction :func:`leave_out_prediction` approximates.
 

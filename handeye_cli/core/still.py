@@ -8,7 +8,8 @@ without loading the matching itself.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+
+from handeye_cli.core.records import record
 
 #: Default speed limit for images: 5 mm/s and 1 deg/s.
 DEFAULT_MAX_LINEAR_M_S = 0.005
@@ -18,7 +19,7 @@ DEFAULT_MAX_ANGULAR_RAD_S = math.radians(1.0)
 DEFAULT_WINDOW_S = 0.02
 
 
-@dataclass(frozen=True)
+@record
 class SpeedLimit:
     """Images are used only where the TCP moves no faster than this.
 

@@ -36,13 +36,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core.errors import DataError, Metavar, UsageError, option
 from handeye_cli.core.geometry import rotation_angle, rotation_from_rotvec, rotvec_from_rotation, stack_transforms
+from handeye_cli.core.records import record
 from handeye_cli.core.still import DEFAULT_WINDOW_S, SpeedLimit
 
 Array = NDArray[np.float64]
@@ -52,7 +53,7 @@ Array = NDArray[np.float64]
 MAX_GAP_PERIODS = 10.0
 
 
-@dataclass(frozen=True)
+@record
 class PoseTrack:
     """Robot poses over time.
 
@@ -223,7 +224,7 @@ def interpolate_gripper2base(
     return out, inside, left
 
 
-@dataclass(frozen=True)
+@record
 class OffsetEstimate:
     """An estimated clock offset ``t_robot = t_image + offset_s``.
 
@@ -414,7 +415,7 @@ def estimate_offset_video(track: PoseTrack, image_times_s: ArrayLike, target2cam
 CONGRUENCE_TOLERANCE_RAD = math.radians(1.0)
 
 
-@dataclass(frozen=True)
+@record
 class _Candidate:
     """One assignment of images to still periods and the offsets that produce it."""
 
@@ -567,7 +568,7 @@ def estimate_clock_offset(
     raise UsageError(f"offset method must be auto, video or stop-and-go, got {method!r}")
 
 
-@dataclass
+@record(frozen=False)
 class MatchResult:
     """Robot poses at the images' times.
 

@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path, PurePath
 from types import ModuleType
 from typing import TYPE_CHECKING, Any
@@ -50,6 +50,7 @@ from numpy.typing import NDArray
 from handeye_cli.core.camera import ROS_DISTORTION_MODELS, CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.errors import DataError, Metavar, MissingExtraError, option
 from handeye_cli.core.geometry import rotation_from_quaternion_wxyz
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.bag_paths import BAG_SUFFIXES as BAG_SUFFIXES  # re-exported: the bag format's names
 from handeye_cli.io.bag_paths import is_bag as is_bag
@@ -163,7 +164,7 @@ def import_rosbags() -> ModuleType:
     return rosbags.highlevel
 
 
-@dataclass(frozen=True)
+@record
 class BagImage:
     """One image message.
 
@@ -181,7 +182,7 @@ class BagImage:
     suffix: str
 
 
-@dataclass(frozen=True)
+@record
 class TfTree:
     """The links of ``/tf`` and ``/tf_static``.
 

@@ -25,7 +25,6 @@ import math
 import os
 import struct
 import zlib
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -33,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import UsageError, option
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
 from handeye_cli.vision.targets.base import MM_PER_INCH, Target, fmt_mm, pixel_coverage, rasterise_spans
 
@@ -46,7 +46,7 @@ DPI_RANGE = (72, 600)
 IMAGE_SUFFIXES = (".png", ".svg", ".pdf")
 
 
-@dataclass(frozen=True)
+@record
 class Rect:
     """A black rectangle on the page, millimetres from the top-left page corner (y down)."""
 
@@ -56,7 +56,7 @@ class Rect:
     h_mm: float
 
 
-@dataclass(frozen=True)
+@record
 class TextLine:
     """A line of text: left end of its baseline at (x_mm, y_mm), cap height about ``size_mm``."""
 
@@ -66,7 +66,7 @@ class TextLine:
     text: str
 
 
-@dataclass(frozen=True)
+@record
 class PageLayout:
     """What is printed on one page.
 

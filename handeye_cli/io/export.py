@@ -42,7 +42,6 @@ import json
 import os
 import re
 from collections.abc import Callable
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +53,7 @@ from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.geometry import quaternion_wxyz_from_rotation, rotvec_from_rotation, rpy_from_rotation
 from handeye_cli.core.limits import check_cell_transform
 from handeye_cli.core.model import TRANSFORM_NAMES, CalibrationResult
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -83,7 +83,7 @@ _RESULT_FRAME = {"eye-in-hand": "the TCP frame configured on the robot controlle
                  "eye-to-hand": "the robot controller's base frame"}
 
 
-@dataclass(frozen=True)
+@record
 class Export:
     """One exported result.
 

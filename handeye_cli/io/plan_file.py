@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import os
 import reprlib
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,6 +33,7 @@ from handeye_cli.core.plan import (
     pose_problem,
     score_m,
 )
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import atomic_write_text
 from handeye_cli.io.export import float_text, script_pose
 from handeye_cli.io.result_file import sigma_block
@@ -179,7 +179,7 @@ def write_plan(path: str | os.PathLike[str], plan: Plan, sources: dict[str, str]
     write_yaml(path, plan_to_mapping(plan, sources), header=header)
 
 
-@dataclass(frozen=True)
+@record
 class LoadedPlan:
     """``plan.yaml`` as read back by :func:`load_plan`, every pose within physical bounds.
 

@@ -54,7 +54,7 @@ import math
 import os
 from array import array
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 
 import numpy as np
@@ -63,6 +63,7 @@ from numpy.typing import NDArray
 from handeye_cli.core.errors import PoseFileError, UsageError, option
 from handeye_cli.core.geometry import quaternion_wxyz_from_rotation, rotation_from_quaternion_wxyz, rotation_from_rotvec
 from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norms
+from handeye_cli.core.records import record
 from handeye_cli.io.tables import field_value, header_index, iter_text_rows, open_table, shortened
 from handeye_cli.io.timestamps import parse_time_value
 
@@ -102,7 +103,7 @@ _MATRIX_R = tuple(f"r{i}{j}" for i in (1, 2, 3) for j in (1, 2, 3))
 _MATRIX_M = tuple(f"m{i}{j}" for i in range(3) for j in range(3))
 
 
-@dataclass(frozen=True)
+@record
 class RobotPoses:
     """Robot poses read from a file.
 
@@ -124,7 +125,7 @@ class RobotPoses:
     pose_vectors: NDArray[np.float64] | None = None
 
 
-@dataclass(frozen=True)
+@record
 class PoseTable:
     """Everything :func:`read_pose_table` found in a plain pose table.
 

@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 import os
 from array import array
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -53,6 +53,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.errors import PoseFileError, UsageError, option
 from handeye_cli.core.geometry import transform_from_pose_rotvec
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.poses import MAX_LOG_ROWS, check_position_units
 from handeye_cli.io.tables import MAX_LINE_CHARS, iter_file_lines, sniff_delimiter
@@ -69,7 +70,7 @@ BINARY_TYPES = {"DOUBLE": ">f8", "INT32": ">i4", "UINT32": ">u4", "INT64": ">i8"
                 "BOOL": "?"}
 
 
-@dataclass(frozen=True)
+@record
 class PoseRecording:
     """Robot poses recorded over a session.
 

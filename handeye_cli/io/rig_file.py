@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +39,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError
 from handeye_cli.core.kinematics import PerturbedArm
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.records import record
 from handeye_cli.io.robot_model import perturbed_arm_from_block
 from handeye_cli.io.yamlio import load_yaml_mapping
 
@@ -56,7 +56,7 @@ class RigFileError(DataError):
     """A rig file is missing, malformed or inconsistent (exit status 1)."""
 
 
-@dataclass(frozen=True)
+@record
 class Rig:
     """A virtual rig.
 

@@ -67,7 +67,7 @@ from __future__ import annotations
 import math
 import os
 import re
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from xml.parsers import expat
 
@@ -87,6 +87,7 @@ from handeye_cli.core.kinematics import (
     check_model,
 )
 from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norm
+from handeye_cli.core.records import record
 from handeye_cli.io.tables import shortened
 from handeye_cli.io.yamlio import load_yaml_mapping, read_text_bounded
 
@@ -422,7 +423,7 @@ class _Refused(Exception):
         super().__init__(f"{line}: {message}")
 
 
-@dataclass
+@record(frozen=False)
 class _Joint:
     name: str
     kind: str
@@ -435,7 +436,7 @@ class _Joint:
     mimic: str | None = None
 
 
-@dataclass
+@record(frozen=False)
 class _Robot:
     links: dict[str, int] = field(default_factory=dict)  # name -> line
     joints: list[_Joint] = field(default_factory=list)

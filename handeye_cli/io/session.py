@@ -24,7 +24,6 @@ import math
 import os
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +32,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.errors import Metavar, SessionError, UsageError, option
 from handeye_cli.core.model import SETUPS
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import input_file_problem
 from handeye_cli.io.poses import MAX_IMAGE_ROWS
 from handeye_cli.io.timestamps import parse_time_value
@@ -45,7 +45,7 @@ _CONTROLLER_KEYS = ("controller_time_s", "controller_time", "robot_time_s", "rob
 _HOST_KEYS = ("host_time_s", "host_time", "time_s", "time")
 
 
-@dataclass(frozen=True)
+@record
 class SessionPaths:
     """Files of one calibration session (None where absent); ``output`` is the default result file."""
 
@@ -221,7 +221,7 @@ def resolve_image_name(images_dir: Path, name: str, where: str) -> Path:
     return candidate
 
 
-@dataclass(frozen=True)
+@record
 class SessionTimes:
     """Capture times recorded in session.yaml.
 

@@ -32,7 +32,7 @@ import math
 import os
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ from handeye_cli.core.board import Board
 from handeye_cli.core.coverage import ViewGeometry
 from handeye_cli.core.errors import PoseFileError, SessionError, UsageError, option
 from handeye_cli.core.model import SETUPS
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
 from handeye_cli.io.poses import (
     CAPTURE_CSV_COLUMNS,
@@ -109,7 +110,7 @@ SAMPLE_KEYS = ("image", "controller_time", "host_time", "run", "actual_q_rad", "
 _RESUME_AGAIN = "correct or remove it, then resume again"
 
 
-@dataclass(frozen=True)
+@record
 class RobotReading:
     """What the controller reported for a sample.
 
@@ -125,7 +126,7 @@ class RobotReading:
     joints_rad: Array | None = None
 
 
-@dataclass
+@record(frozen=False)
 class Sample:
     """One committed sample.
 
@@ -155,7 +156,7 @@ class Sample:
     extra_keys: dict[Any, Any] = field(default_factory=dict)
 
 
-@dataclass(frozen=True)
+@record
 class SampleEntry:
     """What a capture session.yaml says of one sample (its pose and times are in robot.csv).
 
@@ -177,7 +178,7 @@ class SampleEntry:
 _NO_ENTRY = SampleEntry(0, None, None, None, {})
 
 
-@dataclass(frozen=True)
+@record
 class CaptureSessionFile:
     """A capture session's session.yaml, every key the writer reads checked.
 
@@ -366,7 +367,7 @@ def read_capture_session_file(session_file: Path, corner_count: int) -> CaptureS
                               {key: v for key, v in meta.items() if key not in WRITER_KEYS}, highest_run, entries)
 
 
-@dataclass(frozen=True)
+@record
 class _CsvRow:
     """One row of a capture robot.csv, checked."""
 

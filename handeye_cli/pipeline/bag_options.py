@@ -9,14 +9,15 @@ SESSION``) does not load the bag reader; :mod:`handeye_cli.pipeline.bags` re-exp
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, fields
+from dataclasses import fields
 from pathlib import Path
 
 from handeye_cli.core.errors import UsageError, option
+from handeye_cli.core.records import record
 from handeye_cli.io.bag_paths import is_bag
 
 
-@dataclass(frozen=True)
+@record
 class BagOptions:
     """Which topics and frames of a bag to read (the command-line options).
 

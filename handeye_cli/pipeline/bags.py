@@ -50,7 +50,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -59,6 +59,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, HandEyeError, Metavar, SessionError, UsageError, option
 from handeye_cli.core.geometry import pose_rotvec_from_transform
+from handeye_cli.core.records import record
 from handeye_cli.core.still import DEFAULT_WINDOW_S
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text, input_file_problem
 from handeye_cli.io.bags import (
@@ -89,7 +90,7 @@ MAX_JOINT_STATE_GAP_S = 0.1
 ROBOT_DESCRIPTION_FILE = "robot_description.urdf"
 
 
-@dataclass(frozen=True)
+@record
 class BagSession:
     """What :func:`session_from_bag` wrote.
 
@@ -173,7 +174,7 @@ def _camera_info_topic(reader: BagReader, options: BagOptions, image_topic: str)
     return topics[0] if len(topics) == 1 else None
 
 
-@dataclass(frozen=True)
+@record
 class _JointSource:
     """Joint states and the URDF they turn into poses (what :func:`_pose_source` chose)."""
 

@@ -9,19 +9,20 @@ writes an annotated copy.
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 
 import cv2
 
 from handeye_cli.core.errors import Metavar, UsageError, option
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import atomic_write_bytes
 from handeye_cli.io.board_page import IMAGE_SUFFIXES, PageLayout, check_dpi, layout_page, write_page
 from handeye_cli.vision.board_check import BoardCheck, annotate
 from handeye_cli.vision.targets import Target
 
 
-@dataclass(frozen=True)
+@record
 class CreatedBoard:
     """What :func:`create_board` wrote."""
 

@@ -11,13 +11,14 @@ command prints what it returns; the Python API offers the same call.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.errors import option
 from handeye_cli.core.model import CalibrationResult
+from handeye_cli.core.records import record
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.result_file import write_result
 from handeye_cli.pipeline.joint_poses import with_kinematics
@@ -28,7 +29,7 @@ if TYPE_CHECKING:
     from handeye_cli.pipeline.compare import MethodRow
 
 
-@dataclass(frozen=True)
+@record
 class SolvedSession:
     """What :func:`solve_files` did.
 

@@ -7,21 +7,20 @@ kept, and reports each one's reprojection RMS and target-pose scatter (:class:`M
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core import low_dof
 from handeye_cli.core.errors import SolveError
 from handeye_cli.core.model import CalibrationResult, Observations
+from handeye_cli.core.records import record
 from handeye_cli.pipeline.observe import residuals_for, subset_observations
 from handeye_cli.pipeline.solve import SolveOptions, closed_form, solve_observations
 
 Array = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@record
 class MethodRow:
     """One line of :func:`compare_methods`: a method's answer and how well it fits."""
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +34,7 @@ from numpy.typing import NDArray
 from handeye_cli.core.budget import point_jacobian
 from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.model import CalibrationResult
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -45,7 +45,7 @@ DEFAULT_MAX_SIGMA_MM = 2.0
 DEFAULT_MAX_MISS_MM = 2.0
 
 
-@dataclass(frozen=True)
+@record
 class GateLimits:
     """The limits of the deploy verdict (each a positive finite number).
 
@@ -67,7 +67,7 @@ class GateLimits:
                 raise UsageError(f"{option(name)} must be a positive number, got {value}")
 
 
-@dataclass(frozen=True)
+@record
 class GateVerdict:
     """The verdict: ``deploy``, the reasons against (empty when deployed) and what was checked."""
 
@@ -82,7 +82,7 @@ class GateVerdict:
         return "DO NOT DEPLOY: " + "; ".join(self.reasons)
 
 
-@dataclass(frozen=True)
+@record
 class TouchEvidence:
     """What a touch test found, for the verdict.
 

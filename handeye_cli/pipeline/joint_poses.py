@@ -29,7 +29,7 @@ from __future__ import annotations
 import os
 from array import array
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, Metavar, PoseFileError, UsageError, option
+from handeye_cli.core.records import record
 from handeye_cli.io.poses import CAPTURE_JOINT_COLUMNS, IMAGE_COLUMNS, MAX_IMAGE_ROWS, MAX_NAME_CHARS, RobotPoses
 from handeye_cli.io.recordings import sniff_recording
 from handeye_cli.io.tables import field_value, header_index, iter_text_rows, open_table
@@ -63,7 +64,7 @@ MAX_DH_LENGTH_DELTA_MM = 50.0
 MODEL_METAVAR = Metavar("ur5e|PATH.urdf|PATH.yaml|PRESET:PATH.conf")
 
 
-@dataclass(frozen=True)
+@record
 class RobotModelOptions:
     """The robot's kinematic model a session's joint angles are read through (the command-line options).
 
@@ -118,7 +119,7 @@ class RobotModelOptions:
         return load_robot_model(self.spec, base_frame=self.base_frame, tool_frame=self.tool_frame)
 
 
-@dataclass(frozen=True)
+@record
 class SessionJointPoses:
     """A session's robot poses computed from its joint angles (:func:`session_joint_poses`).
 
@@ -142,7 +143,7 @@ class SessionJointPoses:
         return {name: self.samples.q_rad[row_of_line[line]] for name, line in zip(matched.image_names, matched.lines)}
 
 
-@dataclass(frozen=True)
+@record
 class JointSamples:
     """The joint angles of a pose table, one row per sample.
 

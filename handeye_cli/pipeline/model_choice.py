@@ -62,7 +62,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from typing import Protocol
 
 import numpy as np
@@ -73,6 +73,7 @@ from handeye_cli.core.errors import SolveError
 from handeye_cli.core.geometry import rotation_from_rotvec, stack_transforms
 from handeye_cli.core.model import MIN_POSES, Observations
 from handeye_cli.core.numeric import complement, distinct_sorted
+from handeye_cli.core.records import record
 from handeye_cli.core.refine import (
     CandidateModel,
     RefineProblem,
@@ -183,7 +184,7 @@ FOLD_DAMPING = 1e-9
 UNMODELLED_LENS_FACTOR = 1.3
 
 
-@dataclass(frozen=True)
+@record
 class ModelChoice:
     """The held-out comparison of the candidate models.
 
@@ -298,7 +299,7 @@ def held_out_errors(
     return sq, count
 
 
-@dataclass(frozen=True)
+@record
 class FullSolve:
     """The default model (``file``) solved on all the images: where the approximate
     comparison starts from.
@@ -588,7 +589,7 @@ REFINED_NO_CORRECTION = "none, refined"
 KinematicTerms = Callable[[Observations, str], tuple[np.ndarray, np.ndarray]]
 
 
-@dataclass(frozen=True)
+@record
 class KinematicChoice:
     """The held-out comparison of no kinematic correction with the corrections.
 

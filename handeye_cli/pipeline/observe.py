@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,7 @@ from handeye_cli.core.errors import DetectionError, Metavar, SessionError, Solve
 from handeye_cli.core.geometry import invert_transform, rotation_angle
 from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
 from handeye_cli.core.model import TRANSFORM_NAMES, Detection, DetectionOutcome, ImageResidual, Observations
+from handeye_cli.core.records import record
 from handeye_cli.core.threads import thread_map
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, list_images, resolve_image_name, scan_images
@@ -103,7 +104,7 @@ def match_images_to_poses(images_dir: Path, poses: RobotPoses) -> list[tuple[Pat
     return [(f, k) for k, f in enumerate(files)]
 
 
-@dataclass(frozen=True)
+@record
 class DetectionPass:
     """How :func:`gather_observations` detects the board.
 

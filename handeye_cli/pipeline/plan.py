@@ -18,7 +18,7 @@ import math
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -35,6 +35,7 @@ from handeye_cli.core.low_dof import FixedComponent
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, Detection, Observations
 from handeye_cli.core.plan import Plan, PlanConstraints, PlanNoise, PlanSetup
 from handeye_cli.core.projection import project_camera_points
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import atomic_write_bytes, refuse_overwriting_inputs
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
@@ -79,7 +80,7 @@ _FEWER = f"relax {option('max_travel_m')} or {option('max_rotation_rad')}, or pl
 MAX_CHECK_ROUNDS = 12
 
 
-@dataclass
+@record(frozen=False)
 class PlanOutcome:
     """What :func:`plan_capture` made: the plan and the files written."""
 
@@ -202,7 +203,7 @@ def render_preview(plan: Plan, folder: Path, quality: ImageQuality | None = None
         return list(pool.map(one, range(n)))
 
 
-@dataclass(frozen=True)
+@record
 class _Prior:
     """The component given to the prediction (:func:`handeye_cli.core.plan.prior_information`), and whether assumed."""
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +22,7 @@ from handeye_cli.core.kinematics import RobotModel
 from handeye_cli.core.low_dof import FixedComponent
 from handeye_cli.core.model import MIN_POSES, SETUPS, TARGET_NAMES, TRANSFORM_NAMES
 from handeye_cli.core.plan import DEFAULT_DWELL_S, MOVES, PlanConstraints, PlanNoise
+from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
 
@@ -39,7 +40,7 @@ def _pose_or_none(pose: Array | None, name: str) -> Array | None:
     return v
 
 
-@dataclass(frozen=True)
+@record
 class PlanInputs:
     """What is known of the cell before the plan: the setup, the board, the camera, and two of
     the rough answer, the board pose and an image taken at the start pose (the third follows).
@@ -104,7 +105,7 @@ class PlanInputs:
         return self.target2base if self.setup == "eye-in-hand" else self.target2gripper
 
 
-@dataclass(frozen=True)
+@record
 class PlanSearch:
     """How the stations are chosen.
 
@@ -128,7 +129,7 @@ class PlanSearch:
             raise UsageError(f"{option('seed')} must be 0 or more, got {self.seed}")
 
 
-@dataclass(frozen=True)
+@record
 class PlanOutputs:
     """The files a plan writes.
 
@@ -153,7 +154,7 @@ class PlanOutputs:
             raise UsageError(f"{option('dwell_s')} must be a positive number of seconds, got {self.dwell_s:g}")
 
 
-@dataclass(frozen=True, eq=False)
+@record(eq=False)
 class PlanKinematicsRequest:
     """A kinematic correction the plan is for (``handeye plan --kinematics``).
 
@@ -194,7 +195,7 @@ class PlanKinematicsRequest:
             object.__setattr__(self, "start_joints_rad", q)
 
 
-@dataclass(frozen=True)
+@record
 class PlanRequest:
     """What ``handeye plan`` was asked, in SI units, each part checked when it is made.
 
@@ -243,7 +244,7 @@ class PlanRequest:
                              "frame, metres)")
 
 
-@dataclass(frozen=True)
+@record
 class StationChain:
     """A robot's verdict on a plan's stations as it would move through them.
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, DetectionError, Metavar, SessionError, UsageError, option
+from handeye_cli.core.records import record
 from handeye_cli.core.still import DEFAULT_WINDOW_S, SpeedLimit
 from handeye_cli.io.poses import RobotPoses, read_pose_table
 from handeye_cli.io.recordings import PoseRecording, read_recording, recording_from_table, sniff_recording
@@ -47,7 +48,7 @@ BoardPoses = Mapping[str, Array] | Callable[[list[Path]], Mapping[str, Array]]
 POSE_FORMATS = ("auto", "csv", "ur-rtde", "record")
 
 
-@dataclass(frozen=True)
+@record
 class PoseSourceOptions:
     """How to read robot poses and match them to images (the command-line options).
 

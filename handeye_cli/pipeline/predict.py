@@ -10,7 +10,6 @@ through the intrinsics, against the detected corners, are the image's error in p
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -20,12 +19,13 @@ from handeye_cli.core import daniilidis
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.geometry import invert_transform, rotation_angle, transform_difference
 from handeye_cli.core.model import Observations
+from handeye_cli.core.records import record
 from handeye_cli.vision.detect import project_points
 
 Array = NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@record
 class ImageCheck:
     """The checks of one image.
 

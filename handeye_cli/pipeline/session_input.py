@@ -17,7 +17,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -29,6 +29,7 @@ from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import UsageError, option
 from handeye_cli.core.model import SETUPS, Observations
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.bag_paths import is_bag
 from handeye_cli.io.board_file import load_board
@@ -59,7 +60,7 @@ def _path(value: PathLike | None) -> Path | None:
     return None if value is None else Path(value)
 
 
-@dataclass(frozen=True)
+@record
 class SessionInput:
     """Where a session's data are and how to read them.
 
@@ -102,7 +103,7 @@ class SessionInput:
         return session if isinstance(session, SessionInput) else cls(_path(session))
 
 
-@dataclass(frozen=True)
+@record
 class OpenedSession:
     """A :class:`SessionInput` opened by :func:`open_session`.
 

@@ -27,7 +27,7 @@ import tempfile
 from collections.abc import Iterator, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from pathlib import Path
 
 import cv2
@@ -45,6 +45,7 @@ from handeye_cli.core.geometry import (
     transform_from_rotation_translation,
 )
 from handeye_cli.core.model import SETUPS, TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.records import record
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import camera_to_mapping, write_camera
@@ -87,7 +88,7 @@ def _is_int(value: object) -> bool:
     return not isinstance(value, bool) and isinstance(value, (int, np.integer))
 
 
-@dataclass(frozen=True)
+@record
 class ImageQuality:
     """How clean the rendered images are: optical blur and sensor noise.
 
@@ -131,7 +132,7 @@ def default_camera(image_size: tuple[int, int] = (1280, 960)) -> CameraIntrinsic
     return CameraIntrinsics(k, np.array([-0.11, 0.09, 0.0004, -0.0003, -0.02]), image_size, "file")
 
 
-@dataclass(frozen=True)
+@record
 class RigSpec:
     """A virtual calibration rig and how to sample its poses.
 
@@ -316,7 +317,7 @@ def perturb(a2b: Array, rng: np.random.Generator, sigma_m: float, sigma_rad: flo
     return a2b @ delta
 
 
-@dataclass
+@record(frozen=False)
 class SimulatedSession:
     """What :func:`simulate_poses` draws: true and reported poses per image."""
 
@@ -491,7 +492,7 @@ def check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
     return w, h
 
 
-@dataclass(frozen=True)
+@record
 class SimulateOptions:
     """What :func:`simulate_session` draws and renders, each checked when the options are made.
 

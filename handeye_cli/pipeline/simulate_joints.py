@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from pathlib import Path
 
 import numpy as np
@@ -47,6 +47,7 @@ from handeye_cli.core.geometry import (
     transform_from_rotation_translation,
 )
 from handeye_cli.core.kinematics import PerturbedArm, RobotModel, inverse_kinematics
+from handeye_cli.core.records import record
 from handeye_cli.io.robot_model import perturbed_arm_block
 from handeye_cli.pipeline.simulate import (
     ImageQuality,
@@ -100,7 +101,7 @@ def joint_rig(setup: str, image_size: tuple[int, int]) -> RigSpec:
     return replace(rig, robot_noise_mm=0.0, robot_noise_deg=0.0)
 
 
-@dataclass(frozen=True)
+@record
 class JointSessionOptions:
     """What :func:`simulate_joint_session` draws and renders, checked when made.
 
@@ -130,7 +131,7 @@ class JointSessionOptions:
         object.__setattr__(self, "image_size", checked.image_size)
 
 
-@dataclass(frozen=True)
+@record
 class JointSimulatedSession:
     """What :func:`simulate_joint_poses` draws.
 

@@ -21,7 +21,7 @@ import math
 import os
 from collections import Counter
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -37,6 +37,7 @@ from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec, tr
 from handeye_cli.core.limits import check_cell_transform, check_translation
 from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
 from handeye_cli.core.numeric import median
+from handeye_cli.core.records import record
 from handeye_cli.core.refine import (
     RefineProblem,
     RefineResult,
@@ -97,7 +98,7 @@ DH_LENGTH_PRIOR_MM = 1.0
 PINNED_SIGMA_RATIO = 0.3
 
 
-@dataclass
+@record(frozen=False)
 class Refinement:
     """What :func:`refine_step` made of the closed form.
 
@@ -209,7 +210,7 @@ def kinematic_params_of(opts: SolveOptions, refinement: Mapping[str, object]) ->
     :func:`kinematic_terms`' order: the inverse of :func:`kinematic_info`'s units."""
     return np.array([float(refinement[p.key]) / p.scale for p in kinematic_parameters(opts)])  # type: ignore[arg-type]
 
-@dataclass(frozen=True)
+@record
 class KinematicParameter:
     """One parameter a kinematic correction estimates, as the result file names it.
 
@@ -774,7 +775,7 @@ def kinematics_choice_step(
     return refine_step(obs, x0, target0, opts), opts, choice, choice.note()
 
 
-@dataclass
+@record(frozen=False)
 class _Solved:
     """What :func:`_solve_steps` found: the answer and all the result is made of but its residuals and budget.
 

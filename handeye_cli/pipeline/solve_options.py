@@ -8,13 +8,13 @@ checks it loads), and so that the corrections' names have one home.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import UsageError
+from handeye_cli.core.records import record
 
 if TYPE_CHECKING:
     from handeye_cli.core import low_dof
@@ -35,7 +35,7 @@ AUTO_KINEMATICS = "auto"
 KINEMATICS_CHOICES = (AUTO_KINEMATICS, NO_CORRECTION, *KINEMATICS)
 
 
-@dataclass(frozen=True)
+@record
 class SolveOptions:
     """How :func:`~handeye_cli.pipeline.solve.solve_observations` solves.
 

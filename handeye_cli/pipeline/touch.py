@@ -42,7 +42,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -58,6 +57,7 @@ from handeye_cli.core.geometry import (
     transform_from_rotation_translation,
 )
 from handeye_cli.core.model import CalibrationResult
+from handeye_cli.core.records import record
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, project_points
 
 Array = NDArray[np.float64]
@@ -74,7 +74,7 @@ MAX_POINT_DISTANCE_M = 2.0
 _STEP = 1e-7
 
 
-@dataclass(frozen=True)
+@record
 class FreshView:
     """One fresh camera frame's board pose, and where the arm was.
 
@@ -94,7 +94,7 @@ class FreshView:
     pnp_rms_px: float
 
 
-@dataclass(frozen=True)
+@record
 class PoseEstimate:
     """A board pose in the base frame with its covariance (the module docstring's perturbation)."""
 
@@ -102,7 +102,7 @@ class PoseEstimate:
     cov: Array
 
 
-@dataclass(frozen=True)
+@record
 class PointPrediction:
     """Where a board point is predicted in the robot base frame.
 
@@ -126,7 +126,7 @@ class PointPrediction:
     sigma_normal_mm: float
 
 
-@dataclass(frozen=True)
+@record
 class TouchPrediction:
     """The touch test's predicted board points (see the module docstring).
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import field, replace
 from pathlib import Path
 
 import numpy as np
@@ -50,6 +50,7 @@ from handeye_cli.core.errors import (
 from handeye_cli.core.flips import has_turn_symmetry, orient_to_chain
 from handeye_cli.core.geometry import mean_transform, transform_difference
 from handeye_cli.core.model import CalibrationResult, Observations
+from handeye_cli.core.records import record
 from handeye_cli.io.result_file import load_result
 from handeye_cli.io.session import read_session_setup
 from handeye_cli.pipeline.figures import format_figure
@@ -68,7 +69,7 @@ OUTLIER_FACTOR = 3.0
 OUTLIER_MIN_PX = 0.5
 
 
-@dataclass(frozen=True)
+@record
 class VerifyChecks:
     """What ``handeye verify`` judges and measures besides the figures.
 
@@ -115,7 +116,7 @@ class VerifyChecks:
 # ------------------------------------------------------------ cross-validation
 
 
-@dataclass(frozen=True)
+@record
 class CrossValidation:
     """K-fold cross-validation of the solve on one session.
 
@@ -229,7 +230,7 @@ def cross_validate(obs: Observations, folds: int,
 # ------------------------------------------------------------------ overall
 
 
-@dataclass(frozen=True)
+@record
 class Verification:
     """Everything ``handeye verify`` measured.
 
@@ -478,7 +479,7 @@ def _check_image_size(camera: CameraIntrinsics, camera_source: str, images: Sequ
         return
 
 
-@dataclass(frozen=True)
+@record
 class SessionVerification:
     """:func:`verify_session`'s answer: the verification and what it was computed from.
 

@@ -12,10 +12,11 @@ report; the command only parses options, calls it and prints.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 
 from handeye_cli.core.errors import option
+from handeye_cli.core.records import record
 from handeye_cli.io.result_file import load_result
 from handeye_cli.pipeline.session_input import PathLike, SessionInput, check_output_files, open_session
 from handeye_cli.pipeline.verify import SessionVerification, VerifyChecks, verify_opened
@@ -24,7 +25,7 @@ from handeye_cli.report.overlays import check_overlay_dir, overlay_images, write
 from handeye_cli.report.verify_report import write_report_yaml
 
 
-@dataclass(frozen=True)
+@record
 class VerifyOutputs:
     """The files ``handeye verify`` writes (None: not written).
 
@@ -44,7 +45,7 @@ class VerifyOutputs:
         return [(option("output"), self.output), (option("report"), self.report)]
 
 
-@dataclass(frozen=True)
+@record
 class VerifiedFiles:
     """What :func:`verify_files` did: the verification, and one line per file written."""
 

@@ -10,7 +10,7 @@ pattern).
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 
 import cv2
@@ -20,11 +20,12 @@ from numpy.typing import NDArray
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, UsageError
 from handeye_cli.core.model import Detection
+from handeye_cli.core.records import record
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, read_gray
 from handeye_cli.vision.targets.base import Target
 
 
-@dataclass
+@record(frozen=False)
 class BoardCheck:
     """Detection on one image.
 

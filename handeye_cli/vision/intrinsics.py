@@ -17,7 +17,7 @@ the focal length from the distance.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import field
 
 import cv2
 import numpy as np
@@ -27,6 +27,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, UsageError, option
 from handeye_cli.core.geometry import rotation_from_rotvec
 from handeye_cli.core.model import Detection
+from handeye_cli.core.records import record
 from handeye_cli.vision.targets.base import MIN_CORNERS_FOR_POSE
 
 #: Lens models: number of distortion coefficients -> calibrateCamera flags.
@@ -52,7 +53,7 @@ MIN_CALIBRATION_IMAGES = 3
 CALIBRATION_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 200, 1e-12)
 
 
-@dataclass
+@record(frozen=False)
 class IntrinsicsReport:
     """An intrinsic calibration and how much to trust it.
 

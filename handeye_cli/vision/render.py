@@ -58,7 +58,6 @@ import math
 import threading
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass
 from functools import partial
 from typing import Any, NamedTuple, TypeVar
 
@@ -69,6 +68,7 @@ from numpy.typing import ArrayLike, NDArray
 from handeye_cli.core.camera import DISTORTION_LENGTHS, CameraIntrinsics, distortion_lengths_text
 from handeye_cli.core.geometry import check_transform
 from handeye_cli.core.projection import distort, distort_with_jacobian, full_distortion, radial_factor
+from handeye_cli.core.records import record
 
 __all__ = ["charuco_texture", "distort_normalised", "render_view", "undistorted_ray_map"]
 
@@ -543,7 +543,7 @@ def _lighting(rng: np.random.Generator, width: int, height: int) -> tuple[F32, f
 # ---------------------------------------------------------------------- render
 
 
-@dataclass(frozen=True)
+@record
 class RenderStyle:
     """How :func:`render_view` makes an image beyond the geometry; checked when made.
 

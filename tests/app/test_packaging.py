@@ -51,11 +51,25 @@ def _extras_pulling(name: str, python_version: str) -> set[str | None]:
     return pulled
 
 
+def _type_checking_only(tree: ast.Module) -> set[int]:
+    """The ids of the nodes under ``if TYPE_CHECKING:``: read by type checkers, never run."""
+    inside = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and ast.unparse(node.test) in ("TYPE_CHECKING", "typing.TYPE_CHECKING"):
+            inside.update(id(n) for branch in node.body for n in ast.walk(branch))
+    return inside
+
+
 def _third_party_imports() -> set[str]:
-    """Top-level names of every non-standard-library module the package imports, lazy imports included."""
+    """Top-level names of every non-standard-library module the package imports at run time, lazy
+    imports included (not those under ``if TYPE_CHECKING:``, e.g. typing_extensions for core/records.py)."""
     found = set()
     for path in PACKAGE.rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
+        tree = ast.parse(path.read_text())
+        typing_only = _type_checking_only(tree)
+        for node in ast.walk(tree):
+            if id(node) in typing_only:
+                continue
             if isinstance(node, ast.Import):
                 found.update(alias.name.split(".")[0] for alias in node.names)
             elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:

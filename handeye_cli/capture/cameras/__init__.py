@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
 from types import ModuleType
 from typing import Any
@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, Metavar, MissingExtraError, UsageError, option
+from handeye_cli.core.records import record
 
 #: Seconds one ``read()`` waits for a frame before it returns ``(False, None)`` (the frame
 #: thread gives up after 2 s of failed reads).
@@ -46,7 +47,7 @@ class DeviceCameraError(DataError):
     """A device camera could not be opened or stopped delivering frames (exit status 1)."""
 
 
-@dataclass(frozen=True)
+@record
 class Backend:
     """One camera backend.
 
@@ -78,7 +79,7 @@ BACKENDS: dict[str, Backend] = {b.name: b for b in (
 )}
 
 
-@dataclass(frozen=True)
+@record
 class CameraInfo:
     """A camera a backend sees.
 
@@ -98,7 +99,7 @@ class CameraInfo:
     note: str = ""
 
 
-@dataclass(frozen=True)
+@record
 class DeviceIntrinsics:
     """Intrinsics a device reports, and where they came from (written into camera.yaml)."""
 
@@ -106,7 +107,7 @@ class DeviceIntrinsics:
     origin: str
 
 
-@dataclass
+@record(frozen=False)
 class DeviceCamera:
     """An open device camera, read by :class:`~handeye_cli.capture.camera.CameraSource`'s frame thread.
 
@@ -204,7 +205,7 @@ def open_device_camera(source: str, options: Sequence[str] = ()) -> DeviceCamera
     return opened
 
 
-@dataclass(frozen=True)
+@record
 class BackendListing:
     """What one backend sees: its cameras, or why it cannot look (its extra is missing).
 
@@ -276,7 +277,7 @@ def feature_error(source: str, key: str, problem: str) -> UsageError:
 _TRUE, _FALSE = ("true", "1", "on"), ("false", "0", "off")
 
 
-@dataclass(frozen=True)
+@record
 class FeatureLimits:
     """What a device reports a feature may be set to: an integer or float feature's range
     (``low``, ``high``, ``unit``), an enumeration's ``entries``."""

@@ -10,7 +10,7 @@ the tag as printed (Kalibr's counter-clockwise order from the tag's origin).
 
 from __future__ import annotations
 
-from dataclasses import astuple, dataclass
+from dataclasses import astuple
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import BoardFileError, option
+from handeye_cli.core.records import record
 from handeye_cli.vision.targets.base import (
     Finder,
     Found,
@@ -47,7 +48,7 @@ EDGE_SAMPLES = 16
 MIN_TAGS_FOR_POSE = 2
 
 
-@dataclass(frozen=True)
+@record
 class AprilGrid(Target):
     """A Kalibr AprilGrid: ``tag_cols`` x ``tag_rows`` AprilTags 36h11, ids row by row from the bottom left.
 

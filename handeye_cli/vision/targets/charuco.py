@@ -15,7 +15,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import PointGrid
 from handeye_cli.core.errors import BoardFileError, option
+from handeye_cli.core.records import record
 from handeye_cli.vision.targets.base import (
     MIN_CORNERS_FOR_POSE,
     Finder,
@@ -49,7 +50,7 @@ MAX_SEED = 2**31 - 1
 MAX_DICTIONARY_FILE_BYTES = 16 * 1024 * 1024
 
 
-@dataclass(frozen=True)
+@record
 class DictionarySpec:
     """Which ArUco dictionary a ChArUco board uses.
 
@@ -75,7 +76,7 @@ class DictionarySpec:
         return f"generated ({self.generate_markers} markers, {self.generate_bits} bits, seed {self.generate_seed})"
 
 
-@dataclass(frozen=True)
+@record
 class CharucoBoard(Target):
     """A ChArUco board.
 

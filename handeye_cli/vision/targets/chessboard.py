@@ -8,7 +8,6 @@ outer corner as for ChArUco boards. The top-left square is black.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from handeye_cli.core.board import PointGrid
 from handeye_cli.core.errors import option
+from handeye_cli.core.records import record
 from handeye_cli.vision.targets.base import Finder, Found, Rects, Target, fmt_mm, read_length, read_whole
 
 #: ``findChessboardCornersSB`` needs about 250 bytes per pixel (2 megapixels: 580 MB; 12
@@ -26,7 +26,7 @@ from handeye_cli.vision.targets.base import Finder, Found, Rects, Target, fmt_mm
 SB_MAX_PIXELS = 2_000_000
 
 
-@dataclass(frozen=True)
+@record
 class Chessboard(Target):
     """A plain chessboard.
 

@@ -9,7 +9,7 @@ corner of a margin of one spacing around the centres, as for chessboards.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import PointGrid
 from handeye_cli.core.errors import BoardFileError, option
+from handeye_cli.core.records import record
 from handeye_cli.vision.targets.base import Finder, Found, Rects, Target, fmt_mm, read_flag, read_length, read_whole
 
 CIRCLE_PATTERNS = ("symmetric", "asymmetric")
@@ -37,7 +38,7 @@ MIN_CIRCLE_AREA_PX = 25.0
 MAX_CIRCLE_AREA_FRACTION = 0.05
 
 
-@dataclass(frozen=True)
+@record
 class CircleGrid(Target):
     """A grid of circles.
 

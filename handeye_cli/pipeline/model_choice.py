@@ -396,7 +396,9 @@ def closed_form_errors(obs: Observations, folds: int, method: str) -> np.ndarray
     for test in folds_of(n, folds):
         train = complement(n, test)
         if pairs is not None:
-            in_train = ~np.isin(pairs, test).any(axis=1)
+            held = np.zeros(n, dtype=bool)
+            held[test] = True
+            in_train = ~held[pairs].any(axis=1)  # neither image of the pair held out
             motions = a[in_train], b[in_train]
         x, target, _ = closed_form(method, hand2world[train], target2cam[train], motions)
         estimates.append((test, x, target))

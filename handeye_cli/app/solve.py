@@ -18,7 +18,7 @@ from handeye_cli.app.pose_options import add_options
 from handeye_cli.app.session_options import session_options
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import rotvec_from_rotation
-from handeye_cli.core.model import OPENCV_METHODS
+from handeye_cli.core.model import OPENCV_METHODS, destination_frame
 from handeye_cli.pipeline.figures import format_figure as _f
 
 if TYPE_CHECKING:
@@ -165,7 +165,7 @@ def solve(
         if open_axis is not None:
             from handeye_cli.core.low_dof import axis_name
 
-            frame = result.transform_name.split("2")[1]
+            frame = destination_frame(result.transform_name)
             click.echo(f"  * open: the robot's rotations are all about one axis ({axis_name(open_axis, frame)}), so a "
                        f"closed form puts the translation along it anywhere; {result.method} has it from --fixed")
         click.echo(f"  written: {result.method}")
@@ -206,7 +206,7 @@ def budget_lines(result: Any, point_given: bool = False) -> list[str]:
         return ["error budget: none, the answer states no 1-sigma (it was not refined)"] if point_given else []
     p_mm = budget.point_cam_m * 1000.0
     where = "the point given" if point_given else "the board's mean position"
-    frame = result.transform_name.split("2")[1]
+    frame = destination_frame(result.transform_name)
     sig = budget.point_sigma_m * 1000.0
     return [
         f"error budget at {where} ({_f(p_mm[0], 1)}, {_f(p_mm[1], 1)}, {_f(p_mm[2], 1)} mm in the camera frame): "

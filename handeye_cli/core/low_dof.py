@@ -45,7 +45,7 @@ from handeye_cli.core.geometry import (
     transform_from_dual_quaternion,
 )
 from handeye_cli.core.limits import MAX_TRANSLATION_M
-from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, destination_frame
 from handeye_cli.core.records import record
 
 Array = NDArray[np.float64]
@@ -193,7 +193,7 @@ class LowDof:
         return {
             "component": f.key,
             "transform": name,
-            "frame": name.split("2")[1],
+            "frame": destination_frame(name),
             "value_mm": f.value_m * 1000.0,
             "sigma_mm": f.sigma_m * 1000.0,
             "result_mm": value * 1000.0,
@@ -204,7 +204,7 @@ class LowDof:
                 else "given as a prior of sigma_mm in the refinement (the motions determine it too)"
             ),
             "rotation_axis": [float(v) for v in self.axes.axis_hand],
-            "rotation_axis_frame": TRANSFORM_NAMES[self.setup].split("2")[1],
+            "rotation_axis_frame": destination_frame(TRANSFORM_NAMES[self.setup]),
             "axis_tilt_rms_deg": float(np.rad2deg(self.axes.tilt_rms_rad)),
             "rotation_noise_deg": float(np.rad2deg(self.axes.noise_rad)),
         }
@@ -250,7 +250,7 @@ def check_motions(
     axes = parallel_rotation_axes(hand2world, target2cam, (a, b))
     warnings = check_motion_diversity(hand2world, parallel_axes=axes.parallel, a_motions=a)
     x_name, t_name = TRANSFORM_NAMES[setup], TARGET_NAMES[setup]
-    x_frame, t_frame = x_name.split("2")[1], t_name.split("2")[1]
+    x_frame, t_frame = destination_frame(x_name), destination_frame(t_name)
     j = AXES[int(np.argmax(np.abs(axes.axis_hand)))]
     if axes.parallel and fixed is None:
         raise SolveError(

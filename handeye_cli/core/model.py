@@ -40,6 +40,19 @@ TRANSFORM_NAMES = {"eye-in-hand": "cam2gripper", "eye-to-hand": "cam2base"}
 TARGET_NAMES = {"eye-in-hand": "target2base", "eye-to-hand": "target2gripper"}
 
 
+def destination_frame(transform_name: str) -> str:
+    """The frame a transform named ``<source>2<destination>`` maps points into.
+
+    ``cam2gripper`` -> ``gripper``, ``target2base`` -> ``base`` (docs/conventions.md: ``a2b``
+    maps points in frame a into frame b). The names of :data:`TRANSFORM_NAMES` and
+    :data:`TARGET_NAMES` hold one ``2``.
+    """
+    source, two, destination = transform_name.partition("2")
+    if not (source and two and destination) or "2" in destination:
+        raise ValueError(f"not a transform name <source>2<destination>: {transform_name!r}")
+    return destination
+
+
 @record(frozen=False)
 class ImageResidual:
     """How well one image agrees with the solved chain.

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from handeye_cli._version import __version__
 from handeye_cli.core.errors import DataError
 from handeye_cli.core.geometry import pose_rotvec_from_transform, transform_from_pose_rotvec
-from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, destination_frame
 from handeye_cli.core.plan import (
     DEFAULT_DWELL_S,
     MAX_JOINT_ANGLE_RAD,
@@ -161,7 +161,7 @@ def _fixed_block(plan: Plan) -> dict[str, Any]:
     return {
         "component": f.key,
         "transform": name,
-        "frame": name.split("2")[1],
+        "frame": destination_frame(name),
         "value_mm": None if plan.fixed_assumed else f.value_m * 1000.0,
         "sigma_mm": f.sigma_m * 1000.0,
         "source": "assumed" if plan.fixed_assumed else "given",

@@ -50,7 +50,7 @@ from handeye_cli.core.limits import (
     check_cell_transform,
     check_translation,
 )
-from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, ImageResidual
+from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, ImageResidual, destination_frame
 from handeye_cli.io.camera_file import camera_from_mapping, camera_to_mapping
 from handeye_cli.io.yamlio import load_yaml_mapping, write_yaml
 
@@ -135,7 +135,7 @@ def result_to_mapping(result: CalibrationResult) -> dict[str, Any]:
     if result.fixed:
         out["fixed"] = dict(result.fixed)
     if result.budget is not None:
-        out["error_budget"] = budget_block(result.budget, result.transform_name.split("2")[1])
+        out["error_budget"] = budget_block(result.budget, destination_frame(result.transform_name))
     return out
 
 

@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli._version import __version__
+from handeye_cli.core.model import destination_frame
 from handeye_cli.io.atomic import atomic_write_text
 from handeye_cli.pipeline.verify import CrossValidation, SessionVerification, Verification
 from handeye_cli.report.overlays import overlay_images
@@ -122,7 +123,7 @@ def _budget(v: Verification) -> str:
     budget = res.budget
     if budget is None:
         return ""
-    frame = res.transform_name.split("2")[1]
+    frame = destination_frame(res.transform_name)
     p_mm, sig_mm = budget.point_cam_m * 1000.0, budget.point_sigma_m * 1000.0
     rows = [
         ("working point", f"{', '.join(_f(x, 1) for x in p_mm)} mm in the camera frame"),

@@ -150,17 +150,6 @@ def _congruence_of(a: Array, b_screw: tuple[Array, Array], pairs: NDArray[np.int
     return Congruence(angle_deg, pitch_mm, np.rad2deg(per_a), per_p * 1000)
 
 
-def congruence(hand2world: Array, target2cam: Array, max_pairs: int = 600) -> Congruence:
-    """Screw congruence of image pairs (motions with a rotation under 2 degrees skipped).
-
-    All pairs up to ``max_pairs``; beyond that a fixed, evenly spread subset of them.
-    """
-    hand2world, target2cam = check_chain_poses(hand2world, target2cam)
-    pairs = spread_pairs(len(hand2world), max_pairs)
-    a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam, pairs)
-    return _congruence_of(a, screw_of(b), pairs, len(hand2world))
-
-
 # ------------------------------------------------------------------ bad poses
 
 

@@ -492,6 +492,11 @@ def check_image_size(image_size: tuple[int, int]) -> tuple[int, int]:
     return w, h
 
 
+#: The most images a simulated session has. The benchmarks' largest is 10,000 (1.7 GB at
+#: 640x480); a typo of a few more zeros would render for days and fill the disk.
+MAX_SIMULATED_POSES = 100_000
+
+
 @record
 class SimulateOptions:
     """What :func:`simulate_session` draws and renders, each checked when the options are made.
@@ -499,7 +504,7 @@ class SimulateOptions:
     Attributes
     ----------
     setup : ``"eye-in-hand"`` or ``"eye-to-hand"`` (see :func:`default_rig`).
-    n_poses : images to render, at least 3.
+    n_poses : images to render, from 3 to :data:`MAX_SIMULATED_POSES`.
     seed : seed of every random draw (the same seed, the same session), >= 0.
     image_size : (width, height) pixels, within :func:`check_image_size`'s limits.
     robot_noise_mm, robot_noise_deg : 1-sigma of the reported robot poses per axis, >= 0.
@@ -531,6 +536,9 @@ class SimulateOptions:
             raise UsageError(f"{option('setup')} must be eye-in-hand or eye-to-hand, got {self.setup!r}")
         if not _is_int(self.n_poses) or self.n_poses < 3:
             raise UsageError(f"{option('n_poses')} must be at least 3, got {self.n_poses}")
+        if self.n_poses > MAX_SIMULATED_POSES:
+            raise UsageError(f"{option('n_poses')} must be at most {MAX_SIMULATED_POSES}, got {self.n_poses}: "
+                             "a session of that many images takes days to render and fills the disk")
         if not _is_int(self.bad_poses) or not 0 <= self.bad_poses < self.n_poses:
             raise UsageError(f"{option('bad_poses')} must be between 0 and {self.n_poses - 1}, got {self.bad_poses}")
         if not _is_int(self.seed) or self.seed < 0:

@@ -28,6 +28,7 @@ from handeye_cli.pipeline.simulate import (
     MAX_IMAGE_MEGAPIXELS,
     MAX_IMAGE_SIDE_PX,
     MAX_SENSOR_NOISE,
+    MAX_SIMULATED_POSES,
     PRINT_MARGIN_M,
     ImageQuality,
     SimulateOptions,
@@ -175,6 +176,7 @@ def test_the_eye_in_hand_rig_still_renders_the_sample_session(tmp_path):
     ({"robot_noise_mm": -0.1}, "`robot_noise_mm`"),
     ({"seed": -1}, "`seed` must be an integer >= 0"),
     ({"n_poses": 2}, "`n_poses` must be at least 3"),
+    ({"n_poses": MAX_SIMULATED_POSES + 1}, f"`n_poses` must be at most {MAX_SIMULATED_POSES}, got 100001"),
     ({"bad_poses": 20}, "`bad_poses` must be between 0 and 19"),
     ({"setup": "eye-on-hand"}, "`setup` must be eye-in-hand or eye-to-hand"),
 ])

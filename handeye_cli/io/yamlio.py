@@ -170,6 +170,9 @@ def load_yaml_mapping(path: str | os.PathLike[str], what: str, error: type[DataE
     """
     p = Path(path)
     text = read_text_bounded(p, what, error, MAX_YAML_BYTES if max_bytes is None else max_bytes)
+    if text.lstrip().startswith("%YAML:"):  # PyYAML would say only "not valid YAML"
+        raise error(f"{p}: an OpenCV FileStorage file (it starts with %YAML:), such as a camera file, "
+                    f"not a {what} file: check which file was given where")
     data = parse_yaml(text, str(p), error, max_alias_nodes=max_alias_nodes)
     if not isinstance(data, dict):
         raise error(f"{p}: expected a YAML mapping of keys for a {what} file, got {type(data).__name__}")

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
 import pytest
 import yaml
 
+from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DataError, ResultFileError
 from handeye_cli.io import yamlio
 from handeye_cli.io.yamlio import MAX_ALIAS_NODES, dump_yaml, load_yaml_mapping, parse_yaml, write_yaml
@@ -121,6 +123,18 @@ def test_not_utf8_names_the_line(tmp_path):
     path.write_bytes(b"a: 1\nb: caf\xe9\n")
     with pytest.raises(DataError, match=r"s.yaml:2: the session file is not UTF-8"):
         load_yaml_mapping(path, "session", DataError)
+
+
+def test_an_opencv_filestorage_file_is_named_as_such(tmp_path):
+    """A camera file given where a result file goes: the error says what the file is."""
+    from handeye_cli.io.camera_file import write_camera
+    from handeye_cli.io.result_file import load_result
+
+    camera = tmp_path / "camera.yaml"
+    write_camera(camera, CameraIntrinsics(np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]]), np.zeros(5)))
+    assert camera.read_text().startswith("%YAML:1.0")
+    with pytest.raises(ResultFileError, match=r"camera.yaml: an OpenCV FileStorage file .*, not a result file"):
+        load_result(camera)
 
 
 def test_names_that_are_not_utf8_are_written_escaped(tmp_path):

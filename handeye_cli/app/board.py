@@ -196,6 +196,9 @@ def create(ctx: click.Context, kind: str, output: Path, image: Path | None, dpi:
     if kind not in BOARD_TYPES:
         raise UsageError(f"--type must be one of {', '.join(BOARD_TYPES)}, got {kind!r}")
     _refuse_other_types_options(ctx, kind)
+    if ctx.get_parameter_source("dpi") is click.core.ParameterSource.COMMANDLINE and (
+            image is None or image.suffix.lower() != ".png"):
+        raise UsageError("--dpi sets the resolution of a PNG page: give --image PAGE.png, or leave --dpi out")
     if paper is not None:
         names = {name.lower(): name for name in PAPER_SIZES_MM}
         if paper.lower() not in names:

@@ -98,3 +98,16 @@ def test_every_flag_a_board_message_names_is_one_its_type_takes(tmp_path, kind):
     assert named - {"--dpi", "--paper"} <= TAKES[kind], named
     if kind in ("charuco", "aprilgrid"):  # marker cells, whose bits the warning is about
         assert "px per cell" in small.output
+
+
+@pytest.mark.parametrize("image", [None, "page.pdf", "page.svg"])
+def test_a_dpi_without_a_png_page_is_refused(tmp_path, image):
+    # it would be ignored: a PDF or SVG page has no pixels, and no page has none either
+    page = [] if image is None else ["--image", str(tmp_path / image)]
+    res = create(tmp_path, *VALID["charuco"], "--dpi", "150", *page)
+    assert res.exit_code == 2, res.output
+    assert one_line_error(res) == ("error: --dpi sets the resolution of a PNG page: give --image PAGE.png, "
+                                   "or leave --dpi out")
+    assert list(tmp_path.iterdir()) == []
+    res = create(tmp_path, *VALID["charuco"], "--dpi", "150", "--image", str(tmp_path / "page.png"))
+    assert res.exit_code == 0 and "150 dpi" in res.output, res.output

@@ -50,8 +50,17 @@ def distinct_sorted(values: ArrayLike) -> NDArray[np.int64]:
     return a[np.concatenate(([True], a[1:] != a[:-1]))]
 
 
+def index_mask(count: int, indices: ArrayLike) -> NDArray[np.bool_]:
+    """``np.isin(np.arange(count), indices)``: (count,) True at ``indices``, without np.isin's sort.
+
+    Index it by an array of indices (``index_mask(n, held)[image_of_corner]``) for the
+    membership of each of its entries.
+    """
+    mask = np.zeros(count, dtype=bool)
+    mask[np.asarray(indices, dtype=np.int64)] = True
+    return mask
+
+
 def complement(count: int, indices: ArrayLike) -> NDArray[np.int64]:
     """``np.setdiff1d(np.arange(count), indices)``: the indices of 0 .. count-1 not in ``indices``, increasing."""
-    keep = np.ones(count, dtype=bool)
-    keep[np.asarray(indices, dtype=np.int64)] = False
-    return np.flatnonzero(keep)
+    return np.flatnonzero(~index_mask(count, indices))

@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec
-from handeye_cli.core.numeric import complement, median
+from handeye_cli.core.numeric import complement, index_mask, median
 from handeye_cli.core.projection import (
     distort,
     full_distortion,
@@ -1101,9 +1101,7 @@ def _held_out_squared_error(chain: _Chain, x: Array, t: Array, intr: Array, imag
                             kin: Array | None = None) -> Array:
     """(N,) per image of ``images``, the summed squared corner error (px^2) through its reported
     robot pose (no correction; with ``kin`` (P,), corrected by ``J_i kin`` alone); 0 for the other images."""
-    held = np.zeros(chain.n, dtype=bool)
-    held[images] = True
-    mask = held[chain.img]  # the corners of those images (np.isin's answer, without its sort)
+    mask = index_mask(chain.n, images)[chain.img]  # the corners of those images
     pc, _, _ = chain.points_cam(x, t, chain.pose_corrections(np.zeros((chain.n, 6)), kin) if kin is not None else None,
                                 mask)
     k, d = chain.camera(intr)

@@ -72,7 +72,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import SolveError
 from handeye_cli.core.geometry import rotation_from_rotvec, stack_transforms
 from handeye_cli.core.model import MIN_POSES, Observations
-from handeye_cli.core.numeric import complement, distinct_sorted
+from handeye_cli.core.numeric import complement, distinct_sorted, index_mask
 from handeye_cli.core.records import record
 from handeye_cli.core.refine import (
     CandidateModel,
@@ -396,9 +396,7 @@ def closed_form_errors(obs: Observations, folds: int, method: str) -> np.ndarray
     for test in folds_of(n, folds):
         train = complement(n, test)
         if pairs is not None:
-            held = np.zeros(n, dtype=bool)
-            held[test] = True
-            in_train = ~held[pairs].any(axis=1)  # neither image of the pair held out
+            in_train = ~index_mask(n, test)[pairs].any(axis=1)  # neither image of the pair held out
             motions = a[in_train], b[in_train]
         x, target, _ = closed_form(method, hand2world[train], target2cam[train], motions)
         estimates.append((test, x, target))

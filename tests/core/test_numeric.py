@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-from handeye_cli.core.numeric import complement, distinct_sorted, median
+from handeye_cli.core.numeric import complement, distinct_sorted, index_mask, median
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -36,7 +36,7 @@ def test_median_of_integers_and_of_nothing_as_numpy():
         assert np.isnan(median(np.zeros(0))) and np.isnan(np.median(np.zeros(0)))
 
 
-def test_distinct_sorted_and_complement_are_numpys_unique_and_setdiff1d():
+def test_distinct_sorted_complement_and_index_mask_are_numpys_unique_setdiff1d_and_isin():
     rng = np.random.default_rng(7)
     for _ in range(200):
         values = rng.integers(-5, 20, size=rng.integers(0, 30))
@@ -45,6 +45,9 @@ def test_distinct_sorted_and_complement_are_numpys_unique_and_setdiff1d():
         held = rng.choice(n, size=int(rng.integers(0, n + 1)), replace=False)
         ours, theirs = complement(n, held), np.setdiff1d(np.arange(n), held)
         assert np.array_equal(ours, theirs) and ours.dtype == theirs.dtype
+        images = rng.integers(0, n, size=int(rng.integers(0, 40)))  # e.g. the image of each corner
+        assert np.array_equal(index_mask(n, held)[images], np.isin(images, held))
+        assert np.array_equal(index_mask(n, held), np.isin(np.arange(n), held))
 
 
 def test_they_do_not_load_numpy_ma():

@@ -32,7 +32,7 @@ from handeye_cli.core.camera import ROS_DISTORTION_MODELS, CameraIntrinsics, che
 from handeye_cli.core.errors import CameraFileError
 from handeye_cli.core.limits import MAX_IMAGE_SIDE_PX, check_bounded
 from handeye_cli.io.atomic import atomic_write_text, input_file_problem
-from handeye_cli.io.yamlio import MAX_YAML_BYTES, load_yaml_mapping
+from handeye_cli.io.yamlio import MAX_YAML_BYTES, is_opencv_filestorage, load_yaml_mapping
 
 #: Largest camera file read, bytes (a real one is under 2 kB).
 MAX_CAMERA_FILE_BYTES = MAX_YAML_BYTES
@@ -164,7 +164,7 @@ def load_camera(path: str | os.PathLike[str]) -> CameraIntrinsics:
         raise CameraFileError(
             f"{p}: the camera file is larger than {MAX_CAMERA_FILE_BYTES // (1024 * 1024)} MB, the most handeye reads"
         )
-    if p.suffix.lower() in (".xml", ".json") or "opencv-matrix" in head or head.lstrip().startswith("%YAML:"):
+    if p.suffix.lower() in (".xml", ".json") or "opencv-matrix" in head or is_opencv_filestorage(head):
         return _load_opencv(p)
     return _load_ros(p)
 

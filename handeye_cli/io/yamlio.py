@@ -160,6 +160,12 @@ def read_text_bounded(path: Path, what: str, error: type[DataError], limit: int)
         raise error(f"{path}:{line}: the {what} file is not UTF-8 text (byte {err.start})") from err
 
 
+def is_opencv_filestorage(text: str) -> bool:
+    """Whether YAML text is OpenCV's FileStorage dialect: it opens with ``%YAML:1.0``, a
+    directive PyYAML refuses (io/camera_file.py reads such files through OpenCV)."""
+    return text.lstrip().startswith("%YAML:")
+
+
 def load_yaml_mapping(path: str | os.PathLike[str], what: str, error: type[DataError], *, max_bytes: int | None = None,
                       max_alias_nodes: int | None = None) -> dict[str, Any]:
     """Read a YAML file that must hold a mapping; raise ``error`` with the path otherwise.
@@ -170,7 +176,7 @@ def load_yaml_mapping(path: str | os.PathLike[str], what: str, error: type[DataE
     """
     p = Path(path)
     text = read_text_bounded(p, what, error, MAX_YAML_BYTES if max_bytes is None else max_bytes)
-    if text.lstrip().startswith("%YAML:"):  # PyYAML would say only "not valid YAML"
+    if is_opencv_filestorage(text):  # PyYAML would say only "not valid YAML"
         raise error(f"{p}: an OpenCV FileStorage file (it starts with %YAML:), such as a camera file, "
                     f"not a {what} file: check which file was given where")
     data = parse_yaml(text, str(p), error, max_alias_nodes=max_alias_nodes)

@@ -257,6 +257,13 @@ def test_not_a_handeye_result(eye_in_hand_session):
     assert "not a handeye result file" in one_error_line(res)
 
 
+def test_a_camera_file_given_as_the_result_is_named_as_one(eye_in_hand_session):
+    res = run(eye_in_hand_session / "camera.yaml", eye_in_hand_session)
+    assert res.exit_code == 1
+    assert "camera.yaml: an OpenCV FileStorage file (it starts with %YAML:), such as a camera file, not a result " \
+           "file" in one_error_line(res)
+
+
 def test_missing_result_file(tmp_path, eye_in_hand_session):
     res = run(tmp_path / "nope.yaml", eye_in_hand_session)
     assert res.exit_code == 2

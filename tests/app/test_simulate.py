@@ -59,6 +59,7 @@ def test_blur_and_sensor_noise_make_noisier_corners(tmp_path):
     (["--image-size", "big"], 2, "expected WIDTHxHEIGHT"),
     (["--image-size", "32x32"], 2, "too small"),
     (["--poses", "2"], 2, "--poses"),
+    (["--poses", "1000000"], 2, "--poses must be at most 100000, got 1000000"),
     (["--poses", "5", "--bad-poses", "5"], 2, "--bad-poses must be between 0 and 4"),
     (["--setup", "eye-on-hand"], 2, "--setup"),
     # issue 17: hostile numbers are usage errors (exit 2, one line), not internal errors

@@ -26,6 +26,7 @@ from handeye_cli.capture.view_state import (
     ViewState,
     is_ip_address,
 )
+from handeye_cli.core.errors import option
 
 Image = NDArray[np.uint8]
 #: Largest POST /action body read, bytes (the page sends ``{"action": "take"}``).
@@ -113,11 +114,11 @@ class Handler(BaseHTTPRequestHandler):
     def _actions_reason(self) -> str:
         state = self.server.state
         if state is not None and state.static["mode"] != "interactive":
-            return "the capture runs --auto: it takes the samples itself"
+            return "this capture takes its samples itself (automatic): take and undo are off"
         if self._client_may_act():
             return ""
         return ("take/undo only from this machine (127.0.0.1); this page is read-only from "
-                f"{self.client_address[0]}: start the capture with --view-allow-remote to allow it")
+                f"{self.client_address[0]}: start the capture with {option('view_allow_remote')} to allow it")
 
     def _send(self, status: HTTPStatus, body: bytes, content_type: str, headers: dict[str, str] | None = None) -> None:
         self.send_response(status)
@@ -247,7 +248,7 @@ class Handler(BaseHTTPRequestHandler):
             self._error(HTTPStatus.BAD_REQUEST, 'expected {"action": "take"} or {"action": "undo"}')
             return
         if state is None or state.static["mode"] != "interactive":
-            self._error(HTTPStatus.CONFLICT, "the capture runs --auto: it takes the samples itself")
+            self._error(HTTPStatus.CONFLICT, "this capture takes its samples itself (automatic): take and undo are off")
             return
         if not state.queue_action(action):
             self._error(HTTPStatus.TOO_MANY_REQUESTS if not state.closed else HTTPStatus.SERVICE_UNAVAILABLE,

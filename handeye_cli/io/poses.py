@@ -332,8 +332,9 @@ def _rotations(path: Path, fmt: str, values: NDArray[np.float64], lines: list[in
                                 f"{size[k] - 2 * math.pi:.4g} rad: write angles within 2 pi (as robots report them)")
         if angle_units == "deg" and n >= 3 and float(size.max()) * 180 / math.pi <= 2 * math.pi + 1e-6:
             notes.append(
-                f"{path}: with --angle-units deg every angle is within {float(size.max()) * 180 / math.pi:.3g} deg: "
-                "if these are radians, drop --angle-units deg"
+                f"{path}: with {option('angle_units', 'deg')} every angle is within "
+                f"{float(size.max()) * 180 / math.pi:.3g} deg: if these are radians, "
+                f"drop {option('angle_units', 'deg')}"
             )
         if fmt == "rotation-vector":
             return rotation_from_rotvec(angles).reshape(n, 3, 3), notes

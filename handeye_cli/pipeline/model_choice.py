@@ -69,7 +69,7 @@ import numpy as np
 
 from handeye_cli.core import daniilidis
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import SolveError
+from handeye_cli.core.errors import SolveError, option
 from handeye_cli.core.geometry import rotation_from_rotvec, stack_transforms
 from handeye_cli.core.model import MIN_POSES, Observations
 from handeye_cli.core.numeric import complement, distinct_sorted, index_mask
@@ -547,7 +547,7 @@ def choose_model(obs: Observations, options: object, solve: Solver, folds: int =
             f"the camera file has no lens distortion model, and the images show one: with the distortion refined "
             f"the solve predicts held-out images at {format_figure(rms['lens'], 2)} px against "
             f"{format_figure(rms['file'], 2)} px with the file as is; calibrate the camera (handeye intrinsics "
-            "on a session of board images, or --refine-intrinsics)"
+            f"on a session of board images, or {option('refine_intrinsics', 'all')})"
         )
     ordered = {m: rms[m] for m in MODELS if m in rms}
     return ModelChoice(chosen, ordered, k, len(sub.images), time.perf_counter() - start, warnings,

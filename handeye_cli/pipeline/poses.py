@@ -178,7 +178,8 @@ def load_poses_for_images(images: Sequence[Path], pose_path: Path, session_file:
         notes += table.notes
         if table.image_names is not None or table.times_s is None:
             if opts.image_time_regex is not None or opts.time_offset is not None:
-                notes.append(f"{pose_path} has one pose per image: --image-time-regex and --time-offset are not used")
+                notes.append(f"{pose_path} has one pose per image: {option('image_time_regex')} and "
+                             f"{option('time_offset')} are not used")
             return poses_per_image(table.robot_poses(), images, notes)
         recording = recording_from_table(str(pose_path), table.times_s, table.gripper2base, table.lines)
         notes.append(f"{pose_path}: pose log with a time column, {len(recording.track.times_s)} samples "
@@ -239,8 +240,9 @@ def _image_times(images: list[Path], session_file: Path | None, opts: PoseSource
     if opts.image_time_regex is not None:
         times, unmatched = image_times_from_regex(names, opts.image_time_regex)
         if unmatched:
-            notes.append(f"{len(unmatched)} image names do not match --image-time-regex (e.g. {unmatched[0]})")
-        return times, None, "file names (--image-time-regex)"
+            notes.append(f"{len(unmatched)} image names do not match {option('image_time_regex')} "
+                         f"(e.g. {unmatched[0]})")
+        return times, None, f"file names ({option('image_time_regex')})"
     if session is not None and np.isfinite(session.controller_s).any():
         return session.controller_s, 0.0, f"{session_file} (controller_time, the robot clock)"
     if session is not None and np.isfinite(session.host_s).any():
@@ -252,7 +254,7 @@ def _image_times(images: list[Path], session_file: Path | None, opts: PoseSource
             f"{images[0].parent} has the same modification time: give {option('image_time_regex')}"
         )
     notes.append("image times from file modification times: UNRELIABLE (copying or syncing files changes them); "
-                 "prefer --image-time-regex or session.yaml capture times")
+                 f"prefer {option('image_time_regex')} or session.yaml capture times")
     return times, None, "file modification times"
 
 
@@ -289,7 +291,7 @@ def _by_time(recording: PoseRecording, images: list[Path], session_file: Path | 
         notes.append(_estimate_note(estimate))
     elif opts.time_offset is not None:
         offset = float(opts.time_offset)
-        notes.append(f"clock offset {offset:+.4f} s (--time-offset): t_robot = t_image + offset")
+        notes.append(f"clock offset {offset:+.4f} s ({option('time_offset')}): t_robot = t_image + offset")
     elif known_offset is not None:
         offset = known_offset
         if offset != 0.0:
@@ -313,7 +315,7 @@ def _by_time(recording: PoseRecording, images: list[Path], session_file: Path | 
     if moving:
         notes.append(
             f"{len(moving)} image(s) taken while the arm moved faster than {opts.max_speed.describe()} left out "
-            f"({', '.join(moving[:5])}{', ...' if len(moving) > 5 else ''}); --max-speed changes the limit"
+            f"({', '.join(moving[:5])}{', ...' if len(moving) > 5 else ''}); {option('max_speed')} changes the limit"
         )
     if not match.names:
         reasons = Counter(r.split(" (")[0].split(":")[0] for r in skipped.values()).most_common(2)
@@ -333,7 +335,7 @@ def _estimate_note(estimate: OffsetEstimate) -> str:
     text = (f"clock offset estimated ({estimate.method}): {estimate.offset_s:+.4f} s, equally good "
             f"{estimate.low_s:+.4f}..{estimate.high_s:+.4f} s, confidence {estimate.confidence:.2f}; {estimate.detail}")
     if estimate.confidence < 0.5:
-        text += "; DOUBTFUL: check it, or give --time-offset SECONDS"
+        text += f"; DOUBTFUL: check it, or give {option('time_offset', Metavar('SECONDS'))}"
     return text
 
 

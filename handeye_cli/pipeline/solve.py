@@ -364,7 +364,7 @@ def remove_bad_poses(obs: Observations, seed: int = 0) -> tuple[Observations, di
     outliers = {
         obs.images[i]: (
             f"bad pose: its robot or board pose disagrees with the others (board corners off by "
-            f"{search.error_mm[i]:.2f} mm, typical {typical:.2f} mm); --keep-all keeps it"
+            f"{search.error_mm[i]:.2f} mm, typical {typical:.2f} mm); {option('keep_all')} keeps it"
         )
         for i in np.flatnonzero(~search.inliers)
     }
@@ -502,7 +502,8 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         warnings.append(
             f"the refinement moved the answer {moved_m * 1000:.1f} mm from the closed form, far beyond its "
             f"stated uncertainty ({sigma_m * 1000:.2f} mm): the data do not fit the model well (a flipped "
-            "chessboard, wrong intrinsics, a loose camera or board); compare the methods with --method all"
+            "chessboard, wrong intrinsics, a loose camera or board); compare the methods with "
+            f"{option('method', 'all')}"
         )
     intrinsics_free = opts.refine_intrinsics not in (False, "none")
     if intrinsics_free:
@@ -608,7 +609,7 @@ def focal_check_step(
     warning = (
         f"the camera file's focal length disagrees with the robot motions by {pct:.2f}% "
         f"({z:.0f} sigma): fx, fy were refined to {f1[0]:.2f}, {f1[1]:.2f} px (file: {f0[0]:.2f}, "
-        f"{f0[1]:.2f}); recalibrate the camera (handeye intrinsics) or pass --fixed-intrinsics"
+        f"{f0[1]:.2f}); recalibrate the camera (handeye intrinsics) or pass {option('fixed_intrinsics')}"
     )
     camera = replace(camera, camera_matrix=focal.camera_matrix, source=camera.source + "+focal refined")
     return focal, camera, warning

@@ -300,7 +300,7 @@ class Verification:
     @property
     def verdict_line(self) -> str:
         """One sentence: pass or fail, the figure, the threshold and where it came from."""
-        how = "--max-rms-px" if self.threshold_given else "default threshold; set it with --max-rms-px"
+        how = "threshold as given" if self.threshold_given else f"default threshold; set it with {option('max_rms_px')}"
         rel = "<=" if self.passed else ">"
         worst = self.worst_images(1)[0]
         return (
@@ -411,7 +411,8 @@ def _notes(result: CalibrationResult, checks: Sequence[ImageCheck], rms: float, 
     notes = []
     if _same_images(result, checks):
         notes.append("these are the images the result was solved from: the figures measure the fit, not the accuracy; "
-                     "verify on a session captured afterwards, or quote the --cv figure")
+                     "verify on a session captured afterwards, or quote the cross-validation figure "
+                     f"({option('cv_folds')})")
     behind = [c.name for c in checks if c.behind_camera]
     if behind:
         notes.append(

@@ -15,9 +15,10 @@ from handeye_cli.core.errors import Metavar, option
 
 PACKAGE = Path(__file__).resolve().parents[2] / "handeye_cli"
 FLAG = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]+")
-#: string literals below app/ that still name a flag (the restructure of issue 25 takes
-#: this to 0; a change may lower it, never raise it)
-FLAG_LITERALS_LEFT = 23
+#: a whole command line quoted in a message or a file's comment (``handeye capture --resume``,
+#: ``pip install --force-reinstall ...``, ``v4l2-ctl --list-devices``): it shows what to type,
+#: it does not name a setting; it runs from the program to the next punctuation
+COMMAND_LINE = re.compile(r"\b(?:handeye [a-z]+|pip install|v4l2-ctl)\b[^;:()`\n]*")
 
 
 def test_an_option_reads_as_a_keyword_for_the_api_and_as_a_flag_on_the_command_line():
@@ -91,5 +92,27 @@ def test_library_text_names_settings_not_flags():
         docs = _docstrings(tree)
         literals += [f"{path.relative_to(PACKAGE)}:{node.lineno}" for node in ast.walk(tree)
                      if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docs
-                     and FLAG.search(node.value)]
-    assert len(literals) <= FLAG_LITERALS_LEFT, literals
+                     and FLAG.search(COMMAND_LINE.sub("", node.value))]
+    assert not literals, literals
+
+
+def test_a_quoted_command_line_is_not_a_flag_named_by_the_library():
+    assert not FLAG.search(COMMAND_LINE.sub("", "read by `handeye solve` and `handeye capture --resume`"))
+    assert not FLAG.search(COMMAND_LINE.sub("", "reinstall it: pip install --force-reinstall 'handeye-cli[ros]'"))
+    assert FLAG.search(COMMAND_LINE.sub("", "compare the methods with --method all"))
+    assert FLAG.search(COMMAND_LINE.sub("", "run handeye solve; then pass --keep-all"))
+
+
+def test_a_library_note_reads_with_flags_on_the_command_line_and_keywords_in_the_result_file(tmp_path):
+    """pipeline/poses.py names the settings; `handeye solve` prints them as the flags typed."""
+    import yaml
+    from click.testing import CliRunner
+
+    sample = PACKAGE.parent / "calib_data"
+    out = tmp_path / "r.yaml"
+    res = CliRunner().invoke(main, ["solve", str(sample), "--time-offset", "0.1", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    printed = [line for line in res.output.splitlines() if "has one pose per image" in line]
+    assert len(printed) == 1 and printed[0].endswith(": --image-time-regex and --time-offset are not used"), printed
+    stored = [n for n in yaml.safe_load(out.read_text())["notes"] if "has one pose per image" in n]
+    assert len(stored) == 1 and stored[0].endswith(": `image_time_regex` and `time_offset` are not used"), stored

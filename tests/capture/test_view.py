@@ -277,7 +277,7 @@ def test_server_routes_actions_and_refusals(monkeypatch):
 
         # from another client address (127.0.0.3 is loopback too, but not this machine's 127.0.0.1)
         snapshot = state_of(url, source="127.0.0.3")
-        assert snapshot["actions"]["allowed"] is False and "--view-allow-remote" in snapshot["actions"]["reason"]
+        assert snapshot["actions"]["allowed"] is False and "`view_allow_remote`" in snapshot["actions"]["reason"]
         status, answer = post_action(url, "take", source="127.0.0.3")
         assert status == 403 and "from 127.0.0.3" in answer["error"]
         assert state.take_actions() == []
@@ -325,7 +325,7 @@ def test_a_request_target_urlsplit_refuses_gets_an_answer():
 def test_auto_mode_page_watches_only():
     with served_state(mode="auto") as (live, state, _):
         status, answer = post_action(live.url, "take")
-        assert status == 409 and "--auto" in answer["error"]
+        assert status == 409 and "takes its samples itself (automatic)" in answer["error"]
         assert state_of(live.url)["actions"]["allowed"] is False
         assert state.take_actions() == []
 
@@ -481,7 +481,7 @@ def test_post_from_another_host_is_refused_unless_allowed(tmp_path, video_scene,
                 at = term.expect("sample 1/3: 000.png, 54 of 54 corners", start=at)
             else:
                 assert status == 403, answer
-                assert "from 127.0.0.3" in answer["error"] and "--view-allow-remote" in answer["error"]
+                assert "from 127.0.0.3" in answer["error"] and "`view_allow_remote`" in answer["error"]
                 time.sleep(1.5)  # long enough for a queued action to have been taken
                 assert "live view: take" not in term.text and not list((out / "images").iterdir())
                 # the same request from 127.0.0.1 (to the same server on 127.0.0.2) is taken

@@ -94,7 +94,7 @@ def test_pose_log_with_time_column_and_given_offset(tmp_path):
                                transform_from_pose_rotvec([0, 0, 0, 0, np.pi, 0])[:3, :3], atol=1e-9)
     assert "moved (100.0 mm/s" in skipped["shot_2.500.png"]
     assert any("matched to images by time" in n for n in notes)
-    assert any("clock offset +0.2500 s (--time-offset)" in n for n in notes)
+    assert any("clock offset +0.2500 s (`time_offset`)" in n for n in notes)
     assert result.lines == [2 + 125, 2 + 395]  # line of the nearest log row
 
 

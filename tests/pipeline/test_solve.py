@@ -62,7 +62,7 @@ def test_bad_poses_are_removed_named_and_small_sets_left_alone(rng):
     data = synthetic(rng, n=20, bad=2)
     obs, outliers, warnings = remove_bad_poses(data.obs)
     assert sorted(outliers) == [data.obs.images[i] for i in data.bad]
-    assert all("--keep-all keeps it" in why for why in outliers.values())
+    assert all("`keep_all` keeps it" in why for why in outliers.values())
     assert not warnings and len(obs.images) == 18 and set(outliers) <= set(obs.skipped)
     five = subset_observations(data.obs, range(5))
     same, none, _ = remove_bad_poses(five)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import math
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -18,6 +19,7 @@ from handeye_cli.app.pose_options import add_options
 from handeye_cli.app.session_options import session_options
 from handeye_cli.core.errors import UsageError
 from handeye_cli.core.geometry import rotvec_from_rotation
+from handeye_cli.core.limits import MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD
 from handeye_cli.core.model import OPENCV_METHODS, destination_frame
 from handeye_cli.pipeline.figures import format_figure as _f
 
@@ -43,11 +45,11 @@ _SOLVE_OPTIONS = [
         "motions say they are off by more than 3 sigma and 0.05%, with a warning).",
     ),
     click.option(
-        "--robot-sigma-mm", type=FiniteFloat(1e-6, unit="mm"),
+        "--robot-sigma-mm", type=FiniteFloat(1e-6, maximum=MAX_ROBOT_SIGMA_M * 1000.0, unit="mm"),
         help="Robot position error, 1-sigma per axis, for the refinement (default: estimated from the data).",
     ),
     click.option(
-        "--robot-sigma-deg", type=FiniteFloat(1e-7, unit="deg"),
+        "--robot-sigma-deg", type=FiniteFloat(1e-7, maximum=math.degrees(MAX_ROBOT_SIGMA_RAD), unit="deg"),
         help="Robot orientation error, 1-sigma per axis (default: estimated from the data).",
     ),
     click.option("--skip-checks", is_flag=True, help="Do not refuse data that fit a convention mistake far better."),

@@ -68,6 +68,17 @@ MAX_DISTORTION_COEFFICIENT = 1e6
 #: The largest sensor tilt (OpenCV's tau_x, tau_y), radians: a Scheimpflug sensor tilts
 #: a few degrees; at 90 degrees the tilt model divides by zero.
 MAX_SENSOR_TILT_RAD = math.pi / 4
+#: The largest robot pose noise a solve or a plan may assume, metres per axis (1-sigma).
+#: An arm's reported TCP position is off by 0.01-5 mm; a pose off by 100 mm is not the
+#: arm's (the bad-pose search leaves such images out), and a prior that wide states
+#: uncertainties of metres.
+MAX_ROBOT_SIGMA_M = 0.1
+#: The largest robot rotation noise a solve or a plan may assume, radians per axis
+#: (1-sigma): 10 degrees; an arm's reported orientation is off by 0.001-0.1 degree.
+MAX_ROBOT_SIGMA_RAD = math.radians(10.0)
+#: The largest corner noise a plan may assume, pixels per coordinate: detected corners are
+#: good to 0.02-1 px; at 100 px a corner is not located at all.
+MAX_PIXEL_SIGMA_PX = 100.0
 
 
 def safe_norm(vector: ArrayLike) -> float:

@@ -96,6 +96,7 @@ from handeye_cli.core.geometry import (
     transform_from_pose_rotvec,
 )
 from handeye_cli.core.kinematics import RobotModel, dh_identifiability, dh_parameter_label, inverse_kinematics
+from handeye_cli.core.limits import MAX_PIXEL_SIGMA_PX, MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD
 from handeye_cli.core.low_dof import DEFAULT_FIXED_SIGMA_M, FixedComponent, fixed_prior
 from handeye_cli.core.model import SETUPS
 from handeye_cli.core.projection import full_distortion, project_camera_points, radial_factor
@@ -394,12 +395,17 @@ class PlanNoise:
     robot_sigma_rad: float = math.radians(DEFAULT_ROBOT_SIGMA_DEG)
 
     def __post_init__(self) -> None:
-        """Refuse a noise that is not a positive number (:class:`UsageError`, naming the keyword)."""
-        for name in ("pixel_sigma", "robot_sigma_m", "robot_sigma_rad"):
+        """Refuse a noise that is not a positive number within the physical limits of
+        :mod:`handeye_cli.core.limits` (:class:`UsageError`, naming the keyword)."""
+        for name, most, unit in (("pixel_sigma", MAX_PIXEL_SIGMA_PX, "px"), ("robot_sigma_m", MAX_ROBOT_SIGMA_M, "m"),
+                                 ("robot_sigma_rad", MAX_ROBOT_SIGMA_RAD, "rad")):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise UsageError(f"the noise the prediction assumes must be positive, got {name} {value:g}: check "
                                  f"{option(name)}")
+            if value > most:
+                raise UsageError(f"the noise the prediction assumes is beyond any robot cell's, got {name} {value:g} "
+                                 f"(at most {most:.4g} {unit}): check {option(name)}")
 
 
 @record

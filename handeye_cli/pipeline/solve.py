@@ -914,7 +914,9 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     6. :func:`final_checks`;
     7. :func:`budget_step`: the error budget, when the answer states a 1-sigma.
     """
-    s = _solve_steps(obs, options or SolveOptions())
+    options = options or SolveOptions()
+    options.check_given_noise()
+    s = _solve_steps(obs, options)
     obs, x, target, refined, sol, low = s.obs, s.x, s.target, s.refined, s.sol, s.low
     n = len(obs.images)
     return CalibrationResult(

@@ -7,13 +7,16 @@ checks it loads), and so that the corrections' names have one home.
 
 from __future__ import annotations
 
+import math
+import numbers
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-from handeye_cli.core.errors import UsageError
+from handeye_cli.core.errors import UsageError, option
+from handeye_cli.core.limits import MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD
 from handeye_cli.core.records import record
 
 if TYPE_CHECKING:
@@ -104,6 +107,32 @@ class SolveOptions:
     robot_model: RobotModel | None = None
     joint_angles_rad: Mapping[str, Array] | None = None
     refine_start: RefineStart | None = None
+
+    def check_given_noise(self) -> None:
+        """Refuse a given robot noise that is no robot's: not a positive number, or beyond
+        :data:`~handeye_cli.core.limits.MAX_ROBOT_SIGMA_M` (100 mm) or
+        :data:`~handeye_cli.core.limits.MAX_ROBOT_SIGMA_RAD` (10 degrees) per axis.
+
+        Called where a caller's options enter (:func:`handeye_cli.pipeline.solve.solve_observations`),
+        not at construction: the model choice's folds fix the noise levels a solve estimated,
+        whatever the data made of them.
+
+        Raises
+        ------
+        UsageError
+            Naming the keyword, the value and the bound.
+        """
+        for name, most, unit, typical in (
+            ("robot_sigma_mm", MAX_ROBOT_SIGMA_M * 1000.0, "millimetres", "0.01-5 mm"),
+            ("robot_sigma_deg", math.degrees(MAX_ROBOT_SIGMA_RAD), "degrees", "0.001-0.1 degree"),
+        ):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            number = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else math.nan
+            if not (math.isfinite(number) and 0 < number <= most):
+                raise UsageError(f"{option(name, value)} is not a robot pose noise: give a positive number of "
+                                 f"{unit}, at most {most:g} (a robot's reported pose is off by {typical} per axis)")
 
     def __post_init__(self) -> None:
         if self.kinematics is None:

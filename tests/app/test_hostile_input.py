@@ -407,6 +407,10 @@ def test_handeye_debug_only_for_yes_values(monkeypatch, capsys, value, shown):
         (["solve", "{s}", "--robot-sigma-mm", "inf"], "'--robot-sigma-mm': 'inf' is not finite"),
         (["solve", "{s}", "--robot-sigma-mm", "-1"], "-1 is out of range: expected a finite number (mm) >= 1e-06"),
         (["solve", "{s}", "--robot-sigma-deg", "NaN"], "'--robot-sigma-deg': 'NaN' is not finite"),
+        (["solve", "{s}", "--robot-sigma-mm", "1e9"], "1e+09 is out of range: expected a finite number (mm) >= 1e-06 "
+                                                      "and <= 100"),
+        (["solve", "{s}", "--robot-sigma-deg", "45"], "45 is out of range: expected a finite number (deg) >= 1e-07 "
+                                                      "and <= 10"),
         (["verify", "{s}/handeye.yaml", "--max-rms-px", "nan"], "'--max-rms-px': 'nan' is not finite"),
         (["board", "create", "--squares", "8x6", "--square-mm", "nan"], "'--square-mm': 'nan' is not finite"),
         (["board", "create", "--squares", "8x6", "--square-mm", "30", "--marker-mm", "-inf"], "is not finite"),

@@ -164,6 +164,9 @@ def test_the_start_pose_is_read_from_the_robot(cell, tmp_path):
     ({"--max-travel-mm": "7000"}, "the largest travel from the start must be more than 0 and at most 6000 mm, got "
                                   "7000 mm: check --max-travel-mm"),
     ({"--robot-sigma-mm": "0"}, "check --robot-sigma-mm"),
+    ({"--robot-sigma-mm": "1e6"}, "is beyond any robot cell's, got robot_sigma_m 1000 (at most 0.1 m): check "
+                                  "--robot-sigma-mm"),
+    ({"--pixel-sigma": "1e3"}, "(at most 100 px): check --pixel-sigma"),
     ({"--urscript-move": "movej", "--dwell": "-1"}, "--dwell must be a positive number of seconds"),
 ])
 def test_a_limit_is_checked_once_and_named_by_its_flag(cell, tmp_path, change, message):

@@ -262,3 +262,25 @@ def test_a_solve_of_20_images_loads_no_numpy_random(rng, tmp_path):
               "print('numpy.random' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip() == "False", out.stderr
+
+
+@pytest.mark.parametrize("given", [
+    {"robot_sigma_mm": -1.0}, {"robot_sigma_mm": 0.0}, {"robot_sigma_mm": float("nan")}, {"robot_sigma_mm": 1e9},
+    {"robot_sigma_mm": "1"}, {"robot_sigma_deg": float("inf")}, {"robot_sigma_deg": -2.0}, {"robot_sigma_deg": 45.0},
+])
+def test_a_given_robot_noise_that_is_no_robots_is_refused_before_anything_is_solved(rng, given):
+    """The API took -1, 0, nan, 1e9 mm and inf degrees, and returned answers with no 1-sigma or
+    1-sigmas of metres (with RuntimeWarnings from the refinement's products)."""
+    obs = synthetic(rng, n=MIN_POSES).obs
+    (name, value), = given.items()
+    with pytest.raises(UsageError, match=rf"^`{name}=.*` is not a robot pose noise: give a positive number of "
+                                         r"(millimetres, at most 100|degrees, at most 10) "):
+        solve_observations(obs, SolveOptions(**given))
+
+
+def test_a_robot_noise_at_the_bounds_is_solved_with(rng):
+    obs = synthetic(rng, n=8).obs
+    fast = {"keep_all": True, "check_focal_length": False, "choose_model": False}
+    at_bound = solve_observations(obs, SolveOptions(robot_sigma_mm=100.0, robot_sigma_deg=10.0, **fast))
+    assert at_bound.refinement["robot_sigma_mm"] == pytest.approx(100.0)
+    assert at_bound.refinement["robot_sigma_deg"] == pytest.approx(10.0)

@@ -11,6 +11,7 @@ from __future__ import annotations
 import gc
 import importlib
 import os
+import signal
 import sys
 import threading
 from typing import Any
@@ -178,9 +179,16 @@ def run() -> None:
       the interpreter down (numpy, OpenCV, the modules' objects) took 34-53 ms of the same
       solve on an idle host, against 5-6 ms (benchmarks/RESULTS.md).
 
+    And in every command, SIGTERM (``kill``, a supervisor, a CI timeout) ends it as Ctrl-C
+    does: what was being written is removed or completed (a half-rendered ``simulate``
+    folder, a temporary file) and the status is 130. A SIGTERM the parent ignored stays
+    ignored; the capture and touch commands handle it in their own loops too.
+
     An in-process caller (a test) calls :func:`run_command`.
     """
     gc.disable()
+    if signal.getsignal(signal.SIGTERM) is signal.SIG_DFL:
+        signal.signal(signal.SIGTERM, _interrupt)
     try:
         run_command()
     except SystemExit as done:
@@ -191,6 +199,11 @@ def run() -> None:
             print(code, file=sys.stderr)
             code = 1
         _end_process(code or 0)
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM's handler in the command-line process: raise what Ctrl-C raises."""
+    raise KeyboardInterrupt
 
 
 def _end_process(code: int) -> None:

@@ -154,3 +154,31 @@ def test_unknown_board_file(tmp_path):
     res = run("simulate", tmp_path / "s", "--board", tmp_path / "nope.yaml")
     assert res.exit_code == 1
     assert "does not exist" in one_line_error(res)
+
+
+def test_sigterm_mid_render_ends_as_ctrl_c_and_leaves_no_hidden_folder(tmp_path):
+    """``kill`` (or a CI timeout) of a simulate used to leave its hidden temporary folder
+    (``.s.XXXX.tmp``, the images rendered so far); SIGTERM now ends it as Ctrl-C does."""
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    exe = shutil.which("handeye") or str(Path(sys.executable).with_name("handeye"))
+    proc = subprocess.Popen([exe, "simulate", str(tmp_path / "s"), "--poses", "2000", "-j", "1"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob(".s.*.tmp/images/*.png")):  # rendering has begun
+            assert proc.poll() is None and time.monotonic() < deadline, "no image rendered within 60 s"
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert err.strip() == "interrupted" and out == ""
+    assert list(tmp_path.iterdir()) == []  # neither the session nor the hidden folder

@@ -13,7 +13,8 @@ from handeye_cli.app.common import handle_errors, progress_reporter
 @click.command()
 @click.argument("session_dir", metavar="SESSION_DIR", type=click.Path(path_type=Path))
 @click.option("-o", "--output", type=click.Path(path_type=Path),
-              help="Camera file to write (default: camera.yaml in SESSION_DIR).")
+              help="Camera file to write (default: camera.yaml in SESSION_DIR; beside it when SESSION_DIR is a "
+                   "session's images folder).")
 @click.option("--model", type=int, default=5, show_default=True, metavar="5|8|14",
               help="Distortion coefficients: 5 (k1 k2 p1 p2 k3), 8 (rational), 14 (rational, thin prism, tilt).")
 @click.option("--board", type=click.Path(path_type=Path), help="Board file (default: board.yaml in SESSION_DIR).")

@@ -59,8 +59,9 @@ def calibrate_session(session_dir: str | os.PathLike[str], output: str | os.Path
     Parameters
     ----------
     session_dir : a session folder, or a folder of images with a board.yaml beside it.
-    output : the camera file (default: camera.yaml in ``session_dir``); an existing one is
-        replaced only with ``force``.
+    output : the camera file (default: camera.yaml in ``session_dir``, or in its parent when
+        ``session_dir`` is a folder of images whose board.yaml is in the parent: the session
+        folder, where ``handeye solve`` looks for it); an existing one is replaced only with ``force``.
     model : distortion coefficients, 5, 8 or 14.
     board : the board file (default: board.yaml in ``session_dir`` or its parent).
 
@@ -85,7 +86,11 @@ def calibrate_session(session_dir: str | os.PathLike[str], output: str | os.Path
         board_file = Path(board)
         if not board_file.is_file():
             raise UsageError(f"board file {board_file} does not exist")
-    out = Path(output) if output is not None else root / "camera.yaml"
+    # a session's images folder given (its board.yaml beside it): the camera file goes beside
+    # it too, where handeye solve looks for it, not among the images
+    home = root.parent if images_dir == root and not (root / "board.yaml").is_file() \
+        and (root.parent / "board.yaml").is_file() else root
+    out = Path(output) if output is not None else home / "camera.yaml"
     if not out.parent.is_dir():
         raise UsageError(f"cannot write {out}: folder {out.parent} does not exist")
     refuse_overwriting_inputs([("-o", out)], [board_file, *list_images(images_dir)])

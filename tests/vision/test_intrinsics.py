@@ -204,3 +204,18 @@ def test_solve_without_a_camera_file_calibrates_as_handeye_intrinsics_does(tmp_p
     np.testing.assert_array_equal(obs.camera.camera_matrix, report.camera.camera_matrix)
     np.testing.assert_array_equal(obs.camera.dist_coeffs, report.camera.dist_coeffs)
     assert obs.camera.calibration_rms_px == report.camera.calibration_rms_px
+
+
+def test_a_sessions_images_folder_gets_its_camera_file_beside_it_where_solve_reads_it(near_session, tmp_path):
+    """Given SESSION/images, the camera file was written among the images, where neither solve nor
+    intrinsics (which lists the folder's images) would look; it goes to SESSION/camera.yaml now."""
+    session = tmp_path / "s"
+    shutil.copytree(near_session, session)
+    (session / "camera.yaml").unlink()
+    res = run(session / "images")
+    assert res.exit_code == 0, res.output + res.stderr
+    assert res.output.strip().endswith(f"wrote {session / 'camera.yaml'}")
+    assert load_camera(session / "camera.yaml").image_size == (960, 720)
+    assert not (session / "images" / "camera.yaml").exists()
+    res = run(session / "images")  # the file it wrote is the one it now refuses to replace
+    assert res.exit_code == 2 and "--force" in one_line_error(res)

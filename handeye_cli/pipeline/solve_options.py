@@ -69,7 +69,8 @@ class SolveOptions:
         (:class:`~handeye_cli.core.model.CalibrationResult` ``budget``), camera frame,
         metres, in front of the camera (z > 0); None: the board's mean position over the
         session's images (the working distance).
-    fixed : a translation component given by the user (:class:`~handeye_cli.core.low_dof.FixedComponent`),
+    fixed : a translation component given by the user (:class:`~handeye_cli.core.low_dof.FixedComponent`,
+        or its text as the command line takes it: ``"z=112.5+-0.5"``, millimetres),
         needed when every robot rotation is about one axis (a SCARA): the closed form takes
         it and the refinement has it as a prior of its sigma. None: the motions must determine X.
     kinematics : None (the robot poses as given), a correction of :data:`KINEMATICS`, or
@@ -102,7 +103,7 @@ class SolveOptions:
     seed: int = 0
     choose_model: bool = True
     working_point_cam_m: tuple[float, float, float] | None = None
-    fixed: low_dof.FixedComponent | None = None
+    fixed: low_dof.FixedComponent | str | None = None
     kinematics: str | None = None
     robot_model: RobotModel | None = None
     joint_angles_rad: Mapping[str, Array] | None = None
@@ -135,6 +136,21 @@ class SolveOptions:
                                  f"{unit}, at most {most:g} (a robot's reported pose is off by {typical} per axis)")
 
     def __post_init__(self) -> None:
+        """Refuse settings of the wrong kind where they are made (:class:`UsageError`, naming the keyword)."""
+        from handeye_cli.core.low_dof import FixedComponent
+        from handeye_cli.core.refine import INTRINSICS_MODES
+
+        mode = self.refine_intrinsics
+        if not isinstance(mode, bool) and not (isinstance(mode, str) and mode in INTRINSICS_MODES):
+            raise UsageError(f"{option('refine_intrinsics', mode)} is not a set of intrinsics to refine: give False, "
+                             f"True or one of {', '.join(map(repr, INTRINSICS_MODES))}")
+        if not isinstance(self.seed, numbers.Integral) or isinstance(self.seed, bool) or self.seed < 0:
+            raise UsageError(f"{option('seed', self.seed)} is not a seed: give a whole number >= 0")
+        if isinstance(self.fixed, str):  # the command line's form, "z=112.5+-0.5" (mm)
+            object.__setattr__(self, "fixed", FixedComponent.parse(self.fixed))
+        elif self.fixed is not None and not isinstance(self.fixed, FixedComponent):
+            raise UsageError(f"{option('fixed', self.fixed)} is not a fixed component: give a FixedComponent or "
+                             "its text, e.g. 'z=112.5+-0.5' (mm)")
         if self.kinematics is None:
             return
         if self.kinematics not in (*KINEMATICS, AUTO_KINEMATICS):

@@ -284,3 +284,28 @@ def test_a_robot_noise_at_the_bounds_is_solved_with(rng):
     at_bound = solve_observations(obs, SolveOptions(robot_sigma_mm=100.0, robot_sigma_deg=10.0, **fast))
     assert at_bound.refinement["robot_sigma_mm"] == pytest.approx(100.0)
     assert at_bound.refinement["robot_sigma_deg"] == pytest.approx(10.0)
+
+
+@pytest.mark.parametrize("given, words", [
+    ({"refine_intrinsics": "bogus"}, "`refine_intrinsics='bogus'` is not a set of intrinsics to refine: give False, "
+                                     "True or one of 'none', 'focal', 'pinhole', 'all'"),
+    ({"refine_intrinsics": None}, "`refine_intrinsics=None` is not a set of intrinsics to refine"),
+    ({"seed": -1}, "`seed=-1` is not a seed: give a whole number >= 0"),
+    ({"seed": 1.5}, "`seed=1.5` is not a seed"),
+    ({"seed": "x"}, "`seed='x'` is not a seed"),
+    ({"fixed": 5.0}, "`fixed=5.0` is not a fixed component: give a FixedComponent or its text"),
+    ({"fixed": "z5"}, "fixed component 'z5' is not AXIS=VALUE_MM or AXIS=VALUE_MM+-SIGMA_MM"),
+])
+def test_a_setting_of_the_wrong_kind_is_refused_where_the_options_are_made(given, words):
+    """From the API these reached the solve: a ValueError from inside the refinement, an
+    AttributeError for fixed='z=5', a seed of 'x' taken without a word."""
+    with pytest.raises(UsageError) as err:
+        SolveOptions(**given)
+    assert str(err.value).startswith(words) and "\n" not in str(err.value)
+
+
+def test_the_fixed_component_may_be_given_as_the_command_line_writes_it():
+    from handeye_cli.core.low_dof import FixedComponent
+
+    assert SolveOptions(fixed="z=112.5+-0.5").fixed == FixedComponent.parse("z=112.5+-0.5")
+    assert SolveOptions(fixed="z=112.5+-0.5") == SolveOptions(fixed=FixedComponent("z", 0.1125, 0.0005))

@@ -251,8 +251,13 @@ def combine_null_vectors(v7: Array, v8: Array) -> Array:
     ``q.q' = 0`` is a homogeneous quadratic in (l1, l2):
     ``l1^2 u1.v1 + l1 l2 (u1.v2 + u2.v1) + l2^2 u2.v2 = 0``. Of its two roots
     s = l1/l2 (or l2/l1, whichever ratio keeps the leading coefficient large), the one
-    giving the larger ``q.q`` before scaling is taken (the other root is the spurious
-    solution of the pair (0, q)); then ``q.q = 1`` fixes the scale, and ``qw >= 0`` the sign.
+    whose ``l1 v7 + l2 v8`` has the larger share of its length in the real part,
+    ``q.q / (l1^2 + l2^2)`` (v7, v8 orthonormal), is taken: the other root is the spurious
+    solution (0, q), which the null space of T always holds, with no real part. The paper
+    compares ``q.q`` with ``l2 = 1``; with ``l1 = 1`` (the other ratio) that comparison
+    can take the spurious root, whose coefficient is large when v8 lies near (0, q) (a
+    planned session: 49 km and 180 degrees off). Then ``q.q = 1`` fixes the scale, and
+    ``qw >= 0`` the sign.
 
     Returns
     -------
@@ -270,8 +275,9 @@ def combine_null_vectors(v7: Array, v8: Array) -> Array:
         ratios = ((-c_ab + root) / (2.0 * lead), (-c_ab - root) / (2.0 * lead))
         pairs = [(np.where(by_first, r, 1.0), np.where(by_first, 1.0, r)) for r in ratios]
         norms = [_row_dot(q, q) for q in (l1[:, None] * u1 + l2[:, None] * u2 for l1, l2 in pairs)]
-        # the first root unless the second's q.q is larger (or the first's is NaN)
-        second = (norms[1] > norms[0]) | (np.isnan(norms[0]) & ~np.isnan(norms[1]))
+        shares = [nq / (l1 * l1 + l2 * l2) for nq, (l1, l2) in zip(norms, pairs)]
+        # the first root unless the second's real share is larger (or the first's is NaN)
+        second = (shares[1] > shares[0]) | (np.isnan(shares[0]) & ~np.isnan(shares[1]))
         best_norm = np.where(second, norms[1], norms[0])
         l1, l2 = (np.where(second, b, a) for a, b in zip(*pairs))
         x = (1.0 / np.sqrt(best_norm))[:, None] * (l1[:, None] * v7 + l2[:, None] * v8)

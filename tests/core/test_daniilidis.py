@@ -165,3 +165,32 @@ def test_null_vectors_combined_in_a_batch_as_one_by_one(rng):
         np.testing.assert_array_equal(batch[k], dq._combine_null_vectors(v7[k], v8[k]))
     with pytest.raises(ValueError, match="no unit dual quaternion"):
         dq._combine_null_vectors(v7[5], v8[5])
+
+
+def test_the_root_taken_is_the_answer_whichever_basis_the_svd_gives_of_the_null_space(rng):
+    """The null space of T holds the answer (q, q') and the spurious (0, q). The SVD gives any
+    orthonormal basis of it; when v8 lies near (0, q) with noise in its real part and the
+    quadratic is taken in l2/l1, the larger raw q.q was the spurious root's: a planned twin
+    session's convention check solved X 49 km and 180 degrees off and refused good data.
+    Here the basis is turned by small angles, the spurious direction given a little real part
+    (as noise leaves it), and every combination must return X (before the fix 398 of these 3000
+    were off, by up to 1.9e7 m)."""
+    from handeye_cli.core.geometry import dual_quaternion_from_transform, transform_from_dual_quaternion
+
+    wrong = []
+    for k in range(3000):
+        x = random_transform(rng)
+        xq = dual_quaternion_from_transform(x)
+        q, e1 = xq[:4], xq / np.linalg.norm(xq)
+        d = rng.normal(size=4)
+        d -= (d @ q) * q
+        eps = 10 ** rng.uniform(-7, -3)
+        e2 = np.r_[eps * d / np.linalg.norm(d), q]
+        e2 -= (e2 @ e1) * e1
+        e2 /= np.linalg.norm(e2)
+        th = rng.normal(0.0, 3 * eps)
+        v7, v8 = np.cos(th) * e1 + np.sin(th) * e2, (-1) ** k * (np.cos(th) * e2 - np.sin(th) * e1)
+        dt, dr = transform_difference(transform_from_dual_quaternion(dq._combine_null_vectors(v7, v8)), x)
+        if dt > 1e-9 or dr > 1e-9:
+            wrong.append((k, dt, dr))
+    assert not wrong, wrong[:5]

@@ -279,9 +279,10 @@ def test_a_solve_far_off_names_the_unusable_models(tmp_path):
     # [[-34.36..., 0.0, 636.5], [0.0, 8.87..., 482.25], ...]" (a focal check's fx, fy), and
     # [[1802.5..., 0.0, 636.5], [0.0, -126.7..., 482.25], ...] for the second
     # (the k6 values that reach each guard on the corners of the quick marker search: -3e4 and
-    # 800 on those of the board's finder before it, -1e5 and 1000 before that)
+    # 800 on those of the board's finder before it, -1e5 and 1000 before that; the second was
+    # 4000 until the closed form's root choice (7af5a78) changed the garbage answer it starts from)
     (-5e4, r"refined they ran away to -?[\d.]+, -?[\d.]+ px"),
-    (4000.0, r"with fx, fy refined an image has no board pose within the cell \(\d+\.png: the board pose fitted "),
+    (6000.0, r"with fx, fy refined an image has no board pose within the cell \(\d+\.png: the board pose fitted "),
 ])
 def test_a_focal_check_that_fails_keeps_the_camera_file_with_a_warning(tmp_path, k6, why):
     session = _sample_with_distortion(tmp_path, [-0.11, 0.09, 0.0004, -0.0003, -0.02, 0.0, 0.0, k6])

@@ -16,6 +16,7 @@ naming the key, the value and the bound; the ``io`` readers add the file.
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -79,6 +80,22 @@ MAX_ROBOT_SIGMA_RAD = math.radians(10.0)
 #: The largest corner noise a plan may assume, pixels per coordinate: detected corners are
 #: good to 0.02-1 px; at 100 px a corner is not located at all.
 MAX_PIXEL_SIGMA_PX = 100.0
+
+
+def noise_problem(value: object, maximum: float) -> str | None:
+    """What is wrong with ``value`` as a noise level to assume (a 1-sigma), or None when nothing is.
+
+    ``"not positive"``: not a finite real number above 0 (a bool, a string, NaN, inf, 0 or
+    less); ``"beyond"``: above ``maximum`` (:data:`MAX_ROBOT_SIGMA_M`, :data:`MAX_ROBOT_SIGMA_RAD`,
+    :data:`MAX_PIXEL_SIGMA_PX`, in the unit of ``value``). The solve's and the plan's noise
+    options both ask this; each words the refusal in its own units.
+    """
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return "not positive"
+    number = float(value)
+    if not math.isfinite(number) or number <= 0:
+        return "not positive"
+    return "beyond" if number > maximum else None
 
 
 def safe_norm(vector: ArrayLike) -> float:

@@ -96,7 +96,7 @@ from handeye_cli.core.geometry import (
     transform_from_pose_rotvec,
 )
 from handeye_cli.core.kinematics import RobotModel, dh_identifiability, dh_parameter_label, inverse_kinematics
-from handeye_cli.core.limits import MAX_PIXEL_SIGMA_PX, MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD
+from handeye_cli.core.limits import MAX_PIXEL_SIGMA_PX, MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD, noise_problem
 from handeye_cli.core.low_dof import DEFAULT_FIXED_SIGMA_M, FixedComponent, fixed_prior
 from handeye_cli.core.model import SETUPS
 from handeye_cli.core.projection import full_distortion, project_camera_points, radial_factor
@@ -400,11 +400,13 @@ class PlanNoise:
         for name, most, unit in (("pixel_sigma", MAX_PIXEL_SIGMA_PX, "px"), ("robot_sigma_m", MAX_ROBOT_SIGMA_M, "m"),
                                  ("robot_sigma_rad", MAX_ROBOT_SIGMA_RAD, "rad")):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise UsageError(f"the noise the prediction assumes must be positive, got {name} {value:g}: check "
-                                 f"{option(name)}")
-            if value > most:
-                raise UsageError(f"the noise the prediction assumes is beyond any robot cell's, got {name} {value:g} "
+            problem = noise_problem(value, most)
+            shown = f"{value:g}" if problem == "beyond" else repr(value)
+            if problem == "not positive":
+                raise UsageError(f"the noise the prediction assumes must be a positive number, got {name} {shown}: "
+                                 f"check {option(name)}")
+            if problem == "beyond":
+                raise UsageError(f"the noise the prediction assumes is beyond any robot cell's, got {name} {shown} "
                                  f"(at most {most:.4g} {unit}): check {option(name)}")
 
 

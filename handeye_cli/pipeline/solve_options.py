@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import UsageError, option
-from handeye_cli.core.limits import MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD
+from handeye_cli.core.limits import MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD, noise_problem
 from handeye_cli.core.records import record
 
 if TYPE_CHECKING:
@@ -128,10 +128,7 @@ class SolveOptions:
             ("robot_sigma_deg", math.degrees(MAX_ROBOT_SIGMA_RAD), "degrees", "0.001-0.1 degree"),
         ):
             value = getattr(self, name)
-            if value is None:
-                continue
-            number = float(value) if isinstance(value, numbers.Real) and not isinstance(value, bool) else math.nan
-            if not (math.isfinite(number) and 0 < number <= most):
+            if value is not None and noise_problem(value, most) is not None:
                 raise UsageError(f"{option(name, value)} is not a robot pose noise: give a positive number of "
                                  f"{unit}, at most {most:g} (a robot's reported pose is off by {typical} per axis)")
 

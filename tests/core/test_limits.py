@@ -121,3 +121,26 @@ def test_safe_norms_of_rows_never_overflow_on_the_way():
         lengths = safe_norms(rows)
     np.testing.assert_allclose(lengths[:3], [np.sqrt(2) * 1e308, 5.0, 0.0])
     assert lengths[3] == np.inf
+
+
+@pytest.mark.parametrize("value, problem", [
+    (0.5, None), (100.0, None), (np.float32(2.0), None), (1, None),
+    (100.5, "beyond"), (1e9, "beyond"),
+    (0.0, "not positive"), (-1.0, "not positive"), (float("nan"), "not positive"), (float("inf"), "not positive"),
+    (True, "not positive"), ("1", "not positive"), (None, "not positive"),
+])
+def test_a_noise_level_is_a_positive_real_number_within_its_bound(value, problem):
+    from handeye_cli.core.limits import noise_problem
+
+    assert noise_problem(value, 100.0) == problem
+
+
+def test_the_plans_noise_of_the_wrong_kind_is_one_usage_error_not_a_type_error():
+    """PlanNoise(robot_sigma_m='x') raised TypeError from math.isfinite before the shared check."""
+    from handeye_cli.core.errors import UsageError
+    from handeye_cli.core.plan import PlanNoise
+
+    with pytest.raises(UsageError, match=r"must be a positive number, got robot_sigma_m 'x': check `robot_sigma_m`"):
+        PlanNoise(robot_sigma_m="x")  # type: ignore[arg-type]
+    with pytest.raises(UsageError, match=r"beyond any robot cell's, got robot_sigma_rad 1 \(at most 0.1745 rad\)"):
+        PlanNoise(robot_sigma_rad=1.0)

@@ -152,6 +152,15 @@ class RefineResult:
     converged : whether the optimiser reported convergence.
     pixel_sigma, robot_sigma_m, robot_sigma_rad : the noise levels of the final model
         (estimated from the data unless fixed).
+    noise_estimated : whether those levels were estimated from the data (at least one round
+        of the variance components); False when ``estimate_noise`` was off, or when the data
+        have too little redundancy to estimate them (some sessions of 3 images): the levels
+        are then the starting values, an assumption.
+    robot_noise_dof : the degrees of freedom (redundancy) the robot's noise levels were
+        estimated from, the smaller of the translation's and the rotation's (NaN when not
+        estimated). About 2.5 per image beyond the fourth: 1.5-4 at 3 images, 10-12 at 6,
+        ~50 at 20. Under a few, the estimate and the 1-sigma built on it are themselves
+        uncertain by a large factor.
     intrinsics_sigma : 1-sigma of the refined intrinsics (pixels, in the order fx, fy,
         cx, cy, distortion, of those refined), or None; scaled by ``max(1, chi2_reduced)``
         only (not ``variance_factor``: it is the yardstick of the solve's focal check).
@@ -193,6 +202,8 @@ class RefineResult:
     images_variance_factor: float = float("nan")
     kinematic_params: Array | None = None
     kinematic_sigma: Array | None = None
+    noise_estimated: bool = False
+    robot_noise_dof: float = float("nan")
 
 
 #: What ``refine_intrinsics`` may free: nothing, fx and fy, fx fy cx cy, or all with the distortion.
@@ -738,7 +749,8 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
                              f"({len(kin0)},), got {deltas.shape} and {kin.shape}")
         st = _State(np.array(start.x, dtype=float), np.array(start.target, dtype=float), deltas, chain.intr.copy(), kin)
     damping = 1e-3 if start is None else start.damping
-    converged = False
+    converged = noise_estimated = False
+    noise_dof = float("nan")
     if estimate_noise:
         for _round in range(noise_rounds):
             prior_w = 1.0 / np.r_[np.full(3, sig_t), np.full(3, sig_r)] ** 2
@@ -748,8 +760,9 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
             new = _variance_components(solver, st, sig_px, prior_w)
             if new is None:
                 break
+            noise_estimated = True
             change = max(abs(np.log(new[0] / sig_px)), abs(np.log(new[1] / sig_t)), abs(np.log(new[2] / sig_r)))
-            sig_px, sig_t, sig_r = new
+            sig_px, sig_t, sig_r, noise_dof = new
             if change < 0.05:
                 break
     prior_w = 1.0 / np.r_[np.full(3, sig_t), np.full(3, sig_r)] ** 2
@@ -804,6 +817,8 @@ def refine_chain(problem: RefineProblem, x0: Array, target0: Array, settings: Re
         images_variance_factor=k2_images,
         kinematic_params=st.kin.copy() if chain.n_kin else None,
         kinematic_sigma=sig[chain.kin_start:] if chain.n_kin else None,
+        noise_estimated=noise_estimated,
+        robot_noise_dof=noise_dof,
     )
 
 
@@ -913,8 +928,9 @@ def image_information(
 
 def _variance_components(
     solver: _Solver, st: _State, pixel_sigma: float, prior_w: Array
-) -> tuple[float, float, float] | None:
-    """New (pixel, robot translation, robot rotation) sigmas by variance component estimation.
+) -> tuple[float, float, float, float] | None:
+    """New (pixel, robot translation, robot rotation) sigmas by variance component estimation,
+    and the smaller of the two robot groups' redundancies (their degrees of freedom).
 
     For each group k of observations, sigma_k^2 <- (weighted squared residuals of k) /
     r_k, where the redundancy r_k = m_k - tr(P_k J_k N^-1 J_k^T) and the r_k add up to
@@ -947,7 +963,7 @@ def _variance_components(
     sig_px = max(np.sqrt(pix_ss / red_pix), 0.01)
     sig_t = max(np.sqrt(float(np.sum(st.deltas[:, :3] ** 2)) / red_t), 1e-6)
     sig_r = max(np.sqrt(float(np.sum(st.deltas[:, 3:] ** 2)) / red_r), 1e-7)
-    return sig_px, sig_t, sig_r
+    return sig_px, sig_t, sig_r, min(red_t, red_r)
 
 
 #: Gauss-Newton iterations of the robot corrections (the rest fixed) before

@@ -32,7 +32,7 @@ from handeye_cli.core import daniilidis, diagnostics, low_dof
 from handeye_cli.core.board import Board
 from handeye_cli.core.budget import ErrorBudget, error_budget, mean_board_point_cam
 from handeye_cli.core.camera import CameraIntrinsics, check_intrinsics_bounds
-from handeye_cli.core.errors import DataError, SolveError, UsageError, option
+from handeye_cli.core.errors import DataError, Metavar, SolveError, UsageError, option
 from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec, transform_difference
 from handeye_cli.core.limits import check_cell_transform, check_translation
 from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
@@ -464,7 +464,7 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         estimate_noise=not fixed,
     ), opts.refine_start)
     info: dict[str, float | bool | str] = {
-        "noise_model": "given" if fixed else "estimated from the data",
+        "noise_model": "given" if fixed else "estimated from the data" if refined.noise_estimated else ASSUMED_NOISE,
         "pixel_sigma_px": refined.pixel_sigma,
         "robot_sigma_mm": refined.robot_sigma_m * 1000.0,
         "robot_sigma_deg": float(np.rad2deg(refined.robot_sigma_rad)),
@@ -473,6 +473,8 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
         "chi2_reduced": refined.chi2_reduced,
         "converged": refined.converged,
     }
+    if refined.noise_estimated:
+        info["robot_noise_dof"] = refined.robot_noise_dof
     if refined.kinematic_params is not None and refined.kinematic_sigma is not None:
         info.update(kinematic_info(opts, obs.setup, refined.kinematic_params, refined.kinematic_sigma))
     if not _real_camera(refined.camera_matrix, refined.dist_coeffs, camera):
@@ -492,7 +494,7 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
             info,
             ["the refinement did not lower the cost; the closed-form result is kept"],
         )
-    warnings: list[str] = []
+    warnings = [] if fixed else noise_estimate_warnings(refined, len(obs.images))
     x, target, x_sigma, target_sigma = refined.x, refined.target, refined.x_sigma, refined.target_sigma
     parts, corrections = covariance_parts(refined), refined.robot_corrections
     kept = refined  # the refinement whose answer is returned
@@ -534,6 +536,41 @@ def refine_step(obs: Observations, x0: Array, target0: Array, opts: SolveOptions
             )
     return Refinement(x, target, x_sigma, target_sigma, camera, info, warnings, parts, corrections,
                       kept.kinematic_params, kept.kinematic_sigma)
+
+
+#: ``refinement.noise_model`` when the data leave the noise levels undetermined (some
+#: sessions of 3 images: too little redundancy for the variance components) and none were given: the
+#: refinement and its 1-sigma use the defaults, :data:`DEFAULT_ROBOT_SIGMA_MM` and
+#: :data:`DEFAULT_ROBOT_SIGMA_DEG`.
+ASSUMED_NOISE = "assumed, too few images to estimate it"
+
+
+#: Fewer degrees of freedom than this behind the robot's estimated noise levels
+#: (``RefineResult.robot_noise_dof``) get a warning: 3 images give 1.5-4 (their 1-sigma
+#: understates the error: on simulated 3-image sessions 6% of the axes were off by more than
+#: 3 sigma, against 0.3% for a known noise), 4 images ~5.
+MIN_ROBOT_NOISE_DOF = 4.0
+
+
+def noise_estimate_warnings(refined: RefineResult, n_images: int) -> list[str]:
+    """Warnings on the noise levels a refinement of ``n_images`` images estimated (none given):
+    none estimated (the defaults assumed), or estimated from under :data:`MIN_ROBOT_NOISE_DOF`
+    degrees of freedom."""
+    give = (f"give your robot's with {option('robot_sigma_mm', Metavar('MM'))} and "
+            f"{option('robot_sigma_deg', Metavar('DEG'))}, or capture more images")
+    if not refined.noise_estimated:
+        return [
+            f"{n_images} images are too few to estimate the robot's pose error from: the uncertainty assumes "
+            f"{DEFAULT_ROBOT_SIGMA_MM} mm and {DEFAULT_ROBOT_SIGMA_DEG} deg per axis (a UR arm's), and may "
+            f"understate the error several times over; {give}"
+        ]
+    if refined.robot_noise_dof < MIN_ROBOT_NOISE_DOF:
+        return [
+            f"{n_images} images leave the robot's pose error estimated from "
+            f"{format_figure(refined.robot_noise_dof, 2)} degrees of freedom: the uncertainty built on it may "
+            f"understate the error by a large factor; {give}"
+        ]
+    return []
 
 
 def covariance_parts(refined: RefineResult) -> tuple[Array, Array] | None:

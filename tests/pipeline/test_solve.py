@@ -16,8 +16,12 @@ from handeye_cli.core.errors import SolveError, UsageError
 from handeye_cli.core.geometry import invert_transform, transform_difference
 from handeye_cli.pipeline.observe import subset_observations
 from handeye_cli.pipeline.solve import (
+    ASSUMED_NOISE,
+    DEFAULT_ROBOT_SIGMA_DEG,
+    DEFAULT_ROBOT_SIGMA_MM,
     FOCAL_MIN_RELATIVE,
     MIN_POSES,
+    MIN_ROBOT_NOISE_DOF,
     SolveOptions,
     check_convention_mistakes,
     check_enough_images,
@@ -93,6 +97,47 @@ def test_refinement_keeps_intrinsics_unless_asked(rng):
     fixed = refine_step(data.obs, x0, t0, SolveOptions(robot_sigma_mm=0.1, robot_sigma_deg=0.01,
                                                         check_focal_length=False))
     assert fixed.info["noise_model"] == "given" and "focal_check_sigmas" not in fixed.info
+
+
+def _z_of_translation(result, truth_x):
+    """|error| / stated 1-sigma of each translation axis of a result against the truth."""
+    return np.abs(result.transform[:3, 3] - truth_x[:3, 3]) / result.transform_sigma[:3]
+
+
+def test_a_robot_noise_three_images_cannot_estimate_is_called_assumed_with_a_warning():
+    # eye-to-hand, 3 images, 0.5 px corners: too little redundancy for the variance components
+    # (every one of 20 seeds); the defaults (a UR arm's) are then assumed, not estimated
+    z_assumed, z_given = [], []
+    for seed in range(12):
+        syn = synthetic(np.random.default_rng(seed), "eye-to-hand", n=3, pixel_sigma=0.5, robot_mm=0.5, robot_deg=0.2)
+        res = solve_observations(syn.obs, SolveOptions())
+        assert res.refinement["noise_model"] == ASSUMED_NOISE and "robot_noise_dof" not in res.refinement
+        assert res.refinement["robot_sigma_mm"] == DEFAULT_ROBOT_SIGMA_MM
+        assert res.refinement["robot_sigma_deg"] == pytest.approx(DEFAULT_ROBOT_SIGMA_DEG)
+        assert [w for w in res.warnings if "3 images are too few to estimate the robot's pose error" in w
+                and "`robot_sigma_mm=MM`" in w and "0.1 mm and 0.01 deg" in w]
+        given = solve_observations(syn.obs, SolveOptions(robot_sigma_mm=0.5, robot_sigma_deg=0.2))
+        assert given.refinement["noise_model"] == "given"
+        assert not [w for w in given.warnings if "robot's pose error" in w]
+        z_assumed.append(_z_of_translation(res, syn.truth_x))
+        z_given.append(_z_of_translation(given, syn.truth_x))
+    # what the warning is about: the assumed 0.1 mm / 0.01 deg understate this robot's error
+    # (measured: RMS z 3.9 over 20 seeds, the true levels given 1.05)
+    assert np.sqrt(np.mean(np.square(z_assumed))) > 2.0
+    assert np.sqrt(np.mean(np.square(z_given))) < 1.6
+
+
+def test_a_robot_noise_estimated_from_few_degrees_of_freedom_is_warned_about():
+    few = synthetic(np.random.default_rng(1000), "eye-in-hand", n=3, pixel_sigma=0.1, robot_mm=0.5, robot_deg=0.05)
+    res = solve_observations(few.obs, SolveOptions(keep_all=True))
+    assert res.refinement["noise_model"] == "estimated from the data"
+    assert res.refinement["robot_noise_dof"] < MIN_ROBOT_NOISE_DOF
+    assert [w for w in res.warnings if "3 images leave the robot's pose error estimated from" in w
+            and "degrees of freedom" in w and "`robot_sigma_deg=DEG`" in w]
+    many = synthetic(np.random.default_rng(1000), "eye-in-hand", n=12, pixel_sigma=0.1, robot_mm=0.5, robot_deg=0.05)
+    res = solve_observations(many.obs, SolveOptions(keep_all=True))
+    assert res.refinement["robot_noise_dof"] > 20  # ~2.5 per image beyond the fourth
+    assert not [w for w in res.warnings if "robot's pose error" in w]
 
 
 def test_focal_check_refines_a_focal_length_far_off_and_warns(rng):

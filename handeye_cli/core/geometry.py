@@ -294,16 +294,24 @@ def quaternions_equal(q1_wxyz: ArrayLike, q2_wxyz: ArrayLike, atol: float = 1e-9
     return bool(np.allclose(a, b, atol=atol) or np.allclose(a, -b, atol=atol))
 
 
-def mean_transform(a2b: ArrayLike) -> Array:
+def mean_transform(a2b: ArrayLike, weights: ArrayLike | None = None) -> Array:
     """Mean of N transforms (N, 4, 4): chordal L2 mean rotation, arithmetic mean translation.
 
     Sets of them (..., N, 4, 4) give their means (..., 4, 4), one batched SVD for all.
+    ``weights`` (..., N), e.g. a mask of the members of each set, weigh each transform
+    (a set's weights must not all be zero).
     """
     arr = np.asarray(a2b, dtype=float)
-    u, _, vt = np.linalg.svd(arr[..., :3, :3].sum(axis=-3))
+    if weights is None:
+        rot_sum, translation = arr[..., :3, :3].sum(axis=-3), arr[..., :3, 3].mean(axis=-2)
+    else:
+        w = np.asarray(weights, dtype=float)
+        rot_sum = np.einsum("...n,...nij->...ij", w, arr[..., :3, :3])
+        translation = np.einsum("...n,...ni->...i", w, arr[..., :3, 3]) / w.sum(axis=-1)[..., None]
+    u, _, vt = np.linalg.svd(rot_sum)
     flip = np.ones(u.shape[:-1])  # diag(1, 1, det) of the nearest rotation, as (..., 3)
     flip[..., 2] = np.sign(np.linalg.det(u @ vt))
-    rot, translation = (u * flip[..., None, :]) @ vt, arr[..., :3, 3].mean(axis=-2)
+    rot = (u * flip[..., None, :]) @ vt
     if arr.ndim == 3:
         return transform_from_rotation_translation(rot, translation)
     return stack_transforms(rot, translation)

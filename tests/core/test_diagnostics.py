@@ -2,9 +2,14 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from handeye_cli.core import diagnostics
+from handeye_cli.core import daniilidis, diagnostics
 from handeye_cli.core.errors import SolveError
-from handeye_cli.core.geometry import invert_transform, pose_rotvec_from_transform, transform_from_pose_rotvec
+from handeye_cli.core.geometry import (
+    invert_transform,
+    mean_transform,
+    pose_rotvec_from_transform,
+    transform_from_pose_rotvec,
+)
 from handeye_cli.pipeline.observe import board_outer_corners
 from handeye_cli.pipeline.solve import SolveOptions, solve_observations
 
@@ -23,6 +28,50 @@ def test_clean_data_lose_no_image():
         syn = synthetic(np.random.default_rng(50 + seed), "eye-to-hand", n=25)
         found = diagnostics.find_bad_poses(syn.obs.hand2world, syn.obs.target2cam, board_outer_corners(syn.obs))
         assert found.inliers.all()
+
+
+def test_standardized_errors_are_the_geometric_mean_of_the_fitted_and_the_toggled_fit_errors():
+    syn = synthetic(np.random.default_rng(3), "eye-to-hand", n=9, robot_mm=1.0, robot_deg=0.05)
+    h, c, corners = syn.obs.hand2world, syn.obs.target2cam, board_outer_corners(syn.obs)
+    inliers = np.ones(9, dtype=bool)
+    inliers[[2, 6]] = False
+
+    def fit(members):  # Daniilidis on the members' motions, the mean of their implied board poses
+        a, b, _ = daniilidis.motions_from_poses(h[members], c[members])
+        x = daniilidis.solve_ax_xb(a, b).x
+        return x, mean_transform(h[members] @ x @ c[members])
+
+    x, target = fit(inliers)
+    err = diagnostics.board_corner_error_mm(h @ x @ c, target, corners)
+    got = diagnostics.standardized_errors(h, c, corners, inliers, err)
+    for i in range(9):
+        toggled = inliers.copy()
+        toggled[i] = not toggled[i]
+        xi, ti = fit(toggled)  # an inlier held out, an image left out put in
+        other = diagnostics.board_corner_error_mm(h[i:i + 1] @ xi @ c[i:i + 1], ti, corners)[0]
+        assert got[i] == pytest.approx(np.sqrt(err[i] * other), rel=1e-9)
+    # held out, an inlier looks worse than fitted; put in, an image left out looks better
+    assert np.all(got[inliers] > err[inliers]) and np.all(got[~inliers] < err[~inliers])
+
+
+@pytest.mark.slow  # 480 synthetic sessions
+def test_few_images_with_a_large_robot_noise_lose_no_good_image_and_keep_finding_bad_ones():
+    # Judged by their errors under a fit that included them, a few images' inliers looked
+    # better than the images a first, noisy fit left out: 6-8 images with 2 mm of robot noise
+    # lost 21 good images of 1680 over these seeds, 2 to 9 per configuration (before standardized_errors).
+    dropped = caught = 0
+    for setup in ("eye-in-hand", "eye-to-hand"):
+        for n, mm, deg in ((6, 2.0, 0.05), (8, 2.0, 0.005)):
+            for seed in range(60):
+                syn = synthetic(np.random.default_rng(seed), setup, n=n, robot_mm=mm, robot_deg=deg)
+                found = diagnostics.find_bad_poses(syn.obs.hand2world, syn.obs.target2cam, board_outer_corners(syn.obs))
+                dropped += int((~found.inliers).sum())
+                # one bad pose among poses ten times less noisy is still found
+                syn = synthetic(np.random.default_rng(seed), setup, n=n, robot_mm=mm / 10, robot_deg=deg / 10, bad=1)
+                found = diagnostics.find_bad_poses(syn.obs.hand2world, syn.obs.target2cam, board_outer_corners(syn.obs))
+                caught += int(not found.inliers[syn.bad[0]])
+    assert dropped <= 4  # measured: 2 of 1680
+    assert caught >= 234  # of 240; measured 238 (the search before: 223)
 
 
 @pytest.mark.slow  # a whole solve of a rendered session

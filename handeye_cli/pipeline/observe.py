@@ -22,7 +22,6 @@ whose names are not UTF-8 are left out with their reason (see
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -37,7 +36,7 @@ from handeye_cli.core.geometry import invert_transform, rotation_angle
 from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
 from handeye_cli.core.model import TRANSFORM_NAMES, Detection, DetectionOutcome, ImageResidual, Observations
 from handeye_cli.core.records import record
-from handeye_cli.core.threads import thread_map
+from handeye_cli.core.threads import thread_map, worker_count
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, list_images, resolve_image_name, scan_images
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
@@ -337,7 +336,7 @@ def estimate_board_poses(detections: Sequence[Detection], camera: CameraIntrinsi
     if not detections:
         return []
     # OpenCV releases the GIL in solvePnP: the board poses run in parallel (Ctrl-C: the rest are dropped).
-    return thread_map(lambda det: estimate_board_pose(det, camera), detections, jobs or os.cpu_count() or 1)
+    return thread_map(lambda det: estimate_board_pose(det, camera), detections, worker_count(jobs, len(detections)))
 
 
 def usable_board_poses(obs: Observations) -> Observations:

@@ -36,6 +36,7 @@ from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, Detection, Obs
 from handeye_cli.core.plan import Plan, PlanConstraints, PlanNoise, PlanSetup
 from handeye_cli.core.projection import project_camera_points
 from handeye_cli.core.records import record
+from handeye_cli.core.threads import worker_count
 from handeye_cli.io.atomic import atomic_write_bytes, refuse_overwriting_inputs
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import load_camera
@@ -199,7 +200,7 @@ def render_preview(plan: Plan, folder: Path, quality: ImageQuality | None = None
         return path
 
     n = len(plan.target2cam)
-    with ThreadPoolExecutor(max(1, min(jobs or os.cpu_count() or 1, n))) as pool:
+    with ThreadPoolExecutor(worker_count(jobs, n)) as pool:
         return list(pool.map(one, range(n)))
 
 

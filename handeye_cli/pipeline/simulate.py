@@ -46,6 +46,7 @@ from handeye_cli.core.geometry import (
 )
 from handeye_cli.core.model import SETUPS, TARGET_NAMES, TRANSFORM_NAMES
 from handeye_cli.core.records import record
+from handeye_cli.core.threads import worker_count
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
 from handeye_cli.io.board_file import write_board
 from handeye_cli.io.camera_file import camera_to_mapping, write_camera
@@ -413,7 +414,7 @@ def write_session(
     names = [f"{k:03d}.png" for k in range(len(sim.target2cam))]
     rig = sim.rig
     texture = board_texture(rig.board, px_per_square=120)
-    jobs_n = max(1, min(jobs or os.cpu_count() or 1, len(names)))
+    jobs_n = worker_count(jobs, len(names))
     # Threads: OpenCV's remap and filters and numpy's large-array arithmetic release the GIL.
     with ThreadPoolExecutor(jobs_n) as pool:
         futures = [

@@ -33,7 +33,7 @@ from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import ImageFileError
 from handeye_cli.core.geometry import rotation_from_rotvec, transform_from_rotation_translation
 from handeye_cli.core.model import Detection, DetectionOutcome
-from handeye_cli.core.threads import thread_map
+from handeye_cli.core.threads import thread_map, worker_count
 from handeye_cli.vision.targets.base import Target
 
 T = TypeVar("T")
@@ -437,8 +437,7 @@ def detect_images_then(
     (None where the board was not detected, or without ``then``).
     """
     files = [str(p) for p in paths]
-    n_jobs = jobs or os.cpu_count() or 1
-    n_jobs = max(1, min(n_jobs, len(files)))
+    n_jobs = worker_count(jobs, len(files))
 
     def finish(outcome: DetectionOutcome) -> tuple[DetectionOutcome, T | None]:
         if then is None or outcome.detection is None:

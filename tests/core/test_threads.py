@@ -3,12 +3,14 @@ the first error raised there, and nothing new started after an error or an inter
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
 import pytest
 
-from handeye_cli.core.threads import thread_map
+from handeye_cli.core.errors import UsageError
+from handeye_cli.core.threads import thread_map, worker_count
 
 
 def test_results_come_in_the_items_order_whatever_order_they_finish_in():
@@ -85,3 +87,25 @@ def test_an_interrupt_in_the_calling_thread_does_not_wait_for_the_running_items(
     while len(finished) < len(started) and time.monotonic() < deadline:
         time.sleep(0.01)
     assert set(started) <= {0, 1, 2}  # no item started after the interrupt but the one taken as it came
+
+
+def test_worker_count_takes_all_cores_for_none_or_zero_and_never_more_than_the_items():
+    cores = os.cpu_count() or 1
+    assert worker_count(None, 100) == min(cores, 100) and worker_count(0, 100) == min(cores, 100)
+    assert worker_count(3, 2) == 2 and worker_count(1, 50) == 1 and worker_count(None, 0) == 1
+
+
+@pytest.mark.parametrize("jobs", [-1, -2, 1.5, "2", True])
+def test_a_thread_count_that_is_no_count_is_refused_naming_the_setting(jobs):
+    # a negative count used to run one thread without a word (the command line refuses it itself)
+    with pytest.raises(UsageError, match=r"`jobs(=.*)?` is not a number of threads"):
+        worker_count(jobs, 10)
+
+
+def test_the_detection_refuses_a_negative_thread_count(tmp_path):
+    from handeye_cli.vision.detect import detect_images
+    from handeye_cli.vision.targets.charuco import CharucoBoard, DictionarySpec
+
+    board = CharucoBoard(10, 7, 0.030, 0.022, DictionarySpec(name="DICT_5X5_100"))
+    with pytest.raises(UsageError, match=r"`jobs=-2`"):
+        detect_images([tmp_path / "a.png", tmp_path / "b.png"], board, jobs=-2)

@@ -86,6 +86,14 @@ class Board(ABC):
         :mod:`handeye_cli.core.flips`); None when every point is told apart (coded targets)."""
         return None
 
+    def point_bias_px(self, ids: NDArray[np.int64], target2cam: NDArray[np.float64], camera_matrix: NDArray[np.float64],
+                      dist_coeffs: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """(K, 2) pixels: where the detector sees the points ``ids`` less where they project, for the
+        board at ``target2cam`` seen through the intrinsics; None when it sees them where they
+        project. Corners (chessboard, ChArUco, AprilGrid) are points of the image itself: None.
+        A circle's centre is not (:meth:`handeye_cli.vision.targets.circles.CircleGrid.point_bias_px`)."""
+        return None
+
     @abstractmethod
     def describe(self) -> str:
         """One line saying what the board is, for messages."""

@@ -39,6 +39,7 @@ from handeye_cli.core.records import record
 from handeye_cli.core.threads import thread_map, worker_count
 from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, list_images, resolve_image_name, scan_images
+from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
 from handeye_cli.vision.detect import detect_images_then, estimate_target2cam, project_points
 
@@ -184,18 +185,57 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
     vectors = None if poses.pose_vectors is None else np.asarray(poses.pose_vectors)[rows]
     obs = Observations(setup, images, detections, np.array(g2b), np.array(t2c), pnp, camera, skipped, vectors,
                        notes=tuple(copy_notes))
-    if board.point_grid() is None or len(images) < 2:  # a coded target: every point is told apart
-        return obs
-    from handeye_cli.core.flips import has_turn_symmetry, resolve_observation_flips  # not at import: grids only
+    if board.point_grid() is not None and len(images) >= 2:  # a grid: its points may be numbered from either end
+        from handeye_cli.core.flips import has_turn_symmetry, resolve_observation_flips  # not at import: grids only
 
-    if has_turn_symmetry(board):
-        # A chessboard's corner order can turn by a half turn (a quarter turn if square)
-        # between images; only one ordering per image makes the chain consistent
-        # (handeye_cli.core.flips).
-        obs, flips = resolve_observation_flips(obs, board)
-        obs = replace(obs, corner_order_reversed=tuple(obs.images[k] for k in np.flatnonzero(flips.flipped)),
-                      corner_order_ambiguous=tuple(obs.images[k] for k in flips.ambiguous))
-    return obs
+        if has_turn_symmetry(board):
+            # A chessboard's corner order can turn by a half turn (a quarter turn if square)
+            # between images; only one ordering per image makes the chain consistent
+            # (handeye_cli.core.flips).
+            obs, flips = resolve_observation_flips(obs, board)
+            obs = replace(obs, corner_order_reversed=tuple(obs.images[k] for k in np.flatnonzero(flips.flipped)),
+                          corner_order_ambiguous=tuple(obs.images[k] for k in flips.ambiguous))
+    return correct_point_bias(obs, board)
+
+
+def correct_point_bias(obs: Observations, board: Board) -> Observations:
+    """The observations with each image's points moved by the detector's bias for the board
+    at its pose (:func:`unbiased_points`: circle centres), and the board poses fitted again;
+    ``obs`` itself for a board whose points have none. A note says how far the points moved.
+    """
+    detections, target2cam, rms = list(obs.detections), obs.target2cam.copy(), list(obs.pnp_rms_px)
+    shifts = []
+    for k, det in enumerate(obs.detections):
+        unbiased = unbiased_points(det, obs.target2cam[k], obs.camera, board)
+        if unbiased is not None:
+            detections[k], target2cam[k], rms[k] = unbiased
+            shifts.append(np.linalg.norm(detections[k].image_points - det.image_points, axis=1))
+    if not shifts:
+        return obs
+    moved = np.concatenate(shifts)
+    rms_px, most_px = format_figure(float(np.sqrt(np.mean(moved**2)))), format_figure(float(moved.max()))
+    note = (f"the points found moved to where the board's points project, by the detector's bias at each board "
+            f"pose (a tilted circle's image is off the image of its centre): {rms_px} px RMS, at most {most_px} px")
+    return replace(obs, detections=detections, target2cam=target2cam, pnp_rms_px=rms, notes=(*obs.notes, note))
+
+
+def unbiased_points(detection: Detection, target2cam: Array, camera: CameraIntrinsics,
+                    board: Board) -> tuple[Detection, Array, float] | None:
+    """The detection with its points moved to where the board's points project, its board pose
+    fitted again and the fit's RMS (px); None when the detector sees the board's points where
+    they project (:meth:`~handeye_cli.core.board.Board.point_bias_px`: every target but circles),
+    or the moved points give no pose.
+
+    The bias is taken at ``target2cam``, the pose fitted to the points as detected: its error
+    from the bias (0.2-0.9 mm of depth at 0.6 m) changes the bias by a fraction of a per cent,
+    so one pass is enough.
+    """
+    bias = board.point_bias_px(detection.corner_ids, target2cam, camera.camera_matrix, camera.dist_coeffs)
+    if bias is None:
+        return None
+    moved = replace(detection, image_points=detection.image_points - bias)
+    pose = estimate_board_pose(moved, camera)
+    return None if isinstance(pose, str) else (moved, *pose)
 
 
 def one_image_size(detections: Sequence[Detection], images_dir: Path) -> tuple[int, int]:

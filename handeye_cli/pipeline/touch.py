@@ -58,6 +58,7 @@ from handeye_cli.core.geometry import (
 )
 from handeye_cli.core.model import CalibrationResult
 from handeye_cli.core.records import record
+from handeye_cli.pipeline.observe import unbiased_points
 from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, project_points
 
 Array = NDArray[np.float64]
@@ -255,6 +256,9 @@ def fresh_view(gray: NDArray[np.uint8], detector: BoardDetector, camera: CameraI
                              "board before anything moves")
     detection = outcome.detection
     target2cam, rms = estimate_target2cam(detection, camera)
+    unbiased = unbiased_points(detection, target2cam, camera, detector.board)  # circle centres: see its docstring
+    if unbiased is not None:
+        detection, target2cam, rms = unbiased
     k = len(detection.corner_ids)
     sigma = max(rms * math.sqrt(2 * k / max(2 * k - 6, 1)) / math.sqrt(2.0), MIN_PIXEL_SIGMA_PX)
     cov = target2cam_covariance(detection.object_points, target2cam, camera, sigma)

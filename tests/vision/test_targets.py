@@ -14,14 +14,14 @@ from click.testing import CliRunner
 from handeye_cli.app.cli import main
 from handeye_cli.core.errors import BoardFileError
 from handeye_cli.core.flips import board_symmetry, relabel_detection, resolve_observation_flips
-from handeye_cli.core.geometry import transform_difference
+from handeye_cli.core.geometry import invert_transform, mean_transform, transform_difference, transform_from_pose_rotvec
 from handeye_cli.io.board_file import load_board, write_board
 from handeye_cli.io.camera_file import load_camera
 from handeye_cli.io.poses import read_robot_csv
 from handeye_cli.pipeline.observe import DetectionPass, gather_observations
 from handeye_cli.pipeline.simulate import SimulateOptions, simulate_session
 from handeye_cli.pipeline.solve import solve_observations, solve_session
-from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, read_gray
+from handeye_cli.vision.detect import BoardDetector, estimate_target2cam, project_points, read_gray
 from handeye_cli.vision.intrinsics import calibrate_detections
 from handeye_cli.vision.targets import TARGETS, AprilGrid, CharucoBoard, Chessboard, CircleGrid, DictionarySpec
 
@@ -175,6 +175,62 @@ def test_rendered_session_solves_to_the_truth(sessions, name):
     # 3, 5, 7, and these targets 0.07-0.33 mm / 0.003-0.022 deg (seed 1: 0.15-0.26 mm).
     dt, dr = transform_difference(result.transform, truth_of(session))
     assert dt * 1000 < 0.3 and np.rad2deg(dr) < 0.03, (dt * 1000, np.rad2deg(dr))
+
+
+def _ellipse_centres_px(board: CircleGrid, target2cam: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """Centres of the circles' images through a pinhole camera ``k``: each circle's conic
+    carried to the image by the board plane's homography (an independent check of the outline centroid)."""
+    h = k @ np.c_[target2cam[:3, :2], target2cam[:3, 3]]
+    h_inv = np.linalg.inv(h)
+    r = board.diameter_m / 2
+    out = []
+    for cx, cy, _ in board.corner_points():
+        c = np.array([[1.0, 0.0, -cx], [0.0, 1.0, -cy], [-cx, -cy, cx * cx + cy * cy - r * r]])
+        image_conic = h_inv.T @ c @ h_inv
+        out.append(np.linalg.solve(image_conic[:2, :2], -image_conic[:2, 2]))
+    return np.array(out)
+
+
+def test_circle_centre_bias_is_none_face_on_and_the_ellipse_centres_tilted():
+    board = CircleGrid(7, 5, 0.03)
+    ids = np.arange(board.corner_count)
+    k = np.array([[900.0, 0.0, 640.0], [0.0, 900.0, 480.0], [0.0, 0.0, 1.0]])
+    face_on = np.eye(4)
+    face_on[:3, 3] = [-0.12, -0.09, 0.5]
+    # a circle parallel to the image plane images as a circle around its centre's image
+    assert np.abs(board.point_bias_px(ids, face_on, k, np.zeros(5))).max() < 1e-9
+    c, s = np.cos(np.radians(40.0)), np.sin(np.radians(40.0))
+    tilted = face_on.copy()
+    tilted[:3, :3] = [[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]]
+    bias = board.point_bias_px(ids, tilted, k, np.zeros(5))
+    centre_px = (k @ (board.corner_points() @ tilted[:3, :3].T + tilted[:3, 3]).T).T
+    expected = _ellipse_centres_px(board, tilted, k) - centre_px[:, :2] / centre_px[:, 2:]
+    assert 0.1 < np.abs(expected).max() < 1.0  # tenths of a pixel: not negligible against 0.03 px of noise
+    np.testing.assert_allclose(bias, expected, atol=1e-4)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["symmetric", "asymmetric"])
+def test_circle_centres_are_moved_to_where_the_circles_centres_project(sessions, name):
+    # the centroid of a tilted circle's image is not the image of its centre; measured on these
+    # renders: 0.097 -> 0.025 px RMS against the truth (symmetric), 0.048 -> 0.016 (asymmetric)
+    session, board = sessions[name], BOARDS[name]
+    obs = observations(session, board)
+    assert [n for n in obs.notes if n.startswith("the points found moved to where the board's points project")]
+    truth = yaml.safe_load((session / "ground_truth.yaml").read_text())
+    x = np.array(truth["transform"]["matrix"])
+    g2b = np.array([transform_from_pose_rotvec(np.array(truth["gripper2base_true"][im])) for im in obs.images])
+    target = mean_transform(g2b @ x @ obs.target2cam)  # the board pose in the frame of its points as numbered
+    finder = BoardDetector(board)
+    seen, moved = [], []
+    for k, det in enumerate(obs.detections):
+        true_px = project_points(det.object_points, invert_transform(g2b[k] @ x) @ target, obs.camera)
+        raw = finder.detect(read_gray(session / "images" / det.image), det.image).detection.image_points
+        nearest = np.argmin(np.linalg.norm(raw[None] - det.image_points[:, None], axis=2), axis=1)
+        seen.append(raw[nearest] - true_px)
+        moved.append(det.image_points - true_px)
+    rms_seen, rms_moved = (float(np.sqrt(np.mean(np.sum(np.concatenate(e) ** 2, axis=1)))) for e in (seen, moved))
+    assert rms_moved < 0.5 * rms_seen, (rms_seen, rms_moved)
 
 
 @pytest.mark.slow

@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import PointGrid
 from handeye_cli.core.errors import BoardFileError, option
+from handeye_cli.core.projection import project_camera_points
 from handeye_cli.core.records import record
 from handeye_cli.vision.targets.base import Finder, Found, Rects, Target, fmt_mm, read_flag, read_length, read_whole
 
@@ -36,6 +37,9 @@ CIRCLE_STRIPS = (16, 128)
 #: (OpenCV's default of 5000 px loses close views).
 MIN_CIRCLE_AREA_PX = 25.0
 MAX_CIRCLE_AREA_FRACTION = 0.05
+#: Points of a circle's outline whose projected polygon's centroid stands for the blob's
+#: (:meth:`CircleGrid.point_bias_px`; the polygon's own error is second order in 1/M).
+CIRCLE_OUTLINE_POINTS = 96
 
 
 @record
@@ -96,6 +100,33 @@ class CircleGrid(Target):
 
     def point_grid(self) -> PointGrid:
         return PointGrid(self.circles_x, self.circles_y, self.spacing, staggered=not self.symmetric)
+
+    def point_bias_px(self, ids: NDArray[np.int64], target2cam: NDArray[np.float64], camera_matrix: NDArray[np.float64],
+                      dist_coeffs: NDArray[np.float64]) -> NDArray[np.float64]:
+        """How far the centre the finder sees is from the image of the circle's centre (pixels, (K, 2)).
+
+        The finder takes the centroid of each dark blob (OpenCV's ``SimpleBlobDetector``), and
+        the image of a circle seen at an angle is an ellipse whose centroid is not the image
+        of the circle's centre: perspective draws the nearer half larger. The shift grows
+        with the circle's size and tilt, the same way in every image of a pose: on a 7x7 grid
+        of 17.5 mm circles at 0.6 m, 1280x960 (renders), 0.089 px RMS, where the corner noise
+        is 0.033 px; it biased the board poses' depth and the hand-eye translation by 0.2-0.9
+        mm, 5-10 times its stated 1-sigma (docs/boards.md). This is the centroid of the circle's outline
+        (:data:`CIRCLE_OUTLINE_POINTS` points) projected through the lens model, less the
+        projection of its centre.
+        """
+        centres = self.corner_points()[np.asarray(ids, dtype=np.int64)]
+        angle = np.linspace(0.0, 2.0 * np.pi, CIRCLE_OUTLINE_POINTS, endpoint=False)
+        ring = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=1) * (self.diameter_m / 2.0)
+        rot, shift = target2cam[:3, :3], target2cam[:3, 3]
+        outline = (centres[:, None, :] + ring[None]) @ rot.T + shift  # (K, M, 3) in the camera frame
+        px = project_camera_points(outline.reshape(-1, 3), camera_matrix, dist_coeffs).reshape(len(centres), -1, 2)
+        x, y = px[..., 0], px[..., 1]
+        x1, y1 = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
+        cross = x * y1 - x1 * y
+        area6 = 3.0 * cross.sum(axis=1)  # six times the polygon's signed area
+        centroid = np.stack([((x + x1) * cross).sum(axis=1), ((y + y1) * cross).sum(axis=1)], axis=1) / area6[:, None]
+        return centroid - project_camera_points(centres @ rot.T + shift, camera_matrix, dist_coeffs)
 
     def describe(self) -> str:
         colour = ", white on black" if self.white_on_black else ""

@@ -46,7 +46,7 @@ def calibrate_session_images(images_dir: str | os.PathLike[str], board: Board, m
         reasons = sorted(set(skipped.values()))
         raise DetectionError(f"the board ({board.describe()}) was found in none of the {len(files)} images in {folder} "
                              f"({'; '.join(reasons[:3])}): check the board file matches the printed board")
-    report = calibrate_detections(found, one_image_size(found, folder), model)
+    report = calibrate_detections(found, one_image_size(found, folder), model, board=board)
     report.skipped = {**skipped, **report.skipped}
     return report
 

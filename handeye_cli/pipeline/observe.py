@@ -157,7 +157,7 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
         from handeye_cli.vision.intrinsics import calibrate_detections  # not at import: only without a camera file
 
         try:
-            camera = calibrate_detections([d for d, _ in found], image_size).camera
+            camera = calibrate_detections([d for d, _ in found], image_size, board=board).camera
         except DetectionError as err:
             raise DetectionError(
                 f"no camera file and cannot calibrate the camera: {err}; pass {option('camera', Metavar('FILE'))}"

@@ -363,7 +363,7 @@ def board_poses_from_detection(board: Any, camera: Any | None, jobs: int | None 
             if len(sizes) != 1:
                 return {}
             try:
-                cam = calibrate_detections(found, sizes.pop()).camera
+                cam = calibrate_detections(found, sizes.pop(), board=board).camera
             except DetectionError:
                 return {}
         out: dict[str, Array] = {}

@@ -18,14 +18,16 @@ the focal length from the distance.
 from __future__ import annotations
 
 from dataclasses import field
+from typing import Any
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
 from handeye_cli.core.errors import DetectionError, UsageError, option
-from handeye_cli.core.geometry import rotation_from_rotvec
+from handeye_cli.core.geometry import rotation_from_rotvec, stack_transforms
 from handeye_cli.core.model import Detection
 from handeye_cli.core.records import record
 from handeye_cli.vision.targets.base import MIN_CORNERS_FOR_POSE
@@ -141,7 +143,8 @@ def check_model(model: int) -> None:
         raise UsageError(f"{option('model')} must be 5, 8 or 14 distortion coefficients, got {model}")
 
 
-def calibrate_detections(detections: list[Detection], image_size: tuple[int, int], model: int = 5) -> IntrinsicsReport:
+def calibrate_detections(detections: list[Detection], image_size: tuple[int, int], model: int = 5,
+                         board: Board | None = None) -> IntrinsicsReport:
     """Calibrate intrinsics from board detections of one camera.
 
     Parameters
@@ -150,6 +153,11 @@ def calibrate_detections(detections: list[Detection], image_size: tuple[int, int
         :data:`~handeye_cli.vision.targets.base.MIN_CORNERS_FOR_POSE` corners are skipped.
     image_size : (width, height) pixels.
     model : distortion coefficients, a key of :data:`MODELS`.
+    board : the board, when its detector sees its points off their projection
+        (:meth:`~handeye_cli.core.board.Board.point_bias_px`: circle centres): the camera is
+        then calibrated again with each image's points moved by the bias at the pose and
+        through the intrinsics of the first calibration (on a rendered 7x7 grid of 17.5 mm
+        circles, 20 views at 1280x960, fx and fy were 0.21 px low without, 0.01 px off with it).
 
     Raises
     ------
@@ -169,16 +177,25 @@ def calibrate_detections(detections: list[Detection], image_size: tuple[int, int
             f"calibrate a camera ({MIN_IMAGES}-20 recommended, tilted and covering the whole image)"
         )
     obj = [d.object_points.astype(np.float32).reshape(-1, 1, 3) for d in usable]
-    img = [d.image_points.astype(np.float32).reshape(-1, 1, 2) for d in usable]
-    flags = MODELS[model]
-    try:
-        rms, k, dist, rvecs, _, std_in, _, per_view = cv2.calibrateCameraExtended(
-            obj, img, image_size, None, None, flags=flags, criteria=CALIBRATION_CRITERIA
-        )
-    except cv2.error as err:
-        raise DetectionError(
-            f"OpenCV could not calibrate the camera from these images ({str(err).strip().splitlines()[-1]})"
-        ) from err
+
+    def fit(points: list[NDArray[np.float64]]) -> tuple[Any, ...]:
+        img = [p.astype(np.float32).reshape(-1, 1, 2) for p in points]
+        try:
+            return tuple(cv2.calibrateCameraExtended(obj, img, image_size, None, None, flags=MODELS[model],
+                                                     criteria=CALIBRATION_CRITERIA))
+        except cv2.error as err:
+            raise DetectionError(
+                f"OpenCV could not calibrate the camera from these images ({str(err).strip().splitlines()[-1]})"
+            ) from err
+
+    rms, k, dist, rvecs, tvecs, std_in, _, per_view = fit([d.image_points for d in usable])
+    if board is not None:
+        biases = [board.point_bias_px(d.corner_ids, stack_transforms(rotation_from_rotvec(np.ravel(r)), np.ravel(t)),
+                                      np.asarray(k, dtype=float), np.asarray(dist, dtype=float).ravel())
+                  for d, r, t in zip(usable, rvecs, tvecs)]
+        if any(b is not None for b in biases):
+            rms, k, dist, rvecs, tvecs, std_in, _, per_view = fit(
+                [d.image_points if b is None else d.image_points - b for d, b in zip(usable, biases)])
     dist = np.asarray(dist, dtype=float).ravel()[:model]
     if dist.size < model:
         dist = np.r_[dist, np.zeros(model - dist.size)]

@@ -234,6 +234,21 @@ def test_circle_centres_are_moved_to_where_the_circles_centres_project(sessions,
 
 
 @pytest.mark.slow
+def test_a_camera_calibrated_from_circle_centres_is_calibrated_again_from_their_projections(sessions):
+    session, board = sessions["symmetric"], BOARDS["symmetric"]
+    finder = BoardDetector(board)
+    found = [finder.detect(read_gray(p), p.name).detection for p in sorted((session / "images").iterdir())]
+    truth = load_camera(session / "camera.yaml").camera_matrix
+    off = {}
+    for given in (None, board):
+        k = calibrate_detections(found, found[0].image_size, board=given).camera.camera_matrix
+        off[given is not None] = np.abs(np.diag(k)[:2] - np.diag(truth)[:2]).max()
+    # the centres as found make fx, fy low (measured: 0.215 px of 1056 here, 0.058 after; 0.21 and 0.006 of
+    # ~1400 on a 20-view session at 1280x960)
+    assert off[True] < 0.5 * off[False], off
+
+
+@pytest.mark.slow
 def test_square_circle_grid_quarter_turns_are_resolved(sessions):
     session = sessions["square"]
     board = BOARDS["square"]

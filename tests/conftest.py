@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 import numpy as np
@@ -121,6 +122,20 @@ FULL_ONLY_MARKERS = ("slow", "browser", "hardware")
 def pytest_addoption(parser: pytest.Parser) -> None:
     parser.addoption("--full", action="store_true",
                      help="run the whole suite: slow, browser and hardware tests too (CI and the README do)")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Ctrl-C reaches the tests that press it, however the run was started.
+
+    A shell without job control starts a background command (``pytest ... &``, ``nohup``)
+    with SIGINT ignored, and a Python started so installs no KeyboardInterrupt handler: the
+    tests that send SIGINT to this process or to a ``handeye`` they start (which inherits
+    the ignore) would then fail for no fault of the code (4 did in such a CI run). With
+    Python's handler back, commands started from here begin with the default (``exec``
+    resets a handled signal, not an ignored one).
+    """
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -65,6 +65,7 @@ from numpy.typing import ArrayLike, NDArray
 from handeye_cli.core import daniilidis
 from handeye_cli.core.board import PointGrid
 from handeye_cli.core.geometry import invert_transform, mean_transform, rotation_angle
+from handeye_cli.core.model import GRID_ORDER
 from handeye_cli.core.records import record
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -169,17 +170,17 @@ class FlipResolution:
         """One human line: how many images were turned (and which)."""
         n = len(self.turns)
         if not self.n_flipped:
-            text = f"chessboard corner order: consistent in all {n} images"
+            text = f"{GRID_ORDER}: consistent in all {n} images"
         else:
             which = np.flatnonzero(self.flipped)
             names = [images[k] for k in which] if images is not None else [str(k) for k in which]
             shown = ", ".join(names[:6]) + (", ..." if len(names) > 6 else "")
             if self.order == 2:
-                text = f"chessboard corner order reversed in {self.n_flipped} of {n} images ({shown})"
+                text = f"{GRID_ORDER} reversed in {self.n_flipped} of {n} images ({shown})"
             else:
                 by = {r * 360 // self.order: int(np.count_nonzero(self.turns == r)) for r in range(1, self.order)}
                 counts = ", ".join(f"{k} by {deg} deg" for deg, k in by.items() if k)
-                text = f"chessboard corner order turned in {self.n_flipped} of {n} images ({counts}: {shown})"
+                text = f"{GRID_ORDER} turned in {self.n_flipped} of {n} images ({counts}: {shown})"
         if self.ambiguous:
             text += f"; {len(self.ambiguous)} image(s) ambiguous"
         return text

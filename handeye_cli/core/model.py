@@ -248,4 +248,7 @@ class DetectionOutcome:
     reason: str | None = None
 
 
+#: How messages name the order of a grid board's points (a chessboard's inner corners, a circle
+#: grid's centres), which a turn of the board maps onto itself (:mod:`handeye_cli.core.flips`).
+GRID_ORDER = "grid point order"
 SETUPS = ("eye-in-hand", "eye-to-hand")

@@ -4,7 +4,7 @@
 call: it matches robot poses to images (any pose source, :mod:`handeye_cli.pipeline.poses`),
 detects the board (once, also when ``--time-offset auto`` needed the board poses first),
 calibrates the intrinsics when there is no camera file, estimates each board pose
-(``target2cam``) and settles chessboard corner orders. :func:`gather_observations` is its
+(``target2cam``) and settles grid boards' point orders. :func:`gather_observations` is its
 second half, for poses already matched to images.
 
 Board poses are checked where they enter: an image whose board pose fit (through the

@@ -35,7 +35,14 @@ from handeye_cli.core.camera import CameraIntrinsics, check_intrinsics_bounds
 from handeye_cli.core.errors import DataError, Metavar, SolveError, UsageError, option
 from handeye_cli.core.geometry import invert_transform, rotation_from_rotvec, transform_difference
 from handeye_cli.core.limits import check_cell_transform, check_translation
-from handeye_cli.core.model import MIN_POSES, TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, Observations
+from handeye_cli.core.model import (
+    GRID_ORDER,
+    MIN_POSES,
+    TARGET_NAMES,
+    TRANSFORM_NAMES,
+    CalibrationResult,
+    Observations,
+)
 from handeye_cli.core.numeric import median
 from handeye_cli.core.records import record
 from handeye_cli.core.refine import (
@@ -301,21 +308,22 @@ def check_enough_images(obs: Observations) -> None:
 
 
 def corner_order_messages(obs: Observations) -> tuple[list[str], list[str]]:
-    """(notes, warnings) on chessboard images whose corner order was turned or is undecided."""
+    """(notes, warnings) on grid board images whose point order was turned or is undecided."""
     notes, warnings = [], []
     n = len(obs.images)
     turned = obs.corner_order_reversed
     if turned:
         notes.append(
-            f"chessboard corner order turned in {len(turned)} of {n} images "
+            f"{GRID_ORDER} turned in {len(turned)} of {n} images "
             f"({', '.join(turned[:5])}{', ...' if len(turned) > 5 else ''}): "
-            "a chessboard looks the same after a half turn (a square one after a quarter turn), "
-            "the robot poses decided the order"
+            "a chessboard or a symmetric circle grid looks the same after a half turn (a square one after a "
+            "quarter turn), the robot poses decided the order"
         )
     if obs.corner_order_ambiguous:
         warnings.append(
-            f"chessboard corner order could not be decided for {', '.join(obs.corner_order_ambiguous)}: "
-            "use a ChArUco board, or a chessboard with an odd and an even number of inner corners"
+            f"{GRID_ORDER} could not be decided for {', '.join(obs.corner_order_ambiguous)}: "
+            "use a ChArUco board or an AprilGrid, or a grid that no half turn maps onto itself (a chessboard "
+            "with an odd and an even number of inner corners)"
         )
     return notes, warnings
 

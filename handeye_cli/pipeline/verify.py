@@ -49,7 +49,7 @@ from handeye_cli.core.errors import (
 )
 from handeye_cli.core.flips import has_turn_symmetry, orient_to_chain
 from handeye_cli.core.geometry import mean_transform, transform_difference
-from handeye_cli.core.model import CalibrationResult, Observations
+from handeye_cli.core.model import GRID_ORDER, CalibrationResult, Observations
 from handeye_cli.core.records import record
 from handeye_cli.io.result_file import load_result
 from handeye_cli.io.session import read_session_setup
@@ -571,10 +571,10 @@ def verify_opened(result: CalibrationResult, opened: OpenedSession, check: Verif
         # A chessboard's corner order may turn between images; the result is the reference
         # here, so each image is oriented against it alone (any session, one image included).
         obs, turned = orient_to_chain(obs, board_obj, result.transform, result.target)
-        notes = [n for n in obs.notes if not n.startswith("chessboard corner order")]
+        notes = [n for n in obs.notes if not n.startswith(GRID_ORDER)]
         if turned:
             notes.append(
-                f"chessboard corner order turned in {len(turned)} of {len(obs.images)} images "
+                f"{GRID_ORDER} turned in {len(turned)} of {len(obs.images)} images "
                 f"({', '.join(turned[:5])}{', ...' if len(turned) > 5 else ''}) to agree with {result.path.name}"
             )
         obs = replace(obs, notes=tuple(notes), corner_order_reversed=tuple(turned))

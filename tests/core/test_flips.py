@@ -321,7 +321,7 @@ def test_square_board_quarter_turns_are_resolved_and_the_solve_recovers_the_trut
     truth = yaml.safe_load((square_session / "ground_truth.yaml").read_text())
     dt, dr = transform_difference(result.transform, np.array(truth["transform"]["matrix"]))
     assert dt * 1000 < 0.5 and np.rad2deg(dr) < 0.05, (dt * 1000, np.rad2deg(dr))
-    assert res.n_flipped and "chessboard corner order turned in" in res.describe()
+    assert res.n_flipped and "grid point order turned in" in res.describe()
 
 
 def test_square_board_solves_through_the_cli(square_session, tmp_path):

@@ -156,11 +156,14 @@ def _congruence_of(a: Array, b_screw: tuple[Array, Array], pairs: NDArray[np.int
 
 
 def board_corner_error_mm(implied: Array, target2world: Array, corners: Array) -> Array:
-    """RMS distance (mm) of the board's outer corners between implied poses (N,4,4) and one pose."""
+    """RMS distance (mm) of the board's outer corners between implied poses (N,4,4) and one pose
+    ``target2world`` (4,4), or one pose each (N,4,4)."""
     pts = np.c_[corners, np.ones(len(corners))].T  # (4, 4)
     a = implied @ pts  # (N, 4, 4 corners)
-    b = target2world @ pts
-    return np.sqrt(np.mean(np.sum((a[:, :3] - b[None, :3]) ** 2, axis=1), axis=1)) * 1000.0
+    b = np.asarray(target2world) @ pts
+    if b.ndim == 2:
+        b = b[None]
+    return np.sqrt(np.mean(np.sum((a[:, :3] - b[:, :3]) ** 2, axis=1), axis=1)) * 1000.0
 
 
 def _fit(hand2world: Array, target2cam: Array, idx: NDArray[np.integer[Any]]) -> tuple[Array, Array] | None:
@@ -196,8 +199,18 @@ def _fit_triplets(hand2world: Array, target2cam: Array, triplets: NDArray[np.int
     return xs
 
 
+def motion_grams(hand2world: Array, target2cam: Array) -> tuple[Array, NDArray[np.int64]]:
+    """Each usable motion's share ``S_i^T S_i`` (8, 8) of Daniilidis' ``T^T T`` (eq. 17, its
+    blocks :func:`~handeye_cli.core.daniilidis.motion_blocks`), (M, 8, 8), and the image pair
+    (i, j) of each, (M, 2): what :func:`standardized_errors` sums over any set of images."""
+    a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam)
+    usable = daniilidis.usable_motion_mask(a, b)
+    blocks = daniilidis.motion_blocks(a[usable], b[usable])
+    return np.einsum("mki,mkj->mij", blocks, blocks), pairs[usable]
+
+
 def standardized_errors(hand2world: Array, target2cam: Array, board_corners: Array, inliers: NDArray[np.bool_],
-                        err: Array) -> Array:
+                        err: Array, grams: tuple[Array, NDArray[np.int64]] | None = None) -> Array:
     """(N,) each image's error judged alike whether it is in the fit or not: ``sqrt(e_i d_i)``.
 
     ``err`` are the board-corner errors (mm, :func:`board_corner_error_mm`) under X and the
@@ -214,13 +227,11 @@ def standardized_errors(hand2world: Array, target2cam: Array, board_corners: Arr
     board poses of the toggled set. For a linear fit ``e_i = (1 - h_i) d_i`` (h_i the
     image's leverage), so ``sqrt(e_i d_i) = e_i / sqrt(1 - h_i)``: the residual standardized
     by its leverage, the same for an image in or out of the fit. ``err`` is kept where the
-    toggled fit leaves X open.
+    toggled fit leaves X open. ``grams``: :func:`motion_grams` of these poses, when already made
+    (they do not depend on ``inliers``).
     """
     n = len(hand2world)
-    a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam)
-    usable = daniilidis.usable_motion_mask(a, b)
-    blocks, pairs = daniilidis.motion_blocks(a[usable], b[usable]), pairs[usable]
-    gram = np.einsum("mki,mkj->mij", blocks, blocks)  # (M, 8, 8): each motion's share of T^T T
+    gram, pairs = grams if grams is not None else motion_grams(hand2world, target2cam)
     fitted = gram[inliers[pairs[:, 0]] & inliers[pairs[:, 1]]].sum(axis=0)
     toggled = np.zeros((n, 8, 8))  # the motions between each image and the inliers
     np.add.at(toggled, pairs[:, 0], gram * inliers[pairs[:, 1]][:, None, None])
@@ -239,9 +250,7 @@ def standardized_errors(hand2world: Array, target2cam: Array, board_corners: Arr
     x = daniilidis.transform_from_dual_quaternion(dq)  # (S, 4, 4)
     implied = hand2world[None] @ x[:, None] @ target2cam[None]  # (S, N, 4, 4)
     target = mean_transform(implied, weights=members[solved])
-    pts = np.c_[board_corners, np.ones(len(board_corners))].T
-    diff = (implied[np.arange(len(solved)), solved] @ pts - target @ pts)[:, :3]
-    other = np.sqrt(np.mean(np.sum(diff**2, axis=1), axis=1)) * 1000.0
+    other = board_corner_error_mm(implied[np.arange(len(solved)), solved], target, board_corners)
     out[solved] = np.sqrt(out[solved] * other)
     return out
 
@@ -347,6 +356,7 @@ def find_bad_poses(
         return OutlierSearch(np.ones(n, dtype=bool), np.zeros(n), float("inf"), False)
     inliers = np.ones(n, dtype=bool)
     err = board_corner_error_mm(hand2world @ best_fit[0] @ target2cam, best_fit[1], board_corners)
+    grams = motion_grams(hand2world, target2cam) if n <= STANDARDIZED_MAX_IMAGES else None  # once for every refit
     for _ in range(5):
         threshold = max(CUT * float(median(err[inliers] if inliers.any() else err)), FLOOR_MM)
         new_inliers = err <= threshold
@@ -356,8 +366,8 @@ def find_bad_poses(
         if fit is None:
             break
         err = board_corner_error_mm(hand2world @ fit[0] @ target2cam, fit[1], board_corners)
-        if n <= STANDARDIZED_MAX_IMAGES:
-            err = standardized_errors(hand2world, target2cam, board_corners, new_inliers, err)
+        if grams is not None:
+            err = standardized_errors(hand2world, target2cam, board_corners, new_inliers, err, grams)
         if np.array_equal(new_inliers, inliers):
             inliers = new_inliers
             break

@@ -82,6 +82,12 @@ MAX_ROBOT_SIGMA_RAD = math.radians(10.0)
 MAX_PIXEL_SIGMA_PX = 100.0
 
 
+def is_whole_number(value: object) -> bool:
+    """Whether ``value`` is an integer (Python's or NumPy's), and not a bool: the test every count,
+    seed or index read from a file or given to the API passes before its range is checked."""
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
 def noise_problem(value: object, maximum: float) -> str | None:
     """What is wrong with ``value`` as a noise level to assume (a 1-sigma), or None when nothing is.
 

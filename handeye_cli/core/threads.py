@@ -7,13 +7,13 @@ They need only this, so :mod:`concurrent.futures` is not used: loading it, and t
 
 from __future__ import annotations
 
-import numbers
 import os
 import threading
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
 from handeye_cli.core.errors import UsageError, option
+from handeye_cli.core.limits import is_whole_number
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -27,7 +27,7 @@ def worker_count(jobs: int | None, items: int) -> int:
     UsageError
         ``jobs`` is not a whole number >= 0 (a negative count once ran one thread without a word).
     """
-    if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, numbers.Integral) or jobs < 0):
+    if jobs is not None and (not is_whole_number(jobs) or jobs < 0):
         raise UsageError(f"{option('jobs', jobs)} is not a number of threads: give a whole number >= 0 "
                          "(0 or None: one per core)")
     return max(1, min(int(jobs or os.cpu_count() or 1), items))

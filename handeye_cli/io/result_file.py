@@ -49,6 +49,7 @@ from handeye_cli.core.limits import (
     check_bounded,
     check_cell_transform,
     check_translation,
+    is_whole_number,
 )
 from handeye_cli.core.model import TARGET_NAMES, TRANSFORM_NAMES, CalibrationResult, ImageResidual, destination_frame
 from handeye_cli.io.camera_file import camera_from_mapping, camera_to_mapping
@@ -402,7 +403,7 @@ def _figures(block: Any, kinds: dict[str, tuple[float, float, str]], key: str, w
 
 
 def _count(value: Any, key: str, where: str) -> None:
-    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 0):
+    if value is not None and (not is_whole_number(value) or value < 0):
         raise ResultFileError(f"{where}: '{key}' must be a whole number >= 0, got {str(value)[:40]!r}")
 
 

@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 from handeye_cli.core.board import Board
 from handeye_cli.core.coverage import ViewGeometry
 from handeye_cli.core.errors import PoseFileError, SessionError, UsageError, option
+from handeye_cli.core.limits import is_whole_number
 from handeye_cli.core.model import SETUPS
 from handeye_cli.core.records import record
 from handeye_cli.io.atomic import atomic_write_bytes, atomic_write_text
@@ -252,7 +253,7 @@ class _Keys:
         value = self.data.get(key)
         if value is None:
             return None
-        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        if not is_whole_number(value) or not low <= value <= high:
             raise self.fail(key, f"a whole number from {low} to {high}", value)
         return value
 

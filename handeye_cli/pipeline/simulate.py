@@ -44,6 +44,7 @@ from handeye_cli.core.geometry import (
     transform_from_pose_rotvec,
     transform_from_rotation_translation,
 )
+from handeye_cli.core.limits import is_whole_number
 from handeye_cli.core.model import SETUPS, TARGET_NAMES, TRANSFORM_NAMES
 from handeye_cli.core.records import record
 from handeye_cli.core.threads import worker_count
@@ -83,10 +84,6 @@ def _check_float(keyword: str, value: float, high: float | None = None, unit: st
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)) \
             or not math.isfinite(value) or value < 0 or (high is not None and value > high):
         raise UsageError(f"{option(keyword)} must be {what}, got {value!r}")
-
-
-def _is_int(value: object) -> bool:
-    return not isinstance(value, bool) and isinstance(value, (int, np.integer))
 
 
 @record
@@ -535,14 +532,14 @@ class SimulateOptions:
             raise UsageError(f"{option('robot')} must be one of {', '.join(ROBOTS)}, got {self.robot!r}")
         if self.setup not in SETUPS:
             raise UsageError(f"{option('setup')} must be eye-in-hand or eye-to-hand, got {self.setup!r}")
-        if not _is_int(self.n_poses) or self.n_poses < 3:
+        if not is_whole_number(self.n_poses) or self.n_poses < 3:
             raise UsageError(f"{option('n_poses')} must be at least 3, got {self.n_poses}")
         if self.n_poses > MAX_SIMULATED_POSES:
             raise UsageError(f"{option('n_poses')} must be at most {MAX_SIMULATED_POSES}, got {self.n_poses}: "
                              "a session of that many images takes days to render and fills the disk")
-        if not _is_int(self.bad_poses) or not 0 <= self.bad_poses < self.n_poses:
+        if not is_whole_number(self.bad_poses) or not 0 <= self.bad_poses < self.n_poses:
             raise UsageError(f"{option('bad_poses')} must be between 0 and {self.n_poses - 1}, got {self.bad_poses}")
-        if not _is_int(self.seed) or self.seed < 0:
+        if not is_whole_number(self.seed) or self.seed < 0:
             raise UsageError(f"{option('seed')} must be an integer >= 0, got {self.seed!r}")
         object.__setattr__(self, "image_size", check_image_size(self.image_size))
         _check_float("robot_noise_mm", self.robot_noise_mm)

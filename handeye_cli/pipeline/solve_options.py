@@ -8,7 +8,6 @@ checks it loads), and so that the corrections' names have one home.
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Mapping
 from typing import TYPE_CHECKING
 
@@ -16,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import UsageError, option
-from handeye_cli.core.limits import MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD, noise_problem
+from handeye_cli.core.limits import MAX_ROBOT_SIGMA_M, MAX_ROBOT_SIGMA_RAD, is_whole_number, noise_problem
 from handeye_cli.core.records import record
 
 if TYPE_CHECKING:
@@ -141,7 +140,7 @@ class SolveOptions:
         if not isinstance(mode, bool) and not (isinstance(mode, str) and mode in INTRINSICS_MODES):
             raise UsageError(f"{option('refine_intrinsics', mode)} is not a set of intrinsics to refine: give False, "
                              f"True or one of {', '.join(map(repr, INTRINSICS_MODES))}")
-        if not isinstance(self.seed, numbers.Integral) or isinstance(self.seed, bool) or self.seed < 0:
+        if not is_whole_number(self.seed) or self.seed < 0:
             raise UsageError(f"{option('seed', self.seed)} is not a seed: give a whole number >= 0")
         if isinstance(self.fixed, str):  # the command line's form, "z=112.5+-0.5" (mm)
             object.__setattr__(self, "fixed", FixedComponent.parse(self.fixed))

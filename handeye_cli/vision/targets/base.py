@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.errors import BoardFileError, option
-from handeye_cli.core.limits import MAX_BOARD_LENGTH_M, MAX_BOARD_SIDE_M, MIN_BOARD_LENGTH_M
+from handeye_cli.core.limits import MAX_BOARD_LENGTH_M, MAX_BOARD_SIDE_M, MIN_BOARD_LENGTH_M, is_whole_number
 
 #: Most inner corners of a board (a 100 x 100 chessboard; real ones have a few hundred).
 MAX_BOARD_CORNERS = 10_000
@@ -168,7 +168,7 @@ def read_whole(data: dict[str, Any], key: str, where: str, minimum: int) -> int:
     if key not in data:
         raise BoardFileError(f"{where}: missing key '{key}'")
     value = data[key]
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+    if not is_whole_number(value) or value < minimum:
         raise BoardFileError(f"{where}: '{key}' must be a whole number >= {minimum}, got {_shown(value)}")
     return value
 

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import PointGrid
 from handeye_cli.core.errors import BoardFileError, option
+from handeye_cli.core.limits import is_whole_number
 from handeye_cli.core.records import record
 from handeye_cli.vision.targets.base import (
     MIN_CORNERS_FOR_POSE,
@@ -544,7 +545,7 @@ def _dictionary(value: Any, where: str, base_dir: Path) -> DictionarySpec:
         markers = read_whole(gen, "markers", f"{where}: dictionary.generate", 1)
         bits = read_whole(gen, "bits", f"{where}: dictionary.generate", 3)
         seed = gen.get("seed", 0)
-        if isinstance(seed, bool) or not isinstance(seed, int):
+        if not is_whole_number(seed):
             raise BoardFileError(f"{where}: dictionary.generate.seed must be a whole number")
         check_generated_dictionary(markers, bits, seed, f"{where}: dictionary.generate")
         return DictionarySpec(generate_markers=markers, generate_bits=bits, generate_seed=seed)

@@ -22,14 +22,42 @@ Any problem is one error naming the file (and the line where YAML says it).
 from __future__ import annotations
 
 import os
+import re
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from handeye_cli.core.errors import DataError
 from handeye_cli.io.atomic import atomic_write_text, input_file_problem
+
+#: The character class PyYAML's pure-Python reader compiles when ``yaml.reader`` is imported
+#: (``Reader.NON_PRINTABLE``, as PyYAML 6.0 writes it): the code points it refuses in a document.
+PYYAML_NON_PRINTABLE = "[^\x09\x0A\x0D\x20-\x7E\x85\xA0-\uD7FF\uE000-\uFFFD\U00010000-\U0010ffff]"
+#: The same code points (of all 0x110000) written as the class of the refused ones.
+NON_PRINTABLE_AS_LISTED = "[\x00-\x08\x0B\x0C\x0E-\x1F\x7F-\x84\x86-\x9F\uD800-\uDFFF\uFFFE\uFFFF]"
+
+
+def _spare_pyyaml_reader_regex() -> None:
+    """Let ``import yaml`` find its reader's regular expression compiled already, in 1.5 ms instead of 11.
+
+    Python's regular-expression compiler builds the class :data:`PYYAML_NON_PRINTABLE` one code
+    point at a time over its ranges, up to U+10FFFF: ~11 ms of every handeye command's start on
+    a 2-core machine, for a pattern only the pure-Python reader uses (the C loader, which handeye
+    takes when PyYAML has it, never runs it; PyYAML pull requests #124 and #301). The same set of
+    code points written as :data:`NON_PRINTABLE_AS_LISTED` compiles in ~1.5 ms, and is put in
+    the cache of :mod:`re` under PyYAML's pattern, where ``re.compile`` looks first. Where that
+    cache has another form (a Python other than 3.10-3.13), nothing is done and PyYAML compiles
+    its own. tests/io/test_yamlio.py checks that the two classes match the same code points.
+    """
+    cache = getattr(re, "_cache", None)
+    if isinstance(cache, dict) and "yaml" not in sys.modules:
+        cache.setdefault((str, PYYAML_NON_PRINTABLE, 0), re.compile(NON_PRINTABLE_AS_LISTED))
+
+
+_spare_pyyaml_reader_regex()
+import yaml  # noqa: E402  (after the regex above is in re's cache)
 
 #: Largest YAML file read, bytes (a result of 100 000 images is about 40 MB).
 MAX_YAML_BYTES = 64 * 1024 * 1024

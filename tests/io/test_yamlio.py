@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import ast
 import os
+import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -144,3 +148,29 @@ def test_names_that_are_not_utf8_are_written_escaped(tmp_path):
     assert "img\\xff.png" in text
     write_yaml(tmp_path / "r.yaml", {"used": [name]})
     assert yaml.safe_load((tmp_path / "r.yaml").read_text()) == {"used": ["img\\xff.png"]}
+
+
+def test_the_spared_reader_regex_refuses_the_same_code_points_as_pyyamls():
+    every_code_point = "".join(map(chr, range(0x110000)))
+    pyyaml = re.compile(yamlio.PYYAML_NON_PRINTABLE)
+    listed = re.compile(yamlio.NON_PRINTABLE_AS_LISTED)
+    refused = [m.start() for m in pyyaml.finditer(every_code_point)]
+    assert [m.start() for m in listed.finditer(every_code_point)] == refused
+    assert len(refused) == 2111 and 0x07 in refused and 0xD800 in refused and 0x85 not in refused
+
+
+def test_yaml_imported_through_yamlio_takes_the_spared_regex_and_pyyaml_still_writes_its_own():
+    # fresh processes: the regex is put in re's cache before PyYAML is first imported
+    def pattern_after(statement: str) -> str:
+        code = f"{statement}; import yaml; print(ascii(yaml.reader.Reader.NON_PRINTABLE.pattern))"
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+        return str(ast.literal_eval(out.stdout.strip()))
+
+    assert pattern_after("import os") == yamlio.PYYAML_NON_PRINTABLE  # the installed PyYAML's own pattern
+    assert pattern_after("import handeye_cli.io.yamlio") == yamlio.NON_PRINTABLE_AS_LISTED
+
+
+def test_the_pure_python_reader_still_refuses_a_control_character():
+    with pytest.raises(yaml.reader.ReaderError, match="special characters are not allowed"):
+        yaml.load("a: b\x07c\n", Loader=yaml.SafeLoader)
+    assert yaml.load("a: b\u00e9\U0001F600\n", Loader=yaml.SafeLoader) == {"a": "b\u00e9\U0001F600"}

@@ -17,6 +17,8 @@ DEFAULT_MAX_ANGULAR_RAD_S = math.radians(1.0)
 #: Default half-width of the time window around an image in which the arm must be still:
 #: exposure plus the jitter of the capture host's time stamp.
 DEFAULT_WINDOW_S = 0.02
+#: The widest such half-window taken: a robot that pauses for images pauses seconds, not minutes.
+MAX_WINDOW_S = 10.0
 
 
 @record

@@ -19,6 +19,7 @@ and decides which pose belongs to which image:
 from __future__ import annotations
 
 import math
+import numbers
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import field, replace
@@ -30,7 +31,7 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, DetectionError, Metavar, SessionError, UsageError, option
 from handeye_cli.core.records import record
-from handeye_cli.core.still import DEFAULT_WINDOW_S, SpeedLimit
+from handeye_cli.core.still import DEFAULT_WINDOW_S, MAX_WINDOW_S, SpeedLimit
 from handeye_cli.io.poses import RobotPoses, read_pose_table
 from handeye_cli.io.recordings import PoseRecording, read_recording, recording_from_table, sniff_recording
 from handeye_cli.io.session import resolve_image_name, session_image_times
@@ -117,6 +118,37 @@ def _coerce(options: PoseSourceOptions | Mapping[str, Any] | None) -> PoseSource
     return PoseSourceOptions(**values)
 
 
+def _real(value: object) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def check_time_options(opts: PoseSourceOptions) -> None:
+    """Refuse time options that no pose file could use, whatever the pose file (as ``image_time_regex``).
+
+    ``time_offset`` seconds (finite), ``"auto"`` or None; ``window_s`` above 0 and at most
+    :data:`~handeye_cli.core.still.MAX_WINDOW_S`; ``max_speed`` a
+    :class:`~handeye_cli.core.still.SpeedLimit` of speeds above 0 (``inf``: no limit).
+
+    Raises
+    ------
+    UsageError
+        Naming the setting and the value given.
+    """
+    offset = opts.time_offset
+    if not (offset is None or offset == "auto" or _real(offset)):
+        raise UsageError(f"{option('time_offset')} must be the clock offset in seconds (a finite number) "
+                         f"or {option('time_offset', 'auto')}, got {offset!r}")
+    if not (_real(opts.window_s) and 0.0 < opts.window_s <= MAX_WINDOW_S):
+        # no flag sets it: named as the Python API's field
+        raise UsageError(f"PoseSourceOptions.window_s, the half-width of the still window around an image, must be "
+                         f"seconds above 0 and at most {MAX_WINDOW_S:g}, got {opts.window_s!r}")
+    speed = opts.max_speed
+    speeds = (speed.linear_m_s, speed.angular_rad_s) if isinstance(speed, SpeedLimit) else ()
+    if not (speeds and all(isinstance(v, numbers.Real) and not isinstance(v, bool) and v > 0 for v in speeds)):
+        raise UsageError(f"{option('max_speed')} must be a speed limit whose two speeds are above 0 (inf: no limit), "
+                         f"got {speed!r}")
+
+
 def load_poses_for_images(images: Sequence[Path], pose_path: Path, session_file: Path | None,
                           options: PoseSourceOptions | Mapping[str, Any] | None = None,
                           board_poses_fn: BoardPoses | None = None) -> tuple[RobotPoses, list[str], dict[str, str]]:
@@ -146,8 +178,9 @@ def load_poses_for_images(images: Sequence[Path], pose_path: Path, session_file:
         Bad files, or no image got a pose (exit status 1).
     """
     opts = _coerce(options)
+    check_time_options(opts)  # refused even where the pose file does not need them
     if opts.image_time_regex is not None:
-        compile_image_time_regex(opts.image_time_regex)  # refused even where the pose file does not need it
+        compile_image_time_regex(opts.image_time_regex)
     images = [Path(p) for p in images]
     notes: list[str] = []
     fmt = opts.pose_format

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -55,6 +56,30 @@ def test_per_image_table_is_aligned_to_the_images(tmp_path):
     np.testing.assert_allclose(result.gripper2base[:, 0, 3], [0.4, 0.5, 0.6])
     with pytest.raises(SessionError, match="2 images in .* but 3 poses"):
         load_poses_for_images(files[:2], tmp_path / "rows.csv", None)
+
+
+@pytest.mark.parametrize("values, message", [
+    ({"time_offset": "soon"}, re.escape("`time_offset` must be the clock offset in seconds (a finite number) or "
+                                        "`time_offset='auto'`, got 'soon'")),
+    ({"time_offset": math.nan}, "`time_offset` must be the clock offset in seconds .*, got nan"),
+    ({"time_offset": True}, "`time_offset` must be .*, got True"),
+    ({"window_s": -3}, "PoseSourceOptions.window_s, the half-width of the still window around an image, must be "
+                       "seconds above 0 and at most 10, got -3"),
+    ({"window_s": math.inf}, "PoseSourceOptions.window_s, .* got inf"),
+    ({"max_speed": SpeedLimit(math.nan, 1.0)}, r"`max_speed` must be a speed limit whose two speeds are above 0"),
+    ({"max_speed": SpeedLimit(0.0, 1.0)}, "`max_speed` must be a speed limit"),
+    ({"max_speed": 5}, "`max_speed` must be a speed limit .*, got 5"),
+])
+def test_time_options_no_pose_file_could_use_are_refused_even_for_a_per_image_table(tmp_path, values, message):
+    # a per-image table uses none of them: they are refused all the same, as a typo in them would be
+    files = _images(tmp_path / "img", ["a.png", "b.png"])
+    write_robot_csv(tmp_path / "robot.csv", ["a.png", "b.png"], np.array([[0.4, 0, 0.3, 0, 3, 0]] * 2))
+    with pytest.raises(UsageError, match=message):
+        load_poses_for_images(files, tmp_path / "robot.csv", None, PoseSourceOptions(**values))
+    good = {"time_offset": 0.25, "window_s": 10.0, "max_speed": SpeedLimit(math.inf, math.inf)}
+    result, notes, _ = load_poses_for_images(files, tmp_path / "robot.csv", None, PoseSourceOptions(**good))
+    assert result.image_names == ["a.png", "b.png"]
+    assert any("`time_offset` are not used" in n for n in notes)
 
 
 def test_options_that_do_not_apply_are_usage_errors(tmp_path):

@@ -253,5 +253,6 @@ def check(image: Path, board_file: Path | None, camera: Path | None, output: Pat
     if output is not None:
         click.echo(f"wrote {output}")
     if result.detection is None:
-        raise DetectionError(f"{image.name}: {result.reason} ({board_obj.describe()}): check that the board file "
-                             "matches the printed board and that the whole board is in view and sharp")
+        advice = result.why_not_found or ("check that the board file matches the printed board and that the whole "
+                                          "board is in view and sharp")
+        raise DetectionError(f"{image.name}: {result.reason} ({board_obj.describe()}): {advice}")

@@ -94,6 +94,13 @@ class Board(ABC):
         A circle's centre is not (:meth:`handeye_cli.vision.targets.circles.CircleGrid.point_bias_px`)."""
         return None
 
+    def why_not_found(self, gray: NDArray[np.uint8]) -> str | None:
+        """Why the board's detector finds nothing in the 8-bit grey image ``gray``, as far as the image
+        tells (markers of another dictionary, too few pixels per marker bit), or None: nothing more
+        to say than "not found". Asked only after a detection failed; may take a few tenths of a
+        second (:meth:`handeye_cli.vision.targets.charuco.CharucoBoard.why_not_found`)."""
+        return None
+
     @abstractmethod
     def describe(self) -> str:
         """One line saying what the board is, for messages."""

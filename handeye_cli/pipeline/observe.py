@@ -31,7 +31,15 @@ from numpy.typing import NDArray
 
 from handeye_cli.core.board import Board
 from handeye_cli.core.camera import CameraIntrinsics
-from handeye_cli.core.errors import DetectionError, Metavar, SessionError, SolveError, UsageError, option
+from handeye_cli.core.errors import (
+    DetectionError,
+    ImageFileError,
+    Metavar,
+    SessionError,
+    SolveError,
+    UsageError,
+    option,
+)
 from handeye_cli.core.geometry import invert_transform, rotation_angle
 from handeye_cli.core.limits import MAX_TRANSLATION_M, check_bounded, check_cell_transform
 from handeye_cli.core.model import TRANSFORM_NAMES, Detection, DetectionOutcome, ImageResidual, Observations
@@ -41,7 +49,7 @@ from handeye_cli.io.poses import RobotPoses
 from handeye_cli.io.session import SessionPaths, list_images, resolve_image_name, scan_images
 from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.poses import PoseSourceOptions, board_poses_from_detection, load_poses_for_images
-from handeye_cli.vision.detect import detect_images_then, estimate_target2cam, project_points
+from handeye_cli.vision.detect import detect_images_then, estimate_target2cam, project_points, read_gray
 
 Array = NDArray[np.float64]
 
@@ -121,6 +129,25 @@ class DetectionPass:
     detected: Mapping[str, DetectionOutcome] | None = None
 
 
+#: Images a failed session's diagnosis looks at (:meth:`~handeye_cli.core.board.Board.why_not_found`, a few
+#: tenths of a second each).
+DIAGNOSED_IMAGES = 2
+
+
+def why_not_found_in(board: Board, images: list[Path]) -> str | None:
+    """What the first :data:`DIAGNOSED_IMAGES` readable ``images``, where ``board`` was not found, tell of
+    why (:meth:`~handeye_cli.core.board.Board.why_not_found`), naming the image; None when they tell nothing."""
+    for path in images[:DIAGNOSED_IMAGES]:
+        try:
+            gray = read_gray(path)
+        except ImageFileError:  # beyond the size limits: its detection said so
+            continue
+        why = None if gray is None else board.why_not_found(gray)
+        if why is not None:
+            return f"in {path.name}, {why}"
+    return None
+
+
 def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camera: CameraIntrinsics | None, setup: str,
                         detection: DetectionPass = DetectionPass()) -> Observations:
     """Detect the board in every image, calibrate intrinsics if needed, estimate board poses.
@@ -149,9 +176,14 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
     skipped.update(scan_images(images_dir)[1])
     if not found:
         reasons = sorted(set(skipped.values()))
+        why = why_not_found_in(board, [p for p, _ in pairs]) or "check the board file matches the printed board"
         raise DetectionError(f"the board ({board.describe()}) was found in none of the {len(pairs)} images "
-                             f"({'; '.join(reasons[:3])}): check the board file matches the printed board")
+                             f"({'; '.join(reasons[:3])}): {why}")
+    missed = [path for (path, _), outcome in zip(pairs, outcomes) if outcome.detection is None]
+    why = why_not_found_in(board, missed) if len(missed) >= 2 and 2 * len(missed) >= len(pairs) else None
     found, copy_notes = _drop_copies(found, poses.gripper2base, skipped)
+    if why is not None:  # half the images or more lost: what they show
+        copy_notes = [f"the board was not found in {len(missed)} of {len(pairs)} images; {why}", *copy_notes]
     image_size = one_image_size([d for d, _ in found], images_dir)
     if camera is None:
         from handeye_cli.vision.intrinsics import calibrate_detections  # not at import: only without a camera file

@@ -41,6 +41,8 @@ class BoardCheck:
     marker_corners : (M, 4, 2) pixel corners of the markers found; ``marker_ids`` (M,).
     target2cam : (4, 4) board pose when a camera was given and the pose could be found.
     pnp_rms_px : RMS reprojection error of that pose, pixels.
+    why_not_found : when the board is not found, what the image tells of why
+        (:meth:`~handeye_cli.core.board.Board.why_not_found`), or None.
     """
 
     image: Path
@@ -55,6 +57,7 @@ class BoardCheck:
     marker_ids: NDArray[np.int64] = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     target2cam: NDArray[np.float64] | None = None
     pnp_rms_px: float | None = None
+    why_not_found: str | None = None
 
     @property
     def corners_found(self) -> int:
@@ -113,6 +116,8 @@ def check_image(image: str | os.PathLike[str], board: Target, camera: CameraIntr
     if markers is not None:
         check.marker_corners, check.marker_ids, check.markers_total = markers
         check.markers_found = len(check.marker_ids)
+    if outcome.detection is None:
+        check.why_not_found = board.why_not_found(gray)
     if camera is not None and outcome.detection is not None:
         if camera.image_size is not None and camera.image_size != size:
             raise DataError(

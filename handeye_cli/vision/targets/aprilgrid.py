@@ -32,6 +32,7 @@ from handeye_cli.vision.targets.base import (
     read_whole,
     small_cell_warning,
 )
+from handeye_cli.vision.targets.marker_misses import why_markers_not_found
 
 #: The dictionary of AprilGrid tags (Kalibr's tag family 36h11).
 APRILTAG_DICTIONARY = "DICT_APRILTAG_36h11"
@@ -192,6 +193,11 @@ class AprilGrid(Target):
     def print_warnings(self, dpi: int | None) -> list[str]:
         bit_mm = self.tag_size * 1000.0 / (aprilgrid_dictionary().markerSize + 2 * self.border_bits)
         return small_cell_warning("tag", bit_mm, dpi, "tag_mm")
+
+    def why_not_found(self, gray: NDArray[np.uint8]) -> str | None:
+        """Tags of another family, too few pixels per tag bit, or nothing tag-shaped
+        (:func:`~handeye_cli.vision.targets.marker_misses.why_markers_not_found`)."""
+        return why_markers_not_found(gray, aprilgrid_dictionary(), APRILTAG_DICTIONARY, self.border_bits)
 
     def detector(self) -> Finder:
         """OpenCV's ``ArucoDetector`` on ``DICT_APRILTAG_36h11`` with the board's border, corners

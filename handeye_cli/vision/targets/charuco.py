@@ -40,6 +40,7 @@ from handeye_cli.vision.targets.base import (
     read_whole,
     small_cell_warning,
 )
+from handeye_cli.vision.targets.marker_misses import why_markers_not_found
 
 #: Most markers of a generated dictionary (the largest predefined one, DICT_ARUCO_ORIGINAL, has 1024).
 MAX_GENERATED_MARKERS = 1024
@@ -258,6 +259,11 @@ class CharucoBoard(Target):
             return np.zeros((0, 4, 2)), np.zeros(0, dtype=np.int64), len(valid)
         quads = np.array([np.asarray(corners[k]).reshape(4, 2) for k in keep], dtype=float)
         return quads, np.array([int(seen[k]) for k in keep], dtype=np.int64), len(valid)
+
+    def why_not_found(self, gray: NDArray[np.uint8]) -> str | None:
+        """Markers of another dictionary, too few pixels per marker bit, or nothing marker-shaped
+        (:func:`~handeye_cli.vision.targets.marker_misses.why_markers_not_found`)."""
+        return why_markers_not_found(gray, cv_dictionary(self.dictionary), self.dictionary.describe())
 
 
 #: The marker search runs on the image halved (again and again) while its longer side stays at

@@ -130,3 +130,14 @@ def test_a_session_that_lost_half_its_images_notes_what_they_show(tmp_path):
     obs = gather_observations(images, replace_rows(poses, [0, 1, 2]), PRINTED, CAMERA, "eye-in-hand",
                               DetectionPass())
     assert not any(n.startswith("the board was not found") for n in obs.notes)
+
+
+def test_intrinsics_from_images_where_the_board_is_never_found_say_why(tmp_path):
+    images, _ = _session(tmp_path, _view(1.1, 2.0))
+    write_board(tmp_path / "board.yaml", PRINTED)
+    result = CliRunner().invoke(main, ["intrinsics", str(images), "--board", str(tmp_path / "board.yaml"),
+                                       "-o", str(tmp_path / "camera.yaml")])
+    assert result.exit_code == 1, result.output
+    last = result.output.strip().splitlines()[-1]
+    assert "was found in none of the 3 images in" in last and "): in 000.png, " in last
+    assert "too few pixels to read them" in last and not (tmp_path / "camera.yaml").exists()

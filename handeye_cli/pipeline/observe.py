@@ -181,9 +181,9 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
                              f"({'; '.join(reasons[:3])}): {why}")
     missed = [path for (path, _), outcome in zip(pairs, outcomes) if outcome.detection is None]
     why = why_not_found_in(board, missed) if len(missed) >= 2 and 2 * len(missed) >= len(pairs) else None
-    found, copy_notes = _drop_copies(found, poses.gripper2base, skipped)
+    found, notes = _drop_copies(found, poses.gripper2base, skipped)
     if why is not None:  # half the images or more lost: what they show
-        copy_notes = [f"the board was not found in {len(missed)} of {len(pairs)} images; {why}", *copy_notes]
+        notes = [f"the board was not found in {len(missed)} of {len(pairs)} images; {why}", *notes]
     image_size = one_image_size([d for d, _ in found], images_dir)
     if camera is None:
         from handeye_cli.vision.intrinsics import calibrate_detections  # not at import: only without a camera file
@@ -216,7 +216,7 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
         rows.append(k)
     vectors = None if poses.pose_vectors is None else np.asarray(poses.pose_vectors)[rows]
     obs = Observations(setup, images, detections, np.array(g2b), np.array(t2c), pnp, camera, skipped, vectors,
-                       notes=tuple(copy_notes))
+                       notes=tuple(notes))
     if board.point_grid() is not None and len(images) >= 2:  # a grid: its points may be numbered from either end
         from handeye_cli.core.flips import has_turn_symmetry, resolve_observation_flips  # not at import: grids only
 

@@ -760,3 +760,52 @@ def check_motion_diversity(hand2world: Array, parallel_axes: bool = False,
             "rotate the robot by 30 degrees or more between poses, about different axes"
         )
     return warnings
+
+
+# ------------------------------------------------------------------ board scale
+
+#: Fewest images the scale check asks of a session (its jackknife needs a few to spare).
+SCALE_CHECK_MIN_IMAGES = 6
+
+
+def translation_scale_error(hand2world: Array, x: Array, target2cam: Array) -> tuple[float, float]:
+    """How much the board poses' translations must be scaled to agree with the robot's: (e, its 1-sigma).
+
+    With the rotation of X as solved, every image i gives three equations linear in the
+    translation of X, the translation of the board pose ``target2world`` and e:
+    ``R_hi R_X (1 + e) t_Ci + R_hi t_X + t_hi = t_T`` (``hand2world_i = [R_hi | t_hi]``,
+    ``target2cam_i = [R_Ci | t_Ci]``, metres). A board file whose lengths are the printed board's
+    times ``(1 + f)`` makes every board pose's translation ``(1 + f)`` times too long, and e
+    about ``-f / (1 + f)``; so does a robot whose reported translations are short by e (its
+    kinematics), which the data cannot tell apart. The 1-sigma is the jackknife's over the
+    images (each image's equations left out in turn), which holds when the errors are not
+    the white noise a model assumes (a real robot's are systematic).
+
+    Returns
+    -------
+    (e, sigma), or (nan, nan) with fewer than :data:`SCALE_CHECK_MIN_IMAGES` images or
+    motions that leave e undetermined.
+    """
+    h, c = np.asarray(hand2world, dtype=float), np.asarray(target2cam, dtype=float)
+    n = len(h)
+    if n < SCALE_CHECK_MIN_IMAGES:
+        return float("nan"), float("nan")
+    r_h, t_h = h[:, :3, :3], h[:, :3, 3]
+    seen = np.einsum("nij,jk,nk->ni", r_h, np.asarray(x, dtype=float)[:3, :3], c[:, :3, 3])  # R_hi R_X t_Ci
+    a = np.zeros((n, 3, 7))
+    a[:, :, 0:3] = r_h
+    a[:, :, 3:6] = -np.eye(3)
+    a[:, :, 6] = seen
+    b = -(t_h + seen)
+    grams = np.einsum("nki,nkj->nij", a, a)  # each image's share of the normal equations
+    rhs = np.einsum("nki,nk->ni", a, b)
+    total, total_rhs = grams.sum(axis=0), rhs.sum(axis=0)
+    if np.linalg.cond(total) > 1e12:
+        return float("nan"), float("nan")
+    e = float(np.linalg.solve(total, total_rhs)[6])
+    try:
+        e_i = np.linalg.solve(total[None] - grams, (total_rhs[None] - rhs)[..., None])[:, 6, 0]
+    except np.linalg.LinAlgError:  # an image whose equations alone fix a direction: least squares
+        e_i = np.einsum("nij,nj->ni", np.linalg.pinv(total[None] - grams), total_rhs[None] - rhs)[:, 6]
+    sigma = float(np.sqrt((n - 1) / n * np.sum((e_i - e_i.mean()) ** 2)))
+    return e, sigma

@@ -660,6 +660,33 @@ def focal_check_step(
     return focal, camera, warning
 
 
+#: The scale check (:func:`board_scale_warnings`) speaks when the board poses' translations disagree with
+#: the robot's by this many jackknife sigmas and by this fraction. Rendered sessions (30-40 images, robot
+#: noise 0.02-2 mm) stay within 1.6 sigma, the four shared real ones within 5.6 sigma; a board file
+#: 3% larger than calib_data's board is 124 sigma off.
+BOARD_SCALE_MIN_SIGMAS = 10.0
+BOARD_SCALE_MIN_RELATIVE = 0.01
+
+
+def board_scale_warnings(obs: Observations, x: Array) -> list[str]:
+    """A warning when the board poses' translations and the robot's disagree in scale (a board file
+    whose lengths are not the printed board's): :func:`~handeye_cli.core.diagnostics.translation_scale_error`
+    beyond :data:`BOARD_SCALE_MIN_SIGMAS` and :data:`BOARD_SCALE_MIN_RELATIVE`. Such data
+    are fitted, the robot's noise estimated high, and the answer's translation is off by
+    about as much, far beyond its stated 1-sigma: measured, not refined away."""
+    e, sigma = diagnostics.translation_scale_error(obs.hand2world, x, obs.target2cam)
+    if not (np.isfinite(e) and abs(e) > BOARD_SCALE_MIN_SIGMAS * sigma and abs(e) > BOARD_SCALE_MIN_RELATIVE):
+        return []
+    board_pct = (-e / (1.0 + e)) * 100.0  # how much too long the board poses' translations are, %
+    off_mm = abs(board_pct) / 100.0 * float(median(np.linalg.norm(obs.target2cam[:, :3, 3], axis=1))) * 1000.0
+    return [
+        f"the board poses' translations are {abs(board_pct):.1f}% {'longer' if board_pct > 0 else 'shorter'} than "
+        f"the robot motions say ({abs(e) / sigma:.0f} sigma): check that the board file's lengths are the printed "
+        "board's (measure a square: a page printed to fit is scaled) and that the robot's positions are not scaled; "
+        f"until then the answer's translation is off by about as much of the board's distance ({off_mm:.0f} mm here)"
+    ]
+
+
 def final_checks(
     obs: Observations, x: Array, target: Array, sol: daniilidis.DaniilidisSolution | None, check_gross: bool
 ) -> list[str]:
@@ -671,7 +698,7 @@ def final_checks(
         With ``check_gross``, when the board poses implied by the images disagree by more
         than :data:`GROSS_ERROR_MM` in the median: a format mistake, not a calibration.
     """
-    warnings = []
+    warnings = board_scale_warnings(obs, x)
     if sol is not None and sol.constraint_ratio < 1e-3:
         warnings.append(
             f"the motions barely constrain the transform (singular value ratio "

@@ -464,3 +464,25 @@ def test_a_board_file_with_a_key_given_twice_is_one_error_naming_the_lines(sessi
     assert one_line_error(res) == (f"error: {board}:{line}: the key 'squares_x' is given twice "
                                    f"(lines {first} and {line}): keep one of them")
     assert not (session_copy / "handeye.yaml").exists()
+
+
+def test_a_board_file_3_percent_larger_than_the_printed_board_is_warned_with_the_error_it_makes(tmp_path):
+    from ..conftest import ROOT
+
+    session = tmp_path / "session"
+    shutil.copytree(ROOT / "calib_data", session, ignore=shutil.ignore_patterns("handeye.yaml"))
+    res = run("solve", session)
+    assert res.exit_code == 0 and "translations are" not in res.output  # the board file is the printed board
+    board = yaml.safe_load((session / "board.yaml").read_text())
+    board["square_length"], board["marker_length"] = board["square_length"] * 1.03, board["marker_length"] * 1.03
+    (session / "board.yaml").write_text(yaml.safe_dump(board))
+    res = run("solve", session)
+    assert res.exit_code == 0, res.output
+    warning = next(line for line in res.output.splitlines() if "board poses' translations" in line)
+    match = re.search(r"translations are ([0-9.]+)% longer than the robot motions say \(([0-9]+) sigma\)", warning)
+    assert match and abs(float(match[1]) - 3.0) <= 0.1 and int(match[2]) > 50, warning
+    # the answer is off by about 3% of the board's ~0.62 m: the warning says so, the 1-sigma (~1 mm) does not
+    off = re.search(r"\(([0-9]+) mm here\)", warning)
+    assert off, warning
+    error_mm = result_error(session, session / "handeye.yaml")[0]
+    assert 15 < error_mm < 25 and abs(float(off[1]) - error_mm) < 0.25 * error_mm

@@ -178,3 +178,32 @@ def test_a_reading_that_does_not_fit_either_is_not_named(rng):
     # the boards as near but the rotations as they were: the same poses fit in millimetres, and are named so
     fine = readings(replace(syn.obs, target2cam=near, pose_vectors=vec), vec)
     assert fine.suspect == "the positions are in millimetres"
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_translation_scale_error_measures_a_board_file_of_another_size(setup):
+    zs = []
+    for seed in range(12):
+        syn = synthetic(np.random.default_rng(300 + seed), setup, n=20)
+        h, c = syn.obs.hand2world, syn.obs.target2cam
+        e, sigma = diagnostics.translation_scale_error(h, syn.truth_x, c)
+        zs.append(e / sigma)
+        scaled = c.copy()
+        scaled[:, :3, 3] *= 1.03  # a board file 3% larger than the printed board: every translation 3% long
+        e3, sigma3 = diagnostics.translation_scale_error(h, syn.truth_x, scaled)
+        assert abs(e3 - (1 / 1.03 - 1)) < 5 * sigma3 + 1e-4 and abs(e3) / sigma3 > 20
+    # the right size: e within its jackknife 1-sigma's reach (robot noise 0.1 mm, 0.01 deg)
+    assert np.sqrt(np.mean(np.square(zs))) < 1.8 and np.max(np.abs(zs)) < 4.5
+
+
+def test_translation_scale_error_is_nan_without_enough_images_or_with_rotations_about_one_axis():
+    syn = synthetic(np.random.default_rng(5), "eye-in-hand", n=20)
+    h, c = syn.obs.hand2world, syn.obs.target2cam
+    assert all(np.isnan(diagnostics.translation_scale_error(h[:5], syn.truth_x, c[:5])))
+    flat = h.copy()  # every robot rotation about the base's z axis (a SCARA): t_X's z and t_T's z are one unknown
+    yaw = np.linspace(0.0, 2.0, len(h))
+    flat[:, :3, :3] = np.stack([[[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]]
+                                for a in yaw])
+    board = flat[0] @ syn.truth_x @ c[0]
+    seen = np.linalg.inv(flat @ syn.truth_x) @ board
+    assert all(np.isnan(diagnostics.translation_scale_error(flat, syn.truth_x, seen)))

@@ -661,10 +661,11 @@ def focal_check_step(
 
 
 #: The scale check (:func:`board_scale_warnings`) speaks when the board poses' translations disagree with
-#: the robot's by this many jackknife sigmas and by this fraction. Rendered sessions (30-40 images, robot
-#: noise 0.02-2 mm) stay within 1.6 sigma, the four shared real ones within 5.6 sigma; a board file
-#: 3% larger than calib_data's board is 124 sigma off.
-BOARD_SCALE_MIN_SIGMAS = 10.0
+#: the robot's by this many jackknife sigmas and by this fraction. 229 rendered sessions (6-40 images,
+#: robot noise 0.02-2 mm) stay within 2.8 sigma, the four shared real ones within 5.6 sigma; a board
+#: file 3% larger than the printed board is 124 sigma off on calib_data and beyond 8 sigma in 107 of
+#: the 189 renders of 6-25 images (the others' robot noise hides it).
+BOARD_SCALE_MIN_SIGMAS = 8.0
 BOARD_SCALE_MIN_RELATIVE = 0.01
 
 

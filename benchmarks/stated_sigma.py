@@ -59,8 +59,8 @@ def draw(seed: int, images: list[int], boards: list[str]) -> dict[str, object]:
             "bad": rnd.choice([0, 0, 0, 1, 2]), "blur": rnd.choice([0.6, 1.0, 1.5]), "noise": rnd.choice([2.0, 8.0])}
 
 
-def run(folder: Path, seed: int, p: dict[str, object]) -> dict[str, object]:
-    """Render and solve one session; its z per axis, or why it states none."""
+def render(folder: Path, seed: int, p: dict[str, object]) -> Path:
+    """The session of ``seed`` drawn as ``p`` (:func:`draw`), rendered into ``folder`` unless it is there."""
     out = folder / f"session-{seed}"
     if not (out / "ground_truth.yaml").is_file():
         simulate_session(out, SimulateOptions(
@@ -68,6 +68,12 @@ def run(folder: Path, seed: int, p: dict[str, object]) -> dict[str, object]:
             robot_noise_mm=float(p["mm"]), robot_noise_deg=float(p["deg"]), bad_poses=int(p["bad"]),  # type: ignore[arg-type]
             quality=ImageQuality(float(p["blur"]), float(p["noise"]))),  # type: ignore[arg-type]
             board=BOARDS[str(p["board"])], jobs=0)
+    return out
+
+
+def run(folder: Path, seed: int, p: dict[str, object]) -> dict[str, object]:
+    """Render and solve one session; its z per axis, or why it states none."""
+    out = render(folder, seed, p)
     truth = yaml.safe_load((out / "ground_truth.yaml").read_text())
     try:
         obs = gather_observations(out / "images", read_robot_csv(out / "robot.csv"), load_board(out / "board.yaml"),

@@ -809,3 +809,79 @@ def translation_scale_error(hand2world: Array, x: Array, target2cam: Array) -> t
         e_i = np.einsum("nij,nj->ni", np.linalg.pinv(total[None] - grams), total_rhs[None] - rhs)[:, 6]
     sigma = float(np.sqrt((n - 1) / n * np.sum((e_i - e_i.mean()) ** 2)))
     return e, sigma
+
+
+# ------------------------------------------------------------------ a step in the capture order
+
+#: Fewest images on each side of a step.
+STEP_MIN_PART = 3
+#: A step is reported when it is this many times the scatter within the two parts, at least
+#: :data:`STEP_MIN_MM`, and beyond chance (:data:`STEP_MAX_P`, :data:`STEP_PERMUTATIONS` shuffles of the
+#: images' order). Rendered sessions (146, 8-25 images) stay under 1.9 times, the shared real ones under
+#: 1.5; calib_data with its board moved 4.5 mm and 0.5 deg after its 10th image is 7 times.
+STEP_MIN_RATIO = 4.0
+STEP_MIN_MM = 1.0
+STEP_MAX_P = 0.01
+STEP_PERMUTATIONS = 200
+
+
+@record
+class PoseStep:
+    """A step, along the images' order, in where the images put the board.
+
+    Attributes
+    ----------
+    index : the first image after the step (an index into the images).
+    jump_mm : how far the board's centre moves at the step (the mean of each part), millimetres.
+    ratio : the jump over the RMS scatter of the board's centre within the two parts.
+    p_value : the share of shuffled image orders whose largest step is as large (permutation test);
+        NaN when the step is below :data:`STEP_MIN_RATIO` or :data:`STEP_MIN_MM` (not tested).
+    """
+
+    index: int
+    jump_mm: float
+    ratio: float
+    p_value: float
+
+
+def _largest_steps(centres: Array, part: int) -> tuple[Array, Array, Array, Array]:
+    """For centres (P, N, 3) in P orders: the largest standardized step's (P,) statistic, index, jump and ratio."""
+    n = centres.shape[1]
+    k = np.arange(part, n - part + 1)
+    prefix = np.cumsum(centres, axis=1)
+    total = prefix[:, -1:]
+    before = prefix[:, k - 1] / k[None, :, None]
+    after = (total - prefix[:, k - 1]) / (n - k)[None, :, None]
+    jump = np.linalg.norm(after - before, axis=2)  # (P, K)
+    squares = np.sum(centres**2, axis=(1, 2))[:, None]
+    within = squares - k * np.sum(before**2, axis=2) - (n - k) * np.sum(after**2, axis=2)
+    rms = np.sqrt(np.maximum(within, 1e-30) / (n - 2))
+    stat = jump * np.sqrt(k * (n - k) / n) / rms
+    best = np.argmax(stat, axis=1)
+    rows = np.arange(len(centres))
+    return stat[rows, best], k[best], jump[rows, best], (jump / rms)[rows, best]
+
+
+def capture_order_step(implied: Array, target2world: Array, board_corners: Array, seed: int = 0) -> PoseStep | None:
+    """The largest step in where the images put the board along their order, or None with too few images.
+
+    ``implied`` (N, 4, 4) are the board poses each image implies through the chain
+    (``hand2world_i @ X @ target2cam_i``), in the order the images were taken; ``target2world``
+    the board pose solved; the board's centre is the mean of its outer corners ``board_corners``
+    (4, 3). Where the board (or the camera) was moved during a session, the images before
+    and after put it in two places. The step is the split into two parts (each of at least
+    :data:`STEP_MIN_PART` images) whose means differ most against the scatter within them.
+    """
+    n = len(implied)
+    if n < 2 * STEP_MIN_PART + 2:
+        return None
+    centre = np.r_[np.mean(board_corners, axis=0), 1.0]
+    centres = (np.asarray(implied) @ centre)[:, :3] - (np.asarray(target2world) @ centre)[:3]
+    stat, index, jump, ratio = _largest_steps(centres[None], STEP_MIN_PART)
+    if not (ratio[0] >= STEP_MIN_RATIO and jump[0] * 1000.0 >= STEP_MIN_MM):  # too small to report: not tested
+        return PoseStep(int(index[0]), float(jump[0]) * 1000.0, float(ratio[0]), float("nan"))
+    draw = random.Random(seed)  # Python's, as the bad-pose search's: a solve loads no numpy.random
+    keys = np.frombuffer(draw.randbytes(4 * STEP_PERMUTATIONS * n), dtype=np.uint32).reshape(STEP_PERMUTATIONS, n)
+    shuffled = centres[np.argsort(keys, axis=1)]
+    p = (1 + int(np.sum(_largest_steps(shuffled, STEP_MIN_PART)[0] >= stat[0]))) / (STEP_PERMUTATIONS + 1)
+    return PoseStep(int(index[0]), float(jump[0]) * 1000.0, float(ratio[0]), p)

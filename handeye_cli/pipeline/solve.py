@@ -688,6 +688,30 @@ def board_scale_warnings(obs: Observations, x: Array) -> list[str]:
     ]
 
 
+def capture_step_warnings(obs: Observations, x: Array, target: Array) -> list[str]:
+    """A warning when the images before and after one of them put the board in two places (the board
+    or the camera moved during the session): :func:`~handeye_cli.core.diagnostics.capture_order_step`
+    beyond its thresholds. The answer then fits both parts at once, with the robot's pose
+    error estimated larger than it is."""
+    step = diagnostics.capture_order_step(obs.hand2world @ x @ obs.target2cam, target, board_outer_corners(obs))
+    if step is None or not (step.ratio >= diagnostics.STEP_MIN_RATIO and step.jump_mm >= diagnostics.STEP_MIN_MM
+                            and step.p_value <= diagnostics.STEP_MAX_P):
+        return []
+    before, after = obs.images[step.index - 1], obs.images[step.index]
+    return [
+        f"the board (or the camera) seems to have moved between {before} and {after}: where the images put the board "
+        f"jumps {step.jump_mm:.1f} mm there, {step.ratio:.0f} times its scatter within the two parts (p = "
+        f"{step.p_value:.3f}); the answer fits both parts at once, with the robot's pose error estimated larger than "
+        "it is: keep the board and the camera fixed through a session, or solve the two parts apart"
+    ]
+
+
+def result_checks(obs: Observations, x: Array, target: Array) -> list[str]:
+    """The warnings on the answer itself (not asked of the model choice's folds): the board's size
+    (:func:`board_scale_warnings`) and a move during the session (:func:`capture_step_warnings`)."""
+    return board_scale_warnings(obs, x) + capture_step_warnings(obs, x, target)
+
+
 def final_checks(
     obs: Observations, x: Array, target: Array, sol: daniilidis.DaniilidisSolution | None, check_gross: bool
 ) -> list[str]:
@@ -699,7 +723,7 @@ def final_checks(
         With ``check_gross``, when the board poses implied by the images disagree by more
         than :data:`GROSS_ERROR_MM` in the median: a format mistake, not a calibration.
     """
-    warnings = board_scale_warnings(obs, x)
+    warnings = []
     if sol is not None and sol.constraint_ratio < 1e-3:
         warnings.append(
             f"the motions barely constrain the transform (singular value ratio "
@@ -991,6 +1015,7 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     options.check_given_noise()
     s = _solve_steps(obs, options)
     obs, x, target, refined, sol, low = s.obs, s.x, s.target, s.refined, s.sol, s.low
+    warnings = [*s.warnings, *result_checks(s.obs_final, x, target)]
     n = len(obs.images)
     return CalibrationResult(
         setup=obs.setup,
@@ -1004,7 +1029,7 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
         motions_used=sol.motions_used if sol else n * (n - 1) // 2,
         motions_dropped=sol.motions_dropped if sol else 0,
         singular_values=sol.singular_values if sol else np.full(8, np.nan),
-        warnings=s.warnings,
+        warnings=warnings,
         notes=s.notes,
         closed_form=(s.x0, s.target0),
         transform_sigma=refined.transform_sigma if refined else None,

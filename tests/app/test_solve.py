@@ -486,3 +486,26 @@ def test_a_board_file_3_percent_larger_than_the_printed_board_is_warned_with_the
     assert off, warning
     error_mm = result_error(session, session / "handeye.yaml")[0]
     assert 15 < error_mm < 25 and abs(float(off[1]) - error_mm) < 0.25 * error_mm
+
+
+def test_a_board_moved_during_the_session_is_warned_naming_the_two_images(tmp_path):
+    from handeye_cli.core.geometry import rotvec_from_rotation, transform_from_pose_rotvec
+    from handeye_cli.io.poses import read_robot_csv, write_robot_csv
+
+    from ..conftest import ROOT
+
+    session = tmp_path / "session"
+    shutil.copytree(ROOT / "calib_data", session, ignore=shutil.ignore_patterns("handeye.yaml"))
+    poses = read_robot_csv(session / "robot.csv")
+    g = poses.gripper2base.copy()
+    # the board bumped 4.5 mm and 0.5 deg after the 10th image: the same images, the robot poses
+    # of the later ones moved as the board was (what the chain sees)
+    g[10:] = transform_from_pose_rotvec(np.r_[0.004, -0.002, 0.0, 0.0, 0.0, np.deg2rad(0.5)]) @ g[10:]
+    write_robot_csv(session / "robot.csv", poses.image_names,
+                    np.c_[g[:, :3, 3], rotvec_from_rotation(g[:, :3, :3]).reshape(-1, 3)])
+    res = run("solve", session)
+    assert res.exit_code == 0, res.output
+    warning = next(line for line in res.output.splitlines() if "seems to have moved" in line)
+    assert warning.startswith("warning: the board (or the camera) seems to have moved between 009.png and 010.png: ")
+    jump, ratio = re.search(r"jumps ([0-9.]+) mm there, ([0-9]+) times its scatter", warning).groups()
+    assert 4.0 < float(jump) < 8.0 and int(ratio) >= 6

@@ -207,3 +207,17 @@ def test_translation_scale_error_is_nan_without_enough_images_or_with_rotations_
     board = flat[0] @ syn.truth_x @ c[0]
     seen = np.linalg.inv(flat @ syn.truth_x) @ board
     assert all(np.isnan(diagnostics.translation_scale_error(flat, syn.truth_x, seen)))
+
+
+def test_capture_order_step_finds_where_the_board_moved_and_nothing_in_a_still_session():
+    syn = synthetic(np.random.default_rng(8), "eye-in-hand", n=20)
+    h, c, x, board = syn.obs.hand2world, syn.obs.target2cam, syn.truth_x, syn.truth_target
+    corners = board_outer_corners(syn.obs)
+    still = diagnostics.capture_order_step(h @ x @ c, board, corners)
+    assert still is not None and still.ratio < 2.0 and np.isnan(still.p_value)  # too small to test
+    bumped = h.copy()  # the board moved 3 mm after the 12th image: the images from then on put it there
+    bumped[12:, :3, 3] += [0.003, 0.0, 0.0]
+    step = diagnostics.capture_order_step(bumped @ x @ c, board, corners)
+    assert step is not None and step.index == 12 and abs(step.jump_mm - 3.0) < 0.3
+    assert step.ratio > 10 and step.p_value == 1 / (diagnostics.STEP_PERMUTATIONS + 1)  # no shuffle comes near
+    assert diagnostics.capture_order_step((h @ x @ c)[:7], board, corners) is None  # too few for two parts

@@ -1008,7 +1008,8 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
     5. :func:`refine_step` with the focal check (unless ``refine`` is off and the intrinsics are fixed),
        the model by held-out prediction where ``choose_model`` applies, and with
        ``kinematics="auto"`` whether a kinematic correction is used (:func:`kinematics_choice_step`);
-    6. :func:`final_checks`;
+    6. :func:`final_checks`, then on the answer :func:`result_checks` (the board's size against
+       the robot's motions, a board or camera moved during the session: warnings);
     7. :func:`budget_step`: the error budget, when the answer states a 1-sigma.
     """
     options = options or SolveOptions()

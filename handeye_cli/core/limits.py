@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from typing import TypeGuard
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -88,6 +89,12 @@ def is_whole_number(value: object) -> bool:
     return isinstance(value, numbers.Integral) and not isinstance(value, bool)
 
 
+def is_real_number(value: object) -> TypeGuard[numbers.Real]:
+    """Whether ``value`` is a real number (Python's or NumPy's, inf and NaN included), and not a bool: the
+    test every length, time or speed given to the API passes before its range is checked."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
 def noise_problem(value: object, maximum: float) -> str | None:
     """What is wrong with ``value`` as a noise level to assume (a 1-sigma), or None when nothing is.
 
@@ -96,7 +103,7 @@ def noise_problem(value: object, maximum: float) -> str | None:
     :data:`MAX_PIXEL_SIGMA_PX`, in the unit of ``value``). The solve's and the plan's noise
     options both ask this; each words the refusal in its own units.
     """
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+    if not is_real_number(value):
         return "not positive"
     number = float(value)
     if not math.isfinite(number) or number <= 0:

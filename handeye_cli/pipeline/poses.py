@@ -19,7 +19,6 @@ and decides which pose belongs to which image:
 from __future__ import annotations
 
 import math
-import numbers
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import field, replace
@@ -30,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from handeye_cli.core.errors import DataError, DetectionError, Metavar, SessionError, UsageError, option
+from handeye_cli.core.limits import is_real_number
 from handeye_cli.core.records import record
 from handeye_cli.core.still import DEFAULT_WINDOW_S, MAX_WINDOW_S, SpeedLimit
 from handeye_cli.io.poses import RobotPoses, read_pose_table
@@ -118,10 +118,6 @@ def _coerce(options: PoseSourceOptions | Mapping[str, Any] | None) -> PoseSource
     return PoseSourceOptions(**values)
 
 
-def _real(value: object) -> bool:
-    return isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value)
-
-
 def check_time_options(opts: PoseSourceOptions) -> None:
     """Refuse time options that no pose file could use, whatever the pose file (as ``image_time_regex``).
 
@@ -135,16 +131,16 @@ def check_time_options(opts: PoseSourceOptions) -> None:
         Naming the setting and the value given.
     """
     offset = opts.time_offset
-    if not (offset is None or offset == "auto" or _real(offset)):
+    if not (offset is None or offset == "auto" or (is_real_number(offset) and math.isfinite(offset))):
         raise UsageError(f"{option('time_offset')} must be the clock offset in seconds (a finite number) "
                          f"or {option('time_offset', 'auto')}, got {offset!r}")
-    if not (_real(opts.window_s) and 0.0 < opts.window_s <= MAX_WINDOW_S):
+    if not (is_real_number(opts.window_s) and 0.0 < opts.window_s <= MAX_WINDOW_S):
         # no flag sets it: named as the Python API's field
         raise UsageError(f"PoseSourceOptions.window_s, the half-width of the still window around an image, must be "
                          f"seconds above 0 and at most {MAX_WINDOW_S:g}, got {opts.window_s!r}")
     speed = opts.max_speed
     speeds = (speed.linear_m_s, speed.angular_rad_s) if isinstance(speed, SpeedLimit) else ()
-    if not (speeds and all(isinstance(v, numbers.Real) and not isinstance(v, bool) and v > 0 for v in speeds)):
+    if not (speeds and all(is_real_number(v) and v > 0 for v in speeds)):
         raise UsageError(f"{option('max_speed')} must be a speed limit whose two speeds are above 0 (inf: no limit), "
                          f"got {speed!r}")
 

@@ -771,10 +771,14 @@ SCALE_CHECK_MIN_IMAGES = 6
 def translation_scale_error(hand2world: Array, x: Array, target2cam: Array) -> tuple[float, float]:
     """How much the board poses' translations must be scaled to agree with the robot's: (e, its 1-sigma).
 
-    With the rotation of X as solved, every image i gives three equations linear in the
-    translation of X, the translation of the board pose ``target2world`` and e:
+    ``hand2world`` (N, 4, 4), ``x`` (4, 4) and ``target2cam`` (N, 4, 4) are the chain's
+    transforms (metres): X is ``cam2hand`` (``cam2gripper`` eye-in-hand, ``cam2base``
+    eye-to-hand), the world the base (eye-in-hand) or the gripper (eye-to-hand). With the
+    rotation of X as solved, every image i gives three equations linear in the translation of
+    X, the translation of the board pose ``target2world`` and e:
     ``R_hi R_X (1 + e) t_Ci + R_hi t_X + t_hi = t_T`` (``hand2world_i = [R_hi | t_hi]``,
-    ``target2cam_i = [R_Ci | t_Ci]``, metres). A board file whose lengths are the printed board's
+    ``target2cam_i = [R_Ci | t_Ci]``). e is a pure number (-0.03: the board poses'
+    translations 3% too long, about). A board file whose lengths are the printed board's
     times ``(1 + f)`` makes every board pose's translation ``(1 + f)`` times too long, and e
     about ``-f / (1 + f)``; so does a robot whose reported translations are short by e (its
     kinematics), which the data cannot tell apart. The 1-sigma is the jackknife's over the
@@ -817,8 +821,8 @@ def translation_scale_error(hand2world: Array, x: Array, target2cam: Array) -> t
 STEP_MIN_PART = 3
 #: A step is reported when it is this many times the scatter within the two parts, at least
 #: :data:`STEP_MIN_MM`, and beyond chance (:data:`STEP_MAX_P`, :data:`STEP_PERMUTATIONS` shuffles of the
-#: images' order). Rendered sessions (146, 8-25 images) stay under 1.9 times, the shared real ones under
-#: 1.5; calib_data with its board moved 4.5 mm and 0.5 deg after its 10th image is 7 times.
+#: images' order). Rendered sessions (186, 8-40 images) stay under 1.95 times, the shared real ones
+#: under 1.38; calib_data with its board moved 4.5 mm and 0.5 deg after its 10th image is 8.5 times.
 STEP_MIN_RATIO = 4.0
 STEP_MIN_MM = 1.0
 STEP_MAX_P = 0.01
@@ -865,10 +869,12 @@ def _largest_steps(centres: Array, part: int) -> tuple[Array, Array, Array, Arra
 def capture_order_step(implied: Array, target2world: Array, board_corners: Array, seed: int = 0) -> PoseStep | None:
     """The largest step in where the images put the board along their order, or None with too few images.
 
-    ``implied`` (N, 4, 4) are the board poses each image implies through the chain
-    (``hand2world_i @ X @ target2cam_i``), in the order the images were taken; ``target2world``
-    the board pose solved; the board's centre is the mean of its outer corners ``board_corners``
-    (4, 3). Where the board (or the camera) was moved during a session, the images before
+    ``implied`` (N, 4, 4) are the board poses ``target2world`` each image implies through the
+    chain (``hand2world_i @ X @ target2cam_i``, metres; the world is the base eye-in-hand, the
+    gripper eye-to-hand), in the order the images were taken; ``target2world`` (4, 4) the
+    board pose solved; the board's centre is the mean of its outer corners ``board_corners``
+    (4, 3, target frame, metres), and the step is measured between where the parts put it
+    (world frame). Where the board (or the camera) was moved during a session, the images before
     and after put it in two places. The step is the split into two parts (each of at least
     :data:`STEP_MIN_PART` images) whose means differ most against the scatter within them.
     """

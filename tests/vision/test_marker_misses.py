@@ -20,6 +20,7 @@ from handeye_cli.vision.targets import AprilGrid, CharucoBoard, Chessboard, Dict
 from handeye_cli.vision.targets.aprilgrid import aprilgrid_dictionary
 from handeye_cli.vision.targets.charuco import cv_charuco_board
 from handeye_cli.vision.targets.marker_misses import why_markers_not_found
+from tests.conftest import one_line_error
 
 PRINTED = CharucoBoard(10, 7, 0.030, 0.022, DictionarySpec(name="DICT_5X5_100"))
 SIZE = (640, 480)
@@ -108,7 +109,7 @@ def test_board_check_gives_the_reason_in_its_error(tmp_path):
     write_board(tmp_path / "board.yaml", CharucoBoard(10, 7, 0.030, 0.022, DictionarySpec(name="DICT_6X6_250")))
     result = CliRunner().invoke(main, ["board", "check", str(tmp_path / "view.png")])
     assert result.exit_code == 1
-    last = result.output.strip().splitlines()[-1]
+    last = one_line_error(result)  # one line, no traceback
     assert last.startswith("error: view.png: no board markers found (ChArUco 10x7 squares")
     assert "its markers decode as DICT_5X5_50 markers" in last and last.endswith("printed board's dictionary")
 
@@ -138,6 +139,6 @@ def test_intrinsics_from_images_where_the_board_is_never_found_say_why(tmp_path)
     result = CliRunner().invoke(main, ["intrinsics", str(images), "--board", str(tmp_path / "board.yaml"),
                                        "-o", str(tmp_path / "camera.yaml")])
     assert result.exit_code == 1, result.output
-    last = result.output.strip().splitlines()[-1]
+    last = one_line_error(result)
     assert "was found in none of the 3 images in" in last and "): in 000.png, " in last
     assert "too few pixels to read them" in last and not (tmp_path / "camera.yaml").exists()

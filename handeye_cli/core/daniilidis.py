@@ -203,12 +203,18 @@ def usable_motion_mask(a_motions: ArrayLike, b_motions: ArrayLike) -> NDArray[np
     a, b = np.asarray(a_motions), np.asarray(b_motions)
     _check_motion_shapes(a, b)
     ang_a, ang_b = np.split(np.asarray(rotation_angle(np.concatenate([a[:, :3, :3], b[:, :3, :3]]))), 2)
+    return usable_angles(ang_a, ang_b)
+
+
+def usable_angles(angle_a: Array, angle_b: Array) -> NDArray[np.bool_]:
+    """:func:`usable_motion_mask` of the motions' rotation angles (radians; broadcast: A's of several
+    readings of the robot poses against one B's)."""
     hi = np.pi - MAX_MOTION_ANGLE_MARGIN_RAD
     return (
-        (ang_a > MIN_MOTION_ANGLE_RAD)
-        & (ang_b > MIN_MOTION_ANGLE_RAD)
-        & (ang_a < hi)
-        & (ang_b < hi)
+        (angle_a > MIN_MOTION_ANGLE_RAD)
+        & (angle_b > MIN_MOTION_ANGLE_RAD)
+        & (angle_a < hi)
+        & (angle_b < hi)
     )
 
 
@@ -226,16 +232,23 @@ def motion_blocks(a_motions: ArrayLike, b_motions: ArrayLike) -> Array:
     a_arr, b_arr = np.asarray(a_motions, dtype=float), np.asarray(b_motions, dtype=float)
     _check_motion_shapes(a_arr, b_arr)
     dq_a, dq_b = np.split(dual_quaternion_from_transform(np.concatenate([a_arr, b_arr])), 2)
+    return blocks_of_dual_quaternions(dq_a, dq_b)
+
+
+def blocks_of_dual_quaternions(dq_a: Array, dq_b: Array) -> Array:
+    """:func:`motion_blocks` of the motions' unit dual quaternions (..., 8) (non-negative scalar parts;
+    broadcast: A's (R, M, 8) of several readings of the robot poses against one B's (M, 8)), (..., 6, 8)."""
     # the vector parts of the real (1:4) and dual (5:8) quaternions, both at once
-    a, b = dq_a[:, [1, 2, 3, 5, 6, 7]].reshape(-1, 2, 3), dq_b[:, [1, 2, 3, 5, 6, 7]].reshape(-1, 2, 3)
-    diff, skews = a - b, skew(a + b)  # (M, 2, 3), (M, 2, 3, 3): real, dual
-    s = np.zeros((len(a_arr), 6, 8))
-    s[:, 0:3, 0] = diff[:, 0]
-    s[:, 0:3, 1:4] = skews[:, 0]
-    s[:, 3:6, 0] = diff[:, 1]
-    s[:, 3:6, 1:4] = skews[:, 1]
-    s[:, 3:6, 4] = diff[:, 0]
-    s[:, 3:6, 5:8] = skews[:, 0]
+    a = dq_a[..., [1, 2, 3, 5, 6, 7]].reshape(*dq_a.shape[:-1], 2, 3)
+    b = dq_b[..., [1, 2, 3, 5, 6, 7]].reshape(*dq_b.shape[:-1], 2, 3)
+    diff, skews = a - b, skew(a + b)  # (..., 2, 3), (..., 2, 3, 3): real, dual
+    s = np.zeros((*diff.shape[:-2], 6, 8))
+    s[..., 0:3, 0] = diff[..., 0, :]
+    s[..., 0:3, 1:4] = skews[..., 0, :, :]
+    s[..., 3:6, 0] = diff[..., 1, :]
+    s[..., 3:6, 1:4] = skews[..., 1, :, :]
+    s[..., 3:6, 4] = diff[..., 0, :]
+    s[..., 3:6, 5:8] = skews[..., 0, :, :]
     return s
 
 
@@ -284,6 +297,40 @@ def combine_null_vectors(v7: Array, v8: Array) -> Array:
     x = np.where(x[:, :1] < 0, -x, x)
     x[~((best_norm > 0.0) & np.isfinite(best_norm))] = np.nan
     return x
+
+
+def solve_motion_sets(blocks: Array, used: NDArray[np.bool_]) -> tuple[Array, Array]:
+    """Eq. 18-19 for H sets of motions at once: one batched SVD instead of one solve per set.
+
+    Parameters
+    ----------
+    blocks : the blocks S_i of eq. 17 (:func:`motion_blocks`): (M, 6, 8) shared by every set
+        (the folds of one session), or (H, M, 6, 8), each set's own (readings of the robot poses).
+    used : (H, M) the motions each set's T is made of, at least 2 per set (a fold's training pairs,
+        the usable motions of :func:`usable_motion_mask`).
+
+    A set's other motions enter its T as rows of zeros, which leave T's singular values and
+    right singular vectors as those of the used motions' rows alone (equal to :func:`solve_ax_xb`'s
+    up to rounding). The SVD is that of the 8x8 R of T = QR, with the same singular values and
+    right singular vectors as T's; a third of the time of the tall matrices' SVD.
+
+    Returns
+    -------
+    (H, 8) each set's X as a unit dual quaternion (:func:`combine_null_vectors`; NaN in a row
+    whose null space gives none or whose SVD failed), and (H, 8) the singular values of each
+    set's T, largest first (NaN where the SVD failed).
+    """
+    t = np.linalg.qr((blocks * used[..., None, None]).reshape(len(used), -1, 8), mode="r")  # (H, 8, 8)
+    try:
+        _, sv, vt = np.linalg.svd(t)
+    except np.linalg.LinAlgError:  # one set's SVD failed: each set alone, the failed ones without an answer
+        sv, vt = np.full((len(t), 8), np.nan), np.full((len(t), 8, 8), np.nan)
+        for k, tk in enumerate(t):
+            try:
+                _, sv[k], vt[k] = np.linalg.svd(tk)
+            except np.linalg.LinAlgError:
+                pass
+    return combine_null_vectors(vt[:, 6], vt[:, 7]), sv
 
 
 def _combine_null_vectors(v7: Array, v8: Array) -> Array:

@@ -25,12 +25,14 @@ from numpy.typing import NDArray
 from handeye_cli.core import daniilidis
 from handeye_cli.core.errors import SolveError, option
 from handeye_cli.core.geometry import (
+    dual_quaternion_from_transform,
     invert_transform,
     mean_transform,
     rotation_angle,
     rotation_from_rotvec,
     rotation_from_rpy,
     rotvec_from_rotation,
+    transform_from_dual_quaternion,
 )
 from handeye_cli.core.limits import MAX_TRANSLATION_M, safe_norms
 from handeye_cli.core.numeric import median
@@ -134,15 +136,15 @@ def per_image_median(pairs: NDArray[np.int64], values: Array, n: int) -> Array:
     return out
 
 
-def _congruence_of(a: Array, b_screw: tuple[Array, Array], pairs: NDArray[np.int64], n: int,
-                   per_image: bool = True) -> Congruence:
-    """Screw congruence of the motions A (M, 4, 4) with B's :func:`screw_of` (of the same pairs (M, 2) of n
-    images); ``per_image`` False: without the per-image medians."""
-    keep = np.asarray(rotation_angle(a[:, :3, :3])) > daniilidis.MIN_MOTION_ANGLE_RAD
+def _congruence_of(angle_a: Array, screw_a: tuple[Array, Array], b_screw: tuple[Array, Array],
+                   pairs: NDArray[np.int64], n: int, per_image: bool = True) -> Congruence:
+    """Screw congruence of the motions A, from their rotation angles (M,) and :func:`screw_of` (radians,
+    metres), with B's :func:`screw_of` (of the same pairs (M, 2) of n images); ``per_image`` False:
+    without the per-image medians."""
+    keep = angle_a > daniilidis.MIN_MOTION_ANGLE_RAD
     if not keep.any():
-        keep = np.ones(len(a), dtype=bool)
-    ang_a, pitch_a = screw_of(a[keep])
-    ang, pitch = np.abs(ang_a - b_screw[0][keep]), np.abs(pitch_a - b_screw[1][keep])
+        keep = np.ones(len(angle_a), dtype=bool)
+    ang, pitch = np.abs(screw_a[0][keep] - b_screw[0][keep]), np.abs(screw_a[1][keep] - b_screw[1][keep])
     angle_deg, pitch_mm = float(np.rad2deg(median(ang))), float(median(pitch) * 1000)
     if not per_image:
         return Congruence(angle_deg, pitch_mm, None, None)
@@ -440,36 +442,54 @@ class _CameraMotions:
     pairs : (M, 2) the image pairs (:func:`spread_pairs`).
     b : (M, 4, 4) the camera motions of the pairs (:func:`~handeye_cli.core.daniilidis.motions_from_poses`).
     screw : B's :func:`screw_of`.
+    angle : (M,) B's rotation angles (radians).
+    dual_quaternions : (M, 8) B's unit dual quaternions (non-negative scalar parts).
     """
 
     target2cam: Array
     pairs: NDArray[np.int64]
     b: Array
     screw: tuple[Array, Array]
+    angle: Array
+    dual_quaternions: Array
 
     @classmethod
     def of(cls, target2cam: Array, max_pairs: int = 300) -> _CameraMotions:
         """The camera motions of :func:`spread_pairs` (at most ``max_pairs``) of the board poses (N, 4, 4)."""
         pairs = spread_pairs(len(target2cam), max_pairs)
         b = target2cam[pairs[:, 1]] @ invert_transform(target2cam[pairs[:, 0]])  # as motions_from_poses' B
-        return cls(target2cam, pairs, b, screw_of(b))
+        return cls(target2cam, pairs, b, screw_of(b), np.asarray(rotation_angle(b[:, :3, :3])),
+                   dual_quaternion_from_transform(b))
 
 
-def _reading(hand2world: Array, camera: _CameraMotions, board_corners: Array) -> Reading:
-    """Congruence and solved consistency of one reading of the robot poses (N, 4, 4), on the shared camera motions."""
-    n = len(hand2world)
-    target2cam, pairs, b = camera.target2cam, camera.pairs, camera.b
-    a = invert_transform(hand2world[pairs[:, 1]]) @ hand2world[pairs[:, 0]]  # as motions_from_poses' A
-    cong = _congruence_of(a, camera.screw, pairs, n, per_image=False)
-    try:
-        sol = daniilidis.solve_ax_xb(a, b)
-    except ValueError:
-        return Reading(cong, float("inf"))
-    if sol.singular_values[5] < 1e-6 * sol.singular_values[0] or not np.all(np.isfinite(sol.x)):
-        return Reading(cong, float("inf"))
-    implied = hand2world @ sol.x @ target2cam
-    err = board_corner_error_mm(implied, mean_transform(implied), board_corners)
-    return Reading(cong, float(median(err)))
+def _readings(hand2worlds: Array, camera: _CameraMotions, board_corners: Array) -> list[Reading]:
+    """Congruence and solved consistency of each reading (R, N, 4, 4) of the robot poses, on the shared
+    camera motions: the figures of one reading at a time, with one batched solve for all
+    (:func:`~handeye_cli.core.daniilidis.solve_motion_sets`: the 7 readings of a 20-image session in a
+    median 10 ms instead of 21, benchmarks/RESULTS.md)."""
+    r, n = hand2worlds.shape[:2]
+    target2cam, pairs = camera.target2cam, camera.pairs
+    a = invert_transform(hand2worlds[:, pairs[:, 1]]) @ hand2worlds[:, pairs[:, 0]]  # as motions_from_poses' A
+    angle_a = np.asarray(rotation_angle(a[..., :3, :3]))  # (R, M)
+    screw_a = [v.reshape(angle_a.shape) for v in screw_of(a.reshape(-1, 4, 4))]
+    congruences = [_congruence_of(angle_a[k], (screw_a[0][k], screw_a[1][k]), camera.screw, pairs, n, False)
+                   for k in range(r)]
+    used = daniilidis.usable_angles(angle_a, camera.angle)
+    solvable = np.flatnonzero(used.sum(axis=1) >= 2)  # fewer: no solution (solve_ax_xb refuses them)
+    consistency = np.full(r, np.inf)
+    if len(solvable):
+        blocks = daniilidis.blocks_of_dual_quaternions(dual_quaternion_from_transform(a[solvable]),
+                                                       camera.dual_quaternions)
+        x_dq, sv = daniilidis.solve_motion_sets(blocks, used[solvable])
+        x = transform_from_dual_quaternion(x_dq)
+        with np.errstate(invalid="ignore"):  # NaN singular values: no solution
+            good = (sv[:, 5] >= 1e-6 * sv[:, 0]) & np.all(np.isfinite(x), axis=(1, 2))
+        k = solvable[good]
+        implied = hand2worlds[k] @ x[good][:, None] @ target2cam  # (G, N, 4, 4)
+        means = np.repeat(mean_transform(implied), n, axis=0)
+        err = board_corner_error_mm(implied.reshape(-1, 4, 4), means, board_corners).reshape(len(k), n)
+        consistency[k] = np.asarray(median(err, axis=1))
+    return [Reading(c, float(e)) for c, e in zip(congruences, consistency)]
 
 
 def check_conventions(
@@ -509,14 +529,13 @@ def check_conventions(
         return g if s == "eye-in-hand" else invert_transform(g)
 
     camera = _CameraMotions.of(target2cam)
-    given = _reading(hand(gripper2base, setup), camera, board_corners)
-    alts: dict[str, tuple[Reading, str]] = {}
-    alts["the setup is " + other + " or the poses are TCP -> base"] = (
-        _reading(hand(gripper2base, other), camera, board_corners),
-        f"if the camera is {'fixed in the cell' if other == 'eye-to-hand' else 'on the gripper'} rerun with "
-        f"{option('setup', other)}; otherwise the robot poses are inverted "
-        "(give the TCP pose in the base frame, as the robot reports it)",
-    )
+    # each reading: its name, its robot poses, what to do; all solved at once (_readings)
+    readings_of: list[tuple[str, Array, str]] = [
+        ("the setup is " + other + " or the poses are TCP -> base", hand(gripper2base, other),
+         f"if the camera is {'fixed in the cell' if other == 'eye-to-hand' else 'on the gripper'} rerun with "
+         f"{option('setup', other)}; otherwise the robot poses are inverted "
+         "(give the TCP pose in the base frame, as the robot reports it)"),
+    ]
     for scale, name, advice in (
         (
             1e-3,
@@ -527,7 +546,7 @@ def check_conventions(
     ):
         g = gripper2base.copy()
         g[:, :3, 3] *= scale
-        alts[name] = (_reading(hand(g, setup), camera, board_corners), advice)
+        readings_of.append((name, hand(g, setup), advice))
     rv = (
         pose_vectors[:, 3:6]
         if pose_vectors is not None
@@ -538,18 +557,19 @@ def check_conventions(
             continue
         g = gripper2base.copy()
         g[:, :3, :3] = rotation_from_rpy(rv * factor)
-        alts[f"rx, ry, rz are roll-pitch-yaw in {unit}"] = (
-            _reading(hand(g, setup), camera, board_corners),
+        readings_of.append((
+            f"rx, ry, rz are roll-pitch-yaw in {unit}", hand(g, setup),
             f"the rotation columns look like roll, pitch, yaw ({unit}): rerun with {option('euler', 'xyz')}"
             + (" " + option("angle_units", "deg") if unit == "degrees" else ""),
-        )
+        ))
     if pose_vectors is not None:
         g = gripper2base.copy()
         g[:, :3, :3] = rotation_from_rotvec(rv * np.pi / 180)
-        alts["rx, ry, rz are a rotation vector in degrees"] = (
-            _reading(hand(g, setup), camera, board_corners),
-            "the rotation vector looks like degrees: rerun with " + option("angle_units", "deg"),
-        )
+        readings_of.append(("rx, ry, rz are a rotation vector in degrees", hand(g, setup),
+                            "the rotation vector looks like degrees: rerun with " + option("angle_units", "deg")))
+    given, *others = _readings(np.stack([hand(gripper2base, setup), *(h for _, h, _ in readings_of)]), camera,
+                               board_corners)
+    alts = {name: (reading, advice) for (name, _, advice), reading in zip(readings_of, others)}
     readings = [given] + [r for r, _ in alts.values()]
     floors = (
         max(min(r.congruence.angle_deg for r in readings), 0.01),

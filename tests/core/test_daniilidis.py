@@ -194,3 +194,38 @@ def test_the_root_taken_is_the_answer_whichever_basis_the_svd_gives_of_the_null_
         if dt > 1e-9 or dr > 1e-9:
             wrong.append((k, dt, dr))
     assert not wrong, wrong[:5]
+
+
+def test_motion_sets_solved_at_once_as_one_by_one(rng):
+    # the convention check's readings and the closed form's folds are solved in one batch:
+    # each set's X and singular values are those solve_ax_xb gives on its motions alone
+    hand, cam, _, _ = chain(rng, 10, "eye-in-hand", noise_rot=1e-3, noise_trans=1e-3)
+    a, b, _ = dq.motions_from_poses(hand, cam)
+    used = rng.random((6, len(a))) < 0.5
+    used[:, :2] = True
+    used[3, 2:] = False  # two motions only
+    x_dq, sv = dq.solve_motion_sets(dq.motion_blocks(a, b), used)
+    for k, mask in enumerate(used):
+        alone = dq.solve_ax_xb(a[mask], b[mask])
+        assert np.abs(dq.transform_from_dual_quaternion(x_dq[k]) - alone.x).max() < 1e-12
+        np.testing.assert_allclose(sv[k], alone.singular_values, rtol=1e-12, atol=1e-14)
+    # each set its own blocks (readings of the robot poses against one B)
+    hands = np.stack([hand, hand @ random_transform(rng, 0.0, 0.1)])
+    a2 = np.stack([dq.motions_from_poses(h, cam)[0] for h in hands])
+    own = dq.blocks_of_dual_quaternions(dq.dual_quaternion_from_transform(a2), dq.dual_quaternion_from_transform(b))
+    np.testing.assert_array_equal(own[0], dq.motion_blocks(a2[0], b))
+    x2, _ = dq.solve_motion_sets(own, np.ones((2, len(b)), dtype=bool))
+    for k in range(2):
+        assert np.abs(dq.transform_from_dual_quaternion(x2[k]) - dq.solve_ax_xb(a2[k], b).x).max() < 1e-12
+
+
+def test_a_motion_set_without_answer_is_nan_and_the_others_are_solved(rng):
+    hand, cam, x, _ = chain(rng, 6, "eye-in-hand")
+    a, b, _ = dq.motions_from_poses(hand, cam)
+    blocks = np.stack([dq.motion_blocks(a, b)] * 3)
+    blocks[1] = 0.0  # no motion at all: a null space of every direction, no unit dual quaternion chosen
+    blocks[2, 0, 0, 0] = np.nan  # LAPACK refuses this set's SVD
+    x_dq, sv = dq.solve_motion_sets(blocks, np.ones((3, len(a)), dtype=bool))
+    assert np.abs(dq.transform_from_dual_quaternion(x_dq[0]) - x).max() < 1e-9
+    assert np.isnan(x_dq[2]).all() and np.isnan(sv[2]).all()
+    assert np.all(sv[1] == 0.0) and np.isnan(x_dq[1]).all()

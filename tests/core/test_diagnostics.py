@@ -127,6 +127,32 @@ def test_convention_mistakes_are_named(rng, mistake, expected):
         solve_observations(obs)
 
 
+def test_each_reading_has_the_figures_of_its_own_solve(rng):
+    # the readings are solved in one batch; each one's figures are those of solving it alone:
+    # the screw congruence of its motions and the median board-corner error under its own X
+    from handeye_cli.core.numeric import median
+
+    syn = synthetic(rng, "eye-to-hand", n=12, robot_mm=0.5, robot_deg=0.05)
+    vec = pose_rotvec_from_transform(syn.obs.gripper2base)
+    check = readings(syn.obs, vec)
+    corners = board_outer_corners(syn.obs)
+    given = invert_transform(syn.obs.gripper2base)  # eye-to-hand: the base in the gripper frame
+    scaled = syn.obs.gripper2base.copy()
+    scaled[:, :3, 3] *= 1e-3
+    for reading, hand in ((check.given, given), (check.alternatives["the setup is eye-in-hand or the poses are "
+                                                                     "TCP -> base"][0], syn.obs.gripper2base),
+                          (check.alternatives["the positions are in millimetres"][0], invert_transform(scaled))):
+        a, b, _ = daniilidis.motions_from_poses(hand, syn.obs.target2cam)
+        x = daniilidis.solve_ax_xb(a, b).x
+        implied = hand @ x @ syn.obs.target2cam
+        alone = float(median(diagnostics.board_corner_error_mm(implied, mean_transform(implied), corners)))
+        assert reading.consistency_mm == pytest.approx(alone, rel=1e-9)
+        ang, pitch = diagnostics.screw_mismatch(a, b)
+        assert reading.congruence.angle_deg == pytest.approx(np.rad2deg(np.median(ang)), rel=1e-9)
+        assert reading.congruence.pitch_mm == pytest.approx(np.median(pitch) * 1000, rel=1e-9)
+    assert check.given.consistency_mm < 5.0 < check.alternatives["the positions are in millimetres"][0].consistency_mm
+
+
 def test_parallel_rotation_axes_are_refused(rng):
     from dataclasses import replace
 

@@ -84,7 +84,7 @@ from handeye_cli.core.refine import (
     leave_out_prediction,
     refine_chain,
 )
-from handeye_cli.pipeline.closed_form import closed_form
+from handeye_cli.pipeline.closed_form import closed_form, daniilidis_folds
 from handeye_cli.pipeline.figures import format_figure
 from handeye_cli.pipeline.observe import subset_observations
 from handeye_cli.pipeline.solve_options import NO_CORRECTION  # the reference every correction must beat
@@ -392,14 +392,17 @@ def closed_form_errors(obs: Observations, folds: int, method: str) -> np.ndarray
         # every pair's motion once: a fold's are those of its training images' pairs, in the order
         # motion_pairs gives them (all pairs i < j of a fold, as they are all pairs of the images)
         a, b, pairs = daniilidis.motions_from_poses(hand2world, target2cam)
-    estimates = []
-    for test in folds_of(n, folds):
-        train = complement(n, test)
-        if pairs is not None:
-            in_train = ~index_mask(n, test)[pairs].any(axis=1)  # neither image of the pair held out
-            motions = a[in_train], b[in_train]
-        x, target, _ = closed_form(method, hand2world[train], target2cam[train], motions)
-        estimates.append((test, x, target))
+    tests = folds_of(n, folds)
+    answers = None if pairs is None else daniilidis_folds(hand2world, target2cam, a, b, pairs, tests)
+    if answers is None:  # one fold at a time (a fold's closed form says what is wrong with it)
+        answers = []
+        for test in tests:
+            train = complement(n, test)
+            if pairs is not None:
+                in_train = ~index_mask(n, test)[pairs].any(axis=1)  # neither image of the pair held out
+                motions = a[in_train], b[in_train]
+            answers.append(closed_form(method, hand2world[train], target2cam[train], motions)[:2])
+    estimates = [(test, x, target) for test, (x, target) in zip(tests, answers)]
     return held_out_squared_error(refine_problem(obs, obs.camera)[0], estimates)
 
 

@@ -193,3 +193,26 @@ def test_a_close_call_solves_only_the_folds_it_needs():
     assert choice.chosen == exact.chosen
     for model in ("file", "closed-form"):
         assert choice.held_out_rms_px[model] == pytest.approx(exact.held_out_rms_px[model], rel=1e-6), model
+
+
+def test_the_closed_form_folds_are_solved_at_once_as_one_by_one(rng):
+    # closed_form_errors solves its folds in one batch: each fold's X and board pose are those
+    # of closed_form on its training images alone
+    from handeye_cli.core import daniilidis
+    from handeye_cli.core.numeric import complement
+    from handeye_cli.pipeline.closed_form import closed_form, daniilidis_folds
+
+    from ..synthetic import synthetic
+
+    obs = synthetic(rng, "eye-in-hand", n=14, robot_mm=0.3, robot_deg=0.03).obs
+    h, t = obs.hand2world, obs.target2cam
+    a, b, pairs = daniilidis.motions_from_poses(h, t)
+    tests = model_choice.folds_of(14, 5)
+    answers = daniilidis_folds(h, t, a, b, pairs, tests)
+    assert answers is not None and len(answers) == 5
+    for test, (x, target) in zip(tests, answers):
+        train = complement(14, test)
+        x1, target1, _ = closed_form("daniilidis", h[train], t[train])
+        assert np.abs(x - x1).max() < 1e-12 and np.abs(target - target1).max() < 1e-12
+    # one training image: no motion, no answer (closed_form on that fold says why)
+    assert daniilidis_folds(h, t, a, b, pairs, [np.arange(1, 14)]) is None

@@ -164,12 +164,22 @@ def field_value(path: Path | str, line_no: int, fields: list[str], idx: int, nam
     except ValueError as err:
         raise PoseFileError(
             f"{path}:{line_no}: column '{name}': {shortened(text)!r} is not a number (field {idx + 1})"
+            + (f": a decimal comma; write the file's decimals with a point ({text.strip().replace(',', '.')}), "
+               "as a spreadsheet in an English locale exports them" if _decimal_comma(text) else "")
         ) from err
     if not math.isfinite(value):
         raise PoseFileError(
             f"{path}:{line_no}: column '{name}' is {shortened(text)} (field {idx + 1}); every value must be finite"
         )
     return value
+
+
+def _decimal_comma(text: str) -> bool:
+    """Whether ``text`` is a number written with a decimal comma (``-0,392``), as spreadsheets in
+    many locales export them (the fields then split on ``;``)."""
+    digits = text.strip().lstrip("+-")
+    whole, comma, fraction = digits.partition(",")
+    return bool(comma) and whole.isdigit() and fraction.isdigit() and whole.isascii() and fraction.isascii()
 
 
 def shortened(text: str, limit: int = 40) -> str:

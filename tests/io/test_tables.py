@@ -51,6 +51,10 @@ def test_a_missing_or_unreadable_table_names_what_it_is(tmp_path):
         ("x,y,z\n0.1,0.2\n", "z", r"p.csv:2: column 'z' is empty \(field 3; the row has 2 of 3 fields\)"),
         ("x,y,z\n0.1,,0.3\n", "y", r"p.csv:2: column 'y' is empty \(field 2; the row has 3 of 3 fields\)"),
         ("x,y,z\n0.1,0.2," + "9" * 500 + "x\n", "z", r"column 'z': '9{40}\.\.\.\(501 characters\)' is not a number"),
+        # a spreadsheet's export in a locale with decimal commas: fields split on ';', the comma named
+        ("x;y;z\n0,1;-0,392004437;0,3\n", "y", r"p.csv:2: column 'y': '-0,392004437' is not a number \(field 2\): "
+         r"a decimal comma; write the file's decimals with a point \(-0\.392004437\)"),
+        ("x;y;z\n0.1;1,2,3;0.3\n", "y", r"column 'y': '1,2,3' is not a number \(field 2\)$"),
     ],
 )
 def test_field_values_name_file_line_and_column(tmp_path, text, column, message):

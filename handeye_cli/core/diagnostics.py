@@ -28,7 +28,9 @@ from handeye_cli.core.geometry import (
     dual_quaternion_from_transform,
     invert_transform,
     mean_transform,
+    quaternion_wxyz_from_rotation,
     rotation_angle,
+    rotation_from_quaternion_wxyz,
     rotation_from_rotvec,
     rotation_from_rpy,
     rotvec_from_rotation,
@@ -507,7 +509,9 @@ def check_conventions(
     millimetres read as metres and the reverse; Euler angles (roll-pitch-yaw, fixed
     axes x-y-z, radians or degrees) read as a rotation vector (radians needs
     ``pose_vectors``, the (N, 6) numbers as written in the file: a canonical rotation
-    vector cannot be re-read); a rotation vector in degrees read as radians.
+    vector cannot be re-read); a rotation vector in degrees read as radians; a
+    quaternion's components in the order (x, y, z, w) read as (w, x, y, z), and the reverse
+    (a header that names the columns in another order than the values').
 
     Each reading gets three figures: the rotation-angle and pitch mismatch of screw
     congruence and the board consistency after solving. Each is divided by the best
@@ -567,6 +571,16 @@ def check_conventions(
         g[:, :3, :3] = rotation_from_rotvec(rv * np.pi / 180)
         readings_of.append(("rx, ry, rz are a rotation vector in degrees", hand(g, setup),
                             "the rotation vector looks like degrees: rerun with " + option("angle_units", "deg")))
+    # a quaternion file's header naming its columns in the other order (ROS writes x, y, z, w;
+    # many tools w, x, y, z): the file is read by the names, so its rotations are the quaternion's
+    # components moved round by one
+    q = quaternion_wxyz_from_rotation(gripper2base[:, :3, :3]).reshape(-1, 4)  # (w, x, y, z) as read
+    for order, names, fix, wxyz in (("x, y, z, w", "qw,qx,qy,qz", "qx,qy,qz,qw", q[:, [3, 0, 1, 2]]),
+                                    ("w, x, y, z", "qx,qy,qz,qw", "qw,qx,qy,qz", q[:, [1, 2, 3, 0]])):
+        g = gripper2base.copy()
+        g[:, :3, :3] = rotation_from_quaternion_wxyz(wxyz)
+        readings_of.append((f"the quaternion columns hold ({order}) under the names {names}", hand(g, setup),
+                            f"name the pose file's quaternion columns in the order of their values ({fix})"))
     given, *others = _readings(np.stack([hand(gripper2base, setup), *(h for _, h, _ in readings_of)]), camera,
                                board_corners)
     alts = {name: (reading, advice) for (name, _, advice), reading in zip(readings_of, others)}

@@ -483,6 +483,34 @@ def test_an_absurd_position_gets_no_millimetre_hint(session_copy):
     assert "--pose-units mm" not in line and len(line) < 300
 
 
+@pytest.mark.parametrize("values, header, fix", [
+    ("xyzw", "qw,qx,qy,qz", "qx,qy,qz,qw"),  # ROS's order under the names of w first
+    ("wxyz", "qx,qy,qz,qw", "qw,qx,qy,qz"),
+])
+def test_quaternion_columns_named_in_another_order_are_named(session_copy, values, header, fix):
+    """A pose file of quaternions whose header names the columns in another order than the values
+    (the file is read by the names): the convention check names it and the header that reads it right."""
+    from handeye_cli.core.geometry import quaternion_wxyz_from_rotation, transform_from_pose_rotvec
+
+    rows = [line.split(",") for line in (session_copy / "robot.csv").read_text().splitlines()]
+    assert rows[0] == ["image", "x", "y", "z", "rx", "ry", "rz"]
+    lines = []
+    for name, *numbers in rows[1:]:
+        w, x, y, z = quaternion_wxyz_from_rotation(transform_from_pose_rotvec([float(v) for v in numbers])[:3, :3])
+        quaternion = (x, y, z, w) if values == "xyzw" else (w, x, y, z)
+        lines.append(",".join([name, *numbers[:3], *(f"{v:.12f}" for v in quaternion)]))
+    (session_copy / "robot.csv").write_text("\n".join(["image,x,y,z," + header, *lines]) + "\n")
+    res = invoke("solve", session_copy, "--jobs", "2")
+    line = one_line_error(res)
+    assert res.exit_code == 1
+    order = ", ".join(values)
+    assert f"far better if the quaternion columns hold ({order}) under the names {header}" in line, line
+    assert f"name the pose file's quaternion columns in the order of their values ({fix})" in line
+    # named so, the same file solves
+    (session_copy / "robot.csv").write_text("\n".join(["image,x,y,z," + fix, *lines]) + "\n")
+    assert invoke("solve", session_copy, "--jobs", "2").exit_code == 0
+
+
 def test_a_fifo_named_like_an_image_is_not_called_missing(session_copy):
     (session_copy / "images" / "000.png").unlink()
     os.mkfifo(session_copy / "images" / "000.png")

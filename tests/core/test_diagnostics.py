@@ -247,3 +247,20 @@ def test_capture_order_step_finds_where_the_board_moved_and_nothing_in_a_still_s
     assert step is not None and step.index == 12 and abs(step.jump_mm - 3.0) < 0.3
     assert step.ratio > 10 and step.p_value == 1 / (diagnostics.STEP_PERMUTATIONS + 1)  # no shuffle comes near
     assert diagnostics.capture_order_step((h @ x @ c)[:7], board, corners) is None  # too few for two parts
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+def test_quaternion_components_read_in_another_order_are_named(rng, setup):
+    # (x, y, z, w) read as (w, x, y, z): each rotation is the quaternion's components moved by one
+    from dataclasses import replace
+
+    from handeye_cli.core.geometry import quaternion_wxyz_from_rotation, rotation_from_quaternion_wxyz
+
+    syn = synthetic(rng, setup, n=12)
+    w, x, y, z = quaternion_wxyz_from_rotation(syn.obs.gripper2base[:, :3, :3]).T
+    read = syn.obs.gripper2base.copy()
+    read[:, :3, :3] = rotation_from_quaternion_wxyz(np.stack([x, y, z, w], axis=1))
+    check = readings(replace(syn.obs, gripper2base=read))
+    assert check.suspect == "the quaternion columns hold (x, y, z, w) under the names qw,qx,qy,qz"
+    assert "(qx,qy,qz,qw)" in check.message()
+    assert readings(syn.obs).suspect is None

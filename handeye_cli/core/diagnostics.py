@@ -17,6 +17,7 @@ in the fit and one left out are judged alike.
 from __future__ import annotations
 
 import random
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -511,7 +512,9 @@ def check_conventions(
     ``pose_vectors``, the (N, 6) numbers as written in the file: a canonical rotation
     vector cannot be re-read); a rotation vector in degrees read as radians; a
     quaternion's components in the order (x, y, z, w) read as (w, x, y, z), and the reverse
-    (a header that names the columns in another order than the values').
+    (a header that names the columns in another order than the values'); and, when the
+    given reading does not fit (:func:`_fits`), the robot poses one image off in capture
+    order (:func:`_shifted_readings`).
 
     Each reading gets three figures: the rotation-angle and pitch mismatch of screw
     congruence and the board consistency after solving. Each is divided by the best
@@ -584,6 +587,8 @@ def check_conventions(
     given, *others = _readings(np.stack([hand(gripper2base, setup), *(h for _, h, _ in readings_of)]), camera,
                                board_corners)
     alts = {name: (reading, advice) for (name, _, advice), reading in zip(readings_of, others)}
+    if not _fits(given) and len(gripper2base) > MIN_SHIFT_IMAGES:
+        alts.update(_shifted_readings(gripper2base, target2cam, lambda g: hand(g, setup), board_corners))
     readings = [given] + [r for r, _ in alts.values()]
     floors = (
         max(min(r.congruence.angle_deg for r in readings), 0.01),
@@ -601,6 +606,32 @@ def check_conventions(
         if sc * ratio < given_score and _fits(r) and (best is None or sc < best):
             suspect, best = name, sc
     return ConventionCheck(given, alts, suspect)
+
+
+#: Images a session needs for the one-image shift readings (:func:`_shifted_readings`): one image
+#: is lost to the shift, and fewer than 4 leave no convention check at all.
+MIN_SHIFT_IMAGES = 5
+
+
+def _shifted_readings(gripper2base: Array, target2cam: Array, hand: Callable[[Array], Array],
+                      board_corners: Array) -> dict[str, tuple[Reading, str]]:
+    """The readings of robot poses one image off: each image (in capture order) with the pose given
+    for the next image, and with the pose given for the one before (a pose read before the robot
+    reached its station, or after it left). Each on the images the shift leaves paired, with their
+    own camera motions; ``hand`` turns robot poses (N, 4, 4) into the setup's hand poses."""
+    out = {}
+    for shift, name, advice in (
+        (1, "each image's robot pose is the one given for the next image",
+         "the robot's pose was read before it reached each station: pair each image with the next image's pose "
+         "(in a per-image pose file, move the poses one row up) and read the pose after the move ends"),
+        (-1, "each image's robot pose is the one given for the image before it",
+         "the robot's pose was read after it left each station: pair each image with the previous image's pose "
+         "(in a per-image pose file, move the poses one row down) and read the pose before the next move"),
+    ):
+        poses, boards = (gripper2base[1:], target2cam[:-1]) if shift > 0 else (gripper2base[:-1], target2cam[1:])
+        (reading,) = _readings(hand(poses)[None], _CameraMotions.of(boards), board_corners)
+        out[name] = (reading, advice)
+    return out
 
 
 #: A reading named as the convention mistake must itself fit the camera motions: its screw

@@ -511,6 +511,26 @@ def test_quaternion_columns_named_in_another_order_are_named(session_copy, value
     assert invoke("solve", session_copy, "--jobs", "2").exit_code == 0
 
 
+def test_robot_poses_one_image_late_are_named_and_the_advice_mends_them(session_copy):
+    """A capture script that read the robot's pose before the robot reached each station: each
+    row holds the pose of the image before it. The solve names it (not "do not fit one rigid chain")
+    and says how to pair them; the file mended that way solves."""
+    header, *rows = (session_copy / "robot.csv").read_text().splitlines()
+    names = [row.split(",", 1)[0] for row in rows]
+    values = [row.split(",", 1)[1] for row in rows]
+    late = [f"{names[k]},{values[k - 1]}" for k in range(1, len(rows))]  # the first image has no pose
+    (session_copy / "robot.csv").write_text("\n".join([header, *late]) + "\n")
+    res = invoke("solve", session_copy, "--jobs", "2")
+    line = one_line_error(res)
+    assert res.exit_code == 1
+    assert "far better if each image's robot pose is the one given for the next image" in line, line
+    assert "move the poses one row up" in line
+    # moved one row up as the advice says: every image but the last gets the next row's pose
+    up = [f"{name},{late[k + 1].split(',', 1)[1]}" for k, name in enumerate(names[1:-1])]
+    (session_copy / "robot.csv").write_text("\n".join([header, *up]) + "\n")
+    assert invoke("solve", session_copy, "--jobs", "2").exit_code == 0
+
+
 def test_a_fifo_named_like_an_image_is_not_called_missing(session_copy):
     (session_copy / "images" / "000.png").unlink()
     os.mkfifo(session_copy / "images" / "000.png")

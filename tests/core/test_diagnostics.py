@@ -264,3 +264,22 @@ def test_quaternion_components_read_in_another_order_are_named(rng, setup):
     assert check.suspect == "the quaternion columns hold (x, y, z, w) under the names qw,qx,qy,qz"
     assert "(qx,qy,qz,qw)" in check.message()
     assert readings(syn.obs).suspect is None
+
+
+@pytest.mark.parametrize("setup", ["eye-in-hand", "eye-to-hand"])
+@pytest.mark.parametrize("shift, expected", [(1, "the one given for the next image"),
+                                             (-1, "the one given for the image before it")])
+def test_robot_poses_one_image_off_are_named(rng, setup, shift, expected):
+    # a capture that read each pose before the robot reached its station (or after it left):
+    # every image paired with its neighbour's pose fits no reading but the shifted one
+    from dataclasses import replace
+
+    syn = synthetic(rng, setup, n=14)
+    g = syn.obs.gripper2base
+    off = np.concatenate([g[:1], g[:-1]]) if shift == 1 else np.concatenate([g[1:], g[-1:]])
+    check = readings(replace(syn.obs, gripper2base=off))
+    assert check.suspect is not None and expected in check.suspect, check.message()
+    assert f"one row {'up' if shift == 1 else 'down'}" in check.message()
+    # the shifted readings only where the given reading does not fit: not on good data
+    good = readings(syn.obs)
+    assert good.suspect is None and not any("image" in name for name in good.alternatives)

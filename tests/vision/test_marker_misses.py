@@ -142,3 +142,30 @@ def test_intrinsics_from_images_where_the_board_is_never_found_say_why(tmp_path)
     last = one_line_error(result)
     assert "was found in none of the 3 images in" in last and "): in 000.png, " in last
     assert "too few pixels to read them" in last and not (tmp_path / "camera.yaml").exists()
+
+
+def test_a_board_file_with_another_layout_of_the_same_markers_is_named_with_the_keys_to_set():
+    """The markers are the board's, but the board file lays them out otherwise: square counts
+    swapped, counted as inner corners, or OpenCV's other pattern of an even number of rows (a
+    board made before OpenCV 4.6). No corners interpolate; the layout that gives them is named."""
+    printed = CharucoBoard(10, 6, 0.030, 0.022, DictionarySpec(name="DICT_5X5_100"))
+    texture, extent = charuco_texture(cv_charuco_board(printed), 40)
+    target2cam = np.eye(4)
+    target2cam[:3, :3] = rotation_from_rpy(np.radians([-12.0, 8.0, 20.0]))
+    target2cam[:3, 3] = np.array([0.0, 0.0, 0.5]) - target2cam[:3, :3] @ np.array([extent[0] / 2, extent[1] / 2, 0])
+    image = render_view(texture, extent, target2cam, CAMERA, np.random.default_rng(2),
+                        RenderStyle(blur_sigma_px=0.6, noise_sigma=2.0))
+    assert not isinstance(printed.detector()(image), str) and printed.why_not_found(image) is None
+    for wrong, what, keys in [
+        (CharucoBoard(10, 6, 0.030, 0.022, printed.dictionary, legacy_pattern=True),
+         "OpenCV's pattern since 4.6", "legacy_pattern: false"),
+        (CharucoBoard(6, 10, 0.030, 0.022, printed.dictionary), "squares_x and squares_y swapped",
+         "squares_x: 10, squares_y: 6"),
+        (CharucoBoard(9, 5, 0.030, 0.022, printed.dictionary), "counts inner corners", "squares_x: 10, squares_y: 6"),
+    ]:
+        assert isinstance(wrong.detector()(image), str)  # not found
+        why = wrong.why_not_found(image)
+        assert why is not None and "-square board (" in why and what in why, why
+        assert why.endswith(f"0 as the board file says: set {keys} in the board file"), why
+        corners = int(why.split(" give ")[1].split(" ")[0])
+        assert corners >= 30  # of the board's 45

@@ -262,8 +262,75 @@ class CharucoBoard(Target):
 
     def why_not_found(self, gray: NDArray[np.uint8]) -> str | None:
         """Markers of another dictionary, too few pixels per marker bit, or nothing marker-shaped
-        (:func:`~handeye_cli.vision.targets.marker_misses.why_markers_not_found`)."""
-        return why_markers_not_found(gray, cv_dictionary(self.dictionary), self.dictionary.describe())
+        (:func:`~handeye_cli.vision.targets.marker_misses.why_markers_not_found`); with the board's
+        markers read, a layout the board file gets wrong (:func:`why_layout_not_found`)."""
+        why = why_markers_not_found(gray, cv_dictionary(self.dictionary), self.dictionary.describe())
+        return why if why is not None else why_layout_not_found(self, gray)
+
+
+#: Fewest ChArUco corners another layout must give to be named (against the board file's own).
+MIN_LAYOUT_CORNERS = 6
+
+
+def _layouts(board: CharucoBoard) -> list[tuple[CharucoBoard, str]]:
+    """The board file's likely misreadings of the printed board, each with what it changes: the
+    square counts swapped, counted as inner corners (one fewer each way, as a chessboard is given)
+    or one more, and OpenCV's other marker pattern for an even number of rows."""
+    sx, sy = board.squares_x, board.squares_y
+    counts = [((sx, sy), ""), ((sy, sx), "squares_x and squares_y swapped"),
+              ((sx + 1, sy + 1), "the board file counts inner corners; a ChArUco board is given in squares"),
+              ((sy + 1, sx + 1), "swapped, and counted as inner corners"),
+              ((sx - 1, sy - 1), "one square too many each way"), ((sy - 1, sx - 1), "swapped, one square too many")]
+    out = []
+    for (x, y), what in counts:
+        for legacy in (board.legacy_pattern, not board.legacy_pattern):
+            if (x, y, legacy) == (sx, sy, board.legacy_pattern) or min(x, y) < 2:
+                continue
+            pattern = ("OpenCV's pattern before 4.6" if legacy else "OpenCV's pattern since 4.6") \
+                if legacy != board.legacy_pattern else ""
+            out.append((replace(board, squares_x=x, squares_y=y, legacy_pattern=legacy),
+                        "; ".join(w for w in (what, pattern) if w)))
+    return out
+
+
+def why_layout_not_found(board: CharucoBoard, gray: NDArray[np.uint8]) -> str | None:
+    """When the board's markers are read but give (almost) no ChArUco corners: another layout of
+    the same markers that gives corners (:func:`_layouts`), named with the board file's keys to set;
+    None when none does (or the board's own layout gives corners: the failure is elsewhere).
+
+    The markers are found once (OpenCV's default search); each layout interpolates its corners from
+    them (about a millisecond each).
+    """
+    cv_board = cv_charuco_board(board)
+    corners, ids, _ = cv2.aruco.ArucoDetector(cv_board.getDictionary(),
+                                              cv2.aruco.DetectorParameters()).detectMarkers(gray)
+    if ids is None or len(ids) < 2:
+        return None
+
+    def count(b: CharucoBoard) -> int:
+        found = cv2.aruco.CharucoDetector(cv_charuco_board(b)).detectBoard(gray, markerCorners=corners,
+                                                                            markerIds=ids)[1]
+        return 0 if found is None else len(found)
+
+    own = count(board)
+    best: tuple[int, CharucoBoard, str] | None = None
+    for layout, what in _layouts(board):
+        try:
+            n = count(layout)
+        except BoardFileError:  # a dictionary too small for the larger board
+            continue
+        if n >= max(MIN_LAYOUT_CORNERS, 2 * own + 1) and (best is None or n > best[0]):
+            best = n, layout, what
+    if best is None:
+        return None
+    n, layout, what = best
+    keys = [f"squares_x: {layout.squares_x}, squares_y: {layout.squares_y}"
+            if (layout.squares_x, layout.squares_y) != (board.squares_x, board.squares_y) else "",
+            f"legacy_pattern: {str(layout.legacy_pattern).lower()}"
+            if layout.legacy_pattern != board.legacy_pattern else ""]
+    shape = f"{layout.squares_x}x{layout.squares_y}"
+    return (f"its {len(ids)} markers give {n} ChArUco corners laid out as a {shape}-square board ({what}), "
+            f"{own} as the board file says: set {', '.join(k for k in keys if k)} in the board file")
 
 
 #: The marker search runs on the image halved (again and again) while its longer side stays at

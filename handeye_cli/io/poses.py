@@ -263,6 +263,11 @@ def _choose_rotation(
     if {"rx", "ry", "rz"} <= have:
         found.append(("rotation-vector", xyz, ("rx", "ry", "rz")))
     if not found:
+        if _numbers_not_names(list(index)):
+            raise PoseFileError(
+                f"{path}:{line_no}: the first line holds numbers, not column names: the file has no header; add "
+                "one naming the columns, e.g. image,x,y,z,rx,ry,rz (metres, rotation vector in radians)"
+            )
         missing = [c for c in POSE_COLUMNS if c not in have]
         raise PoseFileError(
             f"{path}:{line_no}: missing column(s) {', '.join(missing)}; expected a header with "
@@ -275,6 +280,19 @@ def _choose_rotation(
         notes.append(f"{path}: the header also has {others}; the {fmt} columns {','.join(rot)} were used")
     trans = _need(path, line_no, have, trans, "the TCP position")
     return fmt, trans, rot, notes
+
+
+def _numbers_not_names(header: list[str]) -> bool:
+    """Whether a header line is a row of poses: six or more fields that are numbers, at most one
+    that is not (an image name)."""
+    numbers = 0
+    for name in header:
+        try:
+            float(name)
+        except ValueError:
+            continue
+        numbers += 1
+    return numbers >= 6 and len(header) - numbers <= 1
 
 
 def _need(path: Path, line_no: int, have: set[str], cols: tuple[str, ...], what: str) -> tuple[str, ...]:

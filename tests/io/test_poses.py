@@ -36,6 +36,12 @@ def test_delimiters_and_column_order(tmp_path, delim):
     "text, message",
     [
         ("x,y,z,rx,ry\n1,2,3,4,5\n", r"p.csv:1: missing column\(s\) rz"),
+        # no header: the first pose read as column names
+        ("0.39,0.002,0.72,-1.93,2.43,-0.49\n0.14,-0.1,0.55,-1.6,2.1,-0.6\n",
+         r"p.csv:1: the first line holds numbers, not column names: the file has no header; add one naming the "
+         r"columns, e.g. image,x,y,z,rx,ry,rz"),
+        ("000.png,0.39,0.002,0.72,-1.93,2.43,-0.49\n", "the file has no header"),
+        ("a,b,c,1,2,3,4\n000.png,0.39,0.002,0.72,-1.93,2.43,-0.49\n", r"missing column\(s\) x, y, z"),
         ("x,y,z,rx,ry,rz\n", "no pose rows"),
         ("x,y,z,rx,ry,rz\n400,200,300,0,0,0\n", r"p.csv:2: column 'x' is 400 m: positions.*look like millimetres"),
         ("image,x,y,z,rx,ry,rz\na.png,0,0,0,0,0,0\na.png,0,0,0,0,0,0\n", "appears on more than one row"),

@@ -307,6 +307,28 @@ def check_enough_images(obs: Observations) -> None:
         )
 
 
+#: A median board-pose fit RMS (px) over the images beyond which no board file and camera file
+#: describe the images: the shared real sessions' medians are 0.10-0.68 px (largest fit 1.29 px),
+#: an AprilGrid file with tagCols and tagRows swapped gives 81 px.
+MAX_MEDIAN_BOARD_FIT_PX = 20.0
+
+
+def check_board_fits(obs: Observations) -> None:
+    """Refuse images whose board poses fit their own points badly in the median (beyond
+    :data:`MAX_MEDIAN_BOARD_FIT_PX`): the board file lays the points out otherwise than the print,
+    or the camera file is another camera's. The chain would not fit either, and its error would
+    point at the robot poses."""
+    median_px = float(median(np.asarray(obs.pnp_rms_px, dtype=float)))
+    if median_px > MAX_MEDIAN_BOARD_FIT_PX:
+        raise SolveError(
+            f"the board poses fit their own image points by {median_px:.3g} px RMS in the median of the "
+            f"{len(obs.images)} images (a board seen as its file says fits within a pixel or two): the board file "
+            "does not lay the points out as the printed board (check its counts and layout: squares_x and "
+            "squares_y, tagCols and tagRows, inner corners), or the camera file is not this camera's at this "
+            f"resolution (or rerun with {option('check_conventions', False)} if you are sure)"
+        )
+
+
 def corner_order_messages(obs: Observations) -> tuple[list[str], list[str]]:
     """(notes, warnings) on grid board images whose point order was turned or is undecided."""
     notes, warnings = [], []
@@ -929,6 +951,8 @@ def _solve_steps(obs: Observations, opts: SolveOptions) -> _Solved:
     if opts.working_point_cam_m is not None:
         check_working_point(opts.working_point_cam_m)
     check_enough_images(obs)
+    if opts.check_conventions:
+        check_board_fits(obs)
     # observe_session checks every pose where it enters; observations made otherwise (the
     # API) are checked here, before any solver multiplies a NaN or a pose 1e77 m away
     diagnostics.check_chain_poses(obs.gripper2base, obs.target2cam)

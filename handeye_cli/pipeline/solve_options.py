@@ -53,7 +53,8 @@ class SolveOptions:
         poses (the refinement's prior). None: estimated from the data, starting from
         ``DEFAULT_ROBOT_SIGMA_MM`` / ``DEFAULT_ROBOT_SIGMA_DEG`` of :mod:`handeye_cli.pipeline.solve`
         (a UR arm); given: fixed.
-    check_conventions : refuse data that fit a common convention mistake far better.
+    check_conventions : refuse data that fit a common convention mistake far better, and images
+        whose board poses fit their own points badly (:func:`~handeye_cli.pipeline.solve.check_board_fits`).
     check_focal_length : test whether the robot motions say the focal length is off
         (beyond ``FOCAL_SIGNIFICANCE`` sigmas and ``FOCAL_MIN_RELATIVE`` of
         :mod:`handeye_cli.pipeline.solve`); if so, refine fx, fy and warn. False also keeps the

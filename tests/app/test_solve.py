@@ -227,8 +227,10 @@ def _sample_with_distortion(tmp_path: Path, coefficients: list[float]) -> Path:
 
 @pytest.mark.filterwarnings("error::RuntimeWarning")
 @pytest.mark.parametrize("coefficients, message", [
-    # main: "internal error: ValueError: 001.png: no board pose found" (a model choice fold)
-    ([1000.0] * 5, "the data do not fit one rigid hand-eye chain"),
+    # main: "internal error: ValueError: 001.png: no board pose found" (a model choice fold); then
+    # "the data do not fit one rigid hand-eye chain", which pointed at the robot poses
+    ([1000.0] * 5, "px RMS in the median of the 20 images (a board seen as its file says fits within a pixel or "
+                   "two)"),
     # main: "internal error: LinAlgError: SVD did not converge" (board poses 1e77 m away)
     ([1000.0] * 8, "only 0 usable images (board found and pose estimated), at least 3 are needed: capture more "
                    "poses with the whole board in view (20 of the 20 left out: the board pose fitted through the "

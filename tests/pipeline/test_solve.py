@@ -53,6 +53,20 @@ def test_corner_order_notes_and_warnings(rng):
     assert len(warnings) == 1 and obs.images[7] in warnings[0]
 
 
+def test_board_poses_that_fit_their_own_points_badly_are_refused_unless_the_checks_are_off(rng):
+    from handeye_cli.pipeline.solve import MAX_MEDIAN_BOARD_FIT_PX, check_board_fits
+
+    obs = synthetic(rng, n=8).obs
+    check_board_fits(obs)  # rendered corners fit within a pixel
+    bad = replace(obs, pnp_rms_px=[MAX_MEDIAN_BOARD_FIT_PX * 4] * 5 + [0.3] * 3)
+    with pytest.raises(SolveError, match=r"fit their own image points by 80 px RMS in the median of the 8 images.*"
+                                         r"`check_conventions=False`"):
+        solve_observations(bad)
+    # a few images with bad fits (the median is good): no refusal here
+    check_board_fits(replace(obs, pnp_rms_px=[MAX_MEDIAN_BOARD_FIT_PX * 4] * 3 + [0.3] * 5))
+    solve_observations(bad, SolveOptions(check_conventions=False, keep_all=True))  # the check is skipped
+
+
 def test_inverted_poses_are_refused_but_not_below_four_images(rng):
     obs = synthetic(rng, n=12).obs
     check_convention_mistakes(obs)  # correct data pass

@@ -335,3 +335,27 @@ def test_rosi_circles_session_solves_with_the_readme_chain_scatter():
     scatter = np.array([r.target_translation_mm for r in result.residuals])
     assert np.mean(scatter) < 10.0 and np.sqrt(np.mean(scatter**2)) < 10.0, scatter
     assert max(r.pnp_rms_px for r in result.residuals) < 0.5
+
+
+@pytest.mark.slow
+def test_a_board_file_that_lays_the_tags_out_otherwise_is_refused_for_its_board_fits(sessions, tmp_path):
+    """An AprilGrid file with tagCols and tagRows swapped: every tag is detected (by id) but put in
+    another place, so the board poses fit their own corners by tens of pixels; the chain then fits
+    nothing, and the refusal used to point at the robot poses ("do not fit one rigid hand-eye chain")."""
+    import shutil
+
+    session = tmp_path / "session"
+    shutil.copytree(sessions["aprilgrid"], session)
+    board = yaml.safe_load((session / "board.yaml").read_text())
+    assert (board["tagCols"], board["tagRows"]) == (6, 5)
+    text = (session / "board.yaml").read_text()
+    (session / "board.yaml").write_text(text.replace("tagCols: 6", "tagCols: 5").replace("tagRows: 5", "tagRows: 6"))
+    res = CliRunner().invoke(main, ["solve", str(session), "--jobs", "2"])
+    line = one_line_error(res)
+    assert res.exit_code == 1
+    assert "the board poses fit their own image points by " in line and "tagCols and tagRows" in line, line
+    median_px = float(line.split(" by ")[1].split(" px")[0])
+    assert median_px > 20.0
+    # as printed, the same images fit within a pixel or two
+    obs = observations(sessions["aprilgrid"], BOARDS["aprilgrid"])
+    assert float(np.median(obs.pnp_rms_px)) < 2.0

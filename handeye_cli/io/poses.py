@@ -263,11 +263,6 @@ def _choose_rotation(
     if {"rx", "ry", "rz"} <= have:
         found.append(("rotation-vector", xyz, ("rx", "ry", "rz")))
     if not found:
-        if _numbers_not_names(list(index)):
-            raise PoseFileError(
-                f"{path}:{line_no}: the first line holds numbers, not column names: the file has no header; add "
-                "one naming the columns, e.g. image,x,y,z,rx,ry,rz (metres, rotation vector in radians)"
-            )
         missing = [c for c in POSE_COLUMNS if c not in have]
         raise PoseFileError(
             f"{path}:{line_no}: missing column(s) {', '.join(missing)}; expected a header with "
@@ -280,19 +275,6 @@ def _choose_rotation(
         notes.append(f"{path}: the header also has {others}; the {fmt} columns {','.join(rot)} were used")
     trans = _need(path, line_no, have, trans, "the TCP position")
     return fmt, trans, rot, notes
-
-
-def _numbers_not_names(header: list[str]) -> bool:
-    """Whether a header line is a row of poses: six or more fields that are numbers, at most one
-    that is not (an image name)."""
-    numbers = 0
-    for name in header:
-        try:
-            float(name)
-        except ValueError:
-            continue
-        numbers += 1
-    return numbers >= 6 and len(header) - numbers <= 1
 
 
 def _need(path: Path, line_no: int, have: set[str], cols: tuple[str, ...], what: str) -> tuple[str, ...]:
@@ -411,7 +393,8 @@ def read_pose_table(path: str | os.PathLike[str], *, euler: str | None = None, p
     with open_table(p, what) as fh:
         _, row_iter = iter_text_rows(p, what, fh)
         header_line, header = next(row_iter)
-        index = header_index(p, header_line, header)
+        index = header_index(p, header_line, header,
+                             example="image,x,y,z,rx,ry,rz (metres, rotation vector in radians)")
         fmt, trans_cols, rot_cols, notes = _choose_rotation(p, header_line, index, euler)
         image_col = next((index[c] for c in IMAGE_COLUMNS if c in index), None)
         time_name = next((c for c in TIME_COLUMNS if c in index), None)

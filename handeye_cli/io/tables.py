@@ -139,8 +139,13 @@ def sniff_delimiter(header: str) -> str | None:
     return next((delim for delim in (",", ";", "\t") if delim in header), None)
 
 
-def header_index(path: Path, line_no: int, header: list[str], lower: bool = True) -> dict[str, int]:
-    """Map column name -> index (names lower-cased); refuse a name given twice."""
+def header_index(path: Path, line_no: int, header: list[str], lower: bool = True,
+                 example: str = "") -> dict[str, int]:
+    """Map column name -> index (names lower-cased); refuse a name given twice, and a first line of
+    numbers (:func:`numbers_not_names`: the file has no header; ``example``: a header to suggest)."""
+    if numbers_not_names(header):
+        raise PoseFileError(f"{path}:{line_no}: the first line holds numbers, not column names: the file has no "
+                            f"header; add one naming the columns{', e.g. ' + example if example else ''}")
     index: dict[str, int] = {}
     for k, raw in enumerate(header):
         name = raw.strip().strip('"').lower() if lower else raw.strip().strip('"')
@@ -149,6 +154,19 @@ def header_index(path: Path, line_no: int, header: list[str], lower: bool = True
                                 f"(fields {index[name] + 1} and {k + 1})")
         index[name] = k
     return index
+
+
+def numbers_not_names(header: list[str]) -> bool:
+    """Whether a table's first line is a row of data: six or more fields that are numbers, at most one
+    that is not (an image name)."""
+    numbers = 0
+    for name in header:
+        try:
+            float(name)
+        except ValueError:
+            continue
+        numbers += 1
+    return numbers >= 6 and len(header) - numbers <= 1
 
 
 def field_value(path: Path | str, line_no: int, fields: list[str], idx: int, name: str, ncols: int) -> float:

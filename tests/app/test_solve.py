@@ -137,6 +137,11 @@ def test_missing_pose_file_is_usage_error(tmp_path, eye_in_hand_session):
         ("image,x,y,z,rx,ry,rz\n../board.yaml,0.1,0.2,0.3,0,0,0\n", "points outside the images folder"),
         ("image,x,y,z,rx,ry,rz\nmissing.png,0.1,0.2,0.3,0,0,0\n", "image 'missing.png' not found"),
         ("x,y,z,rx,ry,rz\n0.1,0.2,0.3,0,0,0\n", "10 images in"),
+        ("image;x;y;z;rx;ry;rz\n000.png;0,1;0,2;0,3;0;0;0\n",
+         "robot.csv:2: column 'x': '0,1' is not a number (field 2): a decimal comma; write the file's decimals "
+         "with a point (0.1)"),
+        ("000.png,0.1,0.2,0.3,0,0,0\n001.png,0.1,0.2,0.3,0,0,0\n",
+         "robot.csv:1: the first line holds numbers, not column names: the file has no header"),
     ],
 )
 def test_bad_robot_csv(session_copy, csv_text, message):

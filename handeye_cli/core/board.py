@@ -96,7 +96,8 @@ class Board(ABC):
 
     def why_not_found(self, gray: NDArray[np.uint8]) -> str | None:
         """Why the board's detector finds nothing in the 8-bit grey image ``gray``, as far as the image
-        tells (markers of another dictionary, too few pixels per marker bit), or None: nothing more
+        tells (markers of another dictionary, too few pixels per marker bit, a layout of the board's
+        markers the board file gets wrong), or None: nothing more
         to say than "not found". Asked only after a detection failed; may take a few tenths of a
         second (:meth:`handeye_cli.vision.targets.charuco.CharucoBoard.why_not_found`)."""
         return None

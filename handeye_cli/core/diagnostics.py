@@ -576,7 +576,8 @@ def check_conventions(
                             "the rotation vector looks like degrees: rerun with " + option("angle_units", "deg")))
     # a quaternion file's header naming its columns in the other order (ROS writes x, y, z, w;
     # many tools w, x, y, z): the file is read by the names, so its rotations are the quaternion's
-    # components moved round by one
+    # components moved round by one. Tried on every pose source (the rotations as read are all it
+    # needs): the rotations of any other file do not fit so re-read
     q = quaternion_wxyz_from_rotation(gripper2base[:, :3, :3]).reshape(-1, 4)  # (w, x, y, z) as read
     for order, names, fix, wxyz in (("x, y, z, w", "qw,qx,qy,qz", "qx,qy,qz,qw", q[:, [3, 0, 1, 2]]),
                                     ("w, x, y, z", "qx,qy,qz,qw", "qw,qx,qy,qz", q[:, [1, 2, 3, 0]])):

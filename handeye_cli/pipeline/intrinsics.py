@@ -17,7 +17,7 @@ from handeye_cli.io.atomic import refuse_overwriting_inputs
 from handeye_cli.io.board_file import load_board
 from handeye_cli.io.camera_file import write_camera
 from handeye_cli.io.session import list_images
-from handeye_cli.pipeline.observe import one_image_size, why_not_found_in
+from handeye_cli.pipeline.observe import NOT_FOUND_ADVICE, one_image_size, why_not_found_in
 from handeye_cli.vision.detect import detect_images
 from handeye_cli.vision.intrinsics import IntrinsicsReport, calibrate_detections, check_model
 
@@ -44,7 +44,7 @@ def calibrate_session_images(images_dir: str | os.PathLike[str], board: Board, m
     skipped = {o.image: o.reason or "not detected" for o in outcomes if o.detection is None}
     if not found:
         reasons = sorted(set(skipped.values()))
-        why = why_not_found_in(board, files) or "check the board file matches the printed board"
+        why = why_not_found_in(board, files) or NOT_FOUND_ADVICE
         raise DetectionError(f"the board ({board.describe()}) was found in none of the {len(files)} images in {folder} "
                              f"({'; '.join(reasons[:3])}): {why}")
     report = calibrate_detections(found, one_image_size(found, folder), model, board=board)

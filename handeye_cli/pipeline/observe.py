@@ -129,6 +129,8 @@ class DetectionPass:
     detected: Mapping[str, DetectionOutcome] | None = None
 
 
+#: What a board found in no image is told when its images say nothing more (:func:`why_not_found_in`).
+NOT_FOUND_ADVICE = "check the board file matches the printed board"
 #: Images a failed session's diagnosis looks at (:meth:`~handeye_cli.core.board.Board.why_not_found`, a few
 #: tenths of a second each).
 DIAGNOSED_IMAGES = 2
@@ -176,7 +178,7 @@ def gather_observations(images_dir: Path, poses: RobotPoses, board: Board, camer
     skipped.update(scan_images(images_dir)[1])
     if not found:
         reasons = sorted(set(skipped.values()))
-        why = why_not_found_in(board, [p for p, _ in pairs]) or "check the board file matches the printed board"
+        why = why_not_found_in(board, [p for p, _ in pairs]) or NOT_FOUND_ADVICE
         raise DetectionError(f"the board ({board.describe()}) was found in none of the {len(pairs)} images "
                              f"({'; '.join(reasons[:3])}): {why}")
     missed = [path for (path, _), outcome in zip(pairs, outcomes) if outcome.detection is None]

@@ -951,14 +951,13 @@ def _solve_steps(obs: Observations, opts: SolveOptions) -> _Solved:
     if opts.working_point_cam_m is not None:
         check_working_point(opts.working_point_cam_m)
     check_enough_images(obs)
-    if opts.check_conventions:
-        check_board_fits(obs)
     # observe_session checks every pose where it enters; observations made otherwise (the
     # API) are checked here, before any solver multiplies a NaN or a pose 1e77 m away
     diagnostics.check_chain_poses(obs.gripper2base, obs.target2cam)
     notes, warnings = corner_order_messages(obs)
     notes[:0] = list(obs.notes)
-    if opts.check_conventions:
+    if opts.check_conventions:  # before the robot poses are judged: the board poses' own fits
+        check_board_fits(obs)
         check_convention_mistakes(obs)
     outliers: dict[str, str] = {}
     if not opts.keep_all:
@@ -1025,7 +1024,7 @@ def solve_observations(obs: Observations, options: SolveOptions | None = None) -
 
     1. :func:`check_enough_images`, every pose finite and within the cell
        (:func:`handeye_cli.core.diagnostics.check_chain_poses`);
-    2. :func:`check_convention_mistakes` (unless ``check_conventions`` is off);
+    2. :func:`check_board_fits` and :func:`check_convention_mistakes` (unless ``check_conventions`` is off);
     3. :func:`remove_bad_poses` (unless ``keep_all``), then the motions of the poses kept
        (:func:`handeye_cli.core.low_dof.check_motions`: rotations about one axis need ``fixed``);
     4. :func:`closed_form` (Daniilidis, or an OpenCV method);

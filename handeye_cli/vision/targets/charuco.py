@@ -301,8 +301,7 @@ def why_layout_not_found(board: CharucoBoard, gray: NDArray[np.uint8]) -> str | 
     The markers are found once (OpenCV's default search); each layout interpolates its corners from
     them (about a millisecond each).
     """
-    cv_board = cv_charuco_board(board)
-    corners, ids, _ = cv2.aruco.ArucoDetector(cv_board.getDictionary(),
+    corners, ids, _ = cv2.aruco.ArucoDetector(cv_dictionary(board.dictionary),
                                               cv2.aruco.DetectorParameters()).detectMarkers(gray)
     if ids is None or len(ids) < 2:
         return None
@@ -324,13 +323,14 @@ def why_layout_not_found(board: CharucoBoard, gray: NDArray[np.uint8]) -> str | 
     if best is None:
         return None
     n, layout, what = best
-    keys = [f"squares_x: {layout.squares_x}, squares_y: {layout.squares_y}"
-            if (layout.squares_x, layout.squares_y) != (board.squares_x, board.squares_y) else "",
-            f"legacy_pattern: {str(layout.legacy_pattern).lower()}"
-            if layout.legacy_pattern != board.legacy_pattern else ""]
+    keys = []
+    if (layout.squares_x, layout.squares_y) != (board.squares_x, board.squares_y):
+        keys.append(f"squares_x: {layout.squares_x}, squares_y: {layout.squares_y}")
+    if layout.legacy_pattern != board.legacy_pattern:
+        keys.append(f"legacy_pattern: {str(layout.legacy_pattern).lower()}")
     shape = f"{layout.squares_x}x{layout.squares_y}"
     return (f"its {len(ids)} markers give {n} ChArUco corners laid out as a {shape}-square board ({what}), "
-            f"{own} as the board file says: set {', '.join(k for k in keys if k)} in the board file")
+            f"{own} as the board file says: set {', '.join(keys)} in the board file")
 
 
 #: The marker search runs on the image halved (again and again) while its longer side stays at

@@ -588,7 +588,7 @@ def check_conventions(
     given, *others = _readings(np.stack([hand(gripper2base, setup), *(h for _, h, _ in readings_of)]), camera,
                                board_corners)
     alts = {name: (reading, advice) for (name, _, advice), reading in zip(readings_of, others)}
-    if not _fits(given) and len(gripper2base) > MIN_SHIFT_IMAGES:
+    if not _fits(given) and len(gripper2base) >= MIN_SHIFT_IMAGES:
         alts.update(_shifted_readings(gripper2base, target2cam, lambda g: hand(g, setup), board_corners))
     readings = [given] + [r for r, _ in alts.values()]
     floors = (

@@ -236,8 +236,9 @@ def motion_blocks(a_motions: ArrayLike, b_motions: ArrayLike) -> Array:
 
 
 def blocks_of_dual_quaternions(dq_a: Array, dq_b: Array) -> Array:
-    """:func:`motion_blocks` of the motions' unit dual quaternions (..., 8) (non-negative scalar parts;
-    broadcast: A's (R, M, 8) of several readings of the robot poses against one B's (M, 8)), (..., 6, 8)."""
+    """:func:`motion_blocks` of the motions' unit dual quaternions (..., 8), ``(qw, qx, qy, qz, dw, dx, dy, dz)``
+    with ``qw >= 0`` (:func:`~handeye_cli.core.geometry.dual_quaternion_from_transform`; broadcast: A's
+    (R, M, 8) of several readings of the robot poses against one B's (M, 8)), (..., 6, 8)."""
     # the vector parts of the real (1:4) and dual (5:8) quaternions, both at once
     a = dq_a[..., [1, 2, 3, 5, 6, 7]].reshape(*dq_a.shape[:-1], 2, 3)
     b = dq_b[..., [1, 2, 3, 5, 6, 7]].reshape(*dq_b.shape[:-1], 2, 3)
@@ -316,7 +317,8 @@ def solve_motion_sets(blocks: Array, used: NDArray[np.bool_]) -> tuple[Array, Ar
 
     Returns
     -------
-    (H, 8) each set's X as a unit dual quaternion (:func:`combine_null_vectors`; NaN in a row
+    (H, 8) each set's X as a unit dual quaternion ``(qw, qx, qy, qz, dw, dx, dy, dz)``
+    (:func:`combine_null_vectors`; X in metres as :func:`solve_ax_xb`'s; NaN in a row
     whose null space gives none or whose SVD failed), and (H, 8) the singular values of each
     set's T, largest first (NaN where the SVD failed).
     """

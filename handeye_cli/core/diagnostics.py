@@ -446,7 +446,8 @@ class _CameraMotions:
     b : (M, 4, 4) the camera motions of the pairs (:func:`~handeye_cli.core.daniilidis.motions_from_poses`).
     screw : B's :func:`screw_of`.
     angle : (M,) B's rotation angles (radians).
-    dual_quaternions : (M, 8) B's unit dual quaternions (non-negative scalar parts).
+    dual_quaternions : (M, 8) B's unit dual quaternions ``(qw, qx, qy, qz, dw, dx, dy, dz)``, ``qw >= 0``
+        (:func:`~handeye_cli.core.geometry.dual_quaternion_from_transform`).
     """
 
     target2cam: Array

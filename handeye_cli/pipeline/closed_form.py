@@ -55,7 +55,9 @@ def daniilidis_folds(hand2world: Array, target2cam: Array, a_motions: Array, b_m
 
     Returns
     -------
-    per fold, X and target2world (4, 4) each; None when a fold's motions give no finite X
+    per fold, X (``cam2gripper`` eye-in-hand, ``cam2base`` eye-to-hand) and ``target2world`` (the
+    board in the base frame eye-in-hand, in the gripper frame eye-to-hand), (4, 4) each in metres, as
+    ``closed_form`` returns them; None when a fold's motions give no finite X
     (``closed_form`` on that fold raises the error that says why).
     """
     n = len(hand2world)
